@@ -1,0 +1,260 @@
+"""The batch-first simulator: ranges, visibility, the certified radius and the shielded step.
+
+Every array is float64 and batch-first: positions have shape ``(batch, n, dim)`` with ``dim`` 2
+or 3, in world units (the same units as the visibility radius ``V``). Functions are pure (arrays
+in, arrays out); randomness comes only from a ``numpy.random.Generator`` passed in.
+
+The visibility predicate, used by every layer of the package, is the literal one::
+
+    i and j see each other  <=>  i != j  and  sqrt(sum_k (p_ik - p_jk) ** 2) <= V
+
+in float64, the sum taken in coordinate order (what ``numpy.linalg.norm(p_i - p_j) <= V``
+computes). The loops evaluate it without a square root, as ``squared range <= range_sq_threshold(V)``,
+the largest double whose correctly rounded square root is still <= V: the two are equivalent
+for every input, so an independent numpy re-computation agrees with the core to the last ulp.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_env import _kernels
+from swarm_env.band import DEFAULT_BAND, ToleranceBand
+
+__all__ = [
+    "StepResult",
+    "certified_radius",
+    "farthest_range",
+    "pairwise_ranges",
+    "random_directions",
+    "step",
+    "validate_visibility",
+    "visibility_graph",
+]
+
+
+def validate_visibility(visibility: float) -> float:
+    """Return ``visibility`` as a float, or raise ValueError unless it is finite and > 0."""
+    try:
+        value = float(visibility)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"visibility must be a positive number, got {visibility!r}"
+        ) from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"visibility must be finite and > 0, got {visibility!r}")
+    return value
+
+
+def range_sq_threshold(visibility: float) -> float:
+    """Largest float64 ``s`` with ``sqrt(s) <= visibility``: ``s <= it`` iff ``sqrt(s) <= V``."""
+    s = visibility * visibility
+    while math.sqrt(s) > visibility:
+        s = math.nextafter(s, 0.0)
+    while math.sqrt(math.nextafter(s, math.inf)) <= visibility:
+        s = math.nextafter(s, math.inf)
+    return s
+
+
+def as_positions(positions: np.ndarray, name: str = "positions") -> np.ndarray:
+    """Check a ``(batch, n, dim)`` array of finite coordinates and return it as C float64."""
+    arr = np.asarray(positions)
+    if arr.ndim != 3:
+        raise ValueError(
+            f"{name} must have shape (batch, n, dim), got shape {arr.shape}"
+        )
+    if arr.shape[1] < 2:
+        raise ValueError(
+            f"{name} must hold n >= 2 agents per swarm, got n = {arr.shape[1]}"
+        )
+    if arr.shape[2] not in (2, 3):
+        raise ValueError(f"{name} must have dim 2 or 3, got dim = {arr.shape[2]}")
+    if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
+        raise ValueError(f"{name} must be real numbers, got dtype {arr.dtype}")
+    arr = np.ascontiguousarray(arr, dtype=np.float64)
+    if not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise ValueError(
+            f"{name} must be finite; found {arr[tuple(bad)]} at index {tuple(bad)}"
+        )
+    return arr
+
+
+def pairwise_ranges(positions: np.ndarray) -> np.ndarray:
+    """Ranges ``||p_i - p_j||`` of every pair, shape ``(batch, n, n)``, zero on the diagonal."""
+    pos = as_positions(positions)
+    sq = np.empty(pos.shape[:2] + (pos.shape[1],))
+    _kernels.pairwise_sq_ranges(pos, sq)
+    return np.sqrt(sq, out=sq)
+
+
+def _pairwise_sq(pos: np.ndarray) -> np.ndarray:
+    sq = np.empty(pos.shape[:2] + (pos.shape[1],))
+    _kernels.pairwise_sq_ranges(pos, sq)
+    return sq
+
+
+def visibility_graph(positions: np.ndarray, visibility: float) -> np.ndarray:
+    """Adjacency of the visibility graph, bool ``(batch, n, n)``, False on the diagonal."""
+    pos = as_positions(positions)
+    vis = validate_visibility(visibility)
+    adj = _pairwise_sq(pos) <= range_sq_threshold(vis)
+    idx = np.arange(pos.shape[1])
+    adj[:, idx, idx] = False
+    return adj
+
+
+def farthest_range(positions: np.ndarray, visibility: float) -> np.ndarray:
+    """``d_max``: range to each agent's farthest visible neighbour, ``(batch, n)`` (0 if none)."""
+    pos = as_positions(positions)
+    vis = validate_visibility(visibility)
+    far_sq = np.empty(pos.shape[:2])
+    _kernels.farthest_sq(pos, range_sq_threshold(vis), far_sq)
+    return np.sqrt(np.maximum(far_sq, 0.0))
+
+
+def certified_radius(
+    positions: np.ndarray, visibility: float, band: ToleranceBand = DEFAULT_BAND
+) -> np.ndarray:
+    """The shield: ``(V - d_max) / 2 - margin * V``, exactly 0 for locked agents, ``(batch, n)``."""
+    pos = as_positions(positions)
+    vis = validate_visibility(visibility)
+    far_sq = np.empty(pos.shape[:2])
+    _kernels.farthest_sq(pos, range_sq_threshold(vis), far_sq)
+    far = np.empty_like(far_sq)
+    radius = np.empty_like(far_sq)
+    _kernels.certified_radius(
+        far_sq, vis, band.margin, band.boundary_range(vis), far, radius
+    )
+    return radius
+
+
+def random_directions(
+    rng: np.random.Generator, batch: int, n: int, dim: int
+) -> np.ndarray:
+    """Independent uniform unit vectors on the circle (dim 2) or sphere (dim 3), ``(batch, n, dim)``.
+
+    dim 2: angle ``2 pi U``. dim 3: Archimedes' construction, ``z = 2 U1 - 1`` and azimuth
+    ``2 pi U2``, exactly uniform on the sphere with two uniforms and no rejection.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(
+            f"rng must be a numpy.random.Generator, got {type(rng).__name__}"
+        )
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+    out = np.empty((batch, n, dim))
+    angle = rng.random((batch, n))
+    angle *= 2.0 * np.pi
+    if dim == 2:
+        np.cos(angle, out=out[..., 0])
+        np.sin(angle, out=out[..., 1])
+        return out
+    z = rng.random((batch, n))
+    z *= 2.0
+    z -= 1.0
+    ring = np.sqrt(1.0 - z * z)
+    np.multiply(ring, np.cos(angle), out=out[..., 0])
+    np.multiply(ring, np.sin(angle), out=out[..., 1])
+    out[..., 2] = z
+    return out
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Outcome of one synchronous shielded round for a batch of swarms.
+
+    Attributes:
+        positions: new positions ``(batch, n, dim)``.
+        radius: the certified radius each agent had this round ``(batch, n)`` (0 if locked).
+        farthest: ``d_max`` before the move ``(batch, n)``.
+        farthest_next: ``d_max`` after the move ``(batch, n)``, i.e. the next round's.
+        edges_lost: visibility edges lost this round ``(batch,)`` int; always 0.
+        edges_gained: visibility edges gained this round ``(batch,)`` int.
+        reverted: agents whose move the exact no-loss check undid ``(batch,)`` int (0 with the
+            default band).
+        absorbing: whether the new configuration is absorbing (every agent locked) ``(batch,)``.
+    """
+
+    positions: np.ndarray
+    radius: np.ndarray
+    farthest: np.ndarray
+    farthest_next: np.ndarray
+    edges_lost: np.ndarray
+    edges_gained: np.ndarray
+    reverted: np.ndarray
+    absorbing: np.ndarray
+
+
+def check_requests(requests: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """Check displacement requests against the positions' shape; return them as C float64."""
+    req = np.asarray(requests)
+    if req.shape != shape:
+        raise ValueError(
+            f"requests must have the positions' shape {shape}, got {req.shape}"
+        )
+    if not np.issubdtype(req.dtype, np.number) or np.iscomplexobj(req):
+        raise ValueError(f"requests must be real numbers, got dtype {req.dtype}")
+    req = np.ascontiguousarray(req, dtype=np.float64)
+    if not np.isfinite(req).all():
+        bad = tuple(int(v) for v in np.argwhere(~np.isfinite(req))[0])
+        raise ValueError(
+            f"requests must be finite; swarm {bad[0]}, agent {bad[1]} requested {req[bad[:2]]}"
+        )
+    return req
+
+
+def step(
+    positions: np.ndarray,
+    requests: np.ndarray,
+    visibility: float = 1.0,
+    band: ToleranceBand = DEFAULT_BAND,
+) -> StepResult:
+    """One synchronous round: every agent moves by its certified radius times its request.
+
+    Args:
+        positions: ``(batch, n, dim)`` world coordinates.
+        requests: ``(batch, n, dim)`` displacement requests in the closed unit ball, in world axes;
+            a longer request is projected onto the unit sphere, so a request's length is the
+            fraction of the certified radius used and a zero request means stay.
+        visibility: the visibility radius ``V`` (> 0).
+        band: the tolerance band (see ``swarm_env.band``).
+
+    Returns:
+        A ``StepResult``; the inputs are not modified.
+    """
+    pos = as_positions(positions)
+    req = check_requests(requests, pos.shape)
+    vis = validate_visibility(visibility)
+    batch, n, _ = pos.shape
+    out = StepResult(
+        positions=np.empty_like(pos),
+        radius=np.empty((batch, n)),
+        farthest=np.empty((batch, n)),
+        farthest_next=np.empty((batch, n)),
+        edges_lost=np.empty(batch, dtype=np.int64),
+        edges_gained=np.empty(batch, dtype=np.int64),
+        reverted=np.empty(batch, dtype=np.int64),
+        absorbing=np.empty(batch, dtype=np.bool_),
+    )
+    _kernels.shielded_step(
+        pos,
+        req,
+        np.ones(batch, dtype=np.bool_),
+        vis,
+        range_sq_threshold(vis),
+        band.margin,
+        band.boundary_range(vis),
+        out.positions,
+        out.radius,
+        out.farthest,
+        out.farthest_next,
+        out.edges_lost,
+        out.edges_gained,
+        out.reverted,
+        out.absorbing,
+    )
+    return out

@@ -1,0 +1,136 @@
+"""Batched metrics of configurations, ``(batch, n, dim)`` in, one value per swarm (or agent) out.
+
+Distances are in world units except ``normalized_diameter`` (units of V). Boundary edges, locked
+agents and absorbing configurations are defined by the tolerance band (``swarm_env.band``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_env import _kernels
+from swarm_env.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.core import (
+    as_positions,
+    farthest_range,
+    validate_visibility,
+    visibility_graph,
+)
+from swarm_env.core import pairwise_ranges
+
+__all__ = [
+    "boundary_edges",
+    "edge_count",
+    "edge_density",
+    "hop_diameter",
+    "is_absorbing",
+    "locked_agents",
+    "n_components",
+    "normalized_diameter",
+    "spanning_tree",
+    "tree_lengths",
+    "tree_stretch",
+]
+
+
+def normalized_diameter(positions: np.ndarray, visibility: float) -> np.ndarray:
+    """Largest pairwise range (visible or not) over ``V``, ``(batch,)``."""
+    return pairwise_ranges(positions).max(axis=(1, 2)) / validate_visibility(visibility)
+
+
+def edge_count(positions: np.ndarray, visibility: float) -> np.ndarray:
+    """Number of visibility edges, ``(batch,)`` int."""
+    return visibility_graph(positions, visibility).sum(axis=(1, 2)) // 2
+
+
+def edge_density(positions: np.ndarray, visibility: float) -> np.ndarray:
+    """Edges over ``n (n - 1) / 2``, ``(batch,)``."""
+    n = np.asarray(positions).shape[1]
+    return edge_count(positions, visibility) / (n * (n - 1) / 2.0)
+
+
+def n_components(positions: np.ndarray, visibility: float) -> np.ndarray:
+    """Connected components of the visibility graph, ``(batch,)`` int (1 means connected)."""
+    adj = visibility_graph(positions, visibility)
+    out = np.empty(adj.shape[0], dtype=np.int64)
+    _kernels.components(adj, out)
+    return out
+
+
+def hop_diameter(positions: np.ndarray, visibility: float) -> np.ndarray:
+    """Largest hop distance of the visibility graph, ``(batch,)`` int; ``-1`` if disconnected.
+
+    ``V * hop_diameter`` of the initial graph bounds the final diameter (SPEC 4).
+    """
+    adj = visibility_graph(positions, visibility)
+    batch, n = adj.shape[:2]
+    hops = np.empty((batch, n), dtype=np.int64)
+    best = np.zeros(batch, dtype=np.int64)
+    unreachable = np.zeros(batch, dtype=bool)
+    for source in range(n):
+        _kernels.bfs_hops(adj, source, hops)
+        best = np.maximum(best, hops.max(axis=1))
+        unreachable |= (hops < 0).any(axis=1)
+    best[unreachable] = -1
+    return best
+
+
+def spanning_tree(positions: np.ndarray, visibility: float) -> np.ndarray:
+    """The fixed spanning tree: BFS from agent 0, neighbours taken in index order.
+
+    Returns edges ``(batch, n - 1, 2)`` int, row ``k`` = (parent of agent ``k + 1``, ``k + 1``).
+    ValueError if a swarm's graph is not connected.
+    """
+    adj = visibility_graph(positions, visibility)
+    parent = np.empty(adj.shape[:2], dtype=np.int64)
+    _kernels.bfs_tree(adj, parent)
+    if (parent[:, 1:] < 0).any():
+        b = int(np.argmax((parent[:, 1:] < 0).any(axis=1)))
+        raise ValueError(
+            f"spanning_tree: the visibility graph of swarm {b} is not connected"
+        )
+    child = np.broadcast_to(np.arange(1, adj.shape[1]), parent[:, 1:].shape)
+    return np.stack([parent[:, 1:], child], axis=-1)
+
+
+def tree_lengths(positions: np.ndarray, tree: np.ndarray) -> np.ndarray:
+    """Lengths of the tree edges ``tree`` (from ``spanning_tree``) in ``positions``, ``(batch, n-1)``."""
+    pos = as_positions(positions)
+    rows = np.arange(pos.shape[0])[:, None]
+    diff = pos[rows, tree[..., 0]] - pos[rows, tree[..., 1]]
+    return np.sqrt((diff * diff).sum(axis=-1))
+
+
+def tree_stretch(
+    positions: np.ndarray, initial: np.ndarray, tree: np.ndarray
+) -> np.ndarray:
+    """Mean tree-edge length now over its initial mean, ``(batch,)``."""
+    return tree_lengths(positions, tree).mean(axis=1) / tree_lengths(
+        initial, tree
+    ).mean(axis=1)
+
+
+def locked_agents(
+    positions: np.ndarray, visibility: float, band: ToleranceBand = DEFAULT_BAND
+) -> np.ndarray:
+    """Agents whose certified radius is exactly 0 (``d_max >= band.boundary_range(V)``), ``(batch, n)``."""
+    return farthest_range(positions, visibility) >= band.boundary_range(
+        validate_visibility(visibility)
+    )
+
+
+def is_absorbing(
+    positions: np.ndarray, visibility: float, band: ToleranceBand = DEFAULT_BAND
+) -> np.ndarray:
+    """Whether every agent is locked (the configuration is frozen), ``(batch,)``."""
+    return locked_agents(positions, visibility, band).all(axis=1)
+
+
+def boundary_edges(
+    positions: np.ndarray, visibility: float, band: ToleranceBand = DEFAULT_BAND
+) -> np.ndarray:
+    """Visible pairs with range ``>= band.boundary_range(V)``, ``(batch,)`` int."""
+    vis = validate_visibility(visibility)
+    ranges = pairwise_ranges(positions)
+    adj = visibility_graph(positions, vis)
+    return (adj & (ranges >= band.boundary_range(vis))).sum(axis=(1, 2)) // 2

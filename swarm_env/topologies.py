@@ -1,0 +1,213 @@
+"""Initial configurations (SPEC 2.3), batched and deterministic under a ``numpy.random.Generator``.
+
+Every generator returns positions ``(batch, n, dim)`` in world units for a visibility radius ``V``;
+lengths of the parameters are in units of ``V``. Groups by name (``TOPOLOGIES``):
+
+===========  ====================================================================================
+complete     uniform in a disk (ball in 3-D) of radius ``V / 5``: every pair is visible
+path         a straight line along the x axis, consecutive agents ``0.9 V`` apart: exactly the
+             consecutive edges
+sparse       uniform in a disk of radius ``1.8 V``, kept if connected with edge density in [0.05, 0.35]
+medium       uniform in a disk of radius ``1.1 V``, kept if connected with density in [0.35, 0.65]
+dense        uniform in a disk of radius ``0.84 V``, kept if connected with density in [0.65, 0.95]
+===========  ====================================================================================
+
+Edge density is edges over ``n (n - 1) / 2``. Rejection sampling draws candidates in rounds and
+gives up after ``max_candidates`` with an error naming the class and its acceptance rate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_env.core import as_positions, validate_visibility
+from swarm_env.metrics import edge_count, n_components
+
+__all__ = [
+    "TOPOLOGIES",
+    "Complete",
+    "Path",
+    "RandomConnected",
+    "Topology",
+    "custom_positions",
+    "get_topology",
+    "initial_positions",
+]
+
+
+def _check_size(batch: int, n_agents: int, dim: int) -> None:
+    for name, value, low in (("batch", batch, 1), ("n_agents", n_agents, 2)):
+        if (
+            not isinstance(value, (int, np.integer))
+            or isinstance(value, bool)
+            or value < low
+        ):
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    if dim not in (2, 3):
+        raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+
+
+def uniform_in_ball(
+    rng: np.random.Generator, shape: tuple[int, int], dim: int, radius: float
+):
+    """Points uniform in the disk (dim 2) or ball (dim 3) of ``radius`` at the origin."""
+    direction = rng.standard_normal(shape + (dim,))
+    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+    length = radius * rng.random(shape) ** (1.0 / dim)
+    return direction * length[..., None]
+
+
+class Topology:
+    """A named way to draw initial configurations."""
+
+    name: str
+
+    def check(self, n_agents: int) -> None:
+        """Raise ValueError if this class cannot produce ``n_agents`` agents."""
+
+    def sample(
+        self,
+        rng: np.random.Generator,
+        batch: int,
+        n_agents: int,
+        dim: int = 2,
+        visibility: float = 1.0,
+    ) -> np.ndarray:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Complete(Topology):
+    """Uniform in a disk (ball) of ``radius`` (units of V); radius <= 1/2 makes every pair visible."""
+
+    radius: float = 0.2
+    name: str = "complete"
+
+    def sample(self, rng, batch, n_agents, dim=2, visibility=1.0):
+        _check_size(batch, n_agents, dim)
+        vis = validate_visibility(visibility)
+        return uniform_in_ball(rng, (batch, n_agents), dim, self.radius * vis)
+
+
+@dataclass(frozen=True)
+class Path(Topology):
+    """A straight line on the x axis centred at the origin, ``spacing`` (units of V) apart.
+
+    With spacing in (1/2, 1] the visibility graph is exactly the path. Needs no randomness.
+    """
+
+    spacing: float = 0.9
+    name: str = "path"
+
+    def sample(self, rng, batch, n_agents, dim=2, visibility=1.0):
+        _check_size(batch, n_agents, dim)
+        vis = validate_visibility(visibility)
+        pos = np.zeros((batch, n_agents, dim))
+        pos[:, :, 0] = (np.arange(n_agents) - (n_agents - 1) / 2.0) * self.spacing * vis
+        return pos
+
+
+@dataclass(frozen=True)
+class RandomConnected(Topology):
+    """Uniform in a disk (ball) of ``radius`` (units of V), kept when the visibility graph is
+    connected and its edge density lies in ``density`` (inclusive)."""
+
+    name: str
+    radius: float
+    density: tuple[float, float]
+    max_candidates: int = 2_000_000
+
+    def check(self, n_agents: int) -> None:
+        # A connected graph has at least n - 1 edges: density >= 2 / n.
+        if 2.0 / n_agents > self.density[1]:
+            need = math.ceil(2.0 / self.density[1])
+            raise ValueError(
+                f"topology {self.name!r} needs n_agents >= {need}: a connected graph on "
+                f"{n_agents} agents has edge density >= 2/{n_agents} = {2.0 / n_agents:.3f}, "
+                f"above the class window {list(self.density)}"
+            )
+
+    def sample(self, rng, batch, n_agents, dim=2, visibility=1.0):
+        _check_size(batch, n_agents, dim)
+        self.check(n_agents)
+        vis = validate_visibility(visibility)
+        lo, hi = self.density
+        pairs = n_agents * (n_agents - 1) / 2.0
+        kept: list[np.ndarray] = []
+        have = tried = 0
+        while have < batch:
+            if tried >= self.max_candidates:
+                rate = have / tried
+                raise RuntimeError(
+                    f"topology {self.name!r}: only {have} of {batch} configurations of "
+                    f"{n_agents} agents in dim {dim} accepted after {tried} candidates "
+                    f"(acceptance rate {rate:.2e}); widen the density window or the radius"
+                )
+            size = int(
+                min(max(64, 2 * (batch - have)), 8192, self.max_candidates - tried)
+            )
+            cand = uniform_in_ball(rng, (size, n_agents), dim, self.radius * vis)
+            density = edge_count(cand, vis) / pairs
+            ok = (density >= lo) & (density <= hi)
+            ok[ok] = n_components(cand[ok], vis) == 1
+            kept.append(cand[ok][: batch - have])
+            have += len(kept[-1])
+            tried += size
+        return np.concatenate(kept, axis=0)
+
+
+TOPOLOGIES: dict[str, Topology] = {
+    "complete": Complete(),
+    "path": Path(),
+    "sparse": RandomConnected("sparse", 1.8, (0.05, 0.35)),
+    "medium": RandomConnected("medium", 1.1, (0.35, 0.65)),
+    "dense": RandomConnected("dense", 0.84, (0.65, 0.95)),
+}
+
+
+def get_topology(topology: str | Topology) -> Topology:
+    """Look a topology up by name (or pass one through); ValueError naming the choices."""
+    if isinstance(topology, Topology):
+        return topology
+    try:
+        return TOPOLOGIES[topology]
+    except (KeyError, TypeError):
+        raise ValueError(
+            f"unknown topology {topology!r}; choose one of {', '.join(TOPOLOGIES)}"
+        ) from None
+
+
+def initial_positions(
+    topology: str | Topology,
+    rng: np.random.Generator,
+    batch: int,
+    n_agents: int,
+    dim: int = 2,
+    visibility: float = 1.0,
+) -> np.ndarray:
+    """Draw ``batch`` initial configurations of ``n_agents`` agents, ``(batch, n, dim)``."""
+    return get_topology(topology).sample(rng, batch, n_agents, dim, visibility)
+
+
+def custom_positions(positions: np.ndarray, visibility: float = 1.0) -> np.ndarray:
+    """Validate user-given positions, ``(n, dim)`` or ``(batch, n, dim)``; return ``(batch, n, dim)``.
+
+    ValueError when not finite, of the wrong shape, or when a swarm's visibility graph is not
+    connected (the guarantees start from a connected graph).
+    """
+    arr = np.asarray(positions)
+    if arr.ndim == 2:
+        arr = arr[None]
+    pos = as_positions(arr)
+    vis = validate_visibility(visibility)
+    comps = n_components(pos, vis)
+    if (comps != 1).any():
+        b = int(np.argmax(comps != 1))
+        raise ValueError(
+            f"positions: the visibility graph of swarm {b} is not connected "
+            f"({comps[b]} components at visibility {vis}); G(0) must be connected"
+        )
+    return pos
