@@ -37,7 +37,7 @@ def pairwise_sq_ranges(pos, out):
 
 @njit(cache=True, nogil=True)
 def farthest_sq(pos, vis_sq, out):
-    """``out[b, i]``: largest squared range of a visible neighbour of ``i`` (-1 when it has none)."""
+    """``out[b, i]``: largest squared range of a visible neighbour of ``i`` (-1 if none)."""
     batch, n = pos.shape[0], pos.shape[1]
     for b in range(batch):
         for i in range(n):
@@ -115,10 +115,11 @@ def shielded_step(
 
     A request longer than 1 is projected onto the unit sphere; the displacement is the certified
     radius times the (projected) request. After the move every pair that was visible is checked in
-    the same predicate (squared range <= ``vis_sq``, see ``core.range_sq_threshold``); if one crossed, both endpoints are put back where
-    they were and the pass repeats (it terminates: a pair whose endpoints both stayed keeps its old
-    range exactly). A swarm with ``active[b]`` False must be known to be absorbing (frozen): it is
-    copied unchanged and its ``farthest`` is taken from ``farthest_next`` as passed in.
+    the same predicate (squared range <= ``vis_sq``, see ``core.range_sq_threshold``); if one
+    crossed, both endpoints are put back where they were and the pass repeats (it terminates: a
+    pair whose endpoints both stayed keeps its old range exactly). A swarm with ``active[b]``
+    False must be known to be absorbing (frozen): it is copied unchanged and its ``farthest`` is
+    taken from ``farthest_next`` as passed in.
     """
     batch, n, dim = pos.shape
     old = np.empty((dim, n))  # coordinates of one swarm, one row per axis

@@ -44,13 +44,9 @@ class ToleranceBand:
         for name in ("margin", "lock"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(
-                    f"ToleranceBand.{name} must be a finite number, got {value!r}"
-                )
+                raise ValueError(f"ToleranceBand.{name} must be a finite number, got {value!r}")
             if not 0.0 <= value < 0.25:
-                raise ValueError(
-                    f"ToleranceBand.{name} must lie in [0, 0.25), got {value!r}"
-                )
+                raise ValueError(f"ToleranceBand.{name} must lie in [0, 0.25), got {value!r}")
 
     def boundary_range(self, visibility: float) -> float:
         """Length (world units) from which an edge is a boundary edge and its endpoints lock."""

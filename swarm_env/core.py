@@ -9,9 +9,10 @@ The visibility predicate, used by every layer of the package, is the literal one
     i and j see each other  <=>  i != j  and  sqrt(sum_k (p_ik - p_jk) ** 2) <= V
 
 in float64, the sum taken in coordinate order (what ``numpy.linalg.norm(p_i - p_j) <= V``
-computes). The loops evaluate it without a square root, as ``squared range <= range_sq_threshold(V)``,
-the largest double whose correctly rounded square root is still <= V: the two are equivalent
-for every input, so an independent numpy re-computation agrees with the core to the last ulp.
+computes). The loops evaluate it without a square root, as
+``squared range <= range_sq_threshold(V)``, the largest double whose correctly rounded square
+root is still <= V: the two are equivalent for every input, so an independent numpy
+re-computation agrees with the core to the last ulp.
 """
 
 from __future__ import annotations
@@ -41,9 +42,7 @@ def validate_visibility(visibility: float) -> float:
     try:
         value = float(visibility)
     except (TypeError, ValueError):
-        raise ValueError(
-            f"visibility must be a positive number, got {visibility!r}"
-        ) from None
+        raise ValueError(f"visibility must be a positive number, got {visibility!r}") from None
     if not math.isfinite(value) or value <= 0.0:
         raise ValueError(f"visibility must be finite and > 0, got {visibility!r}")
     return value
@@ -63,13 +62,9 @@ def as_positions(positions: np.ndarray, name: str = "positions") -> np.ndarray:
     """Check a ``(batch, n, dim)`` array of finite coordinates and return it as C float64."""
     arr = np.asarray(positions)
     if arr.ndim != 3:
-        raise ValueError(
-            f"{name} must have shape (batch, n, dim), got shape {arr.shape}"
-        )
+        raise ValueError(f"{name} must have shape (batch, n, dim), got shape {arr.shape}")
     if arr.shape[1] < 2:
-        raise ValueError(
-            f"{name} must hold n >= 2 agents per swarm, got n = {arr.shape[1]}"
-        )
+        raise ValueError(f"{name} must hold n >= 2 agents per swarm, got n = {arr.shape[1]}")
     if arr.shape[2] not in (2, 3):
         raise ValueError(f"{name} must have dim 2 or 3, got dim = {arr.shape[2]}")
     if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
@@ -77,9 +72,7 @@ def as_positions(positions: np.ndarray, name: str = "positions") -> np.ndarray:
     arr = np.ascontiguousarray(arr, dtype=np.float64)
     if not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(
-            f"{name} must be finite; found {arr[tuple(bad)]} at index {tuple(bad)}"
-        )
+        raise ValueError(f"{name} must be finite; found {arr[tuple(bad)]} at index {tuple(bad)}")
     return arr
 
 
@@ -126,24 +119,20 @@ def certified_radius(
     _kernels.farthest_sq(pos, range_sq_threshold(vis), far_sq)
     far = np.empty_like(far_sq)
     radius = np.empty_like(far_sq)
-    _kernels.certified_radius(
-        far_sq, vis, band.margin, band.boundary_range(vis), far, radius
-    )
+    _kernels.certified_radius(far_sq, vis, band.margin, band.boundary_range(vis), far, radius)
     return radius
 
 
-def random_directions(
-    rng: np.random.Generator, batch: int, n: int, dim: int
-) -> np.ndarray:
-    """Independent uniform unit vectors on the circle (dim 2) or sphere (dim 3), ``(batch, n, dim)``.
+def random_directions(rng: np.random.Generator, batch: int, n: int, dim: int) -> np.ndarray:
+    """Independent uniform unit vectors on the circle (dim 2) or sphere (dim 3).
+
+    Shape ``(batch, n, dim)``.
 
     dim 2: angle ``2 pi U``. dim 3: Archimedes' construction, ``z = 2 U1 - 1`` and azimuth
     ``2 pi U2``, exactly uniform on the sphere with two uniforms and no rejection.
     """
     if not isinstance(rng, np.random.Generator):
-        raise TypeError(
-            f"rng must be a numpy.random.Generator, got {type(rng).__name__}"
-        )
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     if dim not in (2, 3):
         raise ValueError(f"dim must be 2 or 3, got {dim!r}")
     out = np.empty((batch, n, dim))
@@ -193,9 +182,7 @@ def check_requests(requests: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     """Check displacement requests against the positions' shape; return them as C float64."""
     req = np.asarray(requests)
     if req.shape != shape:
-        raise ValueError(
-            f"requests must have the positions' shape {shape}, got {req.shape}"
-        )
+        raise ValueError(f"requests must have the positions' shape {shape}, got {req.shape}")
     if not np.issubdtype(req.dtype, np.number) or np.iscomplexobj(req):
         raise ValueError(f"requests must be real numbers, got dtype {req.dtype}")
     req = np.ascontiguousarray(req, dtype=np.float64)

@@ -13,10 +13,10 @@ from swarm_env.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.core import (
     as_positions,
     farthest_range,
+    pairwise_ranges,
     validate_visibility,
     visibility_graph,
 )
-from swarm_env.core import pairwise_ranges
 
 __all__ = [
     "boundary_edges",
@@ -86,34 +86,31 @@ def spanning_tree(positions: np.ndarray, visibility: float) -> np.ndarray:
     _kernels.bfs_tree(adj, parent)
     if (parent[:, 1:] < 0).any():
         b = int(np.argmax((parent[:, 1:] < 0).any(axis=1)))
-        raise ValueError(
-            f"spanning_tree: the visibility graph of swarm {b} is not connected"
-        )
+        raise ValueError(f"spanning_tree: the visibility graph of swarm {b} is not connected")
     child = np.broadcast_to(np.arange(1, adj.shape[1]), parent[:, 1:].shape)
     return np.stack([parent[:, 1:], child], axis=-1)
 
 
 def tree_lengths(positions: np.ndarray, tree: np.ndarray) -> np.ndarray:
-    """Lengths of the tree edges ``tree`` (from ``spanning_tree``) in ``positions``, ``(batch, n-1)``."""
+    """Lengths of the edges ``tree`` (from ``spanning_tree``) in ``positions``, ``(batch, n-1)``."""
     pos = as_positions(positions)
     rows = np.arange(pos.shape[0])[:, None]
     diff = pos[rows, tree[..., 0]] - pos[rows, tree[..., 1]]
     return np.sqrt((diff * diff).sum(axis=-1))
 
 
-def tree_stretch(
-    positions: np.ndarray, initial: np.ndarray, tree: np.ndarray
-) -> np.ndarray:
+def tree_stretch(positions: np.ndarray, initial: np.ndarray, tree: np.ndarray) -> np.ndarray:
     """Mean tree-edge length now over its initial mean, ``(batch,)``."""
-    return tree_lengths(positions, tree).mean(axis=1) / tree_lengths(
-        initial, tree
-    ).mean(axis=1)
+    return tree_lengths(positions, tree).mean(axis=1) / tree_lengths(initial, tree).mean(axis=1)
 
 
 def locked_agents(
     positions: np.ndarray, visibility: float, band: ToleranceBand = DEFAULT_BAND
 ) -> np.ndarray:
-    """Agents whose certified radius is exactly 0 (``d_max >= band.boundary_range(V)``), ``(batch, n)``."""
+    """Agents whose certified radius is exactly 0, ``(batch, n)``.
+
+    That is ``d_max >= band.boundary_range(V)``.
+    """
     return farthest_range(positions, visibility) >= band.boundary_range(
         validate_visibility(visibility)
     )

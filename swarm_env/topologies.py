@@ -7,7 +7,7 @@ lengths of the parameters are in units of ``V``. Groups by name (``TOPOLOGIES``)
 complete     uniform in a disk (ball in 3-D) of radius ``V / 5``: every pair is visible
 path         a straight line along the x axis, consecutive agents ``0.9 V`` apart: exactly the
              consecutive edges
-sparse       uniform in a disk of radius ``1.8 V``, kept if connected with edge density in [0.05, 0.35]
+sparse       uniform in a disk of radius ``1.8 V``, kept if connected with density in [0.05, 0.35]
 medium       uniform in a disk of radius ``1.1 V``, kept if connected with density in [0.35, 0.65]
 dense        uniform in a disk of radius ``0.84 V``, kept if connected with density in [0.65, 0.95]
 ===========  ====================================================================================
@@ -40,19 +40,13 @@ __all__ = [
 
 def _check_size(batch: int, n_agents: int, dim: int) -> None:
     for name, value, low in (("batch", batch, 1), ("n_agents", n_agents, 2)):
-        if (
-            not isinstance(value, (int, np.integer))
-            or isinstance(value, bool)
-            or value < low
-        ):
+        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
     if dim not in (2, 3):
         raise ValueError(f"dim must be 2 or 3, got {dim!r}")
 
 
-def uniform_in_ball(
-    rng: np.random.Generator, shape: tuple[int, int], dim: int, radius: float
-):
+def uniform_in_ball(rng: np.random.Generator, shape: tuple[int, int], dim: int, radius: float):
     """Points uniform in the disk (dim 2) or ball (dim 3) of ``radius`` at the origin."""
     direction = rng.standard_normal(shape + (dim,))
     direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
@@ -81,7 +75,7 @@ class Topology:
 
 @dataclass(frozen=True)
 class Complete(Topology):
-    """Uniform in a disk (ball) of ``radius`` (units of V); radius <= 1/2 makes every pair visible."""
+    """Uniform in a disk (ball) of ``radius`` (units of V); radius <= 1/2: every pair visible."""
 
     radius: float = 0.2
     name: str = "complete"
@@ -146,9 +140,7 @@ class RandomConnected(Topology):
                     f"{n_agents} agents in dim {dim} accepted after {tried} candidates "
                     f"(acceptance rate {rate:.2e}); widen the density window or the radius"
                 )
-            size = int(
-                min(max(64, 2 * (batch - have)), 8192, self.max_candidates - tried)
-            )
+            size = int(min(max(64, 2 * (batch - have)), 8192, self.max_candidates - tried))
             cand = uniform_in_ball(rng, (size, n_agents), dim, self.radius * vis)
             density = edge_count(cand, vis) / pairs
             ok = (density >= lo) & (density <= hi)
@@ -193,7 +185,7 @@ def initial_positions(
 
 
 def custom_positions(positions: np.ndarray, visibility: float = 1.0) -> np.ndarray:
-    """Validate user-given positions, ``(n, dim)`` or ``(batch, n, dim)``; return ``(batch, n, dim)``.
+    """Validate user-given positions ``(n, dim)`` or ``(batch, n, dim)``; return a batch.
 
     ValueError when not finite, of the wrong shape, or when a swarm's visibility graph is not
     connected (the guarantees start from a connected graph).

@@ -1,0 +1,124 @@
+"""Throughput of the core (``swarm-env bench``), counted only over steps that do real work.
+
+Each setting keeps a pool of ``batch`` swarms of ``n`` agents (``sparse`` starts, or ``complete``
+for n < 6) and steps all of them with random directions, edge accounting on. A swarm that becomes
+absorbing is replaced by a fresh draw before the next step (the time of the redraw is included),
+so no measured step starts from a frozen configuration. With ``workers`` W > 1, W processes run
+the same measurement at the same time and their rates are added.
+
+Rows (SPEC 5.3): ``component``, ``n_agents``, ``batch``, ``workers``, ``agent_steps_per_s`` and
+``env_steps_per_s`` (for the core: swarm-rounds per second, one swarm stepping once).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from swarm_env import _kernels
+from swarm_env.band import DEFAULT_BAND
+from swarm_env.core import random_directions, range_sq_threshold
+from swarm_env.reference import reference_step
+from swarm_env.study import _pool_context
+from swarm_env.topologies import initial_positions
+
+CORE_SETTINGS = ((10, 1000), (50, 100), (2, 100_000))
+
+
+def _start_topology(n: int) -> str:
+    return "sparse" if n >= 6 else "complete"
+
+
+def _measure_core(n: int, batch: int, seconds: float, seed: int, start_at: float) -> tuple:
+    rng = np.random.default_rng(seed)
+    topology = _start_topology(n)
+    pos = initial_positions(topology, rng, batch, n)
+    new_pos = np.empty_like(pos)
+    radius, far, far_next = (np.empty((batch, n)) for _ in range(3))
+    lost, gained, reverted = (np.empty(batch, dtype=np.int64) for _ in range(3))
+    absorbing = np.zeros(batch, dtype=bool)
+    active = np.ones(batch, dtype=bool)
+    vis_sq, b_range = range_sq_threshold(1.0), DEFAULT_BAND.boundary_range(1.0)
+
+    def one_step():
+        nonlocal pos, new_pos
+        req = random_directions(rng, batch, n, 2)
+        _kernels.shielded_step(
+            pos, req, active, 1.0, vis_sq, DEFAULT_BAND.margin, b_range,
+            new_pos, radius, far, far_next, lost, gained, reverted, absorbing,
+        )  # fmt: skip
+        pos, new_pos = new_pos, pos
+        if absorbing.any():
+            pos[absorbing] = initial_positions(topology, rng, int(absorbing.sum()), n)
+
+    one_step()  # compile (or load from numba's cache) outside the timed loop
+    time.sleep(max(0.0, start_at - time.time()))
+    steps, t0 = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - t0) < seconds:
+        one_step()
+        steps += 1
+    return steps * batch * n, elapsed
+
+
+def _measure_reference(n: int, batch: int, seconds: float, seed: int) -> tuple:
+    rng = np.random.default_rng(seed)
+    pos = initial_positions(_start_topology(n), rng, batch, n)
+    steps, t0 = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - t0) < seconds:
+        pos = reference_step(pos, random_directions(rng, batch, n, 2), 1.0)["positions"]
+        steps += 1
+    return steps * batch * n, elapsed
+
+
+def _row(component: str, n: int, batch: int, workers: int, agent_steps_per_s: float) -> dict:
+    return {
+        "component": component,
+        "n_agents": n,
+        "batch": batch,
+        "workers": workers,
+        "agent_steps_per_s": float(agent_steps_per_s),
+        "env_steps_per_s": float(agent_steps_per_s / n),
+    }
+
+
+def bench_core(n: int, batch: int, workers: int = 1, seconds: float = 1.5) -> dict:
+    """Measure the core at one setting on ``workers`` processes; one row."""
+    if workers == 1:
+        steps, elapsed = _measure_core(n, batch, seconds, 0, 0.0)
+        return _row("core", n, batch, 1, steps / elapsed)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+        start_at = time.time() + 2.0
+        futures = [
+            pool.submit(_measure_core, n, batch, seconds, seed, start_at) for seed in range(workers)
+        ]
+        rate = sum(steps / elapsed for steps, elapsed in (f.result() for f in futures))
+    return _row("core", n, batch, workers, rate)
+
+
+def bench_reference(n: int, batch: int, seconds: float = 1.5) -> dict:
+    """Measure the plain-numpy reference step (``swarm_env.reference``) for scale; one row."""
+    steps, elapsed = _measure_reference(n, batch, seconds, 0)
+    return _row("numpy_reference", n, batch, 1, steps / elapsed)
+
+
+def run_bench(
+    workers: int = 1, seconds: float = 1.5, report: Callable[[dict], None] | None = None
+) -> list[dict]:
+    """All rows: the core at every setting with 1 and ``workers`` processes, the numpy reference
+    at the N = 10 and N = 50 settings, and the PettingZoo environment where available."""
+    rows = []
+
+    def add(row: dict) -> None:
+        rows.append(row)
+        if report:
+            report(row)
+
+    for n, batch in CORE_SETTINGS:
+        for w in sorted({1, workers}):
+            add(bench_core(n, batch, w, seconds))
+    for n, batch in CORE_SETTINGS[:2]:
+        add(bench_reference(n, batch, seconds))
+    return rows

@@ -1,0 +1,304 @@
+"""The topology study (SPEC 2.3): many swarms per initial-topology group under the random policy.
+
+Runs are simulated in fixed chunks of ``CHUNK_RUNS`` swarms. Chunk ``c`` of a group draws its
+initial configurations and its directions from ``SeedSequence(seed + GROUP_SEED_OFFSETS[group],
+spawn_key=(n_agents, c))``, so results are a deterministic function of the seed and the
+configuration, whatever the number of worker processes. A chunk keeps drawing directions for all
+its swarms every round but skips the arithmetic of swarms that are absorbing (frozen: their state
+cannot change), and stops once all of them are, which leaves the results unchanged.
+
+Connectivity is known at every round without recomputation: with no edge lost in a round the new
+graph contains the old one, so it stays connected; components are recounted only after a round
+that lost an edge (which the shield never lets happen).
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm_env import _kernels
+from swarm_env.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.core import random_directions, range_sq_threshold, validate_visibility
+from swarm_env.metrics import (
+    boundary_edges,
+    edge_density,
+    hop_diameter,
+    is_absorbing,
+    n_components,
+    normalized_diameter,
+    spanning_tree,
+    tree_lengths,
+)
+from swarm_env.topologies import TOPOLOGIES, get_topology
+
+PAPER_SEED = 72_010_001
+CHUNK_RUNS = 50
+GROUPS = ("complete", "dense", "medium", "sparse", "path")
+GROUP_SEED_OFFSETS = {
+    "complete": 0,
+    "dense": 1_000,
+    "medium": 2_000,
+    "sparse": 3_000,
+    "path": 4_000,
+}
+RECORD_EVERY = 10
+STAT_KEYS = ("median", "q25", "q75", "p05", "p95")
+_PERCENTILES = (50, 25, 75, 5, 95)
+
+# Per-run quantities a chunk returns, in the order of the CSV columns.
+RUN_FIELDS = (
+    "final_diameter",
+    "tree_stretch",
+    "boundary_edges",
+    "edges_lost",
+    "edges_gained",
+    "connectivity_lost",
+    "reverted",
+    "absorbed_round",
+    "initial_density",
+    "initial_diameter",
+    "hop_diameter",
+)
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """What a topology study simulates. Lengths in units of ``visibility``."""
+
+    n_agents: int = 10
+    runs: int = 200
+    rounds: int = 5000
+    groups: Sequence[str] = GROUPS
+    seed: int = PAPER_SEED
+    dim: int = 2
+    visibility: float = 50.0
+    band: ToleranceBand = field(default=DEFAULT_BAND)
+    record_every: int = RECORD_EVERY
+
+    def __post_init__(self) -> None:
+        for name in ("n_agents", "runs", "rounds", "record_every"):
+            value = getattr(self, name)
+            low = 2 if name == "n_agents" else 1
+            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if self.dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {self.dim!r}")
+        validate_visibility(self.visibility)
+        if not self.groups:
+            raise ValueError("groups must name at least one topology group")
+        for group in self.groups:
+            if group not in TOPOLOGIES:
+                raise ValueError(f"unknown group {group!r}; choose from {', '.join(TOPOLOGIES)}")
+            get_topology(group).check(self.n_agents)
+        if len(set(self.groups)) != len(self.groups):
+            raise ValueError(f"groups must not repeat, got {list(self.groups)}")
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    config: StudyConfig
+    group: str
+    index: int
+    size: int
+
+
+def _chunks(config: StudyConfig) -> list[_Chunk]:
+    out = []
+    for group in config.groups:
+        for index in range(math.ceil(config.runs / CHUNK_RUNS)):
+            size = min(CHUNK_RUNS, config.runs - index * CHUNK_RUNS)
+            out.append(_Chunk(config, group, index, size))
+    return out
+
+
+def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
+    """Simulate one chunk of runs; per-run arrays (``RUN_FIELDS``) and series every record."""
+    cfg = chunk.config
+    n, dim, vis, band = cfg.n_agents, cfg.dim, cfg.visibility, cfg.band
+    seq = np.random.SeedSequence(
+        cfg.seed + GROUP_SEED_OFFSETS[chunk.group], spawn_key=(n, chunk.index)
+    )
+    init_seq, move_seq = seq.spawn(2)
+    size = chunk.size
+    pos = get_topology(chunk.group).sample(np.random.default_rng(init_seq), size, n, dim, vis)
+    initial = pos.copy()
+    tree = spanning_tree(initial, vis)
+    tree0 = tree_lengths(initial, tree).mean(axis=1)
+
+    n_records = cfg.rounds // cfg.record_every + 1
+    series = {
+        "diameter": np.empty((n_records, size)),
+        "tree_stretch": np.empty((n_records, size)),
+        "boundary_edges": np.empty((n_records, size), dtype=np.int64),
+    }
+
+    def record(k: int) -> None:
+        series["diameter"][k] = normalized_diameter(pos, vis)
+        series["tree_stretch"][k] = tree_lengths(pos, tree).mean(axis=1) / tree0
+        series["boundary_edges"][k] = boundary_edges(pos, vis, band)
+
+    record(0)
+    rng = np.random.default_rng(move_seq)
+    vis_sq, margin, b_range = range_sq_threshold(vis), band.margin, band.boundary_range(vis)
+    new_pos = np.empty_like(pos)
+    radius, far, far_next = (np.empty((size, n)) for _ in range(3))
+    lost, gained, reverted = (np.empty(size, dtype=np.int64) for _ in range(3))
+    absorbing = is_absorbing(pos, vis, band)
+    total = {k: np.zeros(size, dtype=np.int64) for k in ("lost", "gained", "reverted")}
+    conn_lost = np.zeros(size, dtype=bool)
+    absorbed_round = np.where(absorbing, 0, -1)
+    recorded = 0
+    for t in range(1, cfg.rounds + 1):
+        if absorbing.all():
+            break
+        req = random_directions(rng, size, n, dim)
+        _kernels.shielded_step(
+            pos, req, ~absorbing, vis, vis_sq, margin, b_range,
+            new_pos, radius, far, far_next, lost, gained, reverted, absorbing,
+        )  # fmt: skip
+        pos, new_pos = new_pos, pos
+        total["lost"] += lost
+        total["gained"] += gained
+        total["reverted"] += reverted
+        if lost.any():
+            broke = lost > 0
+            conn_lost[broke] |= n_components(pos[broke], vis) > 1
+        absorbed_round[(absorbed_round < 0) & absorbing] = t
+        if t % cfg.record_every == 0:
+            recorded = t // cfg.record_every
+            record(recorded)
+    for values in series.values():  # frozen from the last recorded round on
+        values[recorded + 1 :] = values[recorded]
+    if recorded + 1 < n_records:
+        record(recorded + 1)
+        for values in series.values():
+            values[recorded + 2 :] = values[recorded + 1]
+    final = {
+        "final_diameter": normalized_diameter(pos, vis),
+        "tree_stretch": tree_lengths(pos, tree).mean(axis=1) / tree0,
+        "boundary_edges": boundary_edges(pos, vis, band),
+        "edges_lost": total["lost"],
+        "edges_gained": total["gained"],
+        "connectivity_lost": conn_lost | (n_components(pos, vis) > 1),
+        "reverted": total["reverted"],
+        "absorbed_round": absorbed_round,
+        "initial_density": edge_density(initial, vis),
+        "initial_diameter": normalized_diameter(initial, vis),
+        "hop_diameter": hop_diameter(initial, vis),
+    }
+    return {"runs": final, "series": series}
+
+
+def stats(values: np.ndarray) -> dict[str, float]:
+    """Median, interquartile range and 5th-95th percentiles of ``values``."""
+    q = np.percentile(np.asarray(values, dtype=float), _PERCENTILES)
+    return {key: float(v) for key, v in zip(STAT_KEYS, q, strict=True)}
+
+
+def _pool_context():
+    methods = mp.get_all_start_methods()
+    return mp.get_context("fork" if "fork" in methods else "spawn")
+
+
+def map_chunks(
+    fn: Callable, chunks: Sequence, workers: int, progress: Callable[[int], None] | None = None
+) -> list:
+    """``[fn(c) for c in chunks]``, in order, on ``workers`` processes (1: in this process)."""
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    results: list = [None] * len(chunks)
+    if workers == 1:
+        for i, chunk in enumerate(chunks):
+            results[i] = fn(chunk)
+            if progress:
+                progress(1)
+        return results
+    with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+        futures = {pool.submit(fn, chunk): i for i, chunk in enumerate(chunks)}
+        from concurrent.futures import as_completed
+
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            if progress:
+                progress(1)
+    return results
+
+
+def run_topology_study(config: StudyConfig, workers: int = 1, progress: bool = True) -> dict:
+    """Run the study; returns the ``topology.json`` contract plus ``per_run`` and ``series``.
+
+    ``per_run[group]`` maps each of ``RUN_FIELDS`` to a list over runs; ``series[group]`` holds the
+    rounds recorded and, per metric, the percentile bands over runs at each recorded round.
+    """
+    from tqdm.auto import tqdm
+
+    chunks = _chunks(config)
+    start = time.perf_counter()
+    with tqdm(
+        total=len(chunks), desc=f"topology N={config.n_agents}", unit="chunk",
+        disable=not progress,
+    ) as bar:  # fmt: skip
+        results = map_chunks(simulate_chunk, chunks, workers, bar.update)
+    seconds = time.perf_counter() - start
+
+    groups, per_run, series = {}, {}, {}
+    for group in config.groups:
+        parts = [r for c, r in zip(chunks, results, strict=True) if c.group == group]
+        runs = {k: np.concatenate([p["runs"][k] for p in parts]) for k in RUN_FIELDS}
+        per_run[group] = runs
+        groups[group] = {
+            "runs": int(config.runs),
+            "final_diameter": stats(runs["final_diameter"]),
+            "tree_stretch": stats(runs["tree_stretch"]),
+            "edges_lost": int(runs["edges_lost"].sum()),
+            "connectivity_lost_runs": int(runs["connectivity_lost"].sum()),
+            "edges_gained": int(runs["edges_gained"].sum()),
+            "boundary_edges": stats(runs["boundary_edges"]),
+            "edges_gained_per_run": stats(runs["edges_gained"]),
+            "reverted_moves": int(runs["reverted"].sum()),
+            "absorbed_runs": int((runs["absorbed_round"] >= 0).sum()),
+            "initial_density": stats(runs["initial_density"]),
+            "diameter_bound": stats(runs["hop_diameter"]),
+        }
+        metrics = {
+            k: np.concatenate([p["series"][k] for p in parts], axis=1) for k in parts[0]["series"]
+        }
+        series[group] = {
+            "round": list(range(0, config.rounds + 1, config.record_every)),
+            **{
+                k: {
+                    s: np.percentile(v, q, axis=1).tolist()
+                    for s, q in zip(STAT_KEYS, _PERCENTILES, strict=True)
+                }
+                for k, v in metrics.items()
+            },
+        }
+    return {
+        "n_agents": int(config.n_agents),
+        "runs": int(config.runs),
+        "rounds": int(config.rounds),
+        "seed": int(config.seed),
+        "seconds": round(seconds, 3),
+        "groups": groups,
+        "dim": int(config.dim),
+        "visibility": float(config.visibility),
+        "band": {"margin": config.band.margin, "lock": config.band.lock},
+        "workers": int(workers),
+        "per_run": {g: {k: v.tolist() for k, v in r.items()} for g, r in per_run.items()},
+        "series": series,
+    }
+
+
+def default_workers() -> int:
+    """Both cores where there are two or more."""
+    return max(1, min(2, os.cpu_count() or 1))
