@@ -1,0 +1,135 @@
+"""The topology study runner and the command line (SPEC 2.3, 5.3)."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import swarm_env as se
+from swarm_env.cli import main
+from swarm_env.metrics import normalized_diameter
+from swarm_env.study import (
+    CHUNK_RUNS,
+    GROUP_SEED_OFFSETS,
+    RUN_FIELDS,
+    StudyConfig,
+    run_topology_study,
+)
+from swarm_env.topologies import initial_positions
+
+STAT = {"median", "q25", "q75", "p05", "p95"}
+GROUP_KEYS = {
+    "runs", "final_diameter", "tree_stretch", "edges_lost", "connectivity_lost_runs",
+    "edges_gained", "boundary_edges",
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def small_study():
+    cfg = StudyConfig(n_agents=8, runs=60, rounds=400, seed=11, visibility=50.0)
+    return cfg, run_topology_study(cfg, workers=1, progress=False)
+
+
+def test_contract_and_guarantees(small_study):
+    cfg, result = small_study
+    assert {"n_agents", "runs", "rounds", "seed", "seconds", "groups"} <= set(result)
+    assert list(result["groups"]) == list(cfg.groups)
+    for name, group in result["groups"].items():
+        assert GROUP_KEYS <= set(group), name
+        for key in ("final_diameter", "tree_stretch", "boundary_edges"):
+            assert set(group[key]) == STAT
+            s = group[key]
+            assert s["p05"] <= s["q25"] <= s["median"] <= s["q75"] <= s["p95"]
+        assert group["runs"] == 60
+        assert group["edges_lost"] == 0 and group["connectivity_lost_runs"] == 0
+        runs = result["per_run"][name]
+        assert len(runs["final_diameter"]) == 60
+        # V times the initial hop diameter bounds the final diameter.
+        assert (np.array(runs["final_diameter"]) <= np.array(runs["hop_diameter"])).all()
+    assert result["groups"]["complete"]["final_diameter"]["p95"] <= 1.0
+    assert max(result["per_run"]["complete"]["final_diameter"]) <= 1.0
+    json.dumps(result)  # serialisable
+
+
+def test_workers_do_not_change_results(small_study):
+    cfg, result = small_study
+    two = run_topology_study(cfg, workers=2, progress=False)
+    assert two["groups"] == result["groups"]
+    assert two["per_run"] == result["per_run"]
+    assert two["series"] == result["series"]
+
+
+def test_skipping_frozen_swarms_changes_nothing():
+    """One chunk re-simulated with plain core.step for every round, no skipping, same streams."""
+    cfg = StudyConfig(n_agents=6, runs=CHUNK_RUNS, rounds=600, groups=["dense"], seed=5)
+    fast = run_topology_study(cfg, workers=1, progress=False)["per_run"]["dense"]
+    assert 0 < np.mean(np.array(fast["absorbed_round"]) > 0)  # some froze before the end
+    seq = np.random.SeedSequence(cfg.seed + GROUP_SEED_OFFSETS["dense"], spawn_key=(6, 0))
+    init_seq, move_seq = seq.spawn(2)
+    pos = initial_positions("dense", np.random.default_rng(init_seq), CHUNK_RUNS, 6, 2, 50.0)
+    rng = np.random.default_rng(move_seq)
+    for _ in range(cfg.rounds):
+        pos = se.step(pos, se.random_directions(rng, CHUNK_RUNS, 6, 2), 50.0).positions
+    assert np.array_equal(normalized_diameter(pos, 50.0), np.array(fast["final_diameter"]))
+
+
+def test_config_rejects_bad_input():
+    with pytest.raises(ValueError, match="unknown group 'ring'"):
+        StudyConfig(groups=["ring"])
+    with pytest.raises(ValueError, match="runs must be an integer >= 1"):
+        StudyConfig(runs=0)
+    with pytest.raises(ValueError, match="needs n_agents >= 6"):
+        StudyConfig(n_agents=4, groups=["sparse"])
+
+
+def test_cli_topology_writes_contract(tmp_path, capsys):
+    rc = main([
+        "topology", "--n-agents", "6", "--runs", "10", "--rounds", "50", "--groups",
+        "complete,path", "--seed", "3", "--out", str(tmp_path), "--no-progress", "--workers", "1",
+    ])  # fmt: skip
+    assert rc == 0
+    data = json.loads((tmp_path / "topology.json").read_text())
+    assert data["n_agents"] == 6 and data["runs"] == 10 and data["rounds"] == 50
+    assert set(data["groups"]) == {"complete", "path"}
+    with open(tmp_path / "topology_runs.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 20 and set(rows[0]) == {"group", "run", *RUN_FIELDS}
+    out = capsys.readouterr().out
+    assert "complete" in out and "path" in out and "diam/V" in out
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["topology", "--groups", "ring"], "unknown group 'ring'"),
+        (["topology", "--n-agents", "4", "--groups", "sparse"], "needs n_agents >= 6"),
+        (["topology", "--out", "/proc/nope/x"], "cannot write to output folder"),
+    ],
+)
+def test_cli_bad_input_exits_nonzero_with_one_line(args, message, tmp_path, capsys):
+    if "--out" not in args:
+        args = args + ["--out", str(tmp_path)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "topology.json").exists()
+
+
+@pytest.mark.parametrize("args", [["topology", "--runs", "0"], ["topology", "--rounds", "x"]])
+def test_cli_rejects_non_positive_sizes(args, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(args + ["--out", str(tmp_path)])
+    assert exc.value.code == 2
+
+
+def test_cli_bench_json_rows(tmp_path, capsys):
+    """Smoke test of the bench's output format (its numbers are not asserted)."""
+    target = tmp_path / "bench.json"
+    assert main(["bench", "--seconds", "0.05", "--json", str(target)]) == 0
+    rows = json.loads(target.read_text())
+    keys = {"component", "n_agents", "batch", "workers", "agent_steps_per_s", "env_steps_per_s"}
+    assert all(set(r) >= keys for r in rows)
+    core = {(r["n_agents"], r["batch"]) for r in rows if r["component"] == "core"}
+    assert core == {(10, 1000), (50, 100), (2, 100_000)}
+    assert all(r["agent_steps_per_s"] > 0 for r in rows)
