@@ -71,6 +71,44 @@ def certified_radius(far_sq, visibility, margin, boundary_range, far_out, radius
             )
 
 
+@njit(cache=True, nogil=True)
+def range_view(
+    pos, vis_sq, visibility, margin, boundary_range, ranges, visible, n_neighbors, far, radius
+):
+    """Ranges, visibility graph, neighbour counts, ``d_max`` and certified radius in one pass.
+
+    Squared ranges come from ``_sq_range`` and visibility is ``squared range <= vis_sq``, so each
+    output agrees bit for bit with ``pairwise_sq_ranges`` (square-rooted), ``farthest_sq`` and
+    ``certified_radius``.
+    """
+    batch, n = pos.shape[0], pos.shape[1]
+    far_sq = np.empty(n)
+    for b in range(batch):
+        for i in range(n):
+            far_sq[i] = -1.0
+            n_neighbors[b, i] = 0
+            ranges[b, i, i] = 0.0
+            visible[b, i, i] = False
+        for i in range(n):
+            for j in range(i + 1, n):
+                s = _sq_range(pos, b, i, j)
+                r = np.sqrt(s)
+                ranges[b, i, j] = r
+                ranges[b, j, i] = r
+                see = s <= vis_sq
+                visible[b, i, j] = see
+                visible[b, j, i] = see
+                if see:
+                    n_neighbors[b, i] += 1
+                    n_neighbors[b, j] += 1
+                    if s > far_sq[i]:
+                        far_sq[i] = s
+                    if s > far_sq[j]:
+                        far_sq[j] = s
+        for i in range(n):
+            far[b, i], radius[b, i] = _radius(far_sq[i], visibility, margin, boundary_range)
+
+
 @njit(cache=True, nogil=True, inline="always")
 def _row(c, i, j0, n, out):
     """``out[j] = squared range (i, j)`` for ``j0 <= j < n`` from coordinates ``c`` (dim, n).

@@ -26,11 +26,14 @@ from swarm_env import _kernels
 from swarm_env.band import DEFAULT_BAND, ToleranceBand
 
 __all__ = [
+    "RangeView",
     "StepResult",
     "certified_radius",
     "farthest_range",
+    "observed_step",
     "pairwise_ranges",
     "random_directions",
+    "range_view",
     "step",
     "validate_visibility",
     "visibility_graph",
@@ -121,6 +124,61 @@ def certified_radius(
     radius = np.empty_like(far_sq)
     _kernels.certified_radius(far_sq, vis, band.margin, band.boundary_range(vis), far, radius)
     return radius
+
+
+@dataclass(frozen=True)
+class RangeView:
+    """What the agents of a batch of swarms sense: their ranges, from one pass over the pairs.
+
+    Attributes:
+        ranges: ``||p_i - p_j||`` of every pair ``(batch, n, n)``, world units, 0 on the diagonal.
+        visible: the visibility graph ``(batch, n, n)`` bool, False on the diagonal.
+        n_neighbors: ``|N_i|`` ``(batch, n)`` int.
+        farthest: ``d_max`` ``(batch, n)``, world units (0 for an agent with no neighbour).
+        radius: the certified radius ``(batch, n)``, world units (0 if locked).
+    """
+
+    ranges: np.ndarray
+    visible: np.ndarray
+    n_neighbors: np.ndarray
+    farthest: np.ndarray
+    radius: np.ndarray
+
+
+def _range_view(pos: np.ndarray, vis: float, band: ToleranceBand) -> RangeView:
+    batch, n = pos.shape[:2]
+    view = RangeView(
+        ranges=np.empty((batch, n, n)),
+        visible=np.empty((batch, n, n), dtype=np.bool_),
+        n_neighbors=np.empty((batch, n), dtype=np.int64),
+        farthest=np.empty((batch, n)),
+        radius=np.empty((batch, n)),
+    )
+    _kernels.range_view(
+        pos,
+        range_sq_threshold(vis),
+        vis,
+        band.margin,
+        band.boundary_range(vis),
+        view.ranges,
+        view.visible,
+        view.n_neighbors,
+        view.farthest,
+        view.radius,
+    )
+    return view
+
+
+def range_view(
+    positions: np.ndarray, visibility: float, band: ToleranceBand = DEFAULT_BAND
+) -> RangeView:
+    """Ranges, visibility, neighbour counts, ``d_max`` and certified radius, in one kernel call.
+
+    Each field equals, bit for bit, what ``pairwise_ranges``, ``visibility_graph``,
+    ``farthest_range`` and ``certified_radius`` return (``n_neighbors`` is the graph's degree):
+    an observer that needs them all, every step, pays for the pairs once.
+    """
+    return _range_view(as_positions(positions), validate_visibility(visibility), band)
 
 
 def random_directions(rng: np.random.Generator, batch: int, n: int, dim: int) -> np.ndarray:
@@ -245,3 +303,17 @@ def step(
         out.absorbing,
     )
     return out
+
+
+def observed_step(
+    positions: np.ndarray,
+    requests: np.ndarray,
+    visibility: float = 1.0,
+    band: ToleranceBand = DEFAULT_BAND,
+) -> tuple[StepResult, RangeView]:
+    """``step``, and the ``range_view`` of the new positions (which ``step`` has validated).
+
+    What an environment needs each round: the move and what the agents then sense.
+    """
+    result = step(positions, requests, visibility, band)
+    return result, _range_view(result.positions, validate_visibility(visibility), band)
