@@ -11,6 +11,10 @@ from swarm_env.core import (
     visibility_graph,
 )
 
+# The PettingZoo environment. ``env`` is the AEC factory: it shadows the module ``swarm_env.env``
+# on the package (import from the module with ``from swarm_env.env import ...``).
+from swarm_env.env import env, parallel_env, raw_env
+
 __version__ = "0.1.0"
 
 __all__ = [
@@ -18,9 +22,12 @@ __all__ = [
     "StepResult",
     "ToleranceBand",
     "certified_radius",
+    "env",
     "farthest_range",
     "pairwise_ranges",
+    "parallel_env",
     "random_directions",
+    "raw_env",
     "step",
     "visibility_graph",
 ]

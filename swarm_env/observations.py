@@ -1,0 +1,166 @@
+"""Range-only observation encodings of the PettingZoo environment.
+
+An agent senses the multiset of ranges to its visible neighbours and nothing else: no bearing,
+no identity, no position. Each encoding turns that multiset into a fixed-size float32 vector that
+does not depend on the order of the neighbours. Ranges are in units of ``V``, so they lie in
+``[0, 1]``.
+
+``sorted`` (one frame of ``max_neighbors + 1`` numbers)
+    ``[r_1, ..., r_M, c]``: the visible ranges sorted descending, ``r_1 = d_max / V`` first.
+    With fewer than ``M = max_neighbors`` neighbours the tail is padded with ``SENTINEL = -1``
+    (never a range, which is >= 0); with more, the farthest ``M`` are kept, so the range the
+    shield depends on is always there. ``c`` is the neighbour count over ``n - 1``.
+``histogram`` (one frame of ``bins + 2`` numbers)
+    ``[h_1, ..., h_B, c, f]``: ``h_k`` the number of neighbours with range in bin ``k`` over
+    ``n - 1`` (bins of width ``1 / B`` on ``[0, 1]``, the last one closed, so ``sum h = c``), then
+    the neighbour count ``c`` over ``n - 1`` and the farthest range ``f = d_max / V`` (what sets
+    the agent's certified radius, which a histogram only knows to a bin). No padding needed.
+
+``history = k > 0`` appends memory (the paper's agents are oblivious; this is opt-in):
+``[frame_t, frame_{t-1}, ..., frame_{t-k}, a_{t-1}, ..., a_{t-k}]``, most recent first, where
+``a`` is the agent's own displacement request in its body frame (``dim`` numbers in the unit
+ball, see ``swarm_env.actions``). At reset the past is filled as if the agent had stood still for
+``k`` rounds: copies of the first frame and zero requests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from numba import njit
+
+__all__ = ["OBS_MODES", "SENTINEL", "RangeEncoder"]
+
+OBS_MODES = ("sorted", "histogram")
+SENTINEL = -1.0
+"""Padding of the ``sorted`` encoding for absent neighbours."""
+
+
+@njit(cache=True, nogil=True)
+def _sorted_frames(ranges, visible, counts, visibility, denom, out):
+    """``out[i] = [ranges of i's neighbours / V, descending, padded; count / denom]``."""
+    n, slots = ranges.shape[0], out.shape[1] - 1
+    row = np.empty(n)
+    for i in range(n):
+        m = 0
+        for j in range(n):
+            if visible[i, j]:
+                row[m] = ranges[i, j] / visibility
+                m += 1
+        row[:m].sort()
+        for s in range(slots):
+            out[i, s] = row[m - 1 - s] if s < m else SENTINEL
+        out[i, slots] = counts[i] / denom
+
+
+@njit(cache=True, nogil=True)
+def _histogram_frames(ranges, visible, counts, farthest, visibility, denom, out):
+    """``out[i] = [neighbours per range bin / denom, count / denom, d_max / V]``."""
+    n, bins = ranges.shape[0], out.shape[1] - 2
+    hist = np.empty(bins, dtype=np.int64)
+    for i in range(n):
+        hist[:] = 0
+        for j in range(n):
+            if visible[i, j]:
+                hist[min(int(ranges[i, j] / visibility * bins), bins - 1)] += 1
+        for k in range(bins):
+            out[i, k] = hist[k] / denom
+        out[i, bins] = counts[i] / denom
+        out[i, bins + 1] = farthest[i] / visibility
+
+
+class RangeEncoder:
+    """Encodes one swarm's range multisets and keeps each agent's optional history."""
+
+    def __init__(
+        self,
+        mode: str,
+        n_agents: int,
+        dim: int,
+        visibility: float,
+        max_neighbors: int,
+        bins: int,
+        history: int,
+    ):
+        self.mode = mode
+        self.n = n_agents
+        self.dim = dim
+        self.visibility = visibility
+        self.max_neighbors = max_neighbors
+        self.bins = bins
+        self.history = history
+        if mode == "sorted":
+            low = np.full(max_neighbors + 1, SENTINEL)
+            low[-1] = 0.0
+        else:
+            low = np.zeros(bins + 2)
+        self.frame_size = low.size
+        k = history
+        self.low = np.concatenate([np.tile(low, k + 1), np.full(k * dim, -1.0)]).astype(np.float32)
+        self.high = np.ones_like(self.low)
+        self._frame = None
+        self._past_frames = np.zeros((n_agents, k, self.frame_size), dtype=np.float32)
+        self._past_actions = np.zeros((n_agents, k, dim), dtype=np.float32)
+
+    @property
+    def size(self) -> int:
+        return self.low.size
+
+    def space(self) -> spaces.Box:
+        """A new observation space of one agent."""
+        return spaces.Box(self.low, self.high, dtype=np.float32)
+
+    def frame(
+        self, ranges: np.ndarray, visible: np.ndarray, counts: np.ndarray, farthest: np.ndarray
+    ) -> np.ndarray:
+        """One frame per agent ``(n, frame_size)`` float32 from one swarm's ``(n, n)`` ranges.
+
+        Args:
+            ranges: pairwise ranges ``(n, n)``, world units.
+            visible: the visibility graph ``(n, n)`` (False on the diagonal).
+            counts: each agent's number of visible neighbours ``(n,)``.
+            farthest: each agent's ``d_max`` ``(n,)``, world units.
+        """
+        out = np.empty((self.n, self.frame_size), dtype=np.float32)
+        # Ranges are divided by V (not multiplied by 1 / V): division is monotone, so a visible
+        # range r <= V gives r / V <= 1 exactly.
+        if self.mode == "sorted":
+            _sorted_frames(ranges, visible, counts, self.visibility, float(self.n - 1), out)
+        else:
+            _histogram_frames(
+                ranges, visible, counts, farthest, self.visibility, float(self.n - 1), out
+            )
+        return out
+
+    def reset(self, frame: np.ndarray) -> np.ndarray:
+        """Start the history from the first frame; return the observations ``(n, size)``."""
+        self._frame = frame
+        if not self.history:
+            return frame
+        self._past_frames[:] = frame[:, None, :]
+        self._past_actions[:] = 0.0
+        return self._stack()
+
+    def push(self, frame: np.ndarray, requests: np.ndarray | None) -> np.ndarray:
+        """Record the requests just made (body frame) and the new frame; return observations."""
+        if not self.history:
+            self._frame = frame
+            return frame
+        self._past_frames[:, 1:] = self._past_frames[:, :-1]
+        self._past_frames[:, 0] = self._frame
+        self._past_actions[:, 1:] = self._past_actions[:, :-1]
+        norm = np.sqrt((requests * requests).sum(axis=1, keepdims=True))
+        # The core projects requests longer than 1 onto the unit sphere; record what it used.
+        self._past_actions[:, 0] = requests / np.maximum(norm, 1.0)
+        self._frame = frame
+        return self._stack()
+
+    def _stack(self) -> np.ndarray:
+        return np.concatenate(
+            [
+                self._frame,
+                self._past_frames.reshape(self.n, -1),
+                self._past_actions.reshape(self.n, -1),
+            ],
+            axis=1,
+        )
