@@ -1,0 +1,482 @@
+"""The two-agent experiment (SPEC 2.1): the random policy from coincidence, a million times.
+
+Two agents start at the same point (``D_0 = 0``) with ``V = 1``; every round each draws a uniform
+direction and jumps its full certified radius. ``D_t = ||p_2(t) - p_1(t)||`` is recorded after
+each round ``t = 1 .. rounds``. Agents move through the core's shielded step
+(``swarm_env._kernels.shielded_step``, called exactly as ``swarm_env.core.step`` calls it, on
+preallocated buffers): the certified radius and the tolerance band are the core's, not
+re-implemented here, so ``D_t`` is the distance the core reports (``farthest_next``).
+
+Directions: each agent's direction is a uniform point of the unit disk (two uniforms, rejected
+outside the disk) scaled to unit length. That law is exactly uniform on the circle, the law of
+``core.random_directions`` in 2-d, and avoids a cosine and a sine per agent (it is ~2.5x faster).
+
+Reproducibility: the runs are cut into chunks of ``CHUNK_RUNS``; chunk ``c`` draws from
+``numpy.random.SeedSequence(seed, spawn_key=(0, c))``, and the ``k``-th drift chunk at grid point
+``i`` from ``SeedSequence(seed, spawn_key=(1, i, k))``. Chunks return integer counts and float sums
+that are combined in chunk order, so the result is a function of the arguments only, identical for
+any number of workers.
+
+Hitting time: ``tau = min{t >= 1 : D_t >= target}``. Runs that do not enter within ``rounds``
+have no hitting time: the hitting-time statistics are conditioned on entry (the result says so in
+``hitting_time_conditioned_on_entry``) and those runs are counted in ``not_entered_fraction``.
+Hitting times are integers kept as a histogram, so the mean, the standard deviation and the
+quantiles are exact (quantiles are order statistics: the inverted empirical CDF, numpy's
+``method="inverted_cdf"``; the median is the usual midpoint of the two middle order statistics).
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import numbers
+import time
+from collections.abc import Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Any
+
+import numpy as np
+from numba import njit
+from tqdm import tqdm
+
+from swarm_env import _kernels
+from swarm_env.band import DEFAULT_BAND
+from swarm_env.core import range_sq_threshold
+
+__all__ = [
+    "CHUNK_RUNS",
+    "DEFAULT_DRIFT_GRID",
+    "PAPER_SEED",
+    "QUANTILE_KEYS",
+    "run_two_agent",
+]
+
+PAPER_SEED = 72_010_001
+CHUNK_RUNS = 50_000
+DEFAULT_DRIFT_GRID = (0.0, 0.2, 0.4, 0.6, 0.8, 0.9, 0.95, 0.99)
+QUANTILE_KEYS = ("0.05", "0.25", "0.75", "0.95")
+VISIBILITY = 1.0
+_RUNS_STREAM, _DRIFT_STREAM = 0, 1
+
+
+# --------------------------------------------------------------------------- simulation
+
+
+@njit(cache=True, nogil=True)
+def _fill_directions(uniform, out, start):  # pragma: no cover - compiled
+    """Fill rows ``start ..`` of ``out`` (k, 2) with unit vectors; return how many rows are filled.
+
+    Each pair of ``uniform`` gives a point of the square ``[-1, 1)^2``; points inside the unit disk
+    (and not at its centre) are kept and normalised, which makes them uniform on the circle.
+    """
+    k = start
+    n = out.shape[0]
+    for i in range(uniform.shape[0]):
+        if k == n:
+            break
+        x = 2.0 * uniform[i, 0] - 1.0
+        y = 2.0 * uniform[i, 1] - 1.0
+        s = x * x + y * y
+        if 0.0 < s <= 1.0:
+            q = 1.0 / np.sqrt(s)
+            out[k, 0] = x * q
+            out[k, 1] = y * q
+            k += 1
+    return k
+
+
+@njit(cache=True, nogil=True)
+def _record_round(dist, t, target, hit, sum_d, sum_d2, occupied, entries):  # pragma: no cover
+    """Accumulate round ``t``'s statistics of the distances ``dist`` (batch,) of one chunk."""
+    s1 = 0.0
+    s2 = 0.0
+    occ = 0
+    new = 0
+    for b in range(dist.shape[0]):
+        d = dist[b]
+        s1 += d
+        s2 += d * d
+        if d >= target:
+            occ += 1
+            if hit[b] == 0:
+                hit[b] = t
+                new += 1
+    sum_d[t - 1] = s1
+    sum_d2[t - 1] = s2
+    occupied[t - 1] = occ
+    entries[t - 1] = new
+
+
+class _ShieldedPairs:
+    """A batch of two-agent swarms in the plane with preallocated buffers for the core's step."""
+
+    def __init__(self, batch: int) -> None:
+        self.batch = batch
+        self.positions = np.zeros((batch, 2, 2))
+        self._next = np.empty_like(self.positions)
+        self._requests = np.empty_like(self.positions)
+        self._flat_requests = self._requests.reshape(2 * batch, 2)
+        # ~4/pi pairs of uniforms per direction; 1% spare so one draw nearly always suffices.
+        self._uniform = np.empty((int(2 * batch * 4 / math.pi * 1.01) + 64, 2))
+        self._active = np.ones(batch, dtype=np.bool_)
+        self.radius = np.empty((batch, 2))
+        self.farthest = np.empty((batch, 2))
+        self.farthest_next = np.zeros((batch, 2))
+        self.lost = np.empty(batch, dtype=np.int64)
+        self.gained = np.empty(batch, dtype=np.int64)
+        self.reverted = np.empty(batch, dtype=np.int64)
+        self.absorbing = np.empty(batch, dtype=np.bool_)
+        self._vis_sq = range_sq_threshold(VISIBILITY)
+        self._boundary = DEFAULT_BAND.boundary_range(VISIBILITY)
+
+    def draw_directions(self, rng: np.random.Generator) -> None:
+        filled = 0
+        while filled < self._flat_requests.shape[0]:
+            rng.random(out=self._uniform)
+            filled = _fill_directions(self._uniform, self._flat_requests, filled)
+
+    def step(self, rng: np.random.Generator) -> np.ndarray:
+        """Move every swarm one shielded round; return ``D`` after the move, (batch,) view."""
+        self.draw_directions(rng)
+        _kernels.shielded_step(
+            self.positions,
+            self._requests,
+            self._active,
+            VISIBILITY,
+            self._vis_sq,
+            DEFAULT_BAND.margin,
+            self._boundary,
+            self._next,
+            self.radius,
+            self.farthest,
+            self.farthest_next,
+            self.lost,
+            self.gained,
+            self.reverted,
+            self.absorbing,
+        )
+        self.positions, self._next = self._next, self.positions
+        # The pair never loses its edge, so agent 0's farthest visible range is D itself.
+        return self.farthest_next[:, 0]
+
+
+@dataclass
+class _RunsChunk:
+    sum_d: np.ndarray  # (rounds,) sum of D_t
+    sum_d2: np.ndarray  # (rounds,) sum of D_t^2
+    occupied: np.ndarray  # (rounds,) runs with D_t >= target
+    entries: np.ndarray  # (rounds,) runs whose hitting time is t
+    sum_d1_4: float  # sum of D_1^4 (for the standard error of E[D_1^2])
+    edges_lost: int
+
+
+@dataclass
+class _DriftChunk:
+    sum_gain: float  # sum of D_1^2 - d^2
+    sum_gain2: float
+    samples: int
+    edges_lost: int
+
+
+def _runs_chunk(seed: int, chunk: int, size: int, rounds: int, target: float) -> _RunsChunk:
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(_RUNS_STREAM, chunk)))
+    pairs = _ShieldedPairs(size)
+    hit = np.zeros(size, dtype=np.int64)
+    out = _RunsChunk(
+        sum_d=np.empty(rounds),
+        sum_d2=np.empty(rounds),
+        occupied=np.empty(rounds, dtype=np.int64),
+        entries=np.empty(rounds, dtype=np.int64),
+        sum_d1_4=0.0,
+        edges_lost=0,
+    )
+    for t in range(1, rounds + 1):
+        dist = pairs.step(rng)
+        out.edges_lost += int(pairs.lost.sum())
+        if t == 1:
+            out.sum_d1_4 = float(np.sum(dist**4))
+        _record_round(dist, t, target, hit, out.sum_d, out.sum_d2, out.occupied, out.entries)
+    return out
+
+
+def _drift_chunk(seed: int, index: int, d: float, chunk: int, size: int) -> _DriftChunk:
+    rng = np.random.default_rng(
+        np.random.SeedSequence(seed, spawn_key=(_DRIFT_STREAM, index, chunk))
+    )
+    pairs = _ShieldedPairs(size)
+    pairs.positions[:, 1, 0] = d
+    dist = pairs.step(rng)
+    gain = dist * dist - d * d
+    return _DriftChunk(
+        sum_gain=float(gain.sum()),
+        sum_gain2=float(np.dot(gain, gain)),
+        samples=size,
+        edges_lost=int(pairs.lost.sum()),
+    )
+
+
+def _run_task(task: tuple) -> _RunsChunk | _DriftChunk:
+    if task[0] == "runs":
+        return _runs_chunk(*task[1:])
+    return _drift_chunk(*task[1:])
+
+
+def _warm_up() -> None:
+    """Compile (or load) the kernels once in this process, before any worker is forked."""
+    pairs = _ShieldedPairs(2)
+    dist = pairs.step(np.random.default_rng(0))
+    hit = np.zeros(2, dtype=np.int64)
+    _record_round(dist, 1, 0.5, hit, np.empty(1), np.empty(1), np.empty(1, np.int64), hit.copy())
+
+
+def _map_tasks(tasks: list[tuple], workers: int, progress: bool) -> Iterator:
+    """Results of ``tasks`` in task order, computed in ``workers`` forked processes."""
+    bar = tqdm(total=len(tasks), desc="two-agent", unit="chunk", disable=not progress)
+    try:
+        if workers == 1:
+            for task in tasks:
+                yield _run_task(task)
+                bar.update()
+        else:
+            ctx = mp.get_context("fork")
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                for result in pool.map(_run_task, tasks):
+                    yield result
+                    bar.update()
+    finally:
+        bar.close()
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+def _mean_se(total: float, total_sq: float, count: int) -> tuple[float, float | None]:
+    """Sample mean and its standard error (None for one sample) from a sum and sum of squares."""
+    mean = total / count
+    if count < 2:
+        return mean, None
+    var = max(total_sq - total * mean, 0.0) / (count - 1)
+    return mean, math.sqrt(var / count)
+
+
+def _order_statistic(cumulative: np.ndarray, rank: int) -> int:
+    """The ``rank``-th smallest (1-based) hitting time, from cumulative counts indexed by t - 1."""
+    return int(np.searchsorted(cumulative, rank, side="left")) + 1
+
+
+def _hitting_time_stats(entries: np.ndarray) -> dict[str, Any]:
+    """Exact statistics of the integer hitting times whose histogram is ``entries[t - 1]``."""
+    count = int(entries.sum())
+    if count == 0:
+        return {
+            "mean": None,
+            "se": None,
+            "std": None,
+            "median": None,
+            "quantiles": {key: None for key in QUANTILE_KEYS},
+        }
+    t = np.arange(1, entries.size + 1, dtype=object)
+    counts = entries.astype(object)
+    s1 = int(np.dot(t, counts))  # exact integer sums
+    s2 = int(np.dot(t * t, counts))
+    mean = s1 / count
+    if count > 1:
+        std = math.sqrt(float(Fraction(count * s2 - s1 * s1, count * (count - 1))))
+        se = std / math.sqrt(count)
+    else:
+        std = se = None
+    cumulative = np.cumsum(entries)
+    median = 0.5 * (
+        _order_statistic(cumulative, (count + 1) // 2)
+        + _order_statistic(cumulative, count // 2 + 1)
+    )
+    quantiles = {
+        key: _order_statistic(cumulative, max(1, math.ceil(Fraction(key) * count)))
+        for key in QUANTILE_KEYS
+    }
+    return {"mean": mean, "se": se, "std": std, "median": median, "quantiles": quantiles}
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _validate(
+    runs: Any,
+    rounds: Any,
+    target: Any,
+    seed: Any,
+    workers: Any,
+    drift_grid: Any,
+    drift_samples: Any,
+) -> tuple[int, int, float, int, int, tuple[float, ...], int]:
+    runs = _positive_int("runs", runs)
+    rounds = _positive_int("rounds", rounds)
+    if (
+        isinstance(target, bool)
+        or not isinstance(target, numbers.Real)
+        or not 0.0 < float(target) < 1.0
+    ):
+        raise ValueError(f"target must be a number in (0, 1) (units of V), got {target!r}")
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    workers = _positive_int("workers", workers)
+    grid = DEFAULT_DRIFT_GRID if drift_grid is None else drift_grid
+    try:
+        grid = tuple(float(d) for d in grid)
+    except (TypeError, ValueError):
+        raise ValueError(f"drift_grid must be a sequence of numbers, got {drift_grid!r}") from None
+    if not all(0.0 <= d < 1.0 for d in grid):
+        raise ValueError(f"drift_grid values must lie in [0, 1) (units of V), got {drift_grid!r}")
+    samples = runs if drift_samples is None else _positive_int("drift_samples", drift_samples)
+    return runs, rounds, float(target), int(seed), workers, grid, samples
+
+
+def _chunk_sizes(total: int) -> list[int]:
+    full, rest = divmod(total, CHUNK_RUNS)
+    return [CHUNK_RUNS] * full + ([rest] if rest else [])
+
+
+# --------------------------------------------------------------------------- the experiment
+
+
+def run_two_agent(
+    runs: int = 1_000_000,
+    rounds: int = 100,
+    target: float = 0.97,
+    seed: int = PAPER_SEED,
+    workers: int = 1,
+    progress: bool = True,
+    drift_grid: Sequence[float] | None = None,
+    drift_samples: int | None = None,
+) -> dict[str, Any]:
+    """Monte Carlo of two agents under the random policy from ``D_0 = 0``, with ``V = 1``.
+
+    Args:
+        runs: independent runs (> 0).
+        rounds: rounds per run (> 0).
+        target: the region ``D_t >= target`` whose first-hitting time is measured, in (0, 1).
+        seed: base seed (>= 0); see the module docstring for the streams it spawns.
+        workers: worker processes (>= 1); the result does not depend on it.
+        progress: show a progress bar over chunks (on stderr).
+        drift_grid: distances ``d`` (units of V, in [0, 1)) of the one-step drift check; default
+            ``DEFAULT_DRIFT_GRID``.
+        drift_samples: one-step samples per grid distance; default ``runs``.
+
+    Returns:
+        A JSON-serialisable dict: the keys of SPEC 5.3 (``runs``, ``rounds``, ``target``,
+        ``seed``, ``mean_d1``, ``mean_d1_sq``, ``hitting_time`` {``mean``, ``se``, ``std``,
+        ``median``, ``quantiles``}, ``not_entered_fraction``, ``mean_exceeds_round``,
+        ``occupancy_at_mean_exceeds_round``, ``entered_at_mean_exceeds_round``, ``drift`` (list of
+        {``d``, ``mc_gain``, ``theory_gain``, plus ``se`` and ``samples``}), ``seconds``), and
+        extras: ``visibility``, ``mean_d1_se``, ``mean_d1_sq_se``, ``theory`` (2/pi and 1/2),
+        ``hitting_time_conditioned_on_entry`` (True), ``entered_runs``, ``edges_lost`` (0),
+        ``chunk_runs``, and ``series``: per-round lists indexed by ``round`` (1 .. rounds) of
+        ``mean_distance``, ``mean_distance_se``, ``occupancy_fraction`` (runs with
+        ``D_t >= target``), ``entered_fraction`` (runs with ``tau <= t``) and
+        ``hitting_time_count`` (runs with ``tau = t``). Distances are in units of V, times in
+        rounds. ``mean_exceeds_round`` is the first round whose mean ``D_t`` exceeds ``target``
+        (None if none does; then the two fractions at it are None too).
+
+    Raises:
+        ValueError: naming the argument, for a non-positive size, a target outside (0, 1), a
+            negative seed, ``workers < 1`` or a drift distance outside [0, 1); before any work.
+    """
+    runs, rounds, target, seed, workers, grid, samples = _validate(
+        runs, rounds, target, seed, workers, drift_grid, drift_samples
+    )
+    start = time.perf_counter()
+    _warm_up()
+    tasks: list[tuple] = [
+        ("runs", seed, c, size, rounds, target) for c, size in enumerate(_chunk_sizes(runs))
+    ]
+    for i, d in enumerate(grid):
+        tasks += [("drift", seed, i, d, c, size) for c, size in enumerate(_chunk_sizes(samples))]
+    workers = min(workers, len(tasks))
+
+    sum_d = np.zeros(rounds)
+    sum_d2 = np.zeros(rounds)
+    occupied = np.zeros(rounds, dtype=np.int64)
+    entries = np.zeros(rounds, dtype=np.int64)
+    sum_d1_4 = 0.0
+    edges_lost = 0
+    drift_sums = [[0.0, 0.0, 0] for _ in grid]
+    for task, result in zip(tasks, _map_tasks(tasks, workers, progress), strict=True):
+        edges_lost += result.edges_lost
+        if isinstance(result, _RunsChunk):
+            sum_d += result.sum_d
+            sum_d2 += result.sum_d2
+            occupied += result.occupied
+            entries += result.entries
+            sum_d1_4 += result.sum_d1_4
+        else:
+            acc = drift_sums[task[2]]
+            acc[0] += result.sum_gain
+            acc[1] += result.sum_gain2
+            acc[2] += result.samples
+
+    mean_d1, mean_d1_se = _mean_se(float(sum_d[0]), float(sum_d2[0]), runs)
+    mean_d1_sq, mean_d1_sq_se = _mean_se(float(sum_d2[0]), sum_d1_4, runs)
+    mean_distance = sum_d / runs
+    mean_distance_se = [
+        _mean_se(float(a), float(b), runs)[1] for a, b in zip(sum_d, sum_d2, strict=True)
+    ]
+    entered = np.cumsum(entries)
+    above = np.flatnonzero(mean_distance > target)
+    exceeds = int(above[0]) + 1 if above.size else None
+
+    drift = []
+    for d, (total, total_sq, count) in zip(grid, drift_sums, strict=True):
+        gain, se = _mean_se(total, total_sq, count)
+        drift.append(
+            {
+                "d": d,
+                "mc_gain": gain,
+                "theory_gain": (VISIBILITY - d) ** 2 / 2.0,
+                "se": se,
+                "samples": count,
+            }
+        )
+
+    return {
+        "runs": runs,
+        "rounds": rounds,
+        "target": target,
+        "seed": seed,
+        "mean_d1": mean_d1,
+        "mean_d1_sq": mean_d1_sq,
+        "hitting_time": _hitting_time_stats(entries),
+        "not_entered_fraction": (runs - int(entered[-1])) / runs,
+        "mean_exceeds_round": exceeds,
+        "occupancy_at_mean_exceeds_round": (
+            None if exceeds is None else int(occupied[exceeds - 1]) / runs
+        ),
+        "entered_at_mean_exceeds_round": (
+            None if exceeds is None else int(entered[exceeds - 1]) / runs
+        ),
+        "drift": drift,
+        "seconds": time.perf_counter() - start,
+        "visibility": VISIBILITY,
+        "mean_d1_se": mean_d1_se,
+        "mean_d1_sq_se": mean_d1_sq_se,
+        "theory": {"mean_d1": 2.0 / math.pi, "mean_d1_sq": 0.5},
+        "hitting_time_conditioned_on_entry": True,
+        "entered_runs": int(entered[-1]),
+        "edges_lost": edges_lost,
+        "chunk_runs": CHUNK_RUNS,
+        "series": {
+            "round": list(range(1, rounds + 1)),
+            "mean_distance": mean_distance.tolist(),
+            "mean_distance_se": mean_distance_se,
+            "occupancy_fraction": (occupied / runs).tolist(),
+            "entered_fraction": (entered / runs).tolist(),
+            "hitting_time_count": entries.tolist(),
+        },
+    }
