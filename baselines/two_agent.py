@@ -11,6 +11,9 @@ Directions: each agent's direction is a uniform point of the unit disk (two unif
 outside the disk) scaled to unit length. That law is exactly uniform on the circle, the law of
 ``core.random_directions`` in 2-d, and avoids a cosine and a sine per agent (it is ~2.5x faster).
 
+Speed: the default 1,000,000 runs x 100 rounds (plus the drift check, 8 x 1,000,000 one-step
+samples) take about 9.5 s in one process on a 2-core machine, about 6-7 s with ``workers=2``.
+
 Reproducibility: the runs are cut into chunks of ``CHUNK_RUNS``; chunk ``c`` draws from
 ``numpy.random.SeedSequence(seed, spawn_key=(0, c))``, and the ``k``-th drift chunk at grid point
 ``i`` from ``SeedSequence(seed, spawn_key=(1, i, k))``. Chunks return integer counts and float sums
@@ -20,6 +23,9 @@ any number of workers.
 Hitting time: ``tau = min{t >= 1 : D_t >= target}``. Runs that do not enter within ``rounds``
 have no hitting time: the hitting-time statistics are conditioned on entry (the result says so in
 ``hitting_time_conditioned_on_entry``) and those runs are counted in ``not_entered_fraction``.
+Against the unconditional ``E[tau]`` of the Bellman equation (``baselines.bellman``) this biases
+the mean by at most ``p (rounds + max_z h(z))`` with ``p`` that fraction (after round ``rounds``
+the expected remaining time is at most ``max h``, about 11.5): ~1e-3 rounds at the defaults.
 Hitting times are integers kept as a histogram, so the mean, the standard deviation and the
 quantiles are exact (quantiles are order statistics: the inverted empirical CDF, numpy's
 ``method="inverted_cdf"``; the median is the usual midpoint of the two middle order statistics).
