@@ -1,6 +1,7 @@
 """examples/bench_vs_mpe.py runs, with or without mpe2 installed."""
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -36,3 +37,16 @@ def test_with_mpe2_it_prints_the_ratio(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "ratio swarm-env / mpe2" in proc.stdout
     assert [r["component"] for r in rows] == ["parallel_env", "mpe2.simple_spread_v3"]
+
+
+def test_the_readme_environment_examples_run():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("## The PettingZoo environment") :]
+    end = section.find("\n## ", 1)  # up to the next top-level section, if any
+    section = section if end < 0 else section[:end]
+    blocks = re.findall(r"```python\n(.*?)```", section, re.S)
+    assert len(blocks) >= 2
+    namespace: dict = {}
+    for block in blocks:
+        exec(block, namespace)  # noqa: S102 - the README's own code
+    assert namespace["infos"]["agent_0"]["edges_lost"] == 0
