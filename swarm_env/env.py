@@ -53,7 +53,8 @@ import numpy as np
 from gymnasium import logger, spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from swarm_env import core, metrics
 from swarm_env.actions import ACTION_TYPES, ActionDecoder, draw_body_frames
@@ -108,7 +109,7 @@ class RangeOnlyDispersion(ParallelEnv):
     The body frame is a rotation drawn per agent at reset and kept for the episode
     (``compass=False``), or the world frame (``compass=True``). NaN or infinite actions, wrong
     shapes, out-of-range discrete actions and missing or unknown agents are ValueErrors naming the
-    agent; nothing moves.
+    agent; nothing moves (the AEC form refuses a bad action at its agent's own turn).
 
     ## Observation Space
     ``Box(float32)``, a permutation-invariant encoding of the agent's range multiset in units of
@@ -492,9 +493,24 @@ def parallel_env(**kwargs: Any) -> RangeOnlyDispersion:
     return RangeOnlyDispersion(**kwargs)
 
 
-def env(**kwargs: Any):
-    """The environment with the AEC API (``parallel_to_aec``, order enforced)."""
-    return parallel_to_aec(RangeOnlyDispersion(**kwargs))
+class _CheckedAEC(parallel_to_aec_wrapper):
+    """PettingZoo's Parallel-to-AEC conversion, checking each action at its own agent's turn.
+
+    The plain conversion only sees the actions when the last agent has acted; a bad action of an
+    earlier agent would then stay queued. Here it is refused (ValueError naming the agent) before
+    it is queued, so the agent can simply act again.
+    """
+
+    def step(self, action: Any) -> None:
+        agent = self.agent_selection
+        if not (self.terminations[agent] or self.truncations[agent]):
+            self.env._decoder.requests({agent: action}, [agent])
+        super().step(action)
+
+
+def env(**kwargs: Any) -> OrderEnforcingWrapper:
+    """The environment with the AEC API (PettingZoo's ``parallel_to_aec``, order enforced)."""
+    return OrderEnforcingWrapper(_CheckedAEC(RangeOnlyDispersion(**kwargs)))
 
 
 def _register() -> None:

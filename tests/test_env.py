@@ -572,3 +572,23 @@ def test_bad_seed_and_calls_out_of_order():
         env.reset(options=[1])
     env.reset(seed=np.int64(3), options={"something_else": 1})  # unknown option keys: ignored
     assert env.agents == env.possible_agents
+
+
+def test_aec_refuses_a_bad_action_at_its_own_turn():
+    aec, twin = swarm_env.env(), swarm_env.env()
+    aec.reset(seed=3)
+    twin.reset(seed=3)
+    good_action = np.full(2, 0.5, np.float32)
+    for agent in ["agent_0", "agent_1"]:
+        assert aec.agent_selection == agent
+        aec.step(good_action)
+    assert aec.agent_selection == "agent_2"
+    with pytest.raises(ValueError, match="agent 'agent_2' must be finite"):
+        aec.step(np.array([np.nan, 0.0], np.float32))
+    assert aec.agent_selection == "agent_2"  # not queued: agent_2 acts again
+    for _ in range(8):
+        aec.step(good_action)
+    for _ in range(10):
+        twin.step(good_action)
+    assert np.array_equal(aec.unwrapped.positions, twin.unwrapped.positions)
+    assert aec.unwrapped._cycle == 1
