@@ -361,7 +361,7 @@ class RangeOnlyDispersion(ParallelEnv):
         view = core.range_view(given, self.visibility, self.band)
         counts = view.n_neighbors[0]
         self._measure = self._reward_measure(view, counts)
-        frame = self._encoder.frame(view.ranges[0], view.visible[0], counts, view.farthest[0])
+        frame = self._encoder.frame(view)
         obs = self._encoder.reset(frame)
         infos = self._infos(view, counts)
         if self.render_mode == "human":
@@ -411,7 +411,7 @@ class RangeOnlyDispersion(ParallelEnv):
             rewards = dict(zip(agents, change.tolist(), strict=True))
         else:
             rewards = dict.fromkeys(agents, float(change))
-        frame = self._encoder.frame(view.ranges[0], view.visible[0], counts, view.farthest[0])
+        frame = self._encoder.frame(view)
         obs = self._encoder.push(frame, body)
         terminated = bool(result.absorbing[0])
         truncated = self._cycle >= self.max_cycles

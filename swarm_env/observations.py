@@ -29,7 +29,16 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
-__all__ = ["OBS_MODES", "SENTINEL", "RangeEncoder"]
+from swarm_env.core import RangeView, range_view
+
+__all__ = [
+    "OBS_MODES",
+    "SENTINEL",
+    "RangeEncoder",
+    "encode_frames",
+    "histogram_observations",
+    "sorted_observations",
+]
 
 OBS_MODES = ("sorted", "histogram")
 SENTINEL = -1.0
@@ -38,35 +47,77 @@ SENTINEL = -1.0
 
 @njit(cache=True, nogil=True)
 def _sorted_frames(ranges, visible, counts, visibility, denom, out):
-    """``out[i] = [ranges of i's neighbours / V, descending, padded; count / denom]``."""
-    n, slots = ranges.shape[0], out.shape[1] - 1
+    """``out[b, i] = [ranges of i's neighbours / V, descending, padded; count / denom]``."""
+    batch, n, slots = ranges.shape[0], ranges.shape[1], out.shape[2] - 1
     row = np.empty(n)
-    for i in range(n):
-        m = 0
-        for j in range(n):
-            if visible[i, j]:
-                row[m] = ranges[i, j] / visibility
-                m += 1
-        row[:m].sort()
-        for s in range(slots):
-            out[i, s] = row[m - 1 - s] if s < m else SENTINEL
-        out[i, slots] = counts[i] / denom
+    for b in range(batch):
+        for i in range(n):
+            m = 0
+            for j in range(n):
+                if visible[b, i, j]:
+                    row[m] = ranges[b, i, j] / visibility
+                    m += 1
+            row[:m].sort()
+            for s in range(slots):
+                out[b, i, s] = row[m - 1 - s] if s < m else SENTINEL
+            out[b, i, slots] = counts[b, i] / denom
 
 
 @njit(cache=True, nogil=True)
 def _histogram_frames(ranges, visible, counts, farthest, visibility, denom, out):
-    """``out[i] = [neighbours per range bin / denom, count / denom, d_max / V]``."""
-    n, bins = ranges.shape[0], out.shape[1] - 2
+    """``out[b, i] = [neighbours per range bin / denom, count / denom, d_max / V]``."""
+    batch, n, bins = ranges.shape[0], ranges.shape[1], out.shape[2] - 2
     hist = np.empty(bins, dtype=np.int64)
-    for i in range(n):
-        hist[:] = 0
-        for j in range(n):
-            if visible[i, j]:
-                hist[min(int(ranges[i, j] / visibility * bins), bins - 1)] += 1
-        for k in range(bins):
-            out[i, k] = hist[k] / denom
-        out[i, bins] = counts[i] / denom
-        out[i, bins + 1] = farthest[i] / visibility
+    for b in range(batch):
+        for i in range(n):
+            hist[:] = 0
+            for j in range(n):
+                if visible[b, i, j]:
+                    hist[min(int(ranges[b, i, j] / visibility * bins), bins - 1)] += 1
+            for k in range(bins):
+                out[b, i, k] = hist[k] / denom
+            out[b, i, bins] = counts[b, i] / denom
+            out[b, i, bins + 1] = farthest[b, i] / visibility
+
+
+def encode_frames(
+    view: RangeView, visibility: float, mode: str = "sorted", max_neighbors=None, bins: int = 16
+) -> np.ndarray:
+    """One frame per agent of a batch, ``(batch, n, frame size)`` float32, from a range view.
+
+    ``mode`` is ``"sorted"`` (``max_neighbors`` slots, default ``n - 1``) or ``"histogram"``.
+    """
+    batch, n = view.farthest.shape
+    # Ranges are divided by V (not multiplied by 1 / V): division is monotone, so a visible
+    # range r <= V gives r / V <= 1 exactly.
+    if mode == "sorted":
+        slots = n - 1 if max_neighbors is None else max_neighbors
+        out = np.empty((batch, n, slots + 1), dtype=np.float32)
+        _sorted_frames(view.ranges, view.visible, view.n_neighbors, visibility, n - 1.0, out)
+    elif mode == "histogram":
+        out = np.empty((batch, n, bins + 2), dtype=np.float32)
+        _histogram_frames(
+            view.ranges, view.visible, view.n_neighbors, view.farthest, visibility, n - 1.0, out
+        )
+    else:
+        raise ValueError(f"mode must be one of {', '.join(map(repr, OBS_MODES))}; got {mode!r}")
+    return out
+
+
+def sorted_observations(
+    positions: np.ndarray, visibility: float, max_neighbors: int | None = None
+) -> np.ndarray:
+    """The ``sorted`` frame of every agent of a batch of swarms, ``(batch, n, slots + 1)``.
+
+    What the environment observes with ``obs_mode="sorted"`` and no history, for positions
+    ``(batch, n, dim)`` in world units; ``max_neighbors`` slots (default ``n - 1``).
+    """
+    return encode_frames(range_view(positions, visibility), visibility, "sorted", max_neighbors)
+
+
+def histogram_observations(positions: np.ndarray, visibility: float, bins: int = 16) -> np.ndarray:
+    """The ``histogram`` frame of every agent of a batch of swarms, ``(batch, n, bins + 2)``."""
+    return encode_frames(range_view(positions, visibility), visibility, "histogram", bins=bins)
 
 
 class RangeEncoder:
@@ -110,27 +161,9 @@ class RangeEncoder:
         """A new observation space of one agent."""
         return spaces.Box(self.low, self.high, dtype=np.float32)
 
-    def frame(
-        self, ranges: np.ndarray, visible: np.ndarray, counts: np.ndarray, farthest: np.ndarray
-    ) -> np.ndarray:
-        """One frame per agent ``(n, frame_size)`` float32 from one swarm's ``(n, n)`` ranges.
-
-        Args:
-            ranges: pairwise ranges ``(n, n)``, world units.
-            visible: the visibility graph ``(n, n)`` (False on the diagonal).
-            counts: each agent's number of visible neighbours ``(n,)``.
-            farthest: each agent's ``d_max`` ``(n,)``, world units.
-        """
-        out = np.empty((self.n, self.frame_size), dtype=np.float32)
-        # Ranges are divided by V (not multiplied by 1 / V): division is monotone, so a visible
-        # range r <= V gives r / V <= 1 exactly.
-        if self.mode == "sorted":
-            _sorted_frames(ranges, visible, counts, self.visibility, float(self.n - 1), out)
-        else:
-            _histogram_frames(
-                ranges, visible, counts, farthest, self.visibility, float(self.n - 1), out
-            )
-        return out
+    def frame(self, view: RangeView) -> np.ndarray:
+        """One frame per agent ``(n, frame_size)`` float32 from one swarm's range view."""
+        return encode_frames(view, self.visibility, self.mode, self.max_neighbors, self.bins)[0]
 
     def reset(self, frame: np.ndarray) -> np.ndarray:
         """Start the history from the first frame; return the observations ``(n, size)``."""

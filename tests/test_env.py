@@ -592,3 +592,24 @@ def test_aec_refuses_a_bad_action_at_its_own_turn():
         twin.step(good_action)
     assert np.array_equal(aec.unwrapped.positions, twin.unwrapped.positions)
     assert aec.unwrapped._cycle == 1
+
+
+def test_batched_encodings_are_the_environments_observations():
+    from swarm_env.observations import histogram_observations, sorted_observations
+
+    pos = get_topology("medium").sample(np.random.default_rng(8), 6, 10, 2, 1.5)
+    sorted_batch = sorted_observations(pos, 1.5)
+    hist_batch = histogram_observations(pos, 1.5, bins=7)
+    assert sorted_batch.shape == (6, 10, 10) and hist_batch.shape == (6, 10, 9)
+    assert sorted_observations(pos, 1.5, max_neighbors=3).shape == (6, 10, 4)
+    envs = {
+        "sorted": (swarm_env.parallel_env(visibility=1.5, topology="medium"), sorted_batch),
+        "histogram": (
+            swarm_env.parallel_env(visibility=1.5, topology="medium", obs_mode="histogram", bins=7),
+            hist_batch,
+        ),
+    }
+    for env, batch in envs.values():
+        for b in range(6):
+            obs, _ = env.reset(options={"positions": pos[b]})
+            assert np.array_equal(np.stack([obs[a] for a in env.possible_agents]), batch[b])
