@@ -141,6 +141,122 @@ def cmd_bench(args) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
+# two-agent, bellman
+
+
+def _target(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"the target must lie in (0, 1), got {text!r}")
+    return value
+
+
+def cmd_two_agent(args) -> int:
+    from baselines import figures_two_agent as f2
+    from baselines.two_agent import run_two_agent
+
+    out = _out(args)
+    result = run_two_agent(
+        runs=args.runs, rounds=args.rounds, target=args.target, seed=args.seed,
+        workers=args.workers, progress=not args.no_progress,
+    )  # fmt: skip
+    write_json(out / "two_agent.json", result)
+    f2.plot_drift(result, out / "drift.png")
+    f2.plot_occupancy(result, out / "two_agent_occupancy.png")
+    f2.plot_hitting_times(result, out / "hitting_times.png")
+    ht = result["hitting_time"]
+    q = ht["quantiles"]
+    print(
+        f"two agents: {result['runs']:,} runs x {result['rounds']} rounds, "
+        f"target {result['target']}, {result['seconds']:.1f} s\n"
+        f"  E[D_1]   = {result['mean_d1']:.5f} +- {result['mean_d1_se']:.5f}  (2/pi = 0.63662)\n"
+        f"  E[D_1^2] = {result['mean_d1_sq']:.5f} +- {result['mean_d1_sq_se']:.5f}  (1/2)\n"
+        f"  hitting time: mean {ht['mean']:.3f} +- {ht['se']:.3f} (sd {ht['std']:.2f}), median "
+        f"{ht['median']:g}, 5/25/75/95%: {q['0.05']}/{q['0.25']}/{q['0.75']}/{q['0.95']}\n"
+        f"  not entered by round {result['rounds']}: {result['not_entered_fraction']:.2e}; mean "
+        f"exceeds target at round {result['mean_exceeds_round']} (inside "
+        f"{result['occupancy_at_mean_exceeds_round']:.3f}, entered "
+        f"{result['entered_at_mean_exceeds_round']:.3f})"
+    )
+    worst = max(abs(d["mc_gain"] - d["theory_gain"]) / d["se"] for d in result["drift"] if d["se"])
+    print(f"  drift lemma on {len(result['drift'])} distances: worst deviation {worst:.2f} SE")
+    print(f"wrote {out / 'two_agent.json'} and figures")
+    return 0
+
+
+def cmd_bellman(args) -> int:
+    from baselines.bellman import solve_bellman
+
+    out = _out(args)
+    try:
+        result = solve_bellman(cells=args.cells, quadrature=args.quadrature, target=args.target)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    write_json(out / "bellman.json", result)
+    print(
+        f"Bellman: (M, Q) = ({result['cells']}, {result['quadrature']}), target "
+        f"{result['target']}: h(0) = {result['h0']:.6f}, residual {result['residual']:.1e}, "
+        f"{result['seconds']:.2f} s"
+    )
+    print(f"wrote {out / 'bellman.json'}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# evaluate, reproduce
+
+
+def evaluate_summary(result: dict) -> str:
+    rows = []
+    for g, c in result["comparison"]["groups"].items():
+        lo, hi = c["ci95"]
+        rows.append([
+            g, f"{c['policy_median']:.3f}", f"{c['random_median']:.3f}",
+            f"{c['median_difference']:+.3f}", f"[{lo:+.3f}, {hi:+.3f}]",
+        ])  # fmt: skip
+    head = ["group", result["policy"], "random", "paired diff", "95% CI"]
+    return "final diameter / V (medians; paired median difference vs random)\n" + _table(head, rows)
+
+
+def cmd_evaluate(args) -> int:
+    from baselines.evaluate import evaluate
+    from baselines.policies import load_policy
+    from swarm_env.study import StudyConfig
+
+    try:
+        policy = load_policy(args.policy)
+        config = StudyConfig(
+            n_agents=args.n_agents, runs=args.runs, rounds=args.rounds, groups=args.topology,
+            seed=args.seed,
+        )  # fmt: skip
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    out = _out(args)
+    result = evaluate(policy, config, workers=args.workers, progress=not args.no_progress)
+    write_topology(out, result, "evaluate")
+    print(topology_summary(result))
+    print(evaluate_summary(result))
+    print(f"wrote {out / 'evaluate.json'} and {out / 'evaluate_runs.csv'}")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from baselines.reproduce import reproduce
+
+    out = _out(args)
+    summary = reproduce(out, quick=args.quick, workers=args.workers, progress=not args.no_progress)
+    print(summary["report"].split("## Topology study")[0].strip())
+    print(
+        f"\nwrote {len(summary['files'])} files to {out} in {summary['seconds']:.1f} s; "
+        f"see {out / 'REPORT.md'}"
+    )
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -171,6 +287,67 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_topology)
+
+    p = sub.add_parser("two-agent", help="the two-agent Monte Carlo (SPEC 2.1)")
+    p.add_argument("--runs", type=_positive_int, default=1_000_000, help="runs [1000000]")
+    p.add_argument("--rounds", type=_positive_int, default=100, help="rounds per run [100]")
+    p.add_argument("--target", type=_target, default=0.97, help="target b in (0, 1) [0.97]")
+    p.add_argument("--seed", type=_seed, default=PAPER_SEED, help=f"seed [{PAPER_SEED}]")
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=default_workers(),
+        help="worker processes; results do not depend on it [both cores]",
+    )
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_two_agent)
+
+    p = sub.add_parser("bellman", help="the Bellman equation of the mean hitting time (SPEC 2.2)")
+    p.add_argument("--cells", type=_positive_int, default=400, help="cells M [400]")
+    p.add_argument("--quadrature", type=_positive_int, default=256, help="points Q per angle [256]")
+    p.add_argument("--target", type=_target, default=0.97, help="target b in (0, 1) [0.97]")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=cmd_bellman)
+
+    p = sub.add_parser("evaluate", help="a policy on topology groups, paired against random")
+    p.add_argument(
+        "--policy",
+        required=True,
+        help="a baseline (random, alpha[=A], ballistic, tumble, centroid, stay) or a "
+        "trained model.zip",
+    )
+    p.add_argument(
+        "--topology",
+        type=_groups,
+        default=list(GROUPS),
+        help=f"comma-separated groups [{','.join(GROUPS)}]",
+    )
+    p.add_argument("--n-agents", type=_positive_int, default=10, help="agents per swarm [10]")
+    p.add_argument("--runs", type=_positive_int, default=200, help="runs per group [200]")
+    p.add_argument("--rounds", type=_positive_int, default=5000, help="rounds per run [5000]")
+    p.add_argument("--seed", type=_seed, default=PAPER_SEED, help=f"base seed [{PAPER_SEED}]")
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=default_workers(),
+        help="worker processes; results do not depend on it [both cores]",
+    )
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("reproduce", help="all of the paper's experiments, figures and REPORT.md")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quick", action="store_true", help="reduced sizes, finishes in seconds")
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=default_workers(),
+        help="worker processes; results do not depend on it [both cores]",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("bench", help="throughput of the core and the environment")
     p.add_argument(

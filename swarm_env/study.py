@@ -1,4 +1,4 @@
-"""The topology study (SPEC 2.3): many swarms per initial-topology group under the random policy.
+"""The topology study (SPEC 2.3): many swarms per initial-topology group under a policy.
 
 Runs are simulated in fixed chunks of ``CHUNK_RUNS`` swarms. Chunk ``c`` of a group draws its
 initial configurations and its directions from ``SeedSequence(seed + GROUP_SEED_OFFSETS[group],
@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarm_env import _kernels
+from swarm_env.actions import draw_body_frames
 from swarm_env.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.core import random_directions, range_sq_threshold, validate_visibility
 from swarm_env.metrics import (
@@ -37,6 +38,7 @@ from swarm_env.metrics import (
     spanning_tree,
     tree_lengths,
 )
+from swarm_env.observations import sorted_observations
 from swarm_env.topologies import TOPOLOGIES, get_topology
 
 PAPER_SEED = 72_010_001
@@ -110,15 +112,45 @@ class _Chunk:
     group: str
     index: int
     size: int
+    policy: object = None
 
 
-def _chunks(config: StudyConfig) -> list[_Chunk]:
+def _chunks(config: StudyConfig, policy=None) -> list[_Chunk]:
     out = []
     for group in config.groups:
         for index in range(math.ceil(config.runs / CHUNK_RUNS)):
             size = min(CHUNK_RUNS, config.runs - index * CHUNK_RUNS)
-            out.append(_Chunk(config, group, index, size))
+            out.append(_Chunk(config, group, index, size, policy))
     return out
+
+
+class _Mover:
+    """Requests for one chunk: random directions (the paper's rule) or a policy's.
+
+    A policy (``baselines.policies.Policy`` interface) gets the batched ``sorted`` observation if
+    it ``observes``, positions if it is ``privileged``, and its body-frame requests are rotated
+    into the world by per-agent frames drawn once per run (skipped for ``isotropic`` policies,
+    whose requests have the same law in every frame).
+    """
+
+    def __init__(self, policy, rng, size, n, dim, visibility):
+        self.policy, self.rng, self.shape, self.visibility = policy, rng, (size, n, dim), visibility
+        self.frames = None
+        if policy is None:
+            return
+        policy.reset(size, n, dim, rng)
+        if policy.body_frame and not policy.isotropic:
+            self.frames = draw_body_frames(rng, size * n, dim).reshape(size, n, dim, dim)
+
+    def __call__(self, pos: np.ndarray) -> np.ndarray:
+        if self.policy is None:
+            return random_directions(self.rng, *self.shape)
+        obs = sorted_observations(pos, self.visibility) if self.policy.observes else None
+        positions = pos if self.policy.privileged else None
+        req = np.asarray(self.policy.act(obs, self.rng, positions=positions), dtype=np.float64)
+        if self.frames is not None:
+            req = np.einsum("bnij,bnj->bni", self.frames, req)
+        return req
 
 
 def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
@@ -149,6 +181,7 @@ def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
 
     record(0)
     rng = np.random.default_rng(move_seq)
+    requests = _Mover(chunk.policy, rng, size, n, dim, vis)
     vis_sq, margin, b_range = range_sq_threshold(vis), band.margin, band.boundary_range(vis)
     new_pos = np.empty_like(pos)
     radius, far, far_next = (np.empty((size, n)) for _ in range(3))
@@ -161,7 +194,7 @@ def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
     for t in range(1, cfg.rounds + 1):
         if absorbing.all():
             break
-        req = random_directions(rng, size, n, dim)
+        req = requests(pos)
         _kernels.shielded_step(
             pos, req, ~absorbing, vis, vis_sq, margin, b_range,
             new_pos, radius, far, far_next, lost, gained, reverted, absorbing,
@@ -234,15 +267,20 @@ def map_chunks(
     return results
 
 
-def run_topology_study(config: StudyConfig, workers: int = 1, progress: bool = True) -> dict:
+def run_topology_study(
+    config: StudyConfig, workers: int = 1, progress: bool = True, policy=None
+) -> dict:
     """Run the study; returns the ``topology.json`` contract plus ``per_run`` and ``series``.
+
+    ``policy``: None for the paper's random rule, or an object with the
+    ``baselines.policies.Policy`` interface (each worker gets its own copy).
 
     ``per_run[group]`` maps each of ``RUN_FIELDS`` to a list over runs; ``series[group]`` holds the
     rounds recorded and, per metric, the percentile bands over runs at each recorded round.
     """
     from tqdm.auto import tqdm
 
-    chunks = _chunks(config)
+    chunks = _chunks(config, policy)
     start = time.perf_counter()
     with tqdm(
         total=len(chunks), desc=f"topology N={config.n_agents}", unit="chunk",

@@ -1,0 +1,102 @@
+"""Figures of the topology study (SPEC 2.3): PNG, matplotlib's Agg backend, lengths in units of V.
+
+Each function takes the dict returned by ``swarm_env.study.run_topology_study`` (with its
+``per_run`` and ``series`` parts) and a path, and returns the path written.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+COLORS = {
+    "complete": "#1b9e77",
+    "dense": "#d95f02",
+    "medium": "#7570b3",
+    "sparse": "#e7298a",
+    "path": "#66a61e",
+}
+RANDOM_CLASSES = ("dense", "medium", "sparse")
+
+
+def _save(fig, path) -> Path:
+    path = Path(path)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _final_diameter_axes(ax, result: dict, title: str) -> None:
+    groups = list(result["groups"])
+    data = [result["per_run"][g]["final_diameter"] for g in groups]
+    parts = ax.violinplot(data, showextrema=False)
+    for body, g in zip(parts["bodies"], groups, strict=True):
+        body.set_facecolor(COLORS.get(g, "grey"))
+        body.set_alpha(0.45)
+    ax.boxplot(data, widths=0.15, showfliers=False, medianprops={"color": "black"})
+    ax.set_xticks(range(1, len(groups) + 1), groups)
+    ax.set_ylabel("final diameter / V")
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+
+
+def plot_final_diameter(result: dict, path) -> Path:
+    """Final normalised diameter per group: violins with box plots (medians, IQR, 5-95%)."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    _final_diameter_axes(
+        ax, result, f"Final diameter, N = {result['n_agents']}, {result['rounds']} rounds"
+    )
+    return _save(fig, path)
+
+
+def plot_final_diameter_sizes(results: list[dict], path) -> Path:
+    """Final diameter per group, one panel per swarm size (the size sensitivity study)."""
+    fig, axes = plt.subplots(1, len(results), figsize=(5.2 * len(results), 4.2), squeeze=False)
+    for ax, result in zip(axes[0], results, strict=True):
+        _final_diameter_axes(ax, result, f"N = {result['n_agents']}, {result['runs']} runs")
+    return _save(fig, path)
+
+
+def plot_density_scatter(result: dict, path) -> Path:
+    """Initial edge density against final diameter and against tree stretch (random classes)."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4.2))
+    for g in RANDOM_CLASSES:
+        if g not in result["per_run"]:
+            continue
+        runs = result["per_run"][g]
+        kw = {"s": 10, "alpha": 0.6, "color": COLORS[g], "label": g}
+        left.scatter(runs["initial_density"], runs["final_diameter"], **kw)
+        right.scatter(runs["initial_density"], runs["tree_stretch"], **kw)
+    left.set_ylabel("final diameter / V")
+    right.set_ylabel("tree stretch (final / initial mean tree-edge length)")
+    for ax in (left, right):
+        ax.set_xlabel("initial edge density")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle(f"Random-connected starts, N = {result['n_agents']}")
+    return _save(fig, path)
+
+
+def plot_diameter_over_time(result: dict, path) -> Path:
+    """Median normalised diameter over rounds per group, with IQR and 5-95% bands."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for g, series in result["series"].items():
+        rounds = np.asarray(series["round"])
+        d = series["diameter"]
+        color = COLORS.get(g, "grey")
+        ax.fill_between(rounds, d["p05"], d["p95"], color=color, alpha=0.12, lw=0)
+        ax.fill_between(rounds, d["q25"], d["q75"], color=color, alpha=0.3, lw=0)
+        ax.plot(rounds, d["median"], color=color, label=g)
+    ax.set_xscale("symlog", linthresh=10)
+    ax.set_xlabel("round")
+    ax.set_ylabel("diameter / V")
+    ax.set_title(f"Diameter over time, N = {result['n_agents']} (median, IQR, 5-95%)")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    return _save(fig, path)

@@ -1,0 +1,251 @@
+"""Reference direction policies behind one interface, for the batched core and the environment.
+
+A policy turns what agents sense into displacement requests ``(batch, n, dim)`` in the closed
+unit ball (the core's convention: the shield scales them to the certified radius). Range-only
+policies see the ``sorted`` observation of the environment with ``history = 0`` and
+``max_neighbors = n - 1``, batched: ``obs[b, i] = [r_1, ..., r_{n-1}, c]``, the ranges to agent
+``i``'s visible neighbours in units of V sorted descending, padded with -1, and ``c`` its neighbour
+count over ``n - 1``; they answer in the agent's body frame. The privileged ``centroid`` policy
+reads positions instead and answers in the world frame.
+
+The same object drives a batch of swarms (``swarm_env.study`` runs it over the core) and an
+environment episode (``act_in_env``). Call ``reset(batch, n, dim, rng)`` at the start of each
+episode; ``act(obs, rng, positions=None)`` each round.
+
+=========  ===========  ====================================================================
+name       sees         rule
+=========  ===========  ====================================================================
+random     nothing      uniform random direction, full radius (the paper's rule)
+alpha      nothing      uniform random direction at ``alpha`` of the radius (the ablation)
+ballistic  nothing      a fixed heading, the body x axis, full radius (deterministic)
+tumble     ranges       run-and-tumble: keep the heading while the mean range to visible
+                        neighbours grew since the last round, else draw a new random heading
+centroid   positions    privileged, not range-only: straight away from the swarm's centroid
+stay       nothing      never move
+=========  ===========  ====================================================================
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm_env.core import random_directions
+
+__all__ = [
+    "POLICIES",
+    "Alpha",
+    "Ballistic",
+    "Centroid",
+    "Policy",
+    "RandomDirection",
+    "Stay",
+    "Tumble",
+    "act_in_env",
+    "load_policy",
+    "make_policy",
+    "run_env_episode",
+    "mean_visible_range",
+]
+
+
+def mean_visible_range(obs: np.ndarray) -> np.ndarray:
+    """Mean range (units of V) to the visible neighbours from ``sorted`` observations (0: none)."""
+    ranges = obs[..., :-1]
+    seen = ranges >= 0.0
+    count = seen.sum(axis=-1)
+    return np.where(seen, ranges, 0.0).sum(axis=-1) / np.maximum(count, 1)
+
+
+class Policy:
+    """The interface. Subclasses set the class attributes and implement ``act``.
+
+    Attributes:
+        name: the policy's name on the command line.
+        observes: needs the range observation (else ``act`` gets ``obs=None`` from the core runner).
+        privileged: needs world positions ``(batch, n, dim)`` (not range-only).
+        body_frame: requests are in each agent's body frame (rotated into the world by the runner
+            or the environment); False means world frame.
+        isotropic: the requests' distribution is invariant under rotation, so the core runner may
+            skip drawing body frames (the result is the same in distribution).
+    """
+
+    name = "policy"
+    observes = False
+    privileged = False
+    body_frame = True
+    isotropic = False
+
+    def reset(self, batch: int, n: int, dim: int, rng: np.random.Generator) -> None:
+        self.shape = (batch, n, dim)
+
+    def act(
+        self, obs: np.ndarray | None, rng: np.random.Generator, positions: np.ndarray | None = None
+    ) -> np.ndarray:
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        return self.name
+
+
+class RandomDirection(Policy):
+    """The paper's rule: a uniformly random direction at the full certified radius."""
+
+    name = "random"
+    isotropic = True
+
+    def act(self, obs, rng, positions=None):
+        return random_directions(rng, *self.shape)
+
+
+class Alpha(Policy):
+    """A uniformly random direction at a fraction ``alpha`` in [0, 1] of the radius."""
+
+    name = "alpha"
+    isotropic = True
+
+    def __init__(self, alpha: float = 0.5):
+        if not 0.0 <= float(alpha) <= 1.0:
+            raise ValueError(f"alpha must lie in [0, 1], got {alpha!r}")
+        self.alpha = float(alpha)
+
+    def act(self, obs, rng, positions=None):
+        return random_directions(rng, *self.shape) * self.alpha
+
+    def describe(self) -> str:
+        return f"alpha={self.alpha:g}"
+
+
+class Ballistic(Policy):
+    """Always the body x axis at full radius: memoryless and deterministic given the frames."""
+
+    name = "ballistic"
+
+    def act(self, obs, rng, positions=None):
+        req = np.zeros(self.shape)
+        req[..., 0] = 1.0
+        return req
+
+
+class Tumble(Policy):
+    """Run and tumble, range-only, one round of memory.
+
+    The statistic is the mean range to the visible neighbours (units of V). After each round an
+    agent keeps its heading if the statistic grew strictly, otherwise it draws a new uniformly
+    random heading (in its body frame, which persists between rounds). First round: random.
+    """
+
+    name = "tumble"
+    observes = True
+
+    def reset(self, batch, n, dim, rng):
+        super().reset(batch, n, dim, rng)
+        self.heading = random_directions(rng, batch, n, dim)
+        self.last = None
+
+    def act(self, obs, rng, positions=None):
+        if obs is None:
+            raise ValueError("tumble needs the range observation")
+        stat = mean_visible_range(np.asarray(obs, dtype=np.float64))
+        if self.last is not None:
+            tumble = ~(stat > self.last)
+            fresh = random_directions(rng, *self.shape)
+            self.heading = np.where(tumble[..., None], fresh, self.heading)
+        self.last = stat
+        return self.heading.copy()
+
+
+class Centroid(Policy):
+    """Privileged (reads positions, not range-only): straight away from the swarm's centroid."""
+
+    name = "centroid"
+    privileged = True
+    body_frame = False
+
+    def act(self, obs, rng, positions=None):
+        if positions is None:
+            raise ValueError(
+                "the centroid policy is privileged: it needs positions (world frame), which a "
+                "range-only setting does not provide"
+            )
+        pos = np.asarray(positions, dtype=np.float64)
+        away = pos - pos.mean(axis=1, keepdims=True)
+        norm = np.sqrt((away * away).sum(axis=-1, keepdims=True))
+        return np.divide(away, norm, out=np.zeros_like(away), where=norm > 0)
+
+
+class Stay(Policy):
+    """Never move (zero requests)."""
+
+    name = "stay"
+    isotropic = True
+
+    def act(self, obs, rng, positions=None):
+        return np.zeros(self.shape)
+
+
+POLICIES = {cls.name: cls for cls in (RandomDirection, Alpha, Ballistic, Tumble, Centroid, Stay)}
+
+
+def make_policy(name: str) -> Policy:
+    """A policy by name; ``alpha=0.25`` style sets alpha. ValueError naming the choices."""
+    base, _, arg = name.partition("=")
+    if base not in POLICIES:
+        raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
+    if arg:
+        if base != "alpha":
+            raise ValueError(f"policy {base!r} takes no parameter, got {name!r}")
+        try:
+            return Alpha(float(arg))
+        except ValueError as err:
+            raise ValueError(f"bad policy {name!r}: {err}") from None
+    return POLICIES[base]()
+
+
+def load_policy(spec: str) -> Policy:
+    """A baseline by name (``make_policy``) or a trained model from a ``.zip`` path."""
+    if spec.endswith(".zip") or "/" in spec:
+        from training.model_policy import ModelPolicy  # needs the `train` extra
+
+        return ModelPolicy.load(spec)
+    return make_policy(spec)
+
+
+def _check_env(policy: Policy, env) -> None:
+    problems = []
+    if env.action_type != "vector":
+        problems.append(f"action_type='vector' (got {env.action_type!r})")
+    if policy.observes and (
+        env.obs_mode != "sorted" or env.history != 0 or env.max_neighbors != env.n_agents - 1
+    ):
+        problems.append("obs_mode='sorted', history=0 and max_neighbors=n_agents-1")
+    if (policy.privileged or not policy.body_frame) and not env.compass:
+        problems.append("compass=True (it acts in the world frame)")
+    if problems:
+        raise ValueError(
+            f"policy {policy.describe()!r} needs an environment with " + "; ".join(problems)
+        )
+
+
+def act_in_env(policy: Policy, env, observations: dict, rng: np.random.Generator) -> dict:
+    """One round of ``policy`` in a ``swarm_env.parallel_env``: observations dict -> actions dict.
+
+    Call ``policy.reset(1, env.n_agents, env.dim, rng)`` after each ``env.reset``. Privileged
+    policies read ``env.state()`` (positions relative to the centroid, units of V) and need
+    ``compass=True``; ValueError when the environment's options do not fit the policy.
+    """
+    _check_env(policy, env)
+    agents = env.possible_agents
+    obs = np.stack([observations[a] for a in agents])[None] if policy.observes else None
+    positions = env.state().reshape(1, env.n_agents, env.dim) if policy.privileged else None
+    req = np.asarray(policy.act(obs, rng, positions=positions), dtype=np.float64)[0]
+    return {a: req[i].astype(np.float32) for i, a in enumerate(agents)}
+
+
+def run_env_episode(policy: Policy, env, seed: int) -> dict:
+    """Play one episode of ``policy`` in ``env`` from ``reset(seed=seed)``; the last infos."""
+    rng = np.random.default_rng(seed)
+    observations, infos = env.reset(seed=seed)
+    policy.reset(1, env.n_agents, env.dim, rng)
+    while env.agents:
+        observations, _, _, _, infos = env.step(act_in_env(policy, env, observations, rng))
+    return infos

@@ -1,0 +1,210 @@
+"""``swarm-env reproduce``: every experiment of SPEC 2, its JSON, CSV and figures, and REPORT.md.
+
+Full size is the paper's: 1,000,000 two-agent runs of 100 rounds, the Bellman equation at
+(400, 256), (800, 512) and (1200, 1024), and the topology study at N = 10 (200 runs per group)
+and N = 20, 50 (100 runs), 5,000 rounds each. ``quick`` shrinks every size so the whole command
+takes seconds; it is the README's main-job command.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from swarm_env.study import GROUPS, PAPER_SEED, StudyConfig, run_topology_study
+
+PAPER = {
+    "mean_d1": 2 / np.pi,
+    "mean_d1_sq": 0.5,
+    "hitting_time_mean": 9.51,
+    "hitting_time_se": 0.009,
+    "bellman_h0": 9.50,
+    "bellman_residual": 5e-14,
+}
+
+
+@dataclass(frozen=True)
+class ReproduceSize:
+    """How big each experiment is."""
+
+    two_agent_runs: int
+    two_agent_rounds: int
+    bellman_sizes: tuple[tuple[int, int], ...]
+    topology_runs: int
+    size_runs: int
+    rounds: int
+    sizes: tuple[int, ...] = (20, 50)
+
+
+FULL = ReproduceSize(1_000_000, 100, ((400, 256), (800, 512), (1200, 1024)), 200, 100, 5000)
+QUICK = ReproduceSize(100_000, 100, ((200, 128), (400, 256)), 40, 20, 1000)
+
+
+def _fmt(x, digits: int = 4) -> str:
+    if x is None:
+        return "n/a"
+    if isinstance(x, float):
+        return f"{x:.{digits}f}"
+    return str(x)
+
+
+def expansion_by_round(series: dict, by: int) -> float:
+    """Share of the median diameter's total change that happened by round ``by``."""
+    rounds = np.asarray(series["round"])
+    median = np.asarray(series["diameter"]["median"])
+    total = median[-1] - median[0]
+    if total <= 0:
+        return float("nan")
+    k = int(np.searchsorted(rounds, min(by, rounds[-1])))
+    return float((median[k] - median[0]) / total)
+
+
+def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool = True) -> dict:
+    """Run everything, write every file into ``out``; returns a summary dict."""
+    from baselines import figures_topology as ft
+    from baselines import figures_two_agent as f2
+    from baselines.bellman import solve_bellman
+    from baselines.two_agent import run_two_agent
+    from swarm_env.cli import write_topology
+    from swarm_env.results import write_json
+
+    size = QUICK if quick else FULL
+    start = time.perf_counter()
+    files: list[str] = []
+
+    def keep(path) -> None:
+        files.append(Path(path).name)
+
+    # Two agents (SPEC 2.1) and the Bellman equation (SPEC 2.2).
+    two = run_two_agent(
+        runs=size.two_agent_runs, rounds=size.two_agent_rounds, target=0.97, seed=PAPER_SEED,
+        workers=workers, progress=progress,
+    )  # fmt: skip
+    keep(write_json(out / "two_agent.json", two))
+    bellman = [solve_bellman(cells=m, quadrature=q, target=0.97) for m, q in size.bellman_sizes]
+    keep(write_json(out / "bellman.json", bellman[-1]))
+    keep(write_json(out / "bellman_sizes.json", bellman))
+    keep(f2.plot_drift(two, out / "drift.png"))
+    keep(f2.plot_occupancy(two, out / "two_agent_occupancy.png"))
+    keep(f2.plot_hitting_times(two, out / "hitting_times.png", bellman[-1]["h0"]))
+
+    # The topology study (SPEC 2.3): N = 10, then the size sensitivity.
+    studies = {}
+    for n, runs in [(10, size.topology_runs)] + [(m, size.size_runs) for m in size.sizes]:
+        cfg = StudyConfig(n_agents=n, runs=runs, rounds=size.rounds, groups=GROUPS)
+        studies[n] = run_topology_study(cfg, workers=workers, progress=progress)
+        stem = "topology" if n == 10 else f"topology_n{n}"
+        write_topology(out, studies[n], stem)
+        files += [f"{stem}.json", f"{stem}_runs.csv"]
+    keep(ft.plot_final_diameter(studies[10], out / "final_diameter_n10.png"))
+    keep(ft.plot_density_scatter(studies[10], out / "density_vs_final.png"))
+    keep(
+        ft.plot_final_diameter_sizes(
+            [studies[m] for m in size.sizes], out / "final_diameter_sizes.png"
+        )
+    )
+    keep(ft.plot_diameter_over_time(studies[10], out / "diameter_over_time.png"))
+
+    seconds = time.perf_counter() - start
+    report = render_report(two, bellman, studies, size, quick, seconds)
+    (out / "REPORT.md").write_text(report)
+    files.append("REPORT.md")
+    return {"seconds": seconds, "files": files, "report": report}
+
+
+def render_report(two, bellman, studies, size, quick, seconds) -> str:
+    """The Markdown report: each reproduced figure beside the paper's value where SPEC gives one."""
+    ht = two["hitting_time"]
+    rows = [
+        ("E[D_1] (V = 1, D_0 = 0)", _fmt(two["mean_d1"]), f"± {_fmt(two.get('mean_d1_se'), 5)}",
+         "2/pi = 0.6366"),
+        ("E[D_1^2]", _fmt(two["mean_d1_sq"]), f"± {_fmt(two.get('mean_d1_sq_se'), 5)}", "1/2"),
+        ("mean hitting time of D >= 0.97", _fmt(ht["mean"], 3), f"± {_fmt(ht['se'], 4)}",
+         "9.51 ± 0.009"),
+        ("hitting time median [5%, 95%]",
+         f"{ht['median']} [{ht['quantiles']['0.05']}, {ht['quantiles']['0.95']}]", "", "-"),
+        ("not entered by round 100", _fmt(two["not_entered_fraction"], 6), "", "-"),
+        ("first round with mean D_t > 0.97", _fmt(two["mean_exceeds_round"]), "", "-"),
+        ("  occupancy / entered at that round",
+         f"{_fmt(two['occupancy_at_mean_exceeds_round'], 3)} / "
+         f"{_fmt(two['entered_at_mean_exceeds_round'], 3)}", "", "-"),
+    ]  # fmt: skip
+    for b in bellman:
+        rows.append((
+            f"Bellman h_b(0), (M, Q) = ({b['cells']}, {b['quadrature']})", _fmt(b["h0"]),
+            f"residual {b['residual']:.1e}", "about 9.50, residual < 5e-14",
+        ))  # fmt: skip
+    worst_drift = max(
+        abs(d["mc_gain"] - d["theory_gain"]) / d["se"] if d.get("se") else 0.0 for d in two["drift"]
+    )
+    rows.append(
+        (
+            "drift lemma: largest deviation from theory, in SE",
+            f"{worst_drift:.2f}",
+            "",
+            "(V - D)^2 / 2",
+        )
+    )
+    lines = [
+        "# swarm-env: reproduction of the paper's experiments",
+        "",
+        f"Size: {'quick' if quick else 'full (the paper)'}; wall time {seconds:.1f} s. "
+        f"Two agents: {two['runs']:,} runs x {two['rounds']} rounds. Topology: "
+        f"{size.rounds} rounds; N = 10 with {size.topology_runs} runs per group, "
+        f"N = {', '.join(map(str, size.sizes))} with {size.size_runs}.",
+        "",
+        "## Two agents and the Bellman equation",
+        "",
+        "| quantity | this run | uncertainty | paper |",
+        "|---|---|---|---|",
+        *[f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows],
+        "",
+        "![drift](drift.png) ![occupancy](two_agent_occupancy.png)",
+        "![hitting times](hitting_times.png)",
+        "",
+        "## Topology study",
+        "",
+        "| N | group | median final diameter / V [IQR] | tree stretch | edges lost | "
+        "disconnected runs | expansion by round 500 |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    orders = {}
+    for n, study in studies.items():
+        medians = {}
+        for g, block in study["groups"].items():
+            d = block["final_diameter"]
+            medians[g] = d["median"]
+            lines.append(
+                f"| {n} | {g} | {d['median']:.3f} [{d['q25']:.3f}, {d['q75']:.3f}] | "
+                f"{block['tree_stretch']['median']:.3f} | {block['edges_lost']} | "
+                f"{block['connectivity_lost_runs']} | "
+                f"{expansion_by_round(study['series'][g], 500):.0%} |"
+            )
+        orders[n] = sorted(medians, key=medians.get)
+    same = len({tuple(o) for o in orders.values()}) == 1
+    lost = sum(b["edges_lost"] for s in studies.values() for b in s["groups"].values())
+    disc = sum(b["connectivity_lost_runs"] for s in studies.values() for b in s["groups"].values())
+    complete_max = max(max(s["per_run"]["complete"]["final_diameter"]) for s in studies.values())
+    lines += [
+        "",
+        "| paper's claim | this run |",
+        "|---|---|",
+        f"| no edge or connectivity loss | {lost} edges lost, {disc} disconnected runs |",
+        f"| complete graphs stay at diameter V | largest final diameter {complete_max:.12f} V |",
+        "| paths expand over many visibility ranges | median final path diameter "
+        + ", ".join(f"{s['groups']['path']['final_diameter']['median']:.2f} V (N = {n})"
+                    for n, s in studies.items()) + " |",
+        "| median final diameter ordered by initial topology alike at every size | "
+        + ("same order at every size: " if same else "orders differ: ")
+        + "; ".join(f"N = {n}: {' < '.join(o)}" for n, o in orders.items()) + " |",
+        "",
+        "![final diameter](final_diameter_n10.png)",
+        "![density](density_vs_final.png)",
+        "![sizes](final_diameter_sizes.png)",
+        "![over time](diameter_over_time.png)",
+        "",
+    ]  # fmt: skip
+    return "\n".join(lines)
