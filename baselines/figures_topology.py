@@ -32,7 +32,7 @@ def _save(fig, path) -> Path:
     return path
 
 
-def _final_diameter_axes(ax, result: dict, title: str) -> None:
+def _final_diameter_axes(ax, result: dict, title: str, log: bool = False) -> None:
     groups = list(result["groups"])
     data = [result["per_run"][g]["final_diameter"] for g in groups]
     parts = ax.violinplot(data, showextrema=False)
@@ -41,9 +41,11 @@ def _final_diameter_axes(ax, result: dict, title: str) -> None:
         body.set_alpha(0.45)
     ax.boxplot(data, widths=0.15, showfliers=False, medianprops={"color": "black"})
     ax.set_xticks(range(1, len(groups) + 1), groups)
-    ax.set_ylabel("final diameter / V")
+    ax.set_ylabel("final diameter / V" + (" (log scale)" if log else ""))
+    if log:
+        ax.set_yscale("log")
     ax.set_title(title)
-    ax.grid(axis="y", alpha=0.3)
+    ax.grid(axis="y", which="both", alpha=0.3)
 
 
 def plot_final_diameter(result: dict, path) -> Path:
@@ -56,10 +58,11 @@ def plot_final_diameter(result: dict, path) -> Path:
 
 
 def plot_final_diameter_sizes(results: list[dict], path) -> Path:
-    """Final diameter per group, one panel per swarm size (the size sensitivity study)."""
+    """Final diameter per group, one panel per swarm size (the size sensitivity study); log
+    scale, since paths at N = 50 reach tens of V while complete graphs stay at 1."""
     fig, axes = plt.subplots(1, len(results), figsize=(5.2 * len(results), 4.2), squeeze=False)
     for ax, result in zip(axes[0], results, strict=True):
-        _final_diameter_axes(ax, result, f"N = {result['n_agents']}, {result['runs']} runs")
+        _final_diameter_axes(ax, result, f"N = {result['n_agents']}, {result['runs']} runs", True)
     return _save(fig, path)
 
 

@@ -168,7 +168,7 @@ def render_report(two, bellman, studies, size, quick, seconds) -> str:
         "## Topology study",
         "",
         "| N | group | median final diameter / V [IQR] | tree stretch | edges lost | "
-        "disconnected runs | expansion by round 500 |",
+        "disconnected runs | share of expansion by round 100 / 500 |",
         "|---|---|---|---|---|---|---|",
     ]
     orders = {}
@@ -181,6 +181,7 @@ def render_report(two, bellman, studies, size, quick, seconds) -> str:
                 f"| {n} | {g} | {d['median']:.3f} [{d['q25']:.3f}, {d['q75']:.3f}] | "
                 f"{block['tree_stretch']['median']:.3f} | {block['edges_lost']} | "
                 f"{block['connectivity_lost_runs']} | "
+                f"{expansion_by_round(study['series'][g], 100):.0%} / "
                 f"{expansion_by_round(study['series'][g], 500):.0%} |"
             )
         orders[n] = sorted(medians, key=medians.get)

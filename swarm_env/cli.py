@@ -20,6 +20,13 @@ class UsageError(Exception):
     """Bad input found before any work started."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments end with one line on stderr and status 2 (no usage dump)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -262,11 +269,13 @@ def cmd_reproduce(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from swarm_env.study import GROUPS, PAPER_SEED, default_workers
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="swarm-env",
         description="Range-only swarm dispersion: experiments and benchmarks.",
     )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sub = parser.add_subparsers(
+        dest="command", required=True, metavar="COMMAND", parser_class=_Parser
+    )
 
     p = sub.add_parser("topology", help="the topology study (SPEC 2.3)")
     p.add_argument("--n-agents", type=_positive_int, default=10, help="agents per swarm [10]")
