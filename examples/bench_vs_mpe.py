@@ -15,41 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
-from collections.abc import Callable
-
-import numpy as np
 
 import swarm_env
-
-
-def draw_actions(env, steps: int, rng: np.random.Generator) -> list[dict]:
-    """``steps`` action dicts for every possible agent, drawn uniformly from the action space."""
-    agents = env.possible_agents
-    space = env.action_space(agents[0])
-    if hasattr(space, "n"):
-        table = rng.integers(0, space.n, (steps, len(agents)))
-    else:
-        table = rng.uniform(space.low, space.high, (steps, len(agents)) + space.shape)
-        table = table.astype(space.dtype)
-    return [dict(zip(agents, row, strict=True)) for row in table]
-
-
-def steps_per_second(make: Callable[[], object], steps: int, seed: int) -> float:
-    """Environment steps per second over ``steps`` steps of random actions."""
-    env = make()
-    env.reset(seed=seed)
-    actions = draw_actions(env, steps, np.random.default_rng(seed))
-    env.step(actions[0])  # warm up (numba kernels are compiled or loaded once per process)
-    env.reset(seed=seed)
-    start = time.perf_counter()
-    for action in actions:
-        env.step(action)
-        if not env.agents:
-            env.reset()
-    seconds = time.perf_counter() - start
-    env.close()
-    return steps / seconds
+from swarm_env.bench import env_row, env_steps_per_second
 
 
 def main() -> None:
@@ -63,7 +31,7 @@ def main() -> None:
     n = args.n_agents
 
     rows = []
-    ours = steps_per_second(
+    ours = env_steps_per_second(
         lambda: swarm_env.parallel_env(n_agents=n, max_cycles=10 * args.steps),
         args.steps,
         args.seed,
@@ -75,7 +43,7 @@ def main() -> None:
         simple_spread_v3 = None
         print("mpe2 is not installed: `pip install mpe2` to compare; timing swarm-env only.")
     if simple_spread_v3 is not None:
-        theirs = steps_per_second(
+        theirs = env_steps_per_second(
             lambda: simple_spread_v3.parallel_env(N=n, max_cycles=10 * args.mpe_steps),
             args.mpe_steps,
             args.seed,
@@ -89,21 +57,7 @@ def main() -> None:
         print(f"  ratio swarm-env / mpe2: {rows[0][1] / rows[1][1]:,.1f}x")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(
-                [
-                    {
-                        "component": name,
-                        "n_agents": n,
-                        "batch": 1,
-                        "workers": 1,
-                        "agent_steps_per_s": rate * n,
-                        "env_steps_per_s": rate,
-                    }
-                    for name, rate in rows
-                ],
-                fh,
-                indent=2,
-            )
+            json.dump([env_row(name, n, rate) for name, rate in rows], fh, indent=2)
 
 
 if __name__ == "__main__":

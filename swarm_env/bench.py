@@ -7,7 +7,9 @@ so no measured step starts from a frozen configuration. With ``workers`` W > 1, 
 the same measurement at the same time and their rates are added.
 
 Rows (SPEC 5.3): ``component``, ``n_agents``, ``batch``, ``workers``, ``agent_steps_per_s`` and
-``env_steps_per_s`` (for the core: swarm-rounds per second, one swarm stepping once).
+``env_steps_per_s`` (for the core: swarm-rounds per second, one swarm stepping once). The
+``parallel_env`` row times the PettingZoo environment (one swarm of N = 10) through the full dict
+API, as ``examples/bench_vs_mpe.py`` does beside mpe2.
 """
 
 from __future__ import annotations
@@ -73,6 +75,52 @@ def _measure_reference(n: int, batch: int, seconds: float, seed: int) -> tuple:
     return steps * batch * n, elapsed
 
 
+def draw_actions(env, steps: int, rng: np.random.Generator) -> list[dict]:
+    """``steps`` action dicts for every possible agent, drawn uniformly from the action space."""
+    agents = env.possible_agents
+    space = env.action_space(agents[0])
+    if hasattr(space, "n"):
+        table = rng.integers(0, space.n, (steps, len(agents)))
+    else:
+        table = rng.uniform(space.low, space.high, (steps, len(agents)) + space.shape)
+        table = table.astype(space.dtype)
+    return [dict(zip(agents, row, strict=True)) for row in table]
+
+
+def env_steps_per_second(make: Callable[[], object], steps: int, seed: int) -> float:
+    """Environment steps per second over ``steps`` steps of random actions."""
+    env = make()
+    env.reset(seed=seed)
+    actions = draw_actions(env, steps, np.random.default_rng(seed))
+    env.step(actions[0])  # warm up (numba kernels are compiled or loaded once per process)
+    env.reset(seed=seed)
+    start = time.perf_counter()
+    for action in actions:
+        env.step(action)
+        if not env.agents:
+            env.reset()
+    seconds = time.perf_counter() - start
+    env.close()
+    return steps / seconds
+
+
+def env_row(component: str, n: int, env_steps_per_s: float) -> dict:
+    """A bench row for an environment holding one swarm of ``n`` agents."""
+    return _row(component, n, 1, 1, env_steps_per_s * n)
+
+
+def bench_parallel_env(n: int = 10, steps: int = 20_000) -> dict:
+    """``swarm_env.parallel_env`` through the full Parallel dict API with random actions drawn
+    in advance (sampling ``action_space`` each step would time gymnasium, not the env); episodes
+    run until absorbing and are reset inside the timed loop. One row."""
+    import swarm_env
+
+    rate = env_steps_per_second(
+        lambda: swarm_env.parallel_env(n_agents=n, max_cycles=10 * steps), steps, 0
+    )
+    return env_row("parallel_env", n, rate)
+
+
 def _row(component: str, n: int, batch: int, workers: int, agent_steps_per_s: float) -> dict:
     return {
         "component": component,
@@ -121,4 +169,5 @@ def run_bench(
             add(bench_core(n, batch, w, seconds))
     for n, batch in CORE_SETTINGS[:2]:
         add(bench_reference(n, batch, seconds))
+    add(bench_parallel_env(10, steps=max(1000, int(13_000 * seconds))))
     return rows
