@@ -64,12 +64,11 @@ def expansion_by_round(series: dict, by: int) -> float:
 
 def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool = True) -> dict:
     """Run everything, write every file into ``out``; returns a summary dict."""
-    from baselines import figures_topology as ft
     from baselines import figures_two_agent as f2
     from baselines.bellman import solve_bellman
     from baselines.two_agent import run_two_agent
-    from swarm_env.cli import write_topology
-    from swarm_env.results import write_json
+    from swarm_env.cli import topology_figures, write_topology
+    from swarm_env.results import write_json, write_text
 
     size = QUICK if quick else FULL
     start = time.perf_counter()
@@ -98,19 +97,13 @@ def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool =
         studies[n] = run_topology_study(cfg, workers=workers, progress=progress)
         stem = "topology" if n == 10 else f"topology_n{n}"
         write_topology(out, studies[n], stem)
-        files += [f"{stem}.json", f"{stem}_runs.csv"]
-    keep(ft.plot_final_diameter(studies[10], out / "final_diameter_n10.png"))
-    keep(ft.plot_density_scatter(studies[10], out / "density_vs_final.png"))
-    keep(
-        ft.plot_final_diameter_sizes(
-            [studies[m] for m in size.sizes], out / "final_diameter_sizes.png"
-        )
-    )
-    keep(ft.plot_diameter_over_time(studies[10], out / "diameter_over_time.png"))
+        files += [f"{stem}.json", f"{stem}_runs.csv", f"{stem}_series.csv"]
+    for path in topology_figures(out, list(studies.values())):
+        keep(path)
 
     seconds = time.perf_counter() - start
     report = render_report(two, bellman, studies, size, quick, seconds)
-    (out / "REPORT.md").write_text(report)
+    write_text(out / "REPORT.md", report)
     files.append("REPORT.md")
     return {"seconds": seconds, "files": files, "report": report}
 
@@ -202,7 +195,7 @@ def render_report(two, bellman, studies, size, quick, seconds) -> str:
         + ("same order at every size: " if same else "orders differ: ")
         + "; ".join(f"N = {n}: {' < '.join(o)}" for n, o in orders.items()) + " |",
         "",
-        "![final diameter](final_diameter_n10.png)",
+        "![final diameter](final_diameter.png)",
         "![density](density_vs_final.png)",
         "![sizes](final_diameter_sizes.png)",
         "![over time](diameter_over_time.png)",

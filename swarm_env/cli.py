@@ -88,33 +88,78 @@ def topology_summary(result: dict) -> str:
 
 
 def write_topology(out, result: dict, stem: str = "topology") -> None:
-    """``{stem}.json`` (contract + series) and ``{stem}_runs.csv`` (one row per run)."""
-    from swarm_env.study import RUN_FIELDS
+    """``{stem}.json`` (the contract), ``{stem}_runs.csv`` (one row per run) and
+    ``{stem}_series.csv`` (per group and recorded round, percentiles over runs)."""
+    from swarm_env.study import RUN_FIELDS, STAT_KEYS
 
-    per_run = result["per_run"]
     rows = []
-    for group, runs in per_run.items():
+    for group, runs in result["per_run"].items():
         for i in range(len(runs["final_diameter"])):
             rows.append([group, i] + [runs[k][i] for k in RUN_FIELDS])
     write_csv(out / f"{stem}_runs.csv", ["group", "run", *RUN_FIELDS], rows)
-    write_json(out / f"{stem}.json", {k: v for k, v in result.items() if k != "per_run"})
+    metrics = ("diameter", "tree_stretch", "boundary_edges")
+    header = ["group", "round"] + [f"{m}_{s}" for m in metrics for s in STAT_KEYS]
+    rows = []
+    for group, series in result["series"].items():
+        for k, rnd in enumerate(series["round"]):
+            rows.append([group, rnd] + [series[m][s][k] for m in metrics for s in STAT_KEYS])
+    write_csv(out / f"{stem}_series.csv", header, rows)
+    write_json(
+        out / f"{stem}.json", {k: v for k, v in result.items() if k not in ("per_run", "series")}
+    )
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected integers like 10 or 10,20,50, got {text!r}"
+        ) from None
+    if not sizes or min(sizes) < 2 or len(set(sizes)) != len(sizes):
+        raise argparse.ArgumentTypeError(f"expected distinct integers >= 2, got {text!r}")
+    return sizes
+
+
+def topology_figures(out, results: list[dict]) -> list:
+    """The topology figures of the first size, and the size comparison if there are several."""
+    from baselines import figures_topology as ft
+
+    first = results[0]
+    paths = [
+        ft.plot_final_diameter(first, out / "final_diameter.png"),
+        ft.plot_density_scatter(first, out / "density_vs_final.png"),
+        ft.plot_diameter_over_time(first, out / "diameter_over_time.png"),
+    ]
+    if len(results) > 1:
+        paths.append(ft.plot_final_diameter_sizes(results[1:], out / "final_diameter_sizes.png"))
+    return paths
 
 
 def cmd_topology(args) -> int:
     from swarm_env.study import StudyConfig, run_topology_study
 
     try:
-        config = StudyConfig(
-            n_agents=args.n_agents, runs=args.runs, rounds=args.rounds, groups=args.groups,
-            seed=args.seed, dim=args.dim,
-        )  # fmt: skip
+        configs = [
+            StudyConfig(
+                n_agents=n, runs=args.runs, rounds=args.rounds, groups=args.groups,
+                seed=args.seed, dim=args.dim,
+            )
+            for n in args.n_agents
+        ]  # fmt: skip
     except ValueError as err:
         raise UsageError(str(err)) from None
     out = _out(args)
-    result = run_topology_study(config, workers=args.workers, progress=not args.no_progress)
-    write_topology(out, result)
-    print(topology_summary(result))
-    print(f"wrote {out / 'topology.json'} and {out / 'topology_runs.csv'}")
+    results = []
+    for k, config in enumerate(configs):
+        result = run_topology_study(config, workers=args.workers, progress=not args.no_progress)
+        stem = "topology" if k == 0 else f"topology_n{config.n_agents}"
+        write_topology(out, result, stem)
+        print(topology_summary(result))
+        print(f"wrote {out / stem}.json, {stem}_runs.csv and {stem}_series.csv")
+        results.append(result)
+    figures = topology_figures(out, results)
+    print("figures: " + ", ".join(p.name for p in figures))
     return 0
 
 
@@ -246,7 +291,7 @@ def cmd_evaluate(args) -> int:
     write_topology(out, result, "evaluate")
     print(topology_summary(result))
     print(evaluate_summary(result))
-    print(f"wrote {out / 'evaluate.json'} and {out / 'evaluate_runs.csv'}")
+    print(f"wrote {out / 'evaluate.json'}, evaluate_runs.csv and evaluate_series.csv")
     return 0
 
 
@@ -278,7 +323,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = sub.add_parser("topology", help="the topology study (SPEC 2.3)")
-    p.add_argument("--n-agents", type=_positive_int, default=10, help="agents per swarm [10]")
+    p.add_argument(
+        "--n-agents", type=_sizes, default=[10],
+        help="agents per swarm, or several (10,20,50) for the size study; the first writes "
+        "topology.json, the others topology_nN.json [10]",
+    )  # fmt: skip
     p.add_argument("--runs", type=_positive_int, default=200, help="runs per group [200]")
     p.add_argument("--rounds", type=_positive_int, default=5000, help="rounds per run [5000]")
     p.add_argument(

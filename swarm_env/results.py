@@ -28,9 +28,16 @@ def prepare_out_dir(path: str | os.PathLike) -> Path:
     return out
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _atomic(path: Path, write) -> Path:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
         with os.fdopen(fd, "w", newline="") as handle:
             write(handle)
         os.replace(tmp, path)
@@ -54,3 +61,8 @@ def write_csv(path: str | os.PathLike, header: Sequence[str], rows: Iterable[Seq
         writer.writerows(rows)
 
     return _atomic(Path(path), write)
+
+
+def write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text``, atomically."""
+    return _atomic(Path(path), lambda f: f.write(text))

@@ -7,7 +7,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 
 def independent_edges(positions: np.ndarray, visibility: float) -> np.ndarray:
-    """Visibility adjacency recomputed with plain numpy (np.linalg.norm), independent of the core."""
+    """Visibility adjacency recomputed with plain numpy (np.linalg.norm), not with the core."""
     pos = np.asarray(positions, dtype=np.float64)
     dist = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
     adj = dist <= visibility
@@ -29,7 +29,7 @@ def random_tree_configuration(rng, batch, n, dim, visibility, reach=1.0):
 
 
 def away_from_farthest(positions: np.ndarray, visibility: float) -> np.ndarray:
-    """The worst case: each agent's unit request points straight away from its farthest neighbour."""
+    """The worst case: each agent's unit request points straight away from its farthest one."""
     pos = np.asarray(positions)
     adj = independent_edges(pos, visibility)
     dist = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)

@@ -83,7 +83,7 @@ def test_without_band_rounding_would_lose_edges_and_the_exact_check_prevents_it(
 
 
 def test_default_band_large_coordinates_no_reverts(rng):
-    """Far from the origin (1e4 V), rounding grows with the coordinates; the margin still covers it."""
+    """Far from the origin (1e4 V) rounding grows with the coordinates; the margin covers it."""
     pos, req = ulp_pairs(rng, 50_000, centre_scale=2e4)
     out = se.step(pos, req, 1.0)
     assert out.reverted.sum() == 0 and out.edges_lost.sum() == 0

@@ -95,8 +95,19 @@ def test_cli_topology_writes_contract(tmp_path, capsys):
     with open(tmp_path / "topology_runs.csv") as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 20 and set(rows[0]) == {"group", "run", *RUN_FIELDS}
+    with open(tmp_path / "topology_series.csv") as handle:
+        series = list(csv.DictReader(handle))
+    assert len(series) == 2 * 6  # rounds 0, 10, ..., 50 per group
+    assert float(series[0]["diameter_median"]) == pytest.approx(
+        data_median_initial(rows, "complete"), rel=1e-12
+    )
+    assert (tmp_path / "final_diameter.png").read_bytes()[:4] == b"\x89PNG"
     out = capsys.readouterr().out
     assert "complete" in out and "path" in out and "diam/V" in out
+
+
+def data_median_initial(rows, group):
+    return float(np.median([float(r["initial_diameter"]) for r in rows if r["group"] == group]))
 
 
 @pytest.mark.parametrize(
