@@ -6,14 +6,21 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "bench_vs_mpe.py"
 
 
-def run(tmp_path, block_mpe2):
+FAKE_MPE2 = (
+    "import sys, types, swarm_env; fake = types.ModuleType('mpe2'); "
+    "fake.simple_spread_v3 = types.SimpleNamespace(parallel_env=lambda N, max_cycles: "
+    "swarm_env.parallel_env(n_agents=N, max_cycles=max_cycles)); sys.modules['mpe2'] = fake; "
+)
+
+
+def run(tmp_path, block_mpe2, fake_mpe2=False):
     out = tmp_path / "rows.json"
     prelude = "import sys; sys.modules['mpe2'] = None; " if block_mpe2 else "import sys; "
+    if fake_mpe2:
+        prelude = FAKE_MPE2
     argv = ["bench_vs_mpe", "--steps", "300", "--mpe-steps", "20", "--json", str(out)]
     code = (
         f"{prelude}import runpy; sys.argv = {argv!r}; "
@@ -32,21 +39,38 @@ def test_without_mpe2_it_says_so_and_exits_0(tmp_path):
 
 
 def test_with_mpe2_it_prints_the_ratio(tmp_path):
-    pytest.importorskip("mpe2")
-    proc, rows = run(tmp_path, block_mpe2=False)
+    """mpe2 replaced by a stand-in module (it is an optional benchmark dependency that CI does not
+    install): the script's comparison path times both and prints the ratio."""
+    proc, rows = run(tmp_path, block_mpe2=False, fake_mpe2=True)
     assert proc.returncode == 0, proc.stderr
     assert "ratio swarm-env / mpe2" in proc.stdout
     assert [r["component"] for r in rows] == ["parallel_env", "mpe2.simple_spread_v3"]
+    assert all(r["env_steps_per_s"] > 0 for r in rows)
 
 
-def test_the_readme_environment_examples_run():
+def readme_section(title: str) -> str:
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = readme[readme.index("## The PettingZoo environment") :]
+    section = readme[readme.index(f"## {title}") :]
     end = section.find("\n## ", 1)  # up to the next top-level section, if any
-    section = section if end < 0 else section[:end]
+    return section if end < 0 else section[:end]
+
+
+def run_blocks(section: str, least: int) -> dict:
     blocks = re.findall(r"```python\n(.*?)```", section, re.S)
-    assert len(blocks) >= 2
+    assert len(blocks) >= least
     namespace: dict = {}
     for block in blocks:
         exec(block, namespace)  # noqa: S102 - the README's own code
+    return namespace
+
+
+def test_the_readme_environment_examples_run():
+    namespace = run_blocks(readme_section("The PettingZoo environment"), 2)
     assert namespace["infos"]["agent_0"]["edges_lost"] == 0
+
+
+def test_the_readme_core_and_baseline_examples_run():
+    core = run_blocks(readme_section("The core"), 1)
+    assert core["out"].positions.shape == (1000, 10, 2) and (core["out"].edges_lost == 0).all()
+    baselines = run_blocks(readme_section("Baseline policies"), 1)
+    assert baselines["infos"]["agent_0"]["edges_lost"] == 0
