@@ -69,9 +69,8 @@ def plot_final_diameter_sizes(results: list[dict], path) -> Path:
 def plot_density_scatter(result: dict, path) -> Path:
     """Initial edge density against final diameter and against tree stretch (random classes)."""
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4.2))
-    for g in RANDOM_CLASSES:
-        if g not in result["per_run"]:
-            continue
+    present = [g for g in RANDOM_CLASSES if g in result["per_run"]]
+    for g in present:
         runs = result["per_run"][g]
         kw = {"s": 10, "alpha": 0.6, "color": COLORS[g], "label": g}
         left.scatter(runs["initial_density"], runs["final_diameter"], **kw)
@@ -81,7 +80,11 @@ def plot_density_scatter(result: dict, path) -> Path:
     for ax in (left, right):
         ax.set_xlabel("initial edge density")
         ax.grid(alpha=0.3)
-        ax.legend()
+        if present:
+            ax.legend()
+        else:
+            ax.text(0.5, 0.5, "no random-connected group in this run", ha="center",
+                    transform=ax.transAxes)  # fmt: skip
     fig.suptitle(f"Random-connected starts, N = {result['n_agents']}")
     return _save(fig, path)
 
