@@ -64,7 +64,6 @@ are those of the full tensor grid, up to rounding in ``F``.
 
 from __future__ import annotations
 
-import numbers
 import time
 from typing import Any
 
@@ -72,6 +71,8 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 from numba import njit
+
+from swarm_env import checks
 
 __all__ = ["SCHEMES", "solve_bellman", "transition_rows"]
 
@@ -203,12 +204,6 @@ def _transition_matrix(cells: int, quadrature: int, target: float, scheme: str) 
     )
 
 
-def _check_positive_int(name: str, value: Any, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def solve_bellman(
     cells: int = 400,
     quadrature: int = 256,
@@ -233,14 +228,9 @@ def solve_bellman(
     Raises:
         ValueError: naming the argument, before any work.
     """
-    cells = _check_positive_int("cells", cells, 2)
-    quadrature = _check_positive_int("quadrature", quadrature)
-    if (
-        isinstance(target, bool)
-        or not isinstance(target, numbers.Real)
-        or not 0.0 < float(target) < 1.0
-    ):
-        raise ValueError(f"target must be a number in (0, 1) (units of V), got {target!r}")
+    cells = checks.integer("cells", cells, 2)
+    quadrature = checks.integer("quadrature", quadrature, 1)
+    target = checks.open_fraction("target", target)
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
     target = float(target)

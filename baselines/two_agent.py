@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
-import numbers
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -47,7 +46,7 @@ import numpy as np
 from numba import njit
 from tqdm import tqdm
 
-from swarm_env import _kernels
+from swarm_env import _kernels, checks
 from swarm_env.band import DEFAULT_BAND
 from swarm_env.core import range_sq_threshold
 
@@ -308,12 +307,6 @@ def _hitting_time_stats(entries: np.ndarray) -> dict[str, Any]:
 # --------------------------------------------------------------------------- validation
 
 
-def _positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
 def _validate(
     runs: Any,
     rounds: Any,
@@ -323,17 +316,11 @@ def _validate(
     drift_grid: Any,
     drift_samples: Any,
 ) -> tuple[int, int, float, int, int, tuple[float, ...], int]:
-    runs = _positive_int("runs", runs)
-    rounds = _positive_int("rounds", rounds)
-    if (
-        isinstance(target, bool)
-        or not isinstance(target, numbers.Real)
-        or not 0.0 < float(target) < 1.0
-    ):
-        raise ValueError(f"target must be a number in (0, 1) (units of V), got {target!r}")
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    workers = _positive_int("workers", workers)
+    runs = checks.integer("runs", runs, 1)
+    rounds = checks.integer("rounds", rounds, 1)
+    target = checks.open_fraction("target", target)
+    seed = checks.integer("seed", seed, 0)
+    workers = checks.integer("workers", workers, 1)
     grid = DEFAULT_DRIFT_GRID if drift_grid is None else drift_grid
     try:
         grid = tuple(float(d) for d in grid)
@@ -341,7 +328,7 @@ def _validate(
         raise ValueError(f"drift_grid must be a sequence of numbers, got {drift_grid!r}") from None
     if not all(0.0 <= d < 1.0 for d in grid):
         raise ValueError(f"drift_grid values must lie in [0, 1) (units of V), got {drift_grid!r}")
-    samples = runs if drift_samples is None else _positive_int("drift_samples", drift_samples)
+    samples = runs if drift_samples is None else checks.integer("drift_samples", drift_samples, 1)
     return runs, rounds, float(target), int(seed), workers, grid, samples
 
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarm_env import _kernels
+from swarm_env import _kernels, checks
 from swarm_env.actions import draw_body_frames
 from swarm_env.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.core import random_directions, range_sq_threshold, validate_visibility
@@ -86,13 +86,8 @@ class StudyConfig:
     record_every: int = RECORD_EVERY
 
     def __post_init__(self) -> None:
-        for name in ("n_agents", "runs", "rounds", "record_every"):
-            value = getattr(self, name)
-            low = 2 if name == "n_agents" else 1
-            if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
-                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-        if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        for name in ("n_agents", "runs", "rounds", "record_every", "seed"):
+            checks.integer(name, getattr(self, name), {"n_agents": 2, "seed": 0}.get(name, 1))
         if self.dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {self.dim!r}")
         validate_visibility(self.visibility)

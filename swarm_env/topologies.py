@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_env import checks
 from swarm_env.core import as_positions, validate_visibility
 from swarm_env.metrics import edge_count, n_components
 
@@ -39,9 +40,8 @@ __all__ = [
 
 
 def _check_size(batch: int, n_agents: int, dim: int) -> None:
-    for name, value, low in (("batch", batch, 1), ("n_agents", n_agents, 2)):
-        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
-            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    checks.integer("batch", batch, 1)
+    checks.integer("n_agents", n_agents, 2)
     if dim not in (2, 3):
         raise ValueError(f"dim must be 2 or 3, got {dim!r}")
 
