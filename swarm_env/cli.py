@@ -311,8 +311,20 @@ def cmd_reproduce(args) -> int:
 # ---------------------------------------------------------------------------------------------
 
 
+def _run_options(p: argparse.ArgumentParser) -> None:
+    """Options every long-running experiment shares."""
+    from swarm_env.study import default_workers
+
+    p.add_argument(
+        "--workers", type=_positive_int, default=default_workers(),
+        help="worker processes; results do not depend on it [both cores]",
+    )  # fmt: skip
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    from swarm_env.study import GROUPS, PAPER_SEED, default_workers
+    from swarm_env.study import GROUPS, PAPER_SEED
 
     parser = _Parser(
         prog="swarm-env",
@@ -336,14 +348,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument("--seed", type=_seed, default=PAPER_SEED, help=f"base seed [{PAPER_SEED}]")
     p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="2 or 3 [2]")
-    p.add_argument(
-        "--workers",
-        type=_positive_int,
-        default=default_workers(),
-        help="worker processes; results do not depend on it [both cores]",
-    )
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _run_options(p)
     p.set_defaults(func=cmd_topology)
 
     p = sub.add_parser("two-agent", help="the two-agent Monte Carlo (SPEC 2.1)")
@@ -351,14 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rounds", type=_positive_int, default=100, help="rounds per run [100]")
     p.add_argument("--target", type=_target, default=0.97, help="target b in (0, 1) [0.97]")
     p.add_argument("--seed", type=_seed, default=PAPER_SEED, help=f"seed [{PAPER_SEED}]")
-    p.add_argument(
-        "--workers",
-        type=_positive_int,
-        default=default_workers(),
-        help="worker processes; results do not depend on it [both cores]",
-    )
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _run_options(p)
     p.set_defaults(func=cmd_two_agent)
 
     p = sub.add_parser("bellman", help="the Bellman equation of the mean hitting time (SPEC 2.2)")
@@ -385,26 +383,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=_positive_int, default=200, help="runs per group [200]")
     p.add_argument("--rounds", type=_positive_int, default=5000, help="rounds per run [5000]")
     p.add_argument("--seed", type=_seed, default=PAPER_SEED, help=f"base seed [{PAPER_SEED}]")
-    p.add_argument(
-        "--workers",
-        type=_positive_int,
-        default=default_workers(),
-        help="worker processes; results do not depend on it [both cores]",
-    )
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _run_options(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("reproduce", help="all of the paper's experiments, figures and REPORT.md")
-    p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quick", action="store_true", help="reduced sizes, finishes in seconds")
-    p.add_argument(
-        "--workers",
-        type=_positive_int,
-        default=default_workers(),
-        help="worker processes; results do not depend on it [both cores]",
-    )
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _run_options(p)
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("bench", help="throughput of the core and the environment")
