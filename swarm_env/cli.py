@@ -78,9 +78,11 @@ def topology_summary(result: dict) -> str:
         rows.append([
             name, g["runs"], f"{d['median']:.3f}", f"[{d['q25']:.3f}, {d['q75']:.3f}]",
             f"{s['median']:.3f}", g["edges_lost"], g["connectivity_lost_runs"], g["edges_gained"],
-            f"{g['boundary_edges']['median']:g}",
+            f"{g['boundary_edges']['median']:g}", g["reverted_moves"],
         ])  # fmt: skip
-    head = ["group", "runs", "diam/V", "IQR", "stretch", "lost", "disconn", "gained", "bnd"]
+    head = [
+        "group", "runs", "diam/V", "IQR", "stretch", "lost", "disconn", "gained", "bnd", "reverted",
+    ]  # fmt: skip
     return (
         f"topology study: N = {result['n_agents']}, {result['rounds']} rounds, "
         f"seed {result['seed']}, {result['seconds']:.1f} s\n" + _table(head, rows)
@@ -143,7 +145,7 @@ def cmd_topology(args) -> int:
         configs = [
             StudyConfig(
                 n_agents=n, runs=args.runs, rounds=args.rounds, groups=args.groups,
-                seed=args.seed, dim=args.dim,
+                seed=args.seed, dim=args.dim, band=_band(args),
             )
             for n in args.n_agents
         ]  # fmt: skip
@@ -282,7 +284,7 @@ def cmd_evaluate(args) -> int:
         policy = load_policy(args.policy)
         config = StudyConfig(
             n_agents=args.n_agents, runs=args.runs, rounds=args.rounds, groups=args.topology,
-            seed=args.seed,
+            seed=args.seed, band=_band(args),
         )  # fmt: skip
     except ValueError as err:
         raise UsageError(str(err)) from None
@@ -323,6 +325,30 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _band_options(p: argparse.ArgumentParser) -> None:
+    """The tolerance band (units of V), see ``swarm_env.band``."""
+    from swarm_env.band import DEFAULT_BAND
+
+    p.add_argument(
+        "--band-margin",
+        type=float,
+        default=DEFAULT_BAND.margin,
+        help=f"margin subtracted from every radius [{DEFAULT_BAND.margin:g}]",
+    )
+    p.add_argument(
+        "--band-lock",
+        type=float,
+        default=DEFAULT_BAND.lock,
+        help=f"radius below which an agent is locked [{DEFAULT_BAND.lock:g}]",
+    )
+
+
+def _band(args):
+    from swarm_env.band import ToleranceBand
+
+    return ToleranceBand(margin=args.band_margin, lock=args.band_lock)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from swarm_env.study import GROUPS, PAPER_SEED
 
@@ -348,6 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument("--seed", type=_seed, default=PAPER_SEED, help=f"base seed [{PAPER_SEED}]")
     p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="2 or 3 [2]")
+    _band_options(p)
     _run_options(p)
     p.set_defaults(func=cmd_topology)
 
@@ -383,6 +410,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=_positive_int, default=200, help="runs per group [200]")
     p.add_argument("--rounds", type=_positive_int, default=5000, help="rounds per run [5000]")
     p.add_argument("--seed", type=_seed, default=PAPER_SEED, help=f"base seed [{PAPER_SEED}]")
+    _band_options(p)
     _run_options(p)
     p.set_defaults(func=cmd_evaluate)
 

@@ -144,3 +144,17 @@ def test_cli_bench_json_rows(tmp_path, capsys):
     core = {(r["n_agents"], r["batch"]) for r in rows if r["component"] == "core"}
     assert core == {(10, 1000), (50, 100), (2, 100_000)}
     assert all(r["agent_steps_per_s"] > 0 for r in rows)
+
+
+def test_zero_band_needs_the_exact_check_and_it_holds():
+    """SPEC 1.3: with margin = lock = 0, float64 rounding would lose edges in the study; the
+    exact check reverts those moves and no edge is lost."""
+    from swarm_env.band import ToleranceBand
+
+    cfg = StudyConfig(runs=50, rounds=2000, groups=["dense", "path"], seed=1,
+                      band=ToleranceBand(0.0, 0.0))  # fmt: skip
+    result = run_topology_study(cfg, workers=1, progress=False)
+    reverted = sum(g["reverted_moves"] for g in result["groups"].values())
+    assert reverted > 0
+    for g in result["groups"].values():
+        assert g["edges_lost"] == 0 and g["connectivity_lost_runs"] == 0
