@@ -361,8 +361,7 @@ class RangeOnlyDispersion(ParallelEnv):
         view = core.range_view(given, self.visibility, self.band)
         counts = view.n_neighbors[0]
         self._measure = self._reward_measure(view, counts)
-        frame = self._encoder.frame(view)
-        obs = self._encoder.reset(frame)
+        obs = self._encoder.reset(self._encoder.frame(view))[0]
         infos = self._infos(view, counts)
         if self.render_mode == "human":
             self.render()
@@ -411,8 +410,7 @@ class RangeOnlyDispersion(ParallelEnv):
             rewards = dict(zip(agents, change.tolist(), strict=True))
         else:
             rewards = dict.fromkeys(agents, float(change))
-        frame = self._encoder.frame(view)
-        obs = self._encoder.push(frame, body)
+        obs = self._encoder.push(self._encoder.frame(view), body[None])[0]
         terminated = bool(result.absorbing[0])
         truncated = self._cycle >= self.max_cycles
         observations = dict(zip(agents, obs, strict=True))

@@ -50,16 +50,27 @@ def _sorted_frames(ranges, visible, counts, visibility, denom, out):
     """``out[b, i] = [ranges of i's neighbours / V, descending, padded; count / denom]``."""
     batch, n, slots = ranges.shape[0], ranges.shape[1], out.shape[2] - 1
     row = np.empty(n)
+    small = n <= 17  # insertion sort beats the library sort for a handful of neighbours
     for b in range(batch):
         for i in range(n):
             m = 0
             for j in range(n):
                 if visible[b, i, j]:
-                    row[m] = ranges[b, i, j] / visibility
+                    value = ranges[b, i, j] / visibility
+                    if small:  # insert, keeping row[:m] descending
+                        k = m
+                        while k > 0 and row[k - 1] < value:
+                            row[k] = row[k - 1]
+                            k -= 1
+                        row[k] = value
+                    else:
+                        row[m] = value
                     m += 1
-            row[:m].sort()
+            if not small:
+                row[:m].sort()
+                row[:m] = row[:m][::-1].copy()
             for s in range(slots):
-                out[b, i, s] = row[m - 1 - s] if s < m else SENTINEL
+                out[b, i, s] = row[s] if s < m else SENTINEL
             out[b, i, slots] = counts[b, i] / denom
 
 
@@ -121,7 +132,12 @@ def histogram_observations(positions: np.ndarray, visibility: float, bins: int =
 
 
 class RangeEncoder:
-    """Encodes one swarm's range multisets and keeps each agent's optional history."""
+    """Encodes the range multisets of a batch of swarms and keeps each agent's optional history.
+
+    Batch-first: frames are ``(batch, n, frame_size)`` and observations ``(batch, n, size)``
+    float32. The PettingZoo environment uses ``batch = 1``; the vector environment one row per
+    swarm, resetting the history of finished swarms alone (``reset(frame, swarms)``).
+    """
 
     def __init__(
         self,
@@ -132,6 +148,7 @@ class RangeEncoder:
         max_neighbors: int,
         bins: int,
         history: int,
+        batch: int = 1,
     ):
         self.mode = mode
         self.n = n_agents
@@ -140,6 +157,7 @@ class RangeEncoder:
         self.max_neighbors = max_neighbors
         self.bins = bins
         self.history = history
+        self.batch = batch
         if mode == "sorted":
             low = np.full(max_neighbors + 1, SENTINEL)
             low[-1] = 0.0
@@ -149,9 +167,9 @@ class RangeEncoder:
         k = history
         self.low = np.concatenate([np.tile(low, k + 1), np.full(k * dim, -1.0)]).astype(np.float32)
         self.high = np.ones_like(self.low)
-        self._frame = None
-        self._past_frames = np.zeros((n_agents, k, self.frame_size), dtype=np.float32)
-        self._past_actions = np.zeros((n_agents, k, dim), dtype=np.float32)
+        self._frame = np.zeros((batch, n_agents, self.frame_size), dtype=np.float32)
+        self._past_frames = np.zeros((batch, n_agents, k, self.frame_size), dtype=np.float32)
+        self._past_actions = np.zeros((batch, n_agents, k, dim), dtype=np.float32)
 
     @property
     def size(self) -> int:
@@ -162,38 +180,49 @@ class RangeEncoder:
         return spaces.Box(self.low, self.high, dtype=np.float32)
 
     def frame(self, view: RangeView) -> np.ndarray:
-        """One frame per agent ``(n, frame_size)`` float32 from one swarm's range view."""
-        return encode_frames(view, self.visibility, self.mode, self.max_neighbors, self.bins)[0]
+        """One frame per agent ``(batch, n, frame_size)`` float32 from a batch's range view."""
+        return encode_frames(view, self.visibility, self.mode, self.max_neighbors, self.bins)
 
-    def reset(self, frame: np.ndarray) -> np.ndarray:
-        """Start the history from the first frame; return the observations ``(n, size)``."""
-        self._frame = frame
+    def reset(self, frame: np.ndarray, swarms: np.ndarray | None = None) -> np.ndarray:
+        """Start the history of ``swarms`` (all if None; a bool mask or indices) from ``frame``.
+
+        ``frame`` holds the new frames of those swarms only, ``(len(swarms), n, frame_size)``.
+        Returns the observations of the whole batch ``(batch, n, size)``.
+        """
+        sel = slice(None) if swarms is None else swarms
+        # Copy on write: an earlier observation may be this very array (``push`` returns it).
+        self._frame = self._frame.copy()
+        self._frame[sel] = frame
         if not self.history:
-            return frame
-        self._past_frames[:] = frame[:, None, :]
-        self._past_actions[:] = 0.0
+            return self._frame.copy()
+        self._past_frames[sel] = frame[:, :, None, :]
+        self._past_actions[sel] = 0.0
         return self._stack()
 
     def push(self, frame: np.ndarray, requests: np.ndarray | None) -> np.ndarray:
-        """Record the requests just made (body frame) and the new frame; return observations."""
+        """Record the body-frame requests ``(batch, n, dim)`` just made and the new frames.
+
+        Returns the observations ``(batch, n, size)``.
+        """
         if not self.history:
             self._frame = frame
             return frame
-        self._past_frames[:, 1:] = self._past_frames[:, :-1]
-        self._past_frames[:, 0] = self._frame
-        self._past_actions[:, 1:] = self._past_actions[:, :-1]
-        norm = np.sqrt((requests * requests).sum(axis=1, keepdims=True))
+        self._past_frames[:, :, 1:] = self._past_frames[:, :, :-1]
+        self._past_frames[:, :, 0] = self._frame
+        self._past_actions[:, :, 1:] = self._past_actions[:, :, :-1]
+        norm = np.sqrt((requests * requests).sum(axis=-1, keepdims=True))
         # The core projects requests longer than 1 onto the unit sphere; record what it used.
-        self._past_actions[:, 0] = requests / np.maximum(norm, 1.0)
+        self._past_actions[:, :, 0] = requests / np.maximum(norm, 1.0)
         self._frame = frame
         return self._stack()
 
     def _stack(self) -> np.ndarray:
+        b, n = self.batch, self.n
         return np.concatenate(
             [
                 self._frame,
-                self._past_frames.reshape(self.n, -1),
-                self._past_actions.reshape(self.n, -1),
+                self._past_frames.reshape(b, n, -1),
+                self._past_actions.reshape(b, n, -1),
             ],
-            axis=1,
+            axis=2,
         )
