@@ -133,8 +133,55 @@ class ActionDecoder:
                 self.check_finite(arr, agents)
             return arr
         self.check_finite(arr, agents)
-        angle = arr[:, 0] * math.pi
-        return np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        return self._angle_requests(arr)
+
+    @staticmethod
+    def _angle_requests(arr: np.ndarray) -> np.ndarray:
+        angle = arr[..., 0] * math.pi
+        return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+
+    def batch_requests(self, actions: np.ndarray, names=None) -> np.ndarray:
+        """Body-frame requests ``(m, dim)`` float64 from an array of ``m`` actions.
+
+        ``actions`` is ``(m, dim)`` (vector), ``(m, 1)`` or ``(m,)`` (angle), or ``(m,)`` integers
+        (discrete; integral floats are accepted, as vectorised policies emit them). A bad array is
+        a ValueError naming the row by ``names(row)`` (default ``"slot {row}"``).
+        """
+        name = names or (lambda row: f"slot {row}")
+        arr = np.asarray(actions)
+        if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
+            raise ValueError(f"actions must be real numbers, got dtype {arr.dtype}")
+        m = arr.shape[0] if arr.ndim else 0
+        if self.action_type == "discrete":
+            if arr.ndim == 2 and arr.shape[1] == 1:
+                arr = arr[:, 0]
+            if arr.ndim != 1:
+                raise ValueError(f"discrete actions must have shape (m,), got {arr.shape}")
+            if arr.dtype.kind == "f":
+                finite = np.isfinite(arr)
+                index = np.where(finite, arr, -1.0).astype(np.int64)
+                bad = ~finite | (index != arr)
+            else:
+                index = arr.astype(np.int64)
+                bad = np.zeros(arr.shape, dtype=bool)
+            bad |= (index < 0) | (index > self.n_directions)
+            if bad.any():
+                row = int(np.argmax(bad))
+                raise ValueError(
+                    f"action of {name(row)} must be an integer in [0, {self.n_directions}] "
+                    f"(0 = stay), got {arr[row]!r}"
+                )
+            return self.table[index]
+        width = self.dim if self.action_type == "vector" else 1
+        if self.action_type == "angle" and arr.ndim == 1:
+            arr = arr[:, None]
+        if arr.shape != (m, width):
+            raise ValueError(f"actions must have shape ({m}, {width}), got {arr.shape}")
+        arr = np.asarray(arr, dtype=np.float64)
+        if not np.isfinite(arr).all():
+            row = int(np.argmax(~np.isfinite(arr).all(axis=1)))
+            raise ValueError(f"action of {name(row)} must be finite, got {arr[row]}")
+        return arr if self.action_type == "vector" else self._angle_requests(arr)
 
     def check_finite(self, arr: np.ndarray, agents: list[str]) -> None:
         """ValueError naming the first agent whose row of ``arr`` is not finite."""
