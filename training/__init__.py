@@ -1,0 +1,13 @@
+"""The Stable-Baselines3 pipeline: train direction policies on the swarm and evaluate them.
+
+- ``training.config``: ``TrainConfig`` (a typed dataclass), YAML files keyed by setting under
+  ``training/configs/``, ``--set key=value`` overrides; errors name the key.
+- ``training.train``: ``train(config, out)``, what ``swarm-env train`` runs: the vector env, the
+  algorithm, progress CSV, checkpoints, evaluations, resume.
+- ``training.model_policy``: ``ModelPolicy``, a saved model as a ``baselines.policies.Policy``
+  (``swarm-env evaluate --policy DIR/model.zip``).
+- ``training.supersuit_env``: the generic PettingZoo + SuperSuit path, and its two gaps patched.
+
+Needs the ``train`` extra (``pip install -c constraints.txt -e ".[train]"``). Dependencies point
+one way: ``training`` -> ``baselines`` -> ``swarm_env``.
+"""

@@ -1,0 +1,257 @@
+"""Training configurations: one typed dataclass, YAML files keyed by setting, ``--set`` overrides.
+
+A config file (rl-zoo style, ``training/configs/ppo.yaml``) maps setting names to configs::
+
+    sparse-n10:            # a setting: the environment options and the algorithm's
+      algo: ppo            # hyperparameters that train on it, side by side
+      total_timesteps: 4000000
+      env: {n_agents: 10, topology: sparse, history: 2}
+      hyperparams: {n_steps: 32, learning_rate: 3.0e-4}
+
+A file that is one config (its top level has ``algo`` or another field) is a single setting named
+after the file. ``--set key=value`` overrides any field after loading; dotted keys reach into
+``env`` and ``hyperparams`` (``--set env.history=1 --set hyperparams.gamma=0.99``), values are
+read as YAML (``[64, 64]``, ``true``, ``3e-4``). Every error is a ``ConfigError`` (a ValueError)
+that names the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["ConfigError", "TrainConfig", "env_options", "load_config", "parse_override"]
+
+
+class ConfigError(ValueError):
+    """A config key that does not exist, or a value it does not accept; names the key."""
+
+
+VEC_ENVS = ("native", "supersuit")
+# Keyword arguments of the SB3 algorithm that the pipeline sets itself.
+_RESERVED_HYPERPARAMS = ("policy", "env", "seed", "device", "tensorboard_log", "verbose")
+
+
+@dataclass
+class TrainConfig:
+    """Everything one training run needs. Step counts are agent steps: slots x rounds."""
+
+    algo: str = "ppo"
+    """SB3 algorithm: ``ppo`` or ``a2c`` (on-policy), ``sac`` or ``td3`` (off-policy, continuous
+    actions only)."""
+    env: dict = field(default_factory=dict)
+    """Options of ``swarm_env.parallel_env`` (render options excepted); the vector env takes the
+    same. Missing ones take the environment's defaults, and the resolved set is saved."""
+    num_swarms: int = field(default=32, metadata={"min": 1})
+    """Swarms stepped together; the vector env has ``num_swarms * n_agents`` slots."""
+    vec_env: str = "native"
+    """``native`` (``swarm_env.vec_env.SwarmVecEnv``) or ``supersuit`` (the generic PettingZoo
+    path: ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``, one copy per swarm)."""
+    total_timesteps: int = field(default=1_000_000, metadata={"min": 1})
+    """Agent steps to train for (SB3's ``num_timesteps`` counts every slot)."""
+    seed: int = field(default=0, metadata={"min": 0})
+    """Seeds SB3 (torch, numpy, the action space) and the swarms: same seed, same run."""
+    policy: str = "MlpPolicy"
+    """SB3 policy class name."""
+    hyperparams: dict = field(default_factory=dict)
+    """Keyword arguments of the algorithm (``learning_rate``, ``n_steps``, ``policy_kwargs``...)."""
+    torch_threads: int = field(default=1, metadata={"min": 1})
+    """``torch.set_num_threads``: 1 keeps runs repeatable and leaves a core to the env."""
+    log_every: int = field(default=50_000, metadata={"min": 1})
+    """Agent steps between rows of ``progress.csv``."""
+    checkpoint_every: int = field(default=500_000, metadata={"min": 0})
+    """Agent steps between checkpoints in ``checkpoints/`` (0: none but the final model)."""
+    eval_every: int = field(default=0, metadata={"min": 0})
+    """Agent steps between evaluations against ``random`` (0: only the final one)."""
+    eval_runs: int = field(default=100, metadata={"min": 1})
+    """Runs of each evaluation (the topology study's runner, paired against ``random``)."""
+    eval_rounds: int = field(default=0, metadata={"min": 0})
+    """Rounds of each evaluation run (0: the environment's ``max_cycles``)."""
+    eval_group: str = ""
+    """Topology group of the evaluations ("": the environment's ``topology``)."""
+    eval_seed: int = field(default=72_010_001, metadata={"min": 0})
+    """Base seed of the evaluations: its starts are drawn apart from the training swarms'."""
+    tensorboard: bool = False
+    """Log SB3's scalars to ``tensorboard/`` (needs the ``tensorboard`` package)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+_FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
+_TYPES = {
+    "algo": str, "env": dict, "num_swarms": int, "vec_env": str, "total_timesteps": int,
+    "seed": int, "policy": str, "hyperparams": dict, "torch_threads": int, "log_every": int,
+    "checkpoint_every": int, "eval_every": int, "eval_runs": int, "eval_rounds": int,
+    "eval_group": str, "eval_seed": int, "tensorboard": bool,
+}  # fmt: skip
+
+
+def _check_value(key: str, value: Any) -> Any:
+    kind = _TYPES[key]
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)  # 4e6 in YAML
+            else:
+                raise ConfigError(f"{key} must be an integer, got {value!r}")
+        low = _FIELDS[key].metadata.get("min")
+        if low is not None and value < low:
+            raise ConfigError(f"{key} must be an integer >= {low}, got {value!r}")
+    elif kind is bool and not isinstance(value, bool):
+        raise ConfigError(f"{key} must be true or false, got {value!r}")
+    elif kind is str and not isinstance(value, str):
+        raise ConfigError(f"{key} must be a string, got {value!r}")
+    elif kind is dict:
+        if value is None:
+            value = {}
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key} must be a mapping, got {value!r}")
+    return value
+
+
+def env_options(env: dict) -> dict[str, Any]:
+    """The environment options of ``env`` with every default filled in (what a model saves)."""
+    from swarm_env.env import RangeOnlyDispersion
+
+    params = inspect.signature(RangeOnlyDispersion.__init__).parameters
+    resolved = {
+        name: p.default
+        for name, p in params.items()
+        if p.kind is p.KEYWORD_ONLY and not name.startswith("render")
+    }
+    resolved.update(env)
+    return resolved
+
+
+def validate(cfg: TrainConfig) -> TrainConfig:
+    """Check every field, the environment options and the hyperparameter names; ConfigError."""
+    from training.model_policy import ALGORITHMS, _algorithm_class
+
+    for key in _FIELDS:
+        setattr(cfg, key, _check_value(key, getattr(cfg, key)))
+    if cfg.algo not in ALGORITHMS:
+        raise ConfigError(f"algo must be one of {', '.join(ALGORITHMS)}; got {cfg.algo!r}")
+    if cfg.vec_env not in VEC_ENVS:
+        raise ConfigError(f"vec_env must be one of {', '.join(VEC_ENVS)}; got {cfg.vec_env!r}")
+    known = env_options({})
+    for key in cfg.env:
+        if key.startswith("render"):
+            raise ConfigError(f"env.{key}: training environments do not render")
+        if key not in known:
+            raise ConfigError(
+                f"env.{key}: unknown environment option; known: {', '.join(sorted(known))}"
+            )
+    from swarm_env.env import RangeOnlyDispersion
+
+    try:
+        RangeOnlyDispersion(**cfg.env)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"env: {err}") from None
+    if cfg.algo in ("sac", "td3") and cfg.env.get("action_type", "vector") == "discrete":
+        raise ConfigError(
+            f"algo {cfg.algo!r} needs continuous actions: env.action_type 'vector' or 'angle'"
+        )
+    if cfg.eval_group:
+        from swarm_env.topologies import TOPOLOGIES
+
+        if cfg.eval_group not in TOPOLOGIES:
+            raise ConfigError(
+                f"eval_group must be one of {', '.join(TOPOLOGIES)} or empty; "
+                f"got {cfg.eval_group!r}"
+            )
+    elif cfg.env.get("topology", "sparse") not in ("complete", "path", "sparse", "medium", "dense"):
+        raise ConfigError("eval_group: set it when env.topology is not a single named group")
+    params = inspect.signature(_algorithm_class(cfg.algo).__init__).parameters
+    accepted = [p for p in params if p not in ("self", *_RESERVED_HYPERPARAMS)]
+    for key in cfg.hyperparams:
+        if key in _RESERVED_HYPERPARAMS:
+            raise ConfigError(f"hyperparams.{key} is set by the pipeline; remove it")
+        if key not in params:
+            raise ConfigError(
+                f"hyperparams.{key}: not a parameter of {cfg.algo.upper()}; "
+                f"known: {', '.join(accepted)}"
+            )
+    return cfg
+
+
+def parse_override(text: str) -> tuple[list[str], Any]:
+    """``"a.b=value"`` -> ``(["a", "b"], value)``, the value read as YAML."""
+    import yaml
+
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"--set expects key=value, got {text!r}")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as err:
+        raise ConfigError(f"--set {key}: cannot read {raw!r}: {err}") from None
+    if isinstance(value, str):  # YAML 1.1 reads 3e-4 as a string
+        try:
+            value = float(value)
+        except ValueError:
+            pass
+    return key.strip().split("."), value
+
+
+def _settings(path: Path) -> dict[str, dict]:
+    import yaml
+
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as err:
+        raise ConfigError(f"config file {path} is not valid YAML: {err}") from None
+    if not isinstance(data, dict) or not data:
+        raise ConfigError(f"config file {path} must hold a mapping of settings (or one config)")
+    if any(key in _FIELDS for key in data):
+        return {path.stem: data}
+    for name, value in data.items():
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: setting {name!r} must be a mapping of config keys")
+    return data
+
+
+def load_config(
+    path: str | Path, setting: str | None = None, overrides: list[str] | tuple = ()
+) -> tuple[TrainConfig, str]:
+    """The validated config of ``setting`` in ``path`` (optional if it holds one) with overrides.
+
+    Returns ``(config, setting name)``; ConfigError names the offending key.
+    """
+    path = Path(path)
+    settings = _settings(path)
+    if setting is None:
+        if len(settings) != 1:
+            raise ConfigError(
+                f"{path} holds settings {', '.join(settings)}; choose one with --setting"
+            )
+        setting = next(iter(settings))
+    if setting not in settings:
+        raise ConfigError(f"{path} has no setting {setting!r}; it has {', '.join(settings)}")
+    raw = {k: (dict(v) if isinstance(v, dict) else v) for k, v in settings[setting].items()}
+    for text in overrides:
+        keys, value = parse_override(text)
+        if keys[0] not in _FIELDS:
+            raise ConfigError(f"unknown config key {'.'.join(keys)!r} (--set)")
+        if len(keys) == 1:
+            raw[keys[0]] = value
+            continue
+        if _TYPES[keys[0]] is not dict:
+            raise ConfigError(f"--set {'.'.join(keys)}: {keys[0]} is not a mapping")
+        node = raw.setdefault(keys[0], {}) or {}
+        raw[keys[0]] = node
+        for k in keys[1:-1]:
+            node = node.setdefault(k, {})
+        node[keys[-1]] = value
+    for key in raw:
+        if key not in _FIELDS:
+            raise ConfigError(
+                f"unknown config key {key!r} in setting {setting!r}; known: {', '.join(_FIELDS)}"
+            )
+    cfg = TrainConfig(**{k: v for k, v in raw.items()})
+    return validate(cfg), setting

@@ -1,0 +1,310 @@
+"""A trained Stable-Baselines3 model as a ``baselines.policies.Policy``.
+
+``ModelPolicy.load("DIR/model.zip")`` (or ``"DIR"``) reads the model and the environment options
+it was trained with (``swarm-env train`` stores them in the zip as the model attribute
+``swarm_env``) and acts for a batch of swarms through the core's study runner, so
+``swarm-env evaluate --policy DIR/model.zip`` compares it with the baselines on identical
+starts and seeds.
+
+The runner hands a range-only policy the ``sorted`` frame with every neighbour slot and no
+history (``swarm_env.study``); the policy re-encodes it into the observation the model was
+trained on: the first ``max_neighbors`` slots for ``sorted``; the bin counts, neighbour count and
+farthest range for ``histogram`` (from float32 ranges, so a range within a float32 rounding of a
+bin edge may fall in the neighbouring bin); and the history of frames and of its own requests
+in a batch ``RangeEncoder``, as the environment keeps it. Actions become body-frame requests with
+the environment's ``ActionDecoder``.
+
+The actor network is copied into numpy at load (linear layers and Tanh / ReLU / LeakyReLU /
+ELU / SiLU / GELU activations: SB3's MLP policies): evaluation needs no torch, the study's worker
+processes get plain arrays, and a batch of thousands of agents costs a few matrix products. The
+deterministic action is the Gaussian mean clipped to the action box (PPO, A2C), the squashed
+mean ``tanh(mu)`` (SAC, TD3-style actors), or the arg-max logit (discrete actions), as SB3's
+``predict(deterministic=True)``; ``deterministic=False`` samples as the trained policy did.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from baselines.policies import Policy
+from swarm_env.actions import ActionDecoder
+from swarm_env.observations import SENTINEL, RangeEncoder
+
+__all__ = ["ALGORITHMS", "ModelPolicy", "read_model_meta"]
+
+ALGORITHMS = ("ppo", "a2c", "sac", "td3")
+META_KEY = "swarm_env"
+
+
+def _algorithm_class(name: str):
+    import stable_baselines3 as sb3
+
+    classes = {"ppo": sb3.PPO, "a2c": sb3.A2C, "sac": sb3.SAC, "td3": sb3.TD3}
+    if name not in classes:
+        raise ValueError(f"algo must be one of {', '.join(ALGORITHMS)}; got {name!r}")
+    return classes[name]
+
+
+def model_path(spec: str | Path) -> Path:
+    """``spec`` itself, or ``spec/model.zip`` for a training folder."""
+    path = Path(spec)
+    return path / "model.zip" if path.is_dir() else path
+
+
+def read_model_meta(spec: str | Path) -> dict[str, Any]:
+    """The ``swarm_env`` block of a saved model (``algo``, ``env`` options), without torch.
+
+    ValueError when the file is missing, not a readable SB3 zip, or was not saved by
+    ``swarm-env train`` (no environment options).
+    """
+    path = model_path(spec)
+    if not path.is_file():
+        raise ValueError(f"no model or checkpoint at {path}")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError) as err:
+        raise ValueError(
+            f"{path} is not a readable Stable-Baselines3 model (corrupt or truncated?): {err}"
+        ) from None
+    meta = data.get(META_KEY)
+    if not isinstance(meta, dict) or "algo" not in meta or "env" not in meta:
+        raise ValueError(
+            f"{path} holds no swarm-env options (model attribute {META_KEY!r}); "
+            "it was not saved by `swarm-env train`"
+        )
+    return meta
+
+
+def load_model(spec: str | Path, env=None, **kwargs):
+    """The SB3 model of a ``model.zip`` or checkpoint (``algo`` from its options), on the CPU."""
+    path = model_path(spec)
+    meta = read_model_meta(path)
+    cls = _algorithm_class(meta["algo"])
+    try:
+        return cls.load(path, env=env, device="cpu", **kwargs)
+    except (zipfile.BadZipFile, EOFError, RuntimeError, KeyError, ValueError) as err:
+        raise ValueError(f"{path} could not be loaded as a {meta['algo']} model: {err}") from None
+
+
+def observation_size(options: dict[str, Any], n_agents: int, dim: int) -> int:
+    """The observation length of the environment ``options`` at ``n_agents`` and ``dim``."""
+    mode = options.get("obs_mode", "sorted")
+    history = int(options.get("history", 0))
+    if mode == "sorted":
+        slots = options.get("max_neighbors") or n_agents - 1
+        frame = slots + 1
+    else:
+        frame = int(options.get("bins", 16)) + 2
+    return frame * (history + 1) + history * dim
+
+
+def _gelu(x: np.ndarray) -> np.ndarray:
+    return 0.5 * x * (1.0 + np.vectorize(math.erf)(x / math.sqrt(2.0)))
+
+
+# Layers hold activation names, not functions: the policy is pickled to the study's workers.
+_ACTIVATIONS = {
+    "Tanh": np.tanh,
+    "ReLU": lambda x: np.maximum(x, 0.0),
+    "ELU": lambda x: np.where(x > 0, x, np.expm1(np.minimum(x, 0.0))),
+    "SiLU": lambda x: x / (1.0 + np.exp(-x)),
+    "GELU": _gelu,
+}
+
+
+def _layers(module) -> list:
+    """A torch Sequential (or one Linear) as a list of ``(W, b)`` and activation names."""
+    import torch.nn as nn
+
+    mods = list(module) if isinstance(module, nn.Sequential) else [module]
+    out: list = []
+    for m in mods:
+        if isinstance(m, nn.Linear):
+            w = m.weight.detach().cpu().numpy().astype(np.float64)
+            b = m.bias.detach().cpu().numpy().astype(np.float64) if m.bias is not None else 0.0
+            out.append((w, b))
+        elif isinstance(m, nn.LeakyReLU):
+            out.append(("LeakyReLU", float(m.negative_slope)))
+        elif type(m).__name__ in _ACTIVATIONS:
+            out.append(type(m).__name__)
+        elif isinstance(m, (nn.Identity, nn.Flatten)):
+            continue
+        else:
+            raise ValueError(f"ModelPolicy cannot run layer {type(m).__name__} without torch")
+    return out
+
+
+def _forward(layers: list, x: np.ndarray) -> np.ndarray:
+    for layer in layers:
+        if isinstance(layer, str):
+            x = _ACTIVATIONS[layer](x)
+        elif isinstance(layer[0], str):  # ("LeakyReLU", slope)
+            x = np.where(x > 0, x, layer[1] * x)
+        else:
+            x = x @ layer[0].T + layer[1]
+    return x
+
+
+def extract_actor(model) -> dict[str, Any]:
+    """The actor of an SB3 MLP policy as numpy layers: ``{"kind", "body", "head", ...}``."""
+    from gymnasium import spaces
+
+    policy = model.policy
+    discrete = isinstance(model.action_space, spaces.Discrete)
+    if hasattr(policy, "actor") and hasattr(policy.actor, "mu"):  # SAC / TD3
+        actor = policy.actor
+        if getattr(actor, "use_sde", False):
+            raise ValueError("ModelPolicy does not run gSDE actors")
+        body = _layers(actor.latent_pi)
+        head = _layers(actor.mu)
+        log_std = _layers(actor.log_std) if getattr(actor, "log_std", None) is not None else None
+        return {"kind": "squashed", "body": body, "head": head, "log_std": log_std}
+    if getattr(policy, "squash_output", False) or getattr(policy, "use_sde", False):
+        raise ValueError("ModelPolicy does not run gSDE / squashed on-policy actors")
+    body = _layers(policy.mlp_extractor.policy_net)
+    head = _layers(policy.action_net)
+    if discrete:
+        return {"kind": "categorical", "body": body, "head": head}
+    log_std = policy.log_std.detach().cpu().numpy().astype(np.float64)
+    return {"kind": "gaussian", "body": body, "head": head, "log_std": log_std}
+
+
+class ModelPolicy(Policy):
+    """A trained direction policy (range-only): acts with the model's actor on re-encoded ranges.
+
+    Build with ``ModelPolicy.load(path)`` or ``ModelPolicy.from_model(model, meta)``.
+    """
+
+    name = "model"
+    observes = True
+    privileged = False
+    isotropic = False
+    trained = True
+
+    def __init__(self, actor: dict, meta: dict, obs_size: int, label: str, deterministic=True):
+        self.actor = actor
+        self.meta = meta
+        self.options = dict(meta["env"])
+        self.obs_size = int(obs_size)
+        self.label = label
+        self.deterministic = bool(deterministic)
+        self.body_frame = not bool(self.options.get("compass", False))
+        self.action_type = self.options.get("action_type", "vector")
+        self.trained_n = int(self.options.get("n_agents", 10))
+        self.trained_dim = int(self.options.get("dim", 2))
+        self.encoder: RangeEncoder | None = None
+
+    @classmethod
+    def load(cls, spec: str | Path, deterministic: bool = True) -> ModelPolicy:
+        """Load a ``model.zip`` (or a training folder holding one) saved by ``swarm-env train``."""
+        path = model_path(spec)
+        meta = read_model_meta(path)
+        model = load_model(path)
+        return cls.from_model(model, meta, label=str(spec), deterministic=deterministic)
+
+    @classmethod
+    def from_model(
+        cls, model, meta: dict, label: str = "model", deterministic: bool = True
+    ) -> ModelPolicy:
+        """Wrap an in-memory SB3 model trained on the environment options ``meta["env"]``."""
+        size = int(np.prod(model.observation_space.shape))
+        return cls(extract_actor(model), meta, size, label, deterministic)
+
+    def describe(self) -> str:
+        return self.label
+
+    # -- the Policy interface -------------------------------------------------------------
+
+    def check_setting(self, n_agents: int, dim: int) -> None:
+        """ValueError, before any work, when ``n_agents`` and ``dim`` do not fit the model."""
+        opts = self.options
+        if dim != self.trained_dim:
+            raise ValueError(
+                f"model {self.label} was trained in dim {self.trained_dim}; this evaluation "
+                f"has dim {dim}"
+            )
+        size = observation_size(opts, n_agents, dim)
+        if size != self.obs_size:
+            raise ValueError(
+                f"model {self.label} expects observations of shape ({self.obs_size},) "
+                f"(obs_mode={opts.get('obs_mode', 'sorted')!r}, "
+                f"max_neighbors={opts.get('max_neighbors')}, history={opts.get('history', 0)}, "
+                f"trained with n_agents={self.trained_n}); this evaluation with "
+                f"n_agents={n_agents} gives shape ({size},)"
+            )
+        if opts.get("max_neighbors") and opts["max_neighbors"] > n_agents - 1:
+            raise ValueError(
+                f"model {self.label} uses max_neighbors={opts['max_neighbors']}, more than "
+                f"n_agents - 1 = {n_agents - 1}"
+            )
+
+    def reset(self, batch: int, n: int, dim: int, rng: np.random.Generator) -> None:
+        self.check_setting(n, dim)
+        super().reset(batch, n, dim, rng)
+        opts = self.options
+        self.encoder = RangeEncoder(
+            opts.get("obs_mode", "sorted"), n, dim, 1.0, opts.get("max_neighbors") or n - 1,
+            int(opts.get("bins", 16)), int(opts.get("history", 0)), batch=batch,
+        )  # fmt: skip
+        self.decoder = ActionDecoder(self.action_type, dim, int(opts.get("n_directions", 8)))
+        self._last = None
+
+    def frames(self, obs: np.ndarray) -> np.ndarray:
+        """The model's frames ``(batch, n, frame_size)`` from the runner's full sorted frames."""
+        obs = np.asarray(obs, dtype=np.float32)
+        enc = self.encoder
+        if enc.mode == "sorted":
+            return np.concatenate([obs[..., : enc.max_neighbors], obs[..., -1:]], axis=-1)
+        ranges = obs[..., :-1].astype(np.float64)
+        present = ranges != SENTINEL
+        bins = enc.bins
+        index = np.minimum((np.where(present, ranges, 0.0) * bins).astype(np.int64), bins - 1)
+        denom = enc.n - 1.0
+        hist = ((index[..., None] == np.arange(bins)) & present[..., None]).sum(axis=-2)
+        far = np.where(present[..., 0], obs[..., 0], 0.0)
+        out = np.concatenate([hist / denom, obs[..., -1:], far[..., None]], axis=-1)
+        return out.astype(np.float32)
+
+    def act(self, obs, rng, positions=None):
+        if obs is None:
+            raise ValueError("a trained model needs the range observation")
+        frame = self.frames(obs)
+        if self._last is None:
+            stacked = self.encoder.reset(frame)
+        else:
+            stacked = self.encoder.push(frame, self._last)
+        self.observation = stacked  # what the model saw, (batch, n, obs_dim) float32
+        batch, n = stacked.shape[:2]
+        x = stacked.reshape(batch * n, -1).astype(np.float64)
+        actions = self._act(x, rng)
+        requests = self.decoder.batch_requests(actions).reshape(batch, n, self.shape[2])
+        self._last = requests
+        return requests
+
+    def _act(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        actor = self.actor
+        latent = _forward(actor["body"], x)
+        head = _forward(actor["head"], latent)
+        if actor["kind"] == "categorical":
+            if self.deterministic:
+                return head.argmax(axis=1)
+            logits = head - head.max(axis=1, keepdims=True)
+            p = np.exp(logits)
+            p /= p.sum(axis=1, keepdims=True)
+            u = rng.random((p.shape[0], 1))
+            return np.minimum((p.cumsum(axis=1) < u).sum(axis=1), p.shape[1] - 1)
+        if actor["kind"] == "gaussian":
+            if not self.deterministic:
+                head = head + np.exp(actor["log_std"]) * rng.standard_normal(head.shape)
+            return np.clip(head, -1.0, 1.0)
+        if not self.deterministic and actor["log_std"] is not None:
+            log_std = np.clip(_forward(actor["log_std"], latent), -20.0, 2.0)
+            head = head + np.exp(log_std) * rng.standard_normal(head.shape)
+        return np.tanh(head)

@@ -1,0 +1,435 @@
+"""Train a direction policy with Stable-Baselines3: one readable pipeline, top to bottom.
+
+``swarm-env train --config FILE [--setting NAME] [--set key=value ...] --out DIR`` calls
+``train(config, out)``. What it writes to ``DIR``:
+
+==========================  ======================================================================
+``model.zip``               the final model (SB3 zip; its ``swarm_env`` attribute holds ``algo``
+                            and the resolved environment options, so ``ModelPolicy.load`` and
+                            ``swarm-env evaluate --policy DIR/model.zip`` need nothing else)
+``config.yaml``             the resolved config (every field, defaults filled, overrides applied)
+``progress.csv``            a row every ``log_every`` agent steps: ``timesteps``, ``wall_s``,
+                            ``steps_per_s`` (agent steps per second of training, learning
+                            included), ``env_steps_per_s`` (agent steps per second spent in the
+                            vector env), ``episodes``, ``episode_return`` (mean over the slots'
+                            episodes that ended since the last row), ``final_diameter`` (their
+                            mean final normalised diameter)
+``evaluations.csv``         a row per evaluation: the policy and ``random`` on ``eval_runs``
+                            fresh starts (the topology study's runner, ``eval_seed``), median
+                            final diameter of each, the paired median difference and its 95%
+                            bootstrap interval
+``evaluation.json``         the final evaluation beside ``ballistic``, ``tumble``, ``centroid``
+                            (``baselines.evaluate``: medians, intervals, the gap closed)
+``checkpoints/``            ``step_<timesteps>.zip`` every ``checkpoint_every`` agent steps, and
+                            ``interrupted_<timesteps>.zip`` on Ctrl-C; each written atomically,
+                            so a killed run leaves its last checkpoint whole
+``train.json``              wall time, steps, throughput, the command, the versions
+``tensorboard/``            SB3's scalars, with ``tensorboard: true`` and tensorboard installed
+==========================  ======================================================================
+
+``resume=PATH`` (a checkpoint, or a training folder: its newest checkpoint) continues a run to
+its ``total_timesteps``, appending to the CSVs. The swarms' states are not in a checkpoint: a
+resumed run starts fresh episodes, so it is not bit-identical to an uninterrupted one. A run from
+scratch is: same config and seed, same model (``tests/test_training.py``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from training.config import ConfigError, TrainConfig, env_options
+from training.model_policy import (
+    META_KEY,
+    ModelPolicy,
+    _algorithm_class,
+    load_model,
+    model_path,
+    read_model_meta,
+)
+
+__all__ = ["find_checkpoint", "make_training_env", "train"]
+
+PROGRESS_FIELDS = (
+    "timesteps", "wall_s", "steps_per_s", "env_steps_per_s", "episodes", "episode_return",
+    "final_diameter",
+)  # fmt: skip
+EVAL_FIELDS = (
+    "timesteps", "wall_s", "group", "runs", "rounds", "policy_median", "random_median",
+    "median_difference", "ci95_low", "ci95_high",
+)  # fmt: skip
+
+
+# -- the environment ----------------------------------------------------------------------------
+
+
+def make_training_env(cfg: TrainConfig):
+    """The vector env of ``cfg`` (``native`` or ``supersuit``) in a timer that keeps env time."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    if cfg.vec_env == "native":
+        from swarm_env.vec_env import make_vec_env
+
+        venv = make_vec_env(cfg.num_swarms, **cfg.env)
+    else:
+        from training.supersuit_env import supersuit_vec_env
+
+        venv = supersuit_vec_env(cfg.env, cfg.num_swarms)
+
+    class EnvTimer(VecEnvWrapper):
+        """Adds up the seconds spent inside the vector env's ``step`` (``env_seconds``)."""
+
+        def __init__(self, inner):
+            super().__init__(inner)
+            self.env_seconds = 0.0
+
+        def reset(self):
+            return self.venv.reset()
+
+        def step_async(self, actions):
+            start = time.perf_counter()
+            self.venv.step_async(actions)
+            self.env_seconds += time.perf_counter() - start
+
+        def step_wait(self):
+            start = time.perf_counter()
+            out = self.venv.step_wait()
+            self.env_seconds += time.perf_counter() - start
+            return out
+
+    return EnvTimer(venv)
+
+
+# -- files --------------------------------------------------------------------------------------
+
+
+def _atomic_save(model, path: Path) -> Path:
+    """``model.save`` to a temporary file beside ``path``, then rename: never a half-written zip."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.partial.zip")
+    model.save(tmp)
+    os.replace(tmp, path)
+    return path
+
+
+class _CsvLog:
+    """Rows appended and flushed one at a time (a killed run keeps every row written)."""
+
+    def __init__(self, path: Path, fields: tuple[str, ...], append: bool):
+        new = not (append and path.exists())
+        self.file = path.open("w" if new else "a", newline="")
+        self.writer = csv.writer(self.file)
+        if new:
+            self.writer.writerow(fields)
+            self.file.flush()
+
+    def write(self, row: list) -> None:
+        self.writer.writerow(row)
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def find_checkpoint(spec: str | Path) -> Path:
+    """A checkpoint zip, or the newest ``checkpoints/*.zip`` of a training folder; ValueError."""
+    path = Path(spec)
+    if path.is_dir():
+        found = sorted(
+            (path / "checkpoints").glob("*.zip"),
+            key=lambda p: (_timesteps_of(p), p.stat().st_mtime),
+        )
+        found = [p for p in found if not p.name.startswith(".")]
+        if not found:
+            raise ValueError(f"no checkpoint to resume from in {path / 'checkpoints'}")
+        return found[-1]
+    if not path.is_file():
+        raise ValueError(f"no checkpoint at {path}")
+    return path
+
+
+def _timesteps_of(path: Path) -> int:
+    digits = "".join(c for c in path.stem.rsplit("_", 1)[-1] if c.isdigit())
+    return int(digits) if digits else -1
+
+
+# -- evaluation ---------------------------------------------------------------------------------
+
+
+class _Evaluator:
+    """The policy against ``random`` on fixed fresh starts (``random``'s runs computed once)."""
+
+    def __init__(self, cfg: TrainConfig, meta: dict):
+        from swarm_env.study import StudyConfig
+
+        opts = meta["env"]
+        self.meta = meta
+        self.config = StudyConfig(
+            n_agents=opts["n_agents"],
+            runs=cfg.eval_runs,
+            rounds=cfg.eval_rounds or opts["max_cycles"],
+            groups=(cfg.eval_group or opts["topology"],),
+            seed=cfg.eval_seed,
+            dim=opts["dim"],
+        )
+        self._random = None
+
+    def __call__(self, model, compare_with=()) -> dict:
+        from baselines.evaluate import evaluate
+        from baselines.policies import RandomDirection
+        from swarm_env.study import run_topology_study
+
+        if self._random is None:
+            self._random = run_topology_study(
+                self.config, workers=1, progress=False, policy=RandomDirection()
+            )
+        policy = ModelPolicy.from_model(model, self.meta, label="model")
+        return evaluate(
+            policy, self.config, workers=1, progress=False, baseline_result=self._random,
+            compare_with=compare_with,
+        )  # fmt: skip
+
+
+# -- the callback -------------------------------------------------------------------------------
+
+
+def _monitor_callback(cfg, out: Path, evaluator, append: bool, progress: bool, start_wall: float):
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm.auto import tqdm
+
+    class TrainingMonitor(BaseCallback):
+        """Progress CSV, checkpoints, evaluations and the progress bar, by agent steps."""
+
+        def _on_training_start(self) -> None:
+            env = self.training_env
+            self.n_slots = env.num_envs
+            self.n_agents = evaluator.meta["env"]["n_agents"]
+            self.returns = np.zeros(self.n_slots)
+            self.ended_returns: list[float] = []
+            self.ended_diameters: list[float] = []
+            self.episodes = 0
+            self.progress = _CsvLog(out / "progress.csv", PROGRESS_FIELDS, append)
+            self.evals = _CsvLog(out / "evaluations.csv", EVAL_FIELDS, append)
+            t = self.num_timesteps
+            self.next_log = (t // cfg.log_every + 1) * cfg.log_every
+            every = cfg.checkpoint_every
+            self.next_ckpt = (t // every + 1) * every if every else None
+            every = cfg.eval_every
+            self.next_eval = (t // every + 1) * every if every else None
+            self.last = (t, time.perf_counter(), self._env_seconds())
+            self.paused = 0.0  # seconds spent evaluating since the last row
+            self.bar = tqdm(
+                total=cfg.total_timesteps, initial=t, unit="step", unit_scale=True,
+                desc=f"train {cfg.algo}", disable=not progress, smoothing=0.05,
+            )  # fmt: skip
+
+        def _env_seconds(self) -> float:
+            return getattr(self.training_env, "env_seconds", 0.0)
+
+        def _on_step(self) -> bool:
+            rewards = np.asarray(self.locals["rewards"], dtype=np.float64).reshape(-1)
+            dones = np.asarray(self.locals["dones"], dtype=bool).reshape(-1)
+            self.returns += rewards
+            if dones.any():
+                infos = self.locals["infos"]
+                for i in np.flatnonzero(dones):
+                    self.ended_returns.append(self.returns[i])
+                    if "diameter" in infos[i]:
+                        self.ended_diameters.append(infos[i]["diameter"])
+                self.returns[dones] = 0.0
+                self.episodes += int(dones.sum())
+            t = self.num_timesteps
+            self.bar.update(self.n_slots)
+            if t >= self.next_log:
+                self.log_row()
+                self.next_log = (t // cfg.log_every + 1) * cfg.log_every
+            if self.next_ckpt is not None and t >= self.next_ckpt:
+                _atomic_save(self.model, out / "checkpoints" / f"step_{t:010d}.zip")
+                self.next_ckpt = (t // cfg.checkpoint_every + 1) * cfg.checkpoint_every
+            if self.next_eval is not None and t >= self.next_eval:
+                self.evaluate_now()
+                self.next_eval = (t // cfg.eval_every + 1) * cfg.eval_every
+            return True
+
+        def log_row(self) -> None:
+            t, now, env_s = self.num_timesteps, time.perf_counter(), self._env_seconds()
+            t0, then, env_s0 = self.last
+            steps = t - t0
+            busy = max(now - then - self.paused, 1e-9)
+            mean = lambda xs: float(np.mean(xs)) if xs else ""  # noqa: E731
+            self.progress.write([
+                t, round(now - start_wall, 3), round(steps / busy, 1),
+                round(steps / max(env_s - env_s0, 1e-9), 1), self.episodes // self.n_agents,
+                mean(self.ended_returns), mean(self.ended_diameters),
+            ])  # fmt: skip
+            self.ended_returns, self.ended_diameters = [], []
+            self.last, self.paused = (t, now, env_s), 0.0
+            self.bar.set_postfix_str(f"{steps / busy:,.0f} steps/s")
+
+        def evaluate_now(self, compare_with=()) -> dict:
+            start = time.perf_counter()
+            result = evaluator(self.model, compare_with)
+            write_eval_row(self.evals, self.num_timesteps, start_wall, result)
+            self.paused += time.perf_counter() - start
+            return result
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+        def close(self) -> None:
+            self.progress.close()
+            self.evals.close()
+
+    return TrainingMonitor()
+
+
+def write_eval_row(log: _CsvLog, timesteps: int, start_wall: float, result: dict) -> None:
+    for group, c in result["comparison"]["groups"].items():
+        log.write([
+            timesteps, round(time.perf_counter() - start_wall, 3), group, result["runs"],
+            result["rounds"], c["policy_median"], c["random_median"], c["median_difference"],
+            c["ci95"][0], c["ci95"][1],
+        ])  # fmt: skip
+
+
+# -- the pipeline -------------------------------------------------------------------------------
+
+
+def train(
+    cfg: TrainConfig,
+    out: str | Path,
+    setting: str = "",
+    resume: str | Path | None = None,
+    progress: bool = True,
+    command: str | None = None,
+) -> dict[str, Any]:
+    """Train ``cfg`` into ``out``; returns the ``train.json`` summary. See the module docstring.
+
+    ``cfg`` must be validated (``training.config.load_config`` or ``validate``). ValueError for
+    a missing or corrupt checkpoint, or one trained on other options than ``cfg``.
+    """
+    import torch
+    import yaml
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {"algo": cfg.algo, "env": env_options(cfg.env), "setting": setting, "format": 1}
+    checkpoint = None
+    if resume is not None:
+        checkpoint = find_checkpoint(resume)
+        saved = read_model_meta(checkpoint)  # ValueError if unreadable
+        if saved["algo"] != meta["algo"] or saved["env"] != meta["env"]:
+            raise ValueError(
+                f"checkpoint {checkpoint} was trained with algo {saved['algo']!r} and env "
+                f"{saved['env']}; this config has algo {meta['algo']!r} and env {meta['env']}"
+            )
+    torch.set_num_threads(cfg.torch_threads)
+    (out / "config.yaml").write_text(
+        yaml.safe_dump({"setting": setting, **cfg.to_dict()}, sort_keys=False)
+    )
+    venv = make_training_env(cfg)
+    tensorboard = None
+    if cfg.tensorboard:
+        try:
+            import tensorboard as _  # noqa: F401
+
+            tensorboard = str(out / "tensorboard")
+        except ImportError:
+            print("tensorboard is not installed; training without it", file=sys.stderr)
+    if checkpoint is not None:
+        model = load_model(checkpoint, env=venv, tensorboard_log=tensorboard)
+        model.set_random_seed(cfg.seed + model.num_timesteps)
+        done = model.num_timesteps
+    else:
+        cls = _algorithm_class(cfg.algo)
+        try:
+            model = cls(
+                cfg.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
+                tensorboard_log=tensorboard, **cfg.hyperparams,
+            )  # fmt: skip
+        except (TypeError, ValueError, AssertionError, KeyError) as err:
+            raise ConfigError(f"hyperparams: {cfg.algo.upper()} rejects them: {err}") from None
+        done = 0
+    setattr(model, META_KEY, meta)
+    evaluator = _Evaluator(cfg, meta)
+    start_wall = time.perf_counter()
+    monitor = _monitor_callback(cfg, out, evaluator, checkpoint is not None, progress, start_wall)
+    remaining = max(cfg.total_timesteps - done, 0)
+    try:
+        if remaining:
+            model.learn(
+                total_timesteps=remaining, callback=monitor, reset_num_timesteps=checkpoint is None,
+                tb_log_name="run",
+            )  # fmt: skip
+    except KeyboardInterrupt:
+        _atomic_save(model, out / "checkpoints" / f"interrupted_{model.num_timesteps:010d}.zip")
+        monitor.close()
+        raise
+    train_seconds = time.perf_counter() - start_wall
+    _atomic_save(model, out / "model.zip")
+    final = None
+    if hasattr(monitor, "progress"):
+        monitor.log_row()
+        from baselines.evaluate import COMPARED
+
+        final = monitor.evaluate_now(COMPARED)
+        monitor.close()
+    else:  # nothing left to learn
+        from baselines.evaluate import COMPARED
+
+        final = evaluator(model, COMPARED)
+    evaluation = {k: v for k, v in final.items() if k not in ("per_run", "series")}
+    (out / "evaluation.json").write_text(json.dumps(evaluation, indent=2))
+    steps = model.num_timesteps - done
+    summary = {
+        "setting": setting,
+        "algo": cfg.algo,
+        "vec_env": cfg.vec_env,
+        "num_envs": venv.num_envs,
+        "timesteps": int(model.num_timesteps),
+        "trained_timesteps": int(steps),
+        "train_seconds": round(train_seconds, 2),
+        "steps_per_s": round(steps / max(train_seconds, 1e-9), 1),
+        "env_seconds": round(venv.env_seconds, 2),
+        "env_steps_per_s": round(steps / max(venv.env_seconds, 1e-9), 1),
+        "resumed_from": str(checkpoint) if checkpoint else None,
+        "command": command,
+        "seed": cfg.seed,
+        "final_evaluation": final["comparison"]["groups"],
+        "gap_closed": final["comparison"].get("gap_closed"),
+        "versions": _versions(),
+    }
+    (out / "train.json").write_text(json.dumps(summary, indent=2))
+    venv.close()
+    return summary
+
+
+def _versions() -> dict[str, str]:
+    import gymnasium
+    import stable_baselines3
+    import torch
+
+    import swarm_env
+
+    return {
+        "python": platform.python_version(),
+        "swarm_env": swarm_env.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gymnasium.__version__,
+        "numpy": np.__version__,
+    }
+
+
+def load_trained(spec: str | Path):
+    """The SB3 model of a training folder or zip, and its ``swarm_env`` options."""
+    path = model_path(spec)
+    return load_model(path), read_model_meta(path)
