@@ -311,6 +311,71 @@ def cmd_reproduce(args) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
+# train
+
+
+def _train_command(args) -> str:
+    import shlex
+
+    parts = ["swarm-env", "train", "--config", args.config]
+    if args.setting:
+        parts += ["--setting", args.setting]
+    for item in args.set or []:
+        parts += ["--set", item]
+    if args.resume:
+        parts += ["--resume", args.resume]
+    return shlex.join(parts + ["--out", args.out])
+
+
+def cmd_train(args) -> int:
+    try:
+        from training.config import ConfigError, load_config
+        from training.train import find_checkpoint, train
+    except ImportError as err:
+        raise UsageError(
+            f"training needs the train extra: pip install -c constraints.txt -e '.[train]' ({err})"
+        ) from None
+    try:
+        cfg, setting = load_config(args.config, args.setting, args.set or [])
+        if args.resume:
+            from training.model_policy import read_model_meta
+
+            read_model_meta(find_checkpoint(args.resume))
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    out = _out(args)
+    try:
+        summary = train(
+            cfg, out, setting, resume=args.resume, progress=not args.no_progress,
+            command=_train_command(args),
+        )  # fmt: skip
+    except ConfigError as err:
+        raise UsageError(str(err)) from None
+    except KeyboardInterrupt:
+        print(
+            f"swarm-env train: interrupted; the model so far is in {out / 'checkpoints'} "
+            f"(resume with --resume {out})",
+            file=sys.stderr,
+        )
+        return 130
+    print(
+        f"trained {setting} ({summary['algo']}, {summary['vec_env']} vec env, "
+        f"{summary['num_envs']} slots): {summary['trained_timesteps']:,} agent steps in "
+        f"{summary['train_seconds']:.1f} s ({summary['steps_per_s']:,.0f} steps/s; env "
+        f"{summary['env_steps_per_s']:,.0f} steps/s)"
+    )
+    for group, c in summary["final_evaluation"].items():
+        lo, hi = c["ci95"]
+        print(
+            f"  {group}: median final diameter {c['policy_median']:.3f} vs random "
+            f"{c['random_median']:.3f}, paired difference {c['median_difference']:+.3f} "
+            f"[{lo:+.3f}, {hi:+.3f}]"
+        )
+    print(f"wrote {out / 'model.zip'}, config.yaml, progress.csv, evaluations.csv, train.json")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
 
 
 def _run_options(p: argparse.ArgumentParser) -> None:
@@ -418,6 +483,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="reduced sizes, finishes in seconds")
     _run_options(p)
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("train", help="train a direction policy with Stable-Baselines3")
+    p.add_argument("--config", required=True, help="YAML config (training/configs/*.yaml)")
+    p.add_argument("--setting", help="setting of the config file (needed if it holds several)")
+    p.add_argument(
+        "--set", action="append", metavar="KEY=VALUE",
+        help="override a config key (dotted for env.* and hyperparams.*); repeatable",
+    )  # fmt: skip
+    p.add_argument("--resume", help="a checkpoint zip, or a training folder (its newest one)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("bench", help="throughput of the core and the environment")
     p.add_argument(
