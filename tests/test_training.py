@@ -1,0 +1,331 @@
+"""The training pipeline (issue 5): PPO learns, save/load/evaluate, repeatability, bad input."""
+
+import csv
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("yaml")
+
+import swarm_env  # noqa: E402
+from baselines.evaluate import evaluate  # noqa: E402
+from baselines.policies import load_policy, make_policy  # noqa: E402
+from swarm_env.cli import main  # noqa: E402
+from swarm_env.observations import sorted_observations  # noqa: E402
+from swarm_env.study import StudyConfig, run_topology_study  # noqa: E402
+from training.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
+from training.model_policy import ModelPolicy, load_model  # noqa: E402
+from training.train import train  # noqa: E402
+
+CONFIGS = "training/configs"
+
+
+def tiny(**changes) -> TrainConfig:
+    """A config that trains in about a second: 8 swarms of 6, short episodes, a small net."""
+    fields = {
+        "algo": "ppo", "num_swarms": 8, "total_timesteps": 6000, "seed": 0,
+        "env": {"n_agents": 6, "topology": "sparse", "max_cycles": 20, "history": 1},
+        "hyperparams": {"n_steps": 16, "batch_size": 384, "n_epochs": 2,
+                        "policy_kwargs": {"net_arch": [16, 16]}},
+        "log_every": 1000, "checkpoint_every": 2000, "eval_runs": 10,
+    }  # fmt: skip
+    fields.update(changes)
+    return validate(TrainConfig(**fields))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    summary = train(tiny(), out, setting="tiny", progress=False)
+    return out, summary
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_ppo_learns_to_move_apart_and_beats_stay(tmp_path):
+    """The trivially learnable setting: two agents start within V/5 (``complete``), the
+    ``diameter`` reward pays for every bit of distance gained, so the policy must learn to use
+    its whole certified radius (``stay`` earns nothing; the best return reaches V)."""
+    cfg = validate(
+        TrainConfig(
+            num_swarms=16, total_timesteps=20_000, seed=0,
+            env={"n_agents": 2, "topology": "complete", "max_cycles": 8},
+            hyperparams={"n_steps": 32, "batch_size": 256, "n_epochs": 4, "learning_rate": 1e-3,
+                         "policy_kwargs": {"net_arch": [16]}},
+            checkpoint_every=0, eval_runs=20,
+        )
+    )  # fmt: skip
+    train(cfg, tmp_path, progress=False)
+    study = StudyConfig(n_agents=2, runs=100, rounds=8, groups=("complete",), seed=5)
+    learned, stay = (
+        np.median(run_topology_study(study, progress=False, policy=p)["per_run"]["complete"][
+            "final_diameter"])
+        for p in (ModelPolicy.load(tmp_path / "model.zip"), make_policy("stay"))
+    )  # fmt: skip
+    assert stay < 0.25 and learned > 0.95
+
+
+def test_train_writes_every_file(trained):
+    out, summary = trained
+    for name in ("model.zip", "config.yaml", "progress.csv", "evaluations.csv", "train.json",
+                 "evaluation.json"):  # fmt: skip
+        assert (out / name).is_file(), name
+    rows = read_csv(out / "progress.csv")
+    assert list(rows[0]) == [
+        "timesteps", "wall_s", "steps_per_s", "env_steps_per_s", "episodes", "episode_return",
+        "final_diameter",
+    ]  # fmt: skip
+    assert int(rows[-1]["timesteps"]) == summary["timesteps"] >= 6000
+    assert any(r["final_diameter"] for r in rows) and float(rows[0]["steps_per_s"]) > 0
+    checkpoints = sorted(p.name for p in (out / "checkpoints").glob("*.zip"))
+    assert checkpoints[:3] == ["step_0000002016.zip", "step_0000004032.zip", "step_0000006000.zip"]
+    evals = read_csv(out / "evaluations.csv")
+    assert evals[-1]["group"] == "sparse" and evals[-1]["runs"] == "10"
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    assert set(evaluation["comparison"]["policies"]["sparse"]) == {
+        "random", "model", "ballistic", "tumble", "centroid"}  # fmt: skip
+    assert "model" in evaluation["comparison"]["gap_closed"]["sparse"]
+    import yaml
+
+    resolved = yaml.safe_load((out / "config.yaml").read_text())
+    assert resolved["setting"] == "tiny" and resolved["env"]["history"] == 1
+    assert resolved["eval_seed"] == 72_010_001
+
+
+def test_model_policy_acts_as_model_predict_and_reencodes_like_the_env(trained):
+    out, _ = trained
+    policy = load_policy(str(out / "model.zip"))
+    model = load_model(out / "model.zip")
+    assert isinstance(policy, ModelPolicy) and policy.body_frame and not policy.privileged
+    env = swarm_env.parallel_env(n_agents=6, topology="sparse", max_cycles=20, history=1)
+    obs, _ = env.reset(seed=4)
+    rng = np.random.default_rng(0)
+    policy.reset(1, 6, 2, rng)
+    while env.agents:
+        full = sorted_observations(env.positions[None], env.visibility)
+        requests = policy.act(full, rng)[0]
+        stacked = np.stack([obs[a] for a in env.possible_agents])
+        # The policy's own re-encoding of the runner's frames is the env's observation.
+        np.testing.assert_array_equal(policy.observation[0], stacked)
+        predicted, _ = model.predict(stacked, deterministic=True)
+        np.testing.assert_allclose(requests, predicted, atol=1e-5)
+        obs, *_ = env.step(dict(zip(env.possible_agents, requests, strict=True)))
+
+
+def test_histogram_model_reencodes_the_runner_frames(tmp_path):
+    cfg = tiny(
+        total_timesteps=800, checkpoint_every=0, eval_runs=2,
+        env={"n_agents": 6, "max_cycles": 10, "obs_mode": "histogram", "bins": 7, "history": 2,
+             "action_type": "discrete", "n_directions": 5, "compass": True},
+    )  # fmt: skip
+    train(cfg, tmp_path, progress=False)
+    policy = ModelPolicy.load(tmp_path)  # a training folder works too
+    assert not policy.body_frame  # compass: world frame
+    env = swarm_env.parallel_env(**cfg.env)
+    obs, _ = env.reset(seed=2)
+    rng = np.random.default_rng(1)
+    policy.reset(1, 6, 2, rng)
+    while env.agents:
+        requests = policy.act(sorted_observations(env.positions[None], 1.0), rng)[0]
+        np.testing.assert_array_equal(
+            policy.observation[0], np.stack([obs[a] for a in env.possible_agents])
+        )
+        actions = {a: int(np.argmax(np.all(np.isclose(env._decoder.table, r), 1)))
+                   for a, r in zip(env.possible_agents, requests, strict=True)}  # fmt: skip
+        obs, *_ = env.step(actions)
+
+
+def test_cli_evaluate_a_trained_model_beside_the_baselines(trained, tmp_path, capsys):
+    out, _ = trained
+    code = main([
+        "evaluate", "--policy", str(out / "model.zip"), "--topology", "sparse", "--n-agents", "6",
+        "--runs", "20", "--rounds", "20", "--workers", "2", "--no-progress", "--out",
+        str(tmp_path),
+    ])  # fmt: skip
+    assert code == 0
+    data = json.loads((tmp_path / "evaluate.json").read_text())
+    rows = data["comparison"]["policies"]["sparse"]
+    assert set(rows) == {"random", str(out / "model.zip"), "ballistic", "tumble", "centroid"}
+    assert rows["centroid"]["median"] > rows["random"]["median"]
+    gap = data["comparison"]["gap_closed"]["sparse"]["tumble"]
+    assert gap["ci95"][0] <= gap["fraction"] <= gap["ci95"][1]
+    # The same runs as a direct evaluation in one process.
+    direct = evaluate(
+        ModelPolicy.load(out / "model.zip"),
+        StudyConfig(n_agents=6, runs=20, rounds=20, groups=("sparse",)),
+        progress=False,
+        compare_with=(),
+    )
+    assert direct["per_run"]["sparse"]["final_diameter"] == pytest.approx(
+        [float(r["final_diameter"]) for r in read_csv(tmp_path / "evaluate_runs.csv")],
+        rel=1e-12,
+    )
+
+
+def test_a_model_under_other_observations_gets_a_clear_error(trained):
+    out, _ = trained
+    policy = ModelPolicy.load(out / "model.zip")
+    with pytest.raises(ValueError, match=r"expects observations of shape \(14,\).*n_agents=10"):
+        evaluate(policy, StudyConfig(n_agents=10, runs=5, rounds=5, groups=("sparse",)))
+    with pytest.raises(ValueError, match="trained in dim 2"):
+        policy.check_setting(6, 3)
+
+
+def test_seeded_training_is_repeatable(tmp_path, trained):
+    out, _ = trained
+    again = tmp_path / "again"
+    train(tiny(), again, setting="tiny", progress=False)
+    first, second = load_model(out / "model.zip"), load_model(again / "model.zip")
+    second_params = second.policy.state_dict()
+    for name, a in first.policy.state_dict().items():
+        assert (a == second_params[name]).all(), name
+    cols = ("timesteps", "episodes", "episode_return", "final_diameter")
+    assert [[r[c] for c in cols] for r in read_csv(out / "progress.csv")] == [
+        [r[c] for c in cols] for r in read_csv(again / "progress.csv")
+    ]
+
+
+def test_cli_train_smoke_run(tmp_path, capsys):
+    code = main([
+        "train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny",
+        "--set", "total_timesteps=1000", "--set", "env.n_agents=6", "--set", "eval_runs=4",
+        "--set", "hyperparams.n_steps=16", "--set", "hyperparams.batch_size=384",
+        "--no-progress", "--out", str(tmp_path),
+    ])  # fmt: skip
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "trained tiny (ppo, native vec env, 48 slots)" in text
+    summary = json.loads((tmp_path / "train.json").read_text())
+    assert summary["command"].startswith("swarm-env train --config training/configs/ppo.yaml")
+    assert summary["timesteps"] >= 1000 and (tmp_path / "model.zip").is_file()
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        f"{CONFIGS}/ppo.yaml:sparse-n10",
+        f"{CONFIGS}/sac.yaml:sparse-n10",
+        f"{CONFIGS}/sac.yaml:tiny",
+    ],
+)
+def test_shipped_configs_load(config):
+    path, setting = config.split(":")
+    cfg, name = load_config(path, setting)
+    assert name == setting and cfg.env["n_agents"] == 10
+
+
+def test_sac_trains_briefly(tmp_path):
+    cfg, _ = load_config(f"{CONFIGS}/sac.yaml", "tiny", ["total_timesteps=600",
+                         "hyperparams.learning_starts=200", "eval_runs=2"])  # fmt: skip
+    summary = train(cfg, tmp_path, progress=False)
+    assert summary["algo"] == "sac" and (tmp_path / "model.zip").is_file()
+    policy = ModelPolicy.load(tmp_path / "model.zip")
+    model = load_model(tmp_path / "model.zip")
+    venv_obs = np.random.default_rng(0).uniform(-1, 1, (7, model.observation_space.shape[0]))
+    policy.reset(1, 10, 2, np.random.default_rng(0))
+    np.testing.assert_allclose(
+        policy._act(venv_obs, None),
+        model.predict(venv_obs.astype(np.float32), deterministic=True)[0],
+        atol=1e-5,
+    )
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["lerning_rate=0.1"], "unknown config key 'lerning_rate'"),
+        (["num_swarms=0"], "num_swarms must be an integer >= 1"),
+        (["seed=abc"], "seed must be an integer"),
+        (["env.n_agents=1"], "n_agents must be an integer >= 2"),
+        (["env.reward=area"], "reward must be one of"),
+        (["env.colour=1"], "env.colour: unknown environment option"),
+        (["hyperparams.n_stepz=8"], "hyperparams.n_stepz: not a parameter of PPO"),
+        (["hyperparams.seed=8"], "hyperparams.seed is set by the pipeline"),
+        (["algo=dqn"], "algo must be one of"),
+        (["vec_env=gym"], "vec_env must be one of"),
+        (["tensorboard=maybe"], "tensorboard must be true or false"),
+        (["novalue"], "--set expects key=value"),
+    ],
+)
+def test_bad_config_names_the_key(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(f"{CONFIGS}/ppo.yaml", "tiny", overrides)
+
+
+def test_bad_config_files_and_settings(tmp_path, capsys):
+    with pytest.raises(ConfigError, match="choose one with --setting"):
+        load_config(f"{CONFIGS}/ppo.yaml")
+    with pytest.raises(ConfigError, match="has no setting 'huge'"):
+        load_config(f"{CONFIGS}/ppo.yaml", "huge")
+    single = tmp_path / "one.yaml"
+    single.write_text("algo: ppo\nenv: {n_agents: 4, topology: complete}\nbogus: 1\n")
+    with pytest.raises(ConfigError, match="unknown config key 'bogus'"):
+        load_config(single)
+    single.write_text("algo: sac\nenv: {action_type: discrete}\n")
+    with pytest.raises(ConfigError, match="needs continuous actions"):
+        load_config(single)
+    code = main(["train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny", "--set",
+                 "env.max_cycles=0", "--out", str(tmp_path / "x")])  # fmt: skip
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "max_cycles must be an integer >= 1" in err and "Traceback" not in err
+
+
+def test_resume_from_missing_or_corrupt_checkpoint_says_so(tmp_path, capsys):
+    base = ["train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny", "--out",
+            str(tmp_path / "out")]  # fmt: skip
+    assert main(base + ["--resume", str(tmp_path / "nothing.zip")]) == 2
+    assert "no checkpoint at" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(base + ["--resume", str(tmp_path / "empty")]) == 2
+    assert "no checkpoint to resume from" in capsys.readouterr().err
+    corrupt = tmp_path / "corrupt.zip"
+    corrupt.write_bytes(b"PK\x03\x04 this is not a model")
+    assert main(base + ["--resume", str(corrupt)]) == 2
+    assert "not a readable Stable-Baselines3 model" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="corrupt or truncated"):
+        ModelPolicy.load(corrupt)
+    foreign = tmp_path / "foreign.zip"
+    with zipfile.ZipFile(foreign, "w") as z:
+        z.writestr("data", json.dumps({"policy_class": "x"}))
+    with pytest.raises(ValueError, match="was not saved by `swarm-env train`"):
+        ModelPolicy.load(foreign)
+
+
+def test_interrupted_run_keeps_its_last_checkpoint_usable(tmp_path, monkeypatch):
+    from stable_baselines3 import PPO
+
+    calls = {"n": 0}
+    original = PPO.train
+
+    def interrupting(self):
+        calls["n"] += 1
+        if calls["n"] == 4:  # after a checkpoint at 2016 agent steps: Ctrl-C
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(PPO, "train", interrupting)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        train(tiny(), out, progress=False)
+    monkeypatch.setattr(PPO, "train", original)
+    names = sorted(p.name for p in (out / "checkpoints").iterdir())
+    assert names[0] == "interrupted_0000003072.zip" and "step_0000002016.zip" in names
+    assert not (out / "model.zip").exists()
+    # A save killed half-way leaves only a hidden partial file, which resuming ignores.
+    (out / "checkpoints" / ".step_0000009999.partial.zip").write_bytes(b"half")
+    for name in names:
+        ModelPolicy.load(out / "checkpoints" / name)
+    rows_before = len(read_csv(out / "progress.csv"))
+    summary = train(tiny(), out, resume=out, progress=False)
+    assert summary["resumed_from"].endswith("interrupted_0000003072.zip")
+    assert summary["timesteps"] >= 6000 and summary["trained_timesteps"] < 6000
+    assert len(read_csv(out / "progress.csv")) > rows_before
+    with pytest.raises(ValueError, match="trained with algo 'ppo' and env"):
+        train(tiny(env={"n_agents": 7, "topology": "sparse"}), out, resume=out, progress=False)

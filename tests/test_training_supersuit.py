@@ -1,0 +1,55 @@
+"""The generic path (issue 5): PettingZoo + SuperSuit under SB3, its gaps, and their patch."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("supersuit")
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3 import PPO  # noqa: E402
+
+from swarm_env.vec_env import make_vec_env  # noqa: E402
+from training.supersuit_env import supersuit_vec_env  # noqa: E402
+
+OPTIONS = {"n_agents": 6, "topology": "sparse", "max_cycles": 5, "history": 1}
+
+
+def test_the_tutorial_recipe_runs_a_few_ppo_steps():
+    venv = supersuit_vec_env(OPTIONS, 3, fix_gaps=False)
+    assert venv.num_envs == 18
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=48, n_epochs=1, device="cpu")
+    model.learn(total_timesteps=2 * 8 * 18)
+    assert model.num_timesteps == 2 * 8 * 18
+
+
+def test_supersuits_gaps_no_seed_no_truncation_flag():
+    venv = supersuit_vec_env(OPTIONS, 2, fix_gaps=False)
+    with pytest.raises(AttributeError, match="seed"):
+        PPO("MlpPolicy", venv, seed=0, device="cpu")
+    venv.reset()
+    for _ in range(OPTIONS["max_cycles"]):
+        _, _, dones, infos = venv.step(np.zeros((12, 2), np.float32))
+    assert dones.all() and "terminal_observation" in infos[0]
+    assert "TimeLimit.truncated" not in infos[0]
+
+
+def test_patched_path_is_seeded_flags_truncation_and_matches_the_native_env():
+    fixed = supersuit_vec_env(OPTIONS, 3)
+    native = make_vec_env(3, **OPTIONS)
+    fixed.seed(21)
+    native.seed(21)
+    np.testing.assert_array_equal(fixed.reset(), native.reset())
+    rng = np.random.default_rng(0)
+    for _ in range(2 * OPTIONS["max_cycles"] + 1):
+        act = rng.uniform(-1, 1, (18, 2)).astype(np.float32)
+        a, b = fixed.step(act), native.step(act)
+        for x, y in zip(a[:3], b[:3], strict=True):
+            np.testing.assert_array_equal(x, y)
+        for ia, ib in zip(a[3], b[3], strict=True):
+            if "terminal_observation" in ib:
+                np.testing.assert_array_equal(
+                    ia["terminal_observation"], ib["terminal_observation"]
+                )
+                assert ia["TimeLimit.truncated"] == ib["TimeLimit.truncated"] is True
+    model = PPO("MlpPolicy", fixed, n_steps=8, batch_size=48, n_epochs=1, seed=3, device="cpu")
+    model.learn(8 * 18)
