@@ -11,6 +11,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
 import swarm_env  # noqa: E402
+import swarm_env.vec_env  # noqa: E402
 from baselines.evaluate import evaluate  # noqa: E402
 from baselines.policies import load_policy, make_policy  # noqa: E402
 from swarm_env.cli import main  # noqa: E402
@@ -329,3 +330,68 @@ def test_interrupted_run_keeps_its_last_checkpoint_usable(tmp_path, monkeypatch)
     assert len(read_csv(out / "progress.csv")) > rows_before
     with pytest.raises(ValueError, match="trained with algo 'ppo' and env"):
         train(tiny(env={"n_agents": 7, "topology": "sparse"}), out, resume=out, progress=False)
+
+
+def test_range_change_features_model_round_trip(tmp_path):
+    from training.features import range_change_features
+
+    cfg = tiny(
+        total_timesteps=800, checkpoint_every=0, eval_runs=2,
+        hyperparams={"n_steps": 16, "batch_size": 384, "n_epochs": 1,
+                     "policy_kwargs": {"net_arch": [16],
+                                       "features_extractor_class": "RangeChanges"}},
+    )  # fmt: skip
+    train(cfg, tmp_path, progress=False)
+    model = load_model(tmp_path / "model.zip")
+    assert type(model.policy.features_extractor).__name__ == "RangeChanges"
+    policy = ModelPolicy.load(tmp_path / "model.zip")
+    policy.reset(1, 6, 2, np.random.default_rng(0))
+    venv = swarm_env.vec_env.make_vec_env(2, **cfg.env)
+    venv.seed(0)
+    obs = venv.reset()
+    for _ in range(4):
+        obs, *_ = venv.step(model.predict(obs, deterministic=True)[0])
+    np.testing.assert_allclose(
+        policy._act(obs.astype(np.float64), None), model.predict(obs, deterministic=True)[0],
+        atol=1e-5,
+    )  # fmt: skip
+    # Hand-checked: agent 0's first slot grew by 0.1 V while its radius was 0.25 V.
+    frame_old = np.array([0.5, 0.2, -1.0, -1.0, -1.0, 0.4])
+    frame_new = np.array([0.6, 0.2, 0.3, -1.0, -1.0, 0.6])
+    feats = range_change_features(np.concatenate([frame_new, frame_old, [1.0, 0.0]]), 6, 1, 2)
+    np.testing.assert_allclose(
+        feats, np.r_[frame_new, 0.4, 0.0, 0.0, 0.0, 0.0, (1.1 / 3 - 0.35) / 0.25, 0.2, 1.0, 0.0],
+        rtol=1e-6,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["hyperparams.policy_kwargs.features_extractor_class=Conv"], "must be one of Range"),
+        (["env.history=0", "hyperparams.policy_kwargs.features_extractor_class=RangeChanges"],
+         "needs env.obs_mode 'sorted' and env.history >= 1"),
+    ],
+)  # fmt: skip
+def test_bad_features_extractor_names_the_key(overrides, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(f"{CONFIGS}/ppo.yaml", "tiny", overrides)
+
+
+def test_full_radius_models_always_use_the_whole_radius(tmp_path):
+    cfg = tiny(total_timesteps=800, checkpoint_every=0, eval_runs=2, full_radius=True)
+    train(cfg, tmp_path, progress=False)
+    policy = ModelPolicy.load(tmp_path / "model.zip")
+    env = swarm_env.parallel_env(**cfg.env)
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    policy.reset(1, 6, 2, rng)
+    for _ in range(5):
+        requests = policy.act(sorted_observations(env.positions[None], 1.0), rng)[0]
+        np.testing.assert_array_equal(
+            policy.observation[0], np.stack([obs[a] for a in env.possible_agents])
+        )
+        np.testing.assert_allclose(np.linalg.norm(requests, axis=1), 1.0)
+        obs, *_ = env.step(dict(zip(env.possible_agents, requests, strict=True)))
+    with pytest.raises(ConfigError, match="full_radius applies to env.action_type 'vector'"):
+        tiny(full_radius=True, env={"n_agents": 6, "action_type": "angle"})

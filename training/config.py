@@ -45,6 +45,10 @@ class TrainConfig:
     env: dict = field(default_factory=dict)
     """Options of ``swarm_env.parallel_env`` (render options excepted); the vector env takes the
     same. Missing ones take the environment's defaults, and the resolved set is saved."""
+    full_radius: bool = False
+    """Scale every ``vector`` action to unit length: the agents always use their whole certified
+    radius (the step fraction is fixed at 1, the paper's choice) and the policy picks directions
+    only; a zero action still means stay. Saved with the model and applied at evaluation."""
     num_swarms: int = field(default=32, metadata={"min": 1})
     """Swarms stepped together; the vector env has ``num_swarms * n_agents`` slots."""
     vec_env: str = "native"
@@ -83,10 +87,11 @@ class TrainConfig:
 
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 _TYPES = {
-    "algo": str, "env": dict, "num_swarms": int, "vec_env": str, "total_timesteps": int,
-    "seed": int, "policy": str, "hyperparams": dict, "torch_threads": int, "log_every": int,
-    "checkpoint_every": int, "eval_every": int, "eval_runs": int, "eval_rounds": int,
-    "eval_group": str, "eval_seed": int, "tensorboard": bool,
+    "algo": str, "env": dict, "full_radius": bool, "num_swarms": int, "vec_env": str,
+    "total_timesteps": int, "seed": int, "policy": str, "hyperparams": dict,
+    "torch_threads": int, "log_every": int, "checkpoint_every": int, "eval_every": int,
+    "eval_runs": int, "eval_rounds": int, "eval_group": str, "eval_seed": int,
+    "tensorboard": bool,
 }  # fmt: skip
 
 
@@ -155,6 +160,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ConfigError(
             f"algo {cfg.algo!r} needs continuous actions: env.action_type 'vector' or 'angle'"
         )
+    if cfg.full_radius and cfg.env.get("action_type", "vector") != "vector":
+        raise ConfigError("full_radius applies to env.action_type 'vector' (the others use it)")
     if cfg.eval_group:
         from swarm_env.topologies import TOPOLOGIES
 
@@ -165,6 +172,15 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             )
     elif cfg.env.get("topology", "sparse") not in ("complete", "path", "sparse", "medium", "dense"):
         raise ConfigError("eval_group: set it when env.topology is not a single named group")
+    extractor = (cfg.hyperparams.get("policy_kwargs") or {}).get("features_extractor_class")
+    if extractor is not None:
+        from training.features import EXTRACTORS
+
+        key = "hyperparams.policy_kwargs.features_extractor_class"
+        if extractor not in EXTRACTORS:
+            raise ConfigError(f"{key} must be one of {', '.join(EXTRACTORS)}; got {extractor!r}")
+        if cfg.env.get("obs_mode", "sorted") != "sorted" or cfg.env.get("history", 0) < 1:
+            raise ConfigError(f"{key} {extractor} needs env.obs_mode 'sorted' and env.history >= 1")
     params = inspect.signature(_algorithm_class(cfg.algo).__init__).parameters
     accepted = [p for p in params if p not in ("self", *_RESERVED_HYPERPARAMS)]
     for key in cfg.hyperparams:

@@ -165,15 +165,34 @@ def extract_actor(model) -> dict[str, Any]:
         body = _layers(actor.latent_pi)
         head = _layers(actor.mu)
         log_std = _layers(actor.log_std) if getattr(actor, "log_std", None) is not None else None
-        return {"kind": "squashed", "body": body, "head": head, "log_std": log_std}
+        out = {"kind": "squashed", "body": body, "head": head, "log_std": log_std}
+        return dict(out, features=_features(actor.features_extractor))
     if getattr(policy, "squash_output", False) or getattr(policy, "use_sde", False):
         raise ValueError("ModelPolicy does not run gSDE / squashed on-policy actors")
     body = _layers(policy.mlp_extractor.policy_net)
     head = _layers(policy.action_net)
+    features = _features(getattr(policy, "pi_features_extractor", policy.features_extractor))
     if discrete:
-        return {"kind": "categorical", "body": body, "head": head}
+        return {"kind": "categorical", "body": body, "head": head, "features": features}
     log_std = policy.log_std.detach().cpu().numpy().astype(np.float64)
-    return {"kind": "gaussian", "body": body, "head": head, "log_std": log_std}
+    return {"kind": "gaussian", "body": body, "head": head, "log_std": log_std,
+            "features": features}  # fmt: skip
+
+
+def _features(extractor) -> tuple[int, int, int] | None:
+    """``(frame_size, history, dim)`` of a ``RangeChanges`` extractor; None for SB3's Flatten."""
+    name = type(extractor).__name__
+    if name == "RangeChanges":
+        return (extractor.frame_size, extractor.history, extractor.dim)
+    if name != "FlattenExtractor":
+        raise ValueError(f"ModelPolicy cannot run the features extractor {name} without torch")
+    return None
+
+
+def unit_requests(actions: np.ndarray) -> np.ndarray:
+    """Rows scaled to unit length (zero rows stay zero): the whole radius, the same direction."""
+    norm = np.sqrt((actions * actions).sum(axis=-1, keepdims=True))
+    return np.divide(actions, norm, out=np.zeros_like(actions), where=norm > 0)
 
 
 class ModelPolicy(Policy):
@@ -199,6 +218,7 @@ class ModelPolicy(Policy):
         self.action_type = self.options.get("action_type", "vector")
         self.trained_n = int(self.options.get("n_agents", 10))
         self.trained_dim = int(self.options.get("dim", 2))
+        self.full_radius = bool(meta.get("full_radius", False))
         self.encoder: RangeEncoder | None = None
 
     @classmethod
@@ -284,12 +304,18 @@ class ModelPolicy(Policy):
         batch, n = stacked.shape[:2]
         x = stacked.reshape(batch * n, -1).astype(np.float64)
         actions = self._act(x, rng)
+        if self.full_radius:
+            actions = unit_requests(actions)
         requests = self.decoder.batch_requests(actions).reshape(batch, n, self.shape[2])
         self._last = requests
         return requests
 
     def _act(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         actor = self.actor
+        if actor.get("features"):
+            from training.features import range_change_features
+
+            x = range_change_features(x, *actor["features"]).astype(np.float64)
         latent = _forward(actor["body"], x)
         head = _forward(actor["head"], latent)
         if actor["kind"] == "categorical":

@@ -24,6 +24,7 @@
                             ``interrupted_<timesteps>.zip`` on Ctrl-C; each written atomically,
                             so a killed run leaves its last checkpoint whole
 ``train.json``              wall time, steps, throughput, the command, the versions
+``learning_curve.png``      training episodes' final diameter and the evaluations against steps
 ``tensorboard/``            SB3's scalars, with ``tensorboard: true`` and tensorboard installed
 ==========================  ======================================================================
 
@@ -84,6 +85,9 @@ def make_training_env(cfg: TrainConfig):
 
         venv = supersuit_vec_env(cfg.env, cfg.num_swarms)
 
+    if cfg.full_radius:
+        venv = _full_radius(venv)
+
     class EnvTimer(VecEnvWrapper):
         """Adds up the seconds spent inside the vector env's ``step`` (``env_seconds``)."""
 
@@ -106,6 +110,25 @@ def make_training_env(cfg: TrainConfig):
             return out
 
     return EnvTimer(venv)
+
+
+def _full_radius(venv):
+    """Actions scaled to unit length before the env (``full_radius``): directions only."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    from training.model_policy import unit_requests
+
+    class FullRadius(VecEnvWrapper):
+        def reset(self):
+            return self.venv.reset()
+
+        def step_async(self, actions):
+            self.venv.step_async(unit_requests(np.asarray(actions, dtype=np.float64)))
+
+        def step_wait(self):
+            return self.venv.step_wait()
+
+    return FullRadius(venv)
 
 
 # -- files --------------------------------------------------------------------------------------
@@ -321,12 +344,16 @@ def train(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    meta = {"algo": cfg.algo, "env": env_options(cfg.env), "setting": setting, "format": 1}
+    meta = {
+        "algo": cfg.algo, "env": env_options(cfg.env), "full_radius": cfg.full_radius,
+        "setting": setting, "format": 1,
+    }  # fmt: skip
     checkpoint = None
     if resume is not None:
         checkpoint = find_checkpoint(resume)
         saved = read_model_meta(checkpoint)  # ValueError if unreadable
-        if saved["algo"] != meta["algo"] or saved["env"] != meta["env"]:
+        same = saved.get("full_radius", False) == meta["full_radius"]
+        if saved["algo"] != meta["algo"] or saved["env"] != meta["env"] or not same:
             raise ValueError(
                 f"checkpoint {checkpoint} was trained with algo {saved['algo']!r} and env "
                 f"{saved['env']}; this config has algo {meta['algo']!r} and env {meta['env']}"
@@ -353,7 +380,7 @@ def train(
         try:
             model = cls(
                 cfg.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
-                tensorboard_log=tensorboard, **cfg.hyperparams,
+                tensorboard_log=tensorboard, **_resolve_hyperparams(cfg, meta["env"]),
             )  # fmt: skip
         except (TypeError, ValueError, AssertionError, KeyError) as err:
             raise ConfigError(f"hyperparams: {cfg.algo.upper()} rejects them: {err}") from None
@@ -408,8 +435,29 @@ def train(
         "versions": _versions(),
     }
     (out / "train.json").write_text(json.dumps(summary, indent=2))
+    from training.figures import plot_learning_curve
+
+    plot_learning_curve(out)
     venv.close()
     return summary
+
+
+def _resolve_hyperparams(cfg: TrainConfig, env: dict) -> dict[str, Any]:
+    """``cfg.hyperparams`` with a features extractor's name replaced by the class, its
+    arguments filled in from the environment options."""
+    hyper = dict(cfg.hyperparams)
+    kwargs = dict(hyper.get("policy_kwargs") or {})
+    name = kwargs.get("features_extractor_class")
+    if isinstance(name, str):
+        import training.features as features
+
+        slots = env["max_neighbors"] or env["n_agents"] - 1
+        kwargs["features_extractor_class"] = getattr(features, name)
+        kwargs["features_extractor_kwargs"] = {
+            "frame_size": slots + 1, "history": env["history"], "dim": env["dim"],
+        }  # fmt: skip
+        hyper["policy_kwargs"] = kwargs
+    return hyper
 
 
 def _versions() -> dict[str, str]:

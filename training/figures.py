@@ -1,0 +1,63 @@
+"""The learning curve of a training run: ``progress.csv`` and ``evaluations.csv`` in one PNG."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+__all__ = ["plot_learning_curve"]
+
+
+def _rows(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def plot_learning_curve(run: str | Path, out: str | Path | None = None) -> Path:
+    """``run/learning_curve.png`` (or ``out``): the mean final diameter of the training episodes
+    and each evaluation's median (policy and ``random``) against agent steps, with the final
+    evaluation's ``tumble`` and ``centroid`` medians as reference lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = Path(run)
+    out = Path(out) if out else run / "learning_curve.png"
+    progress = [r for r in _rows(run / "progress.csv") if r["final_diameter"]]
+    evals = _rows(run / "evaluations.csv")
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=120)
+    if progress:
+        t = [int(r["timesteps"]) / 1e6 for r in progress]
+        ax.plot(t, [float(r["final_diameter"]) for r in progress], color="0.7", lw=1,
+                label="training episodes (mean)")  # fmt: skip
+    if evals:
+        t = [int(r["timesteps"]) / 1e6 for r in evals]
+        ax.plot(t, [float(r["policy_median"]) for r in evals], "o-", color="C0",
+                label="learned, evaluation median")  # fmt: skip
+        ax.fill_between(
+            t,
+            [float(r["random_median"]) + float(r["ci95_low"]) for r in evals],
+            [float(r["random_median"]) + float(r["ci95_high"]) for r in evals],
+            color="C0", alpha=0.15, label="random + paired difference, 95% CI",
+        )  # fmt: skip
+        ax.axhline(float(evals[-1]["random_median"]), color="C3", ls="--", label="random")
+    evaluation = run / "evaluation.json"
+    if evaluation.is_file():
+        table = json.loads(evaluation.read_text())["comparison"].get("policies", {})
+        for group_rows in table.values():
+            for name, color in (("tumble", "C2"), ("centroid", "C4")):
+                if name in group_rows:
+                    ax.axhline(group_rows[name]["median"], color=color, ls=":", label=name)
+    ax.set_xlabel("agent steps (millions)")
+    ax.set_ylabel("final diameter / V")
+    ax.set_title(f"learning curve: {run.name}")
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
