@@ -11,9 +11,8 @@ from swarm_env.core import (
     visibility_graph,
 )
 
-# The PettingZoo environment. ``env`` is the AEC factory: it shadows the module ``swarm_env.env``
-# on the package (import from the module with ``from swarm_env.env import ...``).
-from swarm_env.env import env, parallel_env, raw_env
+# The PettingZoo environment (module ``swarm_env.dispersion``): parallel and AEC factories.
+from swarm_env.dispersion import env, parallel_env, raw_env
 
 __version__ = "0.1.0"
 

@@ -55,7 +55,7 @@ from gymnasium.utils import seeding
 
 from swarm_env import core, metrics
 from swarm_env.actions import draw_body_frames
-from swarm_env.env import RangeOnlyDispersion
+from swarm_env.dispersion import RangeOnlyDispersion
 
 # SwarmVecEnv is built on first access (module __getattr__, below).
 __all__ = ["SWARM_FIELDS", "SwarmBatch", "SwarmVecEnv", "make_vec_env"]  # noqa: F822

@@ -120,7 +120,7 @@ def _check_value(key: str, value: Any) -> Any:
 
 def env_options(env: dict) -> dict[str, Any]:
     """The environment options of ``env`` with every default filled in (what a model saves)."""
-    from swarm_env.env import RangeOnlyDispersion
+    from swarm_env.dispersion import RangeOnlyDispersion
 
     params = inspect.signature(RangeOnlyDispersion.__init__).parameters
     resolved = {
@@ -150,7 +150,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             raise ConfigError(
                 f"env.{key}: unknown environment option; known: {', '.join(sorted(known))}"
             )
-    from swarm_env.env import RangeOnlyDispersion
+    from swarm_env.dispersion import RangeOnlyDispersion
 
     try:
         RangeOnlyDispersion(**cfg.env)

@@ -40,9 +40,6 @@ TypeError; a bad value a ValueError naming the argument and what it accepts.
 ### Version History
 
 * v0: Initial release (swarm-env 0.1.0)
-
-Note: ``swarm_env.env`` is the AEC factory function, which shadows this module's name on the
-package; import from the module with ``from swarm_env.env import raw_env``.
 """
 
 from __future__ import annotations
@@ -520,7 +517,7 @@ def _register() -> None:
     for kind, entry in (("parallel", "parallel_env"), ("aec", "env")):
         registry = registration.aec_registry if kind == "aec" else registration.parallel_registry
         if ENV_ID.replace("_v0", "-v0") not in registry:
-            registration.register(kind, ENV_ID, entry_point=f"swarm_env.env:{entry}")
+            registration.register(kind, ENV_ID, entry_point=f"swarm_env.dispersion:{entry}")
 
 
 _register()
