@@ -9,7 +9,7 @@
 | Parallel API       | Yes (native); AEC through `pettingzoo.utils.parallel_to_aec`          |
 | Manual Control     | No                                                                    |
 | Agents             | `agents = ['agent_0', ..., 'agent_{n-1}']`                            |
-| Agents             | `n_agents` (10), all present from reset to the end of the episode    |
+| Number of agents   | `n_agents` (10), all present from reset to the end of the episode    |
 | Action Shape       | `(dim,)`, `(1,)` or `Discrete(n_directions + 1)`                      |
 | Action Values      | `[-1, 1]`                                                             |
 | Observation Shape  | `((max_neighbors + 1) * (history + 1) + history * dim,)`, or bins + 2 |
