@@ -354,7 +354,7 @@ def train(
         saved = read_model_meta(checkpoint)  # ValueError if unreadable
         same = saved.get("full_radius", False) == meta["full_radius"]
         if saved["algo"] != meta["algo"] or saved["env"] != meta["env"] or not same:
-            raise ValueError(
+            raise ConfigError(
                 f"checkpoint {checkpoint} was trained with algo {saved['algo']!r} and env "
                 f"{saved['env']}; this config has algo {meta['algo']!r} and env {meta['env']}"
             )
