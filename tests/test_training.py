@@ -395,3 +395,15 @@ def test_full_radius_models_always_use_the_whole_radius(tmp_path):
         obs, *_ = env.step(dict(zip(env.possible_agents, requests, strict=True)))
     with pytest.raises(ConfigError, match="full_radius applies to env.action_type 'vector'"):
         tiny(full_radius=True, env={"n_agents": 6, "action_type": "angle"})
+
+
+def test_example_train_tiny_runs(tmp_path):
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "examples/train_tiny.py", "--timesteps", "2000", "--out", str(tmp_path)],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    assert "tiny PPO" in done.stdout and "centroid" in done.stdout
+    assert (tmp_path / "model.zip").is_file()

@@ -1,0 +1,59 @@
+"""Train a tiny direction policy with PPO and set it beside the baselines, in about a minute.
+
+    python examples/train_tiny.py [--out runs/tiny]
+
+Trains the ``tiny`` setting of ``training/configs/ppo.yaml`` (the recipe of the shipped
+``sparse-n10`` policy on 8 swarms of 10 agents, 50 rounds an episode) for 1,000,000 agent steps
+(about 20 s), then runs it, ``random``, ``ballistic``, ``tumble`` and ``centroid`` on the same 100
+fresh ``sparse`` starts (200 rounds) and prints the median final diameters. The same as::
+
+    swarm-env train --config training/configs/ppo.yaml --setting tiny \\
+        --set total_timesteps=1000000 --out runs/tiny
+    swarm-env evaluate --policy runs/tiny/model.zip --topology sparse --runs 100 --rounds 200 \\
+        --out runs/tiny/evaluate
+
+A budget this small learns little; ``README.md`` ("Training") has the full-size result.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from baselines.evaluate import evaluate
+from swarm_env.study import StudyConfig
+from training.config import load_config
+from training.model_policy import ModelPolicy
+from training.train import train
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="runs/tiny")
+    parser.add_argument("--timesteps", type=int, default=1_000_000)
+    args = parser.parse_args()
+
+    cfg, setting = load_config(
+        "training/configs/ppo.yaml", "tiny", [f"total_timesteps={args.timesteps}"]
+    )
+    summary = train(cfg, args.out, setting=setting, progress=True)
+    print(
+        f"trained {summary['trained_timesteps']:,} agent steps in {summary['train_seconds']:.1f} s "
+        f"({summary['steps_per_s']:,.0f} steps/s)"
+    )
+
+    policy = ModelPolicy.load(f"{args.out}/model.zip")
+    config = StudyConfig(n_agents=10, runs=100, rounds=200, groups=("sparse",))
+    result = evaluate(policy, config, workers=2, progress=False)
+    rows = result["comparison"]["policies"]["sparse"]
+    gaps = result["comparison"]["gap_closed"]["sparse"]
+    print("\nsparse, N = 10, 100 runs x 200 rounds: median final diameter / V [95% CI]")
+    for name, row in rows.items():
+        lo, hi = row["ci95"]
+        label = "tiny PPO" if name == policy.describe() else name
+        gap = gaps.get(name, {}).get("fraction")
+        extra = f"   gap closed {gap:+.0%}" if gap is not None else ""
+        print(f"  {label:<10} {row['median']:.3f} [{lo:.3f}, {hi:.3f}]{extra}")
+
+
+if __name__ == "__main__":
+    main()
