@@ -2,19 +2,22 @@
 # hyperparameters that train on them. Step counts are agent steps (slots x rounds).
 # Train one with: swarm-env train --config training/configs/ppo.yaml --setting NAME --out DIR
 
-# The shipped result (README, "Training"): N = 10 sparse swarms, 200 rounds, range-only.
+# The shipped result (README, "Training"; training/models/sparse-n10): N = 10 sparse swarms,
+# 200 rounds, range-only observations with one round of memory, the agent's own "local" reward,
+# directions only (full radius), and the policy network fed range changes over the radius.
 sparse-n10:
   algo: ppo
   num_swarms: 64
-  total_timesteps: 6000000
+  total_timesteps: 16000000
   seed: 1
+  full_radius: true
   env:
     n_agents: 10
     topology: sparse
     max_cycles: 200
     obs_mode: sorted
-    history: 2
-    reward: diameter
+    history: 1
+    reward: local
   hyperparams:
     n_steps: 32
     batch_size: 4096
@@ -25,28 +28,33 @@ sparse-n10:
     ent_coef: 0.0
     policy_kwargs:
       net_arch: [64, 64]
-  log_every: 100000
-  checkpoint_every: 1000000
-  eval_every: 1000000
+      features_extractor_class: RangeChanges
+  log_every: 200000
+  checkpoint_every: 2000000
+  eval_every: 2000000
   eval_runs: 200
 
-# A tiny budget: the smoke test, the example, a quick look at the pipeline.
+# A tiny budget: the smoke test, examples/train_tiny.py, a quick look at the pipeline. The
+# recipe of sparse-n10 on 8 swarms and 50-round episodes.
 tiny:
   algo: ppo
   num_swarms: 8
   total_timesteps: 20000
   seed: 0
+  full_radius: true
   env:
     n_agents: 10
     topology: sparse
     max_cycles: 50
     history: 1
+    reward: local
   hyperparams:
     n_steps: 32
     batch_size: 512
     n_epochs: 2
     policy_kwargs:
       net_arch: [32, 32]
+      features_extractor_class: RangeChanges
   log_every: 5000
   checkpoint_every: 10000
   eval_runs: 20

@@ -6,12 +6,13 @@ sparse-n10:
   num_swarms: 8
   total_timesteps: 1000000
   seed: 1
+  full_radius: true
   env:
     n_agents: 10
     topology: sparse
     max_cycles: 200
-    history: 2
-    reward: diameter
+    history: 1
+    reward: local
   hyperparams:
     learning_rate: 3.0e-4
     buffer_size: 300000
@@ -22,6 +23,7 @@ sparse-n10:
     gamma: 0.99
     policy_kwargs:
       net_arch: [64, 64]
+      features_extractor_class: RangeChanges
   log_every: 50000
   checkpoint_every: 250000
   eval_every: 250000
