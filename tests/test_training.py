@@ -407,3 +407,16 @@ def test_example_train_tiny_runs(tmp_path):
     )  # fmt: skip
     assert "tiny PPO" in done.stdout and "centroid" in done.stdout
     assert (tmp_path / "model.zip").is_file()
+
+
+def test_the_shipped_model_loads_with_its_options():
+    policy = ModelPolicy.load("training/models/sparse-n10/model.zip")
+    assert policy.options["history"] == 1 and policy.options["reward"] == "local"
+    assert policy.full_radius and policy.actor["features"] == (10, 1, 2)
+    result = evaluate(
+        policy, StudyConfig(n_agents=10, runs=10, rounds=20, groups=("sparse",)), progress=False,
+        compare_with=(),
+    )  # fmt: skip
+    assert result["groups"]["sparse"]["edges_lost"] == 0
+    with pytest.raises(ValueError, match=r"expects observations of shape \(22,\)"):
+        policy.check_setting(20, 2)
