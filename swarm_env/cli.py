@@ -264,6 +264,7 @@ def cmd_bellman(args) -> int:
 
 
 def evaluate_summary(result: dict) -> str:
+    """Paired comparison with random; for a trained model, the table beside the baselines."""
     rows = []
     for g, c in result["comparison"]["groups"].items():
         lo, hi = c["ci95"]
@@ -272,7 +273,26 @@ def evaluate_summary(result: dict) -> str:
             f"{c['median_difference']:+.3f}", f"[{lo:+.3f}, {hi:+.3f}]",
         ])  # fmt: skip
     head = ["group", result["policy"], "random", "paired diff", "95% CI"]
-    return "final diameter / V (medians; paired median difference vs random)\n" + _table(head, rows)
+    text = "final diameter / V (medians; paired median difference vs random)\n" + _table(head, rows)
+    table = result["comparison"].get("policies")
+    if table:
+        rows = []
+        for g, policies in table.items():
+            gaps = result["comparison"].get("gap_closed", {}).get(g, {})
+            for name, row in policies.items():
+                lo, hi = row["ci95"]
+                diff = ""
+                if "median_difference" in row:
+                    dlo, dhi = row["difference_ci95"]
+                    diff = f"{row['median_difference']:+.3f} [{dlo:+.3f}, {dhi:+.3f}]"
+                gap = gaps.get(name, {}).get("fraction")
+                rows.append([
+                    g, name, f"{row['median']:.3f} [{lo:.3f}, {hi:.3f}]", diff,
+                    "" if gap is None else f"{gap:.0%}",
+                ])  # fmt: skip
+        head = ["group", "policy", "median [95% CI]", "diff to random [95% CI]", "gap closed"]
+        text += "\n\nbeside the baselines (same runs)\n" + _table(head, rows)
+    return text
 
 
 def cmd_evaluate(args) -> int:
@@ -286,6 +306,8 @@ def cmd_evaluate(args) -> int:
             n_agents=args.n_agents, runs=args.runs, rounds=args.rounds, groups=args.topology,
             seed=args.seed, band=_band(args),
         )  # fmt: skip
+        if hasattr(policy, "check_setting"):  # a trained model: its setting must fit
+            policy.check_setting(config.n_agents, config.dim)
     except ValueError as err:
         raise UsageError(str(err)) from None
     out = _out(args)

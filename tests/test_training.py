@@ -178,6 +178,18 @@ def test_a_model_under_other_observations_gets_a_clear_error(trained):
         policy.check_setting(6, 3)
 
 
+def test_cli_evaluate_under_other_observations_is_a_one_line_error(trained, tmp_path, capsys):
+    out, _ = trained
+    code = main([
+        "evaluate", "--policy", str(out / "model.zip"), "--n-agents", "10", "--out",
+        str(tmp_path / "o"), "--no-progress",
+    ])  # fmt: skip
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert "expects observations of shape" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "o").exists()  # nothing ran, nothing was written
+
+
 def test_seeded_training_is_repeatable(tmp_path, trained):
     out, _ = trained
     again = tmp_path / "again"
