@@ -10,6 +10,7 @@ atomically.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
@@ -177,12 +178,11 @@ def cmd_bench(args) -> int:
             prepare_out_dir(__import__("pathlib").Path(args.json).resolve().parent)
         except ValueError as err:
             raise UsageError(str(err)) from None
-    head = ["component", "n_agents", "batch", "workers", "agent-steps/s", "env-steps/s"]
-    print("  ".join(head))
+    print(f"{'component':>15}  n_agents   batch  workers  agent-steps/s  env-steps/s")
 
     def report(row: dict) -> None:
         print(
-            f"{row['component']:>9}  {row['n_agents']:>8}  {row['batch']:>5}  {row['workers']:>7}"
+            f"{row['component']:>15}  {row['n_agents']:>8}  {row['batch']:>6}  {row['workers']:>7}"
             f"  {row['agent_steps_per_s']:>13,.0f}  {row['env_steps_per_s']:>11,.0f}",
             flush=True,
         )
@@ -373,6 +373,9 @@ def cmd_train(args) -> int:
         )  # fmt: skip
     except ConfigError as err:
         raise UsageError(str(err)) from None
+    except BrokenPipeError:  # e.g. piped into `head`: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except KeyboardInterrupt:
         print(
             f"swarm-env train: interrupted; the model so far is in {out / 'checkpoints'} "
@@ -536,6 +539,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as err:
         print(f"swarm-env {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. piped into `head`: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except KeyboardInterrupt:
         print(f"swarm-env {args.command}: interrupted; no partial results written", file=sys.stderr)
         return 130
