@@ -2,8 +2,15 @@ import os
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+# CI replays the same property-test examples every run (a failure there is reproducible);
+# locally hypothesis explores new ones each time.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 def independent_edges(positions: np.ndarray, visibility: float) -> np.ndarray:
