@@ -34,10 +34,8 @@ quantiles are exact (quantiles are order statistics: the inverted empirical CDF,
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import time
-from collections.abc import Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any
@@ -49,6 +47,7 @@ from tqdm import tqdm
 from swarm_env import _kernels, checks
 from swarm_env.band import DEFAULT_BAND
 from swarm_env.core import range_sq_threshold
+from swarm_env.study import map_chunks
 
 __all__ = [
     "CHUNK_RUNS",
@@ -236,24 +235,6 @@ def _warm_up() -> None:
     _record_round(dist, 1, 0.5, hit, np.empty(1), np.empty(1), np.empty(1, np.int64), hit.copy())
 
 
-def _map_tasks(tasks: list[tuple], workers: int, progress: bool) -> Iterator:
-    """Results of ``tasks`` in task order, computed in ``workers`` forked processes."""
-    bar = tqdm(total=len(tasks), desc="two-agent", unit="chunk", disable=not progress)
-    try:
-        if workers == 1:
-            for task in tasks:
-                yield _run_task(task)
-                bar.update()
-        else:
-            ctx = mp.get_context("fork")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                for result in pool.map(_run_task, tasks):
-                    yield result
-                    bar.update()
-    finally:
-        bar.close()
-
-
 # --------------------------------------------------------------------------- statistics
 
 
@@ -401,7 +382,9 @@ def run_two_agent(
     sum_d1_4 = 0.0
     edges_lost = 0
     drift_sums = [[0.0, 0.0, 0] for _ in grid]
-    for task, result in zip(tasks, _map_tasks(tasks, workers, progress), strict=True):
+    with tqdm(total=len(tasks), desc="two-agent", unit="chunk", disable=not progress) as bar:
+        results = map_chunks(_run_task, tasks, workers, bar.update)
+    for task, result in zip(tasks, results, strict=True):
         edges_lost += result.edges_lost
         if isinstance(result, _RunsChunk):
             sum_d += result.sum_d

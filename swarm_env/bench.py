@@ -24,7 +24,7 @@ from swarm_env import _kernels
 from swarm_env.band import DEFAULT_BAND
 from swarm_env.core import random_directions, range_sq_threshold
 from swarm_env.reference import reference_step
-from swarm_env.study import _pool_context
+from swarm_env.study import pool_context
 from swarm_env.topologies import initial_positions
 
 CORE_SETTINGS = ((10, 1000), (50, 100), (2, 100_000))
@@ -137,7 +137,7 @@ def bench_core(n: int, batch: int, workers: int = 1, seconds: float = 1.5) -> di
     if workers == 1:
         steps, elapsed = _measure_core(n, batch, seconds, 0, 0.0)
         return _row("core", n, batch, 1, steps / elapsed)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=pool_context()) as pool:
         start_at = time.time() + 2.0
         futures = [
             pool.submit(_measure_core, n, batch, seconds, seed, start_at) for seed in range(workers)

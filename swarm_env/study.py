@@ -233,7 +233,8 @@ def stats(values: np.ndarray) -> dict[str, float]:
     return {key: float(v) for key, v in zip(STAT_KEYS, q, strict=True)}
 
 
-def _pool_context():
+def pool_context():
+    """Fork where the platform has it (workers inherit compiled kernels), else spawn."""
     methods = mp.get_all_start_methods()
     return mp.get_context("fork" if "fork" in methods else "spawn")
 
@@ -251,7 +252,7 @@ def map_chunks(
             if progress:
                 progress(1)
         return results
-    with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=pool_context()) as pool:
         futures = {pool.submit(fn, chunk): i for i, chunk in enumerate(chunks)}
         from concurrent.futures import as_completed
 
