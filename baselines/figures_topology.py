@@ -14,6 +14,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from swarm_env.results import write_png  # noqa: E402
+
 COLORS = {
     "complete": "#1b9e77",
     "dense": "#d95f02",
@@ -25,11 +27,11 @@ RANDOM_CLASSES = ("dense", "medium", "sparse")
 
 
 def _save(fig, path) -> Path:
-    path = Path(path)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    try:
+        return write_png(path, fig)
+    finally:
+        plt.close(fig)
 
 
 def _final_diameter_axes(ax, result: dict, title: str, log: bool = False) -> None:

@@ -9,7 +9,6 @@ No pyplot: figures are built on ``matplotlib.figure.Figure``, so no global backe
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -18,21 +17,14 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from swarm_env.results import write_png
+
 __all__ = ["plot_drift", "plot_hitting_times", "plot_occupancy"]
 
 
 def _save(fig: Figure, path: str | os.PathLike) -> Path:
-    out = Path(path)
     FigureCanvasAgg(fig)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".png")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            fig.savefig(handle, format="png", dpi=120)
-        os.replace(tmp, out)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-    return out
+    return write_png(path, fig)
 
 
 def plot_drift(result: Mapping[str, Any], path: str | os.PathLike) -> Path:

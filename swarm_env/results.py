@@ -34,11 +34,11 @@ def _umask() -> int:
     return mask
 
 
-def _atomic(path: Path, write) -> Path:
+def _atomic(path: Path, write, binary: bool = False) -> Path:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        with os.fdopen(fd, "w", newline="") as handle:
+        with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="") as handle:
             write(handle)
         os.replace(tmp, path)
     except BaseException:
@@ -66,3 +66,8 @@ def write_csv(path: str | os.PathLike, header: Sequence[str], rows: Iterable[Seq
 def write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text``, atomically."""
     return _atomic(Path(path), lambda f: f.write(text))
+
+
+def write_png(path: str | os.PathLike, fig, dpi: int = 120) -> Path:
+    """Save the matplotlib figure ``fig`` as a PNG, atomically."""
+    return _atomic(Path(path), lambda f: fig.savefig(f, format="png", dpi=dpi), binary=True)

@@ -6,6 +6,8 @@ import csv
 import json
 from pathlib import Path
 
+from swarm_env.results import write_png
+
 __all__ = ["plot_learning_curve"]
 
 
@@ -58,6 +60,7 @@ def plot_learning_curve(run: str | Path, out: str | Path | None = None) -> Path:
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    try:
+        return write_png(out, fig)
+    finally:
+        plt.close(fig)
