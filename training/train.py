@@ -37,7 +37,6 @@ scratch is: same config and seed, same model (``tests/test_training.py``).
 from __future__ import annotations
 
 import csv
-import json
 import os
 import platform
 import sys
@@ -47,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.results import write_json, write_text
 from training.config import ConfigError, TrainConfig, env_options
 from training.model_policy import (
     META_KEY,
@@ -359,8 +359,8 @@ def train(
                 f"{saved['env']}; this config has algo {meta['algo']!r} and env {meta['env']}"
             )
     torch.set_num_threads(cfg.torch_threads)
-    (out / "config.yaml").write_text(
-        yaml.safe_dump({"setting": setting, **cfg.to_dict()}, sort_keys=False)
+    write_text(
+        out / "config.yaml", yaml.safe_dump({"setting": setting, **cfg.to_dict()}, sort_keys=False)
     )
     venv = make_training_env(cfg)
     tensorboard = None
@@ -414,7 +414,7 @@ def train(
 
         final = evaluator(model, COMPARED)
     evaluation = {k: v for k, v in final.items() if k not in ("per_run", "series")}
-    (out / "evaluation.json").write_text(json.dumps(evaluation, indent=2))
+    write_json(out / "evaluation.json", evaluation)
     steps = model.num_timesteps - done
     summary = {
         "setting": setting,
@@ -434,7 +434,7 @@ def train(
         "gap_closed": final["comparison"].get("gap_closed"),
         "versions": _versions(),
     }
-    (out / "train.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "train.json", summary)
     from training.figures import plot_learning_curve
 
     plot_learning_curve(out)
