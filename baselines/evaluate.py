@@ -103,10 +103,11 @@ def compare_policies(per_policy: dict[str, dict], name: str, groups) -> dict:
         for k, values in runs.items():
             row = median_with_interval(values)
             if k != "random":
-                diff = values - runs["random"]
-                lo, hi = bootstrap_median_interval(diff)
-                row["median_difference"] = float(np.median(diff))
-                row["difference_ci95"] = [lo, hi]
+                paired = paired_comparison(
+                    {"final_diameter": values}, {"final_diameter": runs["random"]}
+                )
+                row["median_difference"] = paired["median_difference"]
+                row["difference_ci95"] = paired["ci95"]
             rows[k] = row
         table["policies"][g] = rows
         if "centroid" in runs:
