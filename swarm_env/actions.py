@@ -26,13 +26,17 @@ import numpy as np
 from gymnasium import spaces
 
 __all__ = [
+    "ACTIONS",
     "ACTION_TYPES",
     "ActionDecoder",
+    "ActionType",
+    "AngleAction",
+    "DiscreteAction",
+    "VectorAction",
     "draw_body_frames",
     "headings",
+    "register_action",
 ]
-
-ACTION_TYPES = ("vector", "angle", "discrete")
 
 
 def draw_body_frames(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
@@ -75,70 +79,246 @@ def headings(dim: int, n_directions: int) -> np.ndarray:
     return np.stack([ring * np.cos(azimuth), ring * np.sin(azimuth), z], axis=1)
 
 
-class ActionDecoder:
-    """Turns a PettingZoo action dict into body-frame displacement requests ``(n, dim)``.
+def _real(arr: np.ndarray) -> bool:
+    """Integer or floating point (not bool, not complex, not object)."""
+    return arr.dtype.kind in "iuf"
 
-    Every bad action raises ValueError naming the agent, before anything is changed.
+
+def _has_bool(values: list) -> bool:
+    """A bool among the actions (numpy would silently turn it into 0 or 1)."""
+    for v in values:
+        t = type(v)
+        if t is bool or t is np.bool_ or (t is np.ndarray and v.dtype.kind == "b"):
+            return True
+    return False
+
+
+def _agent(agents: list[str]):
+    return lambda row: f"agent {agents[row]!r}"
+
+
+class ActionType:
+    """How one kind of action becomes a body-frame displacement request.
+
+    Subclasses set ``name``, build their ``space`` and turn an array of ``m`` actions into
+    requests ``(m, dim)`` (``decode``), naming the offending row in every ValueError. Registered
+    in ``ACTIONS`` by name: the ``action_type`` option.
+    """
+
+    name = "action"
+
+    def __init__(self, dim: int, n_directions: int = 8):
+        self.dim = dim
+        self.n_directions = n_directions
+
+    @classmethod
+    def check_dim(cls, dim: int) -> None:
+        """ValueError if this action type does not exist in ``dim`` dimensions."""
+
+    def space(self) -> spaces.Space:
+        """A new action space of one agent."""
+        raise NotImplementedError
+
+    def decode(self, actions: np.ndarray, name=None) -> np.ndarray:
+        """Body-frame requests ``(m, dim)`` float64 from ``m`` actions; ``name(row)`` names a row
+        in errors (default ``"slot {row}"``)."""
+        raise NotImplementedError
+
+    def stack(self, values: list, agents: list[str]) -> np.ndarray:
+        """One action per agent (a dict's values, in agent order) as the array ``decode`` takes;
+        ValueError naming the first agent whose action does not fit."""
+        raise NotImplementedError
+
+
+class _BoxAction(ActionType):
+    width = 1
+
+    def stack(self, values, agents):
+        shape = (len(agents), self.width)
+        try:
+            arr = np.asarray(values)
+        except ValueError:  # ragged
+            arr = None
+        if arr is not None and arr.shape == shape[:1] and self.width == 1:
+            arr = arr[:, None]  # a scalar per agent
+        if arr is None or arr.shape != shape or not _real(arr) or _has_bool(values):
+            self._raise_bad(values, agents)
+        return arr
+
+    def _raise_bad(self, values, agents):
+        shape = (self.width,)
+        for agent, value in zip(agents, values, strict=True):
+            try:
+                v = np.asarray(value)
+            except ValueError:
+                v = None
+            ok = v is not None and _real(v) and not _has_bool([value])
+            ok = ok and (v.shape == shape or (self.width == 1 and not v.shape))
+            if not ok:
+                raise ValueError(
+                    f"action of agent {agent!r} must be a real array of shape {shape}, "
+                    f"got {value!r}"
+                )
+        raise ValueError(f"actions must stack into shape {(len(agents),) + shape}")
+
+    def _checked(self, actions, name) -> np.ndarray:
+        name = name or (lambda row: f"slot {row}")
+        arr = np.asarray(actions)
+        if not _real(arr):
+            raise ValueError(
+                f"actions must be real numbers (not bool or complex), got dtype {arr.dtype}"
+            )
+        m = arr.shape[0] if arr.ndim else 0
+        if self.width == 1 and arr.ndim == 1:
+            arr = arr[:, None]
+        if arr.shape != (m, self.width):
+            raise ValueError(f"actions must have shape ({m}, {self.width}), got {arr.shape}")
+        arr = np.asarray(arr, dtype=np.float64)
+        finite = np.isfinite(arr).all(axis=1)
+        if not finite.all():
+            row = int(np.argmin(finite))
+            raise ValueError(f"action of {name(row)} must be finite, got {arr[row]}")
+        return arr
+
+
+class VectorAction(_BoxAction):
+    """``Box(-1, 1, (dim,))``: the request itself, projected onto the unit ball by the core."""
+
+    name = "vector"
+
+    def __init__(self, dim, n_directions=8):
+        super().__init__(dim, n_directions)
+        self.width = dim
+
+    def space(self):
+        return spaces.Box(-1.0, 1.0, (self.dim,), dtype=np.float32)
+
+    def decode(self, actions, name=None):
+        return self._checked(actions, name)
+
+
+class AngleAction(_BoxAction):
+    """``Box(-1, 1, (1,))`` in 2-D: heading ``pi * a`` at the full radius."""
+
+    name = "angle"
+
+    @classmethod
+    def check_dim(cls, dim):
+        if dim != 2:
+            raise ValueError("action_type 'angle' needs dim = 2; use 'vector' or 'discrete'")
+
+    def space(self):
+        return spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
+
+    def decode(self, actions, name=None):
+        angle = self._checked(actions, name)[:, 0] * math.pi
+        return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+
+
+class DiscreteAction(ActionType):
+    """``Discrete(n_directions + 1)``: 0 stays, ``k`` is heading ``k - 1`` at the full radius."""
+
+    name = "discrete"
+
+    def __init__(self, dim, n_directions=8):
+        super().__init__(dim, n_directions)
+        # Row 0 is "stay"; row k the heading k - 1.
+        self.table = np.concatenate([np.zeros((1, dim)), headings(dim, n_directions)])
+
+    def space(self):
+        return spaces.Discrete(self.n_directions + 1)
+
+    def _bad(self, who: str, value) -> ValueError:
+        return ValueError(
+            f"action of {who} must be an integer in [0, {self.n_directions}] (0 = stay), "
+            f"got {value!r}"
+        )
+
+    def stack(self, values, agents):
+        try:
+            arr = np.asarray(values)
+        except ValueError:  # ragged
+            arr = np.empty(0)
+        if arr.shape != (len(agents),) or arr.dtype.kind not in "iu" or _has_bool(values):
+            for agent, value in zip(agents, values, strict=True):
+                v = np.asarray(value)
+                if v.shape != () or v.dtype.kind not in "iu" or _has_bool([value]):
+                    raise self._bad(f"agent {agent!r}", value)
+            # Each is an integer scalar; mixed integer types may not have stacked as integers.
+            arr = np.array([int(v) for v in values])
+        return arr
+
+    def decode(self, actions, name=None):
+        """Integers, or integral floats as vectorised policies emit them; ``(m,)`` or ``(m, 1)``."""
+        name = name or (lambda row: f"slot {row}")
+        arr = np.asarray(actions)
+        if arr.dtype.kind not in "iuf":
+            raise ValueError(f"discrete actions must be integers (not bool), got dtype {arr.dtype}")
+        if arr.ndim == 2 and arr.shape[1] == 1:
+            arr = arr[:, 0]
+        if arr.ndim != 1:
+            raise ValueError(f"discrete actions must have shape (m,), got {arr.shape}")
+        if arr.dtype.kind == "f":
+            finite = np.isfinite(arr)
+            index = np.where(finite, arr, -1.0).astype(np.int64)
+            bad = ~finite | (index != arr)
+        else:
+            index = arr.astype(np.int64)
+            bad = np.zeros(arr.shape, dtype=bool)
+        bad |= (index < 0) | (index > self.n_directions)
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise self._bad(name(row), arr[row].item())
+        return self.table[index]
+
+
+ACTIONS: dict[str, type[ActionType]] = {}
+"""Action types by name: the values of the ``action_type`` option."""
+
+
+def register_action(cls: type[ActionType]) -> type[ActionType]:
+    """Add an ``ActionType`` subclass to ``ACTIONS`` under its ``name`` (usable as a decorator)."""
+    if cls.name in ACTIONS:
+        raise ValueError(f"an action type named {cls.name!r} is already registered")
+    ACTIONS[cls.name] = cls
+    return cls
+
+
+for _cls in (VectorAction, AngleAction, DiscreteAction):
+    register_action(_cls)
+
+ACTION_TYPES = tuple(ACTIONS)
+"""The built-in action type names (kept for older code; ``ACTIONS`` is the registry)."""
+
+
+class ActionDecoder:
+    """An action type with the dict interface of the PettingZoo environment.
+
+    ``requests(actions_dict, agents)`` gives body-frame requests ``(n, dim)``;
+    ``batch_requests(array)`` the same from an array of actions. Every bad action raises
+    ValueError naming the agent (or slot), before anything is changed.
     """
 
     def __init__(self, action_type: str, dim: int, n_directions: int = 8):
         self.action_type = action_type
         self.dim = dim
         self.n_directions = n_directions
+        self.kind = ACTIONS[action_type](dim, n_directions)
         if action_type == "discrete":
-            # Row 0 is "stay"; row k the heading k - 1.
-            self.table = np.concatenate([np.zeros((1, dim)), headings(dim, n_directions)])
+            self.table = self.kind.table
 
     def space(self) -> spaces.Space:
         """A new action space of one agent (float32 boxes)."""
-        if self.action_type == "vector":
-            return spaces.Box(-1.0, 1.0, (self.dim,), dtype=np.float32)
-        if self.action_type == "angle":
-            return spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
-        return spaces.Discrete(self.n_directions + 1)
+        return self.kind.space()
 
     def requests(self, actions: dict, agents: list[str], finite: bool = True) -> np.ndarray:
         """Body-frame requests ``(n, dim)`` float64, one row per agent of ``agents`` in order.
 
-        With ``finite=False`` vector requests are not checked for NaN or infinity (the caller
-        then passes them to ``core.step``, which checks, and calls ``check_finite`` on failure).
+        ``finite`` is kept for older callers: every request is checked.
         """
-        if not isinstance(actions, dict):
-            raise ValueError(
-                f"actions must be a dict keyed by agent name, got {type(actions).__name__}"
-            )
-        try:
-            values = [actions[a] for a in agents]
-        except KeyError as missing:
-            raise ValueError(
-                f"actions has no entry for agent {missing.args[0]!r}; every live agent acts"
-            ) from None
-        if len(actions) != len(agents):
-            extra = sorted(map(str, set(actions) - set(agents)))
-            raise ValueError(f"actions for unknown or finished agents: {', '.join(extra)}")
-        if self.action_type == "discrete":
-            return self._discrete(values, agents)
-        shape = (len(agents), self.dim) if self.action_type == "vector" else (len(agents), 1)
-        try:
-            arr = np.asarray(values, dtype=np.float64)
-        except (TypeError, ValueError):
-            arr = None
-        if arr is None or arr.shape != shape:
-            if arr is not None and self.action_type == "angle" and arr.shape == shape[:1]:
-                arr = arr[:, None]
-            else:
-                self._raise_bad_shape(values, agents, shape[1:])
-        if self.action_type == "vector":
-            if finite:
-                self.check_finite(arr, agents)
-            return arr
-        self.check_finite(arr, agents)
-        return self._angle_requests(arr)
-
-    @staticmethod
-    def _angle_requests(arr: np.ndarray) -> np.ndarray:
-        angle = arr[..., 0] * math.pi
-        return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+        return self.kind.decode(
+            self.kind.stack(action_values(actions, agents), agents), _agent(agents)
+        )
 
     def batch_requests(self, actions: np.ndarray, names=None) -> np.ndarray:
         """Body-frame requests ``(m, dim)`` float64 from an array of ``m`` actions.
@@ -147,82 +327,23 @@ class ActionDecoder:
         (discrete; integral floats are accepted, as vectorised policies emit them). A bad array is
         a ValueError naming the row by ``names(row)`` (default ``"slot {row}"``).
         """
-        name = names or (lambda row: f"slot {row}")
-        arr = np.asarray(actions)
-        if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
-            raise ValueError(f"actions must be real numbers, got dtype {arr.dtype}")
-        m = arr.shape[0] if arr.ndim else 0
-        if self.action_type == "discrete":
-            if arr.ndim == 2 and arr.shape[1] == 1:
-                arr = arr[:, 0]
-            if arr.ndim != 1:
-                raise ValueError(f"discrete actions must have shape (m,), got {arr.shape}")
-            if arr.dtype.kind == "f":
-                finite = np.isfinite(arr)
-                index = np.where(finite, arr, -1.0).astype(np.int64)
-                bad = ~finite | (index != arr)
-            else:
-                index = arr.astype(np.int64)
-                bad = np.zeros(arr.shape, dtype=bool)
-            bad |= (index < 0) | (index > self.n_directions)
-            if bad.any():
-                row = int(np.argmax(bad))
-                raise ValueError(
-                    f"action of {name(row)} must be an integer in [0, {self.n_directions}] "
-                    f"(0 = stay), got {arr[row]!r}"
-                )
-            return self.table[index]
-        width = self.dim if self.action_type == "vector" else 1
-        if self.action_type == "angle" and arr.ndim == 1:
-            arr = arr[:, None]
-        if arr.shape != (m, width):
-            raise ValueError(f"actions must have shape ({m}, {width}), got {arr.shape}")
-        arr = np.asarray(arr, dtype=np.float64)
-        if not np.isfinite(arr).all():
-            row = int(np.argmax(~np.isfinite(arr).all(axis=1)))
-            raise ValueError(f"action of {name(row)} must be finite, got {arr[row]}")
-        return arr if self.action_type == "vector" else self._angle_requests(arr)
+        return self.kind.decode(actions, names)
 
-    def check_finite(self, arr: np.ndarray, agents: list[str]) -> None:
-        """ValueError naming the first agent whose row of ``arr`` is not finite."""
-        if not np.isfinite(arr).all():
-            i = int(np.argmax(~np.isfinite(arr).all(axis=1)))
-            raise ValueError(f"action of agent {agents[i]!r} must be finite, got {arr[i]}")
 
-    def _discrete(self, values: list, agents: list[str]) -> np.ndarray:
-        try:
-            arr = np.asarray(values)
-        except ValueError:  # ragged
-            arr = np.empty(0)
-        if arr.shape != (len(agents),) or arr.dtype.kind not in "iu":
-            for agent, value in zip(agents, values, strict=True):
-                v = np.asarray(value)
-                if v.shape != () or v.dtype.kind not in "iu":
-                    raise ValueError(
-                        f"action of agent {agent!r} must be an integer in "
-                        f"[0, {self.n_directions}], got {value!r}"
-                    )
-            # Each is an integer scalar; mixed integer types may not have stacked as integers.
-            arr = np.array([int(v) for v in values])
-        bad = (arr < 0) | (arr > self.n_directions)
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise ValueError(
-                f"action of agent {agents[i]!r} must be an integer in "
-                f"[0, {self.n_directions}] (0 = stay), got {values[i]!r}"
-            )
-        return self.table[arr]
-
-    def _raise_bad_shape(self, values: list, agents: list[str], shape: tuple[int, ...]):
-        for agent, value in zip(agents, values, strict=True):
-            try:
-                v = np.asarray(value, dtype=np.float64)
-            except (TypeError, ValueError):
-                v = None
-            ok_angle = self.action_type == "angle" and v is not None and v.shape == ()
-            if v is None or (v.shape != shape and not ok_angle):
-                raise ValueError(
-                    f"action of agent {agent!r} must be a real array of shape {shape}, "
-                    f"got {value!r}"
-                )
-        raise ValueError(f"actions must stack into shape {(len(agents),) + shape}")
+def action_values(actions: dict, agents: list[str]) -> list:
+    """The actions of ``agents`` in order from a PettingZoo action dict; ValueError naming a
+    missing or an unknown agent."""
+    if not isinstance(actions, dict):
+        raise ValueError(
+            f"actions must be a dict keyed by agent name, got {type(actions).__name__}"
+        )
+    try:
+        values = [actions[a] for a in agents]
+    except KeyError as missing:
+        raise ValueError(
+            f"actions has no entry for agent {missing.args[0]!r}; every live agent acts"
+        ) from None
+    if len(actions) != len(agents):
+        extra = sorted(map(str, set(actions) - set(agents)))
+        raise ValueError(f"actions for unknown or finished agents: {', '.join(extra)}")
+    return values

@@ -47,42 +47,24 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import logger, spaces
+from gymnasium import logger
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from swarm_env import core, metrics
-from swarm_env.actions import ACTION_TYPES, ActionDecoder, draw_body_frames
-from swarm_env.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.observations import OBS_MODES, RangeEncoder
-from swarm_env.topologies import TOPOLOGIES, Topology, custom_positions, get_topology
+from swarm_env import checks
+from swarm_env.actions import action_values
+from swarm_env.band import DEFAULT_BAND
+from swarm_env.engine import Engine, SwarmState, check_seed
+from swarm_env.options import EnvOptions, flag
+from swarm_env.rewards import REWARDS
+from swarm_env.topologies import Topology
 
 __all__ = ["ENV_ID", "REWARDS", "RangeOnlyDispersion", "env", "parallel_env", "raw_env"]
 
 ENV_ID = "swarm_env/range_only_dispersion_v0"
-REWARDS = ("diameter", "tree_stretch", "local")
-
-
-def _integer(name: str, value: Any, low: int, high: int | None = None) -> int:
-    ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-    if not ok or value < low or (high is not None and value > high):
-        accepted = f"an integer >= {low}" if high is None else f"an integer in [{low}, {high}]"
-        raise ValueError(f"{name} must be {accepted}, got {value!r}")
-    return int(value)
-
-
-def _choice(name: str, value: Any, choices: tuple) -> Any:
-    if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}")
-    return value
-
-
-def _flag(name: str, value: Any) -> bool:
-    if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be True or False, got {value!r}")
-    return bool(value)
+RENDER_MODES = ("human", "rgb_array")
 
 
 class RangeOnlyDispersion(ParallelEnv):
@@ -90,9 +72,9 @@ class RangeOnlyDispersion(ParallelEnv):
 
     ## Description
     Agents ``agent_0 .. agent_{n-1}`` start in a connected configuration and, every round, all
-    move at once. The environment holds one swarm and is a thin adapter over the core
-    (``swarm_env.core.step``): the visibility predicate, the certified radius, the tolerance
-    band and the metrics are the core's.
+    move at once. The environment is a batch of one swarm of the engine (``swarm_env.engine``)
+    seen through PettingZoo's dicts: the rules (start, actions, the shielded step, observations,
+    rewards, episode end, infos, state) are the engine's, the same as the vector environment's.
 
     ## Action Space
     A displacement request in the agent's own body frame (``swarm_env.actions``):
@@ -182,7 +164,7 @@ class RangeOnlyDispersion(ParallelEnv):
 
     metadata = {
         "name": "range_only_dispersion_v0",
-        "render_modes": ["human", "rgb_array"],
+        "render_modes": list(RENDER_MODES),
         "render_fps": 15,
         "is_parallelizable": True,
     }
@@ -209,86 +191,58 @@ class RangeOnlyDispersion(ParallelEnv):
         render_disks: bool = True,
         render_size: int = 512,
     ):
-        self.n_agents = _integer("n_agents", n_agents, 2)
-        self.visibility = core.validate_visibility(visibility)
-        if dim not in (2, 3) or isinstance(dim, bool):
-            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
-        self.dim = int(dim)
-        if topology == "mixed":
-            self._topologies = []
-            for candidate in TOPOLOGIES.values():
-                try:
-                    candidate.check(self.n_agents)
-                except ValueError:
-                    continue
-                self._topologies.append(candidate)
-        else:
-            if not isinstance(topology, (str, Topology)):
-                raise ValueError(
-                    f"topology must be one of {', '.join(TOPOLOGIES)}, 'mixed' or a Topology; "
-                    f"got {topology!r}"
-                )
-            try:
-                chosen = get_topology(topology)
-            except ValueError as err:
-                raise ValueError(f"topology: {err} or 'mixed'") from None
-            chosen.check(self.n_agents)
-            self._topologies = [chosen]
-        self.topology = topology
-        self.max_cycles = _integer("max_cycles", max_cycles, 1)
-        self.obs_mode = _choice("obs_mode", obs_mode, OBS_MODES)
-        if max_neighbors is None:
-            max_neighbors = self.n_agents - 1
-        self.max_neighbors = _integer("max_neighbors", max_neighbors, 1, self.n_agents - 1)
-        self.bins = _integer("bins", bins, 1)
-        self.history = _integer("history", history, 0)
-        self.action_type = _choice("action_type", action_type, ACTION_TYPES)
-        if self.action_type == "angle" and self.dim != 2:
-            raise ValueError("action_type 'angle' needs dim = 2; use 'vector' or 'discrete'")
-        self.n_directions = _integer("n_directions", n_directions, 1)
-        self.compass = _flag("compass", compass)
-        self.reward = _choice("reward", reward, REWARDS)
-        try:
-            self.band = ToleranceBand(margin=band_margin, lock=band_lock)
-        except ValueError as err:
-            raise ValueError(f"band_margin / band_lock: {err}") from None
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be None, 'human' or 'rgb_array'; got {render_mode!r}"
-            )
-        self.render_mode = render_mode
-        self.render_disks = _flag("render_disks", render_disks)
-        self.render_size = _integer("render_size", render_size, 64)
+        options = EnvOptions(
+            n_agents=n_agents, visibility=visibility, dim=dim, topology=topology,
+            max_cycles=max_cycles, obs_mode=obs_mode, max_neighbors=max_neighbors, bins=bins,
+            history=history, action_type=action_type, n_directions=n_directions,
+            compass=compass, reward=reward, band_margin=band_margin, band_lock=band_lock,
+        )  # fmt: skip
+        self.render_mode = _render_mode(render_mode)
+        self.render_disks = flag("render_disks", render_disks)
+        self.render_size = checks.integer("render_size", render_size, 64)
+        self.options = options
+        for name in options.keywords():  # env.n_agents, env.obs_mode, ... as resolved
+            setattr(self, name, getattr(options, name))
+        self.band = options.band
+        self.engine = Engine(options)
+        self._state: SwarmState = self.engine.new_state(1)
 
-        self.possible_agents = [f"agent_{i}" for i in range(self.n_agents)]
+        self.possible_agents = [f"agent_{i}" for i in range(options.n_agents)]
         self.agents: list[str] = []
-        self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self._decoder = ActionDecoder(self.action_type, self.dim, self.n_directions)
-        self._encoder = RangeEncoder(
-            self.obs_mode,
-            self.n_agents,
-            self.dim,
-            self.visibility,
-            self.max_neighbors,
-            self.bins,
-            self.history,
-        )
-        self.observation_spaces = {a: self._encoder.space() for a in self.possible_agents}
-        self.action_spaces = {a: self._decoder.space() for a in self.possible_agents}
-        bound = float(self.n_agents - 1)
-        self.state_space = spaces.Box(-bound, bound, (self.n_agents * self.dim,), np.float32)
-        self._boundary_range = self.band.boundary_range(self.visibility)
-        self._positions: np.ndarray | None = None
-        self._frames: np.ndarray | None = None
+        self.observation_spaces = {a: self.engine.observation_space() for a in self.possible_agents}
+        self.action_spaces = {a: self.engine.action_space() for a in self.possible_agents}
+        self.state_space = self.engine.state_space()
         self._window = None
+        self._started = False
         self.np_random, self.np_random_seed = seeding.np_random(None)
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The swarm's generator: starts and body frames (seeded by ``reset(seed=...)``)."""
+        return self._state.rngs[0]
+
+    @np_random.setter
+    def np_random(self, rng: np.random.Generator) -> None:
+        self._state.rngs[0] = rng
+
+    @property
+    def _topologies(self):
+        return self.engine.topologies
+
+    @property
+    def _decoder(self):
+        return self.engine.action
+
+    @property
+    def _cycle(self) -> int:
+        return int(self._state.cycle[0])
 
     # -- spaces ---------------------------------------------------------------------------
 
-    def observation_space(self, agent: str) -> spaces.Box:
+    def observation_space(self, agent: str):
         return self.observation_spaces[agent]
 
-    def action_space(self, agent: str) -> spaces.Space:
+    def action_space(self, agent: str):
         return self.action_spaces[agent]
 
     # -- privileged views -----------------------------------------------------------------
@@ -297,15 +251,13 @@ class RangeOnlyDispersion(ParallelEnv):
     def positions(self) -> np.ndarray:
         """A copy of the positions ``(n_agents, dim)``, float64 world units (privileged)."""
         self._require_reset()
-        return self._positions[0].copy()
+        return self._state.positions[0].copy()
 
     @property
     def body_frames(self) -> np.ndarray:
         """A copy of the rotations ``(n_agents, dim, dim)`` from body to world axes."""
         self._require_reset()
-        if self._frames is None:
-            return np.broadcast_to(np.eye(self.dim), (self.n_agents, self.dim, self.dim)).copy()
-        return self._frames.copy()
+        return self._state.frames[0].copy()
 
     def state(self) -> np.ndarray:
         """Positions relative to the centroid, units of V, float32, flat ``(n_agents * dim,)``.
@@ -314,11 +266,10 @@ class RangeOnlyDispersion(ParallelEnv):
         ranges; use the state for centralised critics.
         """
         self._require_reset()
-        pos = self._positions[0]
-        return ((pos - pos.mean(axis=0)) / self.visibility).astype(np.float32).ravel()
+        return self.engine.global_state(self._state, 0)
 
     def _require_reset(self) -> None:
-        if self._positions is None:
+        if not self._started:
             raise RuntimeError("call reset() first")
 
     # -- episode --------------------------------------------------------------------------
@@ -326,52 +277,23 @@ class RangeOnlyDispersion(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-        if seed is not None and (
-            not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0
-        ):
-            raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+        if seed is not None:
+            seed = check_seed(seed)
         given = None
         if options is not None:
             if not isinstance(options, dict):
                 raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
             if options.get("positions") is not None:
-                given = self._check_positions(options["positions"])
+                given = {0: self.engine.check_positions(options["positions"])[0]}
         if seed is not None:
-            self.np_random, self.np_random_seed = seeding.np_random(int(seed))
-        if given is None:
-            rng = self.np_random
-            topology = self._topologies[0]
-            if len(self._topologies) > 1:  # "mixed": a class per episode
-                topology = self._topologies[int(rng.integers(len(self._topologies)))]
-            given = topology.sample(rng, 1, self.n_agents, self.dim, self.visibility)
-        self._frames = (
-            None if self.compass else draw_body_frames(self.np_random, self.n_agents, self.dim)
-        )
-        self._positions = given
-        self._cycle = 0
-        self._edges_lost = 0
-        self._edges_gained = 0
-        self._connected = bool(metrics.n_components(given, self.visibility)[0] == 1)
-        if self.reward == "tree_stretch":
-            self._tree = metrics.spanning_tree(given, self.visibility)
+            self.np_random, self.np_random_seed = seeding.np_random(seed)
+        obs = self.engine.reset(self._state, None, given)[0]
+        self._started = True
         self.agents = self.possible_agents[:]
-        view = core.range_view(given, self.visibility, self.band)
-        counts = view.n_neighbors[0]
-        self._measure = self._reward_measure(view, counts)
-        obs = self._encoder.reset(self._encoder.frame(view))[0]
-        infos = self._infos(view, counts)
+        infos = self._infos()
         if self.render_mode == "human":
             self.render()
         return dict(zip(self.agents, obs, strict=True)), infos
-
-    def _check_positions(self, positions: Any) -> np.ndarray:
-        pos = custom_positions(positions, self.visibility)
-        if pos.shape != (1, self.n_agents, self.dim):
-            raise ValueError(
-                f"options['positions'] must have shape (n_agents, dim) = "
-                f"({self.n_agents}, {self.dim}), got {np.shape(positions)}"
-            )
-        return pos
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
@@ -379,81 +301,36 @@ class RangeOnlyDispersion(ParallelEnv):
                 "step() with no live agents: the episode is over (or never began); call reset()"
             )
         agents = self.agents
-        body = self._decoder.requests(actions, agents, finite=False)
-        world = body if self._frames is None else (self._frames @ body[:, :, None])[:, :, 0]
-        try:
-            result, view = core.observed_step(
-                self._positions, world[None], self.visibility, self.band
-            )
-        except ValueError:
-            # The core rejects non-finite requests before moving anything; name the agent.
-            self._decoder.check_finite(body, agents)
-            raise
-        self._positions = result.positions
-        self._cycle += 1
-        lost = int(result.edges_lost[0])
-        self._edges_lost += lost
-        self._edges_gained += int(result.edges_gained[0])
-        if lost:
-            # Never happens (the core's no-loss check), but connectivity is then not implied.
-            self._connected = bool(metrics.n_components(self._positions, self.visibility)[0] == 1)
-        # Without a lost edge E(t) is a subset of E(t+1): connectivity carries over.
-
-        counts = view.n_neighbors[0]
-        measure = self._reward_measure(view, counts)
-        change = measure - self._measure
-        self._measure = measure
-        if self.reward == "local":
-            rewards = dict(zip(agents, change.tolist(), strict=True))
+        kind = self.engine.action
+        values = kind.stack(action_values(actions, agents), agents)
+        out = self.engine.step(self._state, values, lambda row: f"agent {agents[row]!r}")
+        if self.engine.reward.per_agent:
+            rewards = dict(zip(agents, out.rewards[0].tolist(), strict=True))
         else:
-            rewards = dict.fromkeys(agents, float(change))
-        obs = self._encoder.push(self._encoder.frame(view), body[None])[0]
-        terminated = bool(result.absorbing[0])
-        truncated = self._cycle >= self.max_cycles
-        observations = dict(zip(agents, obs, strict=True))
+            rewards = dict.fromkeys(agents, float(out.rewards[0]))
+        terminated = bool(out.terminated[0])
+        truncated = bool(out.truncated[0])
+        observations = dict(zip(agents, out.observations[0], strict=True))
         terminations = dict.fromkeys(agents, terminated)
         truncations = dict.fromkeys(agents, truncated)
-        infos = self._infos(view, counts)
+        infos = self._infos()
         if terminated or truncated:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
 
-    def _reward_measure(self, view: core.RangeView, counts: np.ndarray):
-        # The diameter in every mode: it is in the infos.
-        self._diameter = float(view.ranges.max()) / self.visibility
-        if self.reward == "diameter":
-            return self._diameter
-        if self.reward == "tree_stretch":
-            lengths = metrics.tree_lengths(self._positions, self._tree)
-            return float(lengths.mean()) / self.visibility
-        total = (view.ranges[0] * view.visible[0]).sum(axis=1)
-        return total / np.maximum(counts, 1) / self.visibility
-
-    def _infos(self, view: core.RangeView, counts: np.ndarray) -> dict[str, dict[str, Any]]:
-        far = view.farthest[0]
-        locked = (far >= self._boundary_range).tolist()
-        radius = view.radius[0]
-        if self.visibility != 1.0:  # dividing by 1.0 is exact: skip it
-            radius = radius / self.visibility
-            far = far / self.visibility
-        swarm = {
-            "diameter": self._diameter,
-            "edges_lost": self._edges_lost,
-            "edges_gained": self._edges_gained,
-            "connected": self._connected,
-        }
-        return {
-            agent: dict(swarm, certified_radius=r, farthest_range=f, n_neighbors=k, locked=lk)
-            for agent, r, f, k, lk in zip(
-                self.agents, radius.tolist(), far.tolist(), counts.tolist(), locked, strict=True
-            )
-        }
+    def _infos(self) -> dict[str, dict[str, Any]]:
+        infos = self.engine.agent_infos(self._state, 0)
+        return dict(zip(self.agents, infos, strict=True))
 
     # -- rendering ------------------------------------------------------------------------
 
-    def render(self) -> np.ndarray | None:
+    def render(self, *_: Any) -> np.ndarray | None:
+        """The current frame (``rgb_array``), or show it in a window (``human``).
+
+        Extra positional arguments are ignored (some wrappers pass the render mode again).
+        """
         if self.render_mode is None:
             logger.warn(
                 "render() without a render_mode; construct with render_mode='rgb_array' or 'human'"
@@ -463,8 +340,9 @@ class RangeOnlyDispersion(ParallelEnv):
         from swarm_env.rendering import SwarmWindow, draw_swarm
 
         frame = draw_swarm(
-            self._positions[0], self.visibility, self.band, self.render_size, self.render_disks
-        )
+            self._state.positions[0], self.visibility, self.band, self.render_size,
+            self.render_disks,
+        )  # fmt: skip
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:
@@ -478,6 +356,20 @@ class RangeOnlyDispersion(ParallelEnv):
         if self._window is not None:
             self._window.close()
             self._window = None
+
+
+def _render_mode(mode: Any) -> str | None:
+    if mode is not None and mode not in RENDER_MODES:
+        raise ValueError(f"render_mode must be None, 'human' or 'rgb_array'; got {mode!r}")
+    if mode == "human":
+        try:
+            import pygame  # noqa: F401
+        except ImportError:
+            raise ValueError(
+                "render_mode='human' needs pygame: pip install -e \".[render]\" "
+                "(or use render_mode='rgb_array', which needs only numpy)"
+            ) from None
+    return mode
 
 
 raw_env = RangeOnlyDispersion
@@ -499,7 +391,8 @@ class _CheckedAEC(parallel_to_aec_wrapper):
     def step(self, action: Any) -> None:
         agent = self.agent_selection
         if not (self.terminations[agent] or self.truncations[agent]):
-            self.env._decoder.requests({agent: action}, [agent])
+            kind = self.env.engine.action
+            kind.decode(kind.stack([action], [agent]), lambda row: f"agent {agent!r}")
         super().step(action)
 
 

@@ -25,6 +25,8 @@ ball, see ``swarm_env.actions``). At reset the past is filled as if the agent ha
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from gymnasium import spaces
 from numba import njit
@@ -32,15 +34,21 @@ from numba import njit
 from swarm_env.core import RangeView, range_view
 
 __all__ = [
+    "OBSERVATIONS",
     "OBS_MODES",
     "SENTINEL",
+    "Encoding",
+    "History",
     "RangeEncoder",
+    "RangeHistogram",
+    "SortedRanges",
     "encode_frames",
     "histogram_observations",
+    "make_encoding",
+    "register_encoding",
     "sorted_observations",
 ]
 
-OBS_MODES = ("sorted", "histogram")
 SENTINEL = -1.0
 """Padding of the ``sorted`` encoding for absent neighbours."""
 
@@ -91,6 +99,103 @@ def _histogram_frames(ranges, visible, counts, farthest, visibility, denom, out)
             out[b, i, bins + 1] = farthest[b, i] / visibility
 
 
+class Encoding:
+    """A fixed-size, permutation-invariant frame of each agent's range multiset.
+
+    Subclasses set ``name`` and ``params`` (the option names they read, beside ``n_agents``),
+    and give one frame per agent of a batch from the batch's range view (``frames``), with the
+    frame's bounds (``low``, ``high``, float32 ``(frame_size,)``). Registered by name in
+    ``OBSERVATIONS``: the ``obs_mode`` option. The history of ``history > 0`` is the engine's and
+    the same for every encoding (``History``).
+    """
+
+    name = "encoding"
+    params: tuple[str, ...] = ()
+
+    def __init__(self, n_agents: int, low: np.ndarray, high: np.ndarray):
+        self.n_agents = n_agents
+        self.low = np.asarray(low, dtype=np.float32)
+        self.high = np.asarray(high, dtype=np.float32)
+
+    @property
+    def frame_size(self) -> int:
+        return self.low.size
+
+    def frames(self, view: RangeView, visibility: float) -> np.ndarray:
+        """``(batch, n, frame_size)`` float32 from a range view in world units."""
+        raise NotImplementedError
+
+
+class SortedRanges(Encoding):
+    """``[r_1, ..., r_M, c]``: visible ranges / V sorted descending, padded with ``SENTINEL``,
+    then the neighbour count over ``n - 1`` (``M = max_neighbors``; the farthest ``M`` kept)."""
+
+    name = "sorted"
+    params = ("max_neighbors",)
+
+    def __init__(self, n_agents: int, max_neighbors: int | None = None):
+        self.max_neighbors = n_agents - 1 if max_neighbors is None else max_neighbors
+        low = np.full(self.max_neighbors + 1, SENTINEL)
+        low[-1] = 0.0
+        super().__init__(n_agents, low, np.ones_like(low))
+
+    def frames(self, view, visibility):
+        batch, n = view.farthest.shape
+        out = np.empty((batch, n, self.frame_size), dtype=np.float32)
+        # Ranges are divided by V (not multiplied by 1 / V): division is monotone, so a visible
+        # range r <= V gives r / V <= 1 exactly.
+        _sorted_frames(view.ranges, view.visible, view.n_neighbors, visibility, n - 1.0, out)
+        return out
+
+
+class RangeHistogram(Encoding):
+    """``[h_1, ..., h_B, c, f]``: neighbours per range bin over ``n - 1``, the count over
+    ``n - 1`` and ``d_max / V`` (``B = bins`` bins of width ``1 / B``, the last one closed)."""
+
+    name = "histogram"
+    params = ("bins",)
+
+    def __init__(self, n_agents: int, bins: int = 16):
+        self.bins = bins
+        low = np.zeros(bins + 2)
+        super().__init__(n_agents, low, np.ones_like(low))
+
+    def frames(self, view, visibility):
+        batch, n = view.farthest.shape
+        out = np.empty((batch, n, self.frame_size), dtype=np.float32)
+        _histogram_frames(
+            view.ranges, view.visible, view.n_neighbors, view.farthest, visibility, n - 1.0, out
+        )
+        return out
+
+
+OBSERVATIONS: dict[str, type[Encoding]] = {}
+"""Observation encodings by name: the values of the ``obs_mode`` option."""
+
+
+def register_encoding(cls: type[Encoding]) -> type[Encoding]:
+    """Add an ``Encoding`` subclass to ``OBSERVATIONS`` under its ``name`` (a decorator too)."""
+    if cls.name in OBSERVATIONS:
+        raise ValueError(f"an encoding named {cls.name!r} is already registered")
+    OBSERVATIONS[cls.name] = cls
+    return cls
+
+
+for _cls in (SortedRanges, RangeHistogram):
+    register_encoding(_cls)
+
+OBS_MODES = tuple(OBSERVATIONS)
+"""The built-in encoding names (kept for older code; ``OBSERVATIONS`` is the registry)."""
+
+
+def make_encoding(mode: str, n_agents: int, **options) -> Encoding:
+    """The encoding ``mode`` for ``n_agents``, reading the options it names in ``params``."""
+    if mode not in OBSERVATIONS:
+        raise ValueError(f"mode must be one of {', '.join(map(repr, OBSERVATIONS))}; got {mode!r}")
+    cls = OBSERVATIONS[mode]
+    return cls(n_agents, **{k: options[k] for k in cls.params if options.get(k) is not None})
+
+
 def encode_frames(
     view: RangeView, visibility: float, mode: str = "sorted", max_neighbors=None, bins: int = 16
 ) -> np.ndarray:
@@ -98,21 +203,9 @@ def encode_frames(
 
     ``mode`` is ``"sorted"`` (``max_neighbors`` slots, default ``n - 1``) or ``"histogram"``.
     """
-    batch, n = view.farthest.shape
-    # Ranges are divided by V (not multiplied by 1 / V): division is monotone, so a visible
-    # range r <= V gives r / V <= 1 exactly.
-    if mode == "sorted":
-        slots = n - 1 if max_neighbors is None else max_neighbors
-        out = np.empty((batch, n, slots + 1), dtype=np.float32)
-        _sorted_frames(view.ranges, view.visible, view.n_neighbors, visibility, n - 1.0, out)
-    elif mode == "histogram":
-        out = np.empty((batch, n, bins + 2), dtype=np.float32)
-        _histogram_frames(
-            view.ranges, view.visible, view.n_neighbors, view.farthest, visibility, n - 1.0, out
-        )
-    else:
-        raise ValueError(f"mode must be one of {', '.join(map(repr, OBS_MODES))}; got {mode!r}")
-    return out
+    n = view.farthest.shape[1]
+    encoding = make_encoding(mode, n, max_neighbors=max_neighbors, bins=bins)
+    return encoding.frames(view, visibility)
 
 
 def sorted_observations(
@@ -131,12 +224,86 @@ def histogram_observations(positions: np.ndarray, visibility: float, bins: int =
     return encode_frames(range_view(positions, visibility), visibility, "histogram", bins=bins)
 
 
+@dataclass
+class History:
+    """Each agent's current frame and, with ``history = k > 0``, its last ``k`` frames and its
+    own last ``k`` body-frame requests: part of the engine's state, batch-first float32.
+
+    ``observations()`` stacks them as ``[frame_t, frame_{t-1}, ..., frame_{t-k}, a_{t-1}, ...,
+    a_{t-k}]`` ``(batch, n, size)``. At reset the past is filled as if the agent had stood still
+    for ``k`` rounds: copies of the first frame and zero requests.
+    """
+
+    frame: np.ndarray
+    past_frames: np.ndarray
+    past_actions: np.ndarray
+
+    @classmethod
+    def empty(cls, batch: int, n: int, frame_size: int, k: int, dim: int) -> History:
+        return cls(
+            np.zeros((batch, n, frame_size), dtype=np.float32),
+            np.zeros((batch, n, k, frame_size), dtype=np.float32),
+            np.zeros((batch, n, k, dim), dtype=np.float32),
+        )
+
+    @property
+    def length(self) -> int:
+        return self.past_frames.shape[2]
+
+    def reset(self, frame: np.ndarray, swarms=None) -> np.ndarray:
+        """Start the history of ``swarms`` (all if None; a bool mask or indices) from ``frame``
+        (the new frames of those swarms only). Returns the observations of the whole batch."""
+        sel = slice(None) if swarms is None else swarms
+        # Copy on write: an earlier observation may be this very array (``push`` returns it).
+        self.frame = self.frame.copy()
+        self.frame[sel] = frame
+        if not self.length:
+            return self.frame.copy()
+        self.past_frames[sel] = frame[:, :, None, :]
+        self.past_actions[sel] = 0.0
+        return self.observations()
+
+    def push(self, frame: np.ndarray, requests: np.ndarray | None) -> np.ndarray:
+        """Record the body-frame requests ``(batch, n, dim)`` just made and the new frames;
+        returns the observations ``(batch, n, size)``."""
+        if not self.length:
+            self.frame = frame
+            return frame
+        self.past_frames[:, :, 1:] = self.past_frames[:, :, :-1]
+        self.past_frames[:, :, 0] = self.frame
+        self.past_actions[:, :, 1:] = self.past_actions[:, :, :-1]
+        norm = np.sqrt((requests * requests).sum(axis=-1, keepdims=True))
+        # The core projects requests longer than 1 onto the unit sphere; record what it used.
+        self.past_actions[:, :, 0] = requests / np.maximum(norm, 1.0)
+        self.frame = frame
+        return self.observations()
+
+    def observations(self) -> np.ndarray:
+        if not self.length:
+            return self.frame.copy()
+        b, n = self.frame.shape[:2]
+        return np.concatenate(
+            [self.frame, self.past_frames.reshape(b, n, -1), self.past_actions.reshape(b, n, -1)],
+            axis=2,
+        )
+
+
+def observation_bounds(encoding: Encoding, history: int, dim: int) -> tuple[np.ndarray, ...]:
+    """``(low, high)`` float32 of one agent's observation: ``history + 1`` frames, then
+    ``history`` requests in ``[-1, 1]``."""
+    k = history
+    low = np.concatenate([np.tile(encoding.low, k + 1), np.full(k * dim, -1.0)])
+    high = np.concatenate([np.tile(encoding.high, k + 1), np.ones(k * dim)])
+    return low.astype(np.float32), high.astype(np.float32)
+
+
 class RangeEncoder:
-    """Encodes the range multisets of a batch of swarms and keeps each agent's optional history.
+    """An encoding and a ``History``: encodes a batch's range views and keeps the history.
 
     Batch-first: frames are ``(batch, n, frame_size)`` and observations ``(batch, n, size)``
-    float32. The PettingZoo environment uses ``batch = 1``; the vector environment one row per
-    swarm, resetting the history of finished swarms alone (``reset(frame, swarms)``).
+    float32. The engine holds the same two parts separately (the history is part of its state);
+    this class keeps them together for code that encodes outside an environment (a trained
+    model's policy does).
     """
 
     def __init__(
@@ -158,18 +325,10 @@ class RangeEncoder:
         self.bins = bins
         self.history = history
         self.batch = batch
-        if mode == "sorted":
-            low = np.full(max_neighbors + 1, SENTINEL)
-            low[-1] = 0.0
-        else:
-            low = np.zeros(bins + 2)
-        self.frame_size = low.size
-        k = history
-        self.low = np.concatenate([np.tile(low, k + 1), np.full(k * dim, -1.0)]).astype(np.float32)
-        self.high = np.ones_like(self.low)
-        self._frame = np.zeros((batch, n_agents, self.frame_size), dtype=np.float32)
-        self._past_frames = np.zeros((batch, n_agents, k, self.frame_size), dtype=np.float32)
-        self._past_actions = np.zeros((batch, n_agents, k, dim), dtype=np.float32)
+        self.encoding = make_encoding(mode, n_agents, max_neighbors=max_neighbors, bins=bins)
+        self.frame_size = self.encoding.frame_size
+        self.low, self.high = observation_bounds(self.encoding, history, dim)
+        self.state = History.empty(batch, n_agents, self.frame_size, history, dim)
 
     @property
     def size(self) -> int:
@@ -181,48 +340,12 @@ class RangeEncoder:
 
     def frame(self, view: RangeView) -> np.ndarray:
         """One frame per agent ``(batch, n, frame_size)`` float32 from a batch's range view."""
-        return encode_frames(view, self.visibility, self.mode, self.max_neighbors, self.bins)
+        return self.encoding.frames(view, self.visibility)
 
     def reset(self, frame: np.ndarray, swarms: np.ndarray | None = None) -> np.ndarray:
-        """Start the history of ``swarms`` (all if None; a bool mask or indices) from ``frame``.
-
-        ``frame`` holds the new frames of those swarms only, ``(len(swarms), n, frame_size)``.
-        Returns the observations of the whole batch ``(batch, n, size)``.
-        """
-        sel = slice(None) if swarms is None else swarms
-        # Copy on write: an earlier observation may be this very array (``push`` returns it).
-        self._frame = self._frame.copy()
-        self._frame[sel] = frame
-        if not self.history:
-            return self._frame.copy()
-        self._past_frames[sel] = frame[:, :, None, :]
-        self._past_actions[sel] = 0.0
-        return self._stack()
+        """Start the history of ``swarms`` (all if None) from ``frame``; see ``History.reset``."""
+        return self.state.reset(frame, swarms)
 
     def push(self, frame: np.ndarray, requests: np.ndarray | None) -> np.ndarray:
-        """Record the body-frame requests ``(batch, n, dim)`` just made and the new frames.
-
-        Returns the observations ``(batch, n, size)``.
-        """
-        if not self.history:
-            self._frame = frame
-            return frame
-        self._past_frames[:, :, 1:] = self._past_frames[:, :, :-1]
-        self._past_frames[:, :, 0] = self._frame
-        self._past_actions[:, :, 1:] = self._past_actions[:, :, :-1]
-        norm = np.sqrt((requests * requests).sum(axis=-1, keepdims=True))
-        # The core projects requests longer than 1 onto the unit sphere; record what it used.
-        self._past_actions[:, :, 0] = requests / np.maximum(norm, 1.0)
-        self._frame = frame
-        return self._stack()
-
-    def _stack(self) -> np.ndarray:
-        b, n = self.batch, self.n
-        return np.concatenate(
-            [
-                self._frame,
-                self._past_frames.reshape(b, n, -1),
-                self._past_actions.reshape(b, n, -1),
-            ],
-            axis=2,
-        )
+        """Record the requests just made and the new frames; see ``History.push``."""
+        return self.state.push(frame, requests)

@@ -1,0 +1,451 @@
+"""The engine: the rules of an episode, once, for a batch of ``B`` swarms.
+
+Every adapter runs these rules and adds only its API's conventions: the PettingZoo environment
+(``swarm_env.dispersion``) is a batch of one seen through dicts, the SB3 vector environment
+(``swarm_env.sb3``) a batch of ``B`` seen as ``B * n`` slots, and the experiments
+(``baselines.study``) advance the model with their own requests. The state is one explicit
+dataclass, ``SwarmState``; the rules are an ``Engine`` built from ``EnvOptions``:
+
+==============================  ===============================================================
+``Engine.new_state(B)``         a state of ``B`` swarms (memory checked before allocating)
+``Engine.reset(state, swarms)`` new episodes for some swarms: the start drawn from the topology
+                                with the swarm's own generator (or given positions), body frames,
+                                counters, the spanning tree, the first observations
+``Engine.step(state, actions)`` one round: decode the actions, rotate them into the world, the
+                                model's round (``advance``), encode, reward, episode end
+``Engine.advance(state, req)``  the model's round alone: the shielded core step on world-frame
+                                requests, edge counters, connectivity, absorption
+``Engine.agent_infos`` ...      the infos and the privileged ``global_state``
+==============================  ===============================================================
+
+Arrays in the state are updated in place (a round allocates almost nothing); ``state.copy()``
+takes a snapshot. Every array is batch-first; positions are float64 world units, observations
+float32 in units of V.
+
+Order of random draws (what makes swarm ``b`` seeded with ``s`` replay a PettingZoo environment
+reset with seed ``s``): at reset, from the swarm's generator, the class of a ``"mixed"`` start,
+then the start, then the body frames. Actions carry all the randomness of a round.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+
+from swarm_env import _kernels, metrics
+from swarm_env.actions import ACTIONS, draw_body_frames
+from swarm_env.core import RangeView, StepResult, range_sq_threshold
+from swarm_env.observations import History, make_encoding, observation_bounds
+from swarm_env.options import EnvOptions
+from swarm_env.rewards import REWARDS
+from swarm_env.topologies import custom_positions
+
+__all__ = ["Engine", "SwarmState", "Transition", "available_memory"]
+
+
+@dataclass
+class SwarmState:
+    """The state of ``B`` swarms of ``n`` agents, batch-first.
+
+    Attributes:
+        positions: ``(B, n, dim)`` float64, world units.
+        frames: ``(B, n, dim, dim)`` rotations from each agent's body axes to the world's
+            (the identity with ``compass``).
+        cycle: ``(B,)`` rounds since the swarm's reset.
+        edges_lost, edges_gained, reverted: ``(B,)`` since reset (``reverted``: moves the exact
+            no-loss check undid).
+        connected: ``(B,)`` the visibility graph is connected.
+        absorbing: ``(B,)`` every agent is locked: the configuration cannot change.
+        diameter: ``(B,)`` largest pairwise range over V.
+        tree: ``(B, n - 1, 2)`` the spanning tree of the start (rewards that use it), else None.
+        measure: ``(B,)`` or ``(B, n)`` the reward's quantity at the last round.
+        view: the range view of the current positions (what the agents sense).
+        history: each agent's current frame and remembered frames and requests.
+        rngs: one generator per swarm (starts and body frames).
+    """
+
+    positions: np.ndarray
+    frames: np.ndarray
+    cycle: np.ndarray
+    edges_lost: np.ndarray
+    edges_gained: np.ndarray
+    reverted: np.ndarray
+    connected: np.ndarray
+    absorbing: np.ndarray
+    diameter: np.ndarray
+    tree: np.ndarray | None
+    measure: np.ndarray
+    view: RangeView
+    history: History
+    rngs: list
+    started: bool = False
+
+    @property
+    def num_swarms(self) -> int:
+        return self.positions.shape[0]
+
+    def copy(self) -> SwarmState:
+        """A deep copy (the generators too): stepping the copy leaves this state unchanged."""
+        return copy.deepcopy(self)
+
+
+@dataclass(frozen=True)
+class Transition:
+    """What one ``Engine.step`` returns, batch-first.
+
+    Attributes:
+        observations: ``(B, n, obs_size)`` float32.
+        rewards: ``(B,)`` (team rewards) or ``(B, n)`` (per-agent rewards) float64.
+        terminated: ``(B,)`` absorbing: nothing can move any more.
+        truncated: ``(B,)`` ``max_cycles`` rounds since reset.
+        requests: ``(B, n, dim)`` the body-frame requests the actions decoded to.
+        result: the core's ``StepResult`` of the round.
+    """
+
+    observations: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    requests: np.ndarray
+    result: StepResult
+
+
+def available_memory() -> int:
+    """Bytes of memory available to a new allocation (MemAvailable on Linux)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 1 << 40  # unknown: do not refuse
+
+
+def _gib(nbytes: float) -> str:
+    return f"{nbytes / 2**30:.3g} GiB"
+
+
+class Engine:
+    """The rules of ``options`` for batches of swarms; holds no per-swarm state.
+
+    ``max_cycles`` may be changed on the engine (``engine.max_cycles = k``); every other option
+    is fixed at construction.
+    """
+
+    def __init__(self, options: EnvOptions):
+        self.options = options
+        o = options
+        self.n_agents, self.dim, self.visibility, self.band = (
+            o.n_agents,
+            o.dim,
+            o.visibility,
+            o.band,
+        )
+        self.max_cycles = o.max_cycles
+        self.topologies = o.topologies()
+        self.encoding = make_encoding(
+            o.obs_mode, o.n_agents, max_neighbors=o.max_neighbors, bins=o.bins
+        )
+        self.action = ACTIONS[o.action_type](o.dim, o.n_directions)
+        self.reward = REWARDS[o.reward]
+        self.obs_low, self.obs_high = observation_bounds(self.encoding, o.history, o.dim)
+        self.vis_sq = range_sq_threshold(o.visibility)
+        self.boundary_range = o.band.boundary_range(o.visibility)
+        self._active: np.ndarray | None = None
+
+    # -- spaces ---------------------------------------------------------------------------------
+
+    @property
+    def obs_size(self) -> int:
+        return self.obs_low.size
+
+    def observation_space(self) -> spaces.Box:
+        """A new observation space of one agent."""
+        return spaces.Box(self.obs_low, self.obs_high, dtype=np.float32)
+
+    def action_space(self) -> spaces.Space:
+        """A new action space of one agent."""
+        return self.action.space()
+
+    def state_space(self) -> spaces.Box:
+        """The space of ``global_state`` of one swarm: bounded by ``n - 1`` since the graph
+        stays connected."""
+        bound = float(self.n_agents - 1)
+        return spaces.Box(-bound, bound, (self.n_agents * self.dim,), np.float32)
+
+    # -- state ----------------------------------------------------------------------------------
+
+    def bytes_per_swarm(self) -> int:
+        """An estimate of the memory one swarm of the state and a round's temporaries take."""
+        n, d = self.n_agents, self.dim
+        frame, k = self.encoding.frame_size, self.options.history
+        pairs = 2 * 9 * n * n  # the range view (float64 ranges, bool visibility), twice in a round
+        agents = n * (4 * 8 * d + 8 * d * d + 8 * 8)
+        observations = 4 * n * (frame * (k + 1) + k * d) * 3  # history, stacked, returned
+        return pairs + agents + observations
+
+    def check_memory(self, num_swarms: int) -> None:
+        """ValueError, before allocating, when ``num_swarms`` swarms would not fit in memory."""
+        per_swarm = self.bytes_per_swarm()
+        need = per_swarm * num_swarms + 2 * 4 * self.obs_size  # and the space's bounds
+        budget = available_memory() // 2
+        if need > budget:
+            fit = max(int((budget - 8 * self.obs_size) // per_swarm), 0)
+            o = self.options
+            raise ValueError(
+                f"{num_swarms} swarm(s) of n_agents={o.n_agents} with obs_mode={o.obs_mode!r}, "
+                f"history={o.history} would need about {_gib(need)} of memory; half of the "
+                f"available memory is {_gib(budget)} (about {fit} such swarm(s) fit)"
+            )
+
+    def new_state(self, num_swarms: int) -> SwarmState:
+        """A state of ``num_swarms`` swarms, each with an unseeded generator; ``reset`` it."""
+        self.check_memory(num_swarms)
+        b, n, d = num_swarms, self.n_agents, self.dim
+        measure_shape = (b, n) if self.reward.per_agent else (b,)
+        view = RangeView(
+            ranges=np.zeros((b, n, n)),
+            visible=np.zeros((b, n, n), dtype=bool),
+            n_neighbors=np.zeros((b, n), dtype=np.int64),
+            farthest=np.zeros((b, n)),
+            radius=np.zeros((b, n)),
+        )
+        return SwarmState(
+            positions=np.zeros((b, n, d)),
+            frames=np.broadcast_to(np.eye(d), (b, n, d, d)).copy(),
+            cycle=np.zeros(b, dtype=np.int64),
+            edges_lost=np.zeros(b, dtype=np.int64),
+            edges_gained=np.zeros(b, dtype=np.int64),
+            reverted=np.zeros(b, dtype=np.int64),
+            connected=np.ones(b, dtype=bool),
+            absorbing=np.zeros(b, dtype=bool),
+            diameter=np.zeros(b),
+            tree=np.zeros((b, n - 1, 2), dtype=np.int64) if self.reward.uses_tree else None,
+            measure=np.zeros(measure_shape),
+            view=view,
+            history=History.empty(b, n, self.encoding.frame_size, self.options.history, d),
+            rngs=[seeding.np_random(None)[0] for _ in range(b)],
+        )
+
+    def seed(self, state: SwarmState, seeds) -> None:
+        """New generators from ``seeds`` (one per swarm; ``None`` keeps the swarm's)."""
+        for b, s in enumerate(seeds):
+            if s is not None:
+                state.rngs[b] = seeding.np_random(check_seed(s))[0]
+
+    def check_positions(self, positions: Any) -> np.ndarray:
+        """Given start positions ``(n_agents, dim)`` as a batch of one; ValueError unless finite,
+        of that shape, and connected."""
+        pos = custom_positions(positions, self.visibility)
+        if pos.shape != (1, self.n_agents, self.dim):
+            raise ValueError(
+                f"options['positions'] must have shape (n_agents, dim) = "
+                f"({self.n_agents}, {self.dim}), got {np.shape(positions)}"
+            )
+        return pos
+
+    # -- the rules ------------------------------------------------------------------------------
+
+    def reset(self, state: SwarmState, swarms=None, positions: dict | None = None) -> np.ndarray:
+        """New episodes for ``swarms`` (all if None; an index, indices or a bool mask).
+
+        ``positions`` maps a swarm index to its start ``(n_agents, dim)`` in world units
+        (checked: finite, connected); the others draw theirs from the topology. Returns the
+        observations of the whole batch ``(B, n, obs_size)``.
+        """
+        idx = _indices(swarms, state.num_swarms)
+        given = {int(b): self.check_positions(p)[0] for b, p in (positions or {}).items()
+                 if p is not None}  # fmt: skip
+        n, d, vis = self.n_agents, self.dim, self.visibility
+        starts = np.empty((idx.size, n, d))
+        for k, b in enumerate(idx.tolist()):
+            rng = state.rngs[b]
+            if b in given:
+                starts[k] = given[b]
+            else:
+                topology = self.topologies[0]
+                if len(self.topologies) > 1:  # "mixed": a class per episode
+                    topology = self.topologies[int(rng.integers(len(self.topologies)))]
+                starts[k] = topology.sample(rng, 1, n, d, vis)[0]
+            if not self.options.compass:
+                state.frames[b] = draw_body_frames(rng, n, d)
+        state.positions[idx] = starts
+        state.cycle[idx] = 0
+        state.edges_lost[idx] = 0
+        state.edges_gained[idx] = 0
+        state.reverted[idx] = 0
+        state.connected[idx] = metrics.n_components(starts, vis) == 1
+        if state.tree is not None:
+            state.tree[idx] = metrics.spanning_tree(starts, vis)
+        view = self._view(starts)
+        _set_rows(state.view, idx, view)
+        state.absorbing[idx] = (view.farthest >= self.boundary_range).all(axis=1)
+        diameter = view.ranges.max(axis=(1, 2)) / vis
+        state.diameter[idx] = diameter
+        tree = None if state.tree is None else state.tree[idx]
+        state.measure[idx] = self.reward.measure(starts, view, diameter, tree, vis)
+        state.started = True
+        return state.history.reset(self.encoding.frames(view, vis), idx)
+
+    def advance(self, state: SwarmState, world: np.ndarray, active=None) -> StepResult:
+        """The model's round on world-frame requests ``(B, n, dim)`` (finite; longer than 1 they
+        are projected onto the unit sphere): every agent of an ``active`` swarm moves by its
+        certified radius times its request. Updates positions, ``cycle``, the edge counters,
+        ``connected`` and ``absorbing``; not the view (``step`` does that).
+
+        ``active`` ``(B,)`` (default all): swarms left out must be absorbing; they stay as they
+        are (their ``cycle`` still counts). The returned arrays are the round's own.
+        """
+        b, n = state.positions.shape[:2]
+        if active is None:
+            active = self._all_active(b)
+        out = StepResult(
+            positions=np.empty_like(state.positions),
+            radius=np.empty((b, n)),
+            farthest=np.empty((b, n)),
+            farthest_next=state.view.farthest.copy(),
+            edges_lost=np.empty(b, dtype=np.int64),
+            edges_gained=np.empty(b, dtype=np.int64),
+            reverted=np.empty(b, dtype=np.int64),
+            absorbing=np.empty(b, dtype=bool),
+        )
+        _kernels.shielded_step(
+            state.positions, np.ascontiguousarray(world, dtype=np.float64), active,
+            self.visibility, self.vis_sq, self.band.margin, self.boundary_range,
+            out.positions, out.radius, out.farthest, out.farthest_next, out.edges_lost,
+            out.edges_gained, out.reverted, out.absorbing,
+        )  # fmt: skip
+        state.positions = out.positions
+        state.cycle += 1
+        state.edges_lost += out.edges_lost
+        state.edges_gained += out.edges_gained
+        state.reverted += out.reverted
+        if out.edges_lost.any():
+            # Never with the shield (its exact no-loss check), but then connectivity is not
+            # implied: without a lost edge E(t) is a subset of E(t+1) and it carries over.
+            broke = out.edges_lost > 0
+            state.connected[broke] = (
+                metrics.n_components(out.positions[broke], self.visibility) == 1
+            )
+        state.absorbing = out.absorbing.copy()
+        return out
+
+    def step(self, state: SwarmState, actions: np.ndarray, names=None) -> Transition:
+        """One round of every swarm from actions ``(B * n, ...)``, one row per agent (swarm
+        ``b``'s agent ``i`` in row ``b * n + i``); ``names(row)`` names a row in errors.
+
+        A bad action is a ValueError before anything changes. No auto-reset: finished swarms
+        are the caller's to reset.
+        """
+        if not state.started:
+            raise RuntimeError("reset the swarms first")
+        b, n, d = state.num_swarms, self.n_agents, self.dim
+        body = self.action.decode(actions, names).reshape(b, n, d)
+        world = body if self.options.compass else np.matmul(state.frames, body[..., None])[..., 0]
+        result = self.advance(state, world)
+        vis = self.visibility
+        view = self._view(state.positions)
+        state.view = view
+        state.diameter = view.ranges.max(axis=(1, 2)) / vis
+        measure = self.reward.measure(state.positions, view, state.diameter, state.tree, vis)
+        rewards = measure - state.measure
+        state.measure = measure
+        obs = state.history.push(self.encoding.frames(view, vis), body)
+        return Transition(
+            observations=obs,
+            rewards=rewards,
+            terminated=result.absorbing,
+            truncated=state.cycle >= self.max_cycles,
+            requests=body,
+            result=result,
+        )
+
+    def _view(self, positions: np.ndarray) -> RangeView:
+        b, n = positions.shape[:2]
+        view = RangeView(
+            ranges=np.empty((b, n, n)),
+            visible=np.empty((b, n, n), dtype=np.bool_),
+            n_neighbors=np.empty((b, n), dtype=np.int64),
+            farthest=np.empty((b, n)),
+            radius=np.empty((b, n)),
+        )
+        _kernels.range_view(
+            positions, self.vis_sq, self.visibility, self.band.margin, self.boundary_range,
+            view.ranges, view.visible, view.n_neighbors, view.farthest, view.radius,
+        )  # fmt: skip
+        return view
+
+    def _all_active(self, b: int) -> np.ndarray:
+        if self._active is None or self._active.size != b:
+            self._active = np.ones(b, dtype=bool)
+        return self._active
+
+    # -- what is reported -----------------------------------------------------------------------
+
+    def swarm_info(self, state: SwarmState, swarm: int) -> dict[str, Any]:
+        """``diameter``, ``edges_lost``, ``edges_gained`` (since reset) and ``connected``."""
+        return {
+            "diameter": float(state.diameter[swarm]),
+            "edges_lost": int(state.edges_lost[swarm]),
+            "edges_gained": int(state.edges_gained[swarm]),
+            "connected": bool(state.connected[swarm]),
+        }
+
+    def agent_infos(self, state: SwarmState, swarm: int) -> list[dict[str, Any]]:
+        """One info dict per agent of ``swarm``, in agent order: the swarm's ``swarm_info`` and
+        the agent's ``certified_radius`` (for the next round, V), ``farthest_range`` (V),
+        ``n_neighbors`` and ``locked``."""
+        view = state.view
+        far = view.farthest[swarm]
+        locked = (far >= self.boundary_range).tolist()
+        radius = view.radius[swarm]
+        if self.visibility != 1.0:  # dividing by 1.0 is exact: skip it
+            radius = radius / self.visibility
+            far = far / self.visibility
+        shared = self.swarm_info(state, swarm)
+        return [
+            dict(shared, certified_radius=r, farthest_range=f, n_neighbors=k, locked=lk)
+            for r, f, k, lk in zip(
+                radius.tolist(), far.tolist(), view.n_neighbors[swarm].tolist(), locked,
+                strict=True,
+            )
+        ]  # fmt: skip
+
+    def global_state(self, state: SwarmState, swarm: int | None = None) -> np.ndarray:
+        """Positions relative to each centroid in units of V, float32 ``(B, n * dim)``, or one
+        swarm's ``(n * dim,)``. Privileged (agents sense only ranges): for centralised critics."""
+        pos = state.positions if swarm is None else state.positions[swarm : swarm + 1]
+        rel = (pos - pos.mean(axis=1, keepdims=True)) / self.visibility
+        out = rel.astype(np.float32).reshape(pos.shape[0], -1)
+        return out if swarm is None else out[0]
+
+
+def check_seed(seed: Any) -> int:
+    """``seed`` as an int; ValueError unless it is an integer >= 0 (not a bool)."""
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def _indices(swarms, batch: int) -> np.ndarray:
+    if swarms is None:
+        return np.arange(batch)
+    arr = np.asarray(swarms)
+    if arr.dtype == bool:
+        return np.flatnonzero(arr)
+    return np.atleast_1d(arr).astype(np.int64)
+
+
+def _set_rows(target: RangeView, idx: np.ndarray, rows: RangeView) -> None:
+    for name in ("ranges", "visible", "n_neighbors", "farthest", "radius"):
+        getattr(target, name)[idx] = getattr(rows, name)

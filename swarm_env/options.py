@@ -1,0 +1,151 @@
+"""The options of the environment, validated once and shared by every adapter.
+
+``EnvOptions`` is a frozen dataclass holding everything that defines an episode: the model (agents,
+visibility radius, dimension, tolerance band), the start (topology), its length, and the rules a
+learner sees (observation encoding, action type, reward). The PettingZoo environment, the vector
+environment and the engine under both take exactly these keywords; ``EnvOptions.from_kwargs``
+turns keywords into options, a TypeError for an unknown keyword and a ValueError naming the
+option and what it accepts for a bad value. Lengths are in world units (the units of
+``visibility``) unless stated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from swarm_env import checks
+from swarm_env.actions import ACTIONS
+from swarm_env.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.core import validate_visibility
+from swarm_env.observations import OBSERVATIONS
+from swarm_env.rewards import REWARDS
+from swarm_env.topologies import TOPOLOGIES, Topology, get_topology
+
+__all__ = ["EnvOptions", "MIXED"]
+
+MIXED = "mixed"
+"""The ``topology`` that draws one of the possible named classes per episode."""
+
+
+def _choice(name: str, value: Any, choices) -> Any:
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}")
+    return value
+
+
+def flag(name: str, value: Any) -> bool:
+    """``value`` as a bool if it is one (numpy's included); ValueError naming ``name`` if not."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+@dataclass(frozen=True)
+class EnvOptions:
+    """Every option of an episode. See ``swarm_env.dispersion.RangeOnlyDispersion`` for each.
+
+    Build with ``EnvOptions.from_kwargs(**kwargs)`` (validates) or ``EnvOptions()`` (defaults);
+    ``max_neighbors`` is resolved (``None`` becomes ``n_agents - 1``).
+    """
+
+    n_agents: int = 10
+    visibility: float = 1.0
+    dim: int = 2
+    topology: str | Topology = "sparse"
+    max_cycles: int = 200
+    obs_mode: str = "sorted"
+    max_neighbors: int | None = None
+    bins: int = 16
+    history: int = 0
+    action_type: str = "vector"
+    n_directions: int = 8
+    compass: bool = False
+    reward: str = "diameter"
+    band_margin: float = DEFAULT_BAND.margin
+    band_lock: float = DEFAULT_BAND.lock
+    band: ToleranceBand = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__  # frozen: the checked values replace the given ones
+        set_(self, "n_agents", checks.integer("n_agents", self.n_agents, 2))
+        set_(self, "visibility", validate_visibility(self.visibility))
+        dim = self.dim
+        if not isinstance(dim, numbers.Integral) or isinstance(dim, bool) or dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3 (an integer), got {dim!r}")
+        set_(self, "dim", int(dim))
+        self.topologies()  # checks the topology and that it can hold n_agents
+        set_(self, "max_cycles", checks.integer("max_cycles", self.max_cycles, 1))
+        _choice("obs_mode", self.obs_mode, tuple(OBSERVATIONS))
+        slots = self.n_agents - 1 if self.max_neighbors is None else self.max_neighbors
+        set_(self, "max_neighbors", checks.integer("max_neighbors", slots, 1, self.n_agents - 1))
+        set_(self, "bins", checks.integer("bins", self.bins, 1))
+        set_(self, "history", checks.integer("history", self.history, 0))
+        _choice("action_type", self.action_type, tuple(ACTIONS))
+        set_(self, "n_directions", checks.integer("n_directions", self.n_directions, 1))
+        ACTIONS[self.action_type].check_dim(self.dim)
+        set_(self, "compass", flag("compass", self.compass))
+        _choice("reward", self.reward, tuple(REWARDS))
+        try:
+            band = ToleranceBand(margin=self.band_margin, lock=self.band_lock)
+        except ValueError as err:
+            raise ValueError(f"band_margin / band_lock: {err}") from None
+        set_(self, "band", band)
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> EnvOptions:
+        """Options from keywords; TypeError naming an unknown keyword, ValueError a bad value."""
+        known = cls.keywords()
+        unknown = sorted(set(kwargs) - set(known))
+        if unknown:
+            raise TypeError(
+                f"unknown option(s) {', '.join(map(repr, unknown))}; the options are "
+                f"{', '.join(known)}"
+            )
+        return cls(**kwargs)
+
+    @classmethod
+    def keywords(cls) -> tuple[str, ...]:
+        """The option names, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls) if f.init)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The options as keywords (``from_kwargs(**o.as_dict()) == o``)."""
+        return {name: getattr(self, name) for name in self.keywords()}
+
+    def replace(self, **changes: Any) -> EnvOptions:
+        """A copy with ``changes`` applied and validated (``max_neighbors`` re-resolved when
+        ``n_agents`` changes and ``max_neighbors`` is not given)."""
+        values = self.as_dict()
+        if "n_agents" in changes and "max_neighbors" not in changes:
+            values["max_neighbors"] = None
+        values.update(changes)
+        return type(self).from_kwargs(**values)
+
+    def topologies(self) -> list[Topology]:
+        """The classes a start is drawn from: one, or every named class that can hold
+        ``n_agents`` for ``"mixed"`` (one drawn uniformly per episode)."""
+        if self.topology == MIXED:
+            out = []
+            for candidate in TOPOLOGIES.values():
+                try:
+                    candidate.check(self.n_agents)
+                except ValueError:
+                    continue
+                out.append(candidate)
+            return out
+        if not isinstance(self.topology, (str, Topology)):
+            raise ValueError(
+                f"topology must be one of {', '.join(TOPOLOGIES)}, '{MIXED}' or a Topology; "
+                f"got {self.topology!r}"
+            )
+        try:
+            chosen = get_topology(self.topology)
+        except ValueError as err:
+            raise ValueError(f"topology: {err} or '{MIXED}'") from None
+        chosen.check(self.n_agents)
+        return [chosen]
