@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from swarm_env.core import random_directions
+from swarm_env.observations import encode_frames
 
 __all__ = [
     "POLICIES",
@@ -77,6 +78,12 @@ class Policy:
 
     def reset(self, batch: int, n: int, dim: int, rng: np.random.Generator) -> None:
         self.shape = (batch, n, dim)
+
+    def observe(self, view, visibility: float) -> np.ndarray:
+        """The observation ``act`` takes, from a batch's ``swarm_env.core.RangeView``: by
+        default the ``sorted`` frame with every neighbour slot, ``(batch, n, n)`` float32.
+        A policy that reads another encoding overrides this (a trained model does)."""
+        return encode_frames(view, visibility, "sorted")
 
     def act(
         self, obs: np.ndarray | None, rng: np.random.Generator, positions: np.ndarray | None = None

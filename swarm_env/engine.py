@@ -30,6 +30,7 @@ then the start, then the body frames. Actions carry all the randomness of a roun
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 from dataclasses import dataclass
 from typing import Any
@@ -85,6 +86,26 @@ class SwarmState:
     history: History
     rngs: list
     started: bool = False
+    spare_positions: np.ndarray | None = None
+    _round: StepResult | None = None
+
+    def next_round(self) -> StepResult:
+        """The buffers a round writes its outputs into (allocated once, then reused)."""
+        if self._round is None:
+            b, n, _ = self.positions.shape
+            self._round = StepResult(
+                positions=None,
+                radius=np.empty((b, n)),
+                farthest=np.empty((b, n)),
+                farthest_next=np.empty((b, n)),
+                edges_lost=np.empty(b, dtype=np.int64),
+                edges_gained=np.empty(b, dtype=np.int64),
+                reverted=np.empty(b, dtype=np.int64),
+                absorbing=np.empty(b, dtype=bool),
+            )
+        if self.spare_positions is None:
+            self.spare_positions = np.empty_like(self.positions)
+        return dataclasses.replace(self._round, positions=self.spare_positions)
 
     @property
     def num_swarms(self) -> int:
@@ -304,28 +325,21 @@ class Engine:
         ``connected`` and ``absorbing``; not the view (``step`` does that).
 
         ``active`` ``(B,)`` (default all): swarms left out must be absorbing; they stay as they
-        are (their ``cycle`` still counts). The returned arrays are the round's own.
+        are (their ``cycle`` still counts). The returned arrays are buffers of the state, valid
+        until the next ``advance``: copy what you keep.
         """
-        b, n = state.positions.shape[:2]
+        b = state.num_swarms
         if active is None:
             active = self._all_active(b)
-        out = StepResult(
-            positions=np.empty_like(state.positions),
-            radius=np.empty((b, n)),
-            farthest=np.empty((b, n)),
-            farthest_next=state.view.farthest.copy(),
-            edges_lost=np.empty(b, dtype=np.int64),
-            edges_gained=np.empty(b, dtype=np.int64),
-            reverted=np.empty(b, dtype=np.int64),
-            absorbing=np.empty(b, dtype=bool),
-        )
+        out = state.next_round()
+        out.farthest_next[:] = state.view.farthest  # what the kernel keeps for inactive swarms
         _kernels.shielded_step(
             state.positions, np.ascontiguousarray(world, dtype=np.float64), active,
             self.visibility, self.vis_sq, self.band.margin, self.boundary_range,
             out.positions, out.radius, out.farthest, out.farthest_next, out.edges_lost,
             out.edges_gained, out.reverted, out.absorbing,
         )  # fmt: skip
-        state.positions = out.positions
+        state.positions, state.spare_positions = out.positions, state.positions
         state.cycle += 1
         state.edges_lost += out.edges_lost
         state.edges_gained += out.edges_gained
@@ -337,7 +351,7 @@ class Engine:
             state.connected[broke] = (
                 metrics.n_components(out.positions[broke], self.visibility) == 1
             )
-        state.absorbing = out.absorbing.copy()
+        state.absorbing[:] = out.absorbing
         return out
 
     def step(self, state: SwarmState, actions: np.ndarray, names=None) -> Transition:
@@ -364,11 +378,16 @@ class Engine:
         return Transition(
             observations=obs,
             rewards=rewards,
-            terminated=result.absorbing,
+            terminated=result.absorbing.copy(),
             truncated=state.cycle >= self.max_cycles,
             requests=body,
             result=result,
         )
+
+    def range_view(self, positions: np.ndarray) -> RangeView:
+        """What the agents of ``positions`` ``(B, n, dim)`` sense (``core.range_view``, with the
+        engine's visibility and band; positions not re-checked)."""
+        return self._view(positions)
 
     def _view(self, positions: np.ndarray) -> RangeView:
         b, n = positions.shape[:2]

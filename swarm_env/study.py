@@ -24,21 +24,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarm_env import _kernels, checks
+from swarm_env import checks
 from swarm_env.actions import draw_body_frames
 from swarm_env.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.core import random_directions, range_sq_threshold, validate_visibility
+from swarm_env.core import random_directions, validate_visibility
+from swarm_env.engine import Engine
 from swarm_env.metrics import (
     boundary_edges,
     edge_density,
     hop_diameter,
-    is_absorbing,
     n_components,
     normalized_diameter,
     spanning_tree,
     tree_lengths,
 )
-from swarm_env.observations import sorted_observations
+from swarm_env.options import EnvOptions
 from swarm_env.topologies import TOPOLOGIES, get_topology
 
 PAPER_SEED = 72_010_001
@@ -122,14 +122,16 @@ def _chunks(config: StudyConfig, policy=None) -> list[_Chunk]:
 class _Mover:
     """Requests for one chunk: random directions (the paper's rule) or a policy's.
 
-    A policy (``baselines.policies.Policy`` interface) gets the batched ``sorted`` observation if
-    it ``observes``, positions if it is ``privileged``, and its body-frame requests are rotated
-    into the world by per-agent frames drawn once per run (skipped for ``isotropic`` policies,
-    whose requests have the same law in every frame).
+    A policy (``baselines.policies.Policy`` interface) gets its observation of the swarms'
+    range view (``policy.observe``) if it ``observes``, positions if it is ``privileged``, and
+    its body-frame requests are rotated into the world by per-agent frames drawn once per run
+    (skipped for ``isotropic`` policies, whose requests have the same law in every frame).
     """
 
-    def __init__(self, policy, rng, size, n, dim, visibility):
-        self.policy, self.rng, self.shape, self.visibility = policy, rng, (size, n, dim), visibility
+    def __init__(self, policy, rng, engine, size):
+        self.policy, self.rng, self.engine = policy, rng, engine
+        n, dim = engine.n_agents, engine.dim
+        self.shape = (size, n, dim)
         self.frames = None
         if policy is None:
             return
@@ -140,12 +142,26 @@ class _Mover:
     def __call__(self, pos: np.ndarray) -> np.ndarray:
         if self.policy is None:
             return random_directions(self.rng, *self.shape)
-        obs = sorted_observations(pos, self.visibility) if self.policy.observes else None
+        obs = None
+        if self.policy.observes:
+            obs = self.policy.observe(self.engine.range_view(pos), self.engine.visibility)
         positions = pos if self.policy.privileged else None
         req = np.asarray(self.policy.act(obs, self.rng, positions=positions), dtype=np.float64)
         if self.frames is not None:
             req = np.einsum("bnij,bnj->bni", self.frames, req)
         return req
+
+
+def study_engine(config: StudyConfig) -> Engine:
+    """The engine whose model a study runs: its agents, dimension, visibility and band (the
+    study draws its own starts and rotates requests itself, so ``compass`` is on)."""
+    return Engine(
+        EnvOptions(
+            n_agents=config.n_agents, dim=config.dim, visibility=config.visibility,
+            topology="complete", compass=True, band_margin=config.band.margin,
+            band_lock=config.band.lock,
+        )
+    )  # fmt: skip
 
 
 def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
@@ -157,10 +173,12 @@ def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
     )
     init_seq, move_seq = seq.spawn(2)
     size = chunk.size
-    pos = get_topology(chunk.group).sample(np.random.default_rng(init_seq), size, n, dim, vis)
-    initial = pos.copy()
+    initial = get_topology(chunk.group).sample(np.random.default_rng(init_seq), size, n, dim, vis)
     tree = spanning_tree(initial, vis)
     tree0 = tree_lengths(initial, tree).mean(axis=1)
+    engine = study_engine(cfg)
+    state = engine.new_state(size)
+    engine.reset(state, None, dict(enumerate(initial)))
 
     n_records = cfg.rounds // cfg.record_every + 1
     series = {
@@ -170,38 +188,23 @@ def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
     }
 
     def record(k: int) -> None:
+        pos = state.positions
         series["diameter"][k] = normalized_diameter(pos, vis)
         series["tree_stretch"][k] = tree_lengths(pos, tree).mean(axis=1) / tree0
         series["boundary_edges"][k] = boundary_edges(pos, vis, band)
 
     record(0)
     rng = np.random.default_rng(move_seq)
-    requests = _Mover(chunk.policy, rng, size, n, dim, vis)
-    vis_sq, margin, b_range = range_sq_threshold(vis), band.margin, band.boundary_range(vis)
-    new_pos = np.empty_like(pos)
-    radius, far, far_next = (np.empty((size, n)) for _ in range(3))
-    lost, gained, reverted = (np.empty(size, dtype=np.int64) for _ in range(3))
-    absorbing = is_absorbing(pos, vis, band)
-    total = {k: np.zeros(size, dtype=np.int64) for k in ("lost", "gained", "reverted")}
+    requests = _Mover(chunk.policy, rng, engine, size)
     conn_lost = np.zeros(size, dtype=bool)
-    absorbed_round = np.where(absorbing, 0, -1)
+    absorbed_round = np.where(state.absorbing, 0, -1)
     recorded = 0
     for t in range(1, cfg.rounds + 1):
-        if absorbing.all():
+        if state.absorbing.all():
             break
-        req = requests(pos)
-        _kernels.shielded_step(
-            pos, req, ~absorbing, vis, vis_sq, margin, b_range,
-            new_pos, radius, far, far_next, lost, gained, reverted, absorbing,
-        )  # fmt: skip
-        pos, new_pos = new_pos, pos
-        total["lost"] += lost
-        total["gained"] += gained
-        total["reverted"] += reverted
-        if lost.any():
-            broke = lost > 0
-            conn_lost[broke] |= n_components(pos[broke], vis) > 1
-        absorbed_round[(absorbed_round < 0) & absorbing] = t
+        engine.advance(state, requests(state.positions), active=~state.absorbing)
+        conn_lost |= ~state.connected
+        absorbed_round[(absorbed_round < 0) & state.absorbing] = t
         if t % cfg.record_every == 0:
             recorded = t // cfg.record_every
             record(recorded)
@@ -211,14 +214,15 @@ def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
         record(recorded + 1)
         for values in series.values():
             values[recorded + 2 :] = values[recorded + 1]
+    pos = state.positions
     final = {
         "final_diameter": normalized_diameter(pos, vis),
         "tree_stretch": tree_lengths(pos, tree).mean(axis=1) / tree0,
         "boundary_edges": boundary_edges(pos, vis, band),
-        "edges_lost": total["lost"],
-        "edges_gained": total["gained"],
+        "edges_lost": state.edges_lost.copy(),
+        "edges_gained": state.edges_gained.copy(),
         "connectivity_lost": conn_lost | (n_components(pos, vis) > 1),
-        "reverted": total["reverted"],
+        "reverted": state.reverted.copy(),
         "absorbed_round": absorbed_round,
         "initial_density": edge_density(initial, vis),
         "initial_diameter": normalized_diameter(initial, vis),
