@@ -1,10 +1,46 @@
 """The Stable-Baselines3 vector environment: ``B`` swarms of ``n`` agents as ``B * n`` slots.
 
-Importing this module imports Stable-Baselines3 (the ``train`` extra). ``SwarmVecEnv`` is a plain
-``VecEnv`` over a ``swarm_env.vec_env.SwarmBatch`` (the engine and the state of ``B`` swarms): it
-adds only SB3's conventions (flat slots, auto-reset, ``terminal_observation``, Monitor's
-``episode`` infos, ``get_attr`` / ``set_attr`` / ``env_method``). See ``swarm_env.vec_env`` for the
-semantics, the seeding and the parity with the PettingZoo environment.
+| Import             | `from swarm_env.sb3 import SwarmVecEnv` (imports SB3: `train` extra)  |
+|--------------------|-----------------------------------------------------------------------|
+| Without SB3        | `swarm_env.batch.SwarmBatch`: the same batch in plain numpy            |
+| Slots              | `num_envs = num_swarms * n_agents`; slot `b * n + i` is agent `i` of  |
+|                    | swarm `b` (parameter sharing: one policy acts for every agent)        |
+| Options            | every keyword of `swarm_env.parallel_env` except the render ones      |
+| Observation, action| one agent's spaces of the PettingZoo environment, the same encodings  |
+| Auto-reset         | per swarm: all `n` slots of a swarm are done together                 |
+
+The PettingZoo environment is the engine (``swarm_env.engine``) with one swarm; here the same
+engine steps all ``B`` swarms at once, so the rules (start, actions, the shielded step,
+observations, rewards, episode end, infos) are the same code, and both take exactly the same
+options (``swarm_env.options.EnvOptions``) with the same errors.
+
+Same seed, same actions, same episode: swarm ``b`` seeded with ``s`` (``seed(s)`` gives swarm
+``b`` the seed ``s + b``) replays ``parallel_env(**options).reset(seed=s + b)`` step for step,
+bit for bit: observations, rewards, terminations, truncations and infos (``tests/test_vec_env.py``).
+Later episodes of a swarm continue its own generator, as a PettingZoo ``reset()`` without a seed.
+
+SB3 semantics (``DummyVecEnv``'s): ``reset()`` returns the observations ``(num_envs, obs_dim)``
+float32 and keeps the reset infos in ``reset_infos``; ``step`` returns observations, rewards
+``(num_envs,)`` float32, dones ``(num_envs,)`` bool (terminated or truncated) and a list of info
+dicts. When a swarm's episode ends, each of its slots' info holds ``terminal_observation`` (the
+last observation; the returned one is already the next episode's first), ``TimeLimit.truncated``
+(truncated by ``max_cycles`` and not terminated by absorption), ``episode`` (``r``: the slot's
+return, ``l``: rounds, ``t``: seconds since construction, as SB3's ``Monitor`` writes it, so no
+monitor wrapper is needed) and the swarm's final ``diameter``, ``edges_lost``, ``edges_gained``
+and ``connected``. With ``agent_infos=True`` every step's infos are the PettingZoo environment's
+per-agent dicts (slower: ``B * n`` dicts a step).
+
+``get_attr(name)`` reads, per slot, a value set with ``set_attr`` for that slot, else the swarm
+fields ``positions``, ``body_frames``, ``cycle``, ``diameter``, ``edges_lost``, ``edges_gained``
+and ``connected`` of the slot's swarm, else a shared attribute (the options, spaces, ...).
+``set_attr`` sets ``max_cycles`` for all slots at once; any other option is fixed at construction
+(ValueError); other names are stored per slot. ``env_method(name, ...)`` calls the method of the
+``SwarmBatch`` once per slot, with ``swarm=`` the slot's swarm when the method takes it (``state``,
+``reset_swarms``). ``env_is_wrapped`` is False for every slot (there are no gymnasium envs).
+Rendering is left to the PettingZoo environment.
+
+``SwarmVecEnv`` is a plain ``VecEnv`` subclass over a ``swarm_env.batch.SwarmBatch``; it adds
+only SB3's conventions. This module imports Stable-Baselines3; ``import swarm_env`` does not.
 """
 
 from __future__ import annotations
@@ -16,7 +52,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from swarm_env.vec_env import SWARM_FIELDS, SwarmBatch
+from swarm_env.batch import SWARM_FIELDS, SwarmBatch
 
 __all__ = ["SwarmVecEnv", "make_vec_env"]
 

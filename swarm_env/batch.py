@@ -1,0 +1,130 @@
+"""``SwarmBatch``: ``B`` swarms of the environment stepped as one batch, in plain numpy.
+
+The engine (``swarm_env.engine``) and the state of ``B`` swarms behind the attribute interface
+the vector environment (``swarm_env.sb3.SwarmVecEnv``) and its users read: options, spaces, the
+per-swarm fields, ``reset_swarms`` / ``step`` / ``agent_infos`` / ``state``. No auto-reset.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from swarm_env import checks
+from swarm_env.engine import Engine, SwarmState
+from swarm_env.options import EnvOptions
+
+__all__ = ["SWARM_FIELDS", "SwarmBatch"]
+
+SWARM_FIELDS = (
+    "positions",
+    "body_frames",
+    "cycle",
+    "diameter",
+    "edges_lost",
+    "edges_gained",
+    "connected",
+)
+"""Per-swarm fields that ``get_attr`` reads for a slot's own swarm."""
+
+_RENDER_OPTIONS = ("render_mode", "render_disks", "render_size")
+
+
+class SwarmBatch:
+    """``num_swarms`` independent swarms of the environment, stepped as one batch by the engine.
+
+    Plain numpy, batch-first, no auto-reset (the vector env does that): ``reset_swarms``
+    restarts a subset, ``step`` moves all of them. Each swarm has its own generator.
+
+    Attributes (per swarm, batch-first, read from the engine's state): ``positions``
+    ``(B, n, dim)`` float64 world units, ``body_frames`` ``(B, n, dim, dim)`` (identity with
+    ``compass``), ``cycle`` ``(B,)`` rounds since reset, ``diameter`` ``(B,)`` normalised,
+    ``edges_lost`` / ``edges_gained`` ``(B,)`` since reset, ``connected`` ``(B,)``; plus every
+    option (``n_agents``, ``obs_mode``, ``reward``, ...) and one agent's ``observation_space`` /
+    ``action_space``. ``engine`` and ``swarms`` (the ``SwarmState``) are the parts themselves.
+    """
+
+    def __init__(self, num_swarms: int = 64, **env_kwargs: Any):
+        num_swarms = checks.integer("num_swarms", num_swarms, 1)
+        for name in _RENDER_OPTIONS:
+            if name in env_kwargs:
+                raise ValueError(
+                    f"{name}: the vector environment does not render; use "
+                    "swarm_env.parallel_env(render_mode=...) to watch a swarm"
+                )
+        options = EnvOptions.from_kwargs(**env_kwargs)
+        self.options = dict(env_kwargs)
+        self.env_options = options
+        for name in options.keywords():
+            if name != "max_cycles":
+                setattr(self, name, getattr(options, name))
+        self.band = options.band
+        self.render_mode = None
+        self.num_swarms = num_swarms
+        self.engine = Engine(options)
+        self.swarms: SwarmState = self.engine.new_state(num_swarms)
+        self.observation_space = self.engine.observation_space()
+        self.action_space = self.engine.action_space()
+
+    @property
+    def max_cycles(self) -> int:
+        return self.engine.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self.engine.max_cycles = checks.integer("max_cycles", value, 1)
+
+    # The swarm fields, as arrays of the state.
+    positions = property(lambda self: self.swarms.positions)
+    body_frames = property(lambda self: self.swarms.frames)
+    cycle = property(lambda self: self.swarms.cycle)
+    diameter = property(lambda self: self.swarms.diameter)
+    edges_lost = property(lambda self: self.swarms.edges_lost)
+    edges_gained = property(lambda self: self.swarms.edges_gained)
+    connected = property(lambda self: self.swarms.connected)
+    rngs = property(lambda self: self.swarms.rngs)
+
+    # -- episode --------------------------------------------------------------------------
+
+    def seed(self, seeds: list[int | None]) -> None:
+        """Re-seed each swarm's generator (``None`` keeps it), as ``reset(seed=...)`` does."""
+        self.engine.seed(self.swarms, seeds)
+
+    def reset_swarms(self, swarm=None, positions: dict | None = None) -> np.ndarray:
+        """Start new episodes of ``swarm`` (all if None; an index, indices or a bool mask).
+
+        ``positions`` maps a swarm index to its own ``(n_agents, dim)`` start (world units,
+        validated as ``reset(options={"positions": ...})``). Returns the observations of the
+        whole batch ``(B, n, obs_dim)`` float32.
+        """
+        return self.engine.reset(self.swarms, swarm, positions)
+
+    def step(self, actions: np.ndarray):
+        """Move every swarm one round; ``actions`` ``(B * n, ...)`` one row per slot.
+
+        Returns ``(obs (B, n, obs_dim) float32, rewards (B,) or (B, n) float64, terminated (B,),
+        truncated (B,))``.
+        """
+        if not self.swarms.started:
+            raise RuntimeError("call reset_swarms() (or the vector env's reset()) first")
+        n = self.n_agents
+        out = self.engine.step(
+            self.swarms, actions, lambda row: f"slot {row} (swarm {row // n}, agent_{row % n})"
+        )
+        return out.observations, out.rewards, out.terminated.copy(), out.truncated
+
+    # -- views ----------------------------------------------------------------------------
+
+    def agent_infos(self, swarm: int) -> list[dict[str, Any]]:
+        """The PettingZoo environment's info dicts of one swarm's agents, in agent order."""
+        return self.engine.agent_infos(self.swarms, swarm)
+
+    def swarm_info(self, swarm: int) -> dict[str, Any]:
+        """``diameter``, ``edges_lost``, ``edges_gained`` and ``connected`` of one swarm."""
+        return self.engine.swarm_info(self.swarms, swarm)
+
+    def state(self, swarm: int | None = None) -> np.ndarray:
+        """Positions relative to each centroid in units of V, float32 ``(B, n * dim)``, or one
+        swarm's ``(n * dim,)`` as ``parallel_env().state()`` (privileged)."""
+        return self.engine.global_state(self.swarms, swarm)
