@@ -209,7 +209,11 @@ def make_policy(name: str) -> Policy:
 
 
 def load_policy(spec: str) -> Policy:
-    """A baseline by name (``make_policy``) or a trained model from a ``.zip`` path."""
+    """A baseline by name (``make_policy``) or a trained model from a ``.zip`` path.
+
+    A model is read with ``training.model_policy.ModelPolicy.load``, which unpickles nothing
+    (weights and options only, sizes bounded): evaluating a zip never runs code from it.
+    """
     if spec.endswith(".zip") or "/" in spec:
         from training.model_policy import ModelPolicy  # needs the `train` extra
 

@@ -4,7 +4,13 @@
 it was trained with (``swarm-env train`` stores them in the zip as the model attribute
 ``swarm_env``) and acts for a batch of swarms through the core's study runner, so
 ``swarm-env evaluate --policy DIR/model.zip`` compares it with the baselines on identical
-starts and seeds.
+starts and seeds. Loading unpickles nothing (``training.model_file``): the weights come through
+``torch.load(weights_only=True)``, the options and the network's description from the zip's
+JSON, every member's size is bounded (64 MiB each, 256 MiB in all) before it is read, and the
+options are checked as the environment checks them. A zip that SB3's own ``load`` would run
+code from evaluates without running any of it. (``load_model``, SB3's ``load``, unpickles: only
+``--resume`` uses it, on checkpoints signed by this user's ``swarm-env train``;
+``training.signing``.)
 
 The runner hands a range-only policy the ``sorted`` frame with every neighbour slot and no
 history (``swarm_env.study``); the policy re-encodes it into the observation the model was
@@ -14,17 +20,16 @@ bin edge may fall in the neighbouring bin); and the history of frames and of its
 in a batch ``RangeEncoder``, as the environment keeps it. Actions become body-frame requests with
 the environment's ``ActionDecoder``.
 
-The actor network is copied into numpy at load (linear layers and Tanh / ReLU / LeakyReLU /
-ELU / SiLU / GELU activations: SB3's MLP policies): evaluation needs no torch, the study's worker
-processes get plain arrays, and a batch of thousands of agents costs a few matrix products. The
+The actor network is numpy (linear layers and Tanh / ReLU / LeakyReLU / ELU / SiLU / GELU
+activations: SB3's MLP policies): evaluation needs no torch, the study's worker processes get
+plain arrays, and a batch of thousands of agents costs a few matrix products. The
 deterministic action is the Gaussian mean clipped to the action box (PPO, A2C), the squashed
-mean ``tanh(mu)`` (SAC, TD3-style actors), or the arg-max logit (discrete actions), as SB3's
+mean ``tanh(mu)`` (SAC, TD3), or the arg-max logit (discrete actions), as SB3's
 ``predict(deterministic=True)``; ``deterministic=False`` samples as the trained policy did.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import zipfile
 from pathlib import Path
@@ -35,11 +40,11 @@ import numpy as np
 from baselines.policies import Policy
 from swarm_env.actions import ActionDecoder
 from swarm_env.observations import SENTINEL, RangeEncoder
+from training.model_file import ALGORITHMS, META_KEY, read_actor, read_meta
 
-__all__ = ["ALGORITHMS", "ModelPolicy", "read_model_meta"]
-
-ALGORITHMS = ("ppo", "a2c", "sac", "td3")
-META_KEY = "swarm_env"
+__all__ = [
+    "ALGORITHMS", "META_KEY", "ModelPolicy", "describe_actor", "load_model", "read_model_meta",
+]  # fmt: skip
 
 
 def _algorithm_class(name: str):
@@ -58,32 +63,22 @@ def model_path(spec: str | Path) -> Path:
 
 
 def read_model_meta(spec: str | Path) -> dict[str, Any]:
-    """The ``swarm_env`` block of a saved model (``algo``, ``env`` options), without torch.
+    """The ``swarm_env`` block of a saved model (``algo``, ``env`` options), without torch and
+    without unpickling anything; the options checked as the environment checks them.
 
-    ValueError when the file is missing, not a readable SB3 zip, or was not saved by
-    ``swarm-env train`` (no environment options).
+    ValueError when the file is missing, not a readable SB3 zip, over the size bounds, or was
+    not saved by ``swarm-env train`` (no environment options, or invalid ones).
     """
-    path = model_path(spec)
-    if not path.is_file():
-        raise ValueError(f"no model or checkpoint at {path}")
-    try:
-        with zipfile.ZipFile(path) as archive:
-            data = json.loads(archive.read("data"))
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, OSError) as err:
-        raise ValueError(
-            f"{path} is not a readable Stable-Baselines3 model (corrupt or truncated?): {err}"
-        ) from None
-    meta = data.get(META_KEY)
-    if not isinstance(meta, dict) or "algo" not in meta or "env" not in meta:
-        raise ValueError(
-            f"{path} holds no swarm-env options (model attribute {META_KEY!r}); "
-            "it was not saved by `swarm-env train`"
-        )
-    return meta
+    return read_meta(model_path(spec))
 
 
 def load_model(spec: str | Path, env=None, **kwargs):
-    """The SB3 model of a ``model.zip`` or checkpoint (``algo`` from its options), on the CPU."""
+    """The SB3 model of a ``model.zip`` or checkpoint (``algo`` from its options), on the CPU.
+
+    SB3's ``load`` unpickles the zip's serialised items: this runs whatever code the file holds.
+    Call it only on files you trust like a script (``--resume`` checks the signature first);
+    ``ModelPolicy.load`` evaluates a model without it.
+    """
     path = model_path(spec)
     meta = read_model_meta(path)
     cls = _algorithm_class(meta["algo"])
@@ -162,9 +157,15 @@ def extract_actor(model) -> dict[str, Any]:
         actor = policy.actor
         if getattr(actor, "use_sde", False):
             raise ValueError("ModelPolicy does not run gSDE actors")
-        body = _layers(actor.latent_pi)
-        head = _layers(actor.mu)
-        log_std = _layers(actor.log_std) if getattr(actor, "log_std", None) is not None else None
+        if hasattr(actor, "latent_pi"):  # SAC: latent, then the mean and log-std heads
+            body = _layers(actor.latent_pi)
+            head = _layers(actor.mu)
+            log_std = _layers(actor.log_std)
+        else:  # TD3: mu is the whole MLP ending in Tanh, which "squashed" applies
+            body, head, log_std = [], _layers(actor.mu), None
+            if head[-1:] != ["Tanh"]:
+                raise ValueError("ModelPolicy expects a TD3 actor ending in Tanh")
+            head = head[:-1]
         out = {"kind": "squashed", "body": body, "head": head, "log_std": log_std}
         return dict(out, features=_features(actor.features_extractor))
     if getattr(policy, "squash_output", False) or getattr(policy, "use_sde", False):
@@ -187,6 +188,33 @@ def _features(extractor) -> tuple[int, int, int] | None:
     if name != "FlattenExtractor":
         raise ValueError(f"ModelPolicy cannot run the features extractor {name} without torch")
     return None
+
+
+def describe_actor(model) -> dict[str, Any]:
+    """What ``swarm-env train`` stores as ``swarm_env.actor``: the activation's class name, the
+    actor's hidden layer sizes and the features extractor (so a loader needs no pickle)."""
+    import torch.nn as nn
+
+    policy = model.policy
+    activation = getattr(policy, "activation_fn", nn.Tanh)
+    if hasattr(policy, "actor"):
+        linears = [m for m in policy.actor.modules() if isinstance(m, nn.Linear)]
+        mu = policy.actor.mu
+        sizes = [m.out_features for m in linears if m is not mu and m is not policy.actor.log_std]
+        if not hasattr(policy.actor, "latent_pi"):  # TD3: the last layer of mu is the output
+            sizes = sizes[:-1]
+        extractor = policy.actor.features_extractor
+    else:
+        net = policy.mlp_extractor.policy_net
+        sizes = [m.out_features for m in net.modules() if isinstance(m, nn.Linear)]
+        extractor = getattr(policy, "pi_features_extractor", policy.features_extractor)
+    name = type(extractor).__name__
+    kwargs = {}
+    if name == "RangeChanges":
+        kwargs = {"frame_size": extractor.frame_size, "history": extractor.history,
+                  "dim": extractor.dim}  # fmt: skip
+    return {"activation_fn": activation.__name__, "net_arch": sizes, "features_extractor": name,
+            "features_extractor_kwargs": kwargs}  # fmt: skip
 
 
 def unit_requests(actions: np.ndarray) -> np.ndarray:
@@ -223,11 +251,12 @@ class ModelPolicy(Policy):
 
     @classmethod
     def load(cls, spec: str | Path, deterministic: bool = True) -> ModelPolicy:
-        """Load a ``model.zip`` (or a training folder holding one) saved by ``swarm-env train``."""
-        path = model_path(spec)
-        meta = read_model_meta(path)
-        model = load_model(path)
-        return cls.from_model(model, meta, label=str(spec), deterministic=deterministic)
+        """Load a ``model.zip`` (or a training folder holding one) saved by ``swarm-env train``,
+        without unpickling anything (``training.model_file.read_actor``): ValueError for a file
+        that is missing, corrupt, over the size bounds (64 MiB a member, 256 MiB in all), holds
+        invalid options, or a network this numpy actor cannot run exactly."""
+        actor, meta, size = read_actor(model_path(spec))
+        return cls(actor, meta, size, str(spec), deterministic)
 
     @classmethod
     def from_model(

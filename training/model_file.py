@@ -1,0 +1,436 @@
+"""A saved model read without running any of it: its options and its actor's weights.
+
+A Stable-Baselines3 zip holds ``data`` (JSON: every item JSON cannot hold is cloudpickled into
+base64 under ``":serialized:"``, beside a readable copy of its plain attributes), ``policy.pth``
+(the policy's state dict, torch's zip format), the optimiser's state and a few text members.
+SB3's ``load`` unpickles every serialised item, so a crafted zip runs code on load. Here nothing
+is unpickled:
+
+- ``data`` is parsed as JSON; only plain values are read (the ``swarm_env`` block that
+  ``swarm-env train`` writes, ``use_sde``, the observation shape, and the readable attributes of
+  ``policy_kwargs``: net arch, activation, features extractor); no ``":serialized:"`` item is
+  decoded;
+- ``policy.pth`` goes through ``torch.load(..., weights_only=True)`` (torch's restricted
+  unpickler: tensors and plain containers only);
+- the environment options are checked as the environment checks them (the environment is
+  constructed from them; ValueError otherwise), and the actor is rebuilt as numpy layers from the
+  state dict, every shape checked against the environment's spaces.
+
+The activation and net arch come from the ``swarm_env`` block (``actor``: written by
+``swarm-env train`` since this loader), else from ``policy_kwargs``' readable attributes (e.g.
+``"<class 'torch.nn.modules.activation.ReLU'>"``, matched against the activations ``ModelPolicy``
+runs), else SB3's defaults (Tanh and 64-64 for PPO / A2C, ReLU and 256-256 for SAC, ReLU and
+400-300 for TD3). A model that needs anything else (another features extractor, gSDE, other
+layers) is a ValueError naming it, never a guess.
+
+Size bounds, checked from the zip's directory before any member is read (a zip bomb is refused
+before it is inflated): at most ``MAX_MEMBERS`` (64) members, each at most ``MAX_MEMBER_BYTES``
+(64 MiB) uncompressed, together at most ``MAX_TOTAL_BYTES`` (256 MiB); the same bounds apply to
+the members of ``policy.pth``. The shipped model is 244 KB.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import zipfile
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "ACTIVATIONS",
+    "ALGORITHMS",
+    "MAX_MEMBERS",
+    "MAX_MEMBER_BYTES",
+    "MAX_TOTAL_BYTES",
+    "META_KEY",
+    "check_meta",
+    "read_actor",
+    "read_data",
+    "read_meta",
+]
+
+ALGORITHMS = ("ppo", "a2c", "sac", "td3")
+META_KEY = "swarm_env"
+MAX_MEMBERS = 64
+MAX_MEMBER_BYTES = 64 * 2**20
+MAX_TOTAL_BYTES = 256 * 2**20
+
+ACTIVATIONS = ("Tanh", "ReLU", "LeakyReLU", "ELU", "SiLU", "GELU")
+"""Activation classes of ``torch.nn`` the numpy actor runs (with their default arguments)."""
+_TORCH_ACTIVATION = re.compile(r"<class 'torch\.nn\.modules\.activation\.(\w+)'>")
+_EXTRACTORS = {
+    "RangeChanges": "RangeChanges",
+    "<class 'training.features.RangeChanges'>": "RangeChanges",
+    "FlattenExtractor": "FlattenExtractor",
+    "<class 'stable_baselines3.common.torch_layers.FlattenExtractor'>": "FlattenExtractor",
+}
+_DEFAULTS = {  # SB3's MlpPolicy defaults for an MLP actor on a flat observation
+    "ppo": ("Tanh", [64, 64]),
+    "a2c": ("Tanh", [64, 64]),
+    "sac": ("ReLU", [256, 256]),
+    "td3": ("ReLU", [400, 300]),
+}
+# policy_kwargs that leave the deterministic and the sampled actor as this loader runs it
+# (initialisation, optimiser, critics); use_sde / squash_output are accepted only when false.
+_HARMLESS_KWARGS = {
+    "net_arch", "activation_fn", "features_extractor_class", "features_extractor_kwargs",
+    "ortho_init", "log_std_init", "optimizer_class", "optimizer_kwargs", "n_critics",
+    "share_features_extractor", "normalize_images", "full_std", "use_expln", "clip_mean",
+    "use_sde", "squash_output",
+}  # fmt: skip
+
+
+# -- the zip ------------------------------------------------------------------------------------
+
+
+def _unreadable(path, err) -> ValueError:
+    return ValueError(
+        f"{path} is not a readable Stable-Baselines3 model (corrupt or truncated?): {err}"
+    )
+
+
+def _check_sizes(archive: zipfile.ZipFile, where: str) -> None:
+    infos = archive.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise ValueError(
+            f"{where} has {len(infos)} members, more than a model file may hold ({MAX_MEMBERS})"
+        )
+    total = 0
+    for info in infos:
+        if info.file_size > MAX_MEMBER_BYTES:
+            raise ValueError(
+                f"{where}: member {info.filename!r} unpacks to {info.file_size:,} bytes, over the "
+                f"bound of {MAX_MEMBER_BYTES:,} bytes (64 MiB) per member of a model file; "
+                "refused before reading it"
+            )
+        total += info.file_size
+    if total > MAX_TOTAL_BYTES:
+        raise ValueError(
+            f"{where}: its members unpack to {total:,} bytes, over the bound of "
+            f"{MAX_TOTAL_BYTES:,} bytes (256 MiB) for a model file; refused before reading it"
+        )
+
+
+def _read_members(path: Path, names: tuple[str, ...]) -> dict[str, bytes]:
+    """The members ``names`` of the zip ``path``, every size bound checked first."""
+    if not path.is_file():
+        raise ValueError(f"no model or checkpoint at {path}")
+    out = {}
+    try:
+        with zipfile.ZipFile(path) as archive:
+            _check_sizes(archive, str(path))
+            for name in names:
+                with archive.open(name) as member:
+                    blob = member.read(MAX_MEMBER_BYTES + 1)
+                if len(blob) > MAX_MEMBER_BYTES:  # a directory that lies about the size
+                    raise ValueError(f"{path}: member {name!r} unpacks to more than 64 MiB")
+                out[name] = blob
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, KeyError, OSError, EOFError, zlib.error,
+            NotImplementedError, RuntimeError) as err:  # fmt: skip
+        raise _unreadable(path, err) from None
+    return out
+
+
+def read_data(path: str | Path) -> dict[str, Any]:
+    """The ``data`` JSON of a saved model, parsed (nothing in it decoded or unpickled)."""
+    path = Path(path)
+    blob = _read_members(path, ("data",))["data"]
+    try:
+        data = json.loads(blob)
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as err:
+        raise _unreadable(path, err) from None
+    if not isinstance(data, dict):
+        raise _unreadable(path, "its data is not a JSON object")
+    return data
+
+
+# -- the options --------------------------------------------------------------------------------
+
+
+def check_meta(meta: Any, where: str) -> tuple[dict[str, Any], Any]:
+    """``(meta, env)``: the ``swarm_env`` block checked, and the environment built from its
+    options (so they pass every check the environment makes). ValueError naming ``where``."""
+    if not isinstance(meta, dict) or "algo" not in meta or "env" not in meta:
+        raise ValueError(
+            f"{where} holds no swarm-env options (model attribute {META_KEY!r}); "
+            "it was not saved by `swarm-env train`"
+        )
+    algo, options = meta["algo"], meta["env"]
+    if algo not in ALGORITHMS:
+        raise ValueError(f"{where}: algo must be one of {', '.join(ALGORITHMS)}; got {algo!r}")
+    if not isinstance(options, dict):
+        raise ValueError(f"{where}: the stored environment options are not a mapping")
+    if not isinstance(meta.get("full_radius", False), bool):
+        raise ValueError(f"{where}: full_radius must be true or false")
+    from swarm_env.dispersion import RangeOnlyDispersion
+    from training.config import env_options
+
+    known = env_options({})
+    unknown = [k for k in options if k not in known or str(k).startswith("render")]
+    if unknown:
+        raise ValueError(f"{where}: unknown environment options {unknown} in the stored options")
+    try:
+        env = RangeOnlyDispersion(**options)
+    except (TypeError, ValueError, OverflowError, MemoryError) as err:
+        raise ValueError(f"{where}: the stored environment options are invalid: {err}") from None
+    action_type = options.get("action_type", "vector")
+    if meta.get("full_radius") and action_type != "vector":
+        raise ValueError(f"{where}: full_radius applies to action_type 'vector' only")
+    if algo in ("sac", "td3") and action_type == "discrete":
+        raise ValueError(f"{where}: {algo} needs continuous actions, the options say 'discrete'")
+    return meta, env
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    """The checked ``swarm_env`` block of a saved model; ValueError as ``check_meta``."""
+    path = Path(path)
+    return check_meta(read_data(path).get(META_KEY), str(path))[0]
+
+
+# -- the actor ----------------------------------------------------------------------------------
+
+
+def _state_dict(path: Path, blob: bytes) -> dict[str, np.ndarray]:
+    import torch
+
+    try:
+        with zipfile.ZipFile(io.BytesIO(blob)) as inner:
+            _check_sizes(inner, f"{path}: policy.pth")
+    except zipfile.BadZipFile:
+        raise _unreadable(path, "policy.pth is not in torch's zip format") from None
+    try:
+        state = torch.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
+    except Exception as err:  # any failure of torch's restricted unpickler: not loadable
+        raise _unreadable(path, f"policy.pth: {type(err).__name__}: {err}") from None
+    if not isinstance(state, dict):
+        raise _unreadable(path, "policy.pth does not hold a state dict")
+    out = {}
+    for name, value in state.items():
+        if not isinstance(name, str) or not isinstance(value, torch.Tensor):
+            raise _unreadable(path, f"policy.pth entry {name!r} is not a named tensor")
+        if not value.is_floating_point():
+            raise ValueError(f"{path}: policy.pth entry {name!r} is not a float tensor")
+        out[name] = value.detach().cpu().numpy().astype(np.float64)
+    return out
+
+
+def _activation(spec: Any, where: str):
+    name = spec
+    if isinstance(spec, str) and (m := _TORCH_ACTIVATION.fullmatch(spec)):
+        name = m.group(1)
+    if name not in ACTIVATIONS:
+        raise ValueError(
+            f"{where}: activation {spec!r} is not one ModelPolicy runs ({', '.join(ACTIVATIONS)})"
+        )
+    return ("LeakyReLU", 0.01) if name == "LeakyReLU" else name
+
+
+def _pi_arch(spec: Any, where: str) -> list[int]:
+    if isinstance(spec, list) and spec and all(isinstance(x, dict) for x in spec):
+        spec = spec[0]  # SB3's old net_arch=[dict(pi=..., vf=...)]
+    if isinstance(spec, dict):
+        spec = spec.get("pi")
+    ok = isinstance(spec, list) and all(
+        isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in spec
+    )
+    if not ok:
+        raise ValueError(f"{where}: net_arch {spec!r} is not a list of layer sizes")
+    return spec
+
+
+def _actor_spec(data: dict, meta: dict, where: str) -> dict[str, Any]:
+    """Activation, actor net arch and features extractor: the ``swarm_env`` block's ``actor``,
+    else ``policy_kwargs``' readable attributes, else SB3's defaults."""
+    algo = meta["algo"]
+    kwargs = data.get("policy_kwargs") or {}
+    if not isinstance(kwargs, dict):
+        raise ValueError(f"{where}: policy_kwargs is not a mapping")
+    readable = {k: v for k, v in kwargs.items() if not k.startswith(":")}
+    other = sorted(set(readable) - _HARMLESS_KWARGS)
+    if other:
+        raise ValueError(f"{where}: policy_kwargs {other} change the actor in ways ModelPolicy "
+                         "does not run")  # fmt: skip
+    if data.get("use_sde") is True or readable.get("use_sde") is True:
+        raise ValueError(f"{where}: ModelPolicy does not run gSDE actors (use_sde)")
+    if readable.get("squash_output") is True:
+        raise ValueError(f"{where}: ModelPolicy does not run squashed on-policy actors")
+    stored = meta.get("actor") or {}
+    if not isinstance(stored, dict):
+        raise ValueError(f"{where}: the stored actor description is not a mapping")
+    default_act, default_arch = _DEFAULTS[algo]
+
+    def pick(key, default):
+        if key in stored:
+            return stored[key]
+        return readable[key] if readable.get(key) is not None else default
+
+    activation = _activation(pick("activation_fn", default_act), where)
+    arch = _pi_arch(pick("net_arch", default_arch), where)
+    extractor = pick("features_extractor", readable.get("features_extractor_class"))
+    extractor = "FlattenExtractor" if extractor is None else extractor
+    if extractor not in _EXTRACTORS:
+        raise ValueError(f"{where}: ModelPolicy cannot run the features extractor {extractor!r}")
+    extractor_kwargs = pick("features_extractor_kwargs", {}) or {}
+    if not isinstance(extractor_kwargs, dict):
+        raise ValueError(f"{where}: features_extractor_kwargs is not a mapping")
+    return {"activation": activation, "arch": arch, "extractor": _EXTRACTORS[extractor],
+            "extractor_kwargs": extractor_kwargs}  # fmt: skip
+
+
+def _linear(state: dict, name: str, where: str) -> tuple[np.ndarray, np.ndarray]:
+    w, b = state.get(f"{name}.weight"), state.get(f"{name}.bias")
+    if w is None or b is None or w.ndim != 2 or b.shape != (w.shape[0],):
+        raise ValueError(f"{where}: policy.pth has no linear layer {name!r} (weight and bias)")
+    return w, b
+
+
+def _chain(state: dict, prefix: str, where: str) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The linear layers ``prefix{0,2,4,...}`` of an SB3 MLP (activations at the odd places)."""
+    pattern = re.compile(re.escape(prefix) + r"(\d+)\.(weight|bias)")
+    found = set()
+    for key in state:
+        if key.startswith(prefix):
+            m = pattern.fullmatch(key)
+            if m is None:
+                raise ValueError(f"{where}: policy.pth has a layer ModelPolicy does not run: {key}")
+            found.add(int(m.group(1)))
+    index = sorted(found)
+    if index != list(range(0, 2 * len(index), 2)):
+        raise ValueError(f"{where}: the layers under {prefix!r} are not a plain MLP: {index}")
+    return [_linear(state, f"{prefix}{i}", where) for i in index]
+
+
+def _check_shapes(layers: list, size: int, where: str) -> int:
+    """The output size of the linear layers in ``layers`` fed ``size`` inputs; ValueError."""
+    for layer in layers:
+        if isinstance(layer, tuple) and not isinstance(layer[0], str):
+            if layer[0].shape[1] != size:
+                raise ValueError(
+                    f"{where}: a layer takes {layer[0].shape[1]} inputs where {size} arrive"
+                )
+            size = layer[0].shape[0]
+    return size
+
+
+def _mlp(linears: list, activation, last: bool) -> list:
+    """Linear layers with ``activation`` after each (and after the last one if ``last``)."""
+    out: list = []
+    for k, layer in enumerate(linears):
+        out.append(layer)
+        if last or k < len(linears) - 1:
+            out.append(activation)
+    return out
+
+
+def _features(spec: dict, options: dict, obs_size: int, where: str):
+    """``(features, size)``: RangeChanges' ``(frame_size, history, dim)`` or None (flatten)."""
+    if spec["extractor"] == "FlattenExtractor":
+        return None, obs_size
+    from training.features import range_change_size
+
+    slots = options.get("max_neighbors") or options["n_agents"] - 1
+    expected = {"frame_size": slots + 1, "history": options.get("history", 0),
+                "dim": options.get("dim", 2)}  # fmt: skip
+    if options.get("obs_mode", "sorted") != "sorted" or expected["history"] < 1:
+        raise ValueError(f"{where}: RangeChanges needs sorted observations with history >= 1")
+    if spec["extractor_kwargs"] and spec["extractor_kwargs"] != expected:
+        raise ValueError(
+            f"{where}: RangeChanges arguments {spec['extractor_kwargs']} do not fit the stored "
+            f"environment options ({expected})"
+        )
+    return (expected["frame_size"], expected["history"], expected["dim"]), range_change_size(
+        **expected
+    )
+
+
+def _finite(actor: dict, where: str) -> None:
+    arrays = [a for layer in actor["body"] + actor["head"] if isinstance(layer, tuple)
+              for a in layer if isinstance(a, np.ndarray)]  # fmt: skip
+    log_std = actor.get("log_std")
+    if isinstance(log_std, np.ndarray):
+        arrays.append(log_std)
+    elif log_std is not None:
+        arrays += [a for layer in log_std for a in layer]
+    if not all(np.isfinite(a).all() for a in arrays):
+        raise ValueError(f"{where}: the actor's weights are not all finite")
+
+
+def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
+    """``(actor, meta, obs_size)`` of a saved model: ``ModelPolicy``'s numpy actor (as
+    ``training.model_policy.extract_actor`` gives it from a live SB3 model), the checked
+    ``swarm_env`` block and the observation length. Unpickles nothing; ValueError for any file
+    it cannot run exactly (see the module docstring)."""
+    from gymnasium import spaces
+
+    path = Path(path)
+    where = str(path)
+    data = read_data(path)
+    meta, env = check_meta(data.get(META_KEY), where)
+    agent = env.possible_agents[0]
+    obs_space, action_space = env.observation_space(agent), env.action_space(agent)
+    obs_size = int(np.prod(obs_space.shape))
+    saved_shape = (data.get("observation_space") or {}).get("_shape")
+    if saved_shape is not None and list(saved_shape) != [obs_size]:
+        raise ValueError(
+            f"{where}: the model observes shape {tuple(saved_shape)}, its stored environment "
+            f"options give ({obs_size},)"
+        )
+    spec = _actor_spec(data, meta, where)
+    state = _state_dict(path, _read_members(path, ("policy.pth",))["policy.pth"])
+    features, size = _features(spec, meta["env"], obs_size, where)
+    act = spec["activation"]
+    discrete = isinstance(action_space, spaces.Discrete)
+    n_actions = int(action_space.n) if discrete else int(np.prod(action_space.shape))
+    algo = meta["algo"]
+    if algo in ("ppo", "a2c"):
+        for key in state:
+            if key.startswith(("features_extractor.", "pi_features_extractor.", "mlp_extractor.s")):
+                raise ValueError(f"{where}: policy.pth has a layer ModelPolicy does not run: {key}")
+        body_linear = _chain(state, "mlp_extractor.policy_net.", where)
+        arch = [w.shape[0] for w, _ in body_linear]
+        body, head = _mlp(body_linear, act, last=True), [_linear(state, "action_net", where)]
+        if discrete:
+            actor = {"kind": "categorical", "body": body, "head": head, "features": features}
+        else:
+            log_std = state.get("log_std")
+            if log_std is None or log_std.shape != (n_actions,):
+                raise ValueError(f"{where}: policy.pth has no log_std of shape ({n_actions},)")
+            actor = {"kind": "gaussian", "body": body, "head": head, "log_std": log_std,
+                     "features": features}  # fmt: skip
+    else:
+        if algo == "sac":
+            body_linear = _chain(state, "actor.latent_pi.", where)
+            arch = [w.shape[0] for w, _ in body_linear]
+            body, head = _mlp(body_linear, act, last=True), [_linear(state, "actor.mu", where)]
+            log_std = [_linear(state, "actor.log_std", where)]
+            expected = {f"actor.{n}.{p}" for n in ("mu", "log_std") for p in ("weight", "bias")}
+            expected |= {k for k in state if k.startswith("actor.latent_pi.")}
+        else:  # td3: actor.mu is the whole MLP, then tanh
+            linears = _chain(state, "actor.mu.", where)
+            if not linears:
+                raise ValueError(f"{where}: policy.pth has no actor.mu layers")
+            arch = [w.shape[0] for w, _ in linears[:-1]]
+            body, head, log_std = [], _mlp(linears, act, last=False), None
+            expected = {k for k in state if k.startswith("actor.mu.")}
+        extra = sorted(k for k in state if k.startswith("actor.") and k not in expected)
+        if extra:
+            raise ValueError(f"{where}: policy.pth has layers ModelPolicy does not run: {extra}")
+        actor = {"kind": "squashed", "body": body, "head": head, "log_std": log_std,
+                 "features": features}  # fmt: skip
+    if arch != spec["arch"]:
+        raise ValueError(
+            f"{where}: the actor's layers are {arch} wide, its stored net_arch says {spec['arch']}"
+        )
+    latent = _check_shapes(actor["body"], size, where)
+    if _check_shapes(actor["head"], latent, where) != n_actions:
+        raise ValueError(f"{where}: the actor does not output the {n_actions} action values")
+    if actor["kind"] == "squashed" and actor["log_std"] is not None:
+        if _check_shapes(actor["log_std"], latent, where) != n_actions:
+            raise ValueError(f"{where}: the actor's log_std does not fit its action size")
+    _finite(actor, where)
+    return actor, meta, obs_size
