@@ -14,9 +14,9 @@ API, as ``examples/bench_vs_mpe.py`` does beside mpe2.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
@@ -24,7 +24,7 @@ from swarm_env import _kernels
 from swarm_env.band import DEFAULT_BAND
 from swarm_env.core import random_directions, range_sq_threshold
 from swarm_env.reference import reference_step
-from swarm_env.study import pool_context
+from swarm_env.study import process_pool, usable_cores
 from swarm_env.topologies import initial_positions
 
 CORE_SETTINGS = ((10, 1000), (50, 100), (2, 100_000))
@@ -137,7 +137,7 @@ def bench_core(n: int, batch: int, workers: int = 1, seconds: float = 1.5) -> di
     if workers == 1:
         steps, elapsed = _measure_core(n, batch, seconds, 0, 0.0)
         return _row("core", n, batch, 1, steps / elapsed)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=pool_context()) as pool:
+    with process_pool(workers) as pool:
         start_at = time.time() + 2.0
         futures = [
             pool.submit(_measure_core, n, batch, seconds, seed, start_at) for seed in range(workers)
@@ -152,11 +152,30 @@ def bench_reference(n: int, batch: int, seconds: float = 1.5) -> dict:
     return _row("numpy_reference", n, batch, 1, steps / elapsed)
 
 
+def check_seconds(seconds) -> float:
+    """``seconds`` as a float if it is a finite number > 0, else ValueError."""
+    try:
+        value = float(seconds)
+    except (TypeError, ValueError):
+        value = math.nan
+    if isinstance(seconds, bool) or not (math.isfinite(value) and value > 0):
+        raise ValueError(f"seconds must be a finite number > 0, got {seconds!r}")
+    return value
+
+
+def bench_workers(workers: int) -> int:
+    """``workers`` capped to the usable cores: more processes than cores measure contention."""
+    return max(1, min(int(workers), usable_cores()))
+
+
 def run_bench(
     workers: int = 1, seconds: float = 1.5, report: Callable[[dict], None] | None = None
 ) -> list[dict]:
-    """All rows: the core at every setting with 1 and ``workers`` processes, the numpy reference
-    at the N = 10 and N = 50 settings, and the PettingZoo environment where available."""
+    """All rows: the core at every setting with 1 and ``workers`` processes (capped to the
+    usable cores), the numpy reference at the N = 10 and N = 50 settings, and the PettingZoo
+    environment where available."""
+    seconds = check_seconds(seconds)
+    workers = bench_workers(workers)
     rows = []
 
     def add(row: dict) -> None:

@@ -17,9 +17,12 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
+import signal
+import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -243,28 +246,126 @@ def pool_context():
     return mp.get_context("fork" if "fork" in methods else "spawn")
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the platform reports it)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def effective_workers(workers: int, tasks: int) -> int:
+    """``workers`` capped to the number of tasks and of usable cores (at least 1)."""
+    return max(1, min(int(workers), int(tasks), usable_cores()))
+
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Pool initializer: end this worker when the process that started it dies.
+
+    On Linux the kernel does it (``prctl(PR_SET_PDEATHSIG, SIGKILL)``); elsewhere, or if that
+    call fails, a daemon thread polls the parent's pid every half second. Either way a worker
+    whose parent died before this ran exits at once.
+    """
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent:
+        os._exit(1)
+    if not armed:
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def process_pool(workers: int) -> ProcessPoolExecutor:
+    """A process pool whose workers exit when this process dies (even by ``kill -9``)."""
+    return ProcessPoolExecutor(
+        max_workers=workers, mp_context=pool_context(), initializer=_exit_with_parent,
+        initargs=(os.getpid(),),
+    )  # fmt: skip
+
+
+def imap_chunks(
+    fn: Callable, chunks: Sequence, workers: int, progress: Callable[[int], None] | None = None
+) -> Iterator:
+    """``fn(c) for c in chunks``, yielded in order, on up to ``workers`` processes.
+
+    ``workers`` is capped to the number of chunks and of usable cores (1: in this process).
+    At most ``4 * workers`` chunks are submitted or finished-but-not-yet-yielded at a time, so
+    memory holds a bounded number of results however many chunks there are.
+    """
+    workers = effective_workers(checks.integer("workers", workers, 1), len(chunks))
+    return _imap(fn, chunks, workers, progress)
+
+
+def _imap(fn: Callable, chunks: Sequence, workers: int, progress) -> Iterator:
+    if workers == 1:
+        for chunk in chunks:
+            result = fn(chunk)
+            if progress:
+                progress(1)
+            yield result
+        return
+    window = 4 * workers
+    pool = process_pool(workers)
+    try:
+        pending: dict[int, Future] = {}
+        submitted = 0
+        for index in range(len(chunks)):
+            while submitted < len(chunks) and submitted - index < window:
+                pending[submitted] = pool.submit(fn, chunks[submitted])
+                submitted += 1
+            result = pending.pop(index).result()
+            if progress:
+                progress(1)
+            yield result
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def map_chunks(
     fn: Callable, chunks: Sequence, workers: int, progress: Callable[[int], None] | None = None
 ) -> list:
-    """``[fn(c) for c in chunks]``, in order, on ``workers`` processes (1: in this process)."""
-    if not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    results: list = [None] * len(chunks)
-    if workers == 1:
-        for i, chunk in enumerate(chunks):
-            results[i] = fn(chunk)
-            if progress:
-                progress(1)
-        return results
-    with ProcessPoolExecutor(max_workers=workers, mp_context=pool_context()) as pool:
-        futures = {pool.submit(fn, chunk): i for i, chunk in enumerate(chunks)}
-        from concurrent.futures import as_completed
+    """``[fn(c) for c in chunks]``, in order, on up to ``workers`` processes (see
+    ``imap_chunks``: capped to the chunks and the cores; 1: in this process)."""
+    return list(imap_chunks(fn, chunks, workers, progress))
 
-        for future in as_completed(futures):
-            results[futures[future]] = future.result()
-            if progress:
-                progress(1)
-    return results
+
+# Bytes per number as the run holds it: a float64, a Python float in a list, a CSV/JSON cell.
+_F64, _PYFLOAT, _TEXT = 8, 32, 24
+
+
+def study_memory(config: StudyConfig, workers: int = 1, studies: int = 1) -> int:
+    """Estimated peak bytes of ``studies`` runs of ``run_topology_study(config)`` kept together
+    (``cmd_topology`` keeps every size for the figures; ``evaluate`` runs one per policy).
+
+    Held by the parent: each chunk's per-run values and recorded series (3 metrics x records x
+    runs float64) until all are in, one group's concatenated copy, the per-run lists and
+    percentile series as Python floats, and the CSV rows; per worker, one chunk's
+    ``(CHUNK_RUNS, n, n)`` pairwise matrices (a few float64 and bool arrays) and series.
+    """
+    groups = len(config.groups)
+    records = config.rounds // config.record_every + 1
+    per_run = len(RUN_FIELDS) * (_F64 + _PYFLOAT + _TEXT) + 3 * records * _F64 * 2
+    series = records * (3 * len(STAT_KEYS)) * (_PYFLOAT + _TEXT) * 2
+    held = groups * (config.runs * per_run + series)
+    chunk = min(CHUNK_RUNS, config.runs)
+    n = config.n_agents
+    worker = chunk * (n * n * 4 * _F64 + n * config.dim * 12 * _F64 + 3 * records * _F64)
+    return int(studies * held + max(1, workers) * worker)
 
 
 def run_topology_study(
@@ -280,7 +381,15 @@ def run_topology_study(
     """
     from tqdm.auto import tqdm
 
+    from swarm_env.memory import check_fits
+
+    check_fits(
+        study_memory(config, effective_workers(checks.integer("workers", workers, 1), 1 << 62)),
+        f"the topology study (N = {config.n_agents}, {len(config.groups)} groups x "
+        f"{config.runs} runs x {config.rounds} rounds)",
+    )
     chunks = _chunks(config, policy)
+    workers = effective_workers(checks.integer("workers", workers, 1), len(chunks))
     start = time.perf_counter()
     with tqdm(
         total=len(chunks), desc=f"topology N={config.n_agents}", unit="chunk",
