@@ -21,6 +21,9 @@ from swarm_env.results import write_png
 
 __all__ = ["plot_drift", "plot_hitting_times", "plot_occupancy"]
 
+# Up to this many rounds the hitting-time histogram is drawn as bars, beyond it as one outline.
+_MAX_BARS = 2000
+
 
 def _save(fig: Figure, path: str | os.PathLike) -> Path:
     FigureCanvasAgg(fig)
@@ -121,7 +124,12 @@ def plot_hitting_times(
     stats = result["hitting_time"]
     fig = Figure(figsize=(7.0, 4.4))
     ax = fig.subplots()
-    ax.bar(t, frac, width=1.0, color="C0", alpha=0.7, label=r"$P(\tau = t \mid$ entered$)$")
+    label = r"$P(\tau = t \mid$ entered$)$"
+    if t.size <= _MAX_BARS:
+        ax.bar(t, frac, width=1.0, color="C0", alpha=0.7, label=label)
+    else:  # one artist instead of a bar per round (a long run would take minutes and GBs)
+        edges = np.append(t - 0.5, t[-1] + 0.5)
+        ax.stairs(frac, edges, fill=True, color="C0", alpha=0.7, label=label)
     if stats["mean"] is not None:
         se = stats.get("se") or 0.0
         ax.axvline(

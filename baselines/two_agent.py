@@ -47,7 +47,7 @@ from tqdm import tqdm
 from swarm_env import _kernels, checks
 from swarm_env.band import DEFAULT_BAND
 from swarm_env.core import range_sq_threshold
-from swarm_env.study import map_chunks
+from swarm_env.study import effective_workers, imap_chunks
 
 __all__ = [
     "CHUNK_RUNS",
@@ -55,6 +55,7 @@ __all__ = [
     "PAPER_SEED",
     "QUANTILE_KEYS",
     "run_two_agent",
+    "two_agent_memory",
 ]
 
 PAPER_SEED = 72_010_001
@@ -313,6 +314,26 @@ def _validate(
     return runs, rounds, float(target), int(seed), workers, grid, samples
 
 
+def two_agent_memory(
+    runs: int, rounds: int, workers: int = 1, drift_points: int = len(DEFAULT_DRIFT_GRID)
+) -> int:
+    """Estimated peak bytes of ``run_two_agent`` (and of writing its JSON and figures).
+
+    Per round the parent holds four float64/int64 accumulators, up to ``4 * workers`` finished
+    chunks (four per-round arrays each), the per-round series as Python floats and as JSON text,
+    the exact integer sums of the hitting-time histogram and the three plotted lines (about 200
+    bytes per point as matplotlib draws them); each worker holds one chunk's buffers (about 200
+    bytes per run) and its per-round arrays. ``runs`` only adds the task list (about 200 bytes
+    per chunk): results are folded in as they come, so a billion runs fit in memory (and take
+    hours: about 9.5 s per million runs of 100 rounds on one core).
+    """
+    workers = effective_workers(workers, 1 << 62)
+    per_round = 4 * 8 * (1 + 4 * workers) + 6 * (32 + 2 * 24) + 3 * 40 + 3 * 200
+    chunks = math.ceil(runs / CHUNK_RUNS) * (1 + drift_points)
+    worker = min(runs, CHUNK_RUNS) * 200 + 4 * 8 * rounds
+    return int(rounds * per_round + workers * worker + chunks * 200)
+
+
 def _chunk_sizes(total: int) -> list[int]:
     full, rest = divmod(total, CHUNK_RUNS)
     return [CHUNK_RUNS] * full + ([rest] if rest else [])
@@ -366,6 +387,12 @@ def run_two_agent(
     runs, rounds, target, seed, workers, grid, samples = _validate(
         runs, rounds, target, seed, workers, drift_grid, drift_samples
     )
+    from swarm_env.memory import check_fits
+
+    check_fits(
+        two_agent_memory(runs, rounds, workers, len(grid)),
+        f"the two-agent run ({runs} runs x {rounds} rounds)",
+    )
     start = time.perf_counter()
     _warm_up()
     tasks: list[tuple] = [
@@ -382,21 +409,22 @@ def run_two_agent(
     sum_d1_4 = 0.0
     edges_lost = 0
     drift_sums = [[0.0, 0.0, 0] for _ in grid]
+    # Chunks are folded in as they come, in task order: memory does not grow with ``runs``.
     with tqdm(total=len(tasks), desc="two-agent", unit="chunk", disable=not progress) as bar:
-        results = map_chunks(_run_task, tasks, workers, bar.update)
-    for task, result in zip(tasks, results, strict=True):
-        edges_lost += result.edges_lost
-        if isinstance(result, _RunsChunk):
-            sum_d += result.sum_d
-            sum_d2 += result.sum_d2
-            occupied += result.occupied
-            entries += result.entries
-            sum_d1_4 += result.sum_d1_4
-        else:
-            acc = drift_sums[task[2]]
-            acc[0] += result.sum_gain
-            acc[1] += result.sum_gain2
-            acc[2] += result.samples
+        results = imap_chunks(_run_task, tasks, workers, bar.update)
+        for task, result in zip(tasks, results, strict=True):
+            edges_lost += result.edges_lost
+            if isinstance(result, _RunsChunk):
+                sum_d += result.sum_d
+                sum_d2 += result.sum_d2
+                occupied += result.occupied
+                entries += result.entries
+                sum_d1_4 += result.sum_d1_4
+            else:
+                acc = drift_sums[task[2]]
+                acc[0] += result.sum_gain
+                acc[1] += result.sum_gain2
+                acc[2] += result.samples
 
     mean_d1, mean_d1_se = _mean_se(float(sum_d[0]), float(sum_d2[0]), runs)
     mean_d1_sq, mean_d1_sq_se = _mean_se(float(sum_d2[0]), sum_d1_4, runs)
