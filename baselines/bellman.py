@@ -74,7 +74,7 @@ from numba import njit
 
 from swarm_env import checks
 
-__all__ = ["SCHEMES", "solve_bellman", "transition_rows"]
+__all__ = ["SCHEMES", "bellman_memory", "solve_bellman", "transition_rows"]
 
 SCHEMES = ("linear", "cell")
 
@@ -204,6 +204,22 @@ def _transition_matrix(cells: int, quadrature: int, target: float, scheme: str) 
     )
 
 
+def bellman_memory(cells: int) -> int:
+    """Estimated peak bytes of ``solve_bellman`` with ``M = cells``: ``P`` holds up to
+    ``0.77 M^2`` nonzeros (value and int64 index), copied while it is assembled, subtracted from
+    the identity and converted to CSC, plus the LU factors; about 40 bytes per ``M^2`` (measured:
+    33 at M = 2400), and the dense blocks of 128 rows."""
+    return int(40 * cells * cells + 2 * 128 * cells * 8)
+
+
+def _singular(cells: int, quadrature: int, why: str) -> ValueError:
+    return ValueError(
+        f"the discretised equation at (M, Q) = ({cells}, {quadrature}) has no usable solution "
+        f"({why}): on so coarse a grid some distances never reach the target; use more cells "
+        "or quadrature points (the default is M = 400, Q = 256)"
+    )
+
+
 def solve_bellman(
     cells: int = 400,
     quadrature: int = 256,
@@ -214,7 +230,7 @@ def solve_bellman(
 
     Args:
         cells: ``M``, cells on ``[0, target)`` (>= 2).
-        quadrature: ``Q``, periodic quadrature points per angle (>= 1).
+        quadrature: ``Q``, periodic quadrature points per angle (>= 2).
         target: ``b``, in (0, 1) (units of V).
         scheme: how mass landing in ``[0, b)`` reaches the unknowns, ``"linear"`` (default) or
             ``"cell"``; see the module docstring.
@@ -226,22 +242,38 @@ def solve_bellman(
         ``h0_tensor_row`` (``h0`` with the ``z = 0`` row from the tensor grid).
 
     Raises:
-        ValueError: naming the argument, before any work.
+        ValueError: naming the argument, before any work: a size out of range, ``Q = 1`` (both
+            agents always draw the same angle, so they never move apart), or ``M`` too large
+            for the memory available (``bellman_memory``); and, after the solve, a grid so
+            coarse that the discretised system is singular (its residual is not small).
     """
+    from swarm_env.memory import check_fits
+
     cells = checks.integer("cells", cells, 2)
     quadrature = checks.integer("quadrature", quadrature, 1)
     target = checks.open_fraction("target", target)
     if scheme not in SCHEMES:
         raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+    if quadrature < 2:
+        raise ValueError(
+            "quadrature must be an integer >= 2: with Q = 1 both agents always draw the same "
+            "angle and never move apart (the mean hitting time is infinite)"
+        )
+    check_fits(bellman_memory(cells), f"the Bellman solve with M = {cells} cells")
     target = float(target)
     start = time.perf_counter()
     P = _transition_matrix(cells, quadrature, target, scheme)
     A = (scipy.sparse.identity(cells, format="csr") - P).tocsc()
     ones = np.ones(cells)
-    lu = scipy.sparse.linalg.splu(A)
+    try:
+        lu = scipy.sparse.linalg.splu(A)
+    except RuntimeError as err:  # "Factor is exactly singular"
+        raise _singular(cells, quadrature, str(err).lower()) from None
     h = lu.solve(ones)
     h += lu.solve(ones - A @ h)  # one step of iterative refinement
     residual = float(np.max(np.abs(A @ h - ones)))
+    if not (np.all(np.isfinite(h)) and residual <= 1e-8):
+        raise _singular(cells, quadrature, f"residual {residual:.1e}")
     h0 = 1.0 + float(start_row(cells, target, scheme) @ h)
     tensor_row = transition_rows(np.zeros(1), cells, quadrature, target, scheme)[0]
     h0_tensor_row = 1.0 + float(tensor_row @ h)
