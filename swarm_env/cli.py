@@ -345,30 +345,30 @@ def _train_command(args) -> str:
         parts += ["--set", item]
     if args.resume:
         parts += ["--resume", args.resume]
+    if args.trust_checkpoint:
+        parts += ["--trust-checkpoint"]
     return shlex.join(parts + ["--out", args.out])
 
 
 def cmd_train(args) -> int:
     try:
         from training.config import ConfigError, load_config
-        from training.train import find_checkpoint, train
+        from training.train import check_resumable, find_checkpoint, train
     except ImportError as err:
         raise UsageError(
             f"training needs the train extra: pip install -c constraints.txt -e '.[train]' ({err})"
         ) from None
     try:
         cfg, setting = load_config(args.config, args.setting, args.set or [])
-        if args.resume:
-            from training.model_policy import read_model_meta
-
-            read_model_meta(find_checkpoint(args.resume))
+        if args.resume:  # readable and signed (or trusted), before any work
+            check_resumable(find_checkpoint(args.resume), args.trust_checkpoint)
     except ValueError as err:
         raise UsageError(str(err)) from None
     out = _out(args)
     try:
         summary = train(
             cfg, out, setting, resume=args.resume, progress=not args.no_progress,
-            command=_train_command(args),
+            command=_train_command(args), trust_checkpoint=args.trust_checkpoint,
         )  # fmt: skip
     except ConfigError as err:
         raise UsageError(str(err)) from None
@@ -395,7 +395,17 @@ def cmd_train(args) -> int:
             f"{c['random_median']:.3f}, paired difference {c['median_difference']:+.3f} "
             f"[{lo:+.3f}, {hi:+.3f}]"
         )
-    print(f"wrote {out / 'model.zip'}, config.yaml, progress.csv, evaluations.csv, train.json")
+    written = [
+        name for name in ("model.zip", "config.yaml", "progress.csv", "evaluations.csv",
+                          "evaluation.json", "train.json", "learning_curve.png")
+        if (out / name).is_file()
+    ]  # fmt: skip
+    checkpoints = len(list((out / "checkpoints").glob("*.zip")))
+    if checkpoints:
+        written.append(f"checkpoints/ ({checkpoints} zips)")
+    if (out / "tensorboard").is_dir():
+        written.append("tensorboard/")
+    print(f"wrote {out}: {', '.join(written)}")
     return 0
 
 
@@ -515,7 +525,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--set", action="append", metavar="KEY=VALUE",
         help="override a config key (dotted for env.* and hyperparams.*); repeatable",
     )  # fmt: skip
-    p.add_argument("--resume", help="a checkpoint zip, or a training folder (its newest one)")
+    p.add_argument(
+        "--resume", metavar="DIR|ZIP",
+        help="continue from a checkpoint zip, or a training folder (its newest checkpoint, or its "
+        "model.zip when that is further); a checkpoint is code as much as data (resuming "
+        "unpickles it), so only checkpoints this user's `swarm-env train` signed are accepted",
+    )  # fmt: skip
+    p.add_argument(
+        "--trust-checkpoint", action="store_true",
+        help="resume from an unsigned or foreign checkpoint: trust it like a script you run",
+    )  # fmt: skip
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)

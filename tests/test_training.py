@@ -24,6 +24,15 @@ from training.train import train  # noqa: E402
 CONFIGS = "training/configs"
 
 
+@pytest.fixture(scope="module", autouse=True)
+def signing_key(tmp_path_factory):
+    """Checkpoints are signed with a key of this test module, not the user's."""
+    path = tmp_path_factory.mktemp("key") / "checkpoint.key"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SWARM_ENV_KEY_FILE", str(path))
+        yield path
+
+
 def tiny(**changes) -> TrainConfig:
     """A config that trains in about a second: 8 swarms of 6, short episodes, a small net."""
     fields = {
@@ -85,7 +94,8 @@ def test_train_writes_every_file(trained):
     assert int(rows[-1]["timesteps"]) == summary["timesteps"] >= 6000
     assert any(r["final_diameter"] for r in rows) and float(rows[0]["steps_per_s"]) > 0
     checkpoints = sorted(p.name for p in (out / "checkpoints").glob("*.zip"))
-    assert checkpoints[:3] == ["step_0000002016.zip", "step_0000004032.zip", "step_0000006000.zip"]
+    # At the first rollout boundary (768 agent steps) after each 2000.
+    assert checkpoints == ["step_0000002304.zip", "step_0000004608.zip"]
     evals = read_csv(out / "evaluations.csv")
     assert evals[-1]["group"] == "sparse" and evals[-1]["runs"] == "10"
     evaluation = json.loads((out / "evaluation.json").read_text())
@@ -214,9 +224,39 @@ def test_cli_train_smoke_run(tmp_path, capsys):
     assert code == 0
     text = capsys.readouterr().out
     assert "trained tiny (ppo, native vec env, 48 slots)" in text
+    wrote = next(line for line in text.splitlines() if line.startswith("wrote "))
+    for name in ("model.zip", "config.yaml", "progress.csv", "evaluations.csv", "evaluation.json",
+                 "train.json", "learning_curve.png"):  # fmt: skip
+        assert name in wrote and (tmp_path / name).is_file(), name
     summary = json.loads((tmp_path / "train.json").read_text())
     assert summary["command"].startswith("swarm-env train --config training/configs/ppo.yaml")
     assert summary["timesteps"] >= 1000 and (tmp_path / "model.zip").is_file()
+
+
+def test_cli_train_interrupt_message_starts_its_own_line(tmp_path, capsys, monkeypatch):
+    from stable_baselines3 import PPO
+
+    calls = {"n": 0}
+    original = PPO.train
+
+    def interrupting(self):
+        calls["n"] += 1
+        if calls["n"] == 2:  # Ctrl-C while the progress bar is drawn
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(PPO, "train", interrupting)
+    code = main([
+        "train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny",
+        "--set", "env.n_agents=6", "--set", "hyperparams.n_steps=16",
+        "--set", "hyperparams.batch_size=384", "--out", str(tmp_path),
+    ])  # fmt: skip
+    assert code == 130
+    err = capsys.readouterr().err
+    assert "train ppo:" in err  # the bar was drawn, and ended before the message
+    message = f"swarm-env train: interrupted; the model so far is in {tmp_path / 'checkpoints'}"
+    assert "\n" + message in err
+    assert (tmp_path / "checkpoints" / "interrupted_0000001536.zip").is_file()
 
 
 @pytest.mark.parametrize(
@@ -328,8 +368,8 @@ def test_interrupted_run_keeps_its_last_checkpoint_usable(tmp_path, monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         train(tiny(), out, progress=False)
     monkeypatch.setattr(PPO, "train", original)
-    names = sorted(p.name for p in (out / "checkpoints").iterdir())
-    assert names[0] == "interrupted_0000003072.zip" and "step_0000002016.zip" in names
+    names = sorted(p.name for p in (out / "checkpoints").glob("*.zip"))
+    assert names[0] == "interrupted_0000003072.zip" and "step_0000002304.zip" in names
     assert not (out / "model.zip").exists()
     # A save killed half-way leaves only a hidden partial file, which resuming ignores.
     (out / "checkpoints" / ".step_0000009999.partial.zip").write_bytes(b"half")

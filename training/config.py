@@ -67,7 +67,9 @@ class TrainConfig:
     log_every: int = field(default=50_000, metadata={"min": 1})
     """Agent steps between rows of ``progress.csv``."""
     checkpoint_every: int = field(default=500_000, metadata={"min": 0})
-    """Agent steps between checkpoints in ``checkpoints/`` (0: none but the final model)."""
+    """Agent steps between checkpoints in ``checkpoints/`` (0: none but the final model); each
+    is taken at the first rollout boundary after a multiple, so a resumed run steps in the same
+    rollouts as an uninterrupted one."""
     eval_every: int = field(default=0, metadata={"min": 0})
     """Agent steps between evaluations against ``random`` (0: only the final one)."""
     eval_runs: int = field(default=100, metadata={"min": 1})

@@ -4,9 +4,11 @@
 ``train(config, out)``. What it writes to ``DIR``:
 
 ==========================  ======================================================================
-``model.zip``               the final model (SB3 zip; its ``swarm_env`` attribute holds ``algo``
-                            and the resolved environment options, so ``ModelPolicy.load`` and
-                            ``swarm-env evaluate --policy DIR/model.zip`` need nothing else)
+``model.zip``               the final model (SB3 zip; its ``swarm_env`` attribute holds ``algo``,
+                            the resolved environment options and the actor's activation, layer
+                            sizes and features extractor, so ``ModelPolicy.load`` and
+                            ``swarm-env evaluate --policy DIR/model.zip`` need nothing else and
+                            unpickle nothing), written last, after the final rows of the CSVs
 ``config.yaml``             the resolved config (every field, defaults filled, overrides applied)
 ``progress.csv``            a row every ``log_every`` agent steps: ``timesteps``, ``wall_s``,
                             ``steps_per_s`` (agent steps per second of training, learning
@@ -20,16 +22,26 @@
                             bootstrap interval
 ``evaluation.json``         the final evaluation beside ``ballistic``, ``tumble``, ``centroid``
                             (``baselines.evaluate``: medians, intervals, the gap closed)
-``checkpoints/``            ``step_<timesteps>.zip`` every ``checkpoint_every`` agent steps, and
-                            ``interrupted_<timesteps>.zip`` on Ctrl-C; each written atomically,
-                            so a killed run leaves its last checkpoint whole
+``checkpoints/``            ``step_<timesteps>.zip`` every ``checkpoint_every`` agent steps (at
+                            the first rollout boundary after each multiple), and
+                            ``interrupted_<timesteps>.zip`` on Ctrl-C (at the current rollout's
+                            start: the part collected since is discarded); each written
+                            atomically, so a killed run leaves its last checkpoint whole
+``*.zip.sig``               beside every zip: its HMAC-SHA256 under this user's key
+                            (``training.signing``), which ``resume`` checks
 ``train.json``              wall time, steps, throughput, the command, the versions
 ``learning_curve.png``      training episodes' final diameter and the evaluations against steps
 ``tensorboard/``            SB3's scalars, with ``tensorboard: true`` and tensorboard installed
 ==========================  ======================================================================
 
-``resume=PATH`` (a checkpoint, or a training folder: its newest checkpoint) continues a run to
-its ``total_timesteps``, appending to the CSVs. The swarms' states are not in a checkpoint: a
+``resume=PATH`` (a checkpoint, or a training folder: its newest checkpoint, or its ``model.zip``
+when that has at least as many steps, e.g. a finished run given a larger ``total_timesteps``)
+continues a run to its ``total_timesteps``. Resuming uses SB3's ``load``, which unpickles the
+file: a checkpoint is code as much as data, so ``resume`` refuses one that does not carry this
+user's signature unless ``trust_checkpoint=True`` (``--trust-checkpoint``). The CSVs in ``out``
+are cut back to the checkpoint's step (rows logged after it are dropped, rewritten atomically)
+and go on from there, ``wall_s`` and ``episodes`` continuing from the last row kept, so their
+step columns are those of an uninterrupted run. The swarms' states are not in a checkpoint: a
 resumed run starts fresh episodes, so it is not bit-identical to an uninterrupted one. A run from
 scratch is: same config and seed, same model (``tests/test_training.py``).
 """
@@ -46,18 +58,20 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.results import write_json, write_text
+from swarm_env.results import write_csv, write_json, write_text
+from training import signing
 from training.config import ConfigError, TrainConfig, env_options
+from training.model_file import read_data
 from training.model_policy import (
     META_KEY,
     ModelPolicy,
     _algorithm_class,
+    describe_actor,
     load_model,
-    model_path,
     read_model_meta,
 )
 
-__all__ = ["find_checkpoint", "make_training_env", "train"]
+__all__ = ["check_resumable", "find_checkpoint", "make_training_env", "train"]
 
 PROGRESS_FIELDS = (
     "timesteps", "wall_s", "steps_per_s", "env_steps_per_s", "episodes", "episode_return",
@@ -134,13 +148,41 @@ def _full_radius(venv):
 # -- files --------------------------------------------------------------------------------------
 
 
-def _atomic_save(model, path: Path) -> Path:
-    """``model.save`` to a temporary file beside ``path``, then rename: never a half-written zip."""
+def _atomic_save(model, path: Path, key: bytes | None) -> Path:
+    """``model.save`` to a temporary file beside ``path``, signed (``key``), then renamed: never a
+    half-written zip, and a new checkpoint's signature is in place before the checkpoint."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.partial.zip")
     model.save(tmp)
+    if key is not None:
+        signing.sign(tmp, key, name=path.name)
+    else:
+        signing.signature_path(path).unlink(missing_ok=True)
     os.replace(tmp, path)
     return path
+
+
+def _remove_partials(out: Path) -> None:
+    """Hidden partial files a killed run left (``.NAME.partial.zip``, ``.NAME.zip.sig.partial``)."""
+    for folder in (out, out / "checkpoints"):
+        if folder.is_dir():
+            for leftover in (*folder.glob(".*.partial.zip"), *folder.glob(".*.sig.partial")):
+                leftover.unlink(missing_ok=True)
+
+
+def _signing_key() -> bytes | None:
+    """This user's signing key (made on first use); None, with a warning, if it cannot be."""
+    try:
+        return signing.load_key(create=True)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    except OSError as err:
+        print(
+            f"warning: checkpoints will not be signed ({signing.key_path()}: "
+            f"{err.strerror or err}); resuming from them will need --trust-checkpoint",
+            file=sys.stderr,
+        )
+        return None
 
 
 class _CsvLog:
@@ -163,20 +205,80 @@ class _CsvLog:
 
 
 def find_checkpoint(spec: str | Path) -> Path:
-    """A checkpoint zip, or the newest ``checkpoints/*.zip`` of a training folder; ValueError."""
+    """A checkpoint zip; for a training folder, its newest ``checkpoints/*.zip``, or its
+    ``model.zip`` when that has at least as many agent steps (or there is no checkpoint).
+    ValueError when there is neither."""
     path = Path(spec)
     if path.is_dir():
         found = sorted(
-            (path / "checkpoints").glob("*.zip"),
+            (p for p in (path / "checkpoints").glob("*.zip") if not p.name.startswith(".")),
             key=lambda p: (_timesteps_of(p), p.stat().st_mtime),
         )
-        found = [p for p in found if not p.name.startswith(".")]
+        final = path / "model.zip"
+        if final.is_file():
+            steps = read_data(final).get("num_timesteps")  # ValueError if unreadable
+            if not found or (isinstance(steps, int) and steps >= _timesteps_of(found[-1])):
+                return final
         if not found:
-            raise ValueError(f"no checkpoint to resume from in {path / 'checkpoints'}")
+            raise ValueError(
+                f"no checkpoint to resume from in {path / 'checkpoints'} and no {final}"
+            )
         return found[-1]
     if not path.is_file():
         raise ValueError(f"no checkpoint at {path}")
     return path
+
+
+def check_resumable(checkpoint: Path, trust: bool = False) -> dict[str, Any]:
+    """The ``swarm_env`` block of ``checkpoint`` once it may be resumed from: readable (without
+    unpickling) and signed by this user's ``swarm-env train``, or ``trust``. ValueError (an
+    ``UntrustedCheckpoint`` for the signature) otherwise."""
+    meta = read_model_meta(checkpoint)
+    if not trust:
+        signing.verify(checkpoint)
+    return meta
+
+
+def _row_steps(row: list[str], fields: tuple[str, ...]) -> int | None:
+    """The ``timesteps`` of a whole, well-formed row (None for a torn or garbled one)."""
+    if len(row) != len(fields):
+        return None
+    try:
+        float(row[1])  # wall_s
+        if fields is PROGRESS_FIELDS:
+            int(row[4])  # episodes
+        return int(row[0])
+    except ValueError:
+        return None
+
+
+def _cut_log(path: Path, fields: tuple[str, ...], steps: int) -> list[list[str]]:
+    """Keep the rows of the CSV ``path`` logged at or before ``steps`` (rewritten atomically)."""
+    if not path.is_file():
+        return []
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    if rows and rows[0] != list(fields):
+        raise ConfigError(
+            f"{path} does not have the columns `swarm-env train` writes; move it aside to "
+            f"resume into {path.parent}"
+        )
+    kept = [
+        r for r in rows[1:]
+        if (t := _row_steps(r, fields)) is not None and t <= steps
+    ]  # fmt: skip
+    write_csv(path, fields, kept)
+    return kept
+
+
+def _cut_logs(out: Path, steps: int) -> tuple[float, int]:
+    """Cut ``progress.csv`` and ``evaluations.csv`` back to ``steps``; the ``wall_s`` and
+    ``episodes`` (swarm episodes) to continue from."""
+    progress = _cut_log(out / "progress.csv", PROGRESS_FIELDS, steps)
+    evals = _cut_log(out / "evaluations.csv", EVAL_FIELDS, steps)
+    walls = [float(rows[-1][1]) for rows in (progress, evals) if rows]
+    episodes = int(progress[-1][4]) if progress else 0
+    return max(walls, default=0.0), episodes
 
 
 def _timesteps_of(path: Path) -> int:
@@ -224,7 +326,9 @@ class _Evaluator:
 # -- the callback -------------------------------------------------------------------------------
 
 
-def _monitor_callback(cfg, out: Path, evaluator, append: bool, progress: bool, start_wall: float):
+def _monitor_callback(
+    cfg, out: Path, evaluator, append: bool, progress: bool, start_wall: float, key, episodes=0
+):
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm.auto import tqdm
 
@@ -238,13 +342,15 @@ def _monitor_callback(cfg, out: Path, evaluator, append: bool, progress: bool, s
             self.returns = np.zeros(self.n_slots)
             self.ended_returns: list[float] = []
             self.ended_diameters: list[float] = []
-            self.episodes = 0
+            self.episodes = episodes * self.n_agents  # slot episodes (a resumed run goes on)
             self.progress = _CsvLog(out / "progress.csv", PROGRESS_FIELDS, append)
             self.evals = _CsvLog(out / "evaluations.csv", EVAL_FIELDS, append)
             t = self.num_timesteps
             self.next_log = (t // cfg.log_every + 1) * cfg.log_every
             every = cfg.checkpoint_every
             self.next_ckpt = (t // every + 1) * every if every else None
+            self.checkpoint_due = False
+            self.rollout_start, self.collecting = t, False
             every = cfg.eval_every
             self.next_eval = (t // every + 1) * every if every else None
             self.last = (t, time.perf_counter(), self._env_seconds())
@@ -274,13 +380,31 @@ def _monitor_callback(cfg, out: Path, evaluator, append: bool, progress: bool, s
             if t >= self.next_log:
                 self.log_row()
                 self.next_log = (t // cfg.log_every + 1) * cfg.log_every
-            if self.next_ckpt is not None and t >= self.next_ckpt:
-                _atomic_save(self.model, out / "checkpoints" / f"step_{t:010d}.zip")
-                self.next_ckpt = (t // cfg.checkpoint_every + 1) * cfg.checkpoint_every
             if self.next_eval is not None and t >= self.next_eval:
                 self.evaluate_now()
                 self.next_eval = (t // cfg.eval_every + 1) * cfg.eval_every
+            if self.next_ckpt is not None and t >= self.next_ckpt:
+                self.checkpoint_due = True  # saved at the start of the next rollout
+                self.next_ckpt = (t // cfg.checkpoint_every + 1) * cfg.checkpoint_every
             return True
+
+        def _on_rollout_start(self) -> None:
+            # A checkpoint is taken between rollouts (after the update): a run resumed from it
+            # collects the same rollouts, at the same steps, as one that was never stopped; and
+            # every CSV row up to its step is already written.
+            t = self.num_timesteps
+            self.rollout_start, self.collecting = t, True
+            if self.checkpoint_due:
+                _atomic_save(self.model, out / "checkpoints" / f"step_{t:010d}.zip", key)
+                self.checkpoint_due = False
+
+        def _on_rollout_end(self) -> None:
+            self.collecting = False
+
+        def resume_point(self) -> int:
+            """The step an interrupted run resumes from: the current rollout's start while it
+            is being collected (the weights change only between rollouts), else now."""
+            return self.rollout_start if self.collecting else self.num_timesteps
 
         def log_row(self) -> None:
             t, now, env_s = self.num_timesteps, time.perf_counter(), self._env_seconds()
@@ -308,8 +432,10 @@ def _monitor_callback(cfg, out: Path, evaluator, append: bool, progress: bool, s
             self.bar.close()
 
         def close(self) -> None:
-            self.progress.close()
-            self.evals.close()
+            """Close the bar (ending its line) and the CSVs; safe to call more than once."""
+            for name in ("bar", "progress", "evals"):
+                if hasattr(self, name):
+                    getattr(self, name).close()
 
     return TrainingMonitor()
 
@@ -333,11 +459,13 @@ def train(
     resume: str | Path | None = None,
     progress: bool = True,
     command: str | None = None,
+    trust_checkpoint: bool = False,
 ) -> dict[str, Any]:
     """Train ``cfg`` into ``out``; returns the ``train.json`` summary. See the module docstring.
 
     ``cfg`` must be validated (``training.config.load_config`` or ``validate``). ValueError for
-    a missing or corrupt checkpoint, or one trained on other options than ``cfg``.
+    a missing or corrupt checkpoint, one not signed by this user's ``swarm-env train`` (unless
+    ``trust_checkpoint``: resuming unpickles it), or one trained on other options than ``cfg``.
     """
     import torch
     import yaml
@@ -346,18 +474,20 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     meta = {
         "algo": cfg.algo, "env": env_options(cfg.env), "full_radius": cfg.full_radius,
-        "setting": setting, "format": 1,
+        "setting": setting, "format": 2,
     }  # fmt: skip
     checkpoint = None
     if resume is not None:
         checkpoint = find_checkpoint(resume)
-        saved = read_model_meta(checkpoint)  # ValueError if unreadable
+        saved = check_resumable(checkpoint, trust_checkpoint)  # ValueError if not
         same = saved.get("full_radius", False) == meta["full_radius"]
         if saved["algo"] != meta["algo"] or saved["env"] != meta["env"] or not same:
             raise ConfigError(
                 f"checkpoint {checkpoint} was trained with algo {saved['algo']!r} and env "
                 f"{saved['env']}; this config has algo {meta['algo']!r} and env {meta['env']}"
             )
+    key = _signing_key()
+    _remove_partials(out)
     torch.set_num_threads(cfg.torch_threads)
     write_text(
         out / "config.yaml", yaml.safe_dump({"setting": setting, **cfg.to_dict()}, sort_keys=False)
@@ -371,10 +501,12 @@ def train(
             tensorboard = str(out / "tensorboard")
         except ImportError:
             print("tensorboard is not installed; training without it", file=sys.stderr)
+    wall, episodes = 0.0, 0
     if checkpoint is not None:
         model = load_model(checkpoint, env=venv, tensorboard_log=tensorboard)
         model.set_random_seed(cfg.seed + model.num_timesteps)
         done = model.num_timesteps
+        wall, episodes = _cut_logs(out, done)
     else:
         cls = _algorithm_class(cfg.algo)
         try:
@@ -385,34 +517,40 @@ def train(
         except (TypeError, ValueError, AssertionError, KeyError) as err:
             raise ConfigError(f"hyperparams: {cfg.algo.upper()} rejects them: {err}") from None
         done = 0
+    meta["actor"] = describe_actor(model)
     setattr(model, META_KEY, meta)
     evaluator = _Evaluator(cfg, meta)
-    start_wall = time.perf_counter()
-    monitor = _monitor_callback(cfg, out, evaluator, checkpoint is not None, progress, start_wall)
+    start = time.perf_counter()
+    # The CSVs' clock: a resumed run goes on from the last row it kept.
+    monitor = _monitor_callback(
+        cfg, out, evaluator, checkpoint is not None, progress, start - wall, key, episodes
+    )
     remaining = max(cfg.total_timesteps - done, 0)
+    from baselines.evaluate import COMPARED
+
+    train_seconds = None
     try:
         if remaining:
             model.learn(
                 total_timesteps=remaining, callback=monitor, reset_num_timesteps=checkpoint is None,
                 tb_log_name="run",
             )  # fmt: skip
+        train_seconds = time.perf_counter() - start
+        if hasattr(monitor, "progress"):  # it learned: the final row and evaluation
+            if model.num_timesteps > monitor.last[0]:
+                monitor.log_row()
+            final = monitor.evaluate_now(COMPARED)
+        else:  # nothing left to learn
+            final = evaluator(model, COMPARED)
     except KeyboardInterrupt:
-        _atomic_save(model, out / "checkpoints" / f"interrupted_{model.num_timesteps:010d}.zip")
-        monitor.close()
+        monitor.close()  # ends the progress bar's line first
+        if hasattr(monitor, "collecting"):
+            model.num_timesteps = monitor.resume_point()  # the collected part is discarded
+        steps = model.num_timesteps
+        _atomic_save(model, out / "checkpoints" / f"interrupted_{steps:010d}.zip", key)
         raise
-    train_seconds = time.perf_counter() - start_wall
-    _atomic_save(model, out / "model.zip")
-    final = None
-    if hasattr(monitor, "progress"):
-        monitor.log_row()
-        from baselines.evaluate import COMPARED
-
-        final = monitor.evaluate_now(COMPARED)
-        monitor.close()
-    else:  # nothing left to learn
-        from baselines.evaluate import COMPARED
-
-        final = evaluator(model, COMPARED)
+    monitor.close()
+    _atomic_save(model, out / "model.zip", key)
     evaluation = {k: v for k, v in final.items() if k not in ("per_run", "series")}
     write_json(out / "evaluation.json", evaluation)
     steps = model.num_timesteps - done
@@ -475,9 +613,3 @@ def _versions() -> dict[str, str]:
         "gymnasium": gymnasium.__version__,
         "numpy": np.__version__,
     }
-
-
-def load_trained(spec: str | Path):
-    """The SB3 model of a training folder or zip, and its ``swarm_env`` options."""
-    path = model_path(spec)
-    return load_model(path), read_model_meta(path)
