@@ -1,4 +1,4 @@
-"""Environment steps per second: swarm-env's parallel_env against mpe2's simple_spread_v3.
+"""Environment steps per second: swarm-env's parallel_env against mpe2's simple spread.
 
 Both are timed the same way, in one process, through the full PettingZoo Parallel API (dicts of
 observations, rewards, terminations, truncations and infos back from every ``step``): random
@@ -6,18 +6,65 @@ actions are drawn in advance, episodes never truncate during the run, and a term
 is reset inside the timed loop.
 
     python examples/bench_vs_mpe.py [--n-agents 10] [--steps 20000] [--mpe-steps 2000]
+                                    [--mpe-env auto|simple_spread_v4|simple_spread_v3]
 
-mpe2 is optional (``pip install mpe2``, or the project's ``bench`` extra). Without it the script
-says so, times swarm-env alone and exits 0.
+mpe2 is optional (``pip install mpe2``, or the project's ``bench`` extra). mpe2 1.2 ships
+``simple_spread_v4`` and no longer ``simple_spread_v3``, which earlier releases had; ``auto`` (the
+default) times the first of the two that imports, v4 first, with its default options besides
+``N`` and ``max_cycles``, and the output names the module and mpe2's version. Without mpe2 the
+script says so, times swarm-env alone and exits 0; with an mpe2 that imports neither module (or
+does not import at all) it says that, with the error, instead of calling mpe2 missing.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.metadata
 import json
 
 import swarm_env
 from swarm_env.bench import env_row, env_steps_per_second
+
+SPREAD_NAMES = ("simple_spread_v4", "simple_spread_v3")
+
+
+def mpe2_version(module=None) -> str:
+    version = getattr(module, "__version__", None)
+    if version:
+        return str(version)
+    try:
+        return importlib.metadata.version("mpe2")
+    except importlib.metadata.PackageNotFoundError:
+        return "(version unknown)"
+
+
+def find_simple_spread(choice: str = "auto"):
+    """``(name, module, version, None)`` for mpe2's simple spread, or ``(None, None, None, why)``.
+
+    ``choice`` is ``auto`` (v4, then v3) or one module name. mpe2 counts as missing only when
+    ``import mpe2`` fails and no mpe2 distribution is installed."""
+    try:
+        import mpe2
+    except ImportError as exc:
+        try:
+            version = importlib.metadata.version("mpe2")
+        except importlib.metadata.PackageNotFoundError:
+            return None, None, None, "mpe2 is not installed: `pip install mpe2` to compare"
+        return None, None, None, f"mpe2 {version} is installed but `import mpe2` failed: {exc}"
+    version = mpe2_version(mpe2)
+    names = SPREAD_NAMES if choice == "auto" else (choice,)
+    errors = []
+    for name in names:
+        module = getattr(mpe2, name, None)
+        if module is None:
+            try:
+                module = importlib.import_module(f"mpe2.{name}")
+            except ImportError as exc:
+                errors.append(f"{name}: {exc}")
+                continue
+        return name, module, version, None
+    return None, None, None, f"mpe2 {version} is installed, but " + "; ".join(errors)
 
 
 def main() -> None:
@@ -25,6 +72,12 @@ def main() -> None:
     parser.add_argument("--n-agents", type=int, default=10)
     parser.add_argument("--steps", type=int, default=20_000, help="steps of swarm-env")
     parser.add_argument("--mpe-steps", type=int, default=2_000, help="steps of mpe2")
+    parser.add_argument(
+        "--mpe-env",
+        choices=("auto", *SPREAD_NAMES),
+        default="auto",
+        help="which mpe2 module to time (auto: simple_spread_v4, else simple_spread_v3)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", help="also write the rows (swarm-env bench format) here")
     args = parser.parse_args()
@@ -37,27 +90,27 @@ def main() -> None:
         args.seed,
     )
     rows.append(("parallel_env", ours))
-    try:
-        from mpe2 import simple_spread_v3
-    except ImportError:
-        simple_spread_v3 = None
-        print("mpe2 is not installed: `pip install mpe2` to compare; timing swarm-env only.")
-    if simple_spread_v3 is not None:
+    name, spread, version, why = find_simple_spread(args.mpe_env)
+    if spread is None:
+        print(f"{why}; timing swarm-env only.")
+    else:
         theirs = env_steps_per_second(
-            lambda: simple_spread_v3.parallel_env(N=n, max_cycles=10 * args.mpe_steps),
+            lambda: spread.parallel_env(N=n, max_cycles=10 * args.mpe_steps),
             args.mpe_steps,
             args.seed,
         )
-        rows.append(("mpe2.simple_spread_v3", theirs))
+        rows.append((f"mpe2.{name}", theirs))
 
     print(f"N = {n} agents, full Parallel API, random actions drawn in advance")
-    for name, rate in rows:
-        print(f"  {name:24s} {rate:>12,.0f} env steps/s  {rate * n:>14,.0f} agent steps/s")
+    if spread is not None:
+        print(f"mpe2 {version}: timing {name} (default options besides N and max_cycles)")
+    for label, rate in rows:
+        print(f"  {label:24s} {rate:>12,.0f} env steps/s  {rate * n:>14,.0f} agent steps/s")
     if len(rows) == 2:
-        print(f"  ratio swarm-env / mpe2: {rows[0][1] / rows[1][1]:,.1f}x")
+        print(f"  ratio swarm-env / {rows[1][0]}: {rows[0][1] / rows[1][1]:,.1f}x")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump([env_row(name, n, rate) for name, rate in rows], fh, indent=2)
+            json.dump([env_row(label, n, rate) for label, rate in rows], fh, indent=2)
 
 
 if __name__ == "__main__":

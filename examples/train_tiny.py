@@ -1,11 +1,13 @@
-"""Train a tiny direction policy with PPO and set it beside the baselines, in about a minute.
+"""Train a tiny direction policy with PPO and set it beside the baselines, in about 30 s.
 
     python examples/train_tiny.py [--out runs/tiny]
 
 Trains the ``tiny`` setting of ``training/configs/ppo.yaml`` (the recipe of the shipped
-``sparse-n10`` policy on 8 swarms of 10 agents, 50 rounds an episode) for 1,000,000 agent steps
-(about 20 s), then runs it, ``random``, ``ballistic``, ``tumble`` and ``centroid`` on the same 100
-fresh ``sparse`` starts (200 rounds) and prints the median final diameters. The same as::
+``sparse-n10`` policy on 8 swarms of 10 agents, 50 rounds an episode) for 1,000,000 agent steps,
+then runs it, ``random``, ``ballistic``, ``tumble`` and ``centroid`` on the same 100 fresh
+``sparse`` starts (200 rounds) and prints the median final diameters. Measured on a 2-core machine
+on 2026-12-14: 27.1 and 28.5 s in all (22.7 and 23.0 s of training) with the machine otherwise
+lightly loaded, 47.0 s (38.8 s of training) with a load of about 4. The same as::
 
     swarm-env train --config training/configs/ppo.yaml --setting tiny \\
         --set total_timesteps=1000000 --out runs/tiny
