@@ -6,6 +6,10 @@
   algorithm, progress CSV, checkpoints, evaluations, resume.
 - ``training.model_policy``: ``ModelPolicy``, a saved model as a ``baselines.policies.Policy``
   (``swarm-env evaluate --policy DIR/model.zip``).
+- ``training.model_file``: a saved model's options and actor read without unpickling anything,
+  member sizes bounded (what ``ModelPolicy.load`` uses).
+- ``training.signing``: the per-user HMAC signatures of checkpoints that ``--resume`` checks
+  (resuming unpickles: a checkpoint is code as much as data).
 - ``training.supersuit_env``: the generic PettingZoo + SuperSuit path, and its two gaps patched.
 
 Needs the ``train`` extra (``pip install -c constraints.txt -e ".[train]"``). Dependencies point

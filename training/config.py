@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from training.model_file import env_options
+
 __all__ = ["ConfigError", "TrainConfig", "env_options", "load_config", "parse_override"]
 
 
@@ -120,23 +122,9 @@ def _check_value(key: str, value: Any) -> Any:
     return value
 
 
-def env_options(env: dict) -> dict[str, Any]:
-    """The environment options of ``env`` with every default filled in (what a model saves)."""
-    from swarm_env.dispersion import RangeOnlyDispersion
-
-    params = inspect.signature(RangeOnlyDispersion.__init__).parameters
-    resolved = {
-        name: p.default
-        for name, p in params.items()
-        if p.kind is p.KEYWORD_ONLY and not name.startswith("render")
-    }
-    resolved.update(env)
-    return resolved
-
-
 def validate(cfg: TrainConfig) -> TrainConfig:
     """Check every field, the environment options and the hyperparameter names; ConfigError."""
-    from training.model_policy import ALGORITHMS, _algorithm_class
+    from training.model_file import ALGORITHMS, algorithm_class
 
     for key in _FIELDS:
         setattr(cfg, key, _check_value(key, getattr(cfg, key)))
@@ -183,7 +171,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             raise ConfigError(f"{key} must be one of {', '.join(EXTRACTORS)}; got {extractor!r}")
         if cfg.env.get("obs_mode", "sorted") != "sorted" or cfg.env.get("history", 0) < 1:
             raise ConfigError(f"{key} {extractor} needs env.obs_mode 'sorted' and env.history >= 1")
-    params = inspect.signature(_algorithm_class(cfg.algo).__init__).parameters
+    params = inspect.signature(algorithm_class(cfg.algo).__init__).parameters
     accepted = [p for p in params if p not in ("self", *_RESERVED_HYPERPARAMS)]
     for key in cfg.hyperparams:
         if key in _RESERVED_HYPERPARAMS:

@@ -44,6 +44,8 @@ import numpy as np
 __all__ = [
     "ACTIVATIONS",
     "ALGORITHMS",
+    "algorithm_class",
+    "env_options",
     "MAX_MEMBERS",
     "MAX_MEMBER_BYTES",
     "MAX_TOTAL_BYTES",
@@ -83,6 +85,32 @@ _HARMLESS_KWARGS = {
     "share_features_extractor", "normalize_images", "full_std", "use_expln", "clip_mean",
     "use_sde", "squash_output",
 }  # fmt: skip
+
+
+def algorithm_class(name: str):
+    """The Stable-Baselines3 class of ``algo`` ``name``; ValueError for another name."""
+    import stable_baselines3 as sb3
+
+    classes = {"ppo": sb3.PPO, "a2c": sb3.A2C, "sac": sb3.SAC, "td3": sb3.TD3}
+    if name not in classes:
+        raise ValueError(f"algo must be one of {', '.join(ALGORITHMS)}; got {name!r}")
+    return classes[name]
+
+
+def env_options(env: dict) -> dict[str, Any]:
+    """The environment options of ``env`` with every default filled in (what a model saves)."""
+    import inspect
+
+    from swarm_env.dispersion import RangeOnlyDispersion
+
+    params = inspect.signature(RangeOnlyDispersion.__init__).parameters
+    resolved = {
+        name: p.default
+        for name, p in params.items()
+        if p.kind is p.KEYWORD_ONLY and not name.startswith("render")
+    }
+    resolved.update(env)
+    return resolved
 
 
 # -- the zip ------------------------------------------------------------------------------------
@@ -168,7 +196,6 @@ def check_meta(meta: Any, where: str) -> tuple[dict[str, Any], Any]:
     if not isinstance(meta.get("full_radius", False), bool):
         raise ValueError(f"{where}: full_radius must be true or false")
     from swarm_env.dispersion import RangeOnlyDispersion
-    from training.config import env_options
 
     known = env_options({})
     unknown = [k for k in options if k not in known or str(k).startswith("render")]

@@ -41,19 +41,11 @@ from baselines.policies import Policy
 from swarm_env.actions import ActionDecoder
 from swarm_env.observations import SENTINEL, RangeEncoder
 from training.model_file import ALGORITHMS, META_KEY, read_actor, read_meta
+from training.model_file import algorithm_class as _algorithm_class
 
 __all__ = [
     "ALGORITHMS", "META_KEY", "ModelPolicy", "describe_actor", "load_model", "read_model_meta",
 ]  # fmt: skip
-
-
-def _algorithm_class(name: str):
-    import stable_baselines3 as sb3
-
-    classes = {"ppo": sb3.PPO, "a2c": sb3.A2C, "sac": sb3.SAC, "td3": sb3.TD3}
-    if name not in classes:
-        raise ValueError(f"algo must be one of {', '.join(ALGORITHMS)}; got {name!r}")
-    return classes[name]
 
 
 def model_path(spec: str | Path) -> Path:

@@ -60,16 +60,9 @@ import numpy as np
 
 from swarm_env.results import write_csv, write_json, write_text
 from training import signing
-from training.config import ConfigError, TrainConfig, env_options
-from training.model_file import read_data
-from training.model_policy import (
-    META_KEY,
-    ModelPolicy,
-    _algorithm_class,
-    describe_actor,
-    load_model,
-    read_model_meta,
-)
+from training.config import ConfigError, TrainConfig
+from training.model_file import META_KEY, algorithm_class, env_options, read_data
+from training.model_policy import ModelPolicy, describe_actor, load_model, read_model_meta
 
 __all__ = ["check_resumable", "find_checkpoint", "make_training_env", "train"]
 
@@ -508,7 +501,7 @@ def train(
         done = model.num_timesteps
         wall, episodes = _cut_logs(out, done)
     else:
-        cls = _algorithm_class(cfg.algo)
+        cls = algorithm_class(cfg.algo)
         try:
             model = cls(
                 cfg.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
