@@ -74,7 +74,7 @@ from numba import njit
 
 from swarm_env import checks
 
-__all__ = ["SCHEMES", "bellman_memory", "solve_bellman", "transition_rows"]
+__all__ = ["SCHEMES", "bellman_memory", "check_bellman", "solve_bellman", "transition_rows"]
 
 SCHEMES = ("linear", "cell")
 
@@ -220,6 +220,27 @@ def _singular(cells: int, quadrature: int, why: str) -> ValueError:
     )
 
 
+def check_bellman(
+    cells: Any, quadrature: Any, target: Any, scheme: Any = "linear"
+) -> tuple[int, int, float, str]:
+    """The arguments of ``solve_bellman`` checked as it checks them, without solving anything:
+    ``(cells, quadrature, target, scheme)``, or a ValueError naming the argument."""
+    from swarm_env.memory import check_fits
+
+    cells = checks.integer("cells", cells, 2)
+    quadrature = checks.integer("quadrature", quadrature, 1)
+    target = checks.open_fraction("target", target)
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
+    if quadrature < 2:
+        raise ValueError(
+            "quadrature must be an integer >= 2: with Q = 1 both agents always draw the same "
+            "angle and never move apart (the mean hitting time is infinite)"
+        )
+    check_fits(bellman_memory(cells), f"the Bellman solve with M = {cells} cells")
+    return cells, quadrature, float(target), scheme
+
+
 def solve_bellman(
     cells: int = 400,
     quadrature: int = 256,
@@ -247,20 +268,7 @@ def solve_bellman(
             for the memory available (``bellman_memory``); and, after the solve, a grid so
             coarse that the discretised system is singular (its residual is not small).
     """
-    from swarm_env.memory import check_fits
-
-    cells = checks.integer("cells", cells, 2)
-    quadrature = checks.integer("quadrature", quadrature, 1)
-    target = checks.open_fraction("target", target)
-    if scheme not in SCHEMES:
-        raise ValueError(f"scheme must be one of {SCHEMES}, got {scheme!r}")
-    if quadrature < 2:
-        raise ValueError(
-            "quadrature must be an integer >= 2: with Q = 1 both agents always draw the same "
-            "angle and never move apart (the mean hitting time is infinite)"
-        )
-    check_fits(bellman_memory(cells), f"the Bellman solve with M = {cells} cells")
-    target = float(target)
+    cells, quadrature, target, scheme = check_bellman(cells, quadrature, target, scheme)
     start = time.perf_counter()
     P = _transition_matrix(cells, quadrature, target, scheme)
     A = (scipy.sparse.identity(cells, format="csr") - P).tocsc()

@@ -62,6 +62,25 @@ def expansion_by_round(series: dict, by: int) -> float:
     return float((median[k] - median[0]) / total)
 
 
+def reproduce_memory(quick: bool = False, workers: int = 1) -> int:
+    """Estimated peak bytes of ``reproduce``: the two-agent run, the largest Bellman solve and
+    the three topology studies, all kept until the report is written."""
+    from baselines.bellman import bellman_memory
+    from baselines.two_agent import two_agent_memory
+    from swarm_env.study import study_memory
+
+    size = QUICK if quick else FULL
+    studies = [(10, size.topology_runs)] + [(m, size.size_runs) for m in size.sizes]
+    return (
+        two_agent_memory(size.two_agent_runs, size.two_agent_rounds, workers)
+        + max(bellman_memory(m) for m, _ in size.bellman_sizes)
+        + sum(
+            study_memory(StudyConfig(n_agents=n, runs=r, rounds=size.rounds), workers)
+            for n, r in studies
+        )
+    )
+
+
 def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool = True) -> dict:
     """Run everything, write every file into ``out``; returns a summary dict."""
     from baselines import figures_two_agent as f2
@@ -105,7 +124,75 @@ def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool =
     report = render_report(two, bellman, studies, size, quick, seconds)
     write_text(out / "REPORT.md", report)
     files.append("REPORT.md")
-    return {"seconds": seconds, "files": files, "report": report}
+    return {
+        "seconds": seconds,
+        "files": files,
+        "report": report,
+        "summary": render_summary(two, bellman, studies, size, quick, seconds),
+    }
+
+
+def render_summary(two, bellman, studies, size, quick, seconds) -> str:
+    """A short plain-text account of every part of the report, for the terminal."""
+    ht = two["hitting_time"]
+
+    def pm(value, se, digits):
+        return f"{_fmt(value, digits)} ± {_fmt(se, digits)}" if se is not None else _fmt(value)
+
+    if ht["mean"] is None:
+        hitting = f"no run entered D >= {two['target']:g} within {two['rounds']} rounds"
+    else:
+        hitting = (
+            f"mean hitting time of D >= {two['target']:g}: {pm(ht['mean'], ht['se'], 3)} "
+            f"(paper 9.51 ± 0.009), median {ht['median']:g}"
+        )
+    drift = [abs(d["mc_gain"] - d["theory_gain"]) / d["se"] for d in two["drift"] if d.get("se")]
+    lines = [
+        f"reproduce ({'quick' if quick else 'full'} size, {seconds:.1f} s)",
+        f"two agents, {two['runs']:,} runs x {two['rounds']} rounds: "
+        f"E[D_1] = {pm(two['mean_d1'], two.get('mean_d1_se'), 4)} (2/pi = 0.6366), "
+        f"E[D_1^2] = {pm(two['mean_d1_sq'], two.get('mean_d1_sq_se'), 4)} (1/2)",
+        f"  {hitting}; drift lemma within "
+        + (f"{max(drift):.2f} SE" if drift else "n/a (one sample)"),
+        "Bellman h_b(0): "
+        + ", ".join(f"{b['h0']:.4f} at (M, Q) = ({b['cells']}, {b['quadrature']})" for b in bellman)
+        + f" (paper about 9.50); largest residual {max(b['residual'] for b in bellman):.1e}",
+    ]
+    groups = list(next(iter(studies.values()))["groups"])
+    rows = [
+        [
+            n,
+            study["runs"],
+            *(f"{study['groups'][g]['final_diameter']['median']:.3f}" for g in groups),
+        ]
+        for n, study in studies.items()
+    ]
+    lost = sum(b["edges_lost"] for s in studies.values() for b in s["groups"].values())
+    disc = sum(b["connectivity_lost_runs"] for s in studies.values() for b in s["groups"].values())
+    orders = {
+        n: sorted(groups, key=lambda g, s=s: s["groups"][g]["final_diameter"]["median"])
+        for n, s in studies.items()
+    }
+    same = len({tuple(o) for o in orders.values()}) == 1
+    lines += [
+        f"topology study, {size.rounds} rounds: median final diameter / V",
+        _text_table(["N", "runs", *groups], rows),
+        f"  {lost} edges lost, {disc} disconnected runs; "
+        + (
+            f"same order at every size: {' < '.join(orders[next(iter(orders))])}"
+            if same
+            else "orders differ between sizes"
+        ),
+    ]
+    return "\n".join(lines)
+
+
+def _text_table(header, rows) -> str:
+    cells = [[str(c) for c in header]] + [[str(c) for c in r] for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
+    return "\n".join(
+        "  " + "  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in cells
+    )
 
 
 def render_report(two, bellman, studies, size, quick, seconds) -> str:

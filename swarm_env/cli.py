@@ -4,17 +4,28 @@ The command line is the application shell over every layer: subcommands for expe
 ``baselines`` (and, for training, ``training``) inside their handlers, so that ``import swarm_env``
 never needs them. Every subcommand checks all of its input (and that ``--out`` is writable) before
 any long computation, exits with status 2 and a one-line message on bad input, and writes results
-atomically.
+atomically: a command that writes several files writes them as one run (``swarm_env.results``),
+which replaces the previous run in ``--out`` as a whole or, if interrupted, not at all.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 
-from swarm_env.results import prepare_out_dir, write_csv, write_json
+from swarm_env.results import (
+    OutputError,
+    RunDir,
+    prepare_out_dir,
+    prepare_out_file,
+    write_csv,
+    write_json,
+)
 
 
 class UsageError(Exception):
@@ -56,6 +67,44 @@ def _out(args) -> object:
         return prepare_out_dir(args.out)
     except ValueError as err:
         raise UsageError(str(err)) from None
+
+
+# What an interrupt (Ctrl-C) leaves behind, for main's message; _run_dir keeps it up to date.
+_INTERRUPTED = ["nothing was written"]
+
+
+@contextlib.contextmanager
+def _run_dir(args, seed=None, **extra):
+    """The staging folder of this run in ``--out`` (``swarm_env.results.RunDir``): the files
+    written into ``run.path`` replace the previous run in ``--out`` when the block ends."""
+    command = shlex.join(["swarm-env", *(getattr(args, "argv", None) or sys.argv[1:])])
+    try:
+        run = RunDir(args.out, command=command, seed=seed, extra=extra).open()
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    _INTERRUPTED[0] = f"nothing of this run was written; {run.out} still holds {run.previous()}"
+    with run:
+        yield run
+    _INTERRUPTED[0] = f"its results had been written to {run.out}"
+
+
+def _check_memory(needed: int, what: str) -> None:
+    from swarm_env.memory import check_fits
+
+    try:
+        check_fits(needed, what)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text!r}")
+    return value
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence]) -> str:
@@ -151,17 +200,23 @@ def cmd_topology(args) -> int:
         ]  # fmt: skip
     except ValueError as err:
         raise UsageError(str(err)) from None
-    out = _out(args)
-    results = []
-    for k, config in enumerate(configs):
-        result = run_topology_study(config, workers=args.workers, progress=not args.no_progress)
-        stem = "topology" if k == 0 else f"topology_n{config.n_agents}"
-        write_topology(out, result, stem)
-        print(topology_summary(result))
-        print(f"wrote {out / stem}.json, {stem}_runs.csv and {stem}_series.csv")
-        results.append(result)
-    figures = topology_figures(out, results)
-    print("figures: " + ", ".join(p.name for p in figures))
+    from swarm_env.study import study_memory
+
+    _check_memory(
+        sum(study_memory(c, args.workers) for c in configs),
+        f"topology with --runs {args.runs} --rounds {args.rounds} --n-agents "
+        + ",".join(map(str, args.n_agents)),
+    )
+    with _run_dir(args, seed=args.seed) as run:
+        results = []
+        for k, config in enumerate(configs):
+            result = run_topology_study(config, workers=args.workers, progress=not args.no_progress)
+            stem = "topology" if k == 0 else f"topology_n{config.n_agents}"
+            write_topology(run.path, result, stem)
+            print(topology_summary(result), flush=True)
+            results.append(result)
+        topology_figures(run.path, results)
+    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
     return 0
 
 
@@ -170,13 +225,19 @@ def cmd_topology(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from swarm_env.bench import run_bench
+    from swarm_env.bench import bench_workers, run_bench
 
-    if args.json:
+    if args.json is not None:
         try:
-            prepare_out_dir(__import__("pathlib").Path(args.json).resolve().parent)
+            prepare_out_file(args.json)
         except ValueError as err:
             raise UsageError(str(err)) from None
+    if bench_workers(args.workers) < args.workers:
+        print(
+            f"swarm-env bench: --workers {args.workers} capped to the "
+            f"{bench_workers(args.workers)} usable cores",
+            file=sys.stderr,
+        )
     print(f"{'component':>15}  n_agents   batch  workers  agent-steps/s  env-steps/s")
 
     def report(row: dict) -> None:
@@ -187,8 +248,14 @@ def cmd_bench(args) -> int:
         )
 
     rows = run_bench(workers=args.workers, seconds=args.seconds, report=report)
-    if args.json:
-        write_json(args.json, rows)
+    if args.json is not None:
+        try:
+            write_json(args.json, rows)
+        except OSError as err:
+            raise OutputError(
+                f"cannot write {args.json}: {err.strerror or err}; the rows are printed above "
+                "and nothing was written"
+            ) from None
         print(f"wrote {args.json}")
     return 0
 
@@ -207,54 +274,93 @@ def _target(text: str) -> float:
     return value
 
 
+def _num(value, spec: str) -> str:
+    """``value`` formatted with ``spec``, or ``n/a`` for None (a statistic that does not exist,
+    such as a standard error of one run)."""
+    return "n/a" if value is None else format(value, spec)
+
+
+def two_agent_summary(result: dict) -> str:
+    """The human summary of a ``two_agent.json`` result; every statistic may be None."""
+    ht, rounds = result["hitting_time"], result["rounds"]
+    lines = [
+        f"two agents: {result['runs']:,} runs x {rounds} rounds, target {result['target']}, "
+        f"{result['seconds']:.1f} s",
+        f"  E[D_1]   = {_num(result['mean_d1'], '.5f')} +- {_num(result['mean_d1_se'], '.5f')}"
+        "  (2/pi = 0.63662)",
+        f"  E[D_1^2] = {_num(result['mean_d1_sq'], '.5f')} +- "
+        f"{_num(result['mean_d1_sq_se'], '.5f')}  (1/2)",
+    ]
+    if ht["mean"] is None:
+        lines.append(f"  hitting time: no run entered the target within {rounds} round(s)")
+    else:
+        q = ht["quantiles"]
+        lines.append(
+            f"  hitting time ({result['entered_runs']:,} of {result['runs']:,} runs entered): mean "
+            f"{ht['mean']:.3f} +- {_num(ht['se'], '.3f')} (sd {_num(ht['std'], '.2f')}), median "
+            f"{ht['median']:g}, 5/25/75/95%: {q['0.05']}/{q['0.25']}/{q['0.75']}/{q['0.95']}"
+        )
+    exceeds = result["mean_exceeds_round"]
+    lines.append(
+        f"  not entered by round {rounds}: {result['not_entered_fraction']:.2e}; "
+        + (
+            f"mean distance never exceeds the target within {rounds} round(s)"
+            if exceeds is None
+            else f"mean exceeds target at round {exceeds} (inside "
+            f"{result['occupancy_at_mean_exceeds_round']:.3f}, entered "
+            f"{result['entered_at_mean_exceeds_round']:.3f})"
+        )
+    )
+    devs = [abs(d["mc_gain"] - d["theory_gain"]) / d["se"] for d in result["drift"] if d["se"]]
+    lines.append(
+        f"  drift lemma on {len(result['drift'])} distances: "
+        + (f"worst deviation {max(devs):.2f} SE" if devs else "no standard error (one sample)")
+    )
+    return "\n".join(lines)
+
+
 def cmd_two_agent(args) -> int:
     from baselines import figures_two_agent as f2
-    from baselines.two_agent import run_two_agent
+    from baselines.two_agent import run_two_agent, two_agent_memory
 
-    out = _out(args)
-    result = run_two_agent(
-        runs=args.runs, rounds=args.rounds, target=args.target, seed=args.seed,
-        workers=args.workers, progress=not args.no_progress,
-    )  # fmt: skip
-    write_json(out / "two_agent.json", result)
-    f2.plot_drift(result, out / "drift.png")
-    f2.plot_occupancy(result, out / "two_agent_occupancy.png")
-    f2.plot_hitting_times(result, out / "hitting_times.png")
-    ht = result["hitting_time"]
-    q = ht["quantiles"]
-    print(
-        f"two agents: {result['runs']:,} runs x {result['rounds']} rounds, "
-        f"target {result['target']}, {result['seconds']:.1f} s\n"
-        f"  E[D_1]   = {result['mean_d1']:.5f} +- {result['mean_d1_se']:.5f}  (2/pi = 0.63662)\n"
-        f"  E[D_1^2] = {result['mean_d1_sq']:.5f} +- {result['mean_d1_sq_se']:.5f}  (1/2)\n"
-        f"  hitting time: mean {ht['mean']:.3f} +- {ht['se']:.3f} (sd {ht['std']:.2f}), median "
-        f"{ht['median']:g}, 5/25/75/95%: {q['0.05']}/{q['0.25']}/{q['0.75']}/{q['0.95']}\n"
-        f"  not entered by round {result['rounds']}: {result['not_entered_fraction']:.2e}; mean "
-        f"exceeds target at round {result['mean_exceeds_round']} (inside "
-        f"{result['occupancy_at_mean_exceeds_round']:.3f}, entered "
-        f"{result['entered_at_mean_exceeds_round']:.3f})"
+    _check_memory(
+        two_agent_memory(args.runs, args.rounds, args.workers),
+        f"two-agent with --runs {args.runs} --rounds {args.rounds}",
     )
-    worst = max(abs(d["mc_gain"] - d["theory_gain"]) / d["se"] for d in result["drift"] if d["se"])
-    print(f"  drift lemma on {len(result['drift'])} distances: worst deviation {worst:.2f} SE")
-    print(f"wrote {out / 'two_agent.json'} and figures")
+    with _run_dir(args, seed=args.seed) as run:
+        result = run_two_agent(
+            runs=args.runs, rounds=args.rounds, target=args.target, seed=args.seed,
+            workers=args.workers, progress=not args.no_progress,
+        )  # fmt: skip
+        write_json(run.path / "two_agent.json", result)
+        f2.plot_drift(result, run.path / "drift.png")
+        f2.plot_occupancy(result, run.path / "two_agent_occupancy.png")
+        f2.plot_hitting_times(result, run.path / "hitting_times.png")
+    print(two_agent_summary(result))
+    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
     return 0
 
 
 def cmd_bellman(args) -> int:
-    from baselines.bellman import solve_bellman
+    from baselines.bellman import check_bellman, solve_bellman
 
-    out = _out(args)
     try:
-        result = solve_bellman(cells=args.cells, quadrature=args.quadrature, target=args.target)
+        check_bellman(args.cells, args.quadrature, args.target)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    write_json(out / "bellman.json", result)
+    with _run_dir(args) as run:
+        try:
+            result = solve_bellman(cells=args.cells, quadrature=args.quadrature, target=args.target)
+        except ValueError as err:  # a grid too coarse to solve (found by the solve)
+            raise UsageError(str(err)) from None
+        write_json(run.path / "bellman.json", result)
+    out = run.out
     print(
         f"Bellman: (M, Q) = ({result['cells']}, {result['quadrature']}), target "
         f"{result['target']}: h(0) = {result['h0']:.6f}, residual {result['residual']:.1e}, "
         f"{result['seconds']:.2f} s"
     )
-    print(f"wrote {out / 'bellman.json'}")
+    print(f"wrote {out}: bellman.json and manifest.json")
     return 0
 
 
@@ -309,24 +415,39 @@ def cmd_evaluate(args) -> int:
             policy.check_setting(config.n_agents, config.dim)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    out = _out(args)
-    result = evaluate(policy, config, workers=args.workers, progress=not args.no_progress)
-    write_topology(out, result, "evaluate")
+    from baselines.evaluate import COMPARED
+    from swarm_env.study import study_memory
+
+    studies = 2 + (len(COMPARED) if getattr(policy, "trained", False) else 0)
+    _check_memory(
+        study_memory(config, args.workers, studies),
+        f"evaluate with --runs {args.runs} --rounds {args.rounds} --n-agents {args.n_agents}",
+    )
+    with _run_dir(args, seed=args.seed, policy=policy.describe()) as run:
+        result = evaluate(policy, config, workers=args.workers, progress=not args.no_progress)
+        write_topology(run.path, result, "evaluate")
     print(topology_summary(result))
     print(evaluate_summary(result))
-    print(f"wrote {out / 'evaluate.json'}, evaluate_runs.csv and evaluate_series.csv")
+    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
     return 0
 
 
 def cmd_reproduce(args) -> int:
-    from baselines.reproduce import reproduce
+    from baselines.reproduce import reproduce, reproduce_memory
+    from swarm_env.study import PAPER_SEED
 
-    out = _out(args)
-    summary = reproduce(out, quick=args.quick, workers=args.workers, progress=not args.no_progress)
-    print(summary["report"].split("## Topology study")[0].strip())
+    _check_memory(
+        reproduce_memory(args.quick, args.workers),
+        "reproduce" + (" --quick" if args.quick else ""),
+    )
+    with _run_dir(args, seed=PAPER_SEED, quick=args.quick) as run:
+        summary = reproduce(
+            run.path, quick=args.quick, workers=args.workers, progress=not args.no_progress
+        )
+    print(summary["summary"])
     print(
-        f"\nwrote {len(summary['files'])} files to {out} in {summary['seconds']:.1f} s; "
-        f"see {out / 'REPORT.md'}"
+        f"\nwrote {len(run.files)} files and manifest.json to {run.out} in "
+        f"{summary['seconds']:.1f} s; see {run.out / 'REPORT.md'}"
     )
     return 0
 
@@ -418,7 +539,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
 
     p.add_argument(
         "--workers", type=_positive_int, default=default_workers(),
-        help="worker processes; results do not depend on it [both cores]",
+        help="worker processes, capped to the chunks and the cores; results do not depend on "
+        "it [both cores]",
     )  # fmt: skip
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -543,7 +665,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--workers", type=_positive_int, default=1, help="also measure with this many processes [1]"
     )
-    p.add_argument("--seconds", type=float, default=1.5, help="time per setting [1.5]")
+    p.add_argument(
+        "--seconds", type=_positive_seconds, default=1.5, help="time per setting, > 0 [1.5]"
+    )
     p.add_argument("--json", help="write the rows as a JSON list to this file")
     p.set_defaults(func=cmd_bench)
     return parser
@@ -552,16 +676,21 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    _INTERRUPTED[0] = "nothing was written"
     try:
         return args.func(args)
     except UsageError as err:
         print(f"swarm-env {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except OutputError as err:
+        print(f"swarm-env {args.command}: error: {err}", file=sys.stderr)
+        return 1
     except BrokenPipeError:  # e.g. piped into `head`: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
     except KeyboardInterrupt:
-        print(f"swarm-env {args.command}: interrupted; no partial results written", file=sys.stderr)
+        print(f"\nswarm-env {args.command}: interrupted; {_INTERRUPTED[0]}", file=sys.stderr)
         return 130
 
 
