@@ -225,10 +225,6 @@ def _check_env(policy: Policy, env) -> None:
     problems = []
     if env.action_type != "vector":
         problems.append(f"action_type='vector' (got {env.action_type!r})")
-    if policy.observes and (
-        env.obs_mode != "sorted" or env.history != 0 or env.max_neighbors != env.n_agents - 1
-    ):
-        problems.append("obs_mode='sorted', history=0 and max_neighbors=n_agents-1")
     if (policy.privileged or not policy.body_frame) and not env.compass:
         problems.append("compass=True (it acts in the world frame)")
     if problems:
@@ -240,13 +236,16 @@ def _check_env(policy: Policy, env) -> None:
 def act_in_env(policy: Policy, env, observations: dict, rng: np.random.Generator) -> dict:
     """One round of ``policy`` in a ``swarm_env.parallel_env``: observations dict -> actions dict.
 
-    Call ``policy.reset(1, env.n_agents, env.dim, rng)`` after each ``env.reset``. Privileged
-    policies read ``env.state()`` (positions relative to the centroid, units of V) and need
-    ``compass=True``; ValueError when the environment's options do not fit the policy.
+    Call ``policy.reset(1, env.n_agents, env.dim, rng)`` after each ``env.reset``. A policy that
+    observes encodes what the agents sense its own way (``policy.observe`` of the environment's
+    ``range_view()``), whatever the environment's observation options, so ``observations`` is
+    not read (it is kept for older callers). Privileged policies read ``env.state()``
+    (positions relative to the centroid, units of V) and need ``compass=True``; ValueError when
+    the environment's options do not fit the policy.
     """
     _check_env(policy, env)
     agents = env.possible_agents
-    obs = np.stack([observations[a] for a in agents])[None] if policy.observes else None
+    obs = policy.observe(env.range_view(), env.visibility) if policy.observes else None
     positions = env.state().reshape(1, env.n_agents, env.dim) if policy.privileged else None
     req = np.asarray(policy.act(obs, rng, positions=positions), dtype=np.float64)[0]
     return {a: req[i].astype(np.float32) for i, a in enumerate(agents)}

@@ -56,6 +56,7 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 from swarm_env import checks
 from swarm_env.actions import action_values
 from swarm_env.band import DEFAULT_BAND
+from swarm_env.core import RangeView
 from swarm_env.engine import Engine, SwarmState, check_seed
 from swarm_env.options import EnvOptions, flag
 from swarm_env.rewards import REWARDS
@@ -258,6 +259,15 @@ class RangeOnlyDispersion(ParallelEnv):
         """A copy of the rotations ``(n_agents, dim, dim)`` from body to world axes."""
         self._require_reset()
         return self._state.frames[0].copy()
+
+    def range_view(self) -> RangeView:
+        """The range view of the swarm now, a batch of one (``swarm_env.core.RangeView``).
+
+        Privileged as a whole (it holds every pair's range, seen or not): for code that runs a
+        policy with its own encoding of what each agent senses (``baselines.policies``).
+        """
+        self._require_reset()
+        return self.engine.range_view(self._state.positions)
 
     def state(self) -> np.ndarray:
         """Positions relative to the centroid, units of V, float32, flat ``(n_agents * dim,)``.

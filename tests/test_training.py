@@ -15,7 +15,6 @@ import swarm_env.vec_env  # noqa: E402
 from baselines.evaluate import evaluate  # noqa: E402
 from baselines.policies import load_policy, make_policy  # noqa: E402
 from swarm_env.cli import main  # noqa: E402
-from swarm_env.observations import sorted_observations  # noqa: E402
 from swarm_env.study import StudyConfig, run_topology_study  # noqa: E402
 from training.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
 from training.model_policy import ModelPolicy, load_model  # noqa: E402
@@ -119,17 +118,16 @@ def test_model_policy_acts_as_model_predict_and_reencodes_like_the_env(trained):
     rng = np.random.default_rng(0)
     policy.reset(1, 6, 2, rng)
     while env.agents:
-        full = sorted_observations(env.positions[None], env.visibility)
-        requests = policy.act(full, rng)[0]
+        requests = policy.act(policy.observe(env.range_view(), env.visibility), rng)[0]
         stacked = np.stack([obs[a] for a in env.possible_agents])
-        # The policy's own re-encoding of the runner's frames is the env's observation.
+        # The policy's own encoding of the range view is the env's observation.
         np.testing.assert_array_equal(policy.observation[0], stacked)
         predicted, _ = model.predict(stacked, deterministic=True)
         np.testing.assert_allclose(requests, predicted, atol=1e-5)
         obs, *_ = env.step(dict(zip(env.possible_agents, requests, strict=True)))
 
 
-def test_histogram_model_reencodes_the_runner_frames(tmp_path):
+def test_histogram_model_observes_as_the_env(tmp_path):
     cfg = tiny(
         total_timesteps=800, checkpoint_every=0, eval_runs=2,
         env={"n_agents": 6, "max_cycles": 10, "obs_mode": "histogram", "bins": 7, "history": 2,
@@ -143,7 +141,7 @@ def test_histogram_model_reencodes_the_runner_frames(tmp_path):
     rng = np.random.default_rng(1)
     policy.reset(1, 6, 2, rng)
     while env.agents:
-        requests = policy.act(sorted_observations(env.positions[None], 1.0), rng)[0]
+        requests = policy.act(policy.observe(env.range_view(), 1.0), rng)[0]
         np.testing.assert_array_equal(
             policy.observation[0], np.stack([obs[a] for a in env.possible_agents])
         )
@@ -439,7 +437,7 @@ def test_full_radius_models_always_use_the_whole_radius(tmp_path):
     rng = np.random.default_rng(0)
     policy.reset(1, 6, 2, rng)
     for _ in range(5):
-        requests = policy.act(sorted_observations(env.positions[None], 1.0), rng)[0]
+        requests = policy.act(policy.observe(env.range_view(), 1.0), rng)[0]
         np.testing.assert_array_equal(
             policy.observation[0], np.stack([obs[a] for a in env.possible_agents])
         )

@@ -12,13 +12,11 @@ code from evaluates without running any of it. (``load_model``, SB3's ``load``, 
 ``--resume`` uses it, on checkpoints signed by this user's ``swarm-env train``;
 ``training.signing``.)
 
-The runner hands a range-only policy the ``sorted`` frame with every neighbour slot and no
-history (``swarm_env.study``); the policy re-encodes it into the observation the model was
-trained on: the first ``max_neighbors`` slots for ``sorted``; the bin counts, neighbour count and
-farthest range for ``histogram`` (from float32 ranges, so a range within a float32 rounding of a
-bin edge may fall in the neighbouring bin); and the history of frames and of its own requests
-in a batch ``RangeEncoder``, as the environment keeps it. Actions become body-frame requests with
-the environment's ``ActionDecoder``.
+The runner hands the policy the agents' range view (``Policy.observe``); the policy encodes it
+with the model's own encoding, exactly as the environment it was trained in does (the same
+``swarm_env.observations`` encoding, from the same ranges), and keeps the history of frames and
+of its own requests in a batch ``RangeEncoder``, as the environment keeps it. Actions become
+body-frame requests with the environment's ``ActionDecoder``.
 
 The actor network is numpy (linear layers and Tanh / ReLU / LeakyReLU / ELU / SiLU / GELU
 activations: SB3's MLP policies): evaluation needs no torch, the study's worker processes get
@@ -39,7 +37,7 @@ import numpy as np
 
 from baselines.policies import Policy
 from swarm_env.actions import ActionDecoder
-from swarm_env.observations import SENTINEL, RangeEncoder
+from swarm_env.observations import RangeEncoder
 from training.model_file import ALGORITHMS, META_KEY, read_actor, read_meta
 from training.model_file import algorithm_class as _algorithm_class
 
@@ -297,26 +295,14 @@ class ModelPolicy(Policy):
         self.decoder = ActionDecoder(self.action_type, dim, int(opts.get("n_directions", 8)))
         self._last = None
 
-    def frames(self, obs: np.ndarray) -> np.ndarray:
-        """The model's frames ``(batch, n, frame_size)`` from the runner's full sorted frames."""
-        obs = np.asarray(obs, dtype=np.float32)
-        enc = self.encoder
-        if enc.mode == "sorted":
-            return np.concatenate([obs[..., : enc.max_neighbors], obs[..., -1:]], axis=-1)
-        ranges = obs[..., :-1].astype(np.float64)
-        present = ranges != SENTINEL
-        bins = enc.bins
-        index = np.minimum((np.where(present, ranges, 0.0) * bins).astype(np.int64), bins - 1)
-        denom = enc.n - 1.0
-        hist = ((index[..., None] == np.arange(bins)) & present[..., None]).sum(axis=-2)
-        far = np.where(present[..., 0], obs[..., 0], 0.0)
-        out = np.concatenate([hist / denom, obs[..., -1:], far[..., None]], axis=-1)
-        return out.astype(np.float32)
+    def observe(self, view, visibility: float) -> np.ndarray:
+        """The model's frames ``(batch, n, frame_size)`` of a batch's range view: its encoding."""
+        return self.encoder.encoding.frames(view, visibility)
 
     def act(self, obs, rng, positions=None):
         if obs is None:
-            raise ValueError("a trained model needs the range observation")
-        frame = self.frames(obs)
+            raise ValueError("a trained model needs the range observation (observe(view))")
+        frame = np.asarray(obs, dtype=np.float32)
         if self._last is None:
             stacked = self.encoder.reset(frame)
         else:
