@@ -60,6 +60,37 @@ def _radius(far_sq, visibility, margin, boundary_range):
     return far, (visibility - far) * 0.5 - margin * visibility
 
 
+# ``band.SETTLE_COORDINATE`` and ``band.SETTLE_VISIBILITY``, written out so that numba's cache of
+# the kernels below depends on this file only (a test holds them equal).
+_SETTLE_COORDINATE = 2.0**-52
+_SETTLE_VISIBILITY = 2.0**-49
+# A move the exact check has halved this many times is put back where it was.
+_MAX_HALVINGS = 60
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _settle_bound(c, i, visibility):
+    """The settle bound of agent ``i`` (coordinates ``c`` (dim, n)), ``swarm_env.band``: float64
+    cannot certify any move of a free agent whose radius is at most this."""
+    big = 0.0
+    for k in range(c.shape[0]):
+        big = max(big, abs(c[k, i]))
+    return _SETTLE_COORDINATE * big + _SETTLE_VISIBILITY * visibility
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _all_settled(c, far, b, visibility, margin, boundary_range):
+    """Whether every free agent of swarm ``b`` (coordinates ``c``, ``d_max`` ``far[b]``) has a
+    radius (``_radius``'s, from ``far``) at most its ``_settle_bound``."""
+    for i in range(c.shape[1]):
+        if far[b, i] >= boundary_range:
+            continue
+        r = (visibility - far[b, i]) * 0.5 - margin * visibility
+        if r > _settle_bound(c, i, visibility):
+            return False
+    return True
+
+
 @njit(cache=True, nogil=True)
 def certified_radius(far_sq, visibility, margin, boundary_range, far_out, radius_out):
     """Farthest range and certified radius from the squared farthest ranges ``far_sq``."""
@@ -131,6 +162,161 @@ def _row(c, i, j0, n, out):
             out[j] = dx * dx + dy * dy + dz * dz
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _move(req, b, i, r, fraction, old, now):
+    """``now[:, i] = old[:, i] + (r * agent i's request, projected onto the unit sphere when
+    longer than 1) * fraction`` (1, or a power of 2 for a halved move).
+
+    The plain ``r / sqrt(norm_sq) * req`` wherever the squared norm is finite (the step's hot
+    loop writes that out itself); a finite request too long for it (beyond about 1.3e154) is
+    divided by its largest component ``big`` first."""
+    norm_sq = 0.0
+    for k in range(req.shape[2]):
+        norm_sq += req[b, i, k] * req[b, i, k]
+    big = 1.0
+    if norm_sq == np.inf:
+        big = 0.0
+        for k in range(req.shape[2]):
+            big = max(big, abs(req[b, i, k]))
+        norm_sq = 0.0
+        for k in range(req.shape[2]):
+            t = req[b, i, k] / big
+            norm_sq += t * t
+    scale = r if norm_sq <= 1.0 else r / np.sqrt(norm_sq)
+    for k in range(req.shape[2]):
+        now[k, i] = old[k, i] + scale * (req[b, i, k] / big) * fraction
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _shielded_swarm(
+    pos, req, b, visibility, vis_sq, margin, boundary_range,
+    new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
+    old, now, old_sq, row, far_sq,
+    write_view, ranges, visible, n_neighbors, view_radius, diameter,
+):  # fmt: skip
+    """The shielded move of swarm ``b`` (see ``shielded_step``); with ``write_view`` also the
+    range view of its new positions and the range of its farthest pair (``diameter[b]``)."""
+    n, dim = pos.shape[1], pos.shape[2]
+    for i in range(n):
+        for k in range(dim):
+            old[k, i] = pos[b, i, k]
+    # Ranges before the move, and each agent's farthest visible neighbour.
+    for i in range(n):
+        far_sq[i] = -1.0
+    for i in range(n):
+        _row(old, i, i + 1, n, old_sq[i])
+        acc = far_sq[i]
+        for j in range(i + 1, n):
+            s = old_sq[i, j]
+            v = s if s <= vis_sq else -1.0
+            acc = max(acc, v)
+            far_sq[j] = max(far_sq[j], v)
+        far_sq[i] = acc
+    # The shield: scale each request to its agent's certified radius.
+    for i in range(n):
+        far, r = _radius(far_sq[i], visibility, margin, boundary_range)
+        farthest[b, i] = far
+        radius[b, i] = r
+        if r == 0.0:
+            for k in range(dim):
+                now[k, i] = old[k, i]
+            continue
+        norm_sq = 0.0
+        for k in range(dim):
+            norm_sq += req[b, i, k] * req[b, i, k]
+        if norm_sq == np.inf:  # a finite request too long to square: see _move
+            _move(req, b, i, r, 1.0, old, now)
+            continue
+        scale = r if norm_sq <= 1.0 else r / np.sqrt(norm_sq)
+        for k in range(dim):
+            now[k, i] = old[k, i] + scale * req[b, i, k]
+    # Edge accounting on the new positions, with the exact no-loss check.
+    n_reverted = 0
+    first_cut = True
+    while True:
+        n_lost = 0
+        n_gained = 0
+        widest = 0.0
+        for i in range(n):
+            far_sq[i] = -1.0
+            if write_view:
+                n_neighbors[b, i] = 0
+                ranges[b, i, i] = 0.0
+                visible[b, i, i] = False
+        for i in range(n):
+            _row(now, i, i + 1, n, row)
+            acc = far_sq[i]
+            for j in range(i + 1, n):
+                s = row[j]
+                was = old_sq[i, j] <= vis_sq
+                see = s <= vis_sq
+                n_gained += see and not was
+                n_lost += was and not see
+                v = s if see else -1.0
+                acc = max(acc, v)
+                far_sq[j] = max(far_sq[j], v)
+                if write_view:
+                    d = np.sqrt(s)
+                    ranges[b, i, j] = d
+                    ranges[b, j, i] = d
+                    visible[b, i, j] = see
+                    visible[b, j, i] = see
+                    widest = max(widest, s)
+                    if see:
+                        n_neighbors[b, i] += 1
+                        n_neighbors[b, j] += 1
+            far_sq[i] = acc
+        if n_lost == 0:
+            break
+        # Never with a margin >= band.MARGIN_FLOOR inside the coordinate bound: halve the moves
+        # of both endpoints of each lost edge (once per pass) and check again. The diagonal of
+        # old_sq (never read) counts each agent's halvings, negated while marked in a pass.
+        if first_cut:
+            first_cut = False
+            for i in range(n):
+                old_sq[i, i] = 0.0
+        for i in range(n):
+            _row(now, i, i + 1, n, row)
+            for j in range(i + 1, n):
+                if old_sq[i, j] <= vis_sq and row[j] > vis_sq:
+                    for m in (i, j):
+                        if old_sq[m, m] >= 0.0:
+                            old_sq[m, m] = -old_sq[m, m] - 1.0
+        for m in range(n):
+            if old_sq[m, m] >= 0.0:
+                continue
+            cuts = -old_sq[m, m]
+            old_sq[m, m] = cuts
+            moved = False
+            for k in range(dim):
+                moved = moved or now[k, m] != old[k, m]
+            n_reverted += moved and cuts == 1.0
+            if cuts > _MAX_HALVINGS or radius[b, m] == 0.0:
+                for k in range(dim):
+                    now[k, m] = old[k, m]
+                continue
+            _move(req, b, m, radius[b, m], 0.5**cuts, old, now)
+    lost[b] = n_lost
+    gained[b] = n_gained
+    reverted[b] = n_reverted
+    frozen = True
+    for i in range(n):
+        for k in range(dim):
+            new_pos[b, i, k] = now[k, i]
+        far, r = _radius(far_sq[i], visibility, margin, boundary_range)
+        farthest_next[b, i] = far
+        if write_view:
+            view_radius[b, i] = r
+        frozen = frozen and far >= boundary_range
+    # Every agent locked, or else every free one settled (never with the default band inside
+    # the coordinate bound: see band).
+    absorbing_next[b] = frozen or _all_settled(
+        now, farthest_next, b, visibility, margin, boundary_range
+    )
+    if write_view:
+        diameter[b] = np.sqrt(widest)
+
+
 @njit(cache=True, nogil=True)
 def shielded_step(
     pos,
@@ -152,12 +338,16 @@ def shielded_step(
     """One synchronous shielded move of every swarm ``b`` with ``active[b]``.
 
     A request longer than 1 is projected onto the unit sphere; the displacement is the certified
-    radius times the (projected) request. After the move every pair that was visible is checked in
-    the same predicate (squared range <= ``vis_sq``, see ``core.range_sq_threshold``); if one
-    crossed, both endpoints are put back where they were and the pass repeats (it terminates: a
-    pair whose endpoints both stayed keeps its old range exactly). A swarm with ``active[b]``
-    False must be known to be absorbing (frozen): it is copied unchanged and its ``farthest`` is
-    taken from ``farthest_next`` as passed in.
+    radius times the (projected) request. A request too long for its squared norm to be finite
+    (beyond about 1.3e154) is divided by its largest component first; below that the arithmetic
+    is the plain one. After the move every pair that was visible is checked in the same predicate
+    (squared range <= ``vis_sq``, see ``core.range_sq_threshold``); if one crossed, the moves of
+    both endpoints are halved and the pass repeats. It terminates: an endpoint halved more than
+    ``_MAX_HALVINGS`` times is put back where it was, and a pair whose endpoints both stayed keeps
+    its old range exactly. ``reverted`` counts the agents whose move was shortened.
+    ``absorbing_next``: every agent locked or settled (``band``). A swarm with ``active[b]`` False
+    is taken as absorbing: it is copied unchanged and its ``farthest`` is taken from
+    ``farthest_next`` as passed in.
     """
     batch, n, dim = pos.shape
     old = np.empty((dim, n))  # coordinates of one swarm, one row per axis
@@ -165,6 +355,11 @@ def shielded_step(
     old_sq = np.empty((n, n))
     row = np.empty(n)
     far_sq = np.empty(n)
+    no_ranges = np.empty((0, 0, 0))
+    no_visible = np.empty((0, 0, 0), dtype=np.bool_)
+    no_counts = np.empty((0, 0), dtype=np.int64)
+    no_radius = np.empty((0, 0))
+    no_diameter = np.empty(0)
     for b in range(batch):
         if not active[b]:
             for i in range(n):
@@ -177,81 +372,38 @@ def shielded_step(
             reverted[b] = 0
             absorbing_next[b] = True
             continue
-        for i in range(n):
-            for k in range(dim):
-                old[k, i] = pos[b, i, k]
-        # Ranges before the move, and each agent's farthest visible neighbour.
-        for i in range(n):
-            far_sq[i] = -1.0
-        for i in range(n):
-            _row(old, i, i + 1, n, old_sq[i])
-            acc = far_sq[i]
-            for j in range(i + 1, n):
-                s = old_sq[i, j]
-                v = s if s <= vis_sq else -1.0
-                acc = max(acc, v)
-                far_sq[j] = max(far_sq[j], v)
-            far_sq[i] = acc
-        # The shield: scale each request to its agent's certified radius.
-        for i in range(n):
-            far, r = _radius(far_sq[i], visibility, margin, boundary_range)
-            farthest[b, i] = far
-            radius[b, i] = r
-            if r == 0.0:
-                for k in range(dim):
-                    now[k, i] = old[k, i]
-                continue
-            norm_sq = 0.0
-            for k in range(dim):
-                norm_sq += req[b, i, k] * req[b, i, k]
-            scale = r if norm_sq <= 1.0 else r / np.sqrt(norm_sq)
-            for k in range(dim):
-                now[k, i] = old[k, i] + scale * req[b, i, k]
-        # Edge accounting on the new positions, with the exact no-loss check.
-        n_reverted = 0
-        while True:
-            n_lost = 0
-            n_gained = 0
-            for i in range(n):
-                far_sq[i] = -1.0
-            for i in range(n):
-                _row(now, i, i + 1, n, row)
-                acc = far_sq[i]
-                for j in range(i + 1, n):
-                    s = row[j]
-                    was = old_sq[i, j] <= vis_sq
-                    see = s <= vis_sq
-                    n_gained += see and not was
-                    n_lost += was and not see
-                    v = s if see else -1.0
-                    acc = max(acc, v)
-                    far_sq[j] = max(far_sq[j], v)
-                far_sq[i] = acc
-            if n_lost == 0:
-                break
-            # Rare (never with a positive margin in practice): undo both endpoints of each
-            # lost edge and check again.
-            for i in range(n):
-                _row(now, i, i + 1, n, row)
-                for j in range(i + 1, n):
-                    if old_sq[i, j] <= vis_sq and row[j] > vis_sq:
-                        for m in (i, j):
-                            moved = False
-                            for k in range(dim):
-                                moved = moved or now[k, m] != old[k, m]
-                                now[k, m] = old[k, m]
-                            n_reverted += moved
-        lost[b] = n_lost
-        gained[b] = n_gained
-        reverted[b] = n_reverted
-        frozen = True
-        for i in range(n):
-            for k in range(dim):
-                new_pos[b, i, k] = now[k, i]
-            far, _ = _radius(far_sq[i], visibility, margin, boundary_range)
-            farthest_next[b, i] = far
-            frozen = frozen and far >= boundary_range
-        absorbing_next[b] = frozen
+        _shielded_swarm(
+            pos, req, b, visibility, vis_sq, margin, boundary_range,
+            new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
+            old, now, old_sq, row, far_sq,
+            False, no_ranges, no_visible, no_counts, no_radius, no_diameter,
+        )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def observed_shielded_step(
+    pos, req, visibility, vis_sq, margin, boundary_range,
+    new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
+    ranges, visible, n_neighbors, view_radius, diameter,
+):  # fmt: skip
+    """``shielded_step`` of every swarm, and in the same pass what the agents then sense: the
+    range view of the new positions (``ranges``, ``visible``, ``n_neighbors``; ``farthest_next``
+    is its ``d_max`` and ``view_radius`` its certified radius), equal bit for bit to
+    ``range_view`` of the new positions, and ``diameter[b]``, the range of swarm ``b``'s farthest
+    pair (``sqrt`` of the largest squared range, which is the largest range)."""
+    batch, n, dim = pos.shape
+    old = np.empty((dim, n))
+    now = np.empty((dim, n))
+    old_sq = np.empty((n, n))
+    row = np.empty(n)
+    far_sq = np.empty(n)
+    for b in range(batch):
+        _shielded_swarm(
+            pos, req, b, visibility, vis_sq, margin, boundary_range,
+            new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
+            old, now, old_sq, row, far_sq,
+            True, ranges, visible, n_neighbors, view_radius, diameter,
+        )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
@@ -326,3 +478,35 @@ def bfs_tree(adj, parent):
                     parent[b, v] = u
                     queue[tail] = v
                     tail += 1
+
+
+@njit(cache=True, nogil=True)
+def edges_and_components(pos, vis_sq, edges, components):
+    """``edges[b]`` and ``components[b]``: visibility edges and connected components of swarm
+    ``b``, in one pass over its pairs (the predicate ``squared range <= vis_sq``, as
+    ``visibility_graph``), without an adjacency matrix: what a rejection sampler needs of many
+    candidate configurations."""
+    batch, n = pos.shape[0], pos.shape[1]
+    parent = np.empty(n, dtype=np.int64)
+    for b in range(batch):
+        for i in range(n):
+            parent[i] = i
+        count = 0
+        groups = n
+        for i in range(n):
+            for j in range(i + 1, n):
+                if _sq_range(pos, b, i, j) <= vis_sq:
+                    count += 1
+                    # Union by walking to the roots (with path halving).
+                    a, c = i, j
+                    while parent[a] != a:
+                        parent[a] = parent[parent[a]]
+                        a = parent[a]
+                    while parent[c] != c:
+                        parent[c] = parent[parent[c]]
+                        c = parent[c]
+                    if a != c:
+                        parent[max(a, c)] = min(a, c)
+                        groups -= 1
+        edges[b] = count
+        components[b] = groups

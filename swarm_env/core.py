@@ -13,22 +13,40 @@ computes). The loops evaluate it without a square root, as
 ``squared range <= range_sq_threshold(V)``, the largest double whose correctly rounded square
 root is still <= V: the two are equivalent for every input, so an independent numpy
 re-computation agrees with the core to the last ulp.
+
+The accepted range (derived in ``swarm_env.band``): ``V`` in ``[1e-100, 1e100]`` and coordinates
+with ``|x| <= COORDINATE_BOUND * V = 1e5 V``. Every function that takes positions and ``V``
+checks both (a ValueError naming the bound), the step included: a step moves an agent by at most
+``V / 2``, so positions can drift out of the bound over many rounds, and the next step refuses
+them. ``check_coordinates`` is the same check, one pass of ``max |x|``, for a caller to run itself.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
 from swarm_env import _kernels
-from swarm_env.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.band import (
+    COORDINATE_BOUND,
+    DEFAULT_BAND,
+    VISIBILITY_MAX,
+    VISIBILITY_MIN,
+    ToleranceBand,
+)
 
 __all__ = [
+    "COORDINATE_BOUND",
+    "VISIBILITY_MAX",
+    "VISIBILITY_MIN",
     "RangeView",
     "StepResult",
     "certified_radius",
+    "check_coordinates",
+    "coordinate_limit",
     "farthest_range",
     "observed_step",
     "pairwise_ranges",
@@ -41,14 +59,66 @@ __all__ = [
 
 
 def validate_visibility(visibility: float) -> float:
-    """Return ``visibility`` as a float, or raise ValueError unless it is finite and > 0."""
-    try:
-        value = float(visibility)
-    except (TypeError, ValueError):
-        raise ValueError(f"visibility must be a positive number, got {visibility!r}") from None
+    """Return ``visibility`` as a float: a real number (not a bool or a string) in
+    ``[VISIBILITY_MIN, VISIBILITY_MAX] = [1e-100, 1e100]``, else ValueError."""
+    if isinstance(visibility, bool) or not isinstance(visibility, numbers.Real):
+        raise ValueError(
+            f"visibility must be a real number (int or float), got {visibility!r} "
+            f"of type {type(visibility).__name__}"
+        )
+    value = float(visibility)
     if not math.isfinite(value) or value <= 0.0:
         raise ValueError(f"visibility must be finite and > 0, got {visibility!r}")
+    if not VISIBILITY_MIN <= value <= VISIBILITY_MAX:
+        raise ValueError(
+            f"visibility must lie in [{VISIBILITY_MIN:g}, {VISIBILITY_MAX:g}] (outside it "
+            f"squared ranges overflow or underflow in float64), got {visibility!r}"
+        )
     return value
+
+
+def coordinate_limit(visibility: float) -> float:
+    """``COORDINATE_BOUND * V``: the largest accepted ``|coordinate|`` (world units)."""
+    return COORDINATE_BOUND * validate_visibility(visibility)
+
+
+def _index(index) -> tuple[int, ...]:
+    return tuple(int(v) for v in index)
+
+
+def _check_bound(arr: np.ndarray, limit: float, what: str, name: str) -> None:
+    """ValueError unless every entry of ``arr`` is finite with ``|x| <= limit``; one pass each
+    of max and min (NaN propagates through both)."""
+    if arr.size == 0:
+        return
+    top = max(float(arr.max()), -float(arr.min()))
+    if top <= limit:
+        return
+    finite = np.isfinite(arr)
+    if not finite.all():
+        bad = _index(np.argwhere(~finite)[0])
+        raise ValueError(f"{name} must be finite; found {arr[bad]} at index {bad}")
+    bad = _index(np.argwhere(np.abs(arr) > limit)[0])
+    raise ValueError(
+        f"{name} must lie within |x| <= {what} = {limit:g}, where float64 rounding stays inside "
+        f"the tolerance band; found {float(arr[bad]):g} at index {bad}"
+    )
+
+
+def _bound_text(visibility: float) -> str:
+    return f"{COORDINATE_BOUND:g} V (COORDINATE_BOUND times the visibility {visibility:g})"
+
+
+def check_coordinates(positions: np.ndarray, visibility: float, name: str = "positions") -> None:
+    """ValueError unless every coordinate is finite with ``|x| <= COORDINATE_BOUND * V``.
+
+    The bound (``1e5 V``) is where the tolerance band's rounding argument holds (``band``).
+    Costs one pass of ``max |x|`` over the array (any shape): cheap next to a step, so an
+    environment can run it at reset and after every step.
+    """
+    vis = validate_visibility(visibility)
+    _check_bound(np.asarray(positions, dtype=np.float64), COORDINATE_BOUND * vis,
+                 _bound_text(vis), name)  # fmt: skip
 
 
 def range_sq_threshold(visibility: float) -> float:
@@ -61,8 +131,15 @@ def range_sq_threshold(visibility: float) -> float:
     return s
 
 
-def as_positions(positions: np.ndarray, name: str = "positions") -> np.ndarray:
-    """Check a ``(batch, n, dim)`` array of finite coordinates and return it as C float64."""
+def as_positions(
+    positions: np.ndarray, name: str = "positions", visibility: float | None = None
+) -> np.ndarray:
+    """Check a ``(batch, n, dim)`` array of finite coordinates and return it as C float64.
+
+    With ``visibility``, every coordinate must satisfy ``|x| <= COORDINATE_BOUND * V``
+    (``check_coordinates``); without, ``|x| <= COORDINATE_BOUND * VISIBILITY_MAX`` (so that no
+    squared range overflows). ``visibility`` itself is not validated here.
+    """
     arr = np.asarray(positions)
     if arr.ndim != 3:
         raise ValueError(f"{name} must have shape (batch, n, dim), got shape {arr.shape}")
@@ -73,9 +150,11 @@ def as_positions(positions: np.ndarray, name: str = "positions") -> np.ndarray:
     if not np.issubdtype(arr.dtype, np.number) or np.iscomplexobj(arr):
         raise ValueError(f"{name} must be real numbers, got dtype {arr.dtype}")
     arr = np.ascontiguousarray(arr, dtype=np.float64)
-    if not np.isfinite(arr).all():
-        bad = np.argwhere(~np.isfinite(arr))[0]
-        raise ValueError(f"{name} must be finite; found {arr[tuple(bad)]} at index {tuple(bad)}")
+    if visibility is None:
+        limit, what = COORDINATE_BOUND * VISIBILITY_MAX, "COORDINATE_BOUND * VISIBILITY_MAX"
+    else:
+        limit, what = COORDINATE_BOUND * visibility, _bound_text(visibility)
+    _check_bound(arr, limit, what, name)
     return arr
 
 
@@ -95,8 +174,8 @@ def _pairwise_sq(pos: np.ndarray) -> np.ndarray:
 
 def visibility_graph(positions: np.ndarray, visibility: float) -> np.ndarray:
     """Adjacency of the visibility graph, bool ``(batch, n, n)``, False on the diagonal."""
-    pos = as_positions(positions)
     vis = validate_visibility(visibility)
+    pos = as_positions(positions, visibility=vis)
     adj = _pairwise_sq(pos) <= range_sq_threshold(vis)
     idx = np.arange(pos.shape[1])
     adj[:, idx, idx] = False
@@ -105,8 +184,8 @@ def visibility_graph(positions: np.ndarray, visibility: float) -> np.ndarray:
 
 def farthest_range(positions: np.ndarray, visibility: float) -> np.ndarray:
     """``d_max``: range to each agent's farthest visible neighbour, ``(batch, n)`` (0 if none)."""
-    pos = as_positions(positions)
     vis = validate_visibility(visibility)
+    pos = as_positions(positions, visibility=vis)
     far_sq = np.empty(pos.shape[:2])
     _kernels.farthest_sq(pos, range_sq_threshold(vis), far_sq)
     return np.sqrt(np.maximum(far_sq, 0.0))
@@ -116,8 +195,8 @@ def certified_radius(
     positions: np.ndarray, visibility: float, band: ToleranceBand = DEFAULT_BAND
 ) -> np.ndarray:
     """The shield: ``(V - d_max) / 2 - margin * V``, exactly 0 for locked agents, ``(batch, n)``."""
-    pos = as_positions(positions)
     vis = validate_visibility(visibility)
+    pos = as_positions(positions, visibility=vis)
     far_sq = np.empty(pos.shape[:2])
     _kernels.farthest_sq(pos, range_sq_threshold(vis), far_sq)
     far = np.empty_like(far_sq)
@@ -178,7 +257,8 @@ def range_view(
     ``farthest_range`` and ``certified_radius`` return (``n_neighbors`` is the graph's degree):
     an observer that needs them all, every step, pays for the pairs once.
     """
-    return _range_view(as_positions(positions), validate_visibility(visibility), band)
+    vis = validate_visibility(visibility)
+    return _range_view(as_positions(positions, visibility=vis), vis, band)
 
 
 def random_directions(rng: np.random.Generator, batch: int, n: int, dim: int) -> np.ndarray:
@@ -221,9 +301,10 @@ class StepResult:
         farthest_next: ``d_max`` after the move ``(batch, n)``, i.e. the next round's.
         edges_lost: visibility edges lost this round ``(batch,)`` int; always 0.
         edges_gained: visibility edges gained this round ``(batch,)`` int.
-        reverted: agents whose move the exact no-loss check undid ``(batch,)`` int (0 with the
-            default band).
-        absorbing: whether the new configuration is absorbing (every agent locked) ``(batch,)``.
+        reverted: agents whose move the exact no-loss check shortened (halved, or undid)
+            ``(batch,)`` int; never with the default band inside the coordinate bound.
+        absorbing: whether the new configuration is absorbing ``(batch,)``: every agent locked
+            or settled (``swarm_env.band``; with the default band: every agent locked).
     """
 
     positions: np.ndarray
@@ -261,19 +342,25 @@ def step(
     """One synchronous round: every agent moves by its certified radius times its request.
 
     Args:
-        positions: ``(batch, n, dim)`` world coordinates.
+        positions: ``(batch, n, dim)`` world coordinates, ``|x| <= COORDINATE_BOUND * V``.
         requests: ``(batch, n, dim)`` displacement requests in the closed unit ball, in world axes;
-            a longer request is projected onto the unit sphere, so a request's length is the
-            fraction of the certified radius used and a zero request means stay.
-        visibility: the visibility radius ``V`` (> 0).
+            a longer (finite) request is projected onto the unit sphere, so a request's length is
+            the fraction of the certified radius used and a zero request means stay.
+        visibility: the visibility radius ``V``, in ``[VISIBILITY_MIN, VISIBILITY_MAX]``.
         band: the tolerance band (see ``swarm_env.band``).
 
     Returns:
-        A ``StepResult``; the inputs are not modified.
+        A ``StepResult``; the inputs are not modified. Its positions lie within
+        ``COORDINATE_BOUND * V + V / 2``: a caller stepping on for many rounds can run
+        ``check_coordinates`` (or catch the next step's ValueError) to stop at the bound.
+
+    Raises:
+        ValueError: mis-shaped or non-finite arrays, ``V`` outside its range, or positions
+            outside the coordinate bound; nothing has moved then.
     """
-    pos = as_positions(positions)
-    req = check_requests(requests, pos.shape)
     vis = validate_visibility(visibility)
+    pos = as_positions(positions, visibility=vis)
+    req = check_requests(requests, pos.shape)
     batch, n, _ = pos.shape
     out = StepResult(
         positions=np.empty_like(pos),

@@ -1,7 +1,8 @@
 """Batched metrics of configurations, ``(batch, n, dim)`` in, one value per swarm (or agent) out.
 
 Distances are in world units except ``normalized_diameter`` (units of V). Boundary edges, locked
-agents and absorbing configurations are defined by the tolerance band (``swarm_env.band``).
+and settled agents and absorbing configurations are defined by the tolerance band
+(``swarm_env.band``); ``is_absorbing`` agrees with the step's ``absorbing`` flag bit for bit.
 """
 
 from __future__ import annotations
@@ -9,9 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from swarm_env import _kernels
-from swarm_env.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.band import DEFAULT_BAND, SETTLE_COORDINATE, SETTLE_VISIBILITY, ToleranceBand
 from swarm_env.core import (
     as_positions,
+    certified_radius,
     farthest_range,
     pairwise_ranges,
     validate_visibility,
@@ -27,6 +29,7 @@ __all__ = [
     "locked_agents",
     "n_components",
     "normalized_diameter",
+    "settled_agents",
     "spanning_tree",
     "tree_lengths",
     "tree_stretch",
@@ -35,7 +38,8 @@ __all__ = [
 
 def normalized_diameter(positions: np.ndarray, visibility: float) -> np.ndarray:
     """Largest pairwise range (visible or not) over ``V``, ``(batch,)``."""
-    return pairwise_ranges(positions).max(axis=(1, 2)) / validate_visibility(visibility)
+    vis = validate_visibility(visibility)
+    return pairwise_ranges(as_positions(positions, visibility=vis)).max(axis=(1, 2)) / vis
 
 
 def edge_count(positions: np.ndarray, visibility: float) -> np.ndarray:
@@ -60,7 +64,7 @@ def n_components(positions: np.ndarray, visibility: float) -> np.ndarray:
 def hop_diameter(positions: np.ndarray, visibility: float) -> np.ndarray:
     """Largest hop distance of the visibility graph, ``(batch,)`` int; ``-1`` if disconnected.
 
-    ``V * hop_diameter`` of the initial graph bounds the final diameter (SPEC 4).
+    ``V * hop_diameter`` of the initial graph bounds the final diameter.
     """
     adj = visibility_graph(positions, visibility)
     batch, n = adj.shape[:2]
@@ -116,11 +120,38 @@ def locked_agents(
     )
 
 
+def _settle_bound(pos: np.ndarray, vis: float) -> np.ndarray:
+    # The kernel's ``_settle_bound``, same operations: bit for bit.
+    return SETTLE_COORDINATE * np.abs(pos).max(axis=2) + SETTLE_VISIBILITY * vis
+
+
+def settled_agents(
+    positions: np.ndarray, visibility: float, band: ToleranceBand = DEFAULT_BAND
+) -> np.ndarray:
+    """Free agents whose certified radius is at most their ``settle_bound``, ``(batch, n)``:
+    float64 cannot certify any move of them. Never true inside the coordinate bound with a band
+    at or above the floors (the default); see ``swarm_env.band``."""
+    vis = validate_visibility(visibility)
+    pos = as_positions(positions, visibility=vis)
+    free = ~locked_agents(pos, vis, band)
+    return free & (certified_radius(pos, vis, band) <= _settle_bound(pos, vis))
+
+
 def is_absorbing(
     positions: np.ndarray, visibility: float, band: ToleranceBand = DEFAULT_BAND
 ) -> np.ndarray:
-    """Whether every agent is locked (the configuration is frozen), ``(batch,)``."""
-    return locked_agents(positions, visibility, band).all(axis=1)
+    """Whether every agent is locked or settled, ``(batch,)``; the step's ``absorbing`` flag.
+
+    A configuration that no request can change is absorbing. With a band at or above the floors
+    (the default) absorbing means every agent locked, and the configuration is frozen.
+    """
+    vis = validate_visibility(visibility)
+    pos = as_positions(positions, visibility=vis)
+    locked = locked_agents(pos, vis, band)
+    if locked.all():
+        return np.ones(pos.shape[0], dtype=bool)
+    settled = certified_radius(pos, vis, band) <= _settle_bound(pos, vis)
+    return (locked | settled).all(axis=1)
 
 
 def boundary_edges(

@@ -1,4 +1,4 @@
-"""Initial configurations (SPEC 2.3), batched and deterministic under a ``numpy.random.Generator``.
+"""Initial configurations, batched and deterministic under a ``numpy.random.Generator``.
 
 Every generator returns positions ``(batch, n, dim)`` in world units for a visibility radius ``V``;
 lengths of the parameters are in units of ``V``. Groups by name (``TOPOLOGIES``):
@@ -13,7 +13,9 @@ dense        uniform in a disk of radius ``0.84 V``, kept if connected with dens
 ===========  ====================================================================================
 
 Edge density is edges over ``n (n - 1) / 2``. Rejection sampling draws candidates in rounds and
-gives up after ``max_candidates`` with an error naming the class and its acceptance rate.
+gives up after ``max_candidates`` with an error naming the class and its acceptance rate. Every
+configuration, drawn or given, lies within the coordinate bound ``|x| <= 1e5 V``
+(``swarm_env.core.COORDINATE_BOUND``); a class whose parameters would leave it is a ValueError.
 """
 
 from __future__ import annotations
@@ -23,9 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_env import checks
-from swarm_env.core import as_positions, validate_visibility
-from swarm_env.metrics import edge_count, n_components
+from swarm_env import _kernels, checks
+from swarm_env.core import (
+    as_positions,
+    check_coordinates,
+    range_sq_threshold,
+    validate_visibility,
+)
+from swarm_env.metrics import n_components
 
 __all__ = [
     "TOPOLOGIES",
@@ -36,6 +43,7 @@ __all__ = [
     "custom_positions",
     "get_topology",
     "initial_positions",
+    "register_topology",
 ]
 
 
@@ -83,7 +91,9 @@ class Complete(Topology):
     def sample(self, rng, batch, n_agents, dim=2, visibility=1.0):
         _check_size(batch, n_agents, dim)
         vis = validate_visibility(visibility)
-        return uniform_in_ball(rng, (batch, n_agents), dim, self.radius * vis)
+        pos = uniform_in_ball(rng, (batch, n_agents), dim, self.radius * vis)
+        check_coordinates(pos, vis, f"topology {self.name!r}")
+        return pos
 
 
 @dataclass(frozen=True)
@@ -101,6 +111,7 @@ class Path(Topology):
         vis = validate_visibility(visibility)
         pos = np.zeros((batch, n_agents, dim))
         pos[:, :, 0] = (np.arange(n_agents) - (n_agents - 1) / 2.0) * self.spacing * vis
+        check_coordinates(pos, vis, f"topology {self.name!r}")
         return pos
 
 
@@ -121,13 +132,14 @@ class RandomConnected(Topology):
             raise ValueError(
                 f"topology {self.name!r} needs n_agents >= {need}: a connected graph on "
                 f"{n_agents} agents has edge density >= 2/{n_agents} = {2.0 / n_agents:.3f}, "
-                f"above the class window {list(self.density)}"
+                f"above the class window {[float(v) for v in self.density]}"
             )
 
     def sample(self, rng, batch, n_agents, dim=2, visibility=1.0):
         _check_size(batch, n_agents, dim)
         self.check(n_agents)
         vis = validate_visibility(visibility)
+        vis_sq = range_sq_threshold(vis)
         lo, hi = self.density
         pairs = n_agents * (n_agents - 1) / 2.0
         kept: list[np.ndarray] = []
@@ -142,9 +154,11 @@ class RandomConnected(Topology):
                 )
             size = int(min(max(64, 2 * (batch - have)), 8192, self.max_candidates - tried))
             cand = uniform_in_ball(rng, (size, n_agents), dim, self.radius * vis)
-            density = edge_count(cand, vis) / pairs
-            ok = (density >= lo) & (density <= hi)
-            ok[ok] = n_components(cand[ok], vis) == 1
+            edges = np.empty(size, dtype=np.int64)
+            components = np.empty(size, dtype=np.int64)
+            _kernels.edges_and_components(cand, vis_sq, edges, components)
+            density = edges / pairs
+            ok = (density >= lo) & (density <= hi) & (components == 1)
             kept.append(cand[ok][: batch - have])
             have += len(kept[-1])
             tried += size
@@ -158,6 +172,17 @@ TOPOLOGIES: dict[str, Topology] = {
     "medium": RandomConnected("medium", 1.1, (0.35, 0.65)),
     "dense": RandomConnected("dense", 0.84, (0.65, 0.95)),
 }
+
+
+def register_topology(topology: Topology) -> Topology:
+    """Add ``topology`` to ``TOPOLOGIES`` under its ``name`` (ValueError if the name is taken);
+    it is then a ``topology`` option of the environments and a group of the studies."""
+    if not isinstance(topology, Topology):
+        raise ValueError(f"register_topology takes a Topology, got {type(topology).__name__}")
+    if topology.name in TOPOLOGIES or topology.name == "mixed":
+        raise ValueError(f"a topology named {topology.name!r} is already registered")
+    TOPOLOGIES[topology.name] = topology
+    return topology
 
 
 def get_topology(topology: str | Topology) -> Topology:
@@ -187,19 +212,20 @@ def initial_positions(
 def custom_positions(positions: np.ndarray, visibility: float = 1.0) -> np.ndarray:
     """Validate user-given positions ``(n, dim)`` or ``(batch, n, dim)``; return a batch.
 
-    ValueError when not finite, of the wrong shape, or when a swarm's visibility graph is not
-    connected (the guarantees start from a connected graph).
+    ValueError when not finite, of the wrong shape, outside the coordinate bound
+    ``|x| <= COORDINATE_BOUND * V`` (``swarm_env.core``), or when a swarm's visibility graph is
+    not connected (the guarantees start from a connected graph).
     """
+    vis = validate_visibility(visibility)
     arr = np.asarray(positions)
     if arr.ndim == 2:
         arr = arr[None]
-    pos = as_positions(arr)
-    vis = validate_visibility(visibility)
+    pos = as_positions(arr, visibility=vis)
     comps = n_components(pos, vis)
     if (comps != 1).any():
         b = int(np.argmax(comps != 1))
         raise ValueError(
             f"positions: the visibility graph of swarm {b} is not connected "
-            f"({comps[b]} components at visibility {vis}); G(0) must be connected"
+            f"({int(comps[b])} components at visibility {vis}); G(0) must be connected"
         )
     return pos

@@ -1,4 +1,4 @@
-"""The model's other guarantees (SPEC 1.2) and the core's input checks."""
+"""The model's other guarantees and the core's input checks."""
 
 import numpy as np
 import pytest

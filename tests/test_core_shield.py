@@ -1,4 +1,4 @@
-"""Edge preservation and connectivity (SPEC 1.2, 1.3): the shield under every kind of request."""
+"""Edge preservation and connectivity: the shield under every kind of request."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Initial configurations meet their definitions (SPEC 2.3); metrics on known graphs."""
+"""Initial configurations meet their definitions; metrics on known graphs."""
 
 import numpy as np
 import pytest

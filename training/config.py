@@ -143,7 +143,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     from swarm_env.dispersion import RangeOnlyDispersion
 
     try:
-        RangeOnlyDispersion(**cfg.env)
+        probe = RangeOnlyDispersion(**cfg.env)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"env: {err}") from None
     if cfg.algo in ("sac", "td3") and cfg.env.get("action_type", "vector") == "discrete":
@@ -181,7 +181,50 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                 f"hyperparams.{key}: not a parameter of {cfg.algo.upper()}; "
                 f"known: {', '.join(accepted)}"
             )
+    check_size(cfg, probe, params)
     return cfg
+
+
+def training_memory(cfg: TrainConfig, env, params) -> int:
+    """Estimated bytes a training run of ``cfg`` holds: SB3's buffer and the vector env.
+
+    On-policy (PPO, A2C): the rollout buffer, ``n_steps x slots`` rows of the observation, the
+    action and six float32 scalars. Off-policy (SAC, TD3): the replay buffer, ``buffer_size``
+    rows (at least one per slot) of two observations, the action and three scalars. The vector
+    env: per slot a few float32 copies of its observation and its position, per swarm a few
+    ``n x n`` float64 range matrices. ``params``: the algorithm's signature parameters (defaults).
+    """
+    import numpy as np
+
+    agent = env.possible_agents[0]
+    obs = int(np.prod(env.observation_space(agent).shape))
+    act = max(1, int(np.prod(env.action_space(agent).shape)))
+    n, dim = len(env.possible_agents), int(getattr(env, "dim", 2))
+    slots = cfg.num_swarms * n
+
+    def setting(name: str, fallback: int) -> int:
+        value = cfg.hyperparams.get(name, getattr(params.get(name), "default", fallback))
+        return int(value) if isinstance(value, int | float) else fallback
+
+    if cfg.algo in ("ppo", "a2c"):
+        buffer = setting("n_steps", 2048) * slots * (obs + act + 6) * 4
+    else:
+        buffer = max(setting("buffer_size", 1_000_000), slots) * (2 * obs + act + 3) * 4
+    vec_env = slots * (4 * obs * 4 + 2 * dim * 8) + cfg.num_swarms * n * n * 8 * 4
+    return int(buffer + vec_env)
+
+
+def check_size(cfg: TrainConfig, env, params) -> None:
+    """ConfigError naming ``num_swarms`` if the run would not fit in the memory available."""
+    from swarm_env.memory import available_bytes, format_bytes
+
+    needed, free = training_memory(cfg, env, params), available_bytes()
+    if needed > free:
+        raise ConfigError(
+            f"num_swarms: {cfg.num_swarms:,} swarms of {len(env.possible_agents)} agents would "
+            f"need about {format_bytes(needed)} of memory ({cfg.algo.upper()}'s buffer and the "
+            f"vector env), but only {format_bytes(free)} is available; lower num_swarms"
+        )
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
