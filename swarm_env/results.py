@@ -339,6 +339,7 @@ class RunDir:
         self.path: Path | None = None
         self.files: list[str] = []
         self.committed = False
+        self._kept = False  # the staging folder holds a finished run that could not move in
         self._key: str | None = None
         self._started = ""
 
@@ -367,6 +368,11 @@ class RunDir:
         return self
 
     def close(self) -> None:
+        """Release ``out``. A staging folder whose commit never started is removed; one whose
+        commit started (it holds the manifest) is left for the next run to complete."""
+        started = self.path is not None and (self.path / MANIFEST).exists()
+        if not (self.committed or self._kept or started):
+            self.discard()
         if self._key is not None:
             _release(self._key)
             self._key = None
@@ -406,6 +412,7 @@ class RunDir:
             with _sigint_deferred():  # a Ctrl-C now lands once the files are in place
                 _commit(self.out, staging, changed)
         except OSError as err:
+            self._kept = True
             if changed:
                 raise OutputError(
                     f"cannot move the results into {self.out}: {_why(err)}; it holds no complete "
