@@ -19,10 +19,11 @@ from baselines.policies import (
     run_env_episode,
 )
 from swarm_env.cli import main
-from swarm_env.results import write_json
+from swarm_env.results import read_run, write_json
 from swarm_env.study import StudyConfig, run_topology_study
 
 PNG = b"\x89PNG\r\n\x1a\n"
+RUN_OWN = {"manifest.json", ".swarm-env.lock"}  # what a run adds besides its result files
 
 
 @pytest.fixture(scope="module")
@@ -228,8 +229,16 @@ def test_cli_bellman_and_two_agent_small(tmp_path, capsys):
     assert "h(0) =" in out and "E[D_1]" in out
 
 
-def test_reproduce_quick_writes_everything(tmp_path):
+def test_reproduce_quick_writes_everything(tmp_path, capsys):
     assert main(["reproduce", "--quick", "--out", str(tmp_path), "--no-progress"]) == 0
+    # The terminal summary covers every part of the report, not only the two-agent half.
+    printed = capsys.readouterr().out
+    for part in ("two agents, 100,000 runs", "Bellman h_b(0): ", "(M, Q) = (400, 256)",
+                 "topology study, 1000 rounds", "0 edges lost, 0 disconnected runs"):  # fmt: skip
+        assert part in printed, part
+    table = [line.split() for line in printed.splitlines() if line.strip()[:3] in ("10 ", "20 ")]
+    assert [row[0] for row in table] == ["10", "20"] and "  50  " in printed
+    assert set(read_run(tmp_path)["files"]) == {p.name for p in tmp_path.iterdir()} - RUN_OWN
     for name in (
         "two_agent.json", "bellman.json", "topology.json", "topology_n20.json",
         "topology_n50.json", "topology_runs.csv", "REPORT.md",
@@ -242,6 +251,23 @@ def test_reproduce_quick_writes_everything(tmp_path):
         assert f"({png.name})" in report
     assert "9.51" in report and "0 edges lost" in report
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+@pytest.mark.slow
+def test_reproduce_quick_twice_into_one_folder_gives_the_same_numbers(tmp_path):
+    """The README's first command, run twice: the second run replaces the first, same numbers."""
+
+    def numbers():
+        data = json.loads((tmp_path / "topology.json").read_text())
+        two = json.loads((tmp_path / "two_agent.json").read_text())
+        return data["groups"], {k: v for k, v in two.items() if k != "seconds"}
+
+    assert main(["reproduce", "--quick", "--out", str(tmp_path), "--no-progress"]) == 0
+    first, first_id = numbers(), read_run(tmp_path)["run_id"]
+    assert main(["reproduce", "--quick", "--out", str(tmp_path), "--no-progress"]) == 0
+    second = read_run(tmp_path)
+    assert second["run_id"] != first_id and numbers() == first
+    assert {p.name for p in tmp_path.iterdir()} == set(second["files"]) | RUN_OWN
 
 
 def test_policies_respect_the_unit_ball(rng):

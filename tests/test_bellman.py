@@ -177,3 +177,33 @@ def test_bad_inputs_raise_before_any_work(kwargs, name):
     args = {"cells": 10**6, "quadrature": 10**6, **kwargs}  # huge: any work first would hang
     with pytest.raises(ValueError, match=name):
         solve_bellman(**args)
+
+
+def test_one_quadrature_point_is_refused_with_the_reason():
+    with pytest.raises(ValueError, match=r"quadrature must be an integer >= 2: with Q = 1"):
+        solve_bellman(cells=3, quadrature=1)
+
+
+def test_a_grid_too_coarse_to_solve_is_a_clear_error():
+    with pytest.raises(ValueError, match=r"\(M, Q\) = \(3, 3\) has no usable solution"):
+        solve_bellman(cells=3, quadrature=3)
+    with pytest.raises(ValueError, match=r"\(M, Q\) = \(3, 3\) has no usable solution"):
+        solve_bellman(cells=3, quadrature=3, scheme="cell")  # exactly singular
+    coarse = solve_bellman(cells=3, quadrature=2)  # coarse but well posed: an answer
+    assert coarse["residual"] < 1e-12 and 1.0 < coarse["h0"] < 10.0
+
+
+def test_cells_that_cannot_fit_are_refused_before_any_work():
+    with pytest.raises(ValueError, match=r"M = 1000000 cells would need about .* available"):
+        solve_bellman(cells=10**6, quadrature=10**6)
+
+
+def test_cli_coarse_grid_one_line(tmp_path, capsys):
+    from swarm_env.cli import main
+
+    for quadrature in ("1", "3"):
+        out = tmp_path / quadrature
+        rc = main(["bellman", "--cells", "3", "--quadrature", quadrature, "--out", str(out)])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+        assert not (out / "bellman.json").exists()

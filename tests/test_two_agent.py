@@ -254,3 +254,49 @@ def test_figures_are_png(result, tmp_path, plot):
 def test_hitting_time_figure_marks_bellman(result, tmp_path):
     path = figures_two_agent.plot_hitting_times(result, tmp_path / "h.png", bellman_h0=9.5)
     assert path.read_bytes().startswith(PNG_SIGNATURE)
+
+
+# --------------------------------------------------------------------------- the command line
+
+
+def test_cli_one_run_has_no_standard_errors(tmp_path, capsys):
+    from swarm_env.cli import main
+
+    assert main(["two-agent", "--runs", "1", "--rounds", "5", "--out", str(tmp_path),
+                 "--no-progress", "--workers", "1"]) == 0  # fmt: skip
+    out = json.loads((tmp_path / "two_agent.json").read_text())
+    assert out["runs"] == 1 and out["mean_d1_se"] is None and out["hitting_time"]["se"] is None
+    text = capsys.readouterr().out
+    assert "+- n/a" in text and "no standard error (one sample)" in text
+
+
+def test_cli_target_no_run_reaches_is_reported_honestly(tmp_path, capsys):
+    from swarm_env.cli import main
+
+    assert main(["two-agent", "--runs", "100", "--rounds", "1", "--target", "0.999999",
+                 "--out", str(tmp_path), "--no-progress", "--workers", "1"]) == 0  # fmt: skip
+    out = json.loads((tmp_path / "two_agent.json").read_text())
+    assert out["entered_runs"] == 0 and out["hitting_time"]["mean"] is None
+    text = capsys.readouterr().out
+    assert "no run entered the target within 1 round(s)" in text
+    assert "mean distance never exceeds the target" in text
+    for name in ("drift.png", "two_agent_occupancy.png", "hitting_times.png"):
+        assert (tmp_path / name).read_bytes().startswith(PNG_SIGNATURE)
+
+
+def test_rounds_that_cannot_fit_are_refused_before_any_work():
+    with pytest.raises(ValueError, match=r"two-agent run .* would need about .* available"):
+        run_two_agent(runs=10**12, rounds=10**12, progress=False)
+
+
+def test_long_runs_draw_the_hitting_times_as_one_outline(tmp_path, monkeypatch):
+    """More than 2000 rounds: no bar per round (300,000 bars took minutes and GBs)."""
+    from matplotlib.axes import Axes
+
+    def no_bars(*args, **kwargs):
+        raise AssertionError("one bar per round")
+
+    long = run_two_agent(runs=20, rounds=2500, seed=1, progress=False, drift_samples=20)
+    monkeypatch.setattr(Axes, "bar", no_bars)
+    path = figures_two_agent.plot_hitting_times(long, tmp_path / "h.png")
+    assert path.read_bytes().startswith(PNG_SIGNATURE)

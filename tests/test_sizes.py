@@ -1,0 +1,140 @@
+"""Sizes that cannot run here are refused before any work; worker counts are capped.
+
+Every refusal is one line on stderr and status 2, and must come at once: the sizes below would
+take hours or terabytes if any work started first.
+"""
+
+import json
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+
+from swarm_env import study
+from swarm_env.cli import main
+from swarm_env.memory import check_fits, format_bytes
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["topology", "--runs", "1000000000"],
+        ["topology", "--rounds", "1000000000"],
+        ["topology", "--n-agents", "100000"],
+        ["evaluate", "--policy", "tumble", "--rounds", "1000000000"],
+        ["two-agent", "--rounds", "1000000000"],
+        ["bellman", "--cells", "1000000"],
+    ],
+)
+def test_cli_refuses_what_cannot_fit_in_memory(args, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(args + ["--out", str(out)] + (["--no-progress"] if args[0] != "bellman" else []))
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "would need about" in err and "is available" in err and "TiB" in err
+    assert not out.exists()  # refused before the output folder was even made
+
+
+def test_check_fits_names_both_figures():
+    with pytest.raises(ValueError, match=r"X would need about 2 GiB .* only 1 GiB is available"):
+        check_fits(2 * 2**30, "X", available=2**30)
+    check_fits(2**30, "X", available=2**30)  # exactly what is there: fine
+    assert format_bytes(1536) == "1.5 KiB" and format_bytes(3 * 2**40) == "3 TiB"
+
+
+def test_two_agent_memory_does_not_grow_with_runs():
+    from baselines.two_agent import two_agent_memory
+
+    assert two_agent_memory(10**9, 100) < 64 * 2**20  # chunks are folded in as they come
+    assert two_agent_memory(10**6, 10**9) > 2**40  # but every round is held
+
+
+def test_train_config_refuses_too_many_swarms():
+    pytest.importorskip("stable_baselines3")
+    from training.config import ConfigError, load_config
+
+    with pytest.raises(ConfigError, match=r"num_swarms: 100,000,000 swarms .* would need about"):
+        load_config("training/configs/ppo.yaml", "sparse-n10", ["num_swarms=100000000"])
+    cfg, _ = load_config("training/configs/ppo.yaml", "sparse-n10", [])
+    assert cfg.num_swarms == 64
+
+
+def test_workers_are_capped_to_chunks_and_cores(tmp_path, monkeypatch):
+    monkeypatch.setattr(study, "usable_cores", lambda: 2)
+    assert study.effective_workers(100, 10) == 2
+    assert study.effective_workers(100, 1) == 1
+    rc = main([
+        "topology", "--n-agents", "6", "--runs", "10", "--rounds", "20", "--groups", "complete",
+        "--workers", "100", "--no-progress", "--out", str(tmp_path),
+    ])  # fmt: skip
+    assert rc == 0
+    assert json.loads((tmp_path / "topology.json").read_text())["workers"] == 1  # one chunk
+
+
+class _CountingPool(ThreadPoolExecutor):
+    """A thread pool that counts the tasks submitted to it."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(max_workers=2)
+        self.submitted = 0
+
+    def submit(self, fn, *args):
+        self.submitted += 1
+        return super().submit(fn, *args)
+
+
+def test_map_chunks_keeps_a_bounded_number_of_chunks_in_flight(monkeypatch):
+    pools = []
+
+    def make(workers):
+        pools.append(_CountingPool())
+        return pools[-1]
+
+    monkeypatch.setattr(study, "usable_cores", lambda: 2)
+    monkeypatch.setattr(study, "process_pool", make)
+    ahead = []  # chunks submitted but not yet handed to the caller, at each result
+    for consumed, value in enumerate(study.imap_chunks(lambda x: x * x, list(range(100)), 2), 1):
+        ahead.append(pools[0].submitted - consumed)
+        assert value == (consumed - 1) ** 2
+    assert len(ahead) == 100 and max(ahead) < 4 * 2
+
+
+def test_map_chunks_rejects_bad_workers_before_any_work():
+    calls = []
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="workers"):
+            study.map_chunks(calls.append, [1, 2], bad)
+    assert calls == []
+
+
+@pytest.mark.parametrize("seconds", ["nan", "-1", "0", "inf", "x"])
+def test_bench_seconds_must_be_finite_and_positive(seconds, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["bench", "--seconds", seconds])
+    assert exc.value.code == 2
+    assert "finite number of seconds > 0" in capsys.readouterr().err
+
+
+def test_bench_json_folder_refused_before_measuring(tmp_path, capsys):
+    assert main(["bench", "--json", str(tmp_path)]) == 2
+    captured = capsys.readouterr()
+    assert "is a folder" in captured.err and captured.out == ""  # no row was measured
+
+
+def test_bench_json_unwritable_at_the_end_is_one_line(tmp_path, monkeypatch, capsys):
+    row = {"component": "core", "n_agents": 10, "batch": 1, "workers": 1,
+           "agent_steps_per_s": 1.0, "env_steps_per_s": 0.1}  # fmt: skip
+
+    def fake_bench(workers, seconds, report):
+        report(row)
+        return [row]
+
+    def denied(path, data):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr("swarm_env.bench.run_bench", fake_bench)
+    monkeypatch.setattr("swarm_env.cli.write_json", denied)
+    assert main(["bench", "--json", str(tmp_path / "b.json")]) == 1
+    captured = capsys.readouterr()
+    assert len(captured.err.strip().splitlines()) == 1
+    assert "Permission denied" in captured.err and "rows are printed above" in captured.err
+    assert "core" in captured.out
