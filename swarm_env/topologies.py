@@ -154,6 +154,7 @@ class RandomConnected(Topology):
                 )
             size = int(min(max(64, 2 * (batch - have)), 8192, self.max_candidates - tried))
             cand = uniform_in_ball(rng, (size, n_agents), dim, self.radius * vis)
+            check_coordinates(cand, vis, f"topology {self.name!r}")
             edges = np.empty(size, dtype=np.int64)
             components = np.empty(size, dtype=np.int64)
             _kernels.edges_and_components(cand, vis_sq, edges, components)

@@ -18,7 +18,13 @@ from swarm_env.metrics import (
     settled_agents,
 )
 from swarm_env.reference import reference_step
-from swarm_env.topologies import Complete, Path, custom_positions, initial_positions
+from swarm_env.topologies import (
+    Complete,
+    Path,
+    RandomConnected,
+    custom_positions,
+    initial_positions,
+)
 
 ZERO_BAND = ToleranceBand(margin=0.0, lock=0.0)
 
@@ -176,6 +182,8 @@ def test_a_step_refuses_positions_that_drifted_out_of_the_bound():
 def test_topologies_cannot_draw_outside_the_bound(rng):
     with pytest.raises(ValueError, match="topology 'complete' must lie within"):
         Complete(radius=2e5).sample(rng, 4, 3)
+    with pytest.raises(ValueError, match="topology 'wide' must lie within"):
+        RandomConnected("wide", radius=2e5, density=(0.0, 1.0)).sample(rng, 4, 3)
     with pytest.raises(ValueError, match="topology 'path' must lie within"):
         Path(spacing=0.9).sample(rng, 1, 300_000)
     assert np.abs(Complete(radius=0.9e5).sample(rng, 4, 3)).max() <= 1e5
