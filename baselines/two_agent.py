@@ -382,7 +382,9 @@ def run_two_agent(
 
     Raises:
         ValueError: naming the argument, for a non-positive size, a target outside (0, 1), a
-            negative seed, ``workers < 1`` or a drift distance outside [0, 1); before any work.
+            negative seed, ``workers < 1`` or a drift distance outside [0, 1); or, naming what
+            it would need and what is available, for sizes whose estimate
+            (``two_agent_memory``) exceeds the memory available; before any work.
     """
     runs, rounds, target, seed, workers, grid, samples = _validate(
         runs, rounds, target, seed, workers, drift_grid, drift_samples
