@@ -88,6 +88,15 @@ def _run_dir(args, seed=None, **extra):
     _INTERRUPTED[0] = f"its results had been written to {run.out}"
 
 
+def _say(text: str) -> None:
+    """Print while a run is still computing: a reader that went away (``| head``) must not
+    abort the run, so further output goes to the null device instead."""
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+
+
 def _check_memory(needed: int, what: str) -> None:
     from swarm_env.memory import check_fits
 
@@ -213,7 +222,7 @@ def cmd_topology(args) -> int:
             result = run_topology_study(config, workers=args.workers, progress=not args.no_progress)
             stem = "topology" if k == 0 else f"topology_n{config.n_agents}"
             write_topology(run.path, result, stem)
-            print(topology_summary(result), flush=True)
+            _say(topology_summary(result))
             results.append(result)
         topology_figures(run.path, results)
     print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
