@@ -1,4 +1,4 @@
-"""The Bellman (first-step) equation for the two-agent mean hitting time (SPEC 2.2).
+"""The Bellman (first-step) equation for the two-agent mean hitting time.
 
 With ``V = 1`` and ``a(z) = (1 - z) / 2`` the distance after one round from distance ``z`` is
 
@@ -162,7 +162,7 @@ def transition_rows(
 def start_row(cells: int, target: float, scheme: str = "linear") -> np.ndarray:
     """The row ``P_0`` of the first step from ``z = 0``, exact in the angles.
 
-    From coincidence ``D_1 = |sin(Delta / 2)|`` (SPEC 1.2) has the arcsine law
+    From coincidence ``D_1 = |sin(Delta / 2)|`` has the arcsine law
     ``P(D_1 <= x) = (2 / pi) arcsin x``, so the weight each unknown receives under either scheme
     is an integral of a linear function against it, in closed form with
     ``int x dP = -(2 / pi) sqrt(1 - x^2)``.

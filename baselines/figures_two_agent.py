@@ -1,4 +1,4 @@
-"""Figures of the two-agent experiment (SPEC 2.1), PNG via matplotlib's Agg canvas.
+"""Figures of the two-agent experiment, PNG via matplotlib's Agg canvas.
 
 Each function takes the dict returned by ``baselines.two_agent.run_two_agent`` (or its JSON),
 writes one PNG to ``path`` (atomically: a temporary file in the same folder, then renamed) and

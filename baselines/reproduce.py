@@ -1,4 +1,4 @@
-"""``swarm-env reproduce``: every experiment of SPEC 2, its JSON, CSV and figures, and REPORT.md.
+"""``swarm-env reproduce``: every experiment of the paper, its JSON, CSV and figures, and REPORT.md.
 
 Full size is the paper's: 1,000,000 two-agent runs of 100 rounds, the Bellman equation at
 (400, 256), (800, 512) and (1200, 1024), and the topology study at N = 10 (200 runs per group)
@@ -96,7 +96,7 @@ def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool =
     def keep(path) -> None:
         files.append(Path(path).name)
 
-    # Two agents (SPEC 2.1) and the Bellman equation (SPEC 2.2).
+    # Two agents and the Bellman equation.
     two = run_two_agent(
         runs=size.two_agent_runs, rounds=size.two_agent_rounds, target=0.97, seed=PAPER_SEED,
         workers=workers, progress=progress,
@@ -109,7 +109,7 @@ def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool =
     keep(f2.plot_occupancy(two, out / "two_agent_occupancy.png"))
     keep(f2.plot_hitting_times(two, out / "hitting_times.png", bellman[-1]["h0"]))
 
-    # The topology study (SPEC 2.3): N = 10, then the size sensitivity.
+    # The topology study: N = 10, then the size sensitivity.
     studies = {}
     for n, runs in [(10, size.topology_runs)] + [(m, size.size_runs) for m in size.sizes]:
         cfg = StudyConfig(n_agents=n, runs=runs, rounds=size.rounds, groups=GROUPS)
@@ -196,7 +196,7 @@ def _text_table(header, rows) -> str:
 
 
 def render_report(two, bellman, studies, size, quick, seconds) -> str:
-    """The Markdown report: each reproduced figure beside the paper's value where SPEC gives one."""
+    """The Markdown report: each reproduced figure beside the paper's value, where it has one."""
     ht = two["hitting_time"]
     rows = [
         ("E[D_1] (V = 1, D_0 = 0)", _fmt(two["mean_d1"]), f"± {_fmt(two.get('mean_d1_se'), 5)}",

@@ -1,4 +1,4 @@
-"""The two-agent experiment (SPEC 2.1): the random policy from coincidence, a million times.
+"""The two-agent experiment: the random policy from coincidence, a million times.
 
 Two agents start at the same point (``D_0 = 0``) with ``V = 1``; every round each draws a uniform
 direction and jumps its full certified radius. ``D_t = ||p_2(t) - p_1(t)||`` is recorded after
@@ -366,7 +366,7 @@ def run_two_agent(
         drift_samples: one-step samples per grid distance; default ``runs``.
 
     Returns:
-        A JSON-serialisable dict: the keys of SPEC 5.3 (``runs``, ``rounds``, ``target``,
+        A JSON-serialisable dict: the keys of ``two_agent.json`` (``runs``, ``rounds``, ``target``,
         ``seed``, ``mean_d1``, ``mean_d1_sq``, ``hitting_time`` {``mean``, ``se``, ``std``,
         ``median``, ``quantiles``}, ``not_entered_fraction``, ``mean_exceeds_round``,
         ``occupancy_at_mean_exceeds_round``, ``entered_at_mean_exceeds_round``, ``drift`` (list of

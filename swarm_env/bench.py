@@ -6,7 +6,7 @@ absorbing is replaced by a fresh draw before the next step (the time of the redr
 so no measured step starts from a frozen configuration. With ``workers`` W > 1, W processes run
 the same measurement at the same time and their rates are added.
 
-Rows (SPEC 5.3): ``component``, ``n_agents``, ``batch``, ``workers``, ``agent_steps_per_s`` and
+Rows: ``component``, ``n_agents``, ``batch``, ``workers``, ``agent_steps_per_s`` and
 ``env_steps_per_s`` (for the core: swarm-rounds per second, one swarm stepping once). The
 ``parallel_env`` row times the PettingZoo environment (one swarm of N = 10) through the full dict
 API, as ``examples/bench_vs_mpe.py`` does beside mpe2.

@@ -590,7 +590,7 @@ def build_parser() -> argparse.ArgumentParser:
         dest="command", required=True, metavar="COMMAND", parser_class=_Parser
     )
 
-    p = sub.add_parser("topology", help="the topology study (SPEC 2.3)")
+    p = sub.add_parser("topology", help="the topology study")
     p.add_argument(
         "--n-agents", type=_sizes, default=[10],
         help="agents per swarm, or several (10,20,50) for the size study; the first writes "
@@ -608,7 +608,7 @@ def build_parser() -> argparse.ArgumentParser:
     _run_options(p)
     p.set_defaults(func=cmd_topology)
 
-    p = sub.add_parser("two-agent", help="the two-agent Monte Carlo (SPEC 2.1)")
+    p = sub.add_parser("two-agent", help="the two-agent Monte Carlo")
     p.add_argument("--runs", type=_positive_int, default=1_000_000, help="runs [1000000]")
     p.add_argument("--rounds", type=_positive_int, default=100, help="rounds per run [100]")
     p.add_argument("--target", type=_target, default=0.97, help="target b in (0, 1) [0.97]")
@@ -616,7 +616,7 @@ def build_parser() -> argparse.ArgumentParser:
     _run_options(p)
     p.set_defaults(func=cmd_two_agent)
 
-    p = sub.add_parser("bellman", help="the Bellman equation of the mean hitting time (SPEC 2.2)")
+    p = sub.add_parser("bellman", help="the Bellman equation of the mean hitting time")
     p.add_argument("--cells", type=_positive_int, default=400, help="cells M [400]")
     p.add_argument("--quadrature", type=_positive_int, default=256, help="points Q per angle [256]")
     p.add_argument("--target", type=_target, default=0.97, help="target b in (0, 1) [0.97]")

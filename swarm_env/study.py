@@ -1,4 +1,4 @@
-"""The topology study (SPEC 2.3): many swarms per initial-topology group under a policy.
+"""The topology study: many swarms per initial-topology group under a policy.
 
 Runs are simulated in fixed chunks of ``CHUNK_RUNS`` swarms. Chunk ``c`` of a group draws its
 initial configurations and its directions from ``SeedSequence(seed + GROUP_SEED_OFFSETS[group],

@@ -1,4 +1,4 @@
-"""The Bellman equation of the two-agent mean hitting time (SPEC 2.2)."""
+"""The Bellman equation of the two-agent mean hitting time."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ CONTRACT = {"cells", "quadrature", "target", "h0", "residual", "seconds"}
 
 
 def _next_distance(z: np.ndarray, th1: np.ndarray, th2: np.ndarray) -> np.ndarray:
-    """SPEC 2.2's ``F(z, th1, th2)``, written out literally."""
+    """The chain's ``F(z, th1, th2)``, written out literally."""
     a = (1.0 - z) / 2.0
     return np.sqrt(
         (z + a * (np.cos(th2) - np.cos(th1))) ** 2 + a**2 * (np.sin(th2) - np.sin(th1)) ** 2
@@ -111,7 +111,7 @@ def test_refinement_stays_within_the_coarse_error(ladder, scheme):
 
 
 def _chain_hitting_times(runs: int, target: float, seed: int) -> np.ndarray:
-    """Direct Monte Carlo of SPEC 2.2's chain ``Z_{t+1} = F(Z_t, th1, th2)`` from ``Z_0 = 0``."""
+    """Direct Monte Carlo of the chain ``Z_{t+1} = F(Z_t, th1, th2)`` from ``Z_0 = 0``."""
     rng = np.random.default_rng(seed)
     z = np.zeros(runs)
     tau = np.zeros(runs, dtype=np.int64)

@@ -1,4 +1,4 @@
-"""The topology study runner and the command line (SPEC 2.3, 5.3)."""
+"""The topology study runner and the command line."""
 
 import csv
 import json
@@ -147,7 +147,7 @@ def test_cli_bench_json_rows(tmp_path, capsys):
 
 
 def test_zero_band_needs_the_exact_check_and_it_holds():
-    """SPEC 1.3: with margin = lock = 0, float64 rounding would lose edges in the study; the
+    """With margin = lock = 0, float64 rounding would lose edges in the study; the
     exact check reverts those moves and no edge is lost."""
     from swarm_env.band import ToleranceBand
 

@@ -1,4 +1,4 @@
-"""The two-agent Monte Carlo (SPEC 2.1): statistics against theory, determinism, the contract.
+"""The two-agent Monte Carlo: statistics against theory, determinism, the contract.
 
 Statistical checks use fixed seeds and a tolerance of 4 standard errors (a false alarm about once
 in 16,000 checks), plus, against the Bellman value, a bound on its discretisation error.
