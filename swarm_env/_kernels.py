@@ -187,134 +187,151 @@ def _move(req, b, i, r, fraction, old, now):
         now[k, i] = old[k, i] + scale * (req[b, i, k] / big) * fraction
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _shielded_swarm(
-    pos, req, b, visibility, vis_sq, margin, boundary_range,
+@njit(cache=True, nogil=True)
+def _step(
+    pos, req, active, visibility, vis_sq, margin, boundary_range,
     new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
-    old, now, old_sq, row, far_sq,
     write_view, ranges, visible, n_neighbors, view_radius, diameter,
 ):  # fmt: skip
-    """The shielded move of swarm ``b`` (see ``shielded_step``); with ``write_view`` also the
-    range view of its new positions and the range of its farthest pair (``diameter[b]``)."""
-    n, dim = pos.shape[1], pos.shape[2]
-    for i in range(n):
-        for k in range(dim):
-            old[k, i] = pos[b, i, k]
-    # Ranges before the move, and each agent's farthest visible neighbour.
-    for i in range(n):
-        far_sq[i] = -1.0
-    for i in range(n):
-        _row(old, i, i + 1, n, old_sq[i])
-        acc = far_sq[i]
-        for j in range(i + 1, n):
-            s = old_sq[i, j]
-            v = s if s <= vis_sq else -1.0
-            acc = max(acc, v)
-            far_sq[j] = max(far_sq[j], v)
-        far_sq[i] = acc
-    # The shield: scale each request to its agent's certified radius.
-    for i in range(n):
-        far, r = _radius(far_sq[i], visibility, margin, boundary_range)
-        farthest[b, i] = far
-        radius[b, i] = r
-        if r == 0.0:
+    """``shielded_step``; with ``write_view`` (every swarm active) also the range view of the
+    new positions and each swarm's diameter, as ``observed_shielded_step`` documents. One body
+    for both: the shield is written once."""
+    batch, n, dim = pos.shape
+    old = np.empty((dim, n))  # coordinates of one swarm, one row per axis
+    now = np.empty((dim, n))
+    old_sq = np.empty((n, n))
+    row = np.empty(n)
+    far_sq = np.empty(n)
+    for b in range(batch):
+        if not active[b]:
+            for i in range(n):
+                radius[b, i] = 0.0
+                farthest[b, i] = farthest_next[b, i]
+                for k in range(dim):
+                    new_pos[b, i, k] = pos[b, i, k]
+            lost[b] = 0
+            gained[b] = 0
+            reverted[b] = 0
+            absorbing_next[b] = True
+            continue
+        for i in range(n):
             for k in range(dim):
-                now[k, i] = old[k, i]
-            continue
-        norm_sq = 0.0
-        for k in range(dim):
-            norm_sq += req[b, i, k] * req[b, i, k]
-        if norm_sq == np.inf:  # a finite request too long to square: see _move
-            _move(req, b, i, r, 1.0, old, now)
-            continue
-        scale = r if norm_sq <= 1.0 else r / np.sqrt(norm_sq)
-        for k in range(dim):
-            now[k, i] = old[k, i] + scale * req[b, i, k]
-    # Edge accounting on the new positions, with the exact no-loss check.
-    n_reverted = 0
-    first_cut = True
-    while True:
-        n_lost = 0
-        n_gained = 0
-        widest = 0.0
+                old[k, i] = pos[b, i, k]
+        # Ranges before the move, and each agent's farthest visible neighbour.
         for i in range(n):
             far_sq[i] = -1.0
-            if write_view:
-                n_neighbors[b, i] = 0
-                ranges[b, i, i] = 0.0
-                visible[b, i, i] = False
         for i in range(n):
-            _row(now, i, i + 1, n, row)
+            _row(old, i, i + 1, n, old_sq[i])
             acc = far_sq[i]
             for j in range(i + 1, n):
-                s = row[j]
-                was = old_sq[i, j] <= vis_sq
-                see = s <= vis_sq
-                n_gained += see and not was
-                n_lost += was and not see
-                v = s if see else -1.0
+                s = old_sq[i, j]
+                v = s if s <= vis_sq else -1.0
                 acc = max(acc, v)
                 far_sq[j] = max(far_sq[j], v)
-                if write_view:
-                    d = np.sqrt(s)
-                    ranges[b, i, j] = d
-                    ranges[b, j, i] = d
-                    visible[b, i, j] = see
-                    visible[b, j, i] = see
-                    widest = max(widest, s)
-                    if see:
-                        n_neighbors[b, i] += 1
-                        n_neighbors[b, j] += 1
             far_sq[i] = acc
-        if n_lost == 0:
-            break
-        # Never with a margin >= band.MARGIN_FLOOR inside the coordinate bound: halve the moves
-        # of both endpoints of each lost edge (once per pass) and check again. The diagonal of
-        # old_sq (never read) counts each agent's halvings, negated while marked in a pass.
-        if first_cut:
-            first_cut = False
-            for i in range(n):
-                old_sq[i, i] = 0.0
+        # The shield: scale each request to its agent's certified radius.
         for i in range(n):
-            _row(now, i, i + 1, n, row)
-            for j in range(i + 1, n):
-                if old_sq[i, j] <= vis_sq and row[j] > vis_sq:
-                    for m in (i, j):
-                        if old_sq[m, m] >= 0.0:
-                            old_sq[m, m] = -old_sq[m, m] - 1.0
-        for m in range(n):
-            if old_sq[m, m] >= 0.0:
-                continue
-            cuts = -old_sq[m, m]
-            old_sq[m, m] = cuts
-            moved = False
-            for k in range(dim):
-                moved = moved or now[k, m] != old[k, m]
-            n_reverted += moved and cuts == 1.0
-            if cuts > _MAX_HALVINGS or radius[b, m] == 0.0:
+            far, r = _radius(far_sq[i], visibility, margin, boundary_range)
+            farthest[b, i] = far
+            radius[b, i] = r
+            if r == 0.0:
                 for k in range(dim):
-                    now[k, m] = old[k, m]
+                    now[k, i] = old[k, i]
                 continue
-            _move(req, b, m, radius[b, m], 0.5**cuts, old, now)
-    lost[b] = n_lost
-    gained[b] = n_gained
-    reverted[b] = n_reverted
-    frozen = True
-    for i in range(n):
-        for k in range(dim):
-            new_pos[b, i, k] = now[k, i]
-        far, r = _radius(far_sq[i], visibility, margin, boundary_range)
-        farthest_next[b, i] = far
-        if write_view:
-            view_radius[b, i] = r
-        frozen = frozen and far >= boundary_range
-    # Every agent locked, or else every free one settled (never with the default band inside
-    # the coordinate bound: see band).
-    absorbing_next[b] = frozen or _all_settled(
-        now, farthest_next, b, visibility, margin, boundary_range
-    )
-    if write_view:
-        diameter[b] = np.sqrt(widest)
+            norm_sq = 0.0
+            for k in range(dim):
+                norm_sq += req[b, i, k] * req[b, i, k]
+            if norm_sq == np.inf:  # a finite request too long to square: see _move
+                _move(req, b, i, r, 1.0, old, now)
+                continue
+            scale = r if norm_sq <= 1.0 else r / np.sqrt(norm_sq)
+            for k in range(dim):
+                now[k, i] = old[k, i] + scale * req[b, i, k]
+        # Edge accounting on the new positions, with the exact no-loss check.
+        n_reverted = 0
+        first_cut = True
+        while True:
+            n_lost = 0
+            n_gained = 0
+            widest = 0.0
+            for i in range(n):
+                far_sq[i] = -1.0
+                if write_view:
+                    n_neighbors[b, i] = 0
+                    ranges[b, i, i] = 0.0
+                    visible[b, i, i] = False
+            for i in range(n):
+                _row(now, i, i + 1, n, row)
+                acc = far_sq[i]
+                for j in range(i + 1, n):
+                    s = row[j]
+                    was = old_sq[i, j] <= vis_sq
+                    see = s <= vis_sq
+                    n_gained += see and not was
+                    n_lost += was and not see
+                    v = s if see else -1.0
+                    acc = max(acc, v)
+                    far_sq[j] = max(far_sq[j], v)
+                    if write_view:
+                        d = np.sqrt(s)
+                        ranges[b, i, j] = d
+                        ranges[b, j, i] = d
+                        visible[b, i, j] = see
+                        visible[b, j, i] = see
+                        widest = max(widest, s)
+                        if see:
+                            n_neighbors[b, i] += 1
+                            n_neighbors[b, j] += 1
+                far_sq[i] = acc
+            if write_view:
+                diameter[b] = np.sqrt(widest)
+            if n_lost == 0:
+                break
+            # Never with a margin >= band.MARGIN_FLOOR inside the coordinate bound: halve the moves
+            # of both endpoints of each lost edge (once per pass) and check again. The diagonal of
+            # old_sq (never read) counts each agent's halvings, negated while marked in a pass.
+            if first_cut:
+                first_cut = False
+                for i in range(n):
+                    old_sq[i, i] = 0.0
+            for i in range(n):
+                _row(now, i, i + 1, n, row)
+                for j in range(i + 1, n):
+                    if old_sq[i, j] <= vis_sq and row[j] > vis_sq:
+                        for m in (i, j):
+                            if old_sq[m, m] >= 0.0:
+                                old_sq[m, m] = -old_sq[m, m] - 1.0
+            for m in range(n):
+                if old_sq[m, m] >= 0.0:
+                    continue
+                cuts = -old_sq[m, m]
+                old_sq[m, m] = cuts
+                moved = False
+                for k in range(dim):
+                    moved = moved or now[k, m] != old[k, m]
+                n_reverted += moved and cuts == 1.0
+                if cuts > _MAX_HALVINGS or radius[b, m] == 0.0:
+                    for k in range(dim):
+                        now[k, m] = old[k, m]
+                    continue
+                _move(req, b, m, radius[b, m], 0.5**cuts, old, now)
+        lost[b] = n_lost
+        gained[b] = n_gained
+        reverted[b] = n_reverted
+        frozen = True
+        for i in range(n):
+            for k in range(dim):
+                new_pos[b, i, k] = now[k, i]
+            far, r = _radius(far_sq[i], visibility, margin, boundary_range)
+            farthest_next[b, i] = far
+            if write_view:
+                view_radius[b, i] = r
+            frozen = frozen and far >= boundary_range
+        # Every agent locked, or else every free one settled (never with the default band inside
+        # the coordinate bound: see band).
+        absorbing_next[b] = frozen or _all_settled(
+            now, farthest_next, b, visibility, margin, boundary_range
+        )
 
 
 @njit(cache=True, nogil=True)
@@ -349,35 +366,13 @@ def shielded_step(
     is taken as absorbing: it is copied unchanged and its ``farthest`` is taken from
     ``farthest_next`` as passed in.
     """
-    batch, n, dim = pos.shape
-    old = np.empty((dim, n))  # coordinates of one swarm, one row per axis
-    now = np.empty((dim, n))
-    old_sq = np.empty((n, n))
-    row = np.empty(n)
-    far_sq = np.empty(n)
-    no_ranges = np.empty((0, 0, 0))
-    no_visible = np.empty((0, 0, 0), dtype=np.bool_)
-    no_counts = np.empty((0, 0), dtype=np.int64)
-    no_radius = np.empty((0, 0))
-    no_diameter = np.empty(0)
-    for b in range(batch):
-        if not active[b]:
-            for i in range(n):
-                radius[b, i] = 0.0
-                farthest[b, i] = farthest_next[b, i]
-                for k in range(dim):
-                    new_pos[b, i, k] = pos[b, i, k]
-            lost[b] = 0
-            gained[b] = 0
-            reverted[b] = 0
-            absorbing_next[b] = True
-            continue
-        _shielded_swarm(
-            pos, req, b, visibility, vis_sq, margin, boundary_range,
-            new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
-            old, now, old_sq, row, far_sq,
-            False, no_ranges, no_visible, no_counts, no_radius, no_diameter,
-        )  # fmt: skip
+    n = pos.shape[1]
+    _step(
+        pos, req, active, visibility, vis_sq, margin, boundary_range,
+        new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
+        False, np.empty((0, n, n)), np.empty((0, n, n), dtype=np.bool_),
+        np.empty((0, n), dtype=np.int64), np.empty((0, n)), np.empty(0),
+    )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
@@ -391,19 +386,11 @@ def observed_shielded_step(
     is its ``d_max`` and ``view_radius`` its certified radius), equal bit for bit to
     ``range_view`` of the new positions, and ``diameter[b]``, the range of swarm ``b``'s farthest
     pair (``sqrt`` of the largest squared range, which is the largest range)."""
-    batch, n, dim = pos.shape
-    old = np.empty((dim, n))
-    now = np.empty((dim, n))
-    old_sq = np.empty((n, n))
-    row = np.empty(n)
-    far_sq = np.empty(n)
-    for b in range(batch):
-        _shielded_swarm(
-            pos, req, b, visibility, vis_sq, margin, boundary_range,
-            new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
-            old, now, old_sq, row, far_sq,
-            True, ranges, visible, n_neighbors, view_radius, diameter,
-        )  # fmt: skip
+    _step(
+        pos, req, np.ones(pos.shape[0], dtype=np.bool_), visibility, vis_sq, margin,
+        boundary_range, new_pos, radius, farthest, farthest_next, lost, gained, reverted,
+        absorbing_next, True, ranges, visible, n_neighbors, view_radius, diameter,
+    )  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
