@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,13 +40,20 @@ from gymnasium.utils import seeding
 
 from swarm_env import _kernels, metrics
 from swarm_env.actions import ACTIONS, draw_body_frames
-from swarm_env.core import RangeView, StepResult, range_sq_threshold
+from swarm_env.core import (
+    RangeView,
+    StepResult,
+    check_coordinates,
+    coordinate_limit,
+    range_sq_threshold,
+)
+from swarm_env.memory import available_bytes, format_bytes
 from swarm_env.observations import History, make_encoding, observation_bounds
 from swarm_env.options import EnvOptions
 from swarm_env.rewards import REWARDS
 from swarm_env.topologies import custom_positions
 
-__all__ = ["Engine", "SwarmState", "Transition", "available_memory"]
+__all__ = ["Engine", "SwarmState", "Transition"]
 
 
 @dataclass
@@ -137,25 +143,6 @@ class Transition:
     result: StepResult
 
 
-def available_memory() -> int:
-    """Bytes of memory available to a new allocation (MemAvailable on Linux)."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return 1 << 40  # unknown: do not refuse
-
-
-def _gib(nbytes: float) -> str:
-    return f"{nbytes / 2**30:.3g} GiB"
-
-
 class Engine:
     """The rules of ``options`` for batches of swarms; holds no per-swarm state.
 
@@ -179,16 +166,15 @@ class Engine:
         )
         self.action = ACTIONS[o.action_type](o.dim, o.n_directions)
         self.reward = REWARDS[o.reward]
+        self.obs_size = self.encoding.frame_size * (o.history + 1) + o.history * o.dim
+        self.check_memory(1)  # before the observation bounds, which may be large themselves
         self.obs_low, self.obs_high = observation_bounds(self.encoding, o.history, o.dim)
         self.vis_sq = range_sq_threshold(o.visibility)
         self.boundary_range = o.band.boundary_range(o.visibility)
+        self.coordinate_limit = coordinate_limit(o.visibility)
         self._active: np.ndarray | None = None
 
     # -- spaces ---------------------------------------------------------------------------------
-
-    @property
-    def obs_size(self) -> int:
-        return self.obs_low.size
 
     def observation_space(self) -> spaces.Box:
         """A new observation space of one agent."""
@@ -219,14 +205,15 @@ class Engine:
         """ValueError, before allocating, when ``num_swarms`` swarms would not fit in memory."""
         per_swarm = self.bytes_per_swarm()
         need = per_swarm * num_swarms + 2 * 4 * self.obs_size  # and the space's bounds
-        budget = available_memory() // 2
+        budget = available_bytes() // 2  # the rest is the learner's and the other processes'
         if need > budget:
             fit = max(int((budget - 8 * self.obs_size) // per_swarm), 0)
             o = self.options
             raise ValueError(
                 f"{num_swarms} swarm(s) of n_agents={o.n_agents} with obs_mode={o.obs_mode!r}, "
-                f"history={o.history} would need about {_gib(need)} of memory; half of the "
-                f"available memory is {_gib(budget)} (about {fit} such swarm(s) fit)"
+                f"history={o.history} would need about {format_bytes(need)} of memory; a state "
+                f"may take half of the memory available, {format_bytes(budget)} (about {fit} "
+                "such swarm(s) fit)"
             )
 
     def new_state(self, num_swarms: int) -> SwarmState:
@@ -310,7 +297,7 @@ class Engine:
             state.tree[idx] = metrics.spanning_tree(starts, vis)
         view = self._view(starts)
         _set_rows(state.view, idx, view)
-        state.absorbing[idx] = (view.farthest >= self.boundary_range).all(axis=1)
+        state.absorbing[idx] = metrics.is_absorbing(starts, vis, self.band)
         diameter = view.ranges.max(axis=(1, 2)) / vis
         state.diameter[idx] = diameter
         tree = None if state.tree is None else state.tree[idx]
@@ -318,27 +305,44 @@ class Engine:
         state.started = True
         return state.history.reset(self.encoding.frames(view, vis), idx)
 
-    def advance(self, state: SwarmState, world: np.ndarray, active=None) -> StepResult:
+    def advance(
+        self, state: SwarmState, world: np.ndarray, active=None, observe: bool = False
+    ) -> StepResult:
         """The model's round on world-frame requests ``(B, n, dim)`` (finite; longer than 1 they
         are projected onto the unit sphere): every agent of an ``active`` swarm moves by its
         certified radius times its request. Updates positions, ``cycle``, the edge counters,
-        ``connected`` and ``absorbing``; not the view (``step`` does that).
+        ``connected`` and ``absorbing``; with ``observe`` also ``view`` and ``diameter`` (in the
+        same pass over the pairs; every swarm must then be active).
 
         ``active`` ``(B,)`` (default all): swarms left out must be absorbing; they stay as they
         are (their ``cycle`` still counts). The returned arrays are buffers of the state, valid
         until the next ``advance``: copy what you keep.
         """
-        b = state.num_swarms
-        if active is None:
-            active = self._all_active(b)
+        # As core.step: beyond the bound the band's rounding argument ends (``step`` truncates
+        # an episode there; a caller who goes on gets this ValueError).
+        check_coordinates(state.positions, self.visibility)
         out = state.next_round()
-        out.farthest_next[:] = state.view.farthest  # what the kernel keeps for inactive swarms
-        _kernels.shielded_step(
-            state.positions, np.ascontiguousarray(world, dtype=np.float64), active,
-            self.visibility, self.vis_sq, self.band.margin, self.boundary_range,
+        req = np.ascontiguousarray(world, dtype=np.float64)
+        args = (self.visibility, self.vis_sq, self.band.margin, self.boundary_range)
+        outs = (
             out.positions, out.radius, out.farthest, out.farthest_next, out.edges_lost,
             out.edges_gained, out.reverted, out.absorbing,
         )  # fmt: skip
+        if observe:
+            if active is not None and not np.all(active):
+                raise ValueError("advance(observe=True) moves every swarm: active must be all")
+            view = state.view
+            _kernels.observed_shielded_step(
+                state.positions, req, *args, *outs, view.ranges, view.visible, view.n_neighbors,
+                view.radius, state.diameter,
+            )  # fmt: skip
+            np.copyto(view.farthest, out.farthest_next)
+            state.diameter /= self.visibility
+        else:
+            if active is None:
+                active = self._all_active(state.num_swarms)
+            out.farthest_next[:] = state.view.farthest  # kept for the inactive swarms
+            _kernels.shielded_step(state.positions, req, active, *args, *outs)
         state.positions, state.spare_positions = out.positions, state.positions
         state.cycle += 1
         state.edges_lost += out.edges_lost
@@ -366,12 +370,12 @@ class Engine:
         b, n, d = state.num_swarms, self.n_agents, self.dim
         body = self.action.decode(actions, names).reshape(b, n, d)
         world = body if self.options.compass else np.matmul(state.frames, body[..., None])[..., 0]
-        result = self.advance(state, world)
-        vis = self.visibility
-        view = self._view(state.positions)
-        state.view = view
-        state.diameter = view.ranges.max(axis=(1, 2)) / vis
-        measure = self.reward.measure(state.positions, view, state.diameter, state.tree, vis)
+        result = self.advance(state, world, observe=True)
+        vis, view = self.visibility, state.view
+        # A copy: a measure may be one of the state's arrays (the diameter), updated in place.
+        measure = np.array(
+            self.reward.measure(state.positions, view, state.diameter, state.tree, vis)
+        )
         rewards = measure - state.measure
         state.measure = measure
         obs = state.history.push(self.encoding.frames(view, vis), body)
@@ -379,10 +383,16 @@ class Engine:
             observations=obs,
             rewards=rewards,
             terminated=result.absorbing.copy(),
-            truncated=state.cycle >= self.max_cycles,
+            truncated=(state.cycle >= self.max_cycles) | self.out_of_bounds(state),
             requests=body,
             result=result,
         )
+
+    def out_of_bounds(self, state: SwarmState) -> np.ndarray:
+        """``(B,)`` swarms with a coordinate beyond ``core.COORDINATE_BOUND * V`` (``1e5 V``),
+        where the tolerance band's rounding argument ends: their episode is truncated. A round
+        moves an agent at most ``V / 2``, so only ``2e5`` rounds of drift can get there."""
+        return np.abs(state.positions).max(axis=(1, 2)) > self.coordinate_limit
 
     def range_view(self, positions: np.ndarray) -> RangeView:
         """What the agents of ``positions`` ``(B, n, dim)`` sense (``core.range_view``, with the

@@ -1,0 +1,137 @@
+"""The engine: its fused round equals the core's, its state is explicit, its sizes are checked."""
+
+import resource
+
+import numpy as np
+import pytest
+from conftest import away_from_farthest, independent_edges, random_tree_configuration
+
+import swarm_env
+from swarm_env.batch import SwarmBatch
+from swarm_env import _kernels, core, metrics
+from swarm_env.band import ToleranceBand
+from swarm_env.engine import Engine
+from swarm_env.options import EnvOptions
+
+
+def engine(**options) -> Engine:
+    return Engine(EnvOptions.from_kwargs(**options))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("band", [ToleranceBand(), ToleranceBand(0.0, 0.0)])
+def test_the_observed_round_is_the_core_step_and_range_view_bit_for_bit(dim, band, rng):
+    vis = 1.7
+    eng = engine(n_agents=9, dim=dim, visibility=vis, topology="complete", compass=True,
+                 band_margin=band.margin, band_lock=band.lock)  # fmt: skip
+    pos = random_tree_configuration(rng, 40, 9, dim, vis, reach=0.999)
+    state = eng.new_state(40)
+    eng.reset(state, None, dict(enumerate(pos)))
+    for t in range(30):
+        # Worst case half of the time: everybody straight away from its farthest neighbour.
+        req = away_from_farthest(state.positions, vis) if t % 2 else rng.uniform(-1, 1, pos.shape)
+        expect = core.step(state.positions, req, vis, band)
+        view = core.range_view(expect.positions, vis, band)
+        got = eng.advance(state, req, observe=True)
+        assert np.array_equal(state.positions, expect.positions)
+        for name in ("radius", "farthest", "edges_lost", "edges_gained", "reverted", "absorbing"):
+            assert np.array_equal(getattr(got, name), getattr(expect, name)), name
+        for name in ("ranges", "visible", "n_neighbors", "farthest", "radius"):
+            assert np.array_equal(getattr(state.view, name), getattr(view, name)), name
+        assert np.array_equal(state.diameter, metrics.normalized_diameter(expect.positions, vis))
+        assert not got.edges_lost.any()
+        assert (independent_edges(state.positions, vis) >= independent_edges(pos, vis)).all()
+        pos = state.positions.copy()
+
+
+def test_inactive_swarms_stay_and_a_copy_is_independent(rng):
+    eng = engine(n_agents=6, topology="dense")
+    state = eng.new_state(4)
+    eng.seed(state, [1, 2, 3, 4])
+    eng.reset(state)
+    snapshot = state.copy()
+    active = np.array([True, False, True, False])
+    before = state.positions.copy()
+    eng.advance(state, rng.uniform(-1, 1, (4, 6, 2)), active=active)
+    assert np.array_equal(state.positions[~active], before[~active])
+    assert not np.array_equal(state.positions[active], before[active])
+    assert np.array_equal(snapshot.positions, before)  # the copy did not move
+    assert (state.cycle == 1).all() and (snapshot.cycle == 0).all()
+
+
+def test_edges_and_components_agree_with_the_graph(rng):
+    vis = 1.0
+    cand = rng.uniform(-1.5, 1.5, (300, 8, 2))
+    edges = np.empty(300, dtype=np.int64)
+    comps = np.empty(300, dtype=np.int64)
+    _kernels.edges_and_components(cand, core.range_sq_threshold(vis), edges, comps)
+    assert np.array_equal(edges, metrics.edge_count(cand, vis))
+    assert np.array_equal(comps, metrics.n_components(cand, vis))
+    assert len(set(comps.tolist())) > 2  # the sample has connected and split configurations
+
+
+@pytest.mark.parametrize(
+    "options, what",
+    [({"n_agents": 100_000, "topology": "complete"}, "n_agents=100000"),
+     ({"n_agents": 10, "history": 10**7}, "history=10000000")],
+)  # fmt: skip
+def test_a_state_too_large_for_memory_is_refused_before_allocating(options, what):
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    with pytest.raises(ValueError, match=rf"{what}.*would need about .* GiB.*available"):
+        swarm_env.parallel_env(**options)
+    # Refused from the estimate: the process's peak memory did not grow by 100 MiB.
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - peak < 100 * 1024
+
+
+def test_options_are_strict_about_types():
+    for bad, message in [
+        ({"dim": 2.0}, "dim must be 2 or 3"),
+        ({"visibility": "1"}, "visibility must be a real number"),
+        ({"visibility": True}, "visibility must be a real number"),
+        ({"compass": 1}, "compass must be True or False"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            EnvOptions.from_kwargs(**bad)
+    with pytest.raises(TypeError, match="n_agent"):
+        EnvOptions.from_kwargs(n_agent=3)
+    opts = EnvOptions.from_kwargs(n_agents=np.int64(5), topology="complete")
+    assert opts.n_agents == 5 and type(opts.n_agents) is int and opts.max_neighbors == 4
+    assert EnvOptions.from_kwargs(**opts.as_dict()) == opts
+    assert opts.replace(n_agents=7).max_neighbors == 6
+
+
+@pytest.mark.parametrize(
+    "action_type, action, message",
+    [("vector", np.array([True, False]), "agent 'agent_1' must be a real array"),
+     ("vector", np.array([1 + 1j, 0]), "agent 'agent_1' must be a real array"),
+     ("discrete", True, "agent 'agent_1' must be an integer"),
+     ("discrete", np.bool_(True), "agent 'agent_1' must be an integer")],
+)  # fmt: skip
+def test_bool_and_complex_actions_are_refused(action_type, action, message):
+    env = swarm_env.parallel_env(n_agents=4, topology="complete", action_type=action_type)
+    env.reset(seed=0)
+    good = 1 if action_type == "discrete" else np.zeros(2, np.float32)
+    actions = {a: good for a in env.agents}
+    actions["agent_1"] = action
+    with pytest.raises(ValueError, match=message):
+        env.step(actions)
+    with pytest.raises(ValueError, match="bool|complex"):
+        env.engine.action.decode(np.array([[True, False]] * 4) if action_type == "vector"
+                                 else np.array([True] * 4))  # fmt: skip
+
+
+def test_an_episode_is_truncated_where_the_coordinate_bound_ends():
+    from swarm_env.core import COORDINATE_BOUND
+
+    env = swarm_env.parallel_env(n_agents=3, topology="complete", compass=True, max_cycles=50)
+    edge = COORDINATE_BOUND - 0.3  # a round moves at most V / 2: the next one crosses the bound
+    start = np.array([[edge, 0.0], [edge - 0.1, 0.0], [edge - 0.05, 0.05]])
+    env.reset(options={"positions": start})
+    _, _, terms, truncs, _ = env.step({a: np.array([1.0, 0.0], np.float32) for a in env.agents})
+    assert env.positions[:, 0].max() > COORDINATE_BOUND  # past it, not refused mid-episode
+    assert all(truncs.values()) and not any(terms.values()) and not env.agents
+    batch = SwarmBatch(1, n_agents=3, topology="complete", compass=True)
+    batch.reset_swarms(None, {0: start})
+    batch.step(np.tile([1.0, 0.0], (3, 1)))
+    with pytest.raises(ValueError, match="must lie within"):  # going on past the end: refused
+        batch.step(np.tile([1.0, 0.0], (3, 1)))

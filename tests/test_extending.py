@@ -1,0 +1,83 @@
+"""The README's "Extending" recipes (examples/extending.py): each registered extension works."""
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import swarm_env
+from swarm_env.batch import SwarmBatch
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "extending.py"
+
+
+@pytest.fixture(scope="module")
+def ext():
+    spec = importlib.util.spec_from_file_location("extending_example", EXAMPLE)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
+    spec.loader.exec_module(module)
+    module.register_all()
+    yield module
+    # Leave the registries as other tests expect them ("mixed" draws from every topology).
+    from swarm_env.actions import ACTIONS
+    from swarm_env.observations import OBSERVATIONS
+    from swarm_env.rewards import REWARDS
+    from swarm_env.topologies import TOPOLOGIES
+
+    for registry, name in ((REWARDS, "mean_degree"), (OBSERVATIONS, "nearest"),
+                           (ACTIONS, "throttle"), (TOPOLOGIES, "ring")):  # fmt: skip
+        registry.pop(name, None)
+
+
+def test_the_example_runs_and_keeps_every_edge():
+    out = subprocess.run(
+        [sys.executable, str(EXAMPLE)], capture_output=True, text=True, check=True
+    ).stdout
+    assert "edges lost: 0, connected: True" in out
+
+
+def test_a_registered_reward_is_the_change_of_its_measure(ext):
+    env = swarm_env.parallel_env(n_agents=8, topology="sparse", reward="mean_degree")
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    degree = lambda: env.engine.range_view(env._state.positions).n_neighbors.mean()  # noqa: E731
+    before = degree()
+    _, rewards, _, _, _ = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+    assert rewards["agent_0"] == pytest.approx(degree() - before, abs=1e-12)
+
+
+def test_a_registered_encoding_observes_what_it_says(ext):
+    env = swarm_env.parallel_env(n_agents=6, topology="dense", obs_mode="nearest", history=1)
+    obs, _ = env.reset(seed=1)
+    assert env.observation_space("agent_0").shape == (2 * 2 + 2,)  # two frames, one request
+    pos = env.positions
+    dist = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+    np.fill_diagonal(dist, np.inf)
+    assert obs["agent_2"][0] == pytest.approx(dist[2].min(), rel=1e-6)
+    assert all(env.observation_space(a).contains(o) for a, o in obs.items())
+
+
+def test_a_registered_action_type_and_topology_drive_the_vector_batch(ext):
+    batch = SwarmBatch(3, n_agents=8, topology="ring", action_type="throttle", compass=True)
+    batch.seed([0, 1, 2])
+    batch.reset_swarms()
+    start = batch.positions.copy()
+    batch.step(np.full((24, 1), 0.5))
+    moved = batch.positions - start
+    assert np.all(moved[..., 1] == 0) and np.all(moved[..., 0] > 0)  # along the world x axis
+    with pytest.raises(ValueError, match=r"slot 4 .* must be a number in \[0, 1\]"):
+        batch.step(np.where(np.arange(24)[:, None] == 4, 2.0, 0.5))
+
+
+def test_names_are_registered_once(ext):
+    from swarm_env.rewards import register_reward
+    from swarm_env.topologies import register_topology
+
+    with pytest.raises(ValueError, match="already registered"):
+        register_reward(ext.MeanDegree())
+    with pytest.raises(ValueError, match="already registered"):
+        register_topology(ext.Ring())
