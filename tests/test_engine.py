@@ -7,9 +7,9 @@ import pytest
 from conftest import away_from_farthest, independent_edges, random_tree_configuration
 
 import swarm_env
-from swarm_env.batch import SwarmBatch
 from swarm_env import _kernels, core, metrics
 from swarm_env.band import ToleranceBand
+from swarm_env.batch import SwarmBatch
 from swarm_env.engine import Engine
 from swarm_env.options import EnvOptions
 
