@@ -497,3 +497,19 @@ def edges_and_components(pos, vis_sq, edges, components):
                         groups -= 1
         edges[b] = count
         components[b] = groups
+
+
+@njit(cache=True, nogil=True)
+def scale_directions(direction, length, out):
+    """``out[..., :] = direction / ||direction|| * length`` over ``(m, n, dim)``, in the order
+    numpy's ``direction / np.linalg.norm(direction, axis=-1, keepdims=True) * length[..., None]``
+    takes (the same bits, without its temporaries)."""
+    m, n, dim = direction.shape
+    for a in range(m):
+        for i in range(n):
+            s = 0.0
+            for k in range(dim):
+                s += direction[a, i, k] * direction[a, i, k]
+            norm = np.sqrt(s)
+            for k in range(dim):
+                out[a, i, k] = (direction[a, i, k] / norm) * length[a, i]

@@ -36,6 +36,7 @@ __all__ = [
     "draw_body_frames",
     "headings",
     "register_action",
+    "to_world",
 ]
 
 
@@ -60,6 +61,18 @@ def draw_body_frames(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
         ],
         -2,
     )
+
+
+def to_world(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
+    """Body-frame vectors ``(..., dim)`` in world axes: ``frames (..., dim, dim) @ body``.
+
+    One definition for every runner (the engine, the studies), so a policy's requests land the
+    same everywhere. Evaluated as ``numpy.einsum("...ij,...j->...i")`` does it; in 2-D written
+    out (``f[..., :, 0] * x + f[..., :, 1] * y``, the same bits, several times faster).
+    """
+    if body.shape[-1] == 2:
+        return frames[..., :, 0] * body[..., 0, None] + frames[..., :, 1] * body[..., 1, None]
+    return np.einsum("...ij,...j->...i", frames, body)
 
 
 def headings(dim: int, n_directions: int) -> np.ndarray:
@@ -174,10 +187,11 @@ class _BoxAction(ActionType):
         if arr.shape != (m, self.width):
             raise ValueError(f"actions must have shape ({m}, {self.width}), got {arr.shape}")
         arr = np.asarray(arr, dtype=np.float64)
-        finite = np.isfinite(arr).all(axis=1)
-        if not finite.all():
-            row = int(np.argmin(finite))
-            raise ValueError(f"action of {name(row)} must be finite, got {arr[row]}")
+        if not np.isfinite(arr.sum()):  # a NaN or an infinity (or a sum that overflowed)
+            finite = np.isfinite(arr).all(axis=1)
+            if not finite.all():
+                row = int(np.argmin(finite))
+                raise ValueError(f"action of {name(row)} must be finite, got {arr[row]}")
         return arr
 
 

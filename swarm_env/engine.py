@@ -39,7 +39,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from swarm_env import _kernels, metrics
-from swarm_env.actions import ACTIONS, draw_body_frames
+from swarm_env.actions import ACTIONS, draw_body_frames, to_world
 from swarm_env.core import (
     RangeView,
     StepResult,
@@ -75,6 +75,7 @@ class SwarmState:
         view: the range view of the current positions (what the agents sense).
         history: each agent's current frame and remembered frames and requests.
         rngs: one generator per swarm (starts and body frames).
+        beyond: ``(B,)`` a coordinate passed the bound in the last step (the episode ends).
     """
 
     positions: np.ndarray
@@ -92,6 +93,7 @@ class SwarmState:
     history: History
     rngs: list
     started: bool = False
+    beyond: np.ndarray | None = None
     spare_positions: np.ndarray | None = None
     _round: StepResult | None = None
 
@@ -243,6 +245,7 @@ class Engine:
             view=view,
             history=History.empty(b, n, self.encoding.frame_size, self.options.history, d),
             rngs=[seeding.np_random(None)[0] for _ in range(b)],
+            beyond=np.zeros(b, dtype=bool),
         )
 
     def seed(self, state: SwarmState, seeds) -> None:
@@ -289,6 +292,7 @@ class Engine:
                 state.frames[b] = draw_body_frames(rng, n, d)
         state.positions[idx] = starts
         state.cycle[idx] = 0
+        state.beyond[idx] = False
         state.edges_lost[idx] = 0
         state.edges_gained[idx] = 0
         state.reverted[idx] = 0
@@ -319,8 +323,9 @@ class Engine:
         until the next ``advance``: copy what you keep.
         """
         # As core.step: beyond the bound the band's rounding argument ends (``step`` truncates
-        # an episode there; a caller who goes on gets this ValueError).
-        check_coordinates(state.positions, self.visibility)
+        # an episode there and marks the swarm; a caller who goes on gets this ValueError).
+        if state.beyond.any() or not observe:
+            check_coordinates(state.positions, self.visibility)
         out = state.next_round()
         req = np.ascontiguousarray(world, dtype=np.float64)
         args = (self.visibility, self.vis_sq, self.band.margin, self.boundary_range)
@@ -369,8 +374,9 @@ class Engine:
             raise RuntimeError("reset the swarms first")
         b, n, d = state.num_swarms, self.n_agents, self.dim
         body = self.action.decode(actions, names).reshape(b, n, d)
-        world = body if self.options.compass else np.matmul(state.frames, body[..., None])[..., 0]
+        world = body if self.options.compass else to_world(state.frames, body)
         result = self.advance(state, world, observe=True)
+        state.beyond = self.out_of_bounds(state)
         vis, view = self.visibility, state.view
         # A copy: a measure may be one of the state's arrays (the diameter), updated in place.
         measure = np.array(
@@ -383,7 +389,7 @@ class Engine:
             observations=obs,
             rewards=rewards,
             terminated=result.absorbing.copy(),
-            truncated=(state.cycle >= self.max_cycles) | self.out_of_bounds(state),
+            truncated=(state.cycle >= self.max_cycles) | state.beyond,
             requests=body,
             result=result,
         )
@@ -392,7 +398,8 @@ class Engine:
         """``(B,)`` swarms with a coordinate beyond ``core.COORDINATE_BOUND * V`` (``1e5 V``),
         where the tolerance band's rounding argument ends: their episode is truncated. A round
         moves an agent at most ``V / 2``, so only ``2e5`` rounds of drift can get there."""
-        return np.abs(state.positions).max(axis=(1, 2)) > self.coordinate_limit
+        pos = state.positions
+        return np.maximum(pos.max(axis=(1, 2)), -pos.min(axis=(1, 2))) > self.coordinate_limit
 
     def range_view(self, positions: np.ndarray) -> RangeView:
         """What the agents of ``positions`` ``(B, n, dim)`` sense (``core.range_view``, with the

@@ -55,30 +55,37 @@ SENTINEL = -1.0
 
 @njit(cache=True, nogil=True)
 def _sorted_frames(ranges, visible, counts, visibility, denom, out):
-    """``out[b, i] = [ranges of i's neighbours / V, descending, padded; count / denom]``."""
+    """``out[b, i] = [ranges of i's neighbours / V, descending, padded; count / denom]``.
+
+    Written without data-dependent branches for small swarms (visibility is a coin flip per
+    pair, and a mispredicted branch costs more than the work): the visible ranges are packed
+    with an unconditional store, and each goes to its rank (the number of larger ones, ties
+    broken by position), which is its place in the descending order. Larger swarms sort.
+    """
     batch, n, slots = ranges.shape[0], ranges.shape[1], out.shape[2] - 1
     row = np.empty(n)
-    small = n <= 17  # insertion sort beats the library sort for a handful of neighbours
+    small = n <= 17
     for b in range(batch):
         for i in range(n):
             m = 0
             for j in range(n):
-                if visible[b, i, j]:
-                    value = ranges[b, i, j] / visibility
-                    if small:  # insert, keeping row[:m] descending
-                        k = m
-                        while k > 0 and row[k - 1] < value:
-                            row[k] = row[k - 1]
-                            k -= 1
-                        row[k] = value
-                    else:
-                        row[m] = value
-                    m += 1
-            if not small:
-                row[:m].sort()
-                row[:m] = row[:m][::-1].copy()
+                row[m] = ranges[b, i, j] / visibility
+                m += visible[b, i, j]
             for s in range(slots):
-                out[b, i, s] = row[s] if s < m else SENTINEL
+                out[b, i, s] = SENTINEL
+            if small:
+                for j in range(m):
+                    value = row[j]
+                    rank = 0
+                    for k in range(m):
+                        other = row[k]
+                        rank += (other > value) | ((other == value) & (k < j))
+                    if rank < slots:
+                        out[b, i, rank] = value
+            else:
+                ordered = np.sort(row[:m])[::-1]
+                for s in range(min(m, slots)):
+                    out[b, i, s] = ordered[s]
             out[b, i, slots] = counts[b, i] / denom
 
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarm_env import checks
-from swarm_env.actions import draw_body_frames
+from swarm_env.actions import draw_body_frames, to_world
 from swarm_env.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.core import random_directions, validate_visibility
 from swarm_env.engine import Engine
@@ -151,7 +151,7 @@ class _Mover:
         positions = pos if self.policy.privileged else None
         req = np.asarray(self.policy.act(obs, self.rng, positions=positions), dtype=np.float64)
         if self.frames is not None:
-            req = np.einsum("bnij,bnj->bni", self.frames, req)
+            req = to_world(self.frames, req)
         return req
 
 

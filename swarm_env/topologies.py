@@ -55,11 +55,13 @@ def _check_size(batch: int, n_agents: int, dim: int) -> None:
 
 
 def uniform_in_ball(rng: np.random.Generator, shape: tuple[int, int], dim: int, radius: float):
-    """Points uniform in the disk (dim 2) or ball (dim 3) of ``radius`` at the origin."""
+    """Points uniform in the disk (dim 2) or ball (dim 3) of ``radius`` at the origin: a normal
+    vector scaled to unit length, times ``radius * U ** (1 / dim)``."""
     direction = rng.standard_normal(shape + (dim,))
-    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
     length = radius * rng.random(shape) ** (1.0 / dim)
-    return direction * length[..., None]
+    out = np.empty_like(direction)
+    _kernels.scale_directions(direction, length, out)
+    return out
 
 
 class Topology:

@@ -135,3 +135,33 @@ def test_an_episode_is_truncated_where_the_coordinate_bound_ends():
     batch.step(np.tile([1.0, 0.0], (3, 1)))
     with pytest.raises(ValueError, match="must lie within"):  # going on past the end: refused
         batch.step(np.tile([1.0, 0.0], (3, 1)))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_uniform_in_ball_is_numpys_formula_bit_for_bit(dim):
+    # The starts of every study depend on these bits: the compiled placement must not move them.
+    from swarm_env.topologies import uniform_in_ball
+
+    rng = np.random.default_rng(5)
+    direction = rng.standard_normal((3000, 12, dim))
+    direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+    expect = direction * (1.8 * rng.random((3000, 12)) ** (1.0 / dim))[..., None]
+    assert np.array_equal(uniform_in_ball(np.random.default_rng(5), (3000, 12), dim, 1.8), expect)
+
+
+@pytest.mark.parametrize("n", [10, 30])
+def test_sorted_frames_are_the_sorted_visible_ranges(n, rng):
+    # n = 10 places each range at its rank; n = 30 sorts: both are the descending multiset.
+    from swarm_env.observations import SENTINEL, encode_frames
+
+    pos = random_tree_configuration(rng, 20, n, 2, 1.0, reach=0.9)
+    view = core.range_view(pos, 1.0)
+    frames = encode_frames(view, 1.0, "sorted", max_neighbors=n // 2)
+    adj = independent_edges(pos, 1.0)
+    dist = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
+    for b in range(20):
+        for i in range(n):
+            seen = np.sort(dist[b, i][adj[b, i]])[::-1][: n // 2].astype(np.float32)
+            row = frames[b, i, : n // 2]
+            assert np.array_equal(row[: seen.size], seen)
+            assert (row[seen.size :] == SENTINEL).all()
