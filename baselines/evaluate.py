@@ -1,6 +1,6 @@
 """``swarm-env evaluate``: any policy on any topology group, paired against ``random``.
 
-Both policies run through ``swarm_env.study`` on the same chunks and seeds, so run ``k`` of a group
+Both policies run through ``baselines.study`` on the same chunks and seeds, so run ``k`` of a group
 starts from the same initial configuration under every policy; only the moves differ. The paired
 comparison takes, per group, the run-wise differences of final diameter (policy minus random),
 their median, and a percentile-bootstrap 95% interval of that median.
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_env.study import StudyConfig, run_topology_study
+from baselines.study import StudyConfig, run_topology_study
 
 BOOTSTRAP_RESAMPLES = 4000
 BOOTSTRAP_SEED = 20_261_213

@@ -1,6 +1,6 @@
 """Figures of the topology study: PNG, matplotlib's Agg backend, lengths in units of V.
 
-Each function takes the dict returned by ``swarm_env.study.run_topology_study`` (with its
+Each function takes the dict returned by ``baselines.study.run_topology_study`` (with its
 ``per_run`` and ``series`` parts) and a path, and returns the path written.
 """
 

@@ -8,7 +8,7 @@ policies see the ``sorted`` observation of the environment with ``history = 0`` 
 count over ``n - 1``; they answer in the agent's body frame. The privileged ``centroid`` policy
 reads positions instead and answers in the world frame.
 
-The same object drives a batch of swarms (``swarm_env.study`` runs it over the core) and an
+The same object drives a batch of swarms (``baselines.study`` runs it over the core) and an
 environment episode (``act_in_env``). Call ``reset(batch, n, dim, rng)`` at the start of each
 episode; ``act(obs, rng, positions=None)`` each round.
 
@@ -208,17 +208,37 @@ def make_policy(name: str) -> Policy:
     return POLICIES[base]()
 
 
+POLICY_LOADERS = "swarm_env.policy_loaders"
+"""The entry-point group of loaders of trained policies: ``loader(path) -> Policy``."""
+
+
 def load_policy(spec: str) -> Policy:
-    """A baseline by name (``make_policy``) or a trained model from a ``.zip`` path.
+    """A baseline by name (``make_policy``) or a trained model from a path (``.zip`` or folder).
 
-    A model is read with ``training.model_policy.ModelPolicy.load``, which unpickles nothing
-    (weights and options only, sizes bounded): evaluating a zip never runs code from it.
+    A path goes to the loaders registered under the entry-point group ``POLICY_LOADERS``
+    (``training`` registers ``ModelPolicy.load``, which unpickles nothing: weights and options
+    only, sizes bounded, so evaluating a zip never runs code from it); so ``baselines`` needs no
+    import of ``training``. ValueError when no loader is installed or none can read it.
     """
-    if spec.endswith(".zip") or "/" in spec:
-        from training.model_policy import ModelPolicy  # needs the `train` extra
+    if not (spec.endswith(".zip") or "/" in spec):
+        return make_policy(spec)
+    from importlib.metadata import entry_points
 
-        return ModelPolicy.load(spec)
-    return make_policy(spec)
+    loaders = sorted(entry_points(group=POLICY_LOADERS), key=lambda ep: ep.name)
+    errors = []
+    for ep in loaders:
+        try:
+            loader = ep.load()
+        except ImportError as err:  # e.g. the train extra is not installed
+            errors.append(f"{ep.name}: {err}")
+            continue
+        return loader(spec)
+    if not loaders:
+        raise ValueError(f"{spec}: no loader of trained policies is installed (pip install -e .)")
+    raise ValueError(
+        f"{spec}: a trained model needs the train extra "
+        f"(pip install -c constraints.txt -e '.[train]'): " + "; ".join(errors)
+    )
 
 
 def _check_env(policy: Policy, env) -> None:

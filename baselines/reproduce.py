@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_env.study import GROUPS, PAPER_SEED, StudyConfig, run_topology_study
+from baselines.study import GROUPS, PAPER_SEED, StudyConfig, run_topology_study
 
 PAPER = {
     "mean_d1": 2 / np.pi,
@@ -66,8 +66,8 @@ def reproduce_memory(quick: bool = False, workers: int = 1) -> int:
     """Estimated peak bytes of ``reproduce``: the two-agent run, the largest Bellman solve and
     the three topology studies, all kept until the report is written."""
     from baselines.bellman import bellman_memory
+    from baselines.study import study_memory
     from baselines.two_agent import two_agent_memory
-    from swarm_env.study import study_memory
 
     size = QUICK if quick else FULL
     studies = [(10, size.topology_runs)] + [(m, size.size_runs) for m in size.sizes]
@@ -85,8 +85,8 @@ def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool =
     """Run everything, write every file into ``out``; returns a summary dict."""
     from baselines import figures_two_agent as f2
     from baselines.bellman import solve_bellman
+    from baselines.outputs import topology_figures, write_topology
     from baselines.two_agent import run_two_agent
-    from swarm_env.cli import topology_figures, write_topology
     from swarm_env.results import write_json, write_text
 
     size = QUICK if quick else FULL

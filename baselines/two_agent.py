@@ -44,10 +44,11 @@ import numpy as np
 from numba import njit
 from tqdm import tqdm
 
+from baselines.study import PAPER_SEED  # the paper's base seed, defined once
 from swarm_env import _kernels, checks
 from swarm_env.band import DEFAULT_BAND
 from swarm_env.core import range_sq_threshold
-from swarm_env.study import effective_workers, imap_chunks
+from swarm_env.workers import effective_workers, imap_chunks
 
 __all__ = [
     "CHUNK_RUNS",
@@ -58,7 +59,6 @@ __all__ = [
     "two_agent_memory",
 ]
 
-PAPER_SEED = 72_010_001
 CHUNK_RUNS = 50_000
 DEFAULT_DRIFT_GRID = (0.0, 0.2, 0.4, 0.6, 0.8, 0.9, 0.95, 0.99)
 QUANTILE_KEYS = ("0.05", "0.25", "0.75", "0.95")

@@ -22,7 +22,7 @@ from __future__ import annotations
 import argparse
 
 from baselines.evaluate import evaluate
-from swarm_env.study import StudyConfig
+from baselines.study import StudyConfig
 from training.config import load_config
 from training.model_policy import ModelPolicy
 from training.train import train

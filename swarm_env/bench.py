@@ -24,8 +24,8 @@ from swarm_env import _kernels
 from swarm_env.band import DEFAULT_BAND
 from swarm_env.core import random_directions, range_sq_threshold
 from swarm_env.reference import reference_step
-from swarm_env.study import process_pool, usable_cores
 from swarm_env.topologies import initial_positions
+from swarm_env.workers import process_pool, usable_cores
 
 CORE_SETTINGS = ((10, 1000), (50, 100), (2, 100_000))
 

@@ -1,7 +1,7 @@
 """Memory checks made before any work: an estimate of what a run holds against what is free.
 
 Each experiment estimates the bytes it would hold at its peak from its sizes alone (its module
-says how: ``swarm_env.study.study_memory``, ``baselines.two_agent.two_agent_memory``,
+says how: ``baselines.study.study_memory``, ``baselines.two_agent.two_agent_memory``,
 ``baselines.bellman.bellman_memory``) and calls ``check_fits``, which raises a ``ValueError``
 naming both figures when the estimate exceeds the memory available now. The estimates are meant
 to be of the right size (within a factor of about two), not exact: they decide between "runs"

@@ -18,9 +18,9 @@ from baselines.policies import (
     make_policy,
     run_env_episode,
 )
+from baselines.study import StudyConfig, run_topology_study
 from swarm_env.cli import main
 from swarm_env.results import read_run, write_json
-from swarm_env.study import StudyConfig, run_topology_study
 
 PNG = b"\x89PNG\r\n\x1a\n"
 RUN_OWN = {"manifest.json", ".swarm-env.lock"}  # what a run adds besides its result files

@@ -191,7 +191,7 @@ def test_a_failed_write_during_the_run_keeps_the_previous_run(tmp_path, monkeypa
     def full(*args, **kwargs):
         raise OSError(28, "No space left on device", str(tmp_path / ".bellman.json.abcd1234.tmp"))
 
-    monkeypatch.setattr("swarm_env.cli.write_json", full)
+    monkeypatch.setattr("baselines.commands.write_json", full)
     rc = main(["bellman", "--cells", "50", "--quadrature", "16", "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip()
     assert rc == 1 and len(err.splitlines()) == 1
@@ -354,10 +354,10 @@ def test_pool_workers_exit_when_the_parent_is_killed(tmp_path):
 
 def test_a_worker_whose_parent_is_gone_exits_at_once():
     """The pool initializer with a parent pid that is not its parent's: it ends the process."""
-    code = "from swarm_env.study import _exit_with_parent; _exit_with_parent(1); print('alive')"
+    code = "from swarm_env.workers import _exit_with_parent; _exit_with_parent(1); print('alive')"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 1 and "alive" not in done.stdout
-    code = "import os; from swarm_env.study import _exit_with_parent\n"
+    code = "import os; from swarm_env.workers import _exit_with_parent\n"
     code += "_exit_with_parent(os.getppid()); print('alive')"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and "alive" in done.stdout

@@ -9,7 +9,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from swarm_env import study
+from swarm_env import workers
 from swarm_env.cli import main
 from swarm_env.memory import check_fits, format_bytes
 
@@ -59,9 +59,9 @@ def test_train_config_refuses_too_many_swarms():
 
 
 def test_workers_are_capped_to_chunks_and_cores(tmp_path, monkeypatch):
-    monkeypatch.setattr(study, "usable_cores", lambda: 2)
-    assert study.effective_workers(100, 10) == 2
-    assert study.effective_workers(100, 1) == 1
+    monkeypatch.setattr(workers, "usable_cores", lambda: 2)
+    assert workers.effective_workers(100, 10) == 2
+    assert workers.effective_workers(100, 1) == 1
     rc = main([
         "topology", "--n-agents", "6", "--runs", "10", "--rounds", "20", "--groups", "complete",
         "--workers", "100", "--no-progress", "--out", str(tmp_path),
@@ -89,10 +89,10 @@ def test_map_chunks_keeps_a_bounded_number_of_chunks_in_flight(monkeypatch):
         pools.append(_CountingPool())
         return pools[-1]
 
-    monkeypatch.setattr(study, "usable_cores", lambda: 2)
-    monkeypatch.setattr(study, "process_pool", make)
+    monkeypatch.setattr(workers, "usable_cores", lambda: 2)
+    monkeypatch.setattr(workers, "process_pool", make)
     ahead = []  # chunks submitted but not yet handed to the caller, at each result
-    for consumed, value in enumerate(study.imap_chunks(lambda x: x * x, list(range(100)), 2), 1):
+    for consumed, value in enumerate(workers.imap_chunks(lambda x: x * x, list(range(100)), 2), 1):
         ahead.append(pools[0].submitted - consumed)
         assert value == (consumed - 1) ** 2
     assert len(ahead) == 100 and max(ahead) < 4 * 2
@@ -102,7 +102,7 @@ def test_map_chunks_rejects_bad_workers_before_any_work():
     calls = []
     for bad in (0, -1, 1.5, True):
         with pytest.raises(ValueError, match="workers"):
-            study.map_chunks(calls.append, [1, 2], bad)
+            workers.map_chunks(calls.append, [1, 2], bad)
     assert calls == []
 
 

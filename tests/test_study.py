@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 
 import swarm_env as se
-from swarm_env.cli import main
-from swarm_env.metrics import normalized_diameter
-from swarm_env.study import (
+from baselines.study import (
     CHUNK_RUNS,
     GROUP_SEED_OFFSETS,
     RUN_FIELDS,
     StudyConfig,
     run_topology_study,
 )
+from swarm_env.cli import main
+from swarm_env.metrics import normalized_diameter
 from swarm_env.topologies import initial_positions
 
 STAT = {"median", "q25", "q75", "p05", "p95"}

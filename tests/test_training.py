@@ -14,8 +14,8 @@ import swarm_env  # noqa: E402
 import swarm_env.vec_env  # noqa: E402
 from baselines.evaluate import evaluate  # noqa: E402
 from baselines.policies import load_policy, make_policy  # noqa: E402
+from baselines.study import StudyConfig, run_topology_study  # noqa: E402
 from swarm_env.cli import main  # noqa: E402
-from swarm_env.study import StudyConfig, run_topology_study  # noqa: E402
 from training.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
 from training.model_policy import ModelPolicy, load_model  # noqa: E402
 from training.train import train  # noqa: E402

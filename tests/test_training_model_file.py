@@ -20,8 +20,8 @@ pytest.importorskip("yaml")
 
 from baselines.evaluate import evaluate  # noqa: E402
 from baselines.policies import load_policy  # noqa: E402
+from baselines.study import StudyConfig  # noqa: E402
 from swarm_env.cli import main  # noqa: E402
-from swarm_env.study import StudyConfig  # noqa: E402
 from training.config import TrainConfig, env_options, validate  # noqa: E402
 from training.model_file import MAX_MEMBER_BYTES  # noqa: E402
 from training.model_policy import ModelPolicy, extract_actor, load_model  # noqa: E402

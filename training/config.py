@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from baselines.study import PAPER_SEED
 from training.model_file import env_options
 
 __all__ = ["ConfigError", "TrainConfig", "env_options", "load_config", "parse_override"]
@@ -80,7 +81,7 @@ class TrainConfig:
     """Rounds of each evaluation run (0: the environment's ``max_cycles``)."""
     eval_group: str = ""
     """Topology group of the evaluations ("": the environment's ``topology``)."""
-    eval_seed: int = field(default=72_010_001, metadata={"min": 0})
+    eval_seed: int = field(default=PAPER_SEED, metadata={"min": 0})
     """Base seed of the evaluations: its starts are drawn apart from the training swarms'."""
     tensorboard: bool = False
     """Log SB3's scalars to ``tensorboard/`` (needs the ``tensorboard`` package)."""

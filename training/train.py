@@ -286,7 +286,7 @@ class _Evaluator:
     """The policy against ``random`` on fixed fresh starts (``random``'s runs computed once)."""
 
     def __init__(self, cfg: TrainConfig, meta: dict):
-        from swarm_env.study import StudyConfig
+        from baselines.study import StudyConfig
 
         opts = meta["env"]
         self.meta = meta
@@ -303,7 +303,7 @@ class _Evaluator:
     def __call__(self, model, compare_with=()) -> dict:
         from baselines.evaluate import evaluate
         from baselines.policies import RandomDirection
-        from swarm_env.study import run_topology_study
+        from baselines.study import run_topology_study
 
         if self._random is None:
             self._random = run_topology_study(

@@ -1,0 +1,266 @@
+"""The experiments' subcommands: ``topology``, ``two-agent``, ``bellman``, ``evaluate`` and
+``reproduce``, each added to ``swarm-env`` by an entry point (``add_*``) of ``swarm_env.commands``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from baselines.outputs import (
+    evaluate_summary,
+    topology_figures,
+    topology_summary,
+    two_agent_summary,
+    write_topology,
+)
+from swarm_env.cli import (
+    UsageError,
+    band_from_args,
+    band_options,
+    check_memory,
+    parse_groups,
+    positive_int,
+    run_dir,
+    run_options,
+    say,
+    seed_int,
+)
+from swarm_env.results import write_json
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected integers like 10 or 10,20,50, got {text!r}"
+        ) from None
+    if not sizes or min(sizes) < 2 or len(set(sizes)) != len(sizes):
+        raise argparse.ArgumentTypeError(f"expected distinct integers >= 2, got {text!r}")
+    return sizes
+
+
+def _target(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"the target must lie in (0, 1), got {text!r}")
+    return value
+
+
+def cmd_topology(args) -> int:
+    from baselines.study import StudyConfig, run_topology_study
+
+    try:
+        configs = [
+            StudyConfig(
+                n_agents=n, runs=args.runs, rounds=args.rounds, groups=args.groups,
+                seed=args.seed, dim=args.dim, band=band_from_args(args),
+            )
+            for n in args.n_agents
+        ]  # fmt: skip
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    from baselines.study import study_memory
+
+    check_memory(
+        sum(study_memory(c, args.workers) for c in configs),
+        f"topology with --runs {args.runs} --rounds {args.rounds} --n-agents "
+        + ",".join(map(str, args.n_agents)),
+    )
+    with run_dir(args, seed=args.seed) as run:
+        results = []
+        for k, config in enumerate(configs):
+            result = run_topology_study(config, workers=args.workers, progress=not args.no_progress)
+            stem = "topology" if k == 0 else f"topology_n{config.n_agents}"
+            write_topology(run.path, result, stem)
+            say(topology_summary(result))
+            results.append(result)
+        topology_figures(run.path, results)
+    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
+    return 0
+
+
+def cmd_two_agent(args) -> int:
+    from baselines import figures_two_agent as f2
+    from baselines.two_agent import run_two_agent, two_agent_memory
+
+    check_memory(
+        two_agent_memory(args.runs, args.rounds, args.workers),
+        f"two-agent with --runs {args.runs} --rounds {args.rounds}",
+    )
+    with run_dir(args, seed=args.seed) as run:
+        result = run_two_agent(
+            runs=args.runs, rounds=args.rounds, target=args.target, seed=args.seed,
+            workers=args.workers, progress=not args.no_progress,
+        )  # fmt: skip
+        write_json(run.path / "two_agent.json", result)
+        f2.plot_drift(result, run.path / "drift.png")
+        f2.plot_occupancy(result, run.path / "two_agent_occupancy.png")
+        f2.plot_hitting_times(result, run.path / "hitting_times.png")
+    print(two_agent_summary(result))
+    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
+    return 0
+
+
+def cmd_bellman(args) -> int:
+    from baselines.bellman import check_bellman, solve_bellman
+
+    try:
+        check_bellman(args.cells, args.quadrature, args.target)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    with run_dir(args) as run:
+        try:
+            result = solve_bellman(cells=args.cells, quadrature=args.quadrature, target=args.target)
+        except ValueError as err:  # a grid too coarse to solve (found by the solve)
+            raise UsageError(str(err)) from None
+        write_json(run.path / "bellman.json", result)
+    out = run.out
+    print(
+        f"Bellman: (M, Q) = ({result['cells']}, {result['quadrature']}), target "
+        f"{result['target']}: h(0) = {result['h0']:.6f}, residual {result['residual']:.1e}, "
+        f"{result['seconds']:.2f} s"
+    )
+    print(f"wrote {out}: bellman.json and manifest.json")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from baselines.evaluate import evaluate
+    from baselines.policies import load_policy
+    from baselines.study import StudyConfig
+
+    try:
+        policy = load_policy(args.policy)
+        config = StudyConfig(
+            n_agents=args.n_agents, runs=args.runs, rounds=args.rounds, groups=args.topology,
+            seed=args.seed, band=band_from_args(args),
+        )  # fmt: skip
+        if hasattr(policy, "check_setting"):  # a trained model: its setting must fit
+            policy.check_setting(config.n_agents, config.dim)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    from baselines.evaluate import COMPARED
+    from baselines.study import study_memory
+
+    studies = 2 + (len(COMPARED) if getattr(policy, "trained", False) else 0)
+    check_memory(
+        study_memory(config, args.workers, studies),
+        f"evaluate with --runs {args.runs} --rounds {args.rounds} --n-agents {args.n_agents}",
+    )
+    with run_dir(args, seed=args.seed, policy=policy.describe()) as run:
+        result = evaluate(policy, config, workers=args.workers, progress=not args.no_progress)
+        write_topology(run.path, result, "evaluate")
+    print(topology_summary(result))
+    print(evaluate_summary(result))
+    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from baselines.reproduce import reproduce, reproduce_memory
+    from baselines.study import PAPER_SEED
+
+    check_memory(
+        reproduce_memory(args.quick, args.workers),
+        "reproduce" + (" --quick" if args.quick else ""),
+    )
+    with run_dir(args, seed=PAPER_SEED, quick=args.quick) as run:
+        summary = reproduce(
+            run.path, quick=args.quick, workers=args.workers, progress=not args.no_progress
+        )
+    print(summary["summary"])
+    print(
+        f"\nwrote {len(run.files)} files and manifest.json to {run.out} in "
+        f"{summary['seconds']:.1f} s; see {run.out / 'REPORT.md'}"
+    )
+    return 0
+
+
+def add_topology(sub) -> None:
+    """The ``topology`` subcommand (an entry point of ``swarm_env.commands``)."""
+    from baselines.study import GROUPS, PAPER_SEED
+
+    p = sub.add_parser("topology", help="the topology study")
+    p.add_argument(
+        "--n-agents", type=_sizes, default=[10],
+        help="agents per swarm, or several (10,20,50) for the size study; the first writes "
+        "topology.json, the others topology_nN.json [10]",
+    )  # fmt: skip
+    p.add_argument("--runs", type=positive_int, default=200, help="runs per group [200]")
+    p.add_argument("--rounds", type=positive_int, default=5000, help="rounds per run [5000]")
+    p.add_argument(
+        "--groups", type=parse_groups, default=list(GROUPS),
+        help=f"comma-separated groups [{','.join(GROUPS)}]",
+    )  # fmt: skip
+    p.add_argument("--seed", type=seed_int, default=PAPER_SEED, help=f"base seed [{PAPER_SEED}]")
+    p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="2 or 3 [2]")
+    band_options(p)
+    run_options(p)
+    p.set_defaults(func=cmd_topology)
+
+
+
+def add_two_agent(sub) -> None:
+    """The ``two-agent`` subcommand (an entry point of ``swarm_env.commands``)."""
+    from baselines.study import PAPER_SEED
+
+    p = sub.add_parser("two-agent", help="the two-agent Monte Carlo")
+    p.add_argument("--runs", type=positive_int, default=1_000_000, help="runs [1000000]")
+    p.add_argument("--rounds", type=positive_int, default=100, help="rounds per run [100]")
+    p.add_argument("--target", type=_target, default=0.97, help="target b in (0, 1) [0.97]")
+    p.add_argument("--seed", type=seed_int, default=PAPER_SEED, help=f"seed [{PAPER_SEED}]")
+    run_options(p)
+    p.set_defaults(func=cmd_two_agent)
+
+
+
+def add_bellman(sub) -> None:
+    """The ``bellman`` subcommand (an entry point of ``swarm_env.commands``)."""
+
+    p = sub.add_parser("bellman", help="the Bellman equation of the mean hitting time")
+    p.add_argument("--cells", type=positive_int, default=400, help="cells M [400]")
+    p.add_argument("--quadrature", type=positive_int, default=256, help="points Q per angle [256]")
+    p.add_argument("--target", type=_target, default=0.97, help="target b in (0, 1) [0.97]")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=cmd_bellman)
+
+
+
+def add_evaluate(sub) -> None:
+    """The ``evaluate`` subcommand (an entry point of ``swarm_env.commands``)."""
+    from baselines.study import GROUPS, PAPER_SEED
+
+    p = sub.add_parser("evaluate", help="a policy on topology groups, paired against random")
+    p.add_argument(
+        "--policy",
+        required=True,
+        help="a baseline (random, alpha[=A], ballistic, tumble, centroid, stay) or a "
+        "trained model.zip",
+    )
+    p.add_argument(
+        "--topology",
+        type=parse_groups,
+        default=list(GROUPS),
+        help=f"comma-separated groups [{','.join(GROUPS)}]",
+    )
+    p.add_argument("--n-agents", type=positive_int, default=10, help="agents per swarm [10]")
+    p.add_argument("--runs", type=positive_int, default=200, help="runs per group [200]")
+    p.add_argument("--rounds", type=positive_int, default=5000, help="rounds per run [5000]")
+    p.add_argument("--seed", type=seed_int, default=PAPER_SEED, help=f"base seed [{PAPER_SEED}]")
+    band_options(p)
+    run_options(p)
+    p.set_defaults(func=cmd_evaluate)
+
+
+
+def add_reproduce(sub) -> None:
+    """The ``reproduce`` subcommand (an entry point of ``swarm_env.commands``)."""
+
+    p = sub.add_parser("reproduce", help="all of the paper's experiments, figures and REPORT.md")
+    p.add_argument("--quick", action="store_true", help="reduced sizes, finishes in seconds")
+    run_options(p)
+    p.set_defaults(func=cmd_reproduce)

@@ -1,0 +1,140 @@
+"""The experiments' files and summaries: what ``topology``, ``evaluate``, ``two-agent`` and
+``reproduce`` write into a run and print, shared by the commands and ``reproduce``."""
+
+from __future__ import annotations
+
+from swarm_env.cli import table
+from swarm_env.results import write_csv, write_json
+
+
+def topology_summary(result: dict) -> str:
+    """The human summary table of a ``topology.json`` result."""
+    rows = []
+    for name, g in result["groups"].items():
+        d, s = g["final_diameter"], g["tree_stretch"]
+        rows.append([
+            name, g["runs"], f"{d['median']:.3f}", f"[{d['q25']:.3f}, {d['q75']:.3f}]",
+            f"{s['median']:.3f}", g["edges_lost"], g["connectivity_lost_runs"], g["edges_gained"],
+            f"{g['boundary_edges']['median']:g}", g["reverted_moves"],
+        ])  # fmt: skip
+    head = [
+        "group", "runs", "diam/V", "IQR", "stretch", "lost", "disconn", "gained", "bnd", "reverted",
+    ]  # fmt: skip
+    return (
+        f"topology study: N = {result['n_agents']}, {result['rounds']} rounds, "
+        f"seed {result['seed']}, {result['seconds']:.1f} s\n" + table(head, rows)
+    )
+
+
+def write_topology(out, result: dict, stem: str = "topology") -> None:
+    """``{stem}.json`` (the contract), ``{stem}_runs.csv`` (one row per run) and
+    ``{stem}_series.csv`` (per group and recorded round, percentiles over runs)."""
+    from baselines.study import RUN_FIELDS, STAT_KEYS
+
+    rows = []
+    for group, runs in result["per_run"].items():
+        for i in range(len(runs["final_diameter"])):
+            rows.append([group, i] + [runs[k][i] for k in RUN_FIELDS])
+    write_csv(out / f"{stem}_runs.csv", ["group", "run", *RUN_FIELDS], rows)
+    metrics = ("diameter", "tree_stretch", "boundary_edges")
+    header = ["group", "round"] + [f"{m}_{s}" for m in metrics for s in STAT_KEYS]
+    rows = []
+    for group, series in result["series"].items():
+        for k, rnd in enumerate(series["round"]):
+            rows.append([group, rnd] + [series[m][s][k] for m in metrics for s in STAT_KEYS])
+    write_csv(out / f"{stem}_series.csv", header, rows)
+    write_json(
+        out / f"{stem}.json", {k: v for k, v in result.items() if k not in ("per_run", "series")}
+    )
+
+
+def topology_figures(out, results: list[dict]) -> list:
+    """The topology figures of the first size, and the size comparison if there are several."""
+    from baselines import figures_topology as ft
+
+    first = results[0]
+    paths = [
+        ft.plot_final_diameter(first, out / "final_diameter.png"),
+        ft.plot_density_scatter(first, out / "density_vs_final.png"),
+        ft.plot_diameter_over_time(first, out / "diameter_over_time.png"),
+    ]
+    if len(results) > 1:
+        paths.append(ft.plot_final_diameter_sizes(results[1:], out / "final_diameter_sizes.png"))
+    return paths
+
+
+def _num(value, spec: str) -> str:
+    """``value`` formatted with ``spec``, or ``n/a`` for None (a statistic that does not exist,
+    such as a standard error of one run)."""
+    return "n/a" if value is None else format(value, spec)
+
+
+def two_agent_summary(result: dict) -> str:
+    """The human summary of a ``two_agent.json`` result; every statistic may be None."""
+    ht, rounds = result["hitting_time"], result["rounds"]
+    lines = [
+        f"two agents: {result['runs']:,} runs x {rounds} rounds, target {result['target']}, "
+        f"{result['seconds']:.1f} s",
+        f"  E[D_1]   = {_num(result['mean_d1'], '.5f')} +- {_num(result['mean_d1_se'], '.5f')}"
+        "  (2/pi = 0.63662)",
+        f"  E[D_1^2] = {_num(result['mean_d1_sq'], '.5f')} +- "
+        f"{_num(result['mean_d1_sq_se'], '.5f')}  (1/2)",
+    ]
+    if ht["mean"] is None:
+        lines.append(f"  hitting time: no run entered the target within {rounds} round(s)")
+    else:
+        q = ht["quantiles"]
+        lines.append(
+            f"  hitting time ({result['entered_runs']:,} of {result['runs']:,} runs entered): mean "
+            f"{ht['mean']:.3f} +- {_num(ht['se'], '.3f')} (sd {_num(ht['std'], '.2f')}), median "
+            f"{ht['median']:g}, 5/25/75/95%: {q['0.05']}/{q['0.25']}/{q['0.75']}/{q['0.95']}"
+        )
+    exceeds = result["mean_exceeds_round"]
+    lines.append(
+        f"  not entered by round {rounds}: {result['not_entered_fraction']:.2e}; "
+        + (
+            f"mean distance never exceeds the target within {rounds} round(s)"
+            if exceeds is None
+            else f"mean exceeds target at round {exceeds} (inside "
+            f"{result['occupancy_at_mean_exceeds_round']:.3f}, entered "
+            f"{result['entered_at_mean_exceeds_round']:.3f})"
+        )
+    )
+    devs = [abs(d["mc_gain"] - d["theory_gain"]) / d["se"] for d in result["drift"] if d["se"]]
+    lines.append(
+        f"  drift lemma on {len(result['drift'])} distances: "
+        + (f"worst deviation {max(devs):.2f} SE" if devs else "no standard error (one sample)")
+    )
+    return "\n".join(lines)
+
+
+def evaluate_summary(result: dict) -> str:
+    """Paired comparison with random; for a trained model, the table beside the baselines."""
+    rows = []
+    for g, c in result["comparison"]["groups"].items():
+        lo, hi = c["ci95"]
+        rows.append([
+            g, f"{c['policy_median']:.3f}", f"{c['random_median']:.3f}",
+            f"{c['median_difference']:+.3f}", f"[{lo:+.3f}, {hi:+.3f}]",
+        ])  # fmt: skip
+    head = ["group", result["policy"], "random", "paired diff", "95% CI"]
+    text = "final diameter / V (medians; paired median difference vs random)\n" + table(head, rows)
+    beside = result["comparison"].get("policies")
+    if beside:
+        rows = []
+        for g, policies in beside.items():
+            gaps = result["comparison"].get("gap_closed", {}).get(g, {})
+            for name, row in policies.items():
+                lo, hi = row["ci95"]
+                diff = ""
+                if "median_difference" in row:
+                    dlo, dhi = row["difference_ci95"]
+                    diff = f"{row['median_difference']:+.3f} [{dlo:+.3f}, {dhi:+.3f}]"
+                gap = gaps.get(name, {}).get("fraction")
+                rows.append([
+                    g, name, f"{row['median']:.3f} [{lo:.3f}, {hi:.3f}]", diff,
+                    "" if gap is None else f"{gap:.0%}",
+                ])  # fmt: skip
+        head = ["group", "policy", "median [95% CI]", "diff to random [95% CI]", "gap closed"]
+        text += "\n\nbeside the baselines (same runs)\n" + table(head, rows)
+    return text

@@ -1,0 +1,337 @@
+"""The topology study: many swarms per initial-topology group under a policy.
+
+Runs are simulated in fixed chunks of ``CHUNK_RUNS`` swarms. Chunk ``c`` of a group draws its
+initial configurations and its directions from ``SeedSequence(seed + GROUP_SEED_OFFSETS[group],
+spawn_key=(n_agents, c))``, so results are a deterministic function of the seed and the
+configuration, whatever the number of worker processes. A chunk keeps drawing directions for all
+its swarms every round but skips the arithmetic of swarms that are absorbing (frozen: their state
+cannot change), and stops once all of them are, which leaves the results unchanged.
+
+Connectivity is known at every round without recomputation: with no edge lost in a round the new
+graph contains the old one, so it stays connected; components are recounted only after a round
+that lost an edge (which the shield never lets happen).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm_env import checks
+from swarm_env.actions import draw_body_frames, to_world
+from swarm_env.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.core import random_directions, validate_visibility
+from swarm_env.engine import Engine
+from swarm_env.metrics import (
+    boundary_edges,
+    edge_density,
+    hop_diameter,
+    n_components,
+    normalized_diameter,
+    spanning_tree,
+    tree_lengths,
+)
+from swarm_env.options import EnvOptions
+from swarm_env.topologies import TOPOLOGIES, get_topology
+from swarm_env.workers import effective_workers, map_chunks
+
+PAPER_SEED = 72_010_001
+CHUNK_RUNS = 50
+GROUPS = ("complete", "dense", "medium", "sparse", "path")
+GROUP_SEED_OFFSETS = {
+    "complete": 0,
+    "dense": 1_000,
+    "medium": 2_000,
+    "sparse": 3_000,
+    "path": 4_000,
+}
+RECORD_EVERY = 10
+STAT_KEYS = ("median", "q25", "q75", "p05", "p95")
+_PERCENTILES = (50, 25, 75, 5, 95)
+
+# Per-run quantities a chunk returns, in the order of the CSV columns.
+RUN_FIELDS = (
+    "final_diameter",
+    "tree_stretch",
+    "boundary_edges",
+    "edges_lost",
+    "edges_gained",
+    "connectivity_lost",
+    "reverted",
+    "absorbed_round",
+    "initial_density",
+    "initial_diameter",
+    "hop_diameter",
+)
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """What a topology study simulates. Lengths in units of ``visibility``."""
+
+    n_agents: int = 10
+    runs: int = 200
+    rounds: int = 5000
+    groups: Sequence[str] = GROUPS
+    seed: int = PAPER_SEED
+    dim: int = 2
+    visibility: float = 50.0
+    band: ToleranceBand = field(default=DEFAULT_BAND)
+    record_every: int = RECORD_EVERY
+
+    def __post_init__(self) -> None:
+        for name in ("n_agents", "runs", "rounds", "record_every", "seed"):
+            checks.integer(name, getattr(self, name), {"n_agents": 2, "seed": 0}.get(name, 1))
+        if self.dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {self.dim!r}")
+        validate_visibility(self.visibility)
+        if not self.groups:
+            raise ValueError("groups must name at least one topology group")
+        for group in self.groups:
+            if group not in TOPOLOGIES:
+                raise ValueError(f"unknown group {group!r}; choose from {', '.join(TOPOLOGIES)}")
+            get_topology(group).check(self.n_agents)
+        if len(set(self.groups)) != len(self.groups):
+            raise ValueError(f"groups must not repeat, got {list(self.groups)}")
+
+
+@dataclass(frozen=True)
+class _Chunk:
+    config: StudyConfig
+    group: str
+    index: int
+    size: int
+    policy: object = None
+
+
+def _chunks(config: StudyConfig, policy=None) -> list[_Chunk]:
+    out = []
+    for group in config.groups:
+        for index in range(math.ceil(config.runs / CHUNK_RUNS)):
+            size = min(CHUNK_RUNS, config.runs - index * CHUNK_RUNS)
+            out.append(_Chunk(config, group, index, size, policy))
+    return out
+
+
+class _Mover:
+    """Requests for one chunk: random directions (the paper's rule) or a policy's.
+
+    A policy (``baselines.policies.Policy`` interface) gets its observation of the swarms'
+    range view (``policy.observe``) if it ``observes``, positions if it is ``privileged``, and
+    its body-frame requests are rotated into the world by per-agent frames drawn once per run
+    (skipped for ``isotropic`` policies, whose requests have the same law in every frame).
+    """
+
+    def __init__(self, policy, rng, engine, size):
+        self.policy, self.rng, self.engine = policy, rng, engine
+        n, dim = engine.n_agents, engine.dim
+        self.shape = (size, n, dim)
+        self.frames = None
+        if policy is None:
+            return
+        policy.reset(size, n, dim, rng)
+        if policy.body_frame and not policy.isotropic:
+            self.frames = draw_body_frames(rng, size * n, dim).reshape(size, n, dim, dim)
+
+    def __call__(self, pos: np.ndarray) -> np.ndarray:
+        if self.policy is None:
+            return random_directions(self.rng, *self.shape)
+        obs = None
+        if self.policy.observes:
+            obs = self.policy.observe(self.engine.range_view(pos), self.engine.visibility)
+        positions = pos if self.policy.privileged else None
+        req = np.asarray(self.policy.act(obs, self.rng, positions=positions), dtype=np.float64)
+        if self.frames is not None:
+            req = to_world(self.frames, req)
+        return req
+
+
+def study_engine(config: StudyConfig) -> Engine:
+    """The engine whose model a study runs: its agents, dimension, visibility and band (the
+    study draws its own starts and rotates requests itself, so ``compass`` is on)."""
+    return Engine(
+        EnvOptions(
+            n_agents=config.n_agents, dim=config.dim, visibility=config.visibility,
+            topology="complete", compass=True, band_margin=config.band.margin,
+            band_lock=config.band.lock,
+        )
+    )  # fmt: skip
+
+
+def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
+    """Simulate one chunk of runs; per-run arrays (``RUN_FIELDS``) and series every record."""
+    cfg = chunk.config
+    n, dim, vis, band = cfg.n_agents, cfg.dim, cfg.visibility, cfg.band
+    seq = np.random.SeedSequence(
+        cfg.seed + GROUP_SEED_OFFSETS[chunk.group], spawn_key=(n, chunk.index)
+    )
+    init_seq, move_seq = seq.spawn(2)
+    size = chunk.size
+    initial = get_topology(chunk.group).sample(np.random.default_rng(init_seq), size, n, dim, vis)
+    tree = spanning_tree(initial, vis)
+    tree0 = tree_lengths(initial, tree).mean(axis=1)
+    engine = study_engine(cfg)
+    state = engine.new_state(size)
+    engine.reset(state, None, dict(enumerate(initial)))
+
+    n_records = cfg.rounds // cfg.record_every + 1
+    series = {
+        "diameter": np.empty((n_records, size)),
+        "tree_stretch": np.empty((n_records, size)),
+        "boundary_edges": np.empty((n_records, size), dtype=np.int64),
+    }
+
+    def record(k: int) -> None:
+        pos = state.positions
+        series["diameter"][k] = normalized_diameter(pos, vis)
+        series["tree_stretch"][k] = tree_lengths(pos, tree).mean(axis=1) / tree0
+        series["boundary_edges"][k] = boundary_edges(pos, vis, band)
+
+    record(0)
+    rng = np.random.default_rng(move_seq)
+    requests = _Mover(chunk.policy, rng, engine, size)
+    conn_lost = np.zeros(size, dtype=bool)
+    absorbed_round = np.where(state.absorbing, 0, -1)
+    recorded = 0
+    for t in range(1, cfg.rounds + 1):
+        if state.absorbing.all():
+            break
+        engine.advance(state, requests(state.positions), active=~state.absorbing)
+        conn_lost |= ~state.connected
+        absorbed_round[(absorbed_round < 0) & state.absorbing] = t
+        if t % cfg.record_every == 0:
+            recorded = t // cfg.record_every
+            record(recorded)
+    for values in series.values():  # frozen from the last recorded round on
+        values[recorded + 1 :] = values[recorded]
+    if recorded + 1 < n_records:
+        record(recorded + 1)
+        for values in series.values():
+            values[recorded + 2 :] = values[recorded + 1]
+    pos = state.positions
+    final = {
+        "final_diameter": normalized_diameter(pos, vis),
+        "tree_stretch": tree_lengths(pos, tree).mean(axis=1) / tree0,
+        "boundary_edges": boundary_edges(pos, vis, band),
+        "edges_lost": state.edges_lost.copy(),
+        "edges_gained": state.edges_gained.copy(),
+        "connectivity_lost": conn_lost | (n_components(pos, vis) > 1),
+        "reverted": state.reverted.copy(),
+        "absorbed_round": absorbed_round,
+        "initial_density": edge_density(initial, vis),
+        "initial_diameter": normalized_diameter(initial, vis),
+        "hop_diameter": hop_diameter(initial, vis),
+    }
+    return {"runs": final, "series": series}
+
+
+def stats(values: np.ndarray) -> dict[str, float]:
+    """Median, interquartile range and 5th-95th percentiles of ``values``."""
+    q = np.percentile(np.asarray(values, dtype=float), _PERCENTILES)
+    return {key: float(v) for key, v in zip(STAT_KEYS, q, strict=True)}
+
+
+# Bytes per number as the run holds it: a float64, a Python float in a list, a CSV/JSON cell.
+_F64, _PYFLOAT, _TEXT = 8, 32, 24
+
+
+def study_memory(config: StudyConfig, workers: int = 1, studies: int = 1) -> int:
+    """Estimated peak bytes of ``studies`` runs of ``run_topology_study(config)`` kept together
+    (``cmd_topology`` keeps every size for the figures; ``evaluate`` runs one per policy).
+
+    Held by the parent: each chunk's per-run values and recorded series (3 metrics x records x
+    runs float64) until all are in, one group's concatenated copy, the per-run lists and
+    percentile series as Python floats, and the CSV rows; per worker, one chunk's
+    ``(CHUNK_RUNS, n, n)`` pairwise matrices (a few float64 and bool arrays) and series.
+    """
+    groups = len(config.groups)
+    records = config.rounds // config.record_every + 1
+    per_run = len(RUN_FIELDS) * (_F64 + _PYFLOAT + _TEXT) + 3 * records * _F64 * 2
+    series = records * (3 * len(STAT_KEYS)) * (_PYFLOAT + _TEXT) * 2
+    held = groups * (config.runs * per_run + series)
+    chunk = min(CHUNK_RUNS, config.runs)
+    n = config.n_agents
+    worker = chunk * (n * n * 4 * _F64 + n * config.dim * 12 * _F64 + 3 * records * _F64)
+    return int(studies * held + max(1, workers) * worker)
+
+
+def run_topology_study(
+    config: StudyConfig, workers: int = 1, progress: bool = True, policy=None
+) -> dict:
+    """Run the study; returns the ``topology.json`` contract plus ``per_run`` and ``series``.
+
+    ``policy``: None for the paper's random rule, or an object with the
+    ``baselines.policies.Policy`` interface (each worker gets its own copy).
+
+    ``per_run[group]`` maps each of ``RUN_FIELDS`` to a list over runs; ``series[group]`` holds the
+    rounds recorded and, per metric, the percentile bands over runs at each recorded round.
+    """
+    from tqdm.auto import tqdm
+
+    from swarm_env.memory import check_fits
+
+    check_fits(
+        study_memory(config, effective_workers(checks.integer("workers", workers, 1), 1 << 62)),
+        f"the topology study (N = {config.n_agents}, {len(config.groups)} groups x "
+        f"{config.runs} runs x {config.rounds} rounds)",
+    )
+    chunks = _chunks(config, policy)
+    workers = effective_workers(checks.integer("workers", workers, 1), len(chunks))
+    start = time.perf_counter()
+    with tqdm(
+        total=len(chunks), desc=f"topology N={config.n_agents}", unit="chunk",
+        disable=not progress,
+    ) as bar:  # fmt: skip
+        results = map_chunks(simulate_chunk, chunks, workers, bar.update)
+    seconds = time.perf_counter() - start
+
+    groups, per_run, series = {}, {}, {}
+    for group in config.groups:
+        parts = [r for c, r in zip(chunks, results, strict=True) if c.group == group]
+        runs = {k: np.concatenate([p["runs"][k] for p in parts]) for k in RUN_FIELDS}
+        per_run[group] = runs
+        groups[group] = {
+            "runs": int(config.runs),
+            "final_diameter": stats(runs["final_diameter"]),
+            "tree_stretch": stats(runs["tree_stretch"]),
+            "edges_lost": int(runs["edges_lost"].sum()),
+            "connectivity_lost_runs": int(runs["connectivity_lost"].sum()),
+            "edges_gained": int(runs["edges_gained"].sum()),
+            "boundary_edges": stats(runs["boundary_edges"]),
+            "edges_gained_per_run": stats(runs["edges_gained"]),
+            "reverted_moves": int(runs["reverted"].sum()),
+            "absorbed_runs": int((runs["absorbed_round"] >= 0).sum()),
+            "initial_density": stats(runs["initial_density"]),
+            "diameter_bound": stats(runs["hop_diameter"]),
+        }
+        metrics = {
+            k: np.concatenate([p["series"][k] for p in parts], axis=1) for k in parts[0]["series"]
+        }
+        series[group] = {
+            "round": list(range(0, config.rounds + 1, config.record_every)),
+            **{
+                k: {
+                    s: np.percentile(v, q, axis=1).tolist()
+                    for s, q in zip(STAT_KEYS, _PERCENTILES, strict=True)
+                }
+                for k, v in metrics.items()
+            },
+        }
+    return {
+        "n_agents": int(config.n_agents),
+        "runs": int(config.runs),
+        "rounds": int(config.rounds),
+        "seed": int(config.seed),
+        "seconds": round(seconds, 3),
+        "groups": groups,
+        "dim": int(config.dim),
+        "visibility": float(config.visibility),
+        "band": {"margin": config.band.margin, "lock": config.band.lock},
+        "workers": int(workers),
+        "per_run": {g: {k: v.tolist() for k, v in r.items()} for g, r in per_run.items()},
+        "series": series,
+    }

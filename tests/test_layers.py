@@ -1,0 +1,134 @@
+"""The layers point one way and no module imports itself back: read from the source's imports.
+
+``swarm_env`` (the environment) imports nothing of ``baselines`` or ``training``; ``baselines``
+(the paper's experiments and reference policies) nothing of ``training``; and the graph of
+imports between the project's modules has no cycle. Every import counts, those inside functions
+too (they are arrows all the same, only later). A module that only re-exports a moved one for
+older code, with a DeprecationWarning, is listed in ``SHIMS`` with the one arrow it may have.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("swarm_env", "baselines", "training")
+RANK = {"swarm_env": 0, "baselines": 1, "training": 2}
+SHIMS = {
+    # old path -> the module it forwards to (and may import, lazily)
+    "swarm_env.study": "baselines.study",
+}
+
+
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def project_modules() -> dict[str, Path]:
+    found = {}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            found[module_name(path)] = path
+    return found
+
+
+MODULES = project_modules()
+
+
+def imports_of(name: str, path: Path) -> set[str]:
+    """The project modules ``name`` imports anywhere in its source."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    targets: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            targets.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")
+                anchor = anchor[: len(anchor) - node.level + 1]
+                base = ".".join(anchor + ([base] if base else []))
+            for alias in node.names:  # a submodule by name, else an attribute of ``base``
+                sub = f"{base}.{alias.name}"
+                targets.add(sub if sub in MODULES else base)
+    out = set()
+    for target in targets:
+        # ``import swarm_env.core.x`` names the innermost project module it reaches.
+        while target and target not in MODULES:
+            target = target.rpartition(".")[0]
+        if target and target != name:
+            out.add(target)
+    return out
+
+
+GRAPH = {name: imports_of(name, path) for name, path in MODULES.items()}
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_imports_point_down(name):
+    rank = RANK[name.split(".")[0]]
+    upward = sorted(
+        target
+        for target in GRAPH[name]
+        if RANK[target.split(".")[0]] > rank and SHIMS.get(name) != target
+    )
+    assert not upward, f"{name} imports a higher layer: {upward}"
+
+
+def test_no_import_cycles():
+    # Depth-first search over the module graph; a back edge is a cycle.
+    state: dict[str, int] = {}
+    stack: list[str] = []
+    cycles = []
+
+    def visit(node: str) -> None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(GRAPH[node]):
+            if state.get(nxt) == 1:
+                cycles.append(stack[stack.index(nxt) :] + [nxt])
+            elif nxt not in state:
+                visit(nxt)
+        stack.pop()
+        state[node] = 2
+
+    for node in sorted(GRAPH):
+        if node not in state:
+            visit(node)
+    assert not cycles, "import cycles: " + "; ".join(" -> ".join(c) for c in cycles)
+
+
+def test_the_graph_is_read_from_the_source():
+    # The checker itself: known arrows are found, lazy ones included.
+    assert "swarm_env.core" in GRAPH["swarm_env.engine"]
+    assert "swarm_env.engine" in GRAPH["swarm_env.dispersion"]
+    assert any(t.startswith("baselines") for t in GRAPH["training.train"])
+
+
+def test_the_old_study_path_still_works_and_warns():
+    import swarm_env.study as old
+    from baselines.study import StudyConfig
+
+    with pytest.warns(DeprecationWarning, match="moved to baselines.study.StudyConfig"):
+        assert old.StudyConfig is StudyConfig
+    with pytest.raises(AttributeError):
+        old.no_such_name  # noqa: B018
+
+
+def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():
+    from importlib.metadata import entry_points
+
+    found = {ep.name: ep.value.split(":")[0] for ep in entry_points(group="swarm_env.commands")}
+    assert found == {
+        "topology": "baselines.commands", "two-agent": "baselines.commands",
+        "bellman": "baselines.commands", "evaluate": "baselines.commands",
+        "reproduce": "baselines.commands", "train": "training.commands",
+        "bench": "swarm_env.cli",
+    }  # fmt: skip

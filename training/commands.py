@@ -1,0 +1,107 @@
+"""The ``train`` subcommand, added to ``swarm-env`` by the entry point ``add_train`` of
+``swarm_env.commands``. Importing this module needs no torch: the handler imports the pipeline."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+from swarm_env.cli import UsageError, out_dir
+
+
+def _train_command(args) -> str:
+    import shlex
+
+    parts = ["swarm-env", "train", "--config", args.config]
+    if args.setting:
+        parts += ["--setting", args.setting]
+    for item in args.set or []:
+        parts += ["--set", item]
+    if args.resume:
+        parts += ["--resume", args.resume]
+    if args.trust_checkpoint:
+        parts += ["--trust-checkpoint"]
+    return shlex.join(parts + ["--out", args.out])
+
+
+def cmd_train(args) -> int:
+    try:
+        from training.config import ConfigError, load_config
+        from training.train import check_resumable, find_checkpoint, train
+    except ImportError as err:
+        raise UsageError(
+            f"training needs the train extra: pip install -c constraints.txt -e '.[train]' ({err})"
+        ) from None
+    try:
+        cfg, setting = load_config(args.config, args.setting, args.set or [])
+        if args.resume:  # readable and signed (or trusted), before any work
+            check_resumable(find_checkpoint(args.resume), args.trust_checkpoint)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    out = out_dir(args)
+    try:
+        summary = train(
+            cfg, out, setting, resume=args.resume, progress=not args.no_progress,
+            command=_train_command(args), trust_checkpoint=args.trust_checkpoint,
+        )  # fmt: skip
+    except ConfigError as err:
+        raise UsageError(str(err)) from None
+    except BrokenPipeError:  # e.g. piped into `head`: stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
+    except KeyboardInterrupt:
+        print(
+            f"swarm-env train: interrupted; the model so far is in {out / 'checkpoints'} "
+            f"(resume with --resume {out})",
+            file=sys.stderr,
+        )
+        return 130
+    print(
+        f"trained {setting} ({summary['algo']}, {summary['vec_env']} vec env, "
+        f"{summary['num_envs']} slots): {summary['trained_timesteps']:,} agent steps in "
+        f"{summary['train_seconds']:.1f} s ({summary['steps_per_s']:,.0f} steps/s; env "
+        f"{summary['env_steps_per_s']:,.0f} steps/s)"
+    )
+    for group, c in summary["final_evaluation"].items():
+        lo, hi = c["ci95"]
+        print(
+            f"  {group}: median final diameter {c['policy_median']:.3f} vs random "
+            f"{c['random_median']:.3f}, paired difference {c['median_difference']:+.3f} "
+            f"[{lo:+.3f}, {hi:+.3f}]"
+        )
+    written = [
+        name for name in ("model.zip", "config.yaml", "progress.csv", "evaluations.csv",
+                          "evaluation.json", "train.json", "learning_curve.png")
+        if (out / name).is_file()
+    ]  # fmt: skip
+    checkpoints = len(list((out / "checkpoints").glob("*.zip")))
+    if checkpoints:
+        written.append(f"checkpoints/ ({checkpoints} zips)")
+    if (out / "tensorboard").is_dir():
+        written.append("tensorboard/")
+    print(f"wrote {out}: {', '.join(written)}")
+    return 0
+
+
+def add_train(sub) -> None:
+    """The ``train`` subcommand (an entry point of ``swarm_env.commands``)."""
+    p = sub.add_parser("train", help="train a direction policy with Stable-Baselines3")
+    p.add_argument("--config", required=True, help="YAML config (training/configs/*.yaml)")
+    p.add_argument("--setting", help="setting of the config file (needed if it holds several)")
+    p.add_argument(
+        "--set", action="append", metavar="KEY=VALUE",
+        help="override a config key (dotted for env.* and hyperparams.*); repeatable",
+    )  # fmt: skip
+    p.add_argument(
+        "--resume", metavar="DIR|ZIP",
+        help="continue from a checkpoint zip, or a training folder (its newest checkpoint, or its "
+        "model.zip when that is further); a checkpoint is code as much as data (resuming "
+        "unpickles it), so only checkpoints this user's `swarm-env train` signed are accepted",
+    )  # fmt: skip
+    p.add_argument(
+        "--trust-checkpoint", action="store_true",
+        help="resume from an unsigned or foreign checkpoint: trust it like a script you run",
+    )  # fmt: skip
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_train)
