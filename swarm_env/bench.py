@@ -9,7 +9,9 @@ the same measurement at the same time and their rates are added.
 Rows: ``component``, ``n_agents``, ``batch``, ``workers``, ``agent_steps_per_s`` and
 ``env_steps_per_s`` (for the core: swarm-rounds per second, one swarm stepping once). The
 ``parallel_env`` row times the PettingZoo environment (one swarm of N = 10) through the full dict
-API, as ``examples/bench_vs_mpe.py`` does beside mpe2.
+API, as ``examples/bench_vs_mpe.py`` does beside mpe2. The ``vec_env`` rows time the SB3 vector
+env (``batch`` = swarms) with observations, rewards, auto-resets and infos (with the ``train``
+extra only).
 """
 
 from __future__ import annotations
@@ -121,6 +123,30 @@ def bench_parallel_env(n: int = 10, steps: int = 20_000) -> dict:
     return env_row("parallel_env", n, rate)
 
 
+VEC_ENV_SETTINGS = ((10, 1000), (50, 100))
+
+
+def bench_vec_env(n: int, num_swarms: int, seconds: float = 1.5) -> dict | None:
+    """The SB3 vector env (``swarm_env.sb3.SwarmVecEnv``, ``num_swarms`` sparse swarms of ``n``
+    agents, ``max_cycles=200``) through ``step``: observations, rewards, auto-resets and the
+    infos, random actions drawn in advance. One row, or None without Stable-Baselines3."""
+    try:
+        from swarm_env.sb3 import make_vec_env
+    except ImportError:
+        return None
+    venv = make_vec_env(num_swarms, n_agents=n, topology=_start_topology(n), max_cycles=200)
+    venv.seed(0)
+    venv.reset()
+    actions = np.random.default_rng(0).uniform(-1, 1, (16, venv.num_envs, 2)).astype(np.float32)
+    for k in range(3):  # compile (or load from numba's cache) outside the timed loop
+        venv.step(actions[k])
+    steps, t0 = 0, time.perf_counter()
+    while (elapsed := time.perf_counter() - t0) < seconds:
+        venv.step(actions[steps % 16])
+        steps += 1
+    return _row("vec_env", n, num_swarms, 1, steps * venv.num_envs / elapsed)
+
+
 def _row(component: str, n: int, batch: int, workers: int, agent_steps_per_s: float) -> dict:
     return {
         "component": component,
@@ -172,8 +198,8 @@ def run_bench(
     workers: int = 1, seconds: float = 1.5, report: Callable[[dict], None] | None = None
 ) -> list[dict]:
     """All rows: the core at every setting with 1 and ``workers`` processes (capped to the
-    usable cores), the numpy reference at the N = 10 and N = 50 settings, and the PettingZoo
-    environment where available."""
+    usable cores), the numpy reference at the N = 10 and N = 50 settings, the PettingZoo
+    environment, and the SB3 vector env where Stable-Baselines3 is installed."""
     seconds = check_seconds(seconds)
     workers = bench_workers(workers)
     rows = []
@@ -189,4 +215,8 @@ def run_bench(
     for n, batch in CORE_SETTINGS[:2]:
         add(bench_reference(n, batch, seconds))
     add(bench_parallel_env(10, steps=max(1000, int(13_000 * seconds))))
+    for n, swarms in VEC_ENV_SETTINGS:
+        row = bench_vec_env(n, swarms, seconds)
+        if row is not None:  # needs the train extra (Stable-Baselines3)
+            add(row)
     return rows

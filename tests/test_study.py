@@ -143,6 +143,8 @@ def test_cli_bench_json_rows(tmp_path, capsys):
     assert all(set(r) >= keys for r in rows)
     core = {(r["n_agents"], r["batch"]) for r in rows if r["component"] == "core"}
     assert core == {(10, 1000), (50, 100), (2, 100_000)}
+    vec = {(r["n_agents"], r["batch"]) for r in rows if r["component"] == "vec_env"}
+    assert vec == {(10, 1000), (50, 100)}  # the dev install has Stable-Baselines3
     assert all(r["agent_steps_per_s"] > 0 for r in rows)
 
 
