@@ -126,6 +126,7 @@ def test_tumble_uses_ranges_only(config):
     assert result["groups"]["sparse"]["edges_lost"] == 0
 
 
+@pytest.mark.slow
 def test_evaluate_contract_and_random_equals_the_topology_study(config, tmp_path):
     plain = run_topology_study(config, progress=False)
     result = evaluate(RandomDirection(), config, progress=False, baseline_result=plain)
@@ -212,6 +213,7 @@ def test_interrupted_write_leaves_no_half_json(tmp_path):
     assert json.loads((tmp_path / "r.json").read_text()) == {"a": 1}
 
 
+@pytest.mark.slow
 def test_cli_bellman_and_two_agent_small(tmp_path, capsys):
     assert main(["bellman", "--cells", "100", "--quadrature", "64", "--out", str(tmp_path)]) == 0
     bell = json.loads((tmp_path / "bellman.json").read_text())
@@ -229,6 +231,7 @@ def test_cli_bellman_and_two_agent_small(tmp_path, capsys):
     assert "h(0) =" in out and "E[D_1]" in out
 
 
+@pytest.mark.slow
 def test_reproduce_quick_writes_everything(tmp_path, capsys):
     assert main(["reproduce", "--quick", "--out", str(tmp_path), "--no-progress"]) == 0
     # The terminal summary covers every part of the report, not only the two-agent half.

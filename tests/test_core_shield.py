@@ -42,6 +42,7 @@ def test_random_directions_never_lose_an_edge(topology, dim, rng):
 
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("topology", ["complete", "dense", "sparse"])
+@pytest.mark.slow
 def test_worst_case_away_from_farthest_neighbour(topology, dim, rng):
     pos = initial_positions(topology, rng, 64, 12, dim, 1.0)
     final, reverted = run_and_check(pos, 1.0, 1500, lambda p: away_from_farthest(p, 1.0))

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SCRIPT = Path(__file__).resolve().parents[1] / "examples" / "bench_vs_mpe.py"
 
 
@@ -52,6 +54,7 @@ def run(tmp_path, block_mpe2, fake_mpe2=False, prelude=None, extra=()):
     return proc, json.loads(out.read_text())
 
 
+@pytest.mark.slow
 def test_without_mpe2_it_says_so_and_exits_0(tmp_path):
     proc, rows = run(tmp_path, block_mpe2=True)
     assert proc.returncode == 0, proc.stderr
@@ -60,6 +63,7 @@ def test_without_mpe2_it_says_so_and_exits_0(tmp_path):
     assert rows[0]["env_steps_per_s"] > 0 and rows[0]["n_agents"] == 10
 
 
+@pytest.mark.slow
 def test_with_mpe2_it_prints_the_ratio(tmp_path):
     """mpe2 replaced by a stand-in module (it is an optional benchmark dependency that CI does not
     install): the script's comparison path times both and prints the ratio."""
@@ -70,6 +74,7 @@ def test_with_mpe2_it_prints_the_ratio(tmp_path):
     assert all(r["env_steps_per_s"] > 0 for r in rows)
 
 
+@pytest.mark.slow
 def test_mpe2_1_2_with_only_simple_spread_v4_is_timed_not_called_missing(tmp_path):
     """mpe2 1.2 ships simple_spread_v4 and no simple_spread_v3: v4 is timed and named."""
     proc, rows = run(tmp_path, False, prelude=fake_mpe2("simple_spread_v4"))
@@ -79,6 +84,7 @@ def test_mpe2_1_2_with_only_simple_spread_v4_is_timed_not_called_missing(tmp_pat
     assert [r["component"] for r in rows] == ["parallel_env", "mpe2.simple_spread_v4"]
 
 
+@pytest.mark.slow
 def test_auto_prefers_v4_and_either_can_be_chosen(tmp_path):
     both = fake_mpe2("simple_spread_v3", "simple_spread_v4")
     _, rows = run(tmp_path, False, prelude=both)
@@ -87,6 +93,7 @@ def test_auto_prefers_v4_and_either_can_be_chosen(tmp_path):
     assert rows[1]["component"] == "mpe2.simple_spread_v3"
 
 
+@pytest.mark.slow
 def test_an_mpe2_without_either_module_is_not_reported_missing(tmp_path):
     proc, rows = run(tmp_path, False, prelude=fake_mpe2())
     assert proc.returncode == 0, proc.stderr

@@ -33,6 +33,7 @@ def ext():
         registry.pop(name, None)
 
 
+@pytest.mark.slow
 def test_the_example_runs_and_keeps_every_edge():
     out = subprocess.run(
         [sys.executable, str(EXAMPLE)], capture_output=True, text=True, check=True

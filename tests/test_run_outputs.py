@@ -42,6 +42,7 @@ def seeds_on_disk(out: Path) -> set[int]:
 # --------------------------------------------------------------------------- in process
 
 
+@pytest.mark.slow
 def test_a_rerun_replaces_the_previous_run_whole(tmp_path, capsys):
     assert topology(tmp_path, 1, "6,8") == 0
     first = read_run(tmp_path)
@@ -260,6 +261,7 @@ LONG_SECOND_SIZE = ["--n-agents", "6,120", "--runs", "50", "--rounds", "3000", "
                     "--no-progress", "--workers", "1"]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_kill_9_after_the_first_size_leaves_no_mix(tmp_path):
     out = tmp_path / "out"
     assert topology(out, 1, "6,10") == 0
@@ -285,6 +287,7 @@ def test_kill_9_after_the_first_size_leaves_no_mix(tmp_path):
     assert seeds_on_disk(out) == {3}
 
 
+@pytest.mark.slow
 def test_ctrl_c_says_what_the_folder_holds(tmp_path):
     out = tmp_path / "out"
     assert topology(out, 1, "6") == 0
@@ -352,6 +355,7 @@ def test_pool_workers_exit_when_the_parent_is_killed(tmp_path):
                 os.kill(pid, signal.SIGKILL)
 
 
+@pytest.mark.slow
 def test_a_worker_whose_parent_is_gone_exits_at_once():
     """The pool initializer with a parent pid that is not its parent's: it ends the process."""
     code = "from swarm_env.workers import _exit_with_parent; _exit_with_parent(1); print('alive')"

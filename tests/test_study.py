@@ -134,6 +134,7 @@ def test_cli_rejects_non_positive_sizes(args, tmp_path):
     assert exc.value.code == 2
 
 
+@pytest.mark.slow
 def test_cli_bench_json_rows(tmp_path, capsys):
     """Smoke test of the bench's output format (its numbers are not asserted)."""
     target = tmp_path / "bench.json"

@@ -57,6 +57,7 @@ def read_csv(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_ppo_learns_to_move_apart_and_beats_stay(tmp_path):
     """The trivially learnable setting: two agents start within V/5 (``complete``), the
     ``diameter`` reward pays for every bit of distance gained, so the policy must learn to use
@@ -447,6 +448,7 @@ def test_full_radius_models_always_use_the_whole_radius(tmp_path):
         tiny(full_radius=True, env={"n_agents": 6, "action_type": "angle"})
 
 
+@pytest.mark.slow
 def test_example_train_tiny_runs(tmp_path):
     import subprocess
     import sys

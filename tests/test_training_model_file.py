@@ -164,6 +164,7 @@ def test_a_zip_bomb_is_refused_before_any_member_is_inflated(model_zip, tmp_path
     assert code == 2 and not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_members_over_the_total_bound_are_refused(model_zip, tmp_path):
     bomb = tmp_path / "many.zip"
     with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z:

@@ -32,6 +32,7 @@ def random_actions(venv, rng, steps):
     return rng.uniform(-1.2, 1.2, size=(steps, venv.num_envs) + space.shape).astype(np.float32)
 
 
+@pytest.mark.slow
 def test_importing_swarm_env_needs_no_torch():
     code = (
         "import sys, swarm_env, swarm_env.vec_env\n"
