@@ -39,12 +39,32 @@ def test_every_policy_is_safe_on_every_topology(name, config):
         assert block["reverted_moves"] == 0
 
 
-@pytest.mark.parametrize("name", ["random", "alpha", "ballistic", "tumble", "stay"])
-def test_range_only_policies_in_the_environment(name):
+@pytest.mark.parametrize(
+    "name, fraction",
+    [("random", 1.0), ("alpha", 0.5), ("ballistic", 1.0), ("tumble", 1.0), ("stay", 0.0)],
+)
+def test_range_only_policies_in_the_environment(name, fraction):
+    # Each policy's own rule, seen through the PettingZoo env: its step is the stated fraction of
+    # the certified radius, and a moving swarm spreads out (stay keeps its diameter exactly).
     env = swarm_env.parallel_env(n_agents=8, topology="dense", max_cycles=150)
-    infos = run_env_episode(make_policy(name), env, seed=3)
+    rng = np.random.default_rng(3)
+    obs, infos = env.reset(seed=3)
+    policy = make_policy(name)
+    policy.reset(1, env.n_agents, env.dim, rng)
+    start, diameter = env.positions, infos["agent_0"]["diameter"]
+    radius = np.array([infos[a]["certified_radius"] for a in env.agents])  # V = 1
+    obs, _, _, _, infos = env.step(act_in_env(policy, env, obs, rng))
+    moved = np.linalg.norm(env.positions - start, axis=1)
+    # Actions are float32 (the action space): a unit request is unit to float32 precision.
+    np.testing.assert_allclose(moved, fraction * radius, rtol=1e-6, atol=1e-15)
+    while env.agents:
+        obs, _, _, _, infos = env.step(act_in_env(policy, env, obs, rng))
     swarm = infos["agent_0"]
     assert swarm["edges_lost"] == 0 and swarm["connected"]
+    if fraction:
+        assert swarm["diameter"] > diameter + 0.05
+    else:
+        assert swarm["diameter"] == diameter
 
 
 def test_centroid_needs_positions_and_a_compass(rng):

@@ -3,6 +3,7 @@
 import csv
 import json
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
@@ -101,7 +102,8 @@ def test_cli_topology_writes_contract(tmp_path, capsys):
     assert float(series[0]["diameter_median"]) == pytest.approx(
         data_median_initial(rows, "complete"), rel=1e-12
     )
-    assert (tmp_path / "final_diameter.png").read_bytes()[:4] == b"\x89PNG"
+    image = plt.imread(tmp_path / "final_diameter.png")
+    assert image.ndim == 3 and min(image.shape[:2]) > 200 and image.std() > 0.05  # not blank
     out = capsys.readouterr().out
     assert "complete" in out and "path" in out and "diam/V" in out
 
@@ -161,3 +163,29 @@ def test_zero_band_needs_the_exact_check_and_it_holds():
     assert reverted > 0
     for g in result["groups"].values():
         assert g["edges_lost"] == 0 and g["connectivity_lost_runs"] == 0
+
+
+def test_the_final_diameter_figure_draws_the_runs_medians(tmp_path, monkeypatch):
+    """The figure is of the data: one box per group in order, each box's median line at the
+    median of that group's runs (read back from the figure's artists before it is saved)."""
+    import baselines.figures_topology as ft
+
+    drawn = []
+    monkeypatch.setattr(ft, "write_png", lambda path, fig: drawn.append(fig) or path)
+    monkeypatch.setattr(ft.plt, "close", lambda fig: None)
+    result = run_topology_study(
+        StudyConfig(n_agents=6, runs=30, rounds=200, groups=("complete", "path", "dense"), seed=4),
+        progress=False,
+    )
+    ft.plot_final_diameter(result, tmp_path / "f.png")
+    ax = drawn[0].axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["complete", "path", "dense"]
+    medians = sorted(
+        (line.get_xdata().mean(), line.get_ydata()[0])
+        for line in ax.lines
+        # A box's median line spans the box (width 0.15); its caps only half of it.
+        if len(set(line.get_ydata())) == 1 and np.ptp(line.get_xdata()) == pytest.approx(0.15)
+    )
+    assert len(medians) == 3
+    for (_, y), group in zip(medians, ("complete", "path", "dense"), strict=True):
+        assert y == pytest.approx(np.median(result["per_run"][group]["final_diameter"]))

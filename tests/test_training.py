@@ -17,6 +17,7 @@ from baselines.policies import load_policy, make_policy  # noqa: E402
 from baselines.study import StudyConfig, run_topology_study  # noqa: E402
 from swarm_env.cli import main  # noqa: E402
 from training.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
+from training.model_file import env_options  # noqa: E402
 from training.model_policy import ModelPolicy, load_model  # noqa: E402
 from training.train import train  # noqa: E402
 
@@ -266,10 +267,36 @@ def test_cli_train_interrupt_message_starts_its_own_line(tmp_path, capsys, monke
         f"{CONFIGS}/sac.yaml:tiny",
     ],
 )
-def test_shipped_configs_load(config):
+def test_shipped_configs_build_their_env_and_algorithm(config):
+    # Each shipped setting makes its vector env and an untrained model of its algorithm with its
+    # hyperparameters (a broken key or value fails here), on the environment's own spaces.
+    import dataclasses
+
+    from training.model_file import algorithm_class
+    from training.train import _resolve_hyperparams, make_training_env
+
     path, setting = config.split(":")
     cfg, name = load_config(path, setting)
-    assert name == setting and cfg.env["n_agents"] == 10
+    assert name == setting
+    cfg = dataclasses.replace(cfg, num_swarms=2)
+    venv = make_training_env(cfg)
+    model = algorithm_class(cfg.algo)(
+        cfg.policy, venv, seed=0, device="cpu", **_resolve_hyperparams(cfg, env_options(cfg.env))
+    )
+    env = swarm_env.parallel_env(**cfg.env)
+    assert model.observation_space == env.observation_space("agent_0")
+    assert model.action_space == env.action_space("agent_0")
+    assert venv.num_envs == 2 * env.n_agents
+
+
+def test_the_shipped_model_was_trained_on_its_shipped_setting():
+    import yaml
+
+    cfg, _ = load_config(f"{CONFIGS}/ppo.yaml", "sparse-n10")
+    shipped = yaml.safe_load(open("training/models/sparse-n10/config.yaml"))
+    assert shipped["setting"] == "sparse-n10"
+    assert env_options(shipped["env"]) == env_options(cfg.env)
+    assert shipped["hyperparams"] == cfg.hyperparams and shipped["algo"] == cfg.algo
 
 
 def test_sac_trains_briefly(tmp_path):
