@@ -91,7 +91,7 @@ def gap_closed(
     return {"fraction": float((np.median(p) - np.median(r)) / gap), "ci95": [float(lo), float(hi)]}
 
 
-def compare_policies(per_policy: dict[str, dict], name: str, groups) -> dict:
+def compare_policies(per_policy: dict[str, dict], groups) -> dict:
     """The table of a policy beside the baselines: ``{"policies": ..., "gap_closed": ...}``.
 
     ``per_policy`` maps a name to a study result (its ``per_run``); it must hold ``random``.
@@ -161,5 +161,5 @@ def evaluate(
             per_policy[other] = run_topology_study(
                 config, workers=workers, progress=progress, policy=make_policy(other)
             )
-        result["comparison"].update(compare_policies(per_policy, name, config.groups))
+        result["comparison"].update(compare_policies(per_policy, config.groups))
     return result

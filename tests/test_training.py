@@ -436,7 +436,7 @@ def test_range_change_features_model_round_trip(tmp_path):
     # Hand-checked: agent 0's first slot grew by 0.1 V while its radius was 0.25 V.
     frame_old = np.array([0.5, 0.2, -1.0, -1.0, -1.0, 0.4])
     frame_new = np.array([0.6, 0.2, 0.3, -1.0, -1.0, 0.6])
-    feats = range_change_features(np.concatenate([frame_new, frame_old, [1.0, 0.0]]), 6, 1, 2)
+    feats = range_change_features(np.concatenate([frame_new, frame_old, [1.0, 0.0]]), 6, 1)
     np.testing.assert_allclose(
         feats, np.r_[frame_new, 0.4, 0.0, 0.0, 0.0, 0.0, (1.1 / 3 - 0.35) / 0.25, 0.2, 1.0, 0.0],
         rtol=1e-6,

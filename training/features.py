@@ -48,7 +48,7 @@ def _mean_range(frames: np.ndarray) -> np.ndarray:
     return np.where(valid, ranges, 0.0).sum(axis=-1) / np.maximum(valid.sum(axis=-1), 1)
 
 
-def range_change_features(obs: np.ndarray, frame_size: int, history: int, dim: int) -> np.ndarray:
+def range_change_features(obs: np.ndarray, frame_size: int, history: int) -> np.ndarray:
     """The features of ``sorted`` observations ``(..., obs_dim)``, float32 ``(..., size)``."""
     obs = np.asarray(obs, dtype=np.float64)
     lead = obs.shape[:-1]
@@ -88,7 +88,7 @@ def _extractor_class():
 
         def forward(self, observations):
             feats = range_change_features(
-                observations.detach().cpu().numpy(), self.frame_size, self.history, self.dim
+                observations.detach().cpu().numpy(), self.frame_size, self.history
             )
             return torch.as_tensor(feats, device=observations.device)
 

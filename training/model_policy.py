@@ -322,7 +322,8 @@ class ModelPolicy(Policy):
         if actor.get("features"):
             from training.features import range_change_features
 
-            x = range_change_features(x, *actor["features"]).astype(np.float64)
+            frame_size, history, _ = actor["features"]
+            x = range_change_features(x, frame_size, history).astype(np.float64)
         latent = _forward(actor["body"], x)
         head = _forward(actor["head"], latent)
         if actor["kind"] == "categorical":
