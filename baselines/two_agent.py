@@ -342,6 +342,56 @@ def _chunk_sizes(total: int) -> list[int]:
 # --------------------------------------------------------------------------- the experiment
 
 
+@dataclass
+class _Sums:
+    """What the chunks add up to: per-round sums over runs, and per drift distance."""
+
+    sum_d: np.ndarray
+    sum_d2: np.ndarray
+    occupied: np.ndarray
+    entries: np.ndarray
+    sum_d1_4: float
+    edges_lost: int
+    drift: list
+
+
+def _fold(tasks: list, workers: int, rounds: int, n_grid: int, progress: bool) -> _Sums:
+    """Run the tasks and fold each chunk in as it comes, in task order: memory does not grow
+    with the number of runs, and the sums are the same for any number of workers."""
+    sums = _Sums(
+        np.zeros(rounds), np.zeros(rounds), np.zeros(rounds, dtype=np.int64),
+        np.zeros(rounds, dtype=np.int64), 0.0, 0, [[0.0, 0.0, 0] for _ in range(n_grid)],
+    )  # fmt: skip
+    with tqdm(total=len(tasks), desc="two-agent", unit="chunk", disable=not progress) as bar:
+        results = imap_chunks(_run_task, tasks, workers, bar.update)
+        for task, result in zip(tasks, results, strict=True):
+            sums.edges_lost += result.edges_lost
+            if isinstance(result, _RunsChunk):
+                sums.sum_d += result.sum_d
+                sums.sum_d2 += result.sum_d2
+                sums.occupied += result.occupied
+                sums.entries += result.entries
+                sums.sum_d1_4 += result.sum_d1_4
+            else:
+                acc = sums.drift[task[2]]
+                acc[0] += result.sum_gain
+                acc[1] += result.sum_gain2
+                acc[2] += result.samples
+    return sums
+
+
+def _drift_rows(grid, drift_sums) -> list[dict]:
+    """The drift check per distance: Monte Carlo gain with its standard error, and the lemma's."""
+    rows = []
+    for d, (total, total_sq, count) in zip(grid, drift_sums, strict=True):
+        gain, se = _mean_se(total, total_sq, count)
+        rows.append(
+            {"d": d, "mc_gain": gain, "theory_gain": (VISIBILITY - d) ** 2 / 2.0, "se": se,
+             "samples": count}
+        )  # fmt: skip
+    return rows
+
+
 def run_two_agent(
     runs: int = 1_000_000,
     rounds: int = 100,
@@ -404,32 +454,11 @@ def run_two_agent(
         tasks += [("drift", seed, i, d, c, size) for c, size in enumerate(_chunk_sizes(samples))]
     workers = min(workers, len(tasks))
 
-    sum_d = np.zeros(rounds)
-    sum_d2 = np.zeros(rounds)
-    occupied = np.zeros(rounds, dtype=np.int64)
-    entries = np.zeros(rounds, dtype=np.int64)
-    sum_d1_4 = 0.0
-    edges_lost = 0
-    drift_sums = [[0.0, 0.0, 0] for _ in grid]
-    # Chunks are folded in as they come, in task order: memory does not grow with ``runs``.
-    with tqdm(total=len(tasks), desc="two-agent", unit="chunk", disable=not progress) as bar:
-        results = imap_chunks(_run_task, tasks, workers, bar.update)
-        for task, result in zip(tasks, results, strict=True):
-            edges_lost += result.edges_lost
-            if isinstance(result, _RunsChunk):
-                sum_d += result.sum_d
-                sum_d2 += result.sum_d2
-                occupied += result.occupied
-                entries += result.entries
-                sum_d1_4 += result.sum_d1_4
-            else:
-                acc = drift_sums[task[2]]
-                acc[0] += result.sum_gain
-                acc[1] += result.sum_gain2
-                acc[2] += result.samples
+    sums = _fold(tasks, workers, rounds, len(grid), progress)
+    sum_d, sum_d2, occupied, entries = sums.sum_d, sums.sum_d2, sums.occupied, sums.entries
 
     mean_d1, mean_d1_se = _mean_se(float(sum_d[0]), float(sum_d2[0]), runs)
-    mean_d1_sq, mean_d1_sq_se = _mean_se(float(sum_d2[0]), sum_d1_4, runs)
+    mean_d1_sq, mean_d1_sq_se = _mean_se(float(sum_d2[0]), sums.sum_d1_4, runs)
     mean_distance = sum_d / runs
     mean_distance_se = [
         _mean_se(float(a), float(b), runs)[1] for a, b in zip(sum_d, sum_d2, strict=True)
@@ -437,19 +466,6 @@ def run_two_agent(
     entered = np.cumsum(entries)
     above = np.flatnonzero(mean_distance > target)
     exceeds = int(above[0]) + 1 if above.size else None
-
-    drift = []
-    for d, (total, total_sq, count) in zip(grid, drift_sums, strict=True):
-        gain, se = _mean_se(total, total_sq, count)
-        drift.append(
-            {
-                "d": d,
-                "mc_gain": gain,
-                "theory_gain": (VISIBILITY - d) ** 2 / 2.0,
-                "se": se,
-                "samples": count,
-            }
-        )
 
     return {
         "runs": runs,
@@ -467,7 +483,7 @@ def run_two_agent(
         "entered_at_mean_exceeds_round": (
             None if exceeds is None else int(entered[exceeds - 1]) / runs
         ),
-        "drift": drift,
+        "drift": _drift_rows(grid, sums.drift),
         "seconds": time.perf_counter() - start,
         "visibility": VISIBILITY,
         "mean_d1_se": mean_d1_se,
@@ -475,7 +491,7 @@ def run_two_agent(
         "theory": {"mean_d1": 2.0 / math.pi, "mean_d1_sq": 0.5},
         "hitting_time_conditioned_on_entry": True,
         "entered_runs": int(entered[-1]),
-        "edges_lost": edges_lost,
+        "edges_lost": sums.edges_lost,
         "chunk_runs": CHUNK_RUNS,
         "series": {
             "round": list(range(1, rounds + 1)),

@@ -38,7 +38,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from swarm_env import _kernels, metrics
+from swarm_env import _kernels, checks, metrics
 from swarm_env.actions import ACTIONS, draw_body_frames, to_world
 from swarm_env.core import (
     RangeView,
@@ -468,9 +468,10 @@ class Engine:
 
 def check_seed(seed: Any) -> int:
     """``seed`` as an int; ValueError unless it is an integer >= 0 (not a bool)."""
-    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
-        raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
-    return int(seed)
+    try:
+        return checks.integer("seed", seed, 0)
+    except ValueError:
+        raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}") from None
 
 
 def _indices(swarms, batch: int) -> np.ndarray:

@@ -445,6 +445,69 @@ def write_eval_row(log: _CsvLog, timesteps: int, start_wall: float, result: dict
 # -- the pipeline -------------------------------------------------------------------------------
 
 
+def _resume_point(resume, meta: dict, trust_checkpoint: bool) -> Path:
+    """The checkpoint to resume from: readable, signed (or trusted) and of this config's algo
+    and options (ValueError / ConfigError naming the difference)."""
+    checkpoint = find_checkpoint(resume)
+    saved = check_resumable(checkpoint, trust_checkpoint)  # ValueError if not
+    same = saved.get("full_radius", False) == meta["full_radius"]
+    if saved["algo"] != meta["algo"] or saved["env"] != meta["env"] or not same:
+        raise ConfigError(
+            f"checkpoint {checkpoint} was trained with algo {saved['algo']!r} and env "
+            f"{saved['env']}; this config has algo {meta['algo']!r} and env {meta['env']}"
+        )
+    return checkpoint
+
+
+def _tensorboard_dir(cfg: TrainConfig, out: Path) -> str | None:
+    if not cfg.tensorboard:
+        return None
+    try:
+        import tensorboard as _  # noqa: F401
+    except ImportError:
+        print("tensorboard is not installed; training without it", file=sys.stderr)
+        return None
+    return str(out / "tensorboard")
+
+
+def _make_model(cfg: TrainConfig, venv, meta: dict, checkpoint: Path | None, tensorboard):
+    """The model to train: loaded from ``checkpoint`` (seeded for its step), or a new one."""
+    if checkpoint is not None:
+        model = load_model(checkpoint, env=venv, tensorboard_log=tensorboard)
+        model.set_random_seed(cfg.seed + model.num_timesteps)
+        return model
+    try:
+        return algorithm_class(cfg.algo)(
+            cfg.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
+            tensorboard_log=tensorboard, **_resolve_hyperparams(cfg, meta["env"]),
+        )  # fmt: skip
+    except (TypeError, ValueError, AssertionError, KeyError) as err:
+        raise ConfigError(f"hyperparams: {cfg.algo.upper()} rejects them: {err}") from None
+
+
+def _summary(cfg, setting, model, venv, done, train_seconds, checkpoint, command, final) -> dict:
+    """The ``train.json`` summary."""
+    steps = model.num_timesteps - done
+    return {
+        "setting": setting,
+        "algo": cfg.algo,
+        "vec_env": cfg.vec_env,
+        "num_envs": venv.num_envs,
+        "timesteps": int(model.num_timesteps),
+        "trained_timesteps": int(steps),
+        "train_seconds": round(train_seconds, 2),
+        "steps_per_s": round(steps / max(train_seconds, 1e-9), 1),
+        "env_seconds": round(venv.env_seconds, 2),
+        "env_steps_per_s": round(steps / max(venv.env_seconds, 1e-9), 1),
+        "resumed_from": str(checkpoint) if checkpoint else None,
+        "command": command,
+        "seed": cfg.seed,
+        "final_evaluation": final["comparison"]["groups"],
+        "gap_closed": final["comparison"].get("gap_closed"),
+        "versions": _versions(),
+    }
+
+
 def train(
     cfg: TrainConfig,
     out: str | Path,
@@ -469,16 +532,7 @@ def train(
         "algo": cfg.algo, "env": env_options(cfg.env), "full_radius": cfg.full_radius,
         "setting": setting, "format": 2,
     }  # fmt: skip
-    checkpoint = None
-    if resume is not None:
-        checkpoint = find_checkpoint(resume)
-        saved = check_resumable(checkpoint, trust_checkpoint)  # ValueError if not
-        same = saved.get("full_radius", False) == meta["full_radius"]
-        if saved["algo"] != meta["algo"] or saved["env"] != meta["env"] or not same:
-            raise ConfigError(
-                f"checkpoint {checkpoint} was trained with algo {saved['algo']!r} and env "
-                f"{saved['env']}; this config has algo {meta['algo']!r} and env {meta['env']}"
-            )
+    checkpoint = None if resume is None else _resume_point(resume, meta, trust_checkpoint)
     key = _signing_key()
     _remove_partials(out)
     torch.set_num_threads(cfg.torch_threads)
@@ -486,30 +540,11 @@ def train(
         out / "config.yaml", yaml.safe_dump({"setting": setting, **cfg.to_dict()}, sort_keys=False)
     )
     venv = make_training_env(cfg)
-    tensorboard = None
-    if cfg.tensorboard:
-        try:
-            import tensorboard as _  # noqa: F401
-
-            tensorboard = str(out / "tensorboard")
-        except ImportError:
-            print("tensorboard is not installed; training without it", file=sys.stderr)
     wall, episodes = 0.0, 0
+    model = _make_model(cfg, venv, meta, checkpoint, _tensorboard_dir(cfg, out))
+    done = model.num_timesteps
     if checkpoint is not None:
-        model = load_model(checkpoint, env=venv, tensorboard_log=tensorboard)
-        model.set_random_seed(cfg.seed + model.num_timesteps)
-        done = model.num_timesteps
         wall, episodes = _cut_logs(out, done)
-    else:
-        cls = algorithm_class(cfg.algo)
-        try:
-            model = cls(
-                cfg.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
-                tensorboard_log=tensorboard, **_resolve_hyperparams(cfg, meta["env"]),
-            )  # fmt: skip
-        except (TypeError, ValueError, AssertionError, KeyError) as err:
-            raise ConfigError(f"hyperparams: {cfg.algo.upper()} rejects them: {err}") from None
-        done = 0
     meta["actor"] = describe_actor(model)
     setattr(model, META_KEY, meta)
     evaluator = _Evaluator(cfg, meta)
@@ -546,25 +581,7 @@ def train(
     _atomic_save(model, out / "model.zip", key)
     evaluation = {k: v for k, v in final.items() if k not in ("per_run", "series")}
     write_json(out / "evaluation.json", evaluation)
-    steps = model.num_timesteps - done
-    summary = {
-        "setting": setting,
-        "algo": cfg.algo,
-        "vec_env": cfg.vec_env,
-        "num_envs": venv.num_envs,
-        "timesteps": int(model.num_timesteps),
-        "trained_timesteps": int(steps),
-        "train_seconds": round(train_seconds, 2),
-        "steps_per_s": round(steps / max(train_seconds, 1e-9), 1),
-        "env_seconds": round(venv.env_seconds, 2),
-        "env_steps_per_s": round(steps / max(venv.env_seconds, 1e-9), 1),
-        "resumed_from": str(checkpoint) if checkpoint else None,
-        "command": command,
-        "seed": cfg.seed,
-        "final_evaluation": final["comparison"]["groups"],
-        "gap_closed": final["comparison"].get("gap_closed"),
-        "versions": _versions(),
-    }
+    summary = _summary(cfg, setting, model, venv, done, train_seconds, checkpoint, command, final)
     write_json(out / "train.json", summary)
     from training.figures import plot_learning_curve
 
