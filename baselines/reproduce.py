@@ -195,8 +195,8 @@ def _text_table(header, rows) -> str:
     )
 
 
-def render_report(two, bellman, studies, size, quick, seconds) -> str:
-    """The Markdown report: each reproduced figure beside the paper's value, where it has one."""
+def _two_agent_rows(two, bellman) -> list[tuple]:
+    """The two-agent and Bellman table's rows: quantity, this run, uncertainty, the paper."""
     ht = two["hitting_time"]
     rows = [
         ("E[D_1] (V = 1, D_0 = 0)", _fmt(two["mean_d1"]), f"± {_fmt(two.get('mean_d1_se'), 5)}",
@@ -228,29 +228,12 @@ def render_report(two, bellman, studies, size, quick, seconds) -> str:
             "(V - D)^2 / 2",
         )
     )
-    lines = [
-        "# swarm-env: reproduction of the paper's experiments",
-        "",
-        f"Size: {'quick' if quick else 'full (the paper)'}; wall time {seconds:.1f} s. "
-        f"Two agents: {two['runs']:,} runs x {two['rounds']} rounds. Topology: "
-        f"{size.rounds} rounds; N = 10 with {size.topology_runs} runs per group, "
-        f"N = {', '.join(map(str, size.sizes))} with {size.size_runs}.",
-        "",
-        "## Two agents and the Bellman equation",
-        "",
-        "| quantity | this run | uncertainty | paper |",
-        "|---|---|---|---|",
-        *[f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows],
-        "",
-        "![drift](drift.png) ![occupancy](two_agent_occupancy.png)",
-        "![hitting times](hitting_times.png)",
-        "",
-        "## Topology study",
-        "",
-        "| N | group | median final diameter / V [IQR] | tree stretch | edges lost | "
-        "disconnected runs | share of expansion by round 100 / 500 |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    return rows
+
+
+def _topology_lines(studies) -> list[str]:
+    """The topology table's rows and the paper's claims beside this run's numbers."""
+    lines = []
     orders = {}
     for n, study in studies.items():
         medians = {}
@@ -288,4 +271,34 @@ def render_report(two, bellman, studies, size, quick, seconds) -> str:
         "![over time](diameter_over_time.png)",
         "",
     ]  # fmt: skip
+    return lines
+
+
+def render_report(two, bellman, studies, size, quick, seconds) -> str:
+    """The Markdown report: each reproduced figure beside the paper's value, where it has one."""
+    rows = _two_agent_rows(two, bellman)
+    lines = [
+        "# swarm-env: reproduction of the paper's experiments",
+        "",
+        f"Size: {'quick' if quick else 'full (the paper)'}; wall time {seconds:.1f} s. "
+        f"Two agents: {two['runs']:,} runs x {two['rounds']} rounds. Topology: "
+        f"{size.rounds} rounds; N = 10 with {size.topology_runs} runs per group, "
+        f"N = {', '.join(map(str, size.sizes))} with {size.size_runs}.",
+        "",
+        "## Two agents and the Bellman equation",
+        "",
+        "| quantity | this run | uncertainty | paper |",
+        "|---|---|---|---|",
+        *[f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows],
+        "",
+        "![drift](drift.png) ![occupancy](two_agent_occupancy.png)",
+        "![hitting times](hitting_times.png)",
+        "",
+        "## Topology study",
+        "",
+        "| N | group | median final diameter / V [IQR] | tree stretch | edges lost | "
+        "disconnected runs | share of expansion by round 100 / 500 |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += _topology_lines(studies)
     return "\n".join(lines)
