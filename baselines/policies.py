@@ -44,6 +44,7 @@ __all__ = [
     "act_in_env",
     "load_policy",
     "make_policy",
+    "register_policy",
     "run_env_episode",
     "mean_visible_range",
 ]
@@ -190,7 +191,20 @@ class Stay(Policy):
         return np.zeros(self.shape)
 
 
-POLICIES = {cls.name: cls for cls in (RandomDirection, Alpha, Ballistic, Tumble, Centroid, Stay)}
+POLICIES: dict[str, type[Policy]] = {}
+"""Policies by name (``--policy NAME``, ``make_policy``); add one with ``register_policy``."""
+
+
+def register_policy(cls: type[Policy]) -> type[Policy]:
+    """Add a ``Policy`` subclass to ``POLICIES`` under its ``name`` (usable as a decorator)."""
+    if cls.name in POLICIES:
+        raise ValueError(f"a policy named {cls.name!r} is already registered")
+    POLICIES[cls.name] = cls
+    return cls
+
+
+for _cls in (RandomDirection, Alpha, Ballistic, Tumble, Centroid, Stay):
+    register_policy(_cls)
 
 
 def make_policy(name: str) -> Policy:

@@ -1,22 +1,28 @@
-"""Extending swarm-env: a new reward, observation encoding, action type, topology and policy.
+"""Extending swarm-env: a reward, an observation encoding, an action type, a topology, a policy,
+an experiment with its own ``swarm-env`` subcommand, and a training algorithm.
 
     python examples/extending.py
 
-Each extension is a class and one registration call; after it, the name works wherever the
-built-in ones do (``swarm_env.parallel_env(reward=...)``, the vector env, ``evaluate``). The
-README's "Extending" section says where each kind lives; ``tests/test_extending.py`` runs this
-file and checks what it prints.
+Each extension is a class (or function) and one registration; after it, the name works
+wherever the built-in ones do (``swarm_env.parallel_env(reward=...)``, the vector env, the
+studies, ``swarm-env train``). The README's "Extending" section says where each kind lives;
+``tests/test_extending.py`` runs every one of them.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 import swarm_env
+from baselines.policies import Policy, make_policy, register_policy
+from baselines.study import StudyConfig, run_topology_study
+from swarm_env import cli
 from swarm_env.actions import ActionType, register_action
 from swarm_env.observations import Encoding, register_encoding
+from swarm_env.results import write_json
 from swarm_env.rewards import Reward, register_reward
 from swarm_env.topologies import Topology, register_topology
 
@@ -81,8 +87,81 @@ class Ring(Topology):
         return pos
 
 
+# -- a policy (range-only): circle, turning the body-frame heading by a fixed angle each round --
+class Circling(Policy):
+    name = "circling"
+    turn = 0.5  # radians per round
+
+    def reset(self, batch, n, dim, rng):
+        super().reset(batch, n, dim, rng)
+        self.angle = np.zeros((batch, n))
+
+    def act(self, obs, rng, positions=None):
+        self.angle = self.angle + self.turn
+        return np.stack([np.cos(self.angle), np.sin(self.angle)], axis=-1)
+
+
+# -- an experiment, and its subcommand ------------------------------------------------------------
+def spread_by_size(policy: str, sizes, runs: int, rounds: int, seed: int) -> dict:
+    """Median final diameter of ``policy`` from ``sparse`` starts at each swarm size."""
+    out = {}
+    for n in sizes:
+        config = StudyConfig(n_agents=n, runs=runs, rounds=rounds, groups=("sparse",), seed=seed)
+        result = run_topology_study(config, progress=False, policy=make_policy(policy))
+        out[str(n)] = result["groups"]["sparse"]["final_diameter"]["median"]
+    return {"policy": policy, "rounds": rounds, "runs": runs, "seed": seed, "median": out}
+
+
+def add_spread(sub) -> None:
+    """``swarm-env spread``: a package registers it in its own pyproject.toml, as
+    ``[project.entry-points."swarm_env.commands"] spread = "mypackage.module:add_spread"``."""
+    p = sub.add_parser("spread", help="median final diameter against swarm size")
+    p.add_argument("--policy", default="random")
+    p.add_argument("--sizes", default="6,12", help="comma-separated swarm sizes [6,12]")
+    p.add_argument("--runs", type=cli.positive_int, default=20)
+    p.add_argument("--rounds", type=cli.positive_int, default=200)
+    p.add_argument("--seed", type=cli.seed_int, default=0)
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=cmd_spread)
+
+
+def cmd_spread(args) -> int:
+    try:
+        sizes = [int(t) for t in args.sizes.split(",")]
+        make_policy(args.policy)
+    except ValueError as err:
+        raise cli.UsageError(str(err)) from None
+    with cli.run_dir(args, seed=args.seed) as run:
+        result = spread_by_size(args.policy, sizes, args.runs, args.rounds, args.seed)
+        write_json(run.path / "spread.json", result)
+    print(", ".join(f"N = {n}: {d:.3f} V" for n, d in result["median"].items()))
+    return 0
+
+
+# -- a training algorithm: PPO that counts its updates (any SB3 BaseAlgorithm subclass works) ----
+@functools.cache
+def _algorithm():
+    from stable_baselines3 import PPO
+
+    class CountingPPO(PPO):
+        updates = 0
+
+        def train(self) -> None:
+            type(self).updates += 1
+            super().train()
+
+    return CountingPPO
+
+
+def __getattr__(name: str):
+    if name == "CountingPPO":  # built on first use: it needs the train extra
+        return _algorithm()
+    raise AttributeError(name)
+
+
 def register_all() -> None:
-    """Register the four extensions (once per process)."""
+    """Register the extensions (once per process)."""
+    from baselines.policies import POLICIES
     from swarm_env.actions import ACTIONS
     from swarm_env.observations import OBSERVATIONS
     from swarm_env.rewards import REWARDS
@@ -96,6 +175,16 @@ def register_all() -> None:
         register_action(Throttle)
     if "ring" not in TOPOLOGIES:
         register_topology(Ring())
+    if "circling" not in POLICIES:
+        register_policy(Circling)
+    try:
+        from training.model_file import ALGORITHMS, Algorithm, register_algorithm
+    except ImportError:  # no train extra: no algorithm to add
+        return
+    if "counting_ppo" not in ALGORITHMS:
+        register_algorithm(
+            "counting_ppo", Algorithm(f"{__name__}:CountingPPO", "on_policy", "Tanh", (64, 64))
+        )
 
 
 def main() -> None:
@@ -114,6 +203,9 @@ def main() -> None:
     print(f"observation of agent_0: {obs['agent_0'].tolist()}")
     print(f"return (change of mean degree): {total:+.3f}")
     print(f"edges lost: {info['edges_lost']}, connected: {info['connected']}")
+    spread = spread_by_size("circling", (6, 12), runs=10, rounds=100, seed=0)
+    print("circling, median final diameter: " + ", ".join(
+        f"N = {n}: {d:.3f} V" for n, d in spread["median"].items()))  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """The README's "Extending" recipes (examples/extending.py): each registered extension works."""
 
 import importlib.util
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -23,13 +24,16 @@ def ext():
     module.register_all()
     yield module
     # Leave the registries as other tests expect them ("mixed" draws from every topology).
+    from baselines.policies import POLICIES
     from swarm_env.actions import ACTIONS
     from swarm_env.observations import OBSERVATIONS
     from swarm_env.rewards import REWARDS
     from swarm_env.topologies import TOPOLOGIES
+    from training.model_file import ALGORITHMS
 
     for registry, name in ((REWARDS, "mean_degree"), (OBSERVATIONS, "nearest"),
-                           (ACTIONS, "throttle"), (TOPOLOGIES, "ring")):  # fmt: skip
+                           (ACTIONS, "throttle"), (TOPOLOGIES, "ring"), (POLICIES, "circling"),
+                           (ALGORITHMS, "counting_ppo")):  # fmt: skip
         registry.pop(name, None)
 
 
@@ -82,3 +86,52 @@ def test_names_are_registered_once(ext):
         register_reward(ext.MeanDegree())
     with pytest.raises(ValueError, match="already registered"):
         register_topology(ext.Ring())
+
+
+def test_a_registered_policy_runs_in_the_studies(ext):
+    from baselines.evaluate import evaluate
+    from baselines.policies import make_policy
+    from baselines.study import StudyConfig
+
+    policy = make_policy("circling")
+    policy.reset(2, 6, 2, np.random.default_rng(0))
+    first, second = policy.act(None, None), policy.act(None, None)
+    np.testing.assert_allclose(np.linalg.norm(first, axis=-1), 1.0)
+    assert not np.allclose(first, second)  # it turns
+    result = evaluate(policy, StudyConfig(n_agents=6, runs=20, rounds=100, groups=("sparse",)),
+                      progress=False)  # fmt: skip
+    assert result["policy"] == "circling" and result["groups"]["sparse"]["edges_lost"] == 0
+
+
+def test_an_experiment_added_as_a_subcommand_writes_one_run(ext, tmp_path, capsys):
+    from swarm_env import cli
+    from swarm_env.results import read_run
+
+    parser = cli._Parser(prog="swarm-env")
+    ext.add_spread(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["spread", "--sizes", "6,8", "--runs", "4", "--rounds", "30",
+                              "--out", str(tmp_path)])  # fmt: skip
+    args.argv = ["spread", "--sizes", "6,8"]
+    assert args.func(args) == 0
+    result = json.loads((tmp_path / "spread.json").read_text())
+    assert set(result["median"]) == {"6", "8"} and all(v >= 1.0 for v in result["median"].values())
+    assert "spread.json" in read_run(tmp_path)["files"]
+    assert "N = 6:" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_a_registered_algorithm_trains_and_its_model_evaluates(ext, tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from training.config import load_config
+    from training.model_policy import ModelPolicy
+    from training.train import train
+
+    cfg, _ = load_config("training/configs/ppo.yaml", "tiny", [
+        "algo=counting_ppo", "total_timesteps=640", "num_swarms=2", "checkpoint_every=0",
+        "eval_runs=4", "env.n_agents=6", "hyperparams.batch_size=64",
+    ])  # fmt: skip
+    ext.CountingPPO.updates = 0
+    train(cfg, tmp_path, setting="tiny", progress=False)
+    assert ext.CountingPPO.updates >= 1
+    policy = ModelPolicy.load(tmp_path / "model.zip")
+    assert policy.meta["algo"] == "counting_ppo"

@@ -147,7 +147,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         probe = RangeOnlyDispersion(**cfg.env)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"env: {err}") from None
-    if cfg.algo in ("sac", "td3") and cfg.env.get("action_type", "vector") == "discrete":
+    if ALGORITHMS[cfg.algo].continuous_only and cfg.env.get("action_type", "vector") == "discrete":
         raise ConfigError(
             f"algo {cfg.algo!r} needs continuous actions: env.action_type 'vector' or 'angle'"
         )
@@ -207,7 +207,9 @@ def training_memory(cfg: TrainConfig, env, params) -> int:
         value = cfg.hyperparams.get(name, getattr(params.get(name), "default", fallback))
         return int(value) if isinstance(value, int | float) else fallback
 
-    if cfg.algo in ("ppo", "a2c"):
+    from training.model_file import ALGORITHMS
+
+    if ALGORITHMS[cfg.algo].on_policy:
         buffer = setting("n_steps", 2048) * slots * (obs + act + 6) * 4
     else:
         buffer = max(setting("buffer_size", 1_000_000), slots) * (2 * obs + act + 3) * 4

@@ -31,11 +31,13 @@ the members of ``policy.pth``. The shipped model is 244 KB.
 
 from __future__ import annotations
 
+import importlib
 import io
 import json
 import re
 import zipfile
 import zlib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +47,8 @@ __all__ = [
     "ACTIVATIONS",
     "ALGORITHMS",
     "algorithm_class",
+    "register_algorithm",
+    "Algorithm",
     "env_options",
     "MAX_MEMBERS",
     "MAX_MEMBER_BYTES",
@@ -56,7 +60,40 @@ __all__ = [
     "read_meta",
 ]
 
-ALGORITHMS = ("ppo", "a2c", "sac", "td3")
+
+@dataclass(frozen=True)
+class Algorithm:
+    """What the pipeline needs to know of an ``algo``.
+
+    Attributes:
+        target: ``"module:Class"`` of an SB3 ``BaseAlgorithm`` subclass, imported on use (so
+            reading a model file needs no torch).
+        actor: the layout of its policy's actor, which the numpy ``ModelPolicy`` reads:
+            ``"on_policy"`` (``mlp_extractor.policy_net`` + ``action_net``, Gaussian or
+            categorical: PPO, A2C), ``"sac"`` (``actor.latent_pi`` + ``actor.mu``, squashed)
+            or ``"td3"`` (``actor.mu`` then tanh).
+        activation, net_arch: the actor SB3's ``MlpPolicy`` builds by default.
+        continuous_only: refuses discrete actions (the off-policy actors).
+    """
+
+    target: str
+    actor: str
+    activation: str
+    net_arch: tuple[int, ...]
+    continuous_only: bool = False
+
+    @property
+    def on_policy(self) -> bool:
+        return self.actor == "on_policy"
+
+
+ALGORITHMS: dict[str, Algorithm] = {
+    "ppo": Algorithm("stable_baselines3:PPO", "on_policy", "Tanh", (64, 64)),
+    "a2c": Algorithm("stable_baselines3:A2C", "on_policy", "Tanh", (64, 64)),
+    "sac": Algorithm("stable_baselines3:SAC", "sac", "ReLU", (256, 256), continuous_only=True),
+    "td3": Algorithm("stable_baselines3:TD3", "td3", "ReLU", (400, 300), continuous_only=True),
+}
+"""Algorithms by ``algo`` name; add one with ``register_algorithm``."""
 META_KEY = "swarm_env"
 MAX_MEMBERS = 64
 MAX_MEMBER_BYTES = 64 * 2**20
@@ -71,12 +108,6 @@ _EXTRACTORS = {
     "FlattenExtractor": "FlattenExtractor",
     "<class 'stable_baselines3.common.torch_layers.FlattenExtractor'>": "FlattenExtractor",
 }
-_DEFAULTS = {  # SB3's MlpPolicy defaults for an MLP actor on a flat observation
-    "ppo": ("Tanh", [64, 64]),
-    "a2c": ("Tanh", [64, 64]),
-    "sac": ("ReLU", [256, 256]),
-    "td3": ("ReLU", [400, 300]),
-}
 # policy_kwargs that leave the deterministic and the sampled actor as this loader runs it
 # (initialisation, optimiser, critics); use_sde / squash_output are accepted only when false.
 _HARMLESS_KWARGS = {
@@ -87,14 +118,27 @@ _HARMLESS_KWARGS = {
 }  # fmt: skip
 
 
-def algorithm_class(name: str):
-    """The Stable-Baselines3 class of ``algo`` ``name``; ValueError for another name."""
-    import stable_baselines3 as sb3
+def register_algorithm(name: str, algorithm: Algorithm) -> Algorithm:
+    """Make ``algo: name`` train (and evaluate) with ``algorithm``; ValueError if the name is
+    taken or the description is not one the pipeline can run."""
+    if name in ALGORITHMS:
+        raise ValueError(f"an algorithm named {name!r} is already registered")
+    if not isinstance(algorithm, Algorithm) or algorithm.target.count(":") != 1:
+        raise ValueError(
+            f"register_algorithm takes an Algorithm('module:Class', ...), got {algorithm!r}"
+        )
+    if algorithm.actor not in ("on_policy", "sac", "td3"):
+        raise ValueError(f"actor must be 'on_policy', 'sac' or 'td3', got {algorithm.actor!r}")
+    ALGORITHMS[name] = algorithm
+    return algorithm
 
-    classes = {"ppo": sb3.PPO, "a2c": sb3.A2C, "sac": sb3.SAC, "td3": sb3.TD3}
-    if name not in classes:
+
+def algorithm_class(name: str):
+    """The class of ``algo`` ``name`` (imported now); ValueError for an unknown name."""
+    if name not in ALGORITHMS:
         raise ValueError(f"algo must be one of {', '.join(ALGORITHMS)}; got {name!r}")
-    return classes[name]
+    module, attr = ALGORITHMS[name].target.split(":")
+    return getattr(importlib.import_module(module), attr)
 
 
 def env_options(env: dict) -> dict[str, Any]:
@@ -208,7 +252,7 @@ def check_meta(meta: Any, where: str) -> tuple[dict[str, Any], Any]:
     action_type = options.get("action_type", "vector")
     if meta.get("full_radius") and action_type != "vector":
         raise ValueError(f"{where}: full_radius applies to action_type 'vector' only")
-    if algo in ("sac", "td3") and action_type == "discrete":
+    if ALGORITHMS[algo].continuous_only and action_type == "discrete":
         raise ValueError(f"{where}: {algo} needs continuous actions, the options say 'discrete'")
     return meta, env
 
@@ -289,7 +333,7 @@ def _actor_spec(data: dict, meta: dict, where: str) -> dict[str, Any]:
     stored = meta.get("actor") or {}
     if not isinstance(stored, dict):
         raise ValueError(f"{where}: the stored actor description is not a mapping")
-    default_act, default_arch = _DEFAULTS[algo]
+    default_act, default_arch = ALGORITHMS[algo].activation, list(ALGORITHMS[algo].net_arch)
 
     def pick(key, default):
         if key in stored:
@@ -414,7 +458,8 @@ def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
     discrete = isinstance(action_space, spaces.Discrete)
     n_actions = int(action_space.n) if discrete else int(np.prod(action_space.shape))
     algo = meta["algo"]
-    if algo in ("ppo", "a2c"):
+    kind = ALGORITHMS[algo].actor
+    if kind == "on_policy":
         for key in state:
             if key.startswith(("features_extractor.", "pi_features_extractor.", "mlp_extractor.s")):
                 raise ValueError(f"{where}: policy.pth has a layer ModelPolicy does not run: {key}")
@@ -430,7 +475,7 @@ def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
             actor = {"kind": "gaussian", "body": body, "head": head, "log_std": log_std,
                      "features": features}  # fmt: skip
     else:
-        if algo == "sac":
+        if kind == "sac":
             body_linear = _chain(state, "actor.latent_pi.", where)
             arch = [w.shape[0] for w, _ in body_linear]
             body, head = _mlp(body_linear, act, last=True), [_linear(state, "actor.mu", where)]
