@@ -96,6 +96,7 @@ class SwarmState:
     beyond: np.ndarray | None = None
     spare_positions: np.ndarray | None = None
     _round: StepResult | None = None
+    _spare_round: StepResult | None = None
 
     def next_round(self) -> StepResult:
         """The buffers a round writes its outputs into (allocated once, then reused)."""
@@ -113,7 +114,15 @@ class SwarmState:
             )
         if self.spare_positions is None:
             self.spare_positions = np.empty_like(self.positions)
-        return dataclasses.replace(self._round, positions=self.spare_positions)
+        # One result per positions buffer (they alternate), built once: a round is a hot path.
+        if self._round.positions is not self.spare_positions:
+            spare = self._spare_round
+            if spare is not None and spare.positions is self.spare_positions:
+                self._round, self._spare_round = spare, self._round
+            else:
+                self._spare_round = self._round
+                self._round = dataclasses.replace(self._round, positions=self.spare_positions)
+        return self._round
 
     @property
     def num_swarms(self) -> int:
@@ -342,7 +351,8 @@ class Engine:
                 view.radius, state.diameter,
             )  # fmt: skip
             np.copyto(view.farthest, out.farthest_next)
-            state.diameter /= self.visibility
+            if self.visibility != 1.0:  # dividing by 1.0 is exact: skip it
+                state.diameter /= self.visibility
         else:
             if active is None:
                 active = self._all_active(state.num_swarms)
@@ -398,8 +408,7 @@ class Engine:
         """``(B,)`` swarms with a coordinate beyond ``core.COORDINATE_BOUND * V`` (``1e5 V``),
         where the tolerance band's rounding argument ends: their episode is truncated. A round
         moves an agent at most ``V / 2``, so only ``2e5`` rounds of drift can get there."""
-        pos = state.positions
-        return np.maximum(pos.max(axis=(1, 2)), -pos.min(axis=(1, 2))) > self.coordinate_limit
+        return np.abs(state.positions).max(axis=(1, 2)) > self.coordinate_limit
 
     def range_view(self, positions: np.ndarray) -> RangeView:
         """What the agents of ``positions`` ``(B, n, dim)`` sense (``core.range_view``, with the

@@ -1,7 +1,7 @@
 """A parameter-free features extractor: how each range changed, in units of the agent's own step.
 
 With ``history = k`` the ``sorted`` observation holds ``k + 1`` frames and the agent's last ``k``
-requests. What an agent can learn from them (SPEC 4, active sensing) is in how its ranges
+requests. What an agent can learn from them (active sensing) is in how its ranges
 *changed* after it moved, and those changes are tiny next to the ranges (at most the certified
 radius, which shrinks to 0 as the agent locks). An MLP fed the raw frames has to amplify
 differences of a few hundredths and gate its heading on their sign; in our trials (README,
