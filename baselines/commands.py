@@ -203,7 +203,6 @@ def add_topology(sub) -> None:
     p.set_defaults(func=cmd_topology)
 
 
-
 def add_two_agent(sub) -> None:
     """The ``two-agent`` subcommand (an entry point of ``swarm_env.commands``)."""
     from baselines.study import PAPER_SEED
@@ -217,7 +216,6 @@ def add_two_agent(sub) -> None:
     p.set_defaults(func=cmd_two_agent)
 
 
-
 def add_bellman(sub) -> None:
     """The ``bellman`` subcommand (an entry point of ``swarm_env.commands``)."""
 
@@ -227,7 +225,6 @@ def add_bellman(sub) -> None:
     p.add_argument("--target", type=_target, default=0.97, help="target b in (0, 1) [0.97]")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_bellman)
-
 
 
 def add_evaluate(sub) -> None:
@@ -254,7 +251,6 @@ def add_evaluate(sub) -> None:
     band_options(p)
     run_options(p)
     p.set_defaults(func=cmd_evaluate)
-
 
 
 def add_reproduce(sub) -> None:

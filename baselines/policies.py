@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_env import checks
 from swarm_env.core import random_directions
 from swarm_env.observations import encode_frames
 
@@ -197,10 +198,7 @@ POLICIES: dict[str, type[Policy]] = {}
 
 def register_policy(cls: type[Policy]) -> type[Policy]:
     """Add a ``Policy`` subclass to ``POLICIES`` under its ``name`` (usable as a decorator)."""
-    if cls.name in POLICIES:
-        raise ValueError(f"a policy named {cls.name!r} is already registered")
-    POLICIES[cls.name] = cls
-    return cls
+    return checks.register(POLICIES, cls.name, cls, "policy")
 
 
 for _cls in (RandomDirection, Alpha, Ballistic, Tumble, Centroid, Stay):

@@ -25,6 +25,8 @@ import math
 import numpy as np
 from gymnasium import spaces
 
+from swarm_env import checks
+
 __all__ = [
     "ACTIONS",
     "ACTION_TYPES",
@@ -292,10 +294,7 @@ ACTIONS: dict[str, type[ActionType]] = {}
 
 def register_action(cls: type[ActionType]) -> type[ActionType]:
     """Add an ``ActionType`` subclass to ``ACTIONS`` under its ``name`` (usable as a decorator)."""
-    if cls.name in ACTIONS:
-        raise ValueError(f"an action type named {cls.name!r} is already registered")
-    ACTIONS[cls.name] = cls
-    return cls
+    return checks.register(ACTIONS, cls.name, cls, "action type")
 
 
 for _cls in (VectorAction, AngleAction, DiscreteAction):

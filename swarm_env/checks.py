@@ -1,4 +1,5 @@
-"""Argument checks shared by every layer: a ValueError that names the argument and its range."""
+"""Argument checks shared by every layer (a ValueError that names the argument and its range),
+and the registration rule of the registries."""
 
 from __future__ import annotations
 
@@ -21,3 +22,14 @@ def open_fraction(name: str, value: Any) -> float:
     if not ok or not 0.0 < float(value) < 1.0:
         raise ValueError(f"{name} must be a number in (0, 1) (units of V), got {value!r}")
     return float(value)
+
+
+def register(registry: dict, name: str, entry: Any, kind: str) -> Any:
+    """Add ``entry`` to ``registry`` under ``name``; ValueError if the name is taken. The one
+    rule of every registry users extend (rewards, encodings, actions, topologies, policies)."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"a {kind} needs a non-empty string name, got {name!r}")
+    if name in registry:
+        raise ValueError(f"a {kind} named {name!r} is already registered")
+    registry[name] = entry
+    return entry

@@ -43,6 +43,7 @@ from swarm_env.actions import ACTIONS, draw_body_frames, to_world
 from swarm_env.core import (
     RangeView,
     StepResult,
+    _range_view,
     check_coordinates,
     coordinate_limit,
     range_sq_threshold,
@@ -416,19 +417,7 @@ class Engine:
         return self._view(positions)
 
     def _view(self, positions: np.ndarray) -> RangeView:
-        b, n = positions.shape[:2]
-        view = RangeView(
-            ranges=np.empty((b, n, n)),
-            visible=np.empty((b, n, n), dtype=np.bool_),
-            n_neighbors=np.empty((b, n), dtype=np.int64),
-            farthest=np.empty((b, n)),
-            radius=np.empty((b, n)),
-        )
-        _kernels.range_view(
-            positions, self.vis_sq, self.visibility, self.band.margin, self.boundary_range,
-            view.ranges, view.visible, view.n_neighbors, view.farthest, view.radius,
-        )  # fmt: skip
-        return view
+        return _range_view(positions, self.visibility, self.band)
 
     def _all_active(self, b: int) -> np.ndarray:
         if self._active is None or self._active.size != b:

@@ -31,6 +31,7 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
+from swarm_env import checks
 from swarm_env.core import RangeView, range_view
 
 __all__ = [
@@ -182,10 +183,7 @@ OBSERVATIONS: dict[str, type[Encoding]] = {}
 
 def register_encoding(cls: type[Encoding]) -> type[Encoding]:
     """Add an ``Encoding`` subclass to ``OBSERVATIONS`` under its ``name`` (a decorator too)."""
-    if cls.name in OBSERVATIONS:
-        raise ValueError(f"an encoding named {cls.name!r} is already registered")
-    OBSERVATIONS[cls.name] = cls
-    return cls
+    return checks.register(OBSERVATIONS, cls.name, cls, "encoding")
 
 
 for _cls in (SortedRanges, RangeHistogram):

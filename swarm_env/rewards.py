@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_env import metrics
+from swarm_env import checks, metrics
 from swarm_env.core import RangeView
 
 __all__ = ["REWARDS", "Diameter", "LocalSpread", "Reward", "TreeStretch", "register_reward"]
@@ -82,10 +82,7 @@ REWARDS: dict[str, Reward] = {}
 
 def register_reward(reward: Reward) -> Reward:
     """Add ``reward`` to ``REWARDS`` under its ``name`` (ValueError if the name is taken)."""
-    if reward.name in REWARDS:
-        raise ValueError(f"a reward named {reward.name!r} is already registered")
-    REWARDS[reward.name] = reward
-    return reward
+    return checks.register(REWARDS, reward.name, reward, "reward")
 
 
 for _reward in (Diameter(), TreeStretch(), LocalSpread()):

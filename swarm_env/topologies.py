@@ -182,10 +182,9 @@ def register_topology(topology: Topology) -> Topology:
     it is then a ``topology`` option of the environments and a group of the studies."""
     if not isinstance(topology, Topology):
         raise ValueError(f"register_topology takes a Topology, got {type(topology).__name__}")
-    if topology.name in TOPOLOGIES or topology.name == "mixed":
-        raise ValueError(f"a topology named {topology.name!r} is already registered")
-    TOPOLOGIES[topology.name] = topology
-    return topology
+    if topology.name == "mixed":
+        raise ValueError("'mixed' is the option that draws among the topologies, not a name")
+    return checks.register(TOPOLOGIES, topology.name, topology, "topology")
 
 
 def get_topology(topology: str | Topology) -> Topology:

@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env import checks
+
 __all__ = [
     "ACTIVATIONS",
     "ALGORITHMS",
@@ -121,16 +123,13 @@ _HARMLESS_KWARGS = {
 def register_algorithm(name: str, algorithm: Algorithm) -> Algorithm:
     """Make ``algo: name`` train (and evaluate) with ``algorithm``; ValueError if the name is
     taken or the description is not one the pipeline can run."""
-    if name in ALGORITHMS:
-        raise ValueError(f"an algorithm named {name!r} is already registered")
     if not isinstance(algorithm, Algorithm) or algorithm.target.count(":") != 1:
         raise ValueError(
             f"register_algorithm takes an Algorithm('module:Class', ...), got {algorithm!r}"
         )
     if algorithm.actor not in ("on_policy", "sac", "td3"):
         raise ValueError(f"actor must be 'on_policy', 'sac' or 'td3', got {algorithm.actor!r}")
-    ALGORITHMS[name] = algorithm
-    return algorithm
+    return checks.register(ALGORITHMS, name, algorithm, "algorithm")
 
 
 def algorithm_class(name: str):
