@@ -316,6 +316,21 @@ class StepResult:
     reverted: np.ndarray
     absorbing: np.ndarray
 
+    @classmethod
+    def empty(cls, positions: np.ndarray | None) -> StepResult:
+        """Unfilled outputs of a round of ``positions`` ``(batch, n, dim)``, written into it."""
+        batch, n = positions.shape[:2]
+        return cls(
+            positions=positions,
+            radius=np.empty((batch, n)),
+            farthest=np.empty((batch, n)),
+            farthest_next=np.empty((batch, n)),
+            edges_lost=np.empty(batch, dtype=np.int64),
+            edges_gained=np.empty(batch, dtype=np.int64),
+            reverted=np.empty(batch, dtype=np.int64),
+            absorbing=np.empty(batch, dtype=np.bool_),
+        )
+
 
 def check_requests(requests: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     """Check displacement requests against the positions' shape; return them as C float64."""
@@ -361,17 +376,8 @@ def step(
     vis = validate_visibility(visibility)
     pos = as_positions(positions, visibility=vis)
     req = check_requests(requests, pos.shape)
-    batch, n, _ = pos.shape
-    out = StepResult(
-        positions=np.empty_like(pos),
-        radius=np.empty((batch, n)),
-        farthest=np.empty((batch, n)),
-        farthest_next=np.empty((batch, n)),
-        edges_lost=np.empty(batch, dtype=np.int64),
-        edges_gained=np.empty(batch, dtype=np.int64),
-        reverted=np.empty(batch, dtype=np.int64),
-        absorbing=np.empty(batch, dtype=np.bool_),
-    )
+    batch = pos.shape[0]
+    out = StepResult.empty(np.empty_like(pos))
     _kernels.shielded_step(
         pos,
         req,

@@ -101,20 +101,10 @@ class SwarmState:
 
     def next_round(self) -> StepResult:
         """The buffers a round writes its outputs into (allocated once, then reused)."""
-        if self._round is None:
-            b, n, _ = self.positions.shape
-            self._round = StepResult(
-                positions=None,
-                radius=np.empty((b, n)),
-                farthest=np.empty((b, n)),
-                farthest_next=np.empty((b, n)),
-                edges_lost=np.empty(b, dtype=np.int64),
-                edges_gained=np.empty(b, dtype=np.int64),
-                reverted=np.empty(b, dtype=np.int64),
-                absorbing=np.empty(b, dtype=bool),
-            )
         if self.spare_positions is None:
             self.spare_positions = np.empty_like(self.positions)
+        if self._round is None:
+            self._round = StepResult.empty(self.spare_positions)
         # One result per positions buffer (they alternate), built once: a round is a hot path.
         if self._round.positions is not self.spare_positions:
             spare = self._spare_round
