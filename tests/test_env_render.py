@@ -63,3 +63,27 @@ def test_render_without_a_mode_warns_and_returns_none():
     env.reset(seed=0)
     with pytest.warns(UserWarning, match="render_mode"):
         assert env.render() is None
+
+
+def test_human_mode_without_pygame_is_refused_at_construction(monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def no_pygame(name, *args, **kwargs):
+        if name == "pygame" or name.startswith("pygame."):
+            raise ImportError("No module named 'pygame'")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_pygame)
+    with pytest.raises(
+        ValueError, match=r"render_mode='human' needs pygame: pip install -e \".\[render\]\""
+    ):
+        swarm_env.parallel_env(render_mode="human")
+    swarm_env.parallel_env(render_mode="rgb_array").reset(seed=0)  # needs only numpy
+
+
+def test_render_ignores_a_positional_mode_as_rllib_passes_it():
+    env = swarm_env.parallel_env(render_mode="rgb_array", render_size=64)
+    env.reset(seed=0)
+    assert np.array_equal(env.render("rgb_array"), env.render())
