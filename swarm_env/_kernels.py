@@ -272,19 +272,20 @@ def _step(
                     v = s if see else -1.0
                     acc = max(acc, v)
                     far_sq[j] = max(far_sq[j], v)
-                    if write_view:
-                        d = np.sqrt(s)
-                        ranges[b, i, j] = d
-                        ranges[b, j, i] = d
+                    if write_view:  # the upper triangle; mirrored below
+                        ranges[b, i, j] = np.sqrt(s)
                         visible[b, i, j] = see
-                        visible[b, j, i] = see
                         widest = max(widest, s)
-                        if see:
-                            n_neighbors[b, i] += 1
-                            n_neighbors[b, j] += 1
                 far_sq[i] = acc
             if write_view:
                 diameter[b] = np.sqrt(widest)
+                for i in range(n):
+                    for j in range(i + 1, n):
+                        see = visible[b, i, j]
+                        ranges[b, j, i] = ranges[b, i, j]
+                        visible[b, j, i] = see
+                        n_neighbors[b, i] += see
+                        n_neighbors[b, j] += see
             if n_lost == 0:
                 break
             # Never with a margin >= band.MARGIN_FLOOR inside the coordinate bound: halve the moves

@@ -51,7 +51,9 @@ def draw_body_frames(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
     if dim == 2:
         angle = rng.random(n) * (2.0 * math.pi)
         c, s = np.cos(angle), np.sin(angle)
-        return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+        out = np.empty((n, 2, 2))
+        out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = c, -s, s, c
+        return out
     q = rng.standard_normal((n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     w, x, y, z = q.T

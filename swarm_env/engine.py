@@ -296,12 +296,18 @@ class Engine:
         state.edges_lost[idx] = 0
         state.edges_gained[idx] = 0
         state.reverted[idx] = 0
-        state.connected[idx] = metrics.n_components(starts, vis) == 1
+        edges = np.empty(idx.size, dtype=np.int64)
+        components = np.empty(idx.size, dtype=np.int64)
+        _kernels.edges_and_components(starts, self.vis_sq, edges, components)
+        state.connected[idx] = components == 1
         if state.tree is not None:
             state.tree[idx] = metrics.spanning_tree(starts, vis)
         view = self._view(starts)
         _set_rows(state.view, idx, view)
-        state.absorbing[idx] = metrics.is_absorbing(starts, vis, self.band)
+        locked = (view.farthest >= self.boundary_range).all(axis=1)
+        if not self.band.above_floors:  # below the floors a free agent may be settled
+            locked = metrics.is_absorbing(starts, vis, self.band)
+        state.absorbing[idx] = locked
         diameter = view.ranges.max(axis=(1, 2)) / vis
         state.diameter[idx] = diameter
         tree = None if state.tree is None else state.tree[idx]
