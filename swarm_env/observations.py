@@ -54,6 +54,9 @@ SENTINEL = -1.0
 """Padding of the ``sorted`` encoding for absent neighbours."""
 
 
+_RANK_UP_TO = 24  # neighbours up to which ranking beats sorting (measured at N = 10 and 50)
+
+
 @njit(cache=True, nogil=True)
 def _sorted_frames(ranges, visible, counts, visibility, denom, out):
     """``out[b, i] = [ranges of i's neighbours / V, descending, padded; count / denom]``.
@@ -61,11 +64,11 @@ def _sorted_frames(ranges, visible, counts, visibility, denom, out):
     Written without data-dependent branches for small swarms (visibility is a coin flip per
     pair, and a mispredicted branch costs more than the work): the visible ranges are packed
     with an unconditional store, and each goes to its rank (the number of larger ones, ties
-    broken by position), which is its place in the descending order. Larger swarms sort.
+    broken by position), which is its place in the descending order. Agents with more than
+    ``_RANK_UP_TO`` neighbours sort instead (the rank is quadratic in them).
     """
     batch, n, slots = ranges.shape[0], ranges.shape[1], out.shape[2] - 1
     row = np.empty(n)
-    small = n <= 17
     for b in range(batch):
         for i in range(n):
             m = 0
@@ -74,7 +77,7 @@ def _sorted_frames(ranges, visible, counts, visibility, denom, out):
                 m += visible[b, i, j]
             for s in range(slots):
                 out[b, i, s] = SENTINEL
-            if small:
+            if m <= _RANK_UP_TO:
                 for j in range(m):
                     value = row[j]
                     rank = 0
@@ -84,9 +87,9 @@ def _sorted_frames(ranges, visible, counts, visibility, denom, out):
                     if rank < slots:
                         out[b, i, rank] = value
             else:
-                ordered = np.sort(row[:m])[::-1]
+                row[:m].sort()  # in place, ascending: the largest ranges are last
                 for s in range(min(m, slots)):
-                    out[b, i, s] = ordered[s]
+                    out[b, i, s] = row[m - 1 - s]
             out[b, i, slots] = counts[b, i] / denom
 
 

@@ -78,6 +78,8 @@ class SwarmVecEnv(VecEnv):
         self._returns = np.zeros(self.num_envs)
         self._start = time.perf_counter()
         self._actions = None
+        self._infos: list[dict] | None = None
+        self._filled: list[int] = []
 
     # -- the VecEnv API -------------------------------------------------------------------
 
@@ -128,7 +130,7 @@ class SwarmVecEnv(VecEnv):
         if self.agent_infos:
             infos = [info for b in range(self.num_swarms) for info in batch.agent_infos(b)]
         else:
-            infos = [{} for _ in range(self.num_envs)]
+            infos = self._empty_infos()
         obs = obs.reshape(self.num_envs, -1)
         if done.any():
             ended = np.flatnonzero(done)
@@ -144,9 +146,28 @@ class SwarmVecEnv(VecEnv):
                     info["TimeLimit.truncated"] = cut
                     info["episode"] = {"r": float(self._returns[slot]), "l": length, "t": elapsed}
                 self._returns[b * n : (b + 1) * n] = 0.0
+                if not self.agent_infos:
+                    self._filled.extend(range(b * n, (b + 1) * n))
             obs = batch.reset_swarms(ended).reshape(self.num_envs, -1)
             self.reset_infos = self._reset_infos(ended)
         return obs, slot_rewards.astype(np.float32), np.repeat(done, n), infos
+
+    def _empty_infos(self) -> list[dict]:
+        """A new list of ``num_envs`` empty dicts. Building 10,000 dicts a step costs about as
+        much as the sorted observations, so the empty ones are kept from step to step: every
+        dict that is not empty any more (an ended slot's, or one a callback wrote into) is
+        replaced by a new one, so a step's infos never show another step's keys."""
+        infos = self._infos
+        if infos is None or len(infos) != self.num_envs:
+            infos = self._infos = [{} for _ in range(self.num_envs)]
+        for slot in self._filled:  # the ended slots of the last step
+            infos[slot] = {}
+        self._filled = []
+        if any(infos):  # a C-level scan: someone else wrote into one
+            for slot, info in enumerate(infos):
+                if info:
+                    infos[slot] = {}
+        return list(infos)
 
     def close(self) -> None:
         pass

@@ -149,13 +149,16 @@ def test_uniform_in_ball_is_numpys_formula_bit_for_bit(dim):
     assert np.array_equal(uniform_in_ball(np.random.default_rng(5), (3000, 12), dim, 1.8), expect)
 
 
-@pytest.mark.parametrize("n", [10, 30])
-def test_sorted_frames_are_the_sorted_visible_ranges(n, rng):
-    # n = 10 places each range at its rank; n = 30 sorts: both are the descending multiset.
-    from swarm_env.observations import SENTINEL, encode_frames
+@pytest.mark.parametrize("n, reach", [(10, 0.9), (30, 0.9), (40, 0.01)])
+def test_sorted_frames_are_the_sorted_visible_ranges(n, reach, rng):
+    # Few neighbours are placed at their rank, many (40 agents within V: 39 each) are sorted:
+    # both give the descending multiset.
+    from swarm_env.observations import _RANK_UP_TO, SENTINEL, encode_frames
 
-    pos = random_tree_configuration(rng, 20, n, 2, 1.0, reach=0.9)
+    pos = random_tree_configuration(rng, 20, n, 2, 1.0, reach=reach)
     view = core.range_view(pos, 1.0)
+    if reach < 0.1:
+        assert (view.n_neighbors > _RANK_UP_TO).all()  # the sorting path is the one tested
     frames = encode_frames(view, 1.0, "sorted", max_neighbors=n // 2)
     adj = independent_edges(pos, 1.0)
     dist = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)

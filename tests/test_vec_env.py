@@ -200,3 +200,17 @@ def test_bad_input_names_the_slot_and_option():
     discrete.reset()
     with pytest.raises(ValueError, match=r"slot 2 .* integer in \[0, 8\]"):
         discrete.step(np.array([0, 1, 9]))
+
+
+def test_a_steps_infos_never_show_another_steps_keys():
+    venv = make_vec_env(2, n_agents=4, topology="complete", max_cycles=2)
+    venv.seed(0)
+    venv.reset()
+    act = np.zeros((8, 2), np.float32)
+    first = venv.step(act)[3]
+    first[3]["mine"] = 1  # a callback writing into an info
+    ended = venv.step(act)[3]  # max_cycles: every slot ends
+    assert ended is not first and all("episode" in info for info in ended)
+    assert "mine" not in ended[3] and first[3] == {"mine": 1}
+    after = venv.step(act)[3]
+    assert after == [{}] * 8 and ended[0]["TimeLimit.truncated"] is True  # kept by its holder
