@@ -262,11 +262,13 @@ class History:
         """Start the history of ``swarms`` (all if None; a bool mask or indices) from ``frame``
         (the new frames of those swarms only). Returns the observations of the whole batch."""
         sel = slice(None) if swarms is None else swarms
-        # Copy on write: an earlier observation may be this very array (``push`` returns it).
+        # ``frame`` may be the very array a caller holds as an observation (without history,
+        # ``push`` and ``reset`` return it): it is never written into, only replaced (copy on
+        # write, here, the one place that writes).
         self.frame = self.frame.copy()
         self.frame[sel] = frame
         if not self.length:
-            return self.frame.copy()
+            return self.frame
         self.past_frames[sel] = frame[:, :, None, :]
         self.past_actions[sel] = 0.0
         return self.observations()
