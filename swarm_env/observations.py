@@ -69,6 +69,7 @@ def _sorted_frames(ranges, visible, counts, visibility, denom, out):
     """
     batch, n, slots = ranges.shape[0], ranges.shape[1], out.shape[2] - 1
     row = np.empty(n)
+    small = n <= _RANK_UP_TO + 1  # every agent ranks (a loop-invariant test: the fast case)
     for b in range(batch):
         for i in range(n):
             m = 0
@@ -77,7 +78,7 @@ def _sorted_frames(ranges, visible, counts, visibility, denom, out):
                 m += visible[b, i, j]
             for s in range(slots):
                 out[b, i, s] = SENTINEL
-            if m <= _RANK_UP_TO:
+            if small or m <= _RANK_UP_TO:
                 for j in range(m):
                     value = row[j]
                     rank = 0
