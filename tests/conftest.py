@@ -50,3 +50,12 @@ def away_from_farthest(positions: np.ndarray, visibility: float) -> np.ndarray:
 @pytest.fixture
 def rng():
     return np.random.default_rng(20261213)
+
+
+@pytest.fixture(scope="module")
+def signing_key(tmp_path_factory):
+    """A checkpoint-signing key of the test module, not the user's (``SWARM_ENV_KEY_FILE``)."""
+    path = tmp_path_factory.mktemp("key") / "checkpoint.key"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SWARM_ENV_KEY_FILE", str(path))
+        yield path

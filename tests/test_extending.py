@@ -120,7 +120,7 @@ def test_an_experiment_added_as_a_subcommand_writes_one_run(ext, tmp_path, capsy
 
 
 @pytest.mark.slow
-def test_a_registered_algorithm_trains_and_its_model_evaluates(ext, tmp_path):
+def test_a_registered_algorithm_trains_and_its_model_evaluates(ext, tmp_path, signing_key):
     pytest.importorskip("stable_baselines3")
     from training.config import load_config
     from training.model_policy import ModelPolicy

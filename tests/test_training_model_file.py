@@ -31,12 +31,8 @@ SHIPPED = "training/models/sparse-n10/model.zip"
 ENV = {"n_agents": 6, "topology": "sparse", "max_cycles": 20, "history": 1}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def signing_key(tmp_path_factory):
-    path = tmp_path_factory.mktemp("key") / "checkpoint.key"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SWARM_ENV_KEY_FILE", str(path))
-        yield path
+# Checkpoints are signed with a key of this test module, not the user's (conftest.py).
+pytestmark = pytest.mark.usefixtures("signing_key")
 
 
 @pytest.fixture(scope="module")

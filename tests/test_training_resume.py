@@ -25,12 +25,8 @@ from training.train import check_resumable, find_checkpoint, train  # noqa: E402
 CONFIG = "training/configs/ppo.yaml"
 
 
-@pytest.fixture(scope="module", autouse=True)
-def signing_key(tmp_path_factory):
-    path = tmp_path_factory.mktemp("key") / "checkpoint.key"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("SWARM_ENV_KEY_FILE", str(path))
-        yield path
+# Checkpoints are signed with a key of this test module, not the user's (conftest.py).
+pytestmark = pytest.mark.usefixtures("signing_key")
 
 
 def tiny(**changes) -> TrainConfig:
