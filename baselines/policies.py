@@ -240,11 +240,9 @@ def load_policy(spec: str) -> Policy:
     errors = []
     for ep in loaders:
         try:
-            loader = ep.load()
-        except ImportError as err:  # e.g. the train extra is not installed
+            return ep.load()(spec)
+        except ImportError as err:  # e.g. the train extra (torch) is not installed
             errors.append(f"{ep.name}: {err}")
-            continue
-        return loader(spec)
     if not loaders:
         raise ValueError(f"{spec}: no loader of trained policies is installed (pip install -e .)")
     raise ValueError(

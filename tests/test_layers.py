@@ -132,3 +132,25 @@ def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():
         "reproduce": "baselines.commands", "train": "training.commands",
         "bench": "swarm_env.cli",
     }  # fmt: skip
+
+
+def test_without_the_train_extra_train_and_a_model_policy_are_one_line_errors(tmp_path):
+    # A fresh interpreter in which torch, SB3 and yaml cannot be imported (as after
+    # `pip install -e .` alone): `train` and `evaluate --policy model.zip` say what to install.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "for name in ('torch', 'stable_baselines3', 'yaml'):\n"
+        "    sys.modules[name] = None  # `import name` now fails as if it were not installed\n"
+        "from swarm_env.cli import main\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    for args in (["train", "--config", "training/configs/ppo.yaml", "--out", str(tmp_path)],
+                 ["evaluate", "--policy", "training/models/sparse-n10/model.zip", "--runs", "2",
+                  "--rounds", "5", "--out", str(tmp_path / "e")]):  # fmt: skip
+        proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+        assert proc.returncode == 2, proc.stderr
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "train extra" in lines[0], proc.stderr

@@ -24,14 +24,27 @@ def _train_command(args) -> str:
     return shlex.join(parts + ["--out", args.out])
 
 
+TRAIN_EXTRA = ("stable_baselines3", "torch", "yaml")
+"""What ``train`` imports as it goes (the ``train`` extra): checked before any work."""
+
+
 def cmd_train(args) -> int:
-    try:
-        from training.config import ConfigError, load_config
-        from training.train import check_resumable, find_checkpoint, train
-    except ImportError as err:
+    import importlib
+
+    missing = []
+    for name in TRAIN_EXTRA:  # train imports them all anyway, right after
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            missing.append(name)
+    if missing:
         raise UsageError(
-            f"training needs the train extra: pip install -c constraints.txt -e '.[train]' ({err})"
-        ) from None
+            f"training needs the train extra (missing: {', '.join(missing)}): "
+            "pip install -c constraints.txt -e '.[train]'"
+        )
+    from training.config import ConfigError, load_config
+    from training.train import check_resumable, find_checkpoint, train
+
     try:
         cfg, setting = load_config(args.config, args.setting, args.set or [])
         if args.resume:  # readable and signed (or trusted), before any work
