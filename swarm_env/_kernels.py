@@ -514,3 +514,53 @@ def scale_directions(direction, length, out):
             norm = np.sqrt(s)
             for k in range(dim):
                 out[a, i, k] = (direction[a, i, k] / norm) * length[a, i]
+
+
+@njit(cache=True, nogil=True)
+def edge_counts(pos, vis_sq, edges):
+    """``edges[b]``: visibility edges of swarm ``b`` (as ``edges_and_components``), counted
+    without a data-dependent branch, so the pair loop vectorises: a rejection sampler's first,
+    cheap filter."""
+    batch, n, dim = pos.shape
+    c = np.empty((dim, n))
+    row = np.empty(n)
+    for b in range(batch):
+        for i in range(n):
+            for k in range(dim):
+                c[k, i] = pos[b, i, k]
+        count = 0
+        for i in range(n):
+            _row(c, i, i + 1, n, row)
+            for j in range(i + 1, n):
+                count += row[j] <= vis_sq
+        edges[b] = count
+
+
+@njit(cache=True, nogil=True)
+def is_connected(pos, vis_sq, out):
+    """``out[b]``: the visibility graph of swarm ``b`` is connected (the predicate of
+    ``edges_and_components``). A search from agent 0 that scans only the agents it has not
+    reached yet, and stops as soon as none is left or none can be reached."""
+    batch, n = pos.shape[0], pos.shape[1]
+    left = np.empty(n, dtype=np.int64)  # agents not reached yet: left[:m]
+    stack = np.empty(n, dtype=np.int64)
+    for b in range(batch):
+        for i in range(n - 1):
+            left[i] = i + 1
+        m = n - 1
+        stack[0] = 0
+        top = 1
+        while top > 0 and m > 0:
+            top -= 1
+            u = stack[top]
+            k = 0
+            while k < m:
+                v = left[k]
+                if _sq_range(pos, b, u, v) <= vis_sq:
+                    stack[top] = v
+                    top += 1
+                    m -= 1
+                    left[k] = left[m]  # swap-remove v; look at the moved one next
+                else:
+                    k += 1
+        out[b] = m == 0

@@ -296,10 +296,9 @@ class Engine:
         state.edges_lost[idx] = 0
         state.edges_gained[idx] = 0
         state.reverted[idx] = 0
-        edges = np.empty(idx.size, dtype=np.int64)
-        components = np.empty(idx.size, dtype=np.int64)
-        _kernels.edges_and_components(starts, self.vis_sq, edges, components)
-        state.connected[idx] = components == 1
+        connected = np.empty(idx.size, dtype=np.bool_)
+        _kernels.is_connected(starts, self.vis_sq, connected)
+        state.connected[idx] = connected
         if state.tree is not None:
             state.tree[idx] = metrics.spanning_tree(starts, vis)
         view = self._view(starts)

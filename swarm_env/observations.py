@@ -74,8 +74,10 @@ def _sorted_frames(ranges, visible, counts, visibility, denom, out):
         for i in range(n):
             m = 0
             for j in range(n):
-                row[m] = ranges[b, i, j] / visibility
+                row[m] = ranges[b, i, j]
                 m += visible[b, i, j]
+            for j in range(m):  # divide only the visible ones
+                row[j] = row[j] / visibility
             for s in range(slots):
                 out[b, i, s] = SENTINEL
             if small or m <= _RANK_UP_TO:

@@ -158,10 +158,13 @@ class RandomConnected(Topology):
             cand = uniform_in_ball(rng, (size, n_agents), dim, self.radius * vis)
             check_coordinates(cand, vis, f"topology {self.name!r}")
             edges = np.empty(size, dtype=np.int64)
-            components = np.empty(size, dtype=np.int64)
-            _kernels.edges_and_components(cand, vis_sq, edges, components)
+            _kernels.edge_counts(cand, vis_sq, edges)
             density = edges / pairs
-            ok = (density >= lo) & (density <= hi) & (components == 1)
+            ok = (density >= lo) & (density <= hi)
+            if ok.any():  # connectivity only where the density fits (the costly check)
+                connected = np.empty(int(ok.sum()), dtype=np.bool_)
+                _kernels.is_connected(np.ascontiguousarray(cand[ok]), vis_sq, connected)
+                ok[ok] = connected
             kept.append(cand[ok][: batch - have])
             have += len(kept[-1])
             tried += size

@@ -67,6 +67,12 @@ def test_edges_and_components_agree_with_the_graph(rng):
     _kernels.edges_and_components(cand, core.range_sq_threshold(vis), edges, comps)
     assert np.array_equal(edges, metrics.edge_count(cand, vis))
     assert np.array_equal(comps, metrics.n_components(cand, vis))
+    counts = np.empty(300, dtype=np.int64)
+    _kernels.edge_counts(cand, core.range_sq_threshold(vis), counts)
+    assert np.array_equal(counts, edges)
+    connected = np.empty(300, dtype=bool)
+    _kernels.is_connected(cand, core.range_sq_threshold(vis), connected)
+    assert np.array_equal(connected, comps == 1)
     assert len(set(comps.tolist())) > 2  # the sample has connected and split configurations
 
 
