@@ -253,13 +253,8 @@ def _step(
         while True:
             n_lost = 0
             n_gained = 0
-            widest = 0.0
             for i in range(n):
                 far_sq[i] = -1.0
-                if write_view:
-                    n_neighbors[b, i] = 0
-                    ranges[b, i, i] = 0.0
-                    visible[b, i, i] = False
             for i in range(n):
                 _row(now, i, i + 1, n, row)
                 acc = far_sq[i]
@@ -272,20 +267,7 @@ def _step(
                     v = s if see else -1.0
                     acc = max(acc, v)
                     far_sq[j] = max(far_sq[j], v)
-                    if write_view:  # the upper triangle; mirrored below
-                        ranges[b, i, j] = np.sqrt(s)
-                        visible[b, i, j] = see
-                        widest = max(widest, s)
                 far_sq[i] = acc
-            if write_view:
-                diameter[b] = np.sqrt(widest)
-                for i in range(n):
-                    for j in range(i + 1, n):
-                        see = visible[b, i, j]
-                        ranges[b, j, i] = ranges[b, i, j]
-                        visible[b, j, i] = see
-                        n_neighbors[b, i] += see
-                        n_neighbors[b, j] += see
             if n_lost == 0:
                 break
             # Never with a margin >= band.MARGIN_FLOOR inside the coordinate bound: halve the moves
@@ -333,6 +315,22 @@ def _step(
         absorbing_next[b] = frozen or _all_settled(
             now, farthest_next, b, visibility, margin, boundary_range
         )
+        if write_view:  # what the agents sense now: one more pass, over the final positions
+            # Whole rows, written in order (both triangles: (x_j - x_i)^2 == (x_i - x_j)^2 to
+            # the bit, and contiguous rows vectorise where a mirrored triangle cannot).
+            widest = 0.0
+            for i in range(n):
+                _row(now, i, 0, n, row)
+                count = 0
+                for j in range(n):
+                    widest = max(widest, row[j])
+                    ranges[b, i, j] = np.sqrt(row[j])
+                    see = row[j] <= vis_sq
+                    visible[b, i, j] = see
+                    count += see
+                visible[b, i, i] = False
+                n_neighbors[b, i] = count - 1  # row[i] = 0 counted itself
+            diameter[b] = np.sqrt(widest)
 
 
 @njit(cache=True, nogil=True)
