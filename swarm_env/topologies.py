@@ -144,6 +144,8 @@ class RandomConnected(Topology):
         vis_sq = range_sq_threshold(vis)
         lo, hi = self.density
         pairs = n_agents * (n_agents - 1) / 2.0
+        # Candidates lie within radius * V of the origin: checked once, not per candidate.
+        check_coordinates(np.array([self.radius * vis]), vis, f"topology {self.name!r}")
         kept: list[np.ndarray] = []
         have = tried = 0
         while have < batch:
@@ -156,7 +158,6 @@ class RandomConnected(Topology):
                 )
             size = int(min(max(64, 2 * (batch - have)), 8192, self.max_candidates - tried))
             cand = uniform_in_ball(rng, (size, n_agents), dim, self.radius * vis)
-            check_coordinates(cand, vis, f"topology {self.name!r}")
             edges = np.empty(size, dtype=np.int64)
             _kernels.edge_counts(cand, vis_sq, edges)
             density = edges / pairs
