@@ -79,7 +79,6 @@ class SwarmVecEnv(VecEnv):
         self._start = time.perf_counter()
         self._actions = None
         self._infos: list[dict] | None = None
-        self._filled: list[int] = []
 
     # -- the VecEnv API -------------------------------------------------------------------
 
@@ -139,31 +138,30 @@ class SwarmVecEnv(VecEnv):
                 swarm = batch.swarm_info(b)
                 cut = bool(truncated[b] and not terminated[b])
                 length = int(batch.cycle[b])
-                for slot in range(b * n, (b + 1) * n):
-                    info = infos[slot]
-                    info.update(swarm)
-                    info["terminal_observation"] = obs[slot].copy()
-                    info["TimeLimit.truncated"] = cut
-                    info["episode"] = {"r": float(self._returns[slot]), "l": length, "t": elapsed}
-                self._returns[b * n : (b + 1) * n] = 0.0
-                if not self.agent_infos:
-                    self._filled.extend(range(b * n, (b + 1) * n))
+                first = b * n
+                terminal = obs[first : first + n].copy()
+                returns = self._returns[first : first + n].tolist()
+                for k in range(n):
+                    # A new dict (the kept empty one stays empty): the ended slot's infos.
+                    infos[first + k] = {
+                        **infos[first + k], **swarm, "terminal_observation": terminal[k],
+                        "TimeLimit.truncated": cut,
+                        "episode": {"r": returns[k], "l": length, "t": elapsed},
+                    }  # fmt: skip
+                self._returns[first : first + n] = 0.0
             obs = batch.reset_swarms(ended).reshape(self.num_envs, -1)
             self.reset_infos = self._reset_infos(ended)
         return obs, slot_rewards.astype(np.float32), np.repeat(done, n), infos
 
     def _empty_infos(self) -> list[dict]:
         """A new list of ``num_envs`` empty dicts. Building 10,000 dicts a step costs about as
-        much as the sorted observations, so the empty ones are kept from step to step: every
-        dict that is not empty any more (an ended slot's, or one a callback wrote into) is
-        replaced by a new one, so a step's infos never show another step's keys."""
+        much as the sorted observations, so the empty ones are kept from step to step (an ended
+        slot gets a new dict of its own); one that a callback wrote into is replaced by a new
+        one, so a step's infos never show another step's keys."""
         infos = self._infos
         if infos is None or len(infos) != self.num_envs:
             infos = self._infos = [{} for _ in range(self.num_envs)]
-        for slot in self._filled:  # the ended slots of the last step
-            infos[slot] = {}
-        self._filled = []
-        if any(infos):  # a C-level scan: someone else wrote into one
+        if any(infos):  # a C-level scan: someone wrote into one
             for slot, info in enumerate(infos):
                 if info:
                     infos[slot] = {}
