@@ -214,7 +214,6 @@ class RangeOnlyDispersion(ParallelEnv):
         self.action_spaces = {a: self.engine.action_space() for a in self.possible_agents}
         self.state_space = self.engine.state_space()
         self._window = None
-        self._started = False
         self.np_random, self.np_random_seed = seeding.np_random(None)
 
     @property
@@ -279,7 +278,7 @@ class RangeOnlyDispersion(ParallelEnv):
         return self.engine.global_state(self._state, 0)
 
     def _require_reset(self) -> None:
-        if not self._started:
+        if not self._state.started:
             raise RuntimeError("call reset() first")
 
     # -- episode --------------------------------------------------------------------------
@@ -298,7 +297,6 @@ class RangeOnlyDispersion(ParallelEnv):
         if seed is not None:
             self.np_random, self.np_random_seed = seeding.np_random(seed)
         obs = self.engine.reset(self._state, None, given)[0]
-        self._started = True
         self.agents = self.possible_agents[:]
         infos = self._infos()
         if self.render_mode == "human":

@@ -67,9 +67,10 @@ class SwarmState:
             (the identity with ``compass``).
         cycle: ``(B,)`` rounds since the swarm's reset.
         edges_lost, edges_gained, reverted: ``(B,)`` since reset (``reverted``: moves the exact
-            no-loss check undid).
+            no-loss check shortened).
         connected: ``(B,)`` the visibility graph is connected.
-        absorbing: ``(B,)`` every agent is locked: the configuration cannot change.
+        absorbing: ``(B,)`` every agent is locked (or, below the band's floors, settled): the
+            configuration cannot change.
         diameter: ``(B,)`` largest pairwise range over V.
         tree: ``(B, n - 1, 2)`` the spanning tree of the start (rewards that use it), else None.
         measure: ``(B,)`` or ``(B, n)`` the reward's quantity at the last round.
@@ -93,8 +94,8 @@ class SwarmState:
     view: RangeView
     history: History
     rngs: list
+    beyond: np.ndarray
     started: bool = False
-    beyond: np.ndarray | None = None
     spare_positions: np.ndarray | None = None
     _round: StepResult | None = None
     _spare_round: StepResult | None = None
@@ -132,7 +133,7 @@ class Transition:
         observations: ``(B, n, obs_size)`` float32.
         rewards: ``(B,)`` (team rewards) or ``(B, n)`` (per-agent rewards) float64.
         terminated: ``(B,)`` absorbing: nothing can move any more.
-        truncated: ``(B,)`` ``max_cycles`` rounds since reset.
+        truncated: ``(B,)`` ``max_cycles`` rounds since reset, or a coordinate past the bound.
         requests: ``(B, n, dim)`` the body-frame requests the actions decoded to.
         result: the core's ``StepResult`` of the round.
     """
