@@ -61,9 +61,10 @@ def table(studies: dict[int, dict]) -> str:
                 f"| {block['absorbed_runs']} / {block['runs']} | {block['edges_lost']} |"
             )
     orders = []
-    for n, study in studies.items():
+    for study in studies.values():
         groups = study["json"]["groups"]
-        orders.append(" < ".join(sorted(groups, key=lambda g: groups[g]["final_diameter"]["median"])))
+        ranked = sorted(groups, key=lambda g: groups[g]["final_diameter"]["median"])
+        orders.append(" < ".join(ranked))
     same = len(set(orders)) == 1
     lines.append("")
     lines.append(
@@ -93,7 +94,9 @@ def plot(studies: dict[int, dict], path: Path) -> None:
         if group != "path":
             ax.plot(sizes, med[0] * np.sqrt(sizes / sizes[0]), ls=":", color=color,
                     label=f"{group}: c sqrt(N)")  # fmt: skip
-    ax.plot(sizes, sizes - 1.0, ls="--", color="black", alpha=0.6, label="(N - 1) V: a path's bound")
+    ax.plot(
+        sizes, sizes - 1.0, ls="--", color="black", alpha=0.6, label="(N - 1) V: a path's bound"
+    )
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("agents N")

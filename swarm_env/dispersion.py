@@ -163,7 +163,8 @@ class RangeOnlyDispersion(ParallelEnv):
       (``swarm_env.topologies.with_sampling``).
     - ``max_cycles`` (200): rounds before truncation, >= 1.
     - ``obs_mode`` ("sorted"): ``"sorted"`` or ``"histogram"``.
-    - ``max_neighbors`` (None = n_agents - 1): range slots of ``"sorted"``, in [1, n_agents - 1].
+    - ``max_neighbors`` (None = n_agents - 1): range slots of ``"sorted"``, in [1, max(n_agents - 1,
+      1024)]; slots beyond n_agents - 1 are always padding (one size for swarms of several sizes).
     - ``bins`` (16): range bins of ``"histogram"``, >= 1.
     - ``history`` (0): frames and own requests remembered, >= 0.
     - ``action_type`` ("vector"): ``"vector"``, ``"angle"`` or ``"discrete"``.

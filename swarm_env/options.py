@@ -37,6 +37,10 @@ LARGE_SWARM_SLOTS = 64
 the default is every neighbour, ``n_agents - 1``): the ``sorted`` observation keeps the farthest
 64 ranges, so it is never thousands of numbers by default."""
 
+MAX_PADDED_SLOTS = 1024
+"""``max_neighbors`` may exceed ``n_agents - 1`` (the extra slots always padding) up to this many:
+swarms of several sizes then share one observation size (``swarm_env.sb3.MixedSizeVecEnv``)."""
+
 
 def _choice(name: str, value: Any, choices) -> Any:
     if not isinstance(value, str) or value not in choices:
@@ -102,7 +106,9 @@ class EnvOptions:
             slots = self.n_agents - 1
             if uses_grid(self.n_agents, self.dim):
                 slots = min(slots, LARGE_SWARM_SLOTS)
-        set_(self, "max_neighbors", checks.integer("max_neighbors", slots, 1, self.n_agents - 1))
+        # More slots than neighbours pad every frame: one frame size for swarms of several sizes.
+        top = max(self.n_agents - 1, MAX_PADDED_SLOTS)
+        set_(self, "max_neighbors", checks.integer("max_neighbors", slots, 1, top))
         set_(self, "bins", checks.integer("bins", self.bins, 1))
         set_(self, "history", checks.integer("history", self.history, 0))
         _choice("action_type", self.action_type, tuple(ACTIONS))

@@ -490,7 +490,12 @@ def test_example_train_tiny_runs(tmp_path):
 def test_the_shipped_model_loads_with_its_options():
     policy = ModelPolicy.load("training/models/sparse-n10/model.zip")
     assert policy.options["history"] == 1 and policy.options["reward"] == "local"
-    assert policy.full_radius and policy.actor["features"] == (10, 1, 2)
+    assert policy.full_radius and policy.actor["features"] == {
+        "name": "RangeChanges",
+        "frame_size": 10,
+        "history": 1,
+        "dim": 2,
+    }
     result = evaluate(
         policy, StudyConfig(n_agents=10, runs=10, rounds=20, groups=("sparse",)), progress=False,
         compare_with=(),
@@ -512,7 +517,12 @@ def test_the_shipped_unshielded_model_loads_with_its_options_and_counts_its_loss
     opts = policy.options
     assert opts["shield"] is False and opts["max_step"] == 0.5 and opts["loss_penalty"] == 1.0
     assert opts["reward"] == "local" and opts["history"] == 1
-    assert not policy.full_radius and policy.actor["features"] == (10, 1, 2)
+    assert not policy.full_radius and policy.actor["features"] == {
+        "name": "RangeChanges",
+        "frame_size": 10,
+        "history": 1,
+        "dim": 2,
+    }
     dynamics = Dynamics.from_options(opts)
     assert not dynamics.shield and dynamics.max_step == 0.5
     config = StudyConfig(n_agents=10, runs=6, rounds=20, groups=("sparse",), seed=20260101,

@@ -54,6 +54,12 @@ class TrainConfig:
     only; a zero action still means stay. Saved with the model and applied at evaluation."""
     num_swarms: int = field(default=32, metadata={"min": 1})
     """Swarms stepped together; the vector env has ``num_swarms * n_agents`` slots."""
+    sizes: list = field(default_factory=list)
+    """Swarm sizes to train on at once (``[]``: ``env.n_agents`` alone): ``num_swarms`` swarms
+    of each, one engine per size in one vector env (``swarm_env.sb3.MixedSizeVecEnv``), all
+    with the options of ``env`` but ``n_agents``. ``sorted`` observations need
+    ``env.max_neighbors`` (one slot count for every size). ``env.n_agents`` stays the size the
+    evaluations and the saved options use."""
     vec_env: str = "native"
     """``native`` (``swarm_env.vec_env.SwarmVecEnv``) or ``supersuit`` (the generic PettingZoo
     path: ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``, one copy per swarm)."""
@@ -96,7 +102,8 @@ class TrainConfig:
 
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 _TYPES = {
-    "algo": str, "env": dict, "full_radius": bool, "num_swarms": int, "vec_env": str,
+    "algo": str, "env": dict, "full_radius": bool, "num_swarms": int, "sizes": list,
+    "vec_env": str,
     "total_timesteps": int, "seed": int, "policy": str, "hyperparams": dict,
     "torch_threads": int, "log_every": int, "checkpoint_every": int, "eval_every": int,
     "eval_runs": int, "eval_rounds": int, "eval_group": str, "eval_seed": int,
@@ -119,6 +126,13 @@ def _check_value(key: str, value: Any) -> Any:
         raise ConfigError(f"{key} must be true or false, got {value!r}")
     elif kind is str and not isinstance(value, str):
         raise ConfigError(f"{key} must be a string, got {value!r}")
+    elif kind is list:
+        value = [] if value is None else value
+        bad = not isinstance(value, list) or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n >= 2 for n in value
+        )
+        if bad or len(set(value)) != len(value):
+            raise ConfigError(f"{key} must be a list of distinct integers >= 2, got {value!r}")
     elif kind is dict:
         if value is None:
             value = {}
@@ -152,6 +166,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         probe = RangeOnlyDispersion(**cfg.env)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"env: {err}") from None
+    _check_sizes(cfg)
     if ALGORITHMS[cfg.algo].continuous_only and cfg.env.get("action_type", "vector") == "discrete":
         raise ConfigError(
             f"algo {cfg.algo!r} needs continuous actions: env.action_type 'vector' or 'angle'"
@@ -199,6 +214,28 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
+def _check_sizes(cfg: TrainConfig) -> None:
+    """``sizes``: the native vector env, one observation size for all, each size valid."""
+    if not cfg.sizes:
+        return
+    from swarm_env.dispersion import RangeOnlyDispersion
+
+    if cfg.vec_env != "native":
+        raise ConfigError("sizes: swarms of several sizes need vec_env 'native'")
+    if cfg.env.get("obs_mode", "sorted") == "sorted" and cfg.env.get("max_neighbors") is None:
+        raise ConfigError("sizes: set env.max_neighbors (one slot count for every size)")
+    for n in cfg.sizes:
+        try:
+            RangeOnlyDispersion(**dict(cfg.env, n_agents=n))
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"sizes: n_agents={n}: {err}") from None
+
+
+def slot_counts(cfg: TrainConfig, n_agents: int) -> list[tuple[int, int]]:
+    """``(swarms, n)`` of each part of the training vector env: ``num_swarms`` of each size."""
+    return [(cfg.num_swarms, n) for n in (cfg.sizes or [n_agents])]
+
+
 def training_memory(cfg: TrainConfig, env, params) -> int:
     """Estimated bytes a training run of ``cfg`` holds: SB3's buffer and the vector env.
 
@@ -213,8 +250,8 @@ def training_memory(cfg: TrainConfig, env, params) -> int:
     agent = env.possible_agents[0]
     obs = int(np.prod(env.observation_space(agent).shape))
     act = max(1, int(np.prod(env.action_space(agent).shape)))
-    n, dim = len(env.possible_agents), int(getattr(env, "dim", 2))
-    slots = cfg.num_swarms * n
+    parts, dim = slot_counts(cfg, len(env.possible_agents)), int(getattr(env, "dim", 2))
+    slots = sum(b * n for b, n in parts)
 
     def setting(name: str, fallback: int) -> int:
         value = cfg.hyperparams.get(name, getattr(params.get(name), "default", fallback))
@@ -226,7 +263,7 @@ def training_memory(cfg: TrainConfig, env, params) -> int:
         buffer = setting("n_steps", 2048) * slots * (obs + act + 6) * 4
     else:
         buffer = max(setting("buffer_size", 1_000_000), slots) * (2 * obs + act + 3) * 4
-    vec_env = slots * (4 * obs * 4 + 2 * dim * 8) + cfg.num_swarms * n * n * 8 * 4
+    vec_env = slots * (4 * obs * 4 + 2 * dim * 8) + sum(b * n * n * 8 * 4 for b, n in parts)
     return int(buffer + vec_env)
 
 

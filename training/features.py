@@ -29,8 +29,11 @@ from __future__ import annotations
 
 import numpy as np
 
-# RangeChanges is built on first access (module __getattr__, below): it imports torch.
-__all__ = ["EXTRACTORS", "RangeChanges", "range_change_features", "range_change_size"]  # noqa: F822
+# RangeChanges and NeighbourSet are built on first access (module __getattr__): they import torch.
+__all__ = [  # noqa: F822
+    "EXTRACTORS", "NeighbourSet", "RangeChanges", "neighbour_set_features", "neighbour_set_inputs",
+    "neighbour_set_size", "range_change_features", "range_change_size",
+]  # fmt: skip
 
 CLIP = 3.0
 MIN_RADIUS = 1e-3
@@ -66,6 +69,118 @@ def range_change_features(obs: np.ndarray, frame_size: int, history: int) -> np.
     return out.astype(np.float32)
 
 
+# -- the permutation-invariant network over the neighbours ---------------------------------------
+#
+# ``NeighbourSet`` reads the same ``sorted`` observation with history ``k >= 1``, but as a set:
+# each visible slot ``s`` (range ``>= 0``) is one row of per-neighbour inputs
+#     [r_s(t), dr_s(1), ..., dr_s(k)],  dr_s(j) = (r_s(t-j+1) - r_s(t-j)) / r(t-j), clipped,
+# (the range and how it changed, RangeChanges' slot changes), a shared network ``phi`` (two
+# Tanh layers) maps each row to ``hidden`` numbers, and the rows are pooled by their mean and
+# their max over the visible slots. After the pools come the agent's own inputs, none of them
+# tied to the swarm's size:
+#     [d_max / V, mean-range change (k), neighbour-count change (k), 1 / (1 + count), requests]
+# (the count in neighbours, not over n - 1 as the frame holds it). Padding slots never enter,
+# so the features are the same for any order of the rows and any number of padding slots: one
+# model runs at every ``max_neighbors`` and every ``n_agents``.
+
+
+def neighbour_set_size(hidden: int, history: int, dim: int) -> int:
+    """Length of ``NeighbourSet``'s features: two pools of ``hidden``, then the agent's own."""
+    return 2 * hidden + 2 + 2 * history + history * dim
+
+
+def neighbour_set_inputs(obs: np.ndarray, frame_size: int, history: int):
+    """``(rows, visible, own)`` of ``sorted`` observations ``(..., obs_dim)``: the per-slot rows
+    float32 ``(..., slots, 1 + history)``, which slots hold a neighbour ``(..., slots)`` bool,
+    and the agent's own inputs float32 ``(..., 2 + 2 history + history dim)``."""
+    obs = np.asarray(obs, dtype=np.float64)
+    lead = obs.shape[:-1]
+    k, f = history, frame_size
+    frames = obs[..., : (k + 1) * f].reshape(lead + (k + 1, f))
+    actions = obs[..., (k + 1) * f :]
+    ranges = frames[..., :-1]  # (..., k + 1, slots), newest first
+    newer, older = ranges[..., :-1, :], ranges[..., 1:, :]
+    # d_max / V of each frame as the largest slot (not the first: any order of the rows).
+    farthest = np.maximum(ranges.max(axis=-1, keepdims=True), 0.0)  # (..., k + 1, 1)
+    radius = np.maximum((1.0 - farthest[..., 1:, :]) / 2.0, MIN_RADIUS)
+    both = (newer >= 0.0) & (older >= 0.0)
+    changes = np.clip(np.where(both, (newer - older) / radius, 0.0), -CLIP, CLIP)
+    visible = ranges[..., 0, :] >= 0.0
+    rows = np.concatenate([ranges[..., 0, :, None], np.moveaxis(changes, -2, -1)], axis=-1)
+    counts = (ranges >= 0.0).sum(axis=-1)  # (..., k + 1)
+    mean = np.clip((_mean_range(frames[..., :-1, :]) - _mean_range(frames[..., 1:, :]))
+                   / radius[..., 0], -CLIP, CLIP)  # fmt: skip
+    own = np.concatenate([
+        farthest[..., 0, :], mean, (counts[..., :-1] - counts[..., 1:]) / 4.0,
+        1.0 / (1.0 + counts[..., :1]), actions,
+    ], axis=-1)  # fmt: skip
+    return rows.astype(np.float32), visible, own.astype(np.float32)
+
+
+def pool(hidden: np.ndarray, visible: np.ndarray) -> np.ndarray:
+    """Mean and max of ``hidden`` ``(..., slots, h)`` over the visible slots: ``(..., 2h)``
+    (zeros for an agent with no neighbour). numpy; ``NeighbourSet`` pools the same in torch."""
+    mask = visible[..., None]
+    count = np.maximum(visible.sum(axis=-1, keepdims=True), 1)
+    mean = np.where(mask, hidden, 0.0).sum(axis=-2) / count
+    top = np.where(mask, hidden, -np.inf).max(axis=-2, initial=-np.inf)
+    top = np.where(visible.any(axis=-1, keepdims=True), top, 0.0)
+    return np.concatenate([mean, top], axis=-1)
+
+
+def neighbour_set_features(obs, frame_size: int, history: int, phi) -> np.ndarray:
+    """``NeighbourSet``'s features in numpy, float64: ``phi`` is a function of the rows (the
+    network, as ``training.model_policy`` runs its layers)."""
+    rows, visible, own = neighbour_set_inputs(obs, frame_size, history)
+    hidden = phi(rows.astype(np.float64))
+    return np.concatenate([pool(hidden, visible), own.astype(np.float64)], axis=-1)
+
+
+def _set_class():
+    import torch
+    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+    from torch import nn
+
+    class NeighbourSet(BaseFeaturesExtractor):
+        """SB3 features extractor: a shared network over each neighbour's range and its
+        changes, mean- and max-pooled, then the agent's own inputs (``neighbour_set_inputs``).
+        The same features for any order of the neighbours and any number of padding slots."""
+
+        def __init__(self, observation_space, frame_size: int, history: int, dim: int,
+                     hidden: int = 32):  # fmt: skip
+            if history < 1:
+                raise ValueError("NeighbourSet needs history >= 1 (the frames to compare)")
+            expected = (frame_size * (history + 1) + history * dim,)
+            if observation_space.shape != expected:
+                raise ValueError(
+                    f"NeighbourSet(frame_size={frame_size}, history={history}, dim={dim}) "
+                    f"expects observations of shape {expected}, got {observation_space.shape}"
+                )
+            super().__init__(observation_space, neighbour_set_size(hidden, history, dim))
+            self.frame_size, self.history, self.dim, self.hidden = frame_size, history, dim, hidden
+            self.phi = nn.Sequential(
+                nn.Linear(1 + history, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh()
+            )
+
+        def forward(self, observations):
+            rows, visible, own = neighbour_set_inputs(
+                observations.detach().cpu().numpy(), self.frame_size, self.history
+            )
+            device = observations.device
+            rows, own = torch.as_tensor(rows, device=device), torch.as_tensor(own, device=device)
+            mask = torch.as_tensor(visible, device=device).unsqueeze(-1)
+            hidden = self.phi(rows)
+            count = mask.sum(dim=-2).clamp(min=1)
+            mean = torch.where(mask, hidden, 0.0).sum(dim=-2) / count
+            top = torch.where(mask, hidden, -torch.inf).amax(dim=-2)
+            top = torch.where(mask.any(dim=-2), top, 0.0)
+            return torch.cat([mean, top, own], dim=-1)
+
+    NeighbourSet.__module__ = __name__
+    NeighbourSet.__qualname__ = "NeighbourSet"
+    return NeighbourSet
+
+
 def _extractor_class():
     import torch
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -97,17 +212,17 @@ def _extractor_class():
     return RangeChanges
 
 
-_CLASS = None
+_BUILDERS = {"RangeChanges": _extractor_class, "NeighbourSet": _set_class}
+_CLASSES: dict = {}
 
 
 def __getattr__(name: str):
-    global _CLASS
-    if name == "RangeChanges":  # built on first access: imports torch
-        if _CLASS is None:
-            _CLASS = _extractor_class()
-        return _CLASS
+    if name in _BUILDERS:  # built on first access: imports torch
+        if name not in _CLASSES:
+            _CLASSES[name] = _BUILDERS[name]()
+        return _CLASSES[name]
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-EXTRACTORS = ("RangeChanges",)
+EXTRACTORS = tuple(_BUILDERS)
 """Names ``hyperparams.policy_kwargs.features_extractor_class`` accepts."""

@@ -107,6 +107,8 @@ _TORCH_ACTIVATION = re.compile(r"<class 'torch\.nn\.modules\.activation\.(\w+)'>
 _EXTRACTORS = {
     "RangeChanges": "RangeChanges",
     "<class 'training.features.RangeChanges'>": "RangeChanges",
+    "NeighbourSet": "NeighbourSet",
+    "<class 'training.features.NeighbourSet'>": "NeighbourSet",
     "FlattenExtractor": "FlattenExtractor",
     "<class 'stable_baselines3.common.torch_layers.FlattenExtractor'>": "FlattenExtractor",
 }
@@ -397,29 +399,57 @@ def _mlp(linears: list, activation, last: bool) -> list:
     return out
 
 
-def _features(spec: dict, options: dict, obs_size: int, where: str):
-    """``(features, size)``: RangeChanges' ``(frame_size, history, dim)`` or None (flatten)."""
-    if spec["extractor"] == "FlattenExtractor":
+def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str):
+    """``(features, size)``: the features extractor as ``ModelPolicy`` runs it (None for SB3's
+    Flatten; ``{"name", "frame_size", "history", "dim"}`` for RangeChanges, with ``hidden`` and
+    the ``phi`` layers for NeighbourSet) and the length of what it gives the actor's body."""
+    name = spec["extractor"]
+    if name == "FlattenExtractor":
         return None, obs_size
-    from training.features import range_change_size
+    from training.features import neighbour_set_size, range_change_size
 
     slots = options.get("max_neighbors") or options["n_agents"] - 1
     expected = {"frame_size": slots + 1, "history": options.get("history", 0),
                 "dim": options.get("dim", 2)}  # fmt: skip
     if options.get("obs_mode", "sorted") != "sorted" or expected["history"] < 1:
-        raise ValueError(f"{where}: RangeChanges needs sorted observations with history >= 1")
-    if spec["extractor_kwargs"] and spec["extractor_kwargs"] != expected:
+        raise ValueError(f"{where}: {name} needs sorted observations with history >= 1")
+    given = dict(spec["extractor_kwargs"])
+    if name == "NeighbourSet":
+        prefix = next((p for p in _SET_PREFIXES if f"{p}phi.0.weight" in state), None)
+        if prefix is None:
+            raise ValueError(f"{where}: policy.pth has no NeighbourSet layers (phi)")
+        phi = _chain(state, f"{prefix}phi.", where)
+        if len(phi) != 2 or phi[0][0].shape[1] != 1 + expected["history"]:
+            raise ValueError(f"{where}: NeighbourSet's phi is not two layers over 1 + history")
+        expected["hidden"] = phi[-1][0].shape[0]
+    if given and given != expected:
         raise ValueError(
-            f"{where}: RangeChanges arguments {spec['extractor_kwargs']} do not fit the stored "
-            f"environment options ({expected})"
+            f"{where}: {name} arguments {given} do not fit the stored environment options "
+            f"({expected})"
         )
-    return (expected["frame_size"], expected["history"], expected["dim"]), range_change_size(
-        **expected
-    )
+    if name == "NeighbourSet":
+        size = neighbour_set_size(expected["hidden"], expected["history"], expected["dim"])
+        return dict(expected, name=name, phi=_mlp(phi, "Tanh", last=True)), size
+    return dict(expected, name=name), range_change_size(**expected)
+
+
+_SET_PREFIXES = ("pi_features_extractor.", "features_extractor.")
+"""Where SB3's on-policy actor keeps its features extractor's layers (shared or its own)."""
+
+
+def _extractor_key(key: str, features: dict | None) -> bool:
+    """Whether ``key`` of policy.pth is a features extractor's, other than a NeighbourSet's
+    ``phi`` layers (which the actor reads) or the critic's own copy of them."""
+    if not key.startswith(("features_extractor.", "pi_features_extractor.", "vf_features_")):
+        return False
+    if features is not None and features["name"] == "NeighbourSet":
+        return not re.fullmatch(r"(pi_|vf_)?features_extractor\.phi\.\d+\.(weight|bias)", key)
+    return True
 
 
 def _finite(actor: dict, where: str) -> None:
-    arrays = [a for layer in actor["body"] + actor["head"] if isinstance(layer, tuple)
+    phi = (actor.get("features") or {}).get("phi", [])
+    arrays = [a for layer in actor["body"] + actor["head"] + phi if isinstance(layer, tuple)
               for a in layer if isinstance(a, np.ndarray)]  # fmt: skip
     log_std = actor.get("log_std")
     if isinstance(log_std, np.ndarray):
@@ -452,7 +482,7 @@ def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
         )
     spec = _actor_spec(data, meta, where)
     state = _state_dict(path, _read_members(path, ("policy.pth",))["policy.pth"])
-    features, size = _features(spec, meta["env"], obs_size, where)
+    features, size = _features(spec, meta["env"], obs_size, state, where)
     act = spec["activation"]
     discrete = isinstance(action_space, spaces.Discrete)
     n_actions = int(action_space.n) if discrete else int(np.prod(action_space.shape))
@@ -460,7 +490,7 @@ def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
     kind = ALGORITHMS[algo].actor
     if kind == "on_policy":
         for key in state:
-            if key.startswith(("features_extractor.", "pi_features_extractor.", "mlp_extractor.s")):
+            if _extractor_key(key, features) or key.startswith("mlp_extractor.s"):
                 raise ValueError(f"{where}: policy.pth has a layer ModelPolicy does not run: {key}")
         body_linear = _chain(state, "mlp_extractor.policy_net.", where)
         arch = [w.shape[0] for w, _ in body_linear]

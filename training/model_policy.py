@@ -170,14 +170,37 @@ def extract_actor(model) -> dict[str, Any]:
             "features": features}  # fmt: skip
 
 
-def _features(extractor) -> tuple[int, int, int] | None:
-    """``(frame_size, history, dim)`` of a ``RangeChanges`` extractor; None for SB3's Flatten."""
+def _features(extractor) -> dict[str, Any] | None:
+    """The features extractor as ``_act`` runs it (``training.model_file._features``' form):
+    None for SB3's Flatten."""
     name = type(extractor).__name__
-    if name == "RangeChanges":
-        return (extractor.frame_size, extractor.history, extractor.dim)
-    if name != "FlattenExtractor":
+    if name == "FlattenExtractor":
+        return None
+    if name not in ("RangeChanges", "NeighbourSet"):
         raise ValueError(f"ModelPolicy cannot run the features extractor {name} without torch")
-    return None
+    out = {"name": name, **_extractor_kwargs(extractor)}
+    if name == "NeighbourSet":
+        out["phi"] = _layers(extractor.phi)
+    return out
+
+
+def _extractor_kwargs(extractor) -> dict[str, int]:
+    names = ("frame_size", "history", "dim", "hidden")
+    return {k: getattr(extractor, k) for k in names if hasattr(extractor, k)}
+
+
+def run_features(features: dict[str, Any] | None, x: np.ndarray) -> np.ndarray:
+    """What the actor's body reads, from observations ``x`` ``(rows, obs_dim)``, float64."""
+    if features is None:
+        return x
+    from training.features import neighbour_set_features, range_change_features
+
+    frame_size, history = features["frame_size"], features["history"]
+    if features["name"] == "NeighbourSet":
+        return neighbour_set_features(
+            x, frame_size, history, lambda r: _forward(features["phi"], r)
+        )
+    return range_change_features(x, frame_size, history).astype(np.float64)
 
 
 def describe_actor(model) -> dict[str, Any]:
@@ -199,10 +222,7 @@ def describe_actor(model) -> dict[str, Any]:
         sizes = [m.out_features for m in net.modules() if isinstance(m, nn.Linear)]
         extractor = getattr(policy, "pi_features_extractor", policy.features_extractor)
     name = type(extractor).__name__
-    kwargs = {}
-    if name == "RangeChanges":
-        kwargs = {"frame_size": extractor.frame_size, "history": extractor.history,
-                  "dim": extractor.dim}  # fmt: skip
+    kwargs = _extractor_kwargs(extractor) if name in ("RangeChanges", "NeighbourSet") else {}
     return {"activation_fn": activation.__name__, "net_arch": sizes, "features_extractor": name,
             "features_extractor_kwargs": kwargs}  # fmt: skip
 
@@ -261,8 +281,15 @@ class ModelPolicy(Policy):
 
     # -- the Policy interface -------------------------------------------------------------
 
+    @property
+    def any_size(self) -> bool:
+        """Whether the model reads its neighbours as a set (``NeighbourSet``): the same
+        features for any number of padding slots, so it runs at every ``n_agents``."""
+        return (self.actor.get("features") or {}).get("name") == "NeighbourSet"
+
     def check_setting(self, n_agents: int, dim: int) -> None:
-        """ValueError, before any work, when ``n_agents`` and ``dim`` do not fit the model."""
+        """ValueError, before any work, when ``n_agents`` and ``dim`` do not fit the model (a
+        set model runs at any ``n_agents``; the others need the slots they were trained on)."""
         opts = self.options
         if dim != self.trained_dim:
             raise ValueError(
@@ -278,7 +305,8 @@ class ModelPolicy(Policy):
                 f"trained with n_agents={self.trained_n}); this evaluation with "
                 f"n_agents={n_agents} gives shape ({size},)"
             )
-        if opts.get("max_neighbors") and opts["max_neighbors"] > n_agents - 1:
+        padded = opts.get("max_neighbors") and opts["max_neighbors"] > n_agents - 1
+        if padded and not self.any_size:
             raise ValueError(
                 f"model {self.label} uses max_neighbors={opts['max_neighbors']}, more than "
                 f"n_agents - 1 = {n_agents - 1}"
@@ -319,11 +347,7 @@ class ModelPolicy(Policy):
 
     def _act(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         actor = self.actor
-        if actor.get("features"):
-            from training.features import range_change_features
-
-            frame_size, history, _ = actor["features"]
-            x = range_change_features(x, frame_size, history).astype(np.float64)
+        x = run_features(actor.get("features"), x)
         latent = _forward(actor["body"], x)
         head = _forward(actor["head"], latent)
         if actor["kind"] == "categorical":

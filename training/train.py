@@ -88,7 +88,11 @@ def make_training_env(cfg: TrainConfig):
     """The vector env of ``cfg`` (``native`` or ``supersuit``) in a timer that keeps env time."""
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
-    if cfg.vec_env == "native":
+    if cfg.sizes:
+        from swarm_env.sb3 import MixedSizeVecEnv
+
+        venv = MixedSizeVecEnv(cfg.sizes, cfg.num_swarms, **cfg.env)
+    elif cfg.vec_env == "native":
         from swarm_env.vec_env import make_vec_env
 
         venv = make_vec_env(cfg.num_swarms, **cfg.env)
@@ -341,11 +345,14 @@ def _monitor_callback(
                 self.logger.output_formats.append(tracking.wandb_output(wandb_run))
             env = self.training_env
             self.n_slots = env.num_envs
-            self.n_agents = evaluator.meta["env"]["n_agents"]
+            n = evaluator.meta["env"]["n_agents"]
+            # One swarm episode ends where a swarm's first slot does (all its slots end together).
+            starts = getattr(env, "swarm_starts", None)
+            self.swarm_starts = np.arange(self.n_slots) % n == 0 if starts is None else starts
             self.returns = np.zeros(self.n_slots)
             self.ended_returns: list[float] = []
             self.ended_diameters: list[float] = []
-            self.episodes = episodes * self.n_agents  # slot episodes (a resumed run goes on)
+            self.episodes = episodes  # swarm episodes (a resumed run goes on)
             self.progress = _CsvLog(out / "progress.csv", PROGRESS_FIELDS, append)
             self.evals = _CsvLog(out / "evaluations.csv", EVAL_FIELDS, append)
             t = self.num_timesteps
@@ -377,7 +384,7 @@ def _monitor_callback(
                     if "diameter" in infos[i]:
                         self.ended_diameters.append(infos[i]["diameter"])
                 self.returns[dones] = 0.0
-                self.episodes += int(dones.sum())
+                self.episodes += int(dones[self.swarm_starts].sum())
             t = self.num_timesteps
             self.bar.update(self.n_slots)
             if t >= self.next_log:
@@ -417,7 +424,7 @@ def _monitor_callback(
             mean = lambda xs: float(np.mean(xs)) if xs else ""  # noqa: E731
             row = [
                 t, round(now - start_wall, 3), round(steps / busy, 1),
-                round(steps / max(env_s - env_s0, 1e-9), 1), self.episodes // self.n_agents,
+                round(steps / max(env_s - env_s0, 1e-9), 1), self.episodes,
                 mean(self.ended_returns), mean(self.ended_diameters),
             ]  # fmt: skip
             self.progress.write(row)
@@ -541,7 +548,7 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     meta = {
         "algo": cfg.algo, "env": env_options(cfg.env), "full_radius": cfg.full_radius,
-        "setting": setting, "format": 2,
+        "setting": setting, "format": 2, **({"sizes": cfg.sizes} if cfg.sizes else {}),
     }  # fmt: skip
     checkpoint = None if resume is None else _resume_point(resume, meta, trust_checkpoint)
     key = _signing_key()
@@ -634,7 +641,8 @@ def _resolve_hyperparams(cfg: TrainConfig, env: dict) -> dict[str, Any]:
 
         slots = env["max_neighbors"] or env["n_agents"] - 1
         kwargs["features_extractor_class"] = getattr(features, name)
-        kwargs["features_extractor_kwargs"] = {
+        kwargs["features_extractor_kwargs"] = {  # the network's own (NeighbourSet's hidden) kept
+            **(kwargs.get("features_extractor_kwargs") or {}),
             "frame_size": slots + 1, "history": env["history"], "dim": env["dim"],
         }  # fmt: skip
         hyper["policy_kwargs"] = kwargs

@@ -111,3 +111,44 @@ tiny:
   log_every: 5000
   checkpoint_every: 10000
   eval_runs: 20
+
+# The any-size policy (README, "Training", "One policy for every swarm size";
+# training/models/any-n): the sparse-n10 recipe read as a set. NeighbourSet maps each visible
+# neighbour's range and its change to 32 numbers with one shared network, mean- and max-pools
+# them, and adds the agent's own inputs (none tied to the swarm's size), so the model runs at
+# every n_agents. It trains on swarms of 6 to 32 agents at once (16 swarms of each size, one
+# engine per size) from mixed starts; max_neighbors 24 is one slot count for all of them (the
+# farthest 24 kept, the rest of a small swarm's slots padding). env.n_agents and eval_group
+# set what the evaluations during training measure.
+any-n:
+  algo: ppo
+  num_swarms: 16
+  sizes: [6, 10, 16, 24, 32]
+  total_timesteps: 16000000
+  seed: 1
+  full_radius: true
+  eval_group: sparse
+  env:
+    n_agents: 10
+    topology: mixed
+    max_cycles: 200
+    obs_mode: sorted
+    max_neighbors: 24
+    history: 1
+    reward: local
+  hyperparams:
+    n_steps: 32
+    batch_size: 4096
+    n_epochs: 5
+    learning_rate: 3.0e-4
+    gamma: 0.99
+    gae_lambda: 0.95
+    ent_coef: 0.0
+    policy_kwargs:
+      net_arch: [64, 64]
+      features_extractor_class: NeighbourSet
+      features_extractor_kwargs: {hidden: 32}
+  log_every: 200000
+  checkpoint_every: 2000000
+  eval_every: 2000000
+  eval_runs: 200

@@ -1,0 +1,217 @@
+"""One policy for every swarm size: the set network over the neighbours (``NeighbourSet``), the
+vector env of several sizes (``MixedSizeVecEnv``), and training across sizes end to end."""
+
+import csv
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("yaml")
+
+import torch  # noqa: E402
+
+import swarm_env  # noqa: E402
+from baselines.evaluate import evaluate  # noqa: E402
+from baselines.study import StudyConfig  # noqa: E402
+from swarm_env.sb3 import MixedSizeVecEnv, SwarmVecEnv  # noqa: E402
+from training.config import ConfigError, TrainConfig, validate  # noqa: E402
+from training.features import NeighbourSet, neighbour_set_inputs  # noqa: E402
+from training.model_policy import ModelPolicy, load_model, run_features  # noqa: E402
+from training.train import train  # noqa: E402
+
+pytestmark = pytest.mark.usefixtures("signing_key")
+
+SLOTS = 8
+OPTIONS = {"topology": "mixed", "max_cycles": 15, "history": 1, "max_neighbors": SLOTS}
+
+
+def _observations(sizes=(6, 9), swarms=2, rounds=3, seed=0):
+    """Observations of swarms of several sizes a few random rounds in: every slot count."""
+    venv = MixedSizeVecEnv(list(sizes), swarms, **OPTIONS)
+    venv.seed(seed)
+    obs = venv.reset()
+    rng = np.random.default_rng(seed)
+    for _ in range(rounds):
+        obs, *_ = venv.step(rng.uniform(-1, 1, (venv.num_envs, 2)))
+    return obs.astype(np.float64)
+
+
+def _permute_slots(obs, perm, frame_size=SLOTS + 1, history=1):
+    """The same neighbours listed in another order: both frames' slots moved together."""
+    out = obs.copy()
+    for k in range(history + 1):
+        lo = k * frame_size
+        out[:, lo : lo + frame_size - 1] = obs[:, lo : lo + frame_size - 1][:, perm]
+    return out
+
+
+def _pad(obs, extra, frame_size=SLOTS + 1, history=1):
+    """The same observation with ``extra`` more padding slots in every frame."""
+    parts = []
+    for k in range(history + 1):
+        frame = obs[:, k * frame_size : (k + 1) * frame_size]
+        parts += [frame[:, :-1], -np.ones((len(obs), extra)), frame[:, -1:]]
+    return np.concatenate([*parts, obs[:, (history + 1) * frame_size :]], axis=1)
+
+
+def _extractor(frame_size=SLOTS + 1, seed=0):
+    from gymnasium import spaces
+
+    torch.manual_seed(seed)
+    space = spaces.Box(-1.0, 1.0, (2 * frame_size + 2,), np.float32)
+    return NeighbourSet(space, frame_size=frame_size, history=1, dim=2, hidden=16)
+
+
+def _torch_features(extractor, obs):
+    with torch.no_grad():
+        return extractor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+
+
+def test_the_set_features_ignore_the_order_of_the_neighbours_and_the_padding():
+    obs = _observations()
+    assert (obs[:, :SLOTS] == -1).any() and (obs[:, :SLOTS] >= 0).sum(axis=1).max() > 3
+    extractor = _extractor()
+    base = _torch_features(extractor, obs)
+    for seed in range(5):
+        perm = np.random.default_rng(seed).permutation(SLOTS)
+        shuffled = _torch_features(extractor, _permute_slots(obs, perm))
+        np.testing.assert_allclose(shuffled, base, rtol=0, atol=1e-6)
+    wider = _extractor(SLOTS + 1 + 13)
+    wider.load_state_dict(extractor.state_dict())  # phi's weights do not depend on the slots
+    np.testing.assert_allclose(_torch_features(wider, _pad(obs, 13)), base, rtol=0, atol=1e-6)
+    # ... while the ranges themselves matter: a neighbour moved changes the features.
+    moved = obs.copy()
+    moved[:, 0] = np.where(moved[:, 0] >= 0, moved[:, 0] * 0.5, moved[:, 0])
+    assert np.abs(_torch_features(extractor, moved) - base).max() > 1e-3
+
+
+def test_the_set_inputs_by_hand():
+    # Two neighbours at 0.6 and 0.3 V, before at 0.5 and 0.3: radius (1 - 0.5) / 2 = 0.25.
+    new, old = [0.3, -1.0, 0.6, 2 / 5], [0.5, 0.3, -1.0, 2 / 5]
+    rows, visible, own = neighbour_set_inputs(np.array([*new, *old, 1.0, 0.0]), 4, 1)
+    assert visible.tolist() == [True, False, True]
+    # Slot changes pair the slots as listed (the env lists them sorted, so ranks pair up).
+    np.testing.assert_allclose(rows, [[0.3, -0.8], [-1.0, 0.0], [0.6, 0.0]], atol=1e-6)
+    mean_change = ((0.6 + 0.3) / 2 - (0.5 + 0.3) / 2) / 0.25
+    np.testing.assert_allclose(own, [0.6, mean_change, 0.0, 1 / 3, 1.0, 0.0], atol=1e-6)
+
+
+def test_numpy_set_features_equal_torchs():
+    obs = _observations(seed=3)
+    extractor = _extractor(seed=3)
+    features = {"name": "NeighbourSet", "frame_size": SLOTS + 1, "history": 1, "dim": 2,
+                "phi": [(m.weight.detach().numpy().astype(np.float64),
+                         m.bias.detach().numpy().astype(np.float64)) if hasattr(m, "weight")
+                        else "Tanh" for m in extractor.phi]}  # fmt: skip
+    np.testing.assert_allclose(
+        run_features(features, obs), _torch_features(extractor, obs), rtol=0, atol=1e-6
+    )
+
+
+def test_the_mixed_vec_env_is_each_sizes_own_vec_env_side_by_side():
+    mixed = MixedSizeVecEnv([6, 9], [2, 3], **OPTIONS)
+    assert mixed.num_envs == 2 * 6 + 3 * 9 and mixed.sizes == [6, 9]
+    alone = [SwarmVecEnv(2, n_agents=6, **OPTIONS), SwarmVecEnv(3, n_agents=9, **OPTIONS)]
+    mixed.seed(10)
+    alone[0].seed(10)
+    alone[1].seed(12)  # the next free seeds: no two swarms share one
+    obs = mixed.reset()
+    np.testing.assert_array_equal(obs, np.concatenate([v.reset() for v in alone]))
+    rng = np.random.default_rng(0)
+    ended = 0
+    for _ in range(2 * OPTIONS["max_cycles"] + 1):
+        actions = rng.uniform(-1, 1, (mixed.num_envs, 2))
+        got = mixed.step(actions)
+        want = [alone[0].step(actions[:12]), alone[1].step(actions[12:])]
+        for k in range(3):
+            np.testing.assert_array_equal(got[k], np.concatenate([w[k] for w in want]))
+        returns = [(i["episode"]["r"], i["episode"]["l"]) for i in got[3] if "episode" in i]
+        assert returns == [(i["episode"]["r"], i["episode"]["l"]) for w in want for i in w[3]
+                           if "episode" in i]  # fmt: skip
+        ended += int(got[2][mixed.swarm_starts].sum())
+    assert ended == 2 * 5  # every swarm ended its episode twice
+    assert mixed.swarm_starts.sum() == 5
+    assert mixed.get_attr("n_agents", [0, 11, 12, 38]) == [6, 6, 9, 9]
+    assert mixed.get_attr("cycle", [12])[0] == alone[1].get_attr("cycle", [0])[0]
+    assert mixed.env_method("state", indices=[13])[0].shape == (9 * 2,)
+
+
+def test_the_mixed_vec_env_refuses_what_it_cannot_batch():
+    with pytest.raises(ValueError, match="set max_neighbors"):
+        MixedSizeVecEnv([6, 9], 2, topology="mixed")
+    with pytest.raises(ValueError, match="distinct"):
+        MixedSizeVecEnv([6, 6], 2, **OPTIONS)
+    with pytest.raises(ValueError, match="one per size"):
+        MixedSizeVecEnv([6, 9], [2], **OPTIONS)
+
+
+def _any_size_config(**changes):
+    fields = {
+        "algo": "ppo", "num_swarms": 4, "sizes": [6, 9], "total_timesteps": 3000, "seed": 0,
+        "full_radius": True, "eval_group": "sparse", "eval_runs": 4, "checkpoint_every": 0,
+        "log_every": 600,
+        "env": {"n_agents": 6, **OPTIONS},
+        "hyperparams": {"n_steps": 8, "batch_size": 240, "n_epochs": 1,
+                        "policy_kwargs": {"net_arch": [16],
+                                          "features_extractor_class": "NeighbourSet",
+                                          "features_extractor_kwargs": {"hidden": 8}}},
+    }  # fmt: skip
+    fields.update(changes)
+    return validate(TrainConfig(**fields))
+
+
+@pytest.fixture(scope="module")
+def any_size_model(tmp_path_factory):
+    out = tmp_path_factory.mktemp("any-size")
+    train(_any_size_config(), out, setting="any-size", progress=False)
+    return out
+
+
+def test_a_model_trained_across_sizes_runs_at_any_size_as_sb3_predicts(any_size_model):
+    model = load_model(any_size_model / "model.zip")
+    assert type(model.policy.features_extractor).__name__ == "NeighbourSet"
+    policy = ModelPolicy.load(any_size_model / "model.zip")
+    assert policy.any_size and policy.meta["sizes"] == [6, 9]
+    obs = _observations(sizes=(6, 9, 30), seed=5)  # 30: a size it never trained on
+    np.testing.assert_allclose(
+        policy._act(obs, None), model.predict(obs.astype(np.float32), deterministic=True)[0],
+        atol=1e-5,
+    )  # fmt: skip
+    for n in (20, 200):  # evaluated at sizes it never saw, on the study's runner
+        result = evaluate(
+            policy, StudyConfig(n_agents=n, runs=2, rounds=5, groups=("sparse",)), progress=False
+        )
+        assert result["comparison"]["groups"]["sparse"]["policy_median"] > 0
+
+
+def test_training_across_sizes_counts_swarm_episodes(any_size_model):
+    with open(any_size_model / "progress.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    # 4 swarms of each of 2 sizes, episodes of 15 rounds: 8 swarm episodes per 15 rounds.
+    steps, episodes = int(rows[-1]["timesteps"]), int(rows[-1]["episodes"])
+    slots = 4 * (6 + 9)
+    assert episodes == 8 * (steps // slots // 15)
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"sizes": [6, 6]}, "sizes must be a list of distinct integers >= 2"),
+        ({"sizes": [6, 1]}, "sizes must be a list of distinct integers >= 2"),
+        ({"sizes": [6, 9], "vec_env": "supersuit"}, "sizes: swarms of several sizes need"),
+        ({"env": {"n_agents": 6, "topology": "mixed"}}, "sizes: set env.max_neighbors"),
+        ({"sizes": [6, 3], "env": {"n_agents": 6, **OPTIONS, "topology": "sparse"}},
+         r"sizes: n_agents=3: .*'sparse' needs n_agents >= 6"),
+    ],
+)  # fmt: skip
+def test_bad_sizes_name_the_key(changes, message):
+    with pytest.raises(ConfigError, match=message):
+        _any_size_config(**changes)
+
+
+def test_max_neighbors_beyond_the_swarm_pads():
+    env = swarm_env.parallel_env(n_agents=4, topology="complete", max_neighbors=6)
+    obs, _ = env.reset(seed=0)
+    frame = obs["agent_0"]
+    assert frame.shape == (7,) and (frame[3:6] == -1).all() and (frame[:3] >= 0).all()
