@@ -102,7 +102,7 @@ def make_training_env(cfg: TrainConfig):
         venv = supersuit_vec_env(cfg.env, cfg.num_swarms)
 
     if cfg.full_radius:
-        venv = _full_radius(venv)
+        venv = full_radius_env(venv)
 
     class EnvTimer(VecEnvWrapper):
         """Adds up the seconds spent inside the vector env's ``step`` (``env_seconds``)."""
@@ -128,7 +128,7 @@ def make_training_env(cfg: TrainConfig):
     return EnvTimer(venv)
 
 
-def _full_radius(venv):
+def full_radius_env(venv):
     """Actions scaled to unit length before the env (``full_radius``): directions only."""
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
