@@ -417,9 +417,9 @@ def run_two_agent(
         drift_samples: one-step samples per grid distance; default ``runs``.
 
     Returns:
-        A JSON-serialisable dict: the keys of ``two_agent.json`` (``runs``, ``rounds``, ``target``,
-        ``seed``, ``mean_d1``, ``mean_d1_sq``, ``hitting_time`` {``mean``, ``se``, ``std``,
-        ``median``, ``quantiles``}, ``not_entered_fraction``, ``mean_exceeds_round``,
+        A JSON-serialisable dict with the keys of ``two_agent.json`` (``runs``, ``rounds``,
+        ``target``, ``seed``, ``mean_d1``, ``mean_d1_sq``, ``hitting_time`` {``mean``, ``se``,
+        ``std``, ``median``, ``quantiles``}, ``not_entered_fraction``, ``mean_exceeds_round``,
         ``occupancy_at_mean_exceeds_round``, ``entered_at_mean_exceeds_round``, ``drift`` (list of
         {``d``, ``mc_gain``, ``theory_gain``, plus ``se`` and ``samples``}), ``seconds``), and
         extras: ``visibility``, ``mean_d1_se``, ``mean_d1_sq_se``, ``theory`` (2/pi and 1/2),

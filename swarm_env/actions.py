@@ -6,16 +6,17 @@ frame, a vector in the closed unit ball whose length is the fraction of the cert
 (the core's convention, ``swarm_env.core.step``); the environment rotates it into the world frame
 and the core's shield scales it.
 
-===========  ==========================  =========================================================
-type         space                       request in the body frame
-===========  ==========================  =========================================================
-vector       ``Box(-1, 1, (dim,))``      the action itself; longer than 1 it is projected onto the
-                                         unit sphere (so ``(1, 1)`` means full radius along the
-                                         diagonal); zero means stay
-angle (2-D)  ``Box(-1, 1, (1,))``        ``(cos(pi a), sin(pi a))``: heading ``pi a``, full radius
-discrete     ``Discrete(n_directions+1)``  0 means stay; ``k >= 1`` the unit heading ``k - 1`` of
-                                         ``headings(dim, n_directions)``, full radius
-===========  ==========================  =========================================================
+===========  ============================  =======================================================
+type         space                         request in the body frame
+===========  ============================  =======================================================
+vector       ``Box(-1, 1, (dim,))``        the action itself; longer than 1 it is projected onto
+                                           the unit sphere (so ``(1, 1)`` means full radius along
+                                           the diagonal); zero means stay
+angle (2-D)  ``Box(-1, 1, (1,))``          ``(cos(pi a), sin(pi a))``: heading ``pi a``, full
+                                           radius
+discrete     ``Discrete(n_directions+1)``  0 means stay; ``k >= 1`` the unit heading ``k - 1``
+                                           of ``headings(dim, n_directions)``, full radius
+===========  ============================  =======================================================
 """
 
 from __future__ import annotations

@@ -1,41 +1,34 @@
-# noqa: D212, D415
-"""
-# Range-only dispersion
+"""Range-only dispersion: the PettingZoo environment.
 
-| Import             | `swarm_env.parallel_env()`, or `swarm_env.env()` for AEC              |
-|--------------------|-----------------------------------------------------------------------|
-| Registered as      | `pettingzoo.make("parallel", "swarm_env/range_only_dispersion_v0")`   |
-| Actions            | Continuous (default), angle or discrete                               |
-| Parallel API       | Yes (native); AEC through `pettingzoo.utils.parallel_to_aec`          |
-| Manual Control     | No                                                                    |
-| Agents             | `agents = ['agent_0', ..., 'agent_{n-1}']`                            |
-| Number of agents   | `n_agents` (10), all present from reset to the end of the episode    |
-| Action Shape       | `(dim,)`, `(1,)` or `Discrete(n_directions + 1)`                      |
-| Action Values      | `[-1, 1]`                                                             |
-| Observation Shape  | `((max_neighbors + 1) * (history + 1) + history * dim,)`, or bins + 2 |
-| Observation Values | `[-1, 1]` (float32; ranges in units of V, `-1` pads absent ones)      |
-| State Shape        | `(n_agents * dim,)`: positions relative to the centroid (privileged) |
+==================  =========================================================================
+Import              ``swarm_env.parallel_env()``, or ``swarm_env.env()`` for AEC
+Registered as       ``pettingzoo.make("parallel", "swarm_env/range_only_dispersion_v0")``
+Actions             Continuous (default), angle or discrete
+Parallel API        Yes (native); AEC through ``pettingzoo.utils.parallel_to_aec``
+Manual Control      No
+Agents              ``agents = ['agent_0', ..., 'agent_{n-1}']``
+Number of agents    ``n_agents`` (10), all present from reset to the end of the episode
+Action Shape        ``(dim,)``, ``(1,)`` or ``Discrete(n_directions + 1)``
+Action Values       ``[-1, 1]``
+Observation Shape   ``((max_neighbors + 1) * (history + 1) + history * dim,)``, or bins + 2
+Observation Values  ``[-1, 1]`` (float32; ranges in units of V, ``-1`` pads absent ones)
+State Shape         ``(n_agents * dim,)``: positions relative to the centroid (privileged)
+==================  =========================================================================
 
-`n` anonymous agents disperse in the plane (or in space). Each senses only the ranges to the
-agents within its visibility radius `V`: no bearings, identities, positions or shared compass.
+``n`` anonymous agents disperse in the plane (or in space). Each senses only the ranges to the
+agents within its visibility radius ``V``: no bearings, identities, positions or shared compass.
 It chooses a direction in its own body frame (and optionally how much of its step to use); a
-safety shield caps the step at the agent's certified radius `(V - d_max) / 2`, which provably
+safety shield caps the step at the agent's certified radius ``(V - d_max) / 2``, which provably
 never breaks a visibility edge, whatever the directions (A. Barel, "Connectivity Preservation
 and Graph Stretching in Range-Only Swarm Dispersion"). Learning can only choose directions; the
 shield keeps the swarm connected.
 
 ### Arguments
 
-```python
-swarm_env.parallel_env(n_agents=10, visibility=1.0, dim=2, topology="sparse", max_cycles=200,
-                       obs_mode="sorted", max_neighbors=None, bins=16, history=0,
-                       action_type="vector", n_directions=8, compass=False, reward="diameter",
-                       band_margin=1e-10, band_lock=1e-9, render_mode=None, render_disks=True,
-                       render_size=512)
-```
-
-See the class docstring of `RangeOnlyDispersion` for each argument. An unknown keyword is a
-TypeError; a bad value a ValueError naming the argument and what it accepts.
+``swarm_env.parallel_env(**options)`` and ``swarm_env.env(**options)`` take the keywords of
+``swarm_env.options.EnvOptions``; the class docstring of ``RangeOnlyDispersion`` describes each.
+An unknown keyword is a TypeError; a bad value a ValueError naming the argument and what it
+accepts.
 
 ### Version History
 
@@ -96,12 +89,14 @@ class RangeOnlyDispersion(ParallelEnv):
     ``Box(float32)``, a permutation-invariant encoding of the agent's range multiset in units of
     V (``swarm_env.observations``):
 
-    | obs_mode    | frame                                           | values                    |
-    |-------------|-------------------------------------------------|---------------------------|
-    | "sorted"    | ranges sorted descending, padded to             | ranges in [0, 1], pad -1, |
-    |             | ``max_neighbors``, then count / (n - 1)         | count in [0, 1]           |
-    | "histogram" | ``bins`` counts per range bin / (n - 1), then   | all in [0, 1]             |
-    |             | count / (n - 1) and d_max / V                   |                           |
+    ===============  =============================================  ===========================
+    ``obs_mode``     frame                                          values
+    ===============  =============================================  ===========================
+    ``"sorted"``     ranges sorted descending, padded to            ranges in [0, 1], pad -1,
+                     ``max_neighbors``, then count / (n - 1)        count in [0, 1]
+    ``"histogram"``  ``bins`` counts per range bin / (n - 1), then  all in [0, 1]
+                     count / (n - 1) and d_max / V
+    ===============  =============================================  ===========================
 
     With ``history = k > 0`` the observation is the current frame, the last ``k`` frames and
     the agent's last ``k`` body-frame requests (each ``dim`` numbers in ``[-1, 1]``).

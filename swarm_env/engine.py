@@ -6,17 +6,17 @@ Every adapter runs these rules and adds only its API's conventions: the PettingZ
 (``baselines.study``) advance the model with their own requests. The state is one explicit
 dataclass, ``SwarmState``; the rules are an ``Engine`` built from ``EnvOptions``:
 
-==============================  ===============================================================
-``Engine.new_state(B)``         a state of ``B`` swarms (memory checked before allocating)
-``Engine.reset(state, swarms)`` new episodes for some swarms: the start drawn from the topology
-                                with the swarm's own generator (or given positions), body frames,
-                                counters, the spanning tree, the first observations
-``Engine.step(state, actions)`` one round: decode the actions, rotate them into the world, the
-                                model's round (``advance``), encode, reward, episode end
-``Engine.advance(state, req)``  the model's round alone: the shielded core step on world-frame
-                                requests, edge counters, connectivity, absorption
-``Engine.agent_infos`` ...      the infos and the privileged ``global_state``
-==============================  ===============================================================
+===============================  ==============================================================
+``Engine.new_state(B)``          a state of ``B`` swarms (memory checked before allocating)
+``Engine.reset(state, swarms)``  new episodes for some swarms: the start drawn from the topology
+                                 with the swarm's own generator (or given positions), body
+                                 frames, counters, the spanning tree, the first observations
+``Engine.step(state, actions)``  one round: decode the actions, rotate them into the world, the
+                                 model's round (``advance``), encode, reward, episode end
+``Engine.advance(state, req)``   the model's round alone: the shielded core step on world-frame
+                                 requests, edge counters, connectivity, absorption
+``Engine.agent_infos`` ...       the infos and the privileged ``global_state``
+===============================  ==============================================================
 
 Arrays in the state are updated in place (a round allocates almost nothing); ``state.copy()``
 takes a snapshot. Every array is batch-first; positions are float64 world units, observations

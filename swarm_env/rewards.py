@@ -3,17 +3,17 @@
 A reward is a ``Reward`` subclass registered by name in ``REWARDS``. It measures a quantity of a
 batch of swarms (``measure``: one value per swarm, or per agent when ``per_agent``); the engine
 hands each agent the change of that quantity over the round, so an episode's return is the final
-minus the initial value. Adding one is a class and a line here (see the README's "Extending").
+minus the initial value. Adding one is a class and a line here (``docs/extending.md``).
 
-===============  =========  =======================================================================
-name             per agent  quantity
-===============  =========  =======================================================================
-``diameter``     no         the normalised diameter: the largest pairwise range over V
-``tree_stretch`` no         the mean length, in V, of the edges of the spanning tree of the initial
-                            graph (BFS from agent 0, ``swarm_env.metrics.spanning_tree``)
-``local``        yes        the agent's mean range, in V, to the neighbours visible at the time
-                            (the neighbour set itself may grow between the two rounds)
-===============  =========  =======================================================================
+================  =========  ======================================================================
+name              per agent  quantity
+================  =========  ======================================================================
+``diameter``      no         the normalised diameter: the largest pairwise range over V
+``tree_stretch``  no         the mean length, in V, of the edges of the spanning tree of the
+                             initial graph (BFS from agent 0, ``swarm_env.metrics.spanning_tree``)
+``local``         yes        the agent's mean range, in V, to the neighbours visible at the time
+                             (the neighbour set itself may grow between the two rounds)
+================  =========  ======================================================================
 """
 
 from __future__ import annotations

@@ -1,13 +1,16 @@
 """The Stable-Baselines3 vector environment: ``B`` swarms of ``n`` agents as ``B * n`` slots.
 
-| Import             | `from swarm_env.sb3 import SwarmVecEnv` (imports SB3: `train` extra)  |
-|--------------------|-----------------------------------------------------------------------|
-| Without SB3        | `swarm_env.batch.SwarmBatch`: the same batch in plain numpy            |
-| Slots              | `num_envs = num_swarms * n_agents`; slot `b * n + i` is agent `i` of  |
-|                    | swarm `b` (parameter sharing: one policy acts for every agent)        |
-| Options            | every keyword of `swarm_env.parallel_env` (render: `rgb_array` only)  |
-| Observation, action| one agent's spaces of the PettingZoo environment, the same encodings  |
-| Auto-reset         | per swarm: all `n` slots of a swarm are done together                 |
+====================  ====================================================================
+Import                ``from swarm_env.sb3 import SwarmVecEnv`` (imports SB3: ``train``
+                      extra)
+Without SB3           ``swarm_env.batch.SwarmBatch``: the same batch in plain numpy
+Slots                 ``num_envs = num_swarms * n_agents``; slot ``b * n + i`` is agent ``i``
+                      of swarm ``b`` (parameter sharing: one policy acts for every agent)
+Options               every keyword of ``swarm_env.parallel_env`` (render: ``rgb_array``
+                      only)
+Observation, action   one agent's spaces of the PettingZoo environment, the same encodings
+Auto-reset            per swarm: all ``n`` slots of a swarm are done together
+====================  ====================================================================
 
 The PettingZoo environment is the engine (``swarm_env.engine``) with one swarm; here the same
 engine steps all ``B`` swarms at once, so the rules (start, actions, the shielded step,

@@ -1,5 +1,7 @@
 """The generic path: the PettingZoo environment through SuperSuit, as in PettingZoo's SB3 tutorials.
 
+The recipe::
+
     env = swarm_env.parallel_env(**options)
     env = ss.pettingzoo_env_to_vec_env_v1(env)       # one slot per agent
     env = ss.concat_vec_envs_v1(env, copies, num_cpus=0, base_class="stable_baselines3")
