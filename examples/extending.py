@@ -5,7 +5,7 @@ an experiment with its own ``swarm-env`` subcommand, and a training algorithm.
 
 Each extension is a class (or function) and one registration; after it, the name works
 wherever the built-in ones do (``swarm_env.parallel_env(reward=...)``, the vector env, the
-studies, ``swarm-env train``). The README's "Extending" section says where each kind lives;
+studies, ``swarm-env train``). docs/extending.md says where each kind lives;
 ``tests/test_extending.py`` runs every one of them.
 """
 

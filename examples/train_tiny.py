@@ -14,7 +14,7 @@ lightly loaded, 47.0 s (38.8 s of training) with a load of about 4. The same as:
     swarm-env evaluate --policy runs/tiny/model.zip --topology sparse --runs 100 --rounds 200 \\
         --out runs/tiny/evaluate
 
-A budget this small learns little; ``README.md`` ("Training") has the full-size result.
+A budget this small learns little; ``docs/training-sb3.md`` has the full-size result.
 """
 
 from __future__ import annotations

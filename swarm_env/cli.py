@@ -5,7 +5,7 @@ Each package contributes its own subcommands through the entry-point group
 ``two-agent``, ``bellman``, ``evaluate``, ``reproduce``), ``training.commands`` ``train``, and
 this module ``bench``. Each entry point is a function ``add(subparsers)`` that adds one
 subcommand; so this module imports nothing of the layers above it, and another installed package
-can add a subcommand the same way (the README's "Extending").
+can add a subcommand the same way (docs/extending.md).
 
 Every subcommand checks all of its input (and that ``--out`` is writable) before any long
 computation, exits with status 2 and a one-line message on bad input (raise ``UsageError``), and

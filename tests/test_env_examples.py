@@ -1,7 +1,7 @@
-"""examples/bench_vs_mpe.py runs, with or without mpe2 installed."""
+"""examples/bench_vs_mpe.py runs, with or without mpe2 installed (the code of the README and of
+the pages in docs/ is run by tests/test_docs_examples.py)."""
 
 import json
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -101,31 +101,3 @@ def test_an_mpe2_without_either_module_is_not_reported_missing(tmp_path):
     assert "mpe2 9.9 is installed, but simple_spread_v4" in proc.stdout
     assert "simple_spread_v3" in proc.stdout
     assert [r["component"] for r in rows] == ["parallel_env"]
-
-
-def readme_section(title: str) -> str:
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    section = readme[readme.index(f"## {title}") :]
-    end = section.find("\n## ", 1)  # up to the next top-level section, if any
-    return section if end < 0 else section[:end]
-
-
-def run_blocks(section: str, least: int) -> dict:
-    blocks = re.findall(r"```python\n(.*?)```", section, re.S)
-    assert len(blocks) >= least
-    namespace: dict = {}
-    for block in blocks:
-        exec(block, namespace)  # noqa: S102 - the README's own code
-    return namespace
-
-
-def test_the_readme_environment_examples_run():
-    namespace = run_blocks(readme_section("The PettingZoo environment"), 2)
-    assert namespace["infos"]["agent_0"]["edges_lost"] == 0
-
-
-def test_the_readme_core_and_baseline_examples_run():
-    core = run_blocks(readme_section("The core"), 1)
-    assert core["out"].positions.shape == (1000, 10, 2) and (core["out"].edges_lost == 0).all()
-    baselines = run_blocks(readme_section("Baseline policies"), 1)
-    assert baselines["infos"]["agent_0"]["edges_lost"] == 0

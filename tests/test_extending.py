@@ -1,4 +1,4 @@
-"""The README's "Extending" recipes (examples/extending.py): each registered extension works."""
+"""The recipes of docs/extending.md (examples/extending.py): each registered extension works."""
 
 import importlib.util
 import json

@@ -501,7 +501,7 @@ def test_the_shipped_model_loads_with_its_options():
 
 
 def test_the_shipped_unshielded_model_loads_with_its_options_and_counts_its_losses():
-    # The safe-RL comparison's model (README, "Safe RL: what the shield buys"), through the safe
+    # The safe-RL comparison's model (docs/training-sb3.md, "Safe RL"), through the safe
     # loader: trained without the shield, with its loss penalty, picking its step length; on a
     # tiny unshielded study every lost edge is counted, and the rates agree with the counts.
     import dataclasses

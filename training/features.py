@@ -4,10 +4,10 @@ With ``history = k`` the ``sorted`` observation holds ``k + 1`` frames and the a
 requests. What an agent can learn from them (active sensing) is in how its ranges
 *changed* after it moved, and those changes are tiny next to the ranges (at most the certified
 radius, which shrinks to 0 as the agent locks). An MLP fed the raw frames has to amplify
-differences of a few hundredths and gate its heading on their sign; in our trials (README,
-"Training") PPO on the raw frames learned little more than to keep a fixed heading, and an MLP
-trained to imitate a run-and-tumble rule from them fitted it poorly. So the network gets, per
-step back ``j = 1..k``:
+differences of a few hundredths and gate its heading on their sign; in our trials
+(docs/training-sb3.md) PPO on the raw frames learned little more than to keep a fixed heading,
+and an MLP trained to imitate a run-and-tumble rule from them fitted it poorly. So the network
+gets, per step back ``j = 1..k``:
 
 - each slot's range change ``(f_{t-j+1} - f_{t-j}) / r_{t-j}``, where
   ``r = (1 - d_max / V) / 2`` is the step the agent could take (its certified radius in units of

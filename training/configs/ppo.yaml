@@ -2,7 +2,7 @@
 # hyperparameters that train on them. Step counts are agent steps (slots x rounds).
 # Train one with: swarm-env train --config training/configs/ppo.yaml --setting NAME --out DIR
 
-# The shipped result (README, "Training"; training/models/sparse-n10): N = 10 sparse swarms,
+# The shipped result (docs/training-sb3.md, "The result"; training/models/sparse-n10): N = 10 sparse swarms,
 # 200 rounds, range-only observations with one round of memory, the agent's own "local" reward,
 # directions only (full radius), and the policy network fed range changes over the radius.
 sparse-n10:
@@ -34,7 +34,7 @@ sparse-n10:
   eval_every: 2000000
   eval_runs: 200
 
-# The safe-RL comparison (README, "Training", "Safe RL: what the shield buys";
+# The safe-RL comparison (docs/training-sb3.md, "Safe RL: what the shield buys";
 # training/models/sparse-n10-unshielded): the sparse-n10 recipe, same hyperparameters, budget
 # and seed, with the shield off. Two things change and one is added:
 # - shield: false. A request of length l moves the agent l * max_step (max_step: 0.5 V, the
@@ -50,7 +50,7 @@ sparse-n10:
 #   at most max_step = 0.5; the shielded policy's episodes return about 0.2. At 1.0 a lost edge
 #   costs at least as much as all the spread any episode can buy the agent, twice the most one
 #   round can, about five times what the shielded policy earns: breaking an edge never pays.
-# Measured (README): degenerate. At 1.0 (the shipped model) and at 0.25 (--set
+# Measured (docs/training-sb3.md): degenerate. At 1.0 (the shipped model) and at 0.25 (--set
 # env.loss_penalty=0.25) PPO learns to run: every agent requests the full step in a fixed
 # direction from round 0, loses its edges in the first rounds and is then never charged again
 # (episode return about -4.5 at 1.0, -1.7 at 0.25, where standing still returns 0); the swarm is
