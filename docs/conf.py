@@ -51,6 +51,9 @@ nitpick_ignore_regex = [
     (r"py:.*", r".*\._\w+"),
 ]
 
+# Typographic quotes, but "--no-shield" in a help text stays two hyphens, not an en dash.
+smartquotes_action = "qe"
+
 html_theme = "furo"
 html_title = f"swarm-env {release}"
 

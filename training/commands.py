@@ -173,11 +173,11 @@ def add_train(sub) -> None:
     p = sub.add_parser(
         "train", help="train a direction policy with Stable-Baselines3 (or Ray RLlib)"
     )
-    p.add_argument("--config", required=True, help="YAML config (training/configs/*.yaml)")
+    p.add_argument("--config", required=True, help="YAML config (training/configs/ has ours)")
     p.add_argument("--setting", help="setting of the config file (needed if it holds several)")
     p.add_argument(
         "--set", action="append", metavar="KEY=VALUE",
-        help="override a config key (dotted for env.* and hyperparams.*); repeatable",
+        help="override a config key, dotted into env and hyperparams (env.history=2); repeatable",
     )  # fmt: skip
     p.add_argument(
         "--resume", metavar="DIR|ZIP",
