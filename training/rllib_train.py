@@ -64,7 +64,15 @@ from training import numpy_policy, signing
 from training.config import ConfigError
 from training.model_file import env_options
 from training.rllib_config import RllibConfig
-from training.train import EVAL_FIELDS, PROGRESS_FIELDS, _CsvLog, _cut_logs, write_eval_row
+from training.run_logs import (
+    EVAL_FIELDS,
+    PROGRESS_FIELDS,
+    CsvLog,
+    Evaluator,
+    cut_logs,
+    write_eval_rows,
+    write_progress_row,
+)
 
 __all__ = [
     "ENV_NAME",
@@ -331,25 +339,6 @@ def _row(result: dict, state: dict, start_wall: float) -> tuple[list, int]:
     return row, steps
 
 
-def _evaluate(cfg: RllibConfig, out: Path, meta: dict) -> dict:
-    from baselines.evaluate import COMPARED, evaluate
-    from baselines.study import StudyConfig
-    from swarm_env.dynamics import Dynamics
-
-    opts = meta["env"]
-    config = StudyConfig(
-        n_agents=opts["n_agents"],
-        runs=cfg.eval_runs,
-        rounds=cfg.eval_rounds or opts["max_cycles"],
-        groups=(cfg.eval_group or opts["topology"],),
-        seed=cfg.eval_seed,
-        dim=opts["dim"],
-        dynamics=Dynamics.from_options(opts),
-    )
-    policy = numpy_policy.load(out)
-    return evaluate(policy, config, workers=1, progress=False, compare_with=COMPARED)
-
-
 def train_rllib(
     cfg: RllibConfig,
     out: str | Path,
@@ -410,7 +399,7 @@ def train_rllib(
     wall = 0.0
     if checkpoint is not None:
         state.update({k: saved[k] for k in ("iteration", "timesteps", "episodes")})
-        wall, _ = _cut_logs(out, state["timesteps"])
+        wall, _ = cut_logs(out, state["timesteps"])
     _start_ray(cfg, address)
     algo = None
     try:
@@ -419,7 +408,7 @@ def train_rllib(
             algo.restore_from_path(str(checkpoint.resolve()))
         start = time.perf_counter()
         start_wall = start - wall
-        log = _CsvLog(out / "progress.csv", PROGRESS_FIELDS, append=checkpoint is not None)
+        log = CsvLog(out / "progress.csv", PROGRESS_FIELDS, append=checkpoint is not None)
         bar = tqdm(
             total=cfg.iterations,
             initial=state["iteration"],
@@ -437,7 +426,7 @@ def train_rllib(
                 state["iteration"] += 1
                 row, steps = _row(result, state, start_wall)
                 trained += steps
-                log.write(row)
+                write_progress_row(log, None, row)
                 bar.update(1)
                 bar.set_postfix(steps=f"{state['timesteps']:,}", ret=row[5], diam=row[6])
                 if cfg.checkpoint_every and state["iteration"] % cfg.checkpoint_every == 0:
@@ -458,9 +447,11 @@ def train_rllib(
         if algo is not None:
             algo.stop()
         ray.shutdown()
-    final = _evaluate(cfg, out, meta)
-    evals = _CsvLog(out / "evaluations.csv", EVAL_FIELDS, append=checkpoint is not None)
-    write_eval_row(evals, state["timesteps"], start_wall, final)
+    from baselines.evaluate import COMPARED
+
+    final = Evaluator(cfg, meta)(numpy_policy.load(out), COMPARED)
+    evals = CsvLog(out / "evaluations.csv", EVAL_FIELDS, append=checkpoint is not None)
+    write_eval_rows(evals, None, state["timesteps"], start_wall, final)
     evals.close()
     write_json(
         out / "evaluation.json", {k: v for k, v in final.items() if k not in ("per_run", "series")}

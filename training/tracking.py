@@ -52,14 +52,15 @@ def tensorboard_dir(enabled: bool, out: Path) -> str | None:
 
 
 def log_scalars(logger, values: dict[str, Any], step: int) -> None:
-    """Write ``values`` through the SB3 ``logger``'s outputs at ``step``, now.
+    """Write ``values`` through the SB3 ``logger``'s outputs at ``step``, now (nothing when
+    ``logger`` is None: a run without trackers).
 
     What SB3 has recorded since its last dump (a finished update's ``train/*`` values, say) is
     set aside and put back, so SB3's scalars keep the steps SB3 writes them at and ours get the
     steps of our CSV rows. Values that are None or "" (no episode ended) are left out.
     """
     kept = {k: v for k, v in values.items() if v is not None and v != ""}
-    if not kept:
+    if logger is None or not kept:
         return
     pending = (
         dict(logger.name_to_value), dict(logger.name_to_count), dict(logger.name_to_excluded)

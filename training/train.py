@@ -53,7 +53,6 @@ scratch is: same config and seed, same model (``tests/test_training.py``).
 
 from __future__ import annotations
 
-import csv
 import os
 import platform
 import sys
@@ -63,23 +62,22 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.results import write_csv, write_json, write_text
+from swarm_env.results import write_json, write_text
 from training import signing, tracking
 from training.config import ConfigError, TrainConfig
 from training.model_file import META_KEY, algorithm_class, env_options, read_data
 from training.model_policy import ModelPolicy, describe_actor, load_model, read_model_meta
+from training.run_logs import (
+    EVAL_FIELDS,
+    PROGRESS_FIELDS,
+    CsvLog,
+    Evaluator,
+    cut_logs,
+    write_eval_rows,
+    write_progress_row,
+)
 
 __all__ = ["check_resumable", "find_checkpoint", "make_training_env", "train"]
-
-PROGRESS_FIELDS = (
-    "timesteps", "wall_s", "steps_per_s", "env_steps_per_s", "episodes", "episode_return",
-    "final_diameter",
-)  # fmt: skip
-EVAL_FIELDS = (
-    "timesteps", "wall_s", "group", "runs", "rounds", "policy_median", "random_median",
-    "median_difference", "ci95_low", "ci95_high",
-)  # fmt: skip
-
 
 # -- the environment ----------------------------------------------------------------------------
 
@@ -187,25 +185,6 @@ def _signing_key() -> bytes | None:
         return None
 
 
-class _CsvLog:
-    """Rows appended and flushed one at a time (a killed run keeps every row written)."""
-
-    def __init__(self, path: Path, fields: tuple[str, ...], append: bool):
-        new = not (append and path.exists())
-        self.file = path.open("w" if new else "a", newline="")
-        self.writer = csv.writer(self.file)
-        if new:
-            self.writer.writerow(fields)
-            self.file.flush()
-
-    def write(self, row: list) -> None:
-        self.writer.writerow(row)
-        self.file.flush()
-
-    def close(self) -> None:
-        self.file.close()
-
-
 def find_checkpoint(spec: str | Path) -> Path:
     """A checkpoint zip; for a training folder, its newest ``checkpoints/*.zip``, or its
     ``model.zip`` when that has at least as many agent steps (or there is no checkpoint).
@@ -241,90 +220,9 @@ def check_resumable(checkpoint: Path, trust: bool = False) -> dict[str, Any]:
     return meta
 
 
-def _row_steps(row: list[str], fields: tuple[str, ...]) -> int | None:
-    """The ``timesteps`` of a whole, well-formed row (None for a torn or garbled one)."""
-    if len(row) != len(fields):
-        return None
-    try:
-        float(row[1])  # wall_s
-        if fields is PROGRESS_FIELDS:
-            int(row[4])  # episodes
-        return int(row[0])
-    except ValueError:
-        return None
-
-
-def _cut_log(path: Path, fields: tuple[str, ...], steps: int) -> list[list[str]]:
-    """Keep the rows of the CSV ``path`` logged at or before ``steps`` (rewritten atomically)."""
-    if not path.is_file():
-        return []
-    with path.open(newline="") as f:
-        rows = list(csv.reader(f))
-    if rows and rows[0] != list(fields):
-        raise ConfigError(
-            f"{path} does not have the columns `swarm-env train` writes; move it aside to "
-            f"resume into {path.parent}"
-        )
-    kept = [
-        r for r in rows[1:]
-        if (t := _row_steps(r, fields)) is not None and t <= steps
-    ]  # fmt: skip
-    write_csv(path, fields, kept)
-    return kept
-
-
-def _cut_logs(out: Path, steps: int) -> tuple[float, int]:
-    """Cut ``progress.csv`` and ``evaluations.csv`` back to ``steps``; the ``wall_s`` and
-    ``episodes`` (swarm episodes) to continue from."""
-    progress = _cut_log(out / "progress.csv", PROGRESS_FIELDS, steps)
-    evals = _cut_log(out / "evaluations.csv", EVAL_FIELDS, steps)
-    walls = [float(rows[-1][1]) for rows in (progress, evals) if rows]
-    episodes = int(progress[-1][4]) if progress else 0
-    return max(walls, default=0.0), episodes
-
-
 def _timesteps_of(path: Path) -> int:
     digits = "".join(c for c in path.stem.rsplit("_", 1)[-1] if c.isdigit())
     return int(digits) if digits else -1
-
-
-# -- evaluation ---------------------------------------------------------------------------------
-
-
-class _Evaluator:
-    """The policy against ``random`` on fixed fresh starts (``random``'s runs computed once)."""
-
-    def __init__(self, cfg: TrainConfig, meta: dict):
-        from baselines.study import StudyConfig
-        from swarm_env.dynamics import Dynamics
-
-        opts = meta["env"]
-        self.meta = meta
-        self.config = StudyConfig(
-            n_agents=opts["n_agents"],
-            runs=cfg.eval_runs,
-            rounds=cfg.eval_rounds or opts["max_cycles"],
-            groups=(cfg.eval_group or opts["topology"],),
-            seed=cfg.eval_seed,
-            dim=opts["dim"],
-            dynamics=Dynamics.from_options(opts),  # evaluated in the model it trains in
-        )
-        self._random = None
-
-    def __call__(self, model, compare_with=()) -> dict:
-        from baselines.evaluate import evaluate
-        from baselines.policies import RandomDirection
-        from baselines.study import run_topology_study
-
-        if self._random is None:
-            self._random = run_topology_study(
-                self.config, workers=1, progress=False, policy=RandomDirection()
-            )
-        policy = ModelPolicy.from_model(model, self.meta, label="model")
-        return evaluate(
-            policy, self.config, workers=1, progress=False, baseline_result=self._random,
-            compare_with=compare_with,
-        )  # fmt: skip
 
 
 # -- the callback -------------------------------------------------------------------------------
@@ -353,8 +251,8 @@ def _monitor_callback(
             self.ended_returns: list[float] = []
             self.ended_diameters: list[float] = []
             self.episodes = episodes  # swarm episodes (a resumed run goes on)
-            self.progress = _CsvLog(out / "progress.csv", PROGRESS_FIELDS, append)
-            self.evals = _CsvLog(out / "evaluations.csv", EVAL_FIELDS, append)
+            self.progress = CsvLog(out / "progress.csv", PROGRESS_FIELDS, append)
+            self.evals = CsvLog(out / "evaluations.csv", EVAL_FIELDS, append)
             t = self.num_timesteps
             self.next_log = (t // cfg.log_every + 1) * cfg.log_every
             every = cfg.checkpoint_every
@@ -427,25 +325,16 @@ def _monitor_callback(
                 round(steps / max(env_s - env_s0, 1e-9), 1), self.episodes,
                 mean(self.ended_returns), mean(self.ended_diameters),
             ]  # fmt: skip
-            self.progress.write(row)
-            # To the trackers too (training.tracking), at the row's step; wall_s they keep.
-            scalars = dict(zip(PROGRESS_FIELDS[2:], row[2:], strict=True))
-            tracking.log_scalars(self.logger, {f"progress/{k}": v for k, v in scalars.items()}, t)
+            write_progress_row(self.progress, self.logger, row)  # and to the trackers
             self.ended_returns, self.ended_diameters = [], []
             self.last, self.paused = (t, now, env_s), 0.0
             self.bar.set_postfix_str(f"{steps / busy:,.0f} steps/s")
 
         def evaluate_now(self, compare_with=()) -> dict:
             start = time.perf_counter()
-            result = evaluator(self.model, compare_with)
-            write_eval_row(self.evals, self.num_timesteps, start_wall, result)
-            for c in result["comparison"]["groups"].values():  # one: the config's group
-                tracking.log_scalars(self.logger, {
-                    "eval/policy_median": c["policy_median"],
-                    "eval/random_median": c["random_median"],
-                    "eval/median_difference": c["median_difference"],
-                    "eval/ci95_low": c["ci95"][0], "eval/ci95_high": c["ci95"][1],
-                }, self.num_timesteps)  # fmt: skip
+            policy = ModelPolicy.from_model(self.model, evaluator.meta, label="model")
+            result = evaluator(policy, compare_with)
+            write_eval_rows(self.evals, self.logger, self.num_timesteps, start_wall, result)
             self.paused += time.perf_counter() - start
             return result
 
@@ -459,15 +348,6 @@ def _monitor_callback(
                     getattr(self, name).close()
 
     return TrainingMonitor()
-
-
-def write_eval_row(log: _CsvLog, timesteps: int, start_wall: float, result: dict) -> None:
-    for group, c in result["comparison"]["groups"].items():
-        log.write([
-            timesteps, round(time.perf_counter() - start_wall, 3), group, result["runs"],
-            result["rounds"], c["policy_median"], c["random_median"], c["median_difference"],
-            c["ci95"][0], c["ci95"][1],
-        ])  # fmt: skip
 
 
 # -- the pipeline -------------------------------------------------------------------------------
@@ -580,10 +460,10 @@ def _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_ru
     model = _make_model(cfg, venv, meta, checkpoint, tracking.tensorboard_dir(cfg.tensorboard, out))
     done = model.num_timesteps
     if checkpoint is not None:
-        wall, episodes = _cut_logs(out, done)
+        wall, episodes = cut_logs(out, done)
     meta["actor"] = describe_actor(model)
     setattr(model, META_KEY, meta)
-    evaluator = _Evaluator(cfg, meta)
+    evaluator = Evaluator(cfg, meta)
     start = time.perf_counter()
     # The CSVs' clock: a resumed run goes on from the last row it kept.
     monitor = _monitor_callback(
@@ -606,7 +486,7 @@ def _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_ru
                 monitor.log_row()
             final = monitor.evaluate_now(COMPARED)
         else:  # nothing left to learn
-            final = evaluator(model, COMPARED)
+            final = evaluator(ModelPolicy.from_model(model, meta, label="model"), COMPARED)
     except KeyboardInterrupt:
         monitor.close()  # ends the progress bar's line first
         if hasattr(monitor, "collecting"):
