@@ -1,15 +1,20 @@
 """Experiment tracking: ``tensorboard: true`` and ``wandb: true`` runs, read back with each
 tracker's own reader and checked against the run's CSVs (``training.tracking``)."""
 
-import csv
 import json
-import struct
 import subprocess
 import sys
-import zlib
-from pathlib import Path
 
 import pytest
+from trackers import (
+    assert_series_match_csv,
+    read_csv,
+    tensorboard_scalars,
+    wandb_history_rows,
+    wandb_offline,
+    wandb_records,
+    wandb_series,
+)
 
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
@@ -44,31 +49,6 @@ def tiny(**changes) -> TrainConfig:
     }  # fmt: skip
     fields.update(changes)
     return validate(TrainConfig(**fields))
-
-
-def read_csv(path):
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def tensorboard_scalars(folder: Path) -> dict[str, list[tuple[int, float]]]:
-    """Every scalar series of the one event file in ``folder``, read with TensorBoard's reader."""
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    assert len(list(folder.glob("events.out.tfevents.*"))) == 1  # one writer
-    acc = EventAccumulator(str(folder), size_guidance={"scalars": 0})  # 0: keep every event
-    acc.Reload()
-    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
-
-
-def assert_series_match_csv(series, rows, prefix: str, columns) -> None:
-    """Each ``prefix/column`` series holds the CSV rows' values of that column at their steps
-    (the empty cells left out)."""
-    for column in columns:
-        expected = [(int(r["timesteps"]), float(r[column])) for r in rows if r[column] != ""]
-        got = series[f"{prefix}/{column}"]
-        assert [s for s, _ in got] == [s for s, _ in expected], column
-        assert [v for _, v in got] == pytest.approx([v for _, v in expected], rel=1e-6), column
 
 
 # -- TensorBoard --------------------------------------------------------------------------------
@@ -154,45 +134,6 @@ def test_wandb_must_be_a_boolean():
         load_config(f"{CONFIGS}/ppo.yaml", "tiny", ["wandb=offline"])
 
 
-def wandb_records(path: Path):
-    """The records of a ``.wandb`` file, W&B's own protobuf messages (``wandb.proto``).
-
-    The file is W&B's transaction log: a 7-byte header (``:W&B``, magic 0xBEE1, version 0)
-    and then LevelDB's log format, 32 KiB blocks of chunks, each with a 7-byte header (CRC-32
-    of type and data, length, type: 1 whole, 2 first, 3 middle, 4 last), a block's tail
-    shorter than a header zero-padded. W&B ships no public reader of it, so this is one.
-    """
-    from wandb.proto import wandb_internal_pb2
-
-    data, block = path.read_bytes(), 32768
-    assert struct.unpack("<4sHB", data[:7]) == (b":W&B", 0xBEE1, 0)
-    pos, parts = 7, b""
-    while pos + 7 <= len(data):
-        if block - pos % block < 7:
-            pos += block - pos % block
-            continue
-        crc, length, kind = struct.unpack("<IHB", data[pos : pos + 7])
-        chunk = data[pos + 7 : pos + 7 + length]
-        assert kind in (1, 2, 3, 4) and zlib.crc32(chunk, zlib.crc32(bytes([kind]))) == crc
-        pos, parts = pos + 7 + length, parts + chunk
-        if kind in (1, 4):
-            record = wandb_internal_pb2.Record()
-            record.ParseFromString(parts)
-            parts = b""
-            yield record
-    assert parts == b""
-
-
-def wandb_offline(monkeypatch, folder: Path) -> None:
-    """W&B in offline mode with every file it writes under ``folder``, no network."""
-    monkeypatch.setenv("WANDB_MODE", "offline")
-    monkeypatch.setenv("WANDB_ERROR_REPORTING", "false")
-    for name in ("WANDB_CONFIG_DIR", "WANDB_CACHE_DIR", "WANDB_DATA_DIR", "WANDB_ARTIFACT_DIR"):
-        monkeypatch.setenv(name, str(folder / name.lower()))
-    for name in ("WANDB_DIR", "WANDB_PROJECT", "WANDB_API_KEY", "WANDB_RUN_ID", "WANDB_RESUME"):
-        monkeypatch.delenv(name, raising=False)
-
-
 @pytest.mark.slow
 def test_wandb_offline_run_holds_the_config_and_the_tensorboard_scalars(tmp_path, monkeypatch):
     pytest.importorskip("wandb", reason="the wandb extra: pip install -e '.[wandb]'")
@@ -214,17 +155,9 @@ def test_wandb_offline_run_holds_the_config_and_the_tensorboard_scalars(tmp_path
     config = {u.key: json.loads(u.value_json) for u in run.config.update if u.key != "_wandb"}
     assert config == yaml.safe_load((out / "config.yaml").read_text())
 
-    rows = [
-        {(i.key or "/".join(i.nested_key)): json.loads(i.value_json) for i in r.history.item}
-        for r in records if r.WhichOneof("record_type") == "history"
-    ]  # fmt: skip
-    steps = [row["_step"] for row in rows]
+    steps = [row["_step"] for row in wandb_history_rows(records)]
     assert steps == sorted(set(steps)) and steps[-1] == summary["timesteps"] == 4 * ROLLOUT
-    logged: dict[str, list] = {}
-    for row in rows:
-        for key, value in row.items():
-            if not key.startswith("_"):
-                logged.setdefault(key, []).append((row["_step"], value))
+    logged = wandb_series(records)
     # The same scalars as TensorBoard, at the same steps (W&B keeps float64, TensorBoard float32).
     series = tensorboard_scalars(out / "tensorboard" / "run_1")
     assert set(logged) == set(series) and SB3_SCALARS | OURS <= set(logged)
@@ -249,6 +182,5 @@ def test_wandb_run_files_go_in_the_training_folder_by_default(tmp_path, monkeypa
     records = list(wandb_records(next(run_dir.glob("run-*.wandb"))))
     (info,) = (r.run for r in records if r.WhichOneof("record_type") == "run")
     assert (info.project, info.display_name, info.job_type) == ("swarm-env", "probe", "train")
-    (history,) = (r.history for r in records if r.WhichOneof("record_type") == "history")
-    row = {(i.key or "/".join(i.nested_key)): json.loads(i.value_json) for i in history.item}
+    (row,) = wandb_history_rows(records)
     assert row["_step"] == 12 and row["progress/episodes"] == 7

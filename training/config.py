@@ -204,13 +204,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             )
     check_size(cfg, probe, params)
     if cfg.wandb:
-        try:
-            import wandb  # noqa: F401
-        except ImportError:
-            raise ConfigError(
-                "wandb: true needs the wandb package (the wandb extra): "
-                "pip install -c constraints.txt -e '.[wandb]'"
-            ) from None
+        check_wandb_installed()
     return cfg
 
 
@@ -234,6 +228,17 @@ def _check_sizes(cfg: TrainConfig) -> None:
 def slot_counts(cfg: TrainConfig, n_agents: int) -> list[tuple[int, int]]:
     """``(swarms, n)`` of each part of the training vector env: ``num_swarms`` of each size."""
     return [(cfg.num_swarms, n) for n in (cfg.sizes or [n_agents])]
+
+
+def check_wandb_installed() -> None:
+    """ConfigError naming the wandb extra when ``wandb: true`` but wandb does not import."""
+    try:
+        import wandb  # noqa: F401
+    except ImportError:
+        raise ConfigError(
+            "wandb: true needs the wandb package (the wandb extra): "
+            "pip install -c constraints.txt -e '.[wandb]'"
+        ) from None
 
 
 def training_memory(cfg: TrainConfig, env, params) -> int:

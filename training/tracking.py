@@ -14,20 +14,27 @@ Both trackers see the same scalars, the ones that pass through the model's SB3 l
 
 ``tensorboard: true`` lets SB3 write ``DIR/tensorboard/run_1/`` (a resumed run goes on in it);
 ``wandb: true`` adds a W&B output to the same logger (``wandb_output``) and logs the resolved
-config with the run (``start_wandb``), finished with the run (``finish_wandb``).
+config with the run (``wandb_session``: ``start_wandb`` before training, ``finish_wandb`` after
+it, marked failed when training raised).
+
+The RLlib backend has no SB3 model, so ``trackers_logger`` gives it an SB3 logger of its own with
+the same two outputs (TensorBoard's in ``DIR/tensorboard/run_<k>/``, named as SB3 names them):
+its scalars then go through ``log_scalars`` exactly as the SB3 path's do.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from numbers import Real
 from pathlib import Path
 from typing import Any
 
 __all__ = [
     "WANDB_PROJECT", "finish_wandb", "log_scalars", "start_wandb", "tensorboard_dir",
-    "wandb_output",
+    "trackers_logger", "wandb_output", "wandb_session",
 ]  # fmt: skip
 
 WANDB_PROJECT = "swarm-env"
@@ -105,6 +112,48 @@ def finish_wandb(run, exit_code: int = 0) -> None:
 
     run.finish(exit_code=exit_code)
     wandb.teardown(exit_code=exit_code)
+
+
+@contextmanager
+def wandb_session(enabled: bool, config: dict[str, Any], name: str, out: Path) -> Iterator:
+    """The W&B run of a training run (``start_wandb``), or None when not ``enabled``; finished
+    on leaving, with exit code 1 when the body raised (Ctrl-C included), so its files are
+    complete either way. A ``training.config.ConfigError`` when it cannot start."""
+    if not enabled:
+        yield None
+        return
+    from training.config import ConfigError
+
+    try:
+        run = start_wandb(config, name, out)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    try:
+        yield run
+    except BaseException:
+        finish_wandb(run, exit_code=1)
+        raise
+    finish_wandb(run)
+
+
+def trackers_logger(tensorboard: bool, wandb_run, out: Path, resumed: bool):
+    """An SB3 logger writing to the trackers of a run into ``out``, for a backend without an
+    SB3 model of its own; None when there is no tracker (``tensorboard`` off or not installed,
+    no ``wandb_run``). TensorBoard's folder is ``out/tensorboard/run_<k>``, as SB3 picks it for
+    ``tb_log_name="run"``: the next free ``k`` for a fresh run, the latest (1 when there is none)
+    for a resumed one."""
+    from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
+    from stable_baselines3.common.utils import get_latest_run_id
+
+    outputs = []
+    folder = tensorboard_dir(tensorboard, out)
+    if folder is not None:
+        latest = get_latest_run_id(folder, "run")
+        run = max(latest, 1) if resumed else latest + 1
+        outputs.append(TensorBoardOutputFormat(os.path.join(folder, f"run_{run}")))
+    if wandb_run is not None:
+        outputs.append(wandb_output(wandb_run))
+    return Logger(folder=None, output_formats=outputs) if outputs else None
 
 
 def wandb_output(run):

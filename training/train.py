@@ -436,21 +436,8 @@ def train(
     torch.set_num_threads(cfg.torch_threads)
     resolved = {"setting": setting, **cfg.to_dict()}
     write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
-    wandb_run = None
-    if cfg.wandb:
-        try:
-            wandb_run = tracking.start_wandb(resolved, setting or out.name, out)
-        except ValueError as err:
-            raise ConfigError(str(err)) from None
-    try:
-        summary = _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_run)
-    except BaseException:  # Ctrl-C included: the W&B run is marked failed, its files complete
-        if wandb_run is not None:
-            tracking.finish_wandb(wandb_run, exit_code=1)
-        raise
-    if wandb_run is not None:
-        tracking.finish_wandb(wandb_run)
-    return summary
+    with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wandb_run:
+        return _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_run)
 
 
 def _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_run) -> dict:
