@@ -44,11 +44,22 @@ def test_the_shipped_settings_load_and_name_the_rllib_algo():
         ("model.fcnet_hiddens=[0]", "model.fcnet_hiddens must be a list of layer sizes"),
         ("hyperparams.model={}", "set the network under `model:`"),
         ("algo=ppo", "algo must be one of rllib_ppo"),
+        ("eval_every=-1", "eval_every must be an integer >= 0"),
+        ("tensorboard=yes please", "tensorboard must be true or false"),
+        ("wandb=offline", "wandb must be true or false"),
     ],
 )
 def test_bad_values_name_their_key(override, message):
     with pytest.raises(ConfigError, match=message):
         load_rllib_config(RLLIB_YAML, "tiny", [override])
+
+
+def test_wandb_without_the_package_is_an_error_naming_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "wandb", None)  # `import wandb` fails as if not installed
+    with pytest.raises(ConfigError, match=r"wandb extra.*\.\[wandb\]"):
+        load_rllib_config(RLLIB_YAML, "tiny", ["wandb=true"])
+    cfg, _ = load_rllib_config(RLLIB_YAML, "tiny", ["tensorboard=true", "eval_every=2000"])
+    assert cfg.tensorboard and cfg.eval_every == 2000 and not cfg.wandb
 
 
 def test_defaults_are_a_valid_config():

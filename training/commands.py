@@ -31,8 +31,9 @@ TRAIN_EXTRA = ("stable_baselines3", "torch", "yaml")
 """What ``train`` imports as it goes (the ``train`` extra): checked before any work."""
 
 
-RLLIB_EXTRA = ("ray.rllib", "torch", "yaml")
-"""What the RLlib backend imports (the ``rllib`` extra): checked before any work."""
+RLLIB_EXTRA = ("ray.rllib", "torch", "yaml", "stable_baselines3")
+"""What the RLlib backend imports (the ``rllib`` extra, and of the ``train`` extra PyYAML and
+SB3's logger, which writes its trackers' files): checked before any work."""
 
 
 def _require(modules, what: str, extras: str) -> None:
@@ -163,8 +164,10 @@ def cmd_train_rllib(args) -> int:
             f"[{lo:+.3f}, {hi:+.3f}]"
         )
     checkpoints = len(list((out / "checkpoints").glob("iter_*")))
-    print(f"wrote {out}: policy_numpy.npz, progress.csv, evaluation.json, train.json, "
-          f"checkpoints/ ({checkpoints})")  # fmt: skip
+    written = ["policy_numpy.npz", "progress.csv", "evaluations.csv", "evaluation.json",
+               "train.json", f"checkpoints/ ({checkpoints})"]  # fmt: skip
+    written += [f"{t}/" for t in ("tensorboard", "wandb") if (out / t).is_dir()]
+    print(f"wrote {out}: {', '.join(written)}")
     return 0
 
 

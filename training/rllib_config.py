@@ -23,7 +23,13 @@ from pathlib import Path
 from typing import Any
 
 from baselines.study import PAPER_SEED
-from training.config import ConfigError, _settings, parse_override, read_setting
+from training.config import (
+    ConfigError,
+    _settings,
+    check_wandb_installed,
+    parse_override,
+    read_setting,
+)
 from training.model_file import env_options
 
 __all__ = ["RLLIB_ALGOS", "MODEL_KEYS", "RllibConfig", "config_algo", "load_rllib_config"]
@@ -77,14 +83,23 @@ class RllibConfig:
     """``torch.set_num_threads`` of the driver (the learner)."""
     checkpoint_every: int = field(default=10, metadata={"min": 0})
     """Iterations between checkpoints ``checkpoints/iter_<K>`` (0: only the final one)."""
+    eval_every: int = field(default=0, metadata={"min": 0})
+    """Agent steps between evaluations against ``random`` (0: only the final one); each runs
+    after the first iteration that reaches a multiple, on the actor exported then."""
     eval_runs: int = field(default=100, metadata={"min": 1})
-    """Runs of the final evaluation against ``random`` (the topology study's runner)."""
+    """Runs of each evaluation against ``random`` (the topology study's runner)."""
     eval_rounds: int = field(default=0, metadata={"min": 0})
     """Rounds of each evaluation run (0: the environment's ``max_cycles``)."""
     eval_group: str = ""
     """Topology group of the evaluation ("": the environment's ``topology``)."""
     eval_seed: int = field(default=PAPER_SEED, metadata={"min": 0})
     """Base seed of the evaluation's starts."""
+    tensorboard: bool = False
+    """Log RLlib's learner and episode scalars and the CSVs' columns (``progress/*``,
+    ``eval/*``: ``training.tracking``) to ``tensorboard/run_<k>/``."""
+    wandb: bool = False
+    """Log the same scalars, and the resolved config, to a Weights & Biases run (the ``wandb``
+    extra; ``WANDB_MODE=offline`` keeps it on disk, in ``wandb/`` unless ``WANDB_DIR`` is set)."""
 
     def to_dict(self) -> dict[str, Any]:
         """Every field, as saved in ``config.yaml``."""
@@ -168,6 +183,8 @@ def validate(cfg: RllibConfig) -> RllibConfig:
     for key in cfg.hyperparams:
         if key in RESERVED_HYPERPARAMS:
             raise ConfigError(f"hyperparams.{key}: set the network under `model:` instead")
+    if cfg.wandb:
+        check_wandb_installed()
     return cfg
 
 

@@ -29,10 +29,19 @@ writes to ``DIR``:
                             hold pickles, so ``--resume`` refuses an unsigned or changed one
                             unless ``--trust-checkpoint``
 ``policy_numpy.npz/.json``  the shared actor as numpy arrays (``training.numpy_policy``): what
-                            ``swarm-env evaluate --policy DIR`` runs, without Ray or torch
-``evaluations.csv``         the final evaluation against ``random`` (the SB3 path's columns)
+                            ``swarm-env evaluate --policy DIR`` runs, without Ray or torch;
+                            written at each evaluation and at the end
+``evaluations.csv``         a row per evaluation against ``random`` (``training.run_logs``, the
+                            SB3 path's columns): every ``eval_every`` agent steps, after the
+                            first iteration that reaches a multiple, and the final one
 ``evaluation.json``         the final evaluation beside ``ballistic``, ``tumble``, ``centroid``
 ``train.json``              wall time, steps, throughput, the command, the versions
+``tensorboard/``            with ``tensorboard: true``: in ``run_1/`` (a resumed run goes on in
+                            it), at each iteration's agent steps, the ``RLLIB_SCALARS`` of its
+                            result and the CSVs' columns (``progress/*``, ``eval/*`` at their
+                            rows' steps; ``training.tracking``)
+``wandb/``                  with ``wandb: true``: the W&B run of the same scalars and the config
+                            (unless ``WANDB_DIR`` is set)
 ==========================  ======================================================================
 
 ``resume=DIR`` restores the newest ``checkpoints/iter_<K>`` (``algo.restore_from_path``: the
@@ -60,7 +69,7 @@ from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 from ray.tune.registry import register_env
 
 from swarm_env.results import write_json, write_text
-from training import numpy_policy, signing
+from training import numpy_policy, signing, tracking
 from training.config import ConfigError
 from training.model_file import env_options
 from training.rllib_config import RllibConfig
@@ -354,10 +363,10 @@ def train_rllib(
 
     ValueError before any work for an unreachable ``address``, a checkpoint that is missing,
     unsigned (unless ``trust_checkpoint``) or of other options, and ConfigError for
-    hyperparameters ``PPOConfig.training`` does not take."""
+    hyperparameters ``PPOConfig.training`` does not take, or when ``cfg.wandb`` is on and the
+    W&B run cannot start."""
     import torch
     import yaml
-    from tqdm.auto import tqdm
 
     out = Path(out)
     meta = {
@@ -385,9 +394,8 @@ def train_rllib(
     except (OSError, ValueError) as err:
         print(f"warning: checkpoints will not be signed ({err})", file=sys.stderr)
         key = None
-    write_text(
-        out / "config.yaml", yaml.safe_dump({"setting": setting, **cfg.to_dict()}, sort_keys=False)
-    )
+    resolved = {"setting": setting, **cfg.to_dict()}
+    write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
     torch.set_num_threads(cfg.torch_threads)
     state = {
         "iteration": 0,
@@ -396,63 +404,16 @@ def train_rllib(
         "env": meta["env"],
         "full_radius": cfg.full_radius,
     }
-    wall = 0.0
     if checkpoint is not None:
         state.update({k: saved[k] for k in ("iteration", "timesteps", "episodes")})
-        wall, _ = cut_logs(out, state["timesteps"])
-    _start_ray(cfg, address)
-    algo = None
-    try:
-        algo = config.build_algo()
-        if checkpoint is not None:
-            algo.restore_from_path(str(checkpoint.resolve()))
-        start = time.perf_counter()
-        start_wall = start - wall
-        log = CsvLog(out / "progress.csv", PROGRESS_FIELDS, append=checkpoint is not None)
-        bar = tqdm(
-            total=cfg.iterations,
-            initial=state["iteration"],
-            unit="iter",
-            disable=not progress,
-            desc="rllib_ppo",
-            dynamic_ncols=True,
-        )
-        trained, last_saved = 0, state["iteration"]
+    with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wandb_run:
+        logger = tracking.trackers_logger(cfg.tensorboard, wandb_run, out, checkpoint is not None)
         try:
-            while state["iteration"] < cfg.iterations and not (
-                cfg.total_timesteps and state["timesteps"] >= cfg.total_timesteps
-            ):
-                result = algo.train()
-                state["iteration"] += 1
-                row, steps = _row(result, state, start_wall)
-                trained += steps
-                write_progress_row(log, None, row)
-                bar.update(1)
-                bar.set_postfix(steps=f"{state['timesteps']:,}", ret=row[5], diam=row[6])
-                if cfg.checkpoint_every and state["iteration"] % cfg.checkpoint_every == 0:
-                    _save_checkpoint(algo, out, state, key)
-                    last_saved = state["iteration"]
-        except KeyboardInterrupt:
-            bar.close()
-            log.close()
-            _save_checkpoint(algo, out, state, key)
-            raise
-        bar.close()
-        log.close()
-        train_seconds = time.perf_counter() - start
-        if last_saved != state["iteration"]:  # the final state, unless just saved
-            _save_checkpoint(algo, out, state, key)
-        export_actor(algo.get_module(MODULE_ID), meta, out)
-    finally:
-        if algo is not None:
-            algo.stop()
-        ray.shutdown()
-    from baselines.evaluate import COMPARED
-
-    final = Evaluator(cfg, meta)(numpy_policy.load(out), COMPARED)
-    evals = CsvLog(out / "evaluations.csv", EVAL_FIELDS, append=checkpoint is not None)
-    write_eval_rows(evals, None, state["timesteps"], start_wall, final)
-    evals.close()
+            done = _train(cfg, out, config, meta, state, checkpoint, key, progress, address, logger)
+        finally:
+            if logger is not None:
+                logger.close()
+    trained, train_seconds, final = done
     write_json(
         out / "evaluation.json", {k: v for k, v in final.items() if k not in ("per_run", "series")}
     )
@@ -476,6 +437,118 @@ def train_rllib(
     }
     write_json(out / "train.json", summary)
     return summary
+
+
+def _train(cfg, out, config, meta, state, checkpoint, key, progress, address, logger):
+    """``train_rllib`` from Ray's start to the final evaluation: ``(agent steps trained,
+    seconds of training, the final evaluation)``. ``state`` (the checkpoint's counts, or zeros)
+    goes on; ``logger``: the trackers' (None: none)."""
+    from tqdm.auto import tqdm
+
+    from baselines.evaluate import COMPARED
+
+    resumed = checkpoint is not None
+    wall = cut_logs(out, state["timesteps"])[0] if resumed else 0.0
+    evaluator = Evaluator(cfg, meta)
+    log = CsvLog(out / "progress.csv", PROGRESS_FIELDS, append=resumed)
+    evals = CsvLog(out / "evaluations.csv", EVAL_FIELDS, append=resumed)
+
+    def finished() -> bool:
+        return state["iteration"] >= cfg.iterations or bool(
+            cfg.total_timesteps and state["timesteps"] >= cfg.total_timesteps
+        )
+
+    def evaluate_now(compare_with=()) -> dict:
+        """The actor as exported now (``policy_numpy.npz``, what ``evaluate`` would run)
+        against ``random``; its rows to ``evaluations.csv`` and the trackers."""
+        result = evaluator(numpy_policy.load(out), compare_with)
+        write_eval_rows(evals, logger, state["timesteps"], start_wall, result)
+        return result
+
+    every = cfg.eval_every
+    next_eval = (state["timesteps"] // every + 1) * every if every else None
+    _start_ray(cfg, address)
+    algo = None
+    try:
+        algo = config.build_algo()
+        if resumed:
+            algo.restore_from_path(str(checkpoint.resolve()))
+        start = time.perf_counter()
+        start_wall = start - wall  # the CSVs' clock: a resumed run goes on from its last row
+        bar = tqdm(
+            total=cfg.iterations,
+            initial=state["iteration"],
+            unit="iter",
+            disable=not progress,
+            desc="rllib_ppo",
+            dynamic_ncols=True,
+        )
+        trained, last_saved = 0, state["iteration"]
+        try:
+            while not finished():
+                result = algo.train()
+                state["iteration"] += 1
+                row, steps = _row(result, state, start_wall)
+                trained += steps
+                write_progress_row(log, logger, row)
+                tracking.log_scalars(logger, _tracked(result), state["timesteps"])
+                bar.update(1)
+                bar.set_postfix(steps=f"{state['timesteps']:,}", ret=row[5], diam=row[6])
+                if cfg.checkpoint_every and state["iteration"] % cfg.checkpoint_every == 0:
+                    _save_checkpoint(algo, out, state, key)
+                    last_saved = state["iteration"]
+                # The last iteration's evaluation is the final one, below.
+                if next_eval is not None and state["timesteps"] >= next_eval and not finished():
+                    export_actor(algo.get_module(MODULE_ID), meta, out)
+                    evaluate_now()
+                    next_eval = (state["timesteps"] // every + 1) * every
+        except KeyboardInterrupt:
+            bar.close()
+            _save_checkpoint(algo, out, state, key)
+            raise
+        bar.close()
+        train_seconds = time.perf_counter() - start
+        if last_saved != state["iteration"]:  # the final state, unless just saved
+            _save_checkpoint(algo, out, state, key)
+        export_actor(algo.get_module(MODULE_ID), meta, out)
+    finally:
+        if algo is not None:
+            algo.stop()
+        ray.shutdown()
+        log.close()
+    try:
+        final = evaluate_now(COMPARED)
+    finally:
+        evals.close()
+    return trained, train_seconds, final
+
+
+RLLIB_SCALARS = (
+    "env_runners/episode_return_mean",
+    "env_runners/episode_len_mean",
+    f"learners/{MODULE_ID}/total_loss",
+    f"learners/{MODULE_ID}/policy_loss",
+    f"learners/{MODULE_ID}/vf_loss",
+    f"learners/{MODULE_ID}/vf_explained_var",
+    f"learners/{MODULE_ID}/entropy",
+    f"learners/{MODULE_ID}/mean_kl_loss",
+    f"learners/{MODULE_ID}/default_optimizer_learning_rate",
+)
+"""RLlib's results logged to the trackers each iteration, under their keys in ``algo.train()``'s
+result: the episodes' return (summed over agents) and length, and the shared module's losses,
+entropy, KL and learning rate."""
+
+
+def _tracked(result: dict) -> dict[str, float]:
+    """The ``RLLIB_SCALARS`` of one ``algo.train()`` result that it holds as finite numbers."""
+    out = {}
+    for name in RLLIB_SCALARS:
+        node: Any = result
+        for part in name.split("/"):
+            node = node.get(part) if isinstance(node, dict) else None
+        if isinstance(node, int | float | np.number) and np.isfinite(node):
+            out[name] = float(node)
+    return out
 
 
 def _versions() -> dict[str, str]:
