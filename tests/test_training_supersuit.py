@@ -53,3 +53,43 @@ def test_patched_path_is_seeded_flags_truncation_and_matches_the_native_env():
                 assert ia["TimeLimit.truncated"] == ib["TimeLimit.truncated"] is True
     model = PPO("MlpPolicy", fixed, n_steps=8, batch_size=48, n_epochs=1, seed=3, device="cpu")
     model.learn(8 * 18)
+
+
+def test_black_death_v3_never_ends_an_episode_at_max_cycles():
+    # The trap (README, "Recipes for other libraries"): SuperSuit 3.11's black_death_v3 ends the
+    # episode only when every agent is terminated AND truncated, `(terminations &
+    # truncations).all()`, where OR is meant. A max_cycles cut truncates without terminating, so
+    # the wrapper reports neither, keeps its agents, and the next step reaches an environment
+    # whose episode is over. No agent ever dies here, so the wrapper has nothing to do. If
+    # upstream fixes it, this test fails and the README's note must change with it.
+    import supersuit as ss
+
+    import swarm_env
+
+    rounds = OPTIONS["max_cycles"]
+    stay = {f"agent_{i}": np.zeros(2, np.float32) for i in range(OPTIONS["n_agents"])}
+    env = ss.black_death_v3(swarm_env.parallel_env(**OPTIONS))
+    env.reset(seed=0)
+    for _ in range(rounds):
+        _, _, terminations, truncations, _ = env.step(stay)
+    assert env.unwrapped.agents == []  # the environment itself ended the episode, truncated
+    assert not any(terminations.values()) and not any(truncations.values())
+    assert env.agents == env.possible_agents  # so `while env.agents:` goes on
+    with pytest.raises(RuntimeError, match="no live agents"):
+        env.step(stay)
+
+    # The same through SuperSuit's vector env (PettingZoo's SB3 tutorials): never a done, then
+    # the same error; without the wrapper, every slot is truncated at the cut.
+    plain = ss.pettingzoo_env_to_vec_env_v1(swarm_env.parallel_env(**OPTIONS))
+    trapped = ss.pettingzoo_env_to_vec_env_v1(ss.black_death_v3(swarm_env.parallel_env(**OPTIONS)))
+    actions = np.zeros((OPTIONS["n_agents"], 2), np.float32)
+    for venv in (plain, trapped):
+        venv.reset(seed=0)
+        for _ in range(rounds - 1):
+            venv.step(actions)
+    _, _, terminated, truncated, _ = plain.step(actions)
+    assert truncated.all() and not terminated.any()
+    _, _, terminated, truncated, _ = trapped.step(actions)
+    assert not truncated.any() and not terminated.any()
+    with pytest.raises(RuntimeError, match="no live agents"):
+        trapped.step(actions)
