@@ -10,16 +10,17 @@ PettingZoo's AEC API, one agent acting at a time:
   ``action_type="discrete"``: ``Discrete(n_directions + 1)``, 0 stays, ``k`` is heading
   ``k - 1`` of the agent's body frame at the full certified radius; DQN needs discrete actions;
 - one ``DQN`` for every agent: ``MultiAgentOffPolicyAlgorithm(algorithms=[dqn] * n_agents)``.
-  Its dispatcher sends each agent's transitions to the algorithm of that agent, here always the
-  same one, so every agent's turns train one Q-network (its learning-rate schedulers are
-  stepped once per update, not once per agent);
+  Its dispatcher splits each sampled batch by agent and hands each agent's share to that
+  agent's algorithm, here always the same one: one Q-network learns from every agent's turns,
+  with one optimiser step per agent share (so ``n_agents`` steps per gradient step of the
+  trainer, and ``target_update`` counts those);
 - what the AEC form means for the targets: a transition per agent turn, and the round is
   stepped when the last agent has acted, so the round's rewards (every agent's, one column
   each) arrive on the last agent's turn and the other turns carry zeros. A one-step target of an
   earlier agent would never see its own reward; ``n_step_return_horizon = n_agents`` makes each
   agent's target span one round, from its turn to its own next turn: its reward of that round,
-  discounted by the turns left in it, plus ``gamma ** n_agents`` times the Q-value of its own
-  next observation. Tianshou bootstraps at a truncation and not at a termination;
+  discounted by the turns left in it, plus ``gamma ** n_agents`` times the (double-DQN) value
+  of its own next observation. Tianshou bootstraps at a truncation and not at a termination;
 - an episode is ``max_cycles * n_agents`` turns and ends by truncation (agents never die here).
 
 Each epoch collects ``epoch_steps`` turns from ``train_envs`` swarms with epsilon-greedy
@@ -66,8 +67,9 @@ class Args:
     collect_steps: int = 60
     """Turns collected between updates (all training swarms together)."""
     updates_per_step: float = 0.1
-    """Gradient steps of the shared Q-network per turn collected (each for every agent)."""
+    """Trainer's gradient steps per turn collected (each an optimiser step per agent share)."""
     batch_size: int = 64
+    """Turns sampled per gradient step, split by agent."""
     buffer_size: int = 20_000
     hidden: int = 64
     """Width of the Q-network's two hidden layers."""
@@ -77,7 +79,7 @@ class Args:
     eps_train: float = 0.2
     """Epsilon-greedy exploration while collecting."""
     target_update: int = 100
-    """Gradient steps between copies to the target network."""
+    """Optimiser steps between copies to the target network."""
     train_envs: int = 2
     test_episodes: int = 2
     seed: int = 0

@@ -56,12 +56,12 @@ def test_patched_path_is_seeded_flags_truncation_and_matches_the_native_env():
 
 
 def test_black_death_v3_never_ends_an_episode_at_max_cycles():
-    # The trap (README, "Recipes for other libraries"): SuperSuit 3.11's black_death_v3 ends the
+    # The trap (docs/training-sb3.md, docs/recipes.md): SuperSuit 3.11's black_death_v3 ends the
     # episode only when every agent is terminated AND truncated, `(terminations &
     # truncations).all()`, where OR is meant. A max_cycles cut truncates without terminating, so
     # the wrapper reports neither, keeps its agents, and the next step reaches an environment
     # whose episode is over. No agent ever dies here, so the wrapper has nothing to do. If
-    # upstream fixes it, this test fails and the README's note must change with it.
+    # upstream fixes it, this test fails and the docs' note must change with it.
     import supersuit as ss
 
     import swarm_env

@@ -12,6 +12,8 @@
 #   minibatch_size count env steps: one step of the whole swarm, n_agents agent steps)
 # - model: RLlib's model_config of the default PPO RLModule (what the numpy export runs)
 # - checkpoint_every: iterations between checkpoints/iter_K
+# - eval_every (agent steps), eval_runs, eval_rounds, eval_group, eval_seed, tensorboard, wandb:
+#   as in the SB3 configs (evaluations.csv, tensorboard/, wandb/)
 
 # The SB3 sparse-n10 environment (N = 10 sparse swarms, 200 rounds, one round of memory, the
 # local reward, full radius) with RLlib's PPO and a 64-64 tanh MLP on the raw observation.
