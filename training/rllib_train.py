@@ -46,7 +46,8 @@ writes to ``DIR``:
 
 ``resume=DIR`` restores the newest ``checkpoints/iter_<K>`` (``algo.restore_from_path``: the
 module, the optimiser and the env runners' connector states) and trains on to ``iterations``;
-``progress.csv`` is cut back to the checkpoint's steps first. Needs the ``rllib`` extra.
+``progress.csv`` and ``evaluations.csv`` are cut back to the checkpoint's steps first. Needs the
+``rllib`` extra.
 """
 
 from __future__ import annotations
