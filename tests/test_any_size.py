@@ -215,3 +215,23 @@ def test_max_neighbors_beyond_the_swarm_pads():
     obs, _ = env.reset(seed=0)
     frame = obs["agent_0"]
     assert frame.shape == (7,) and (frame[3:6] == -1).all() and (frame[:3] >= 0).all()
+
+
+def test_the_shipped_any_size_model_acts_as_sb3_at_sizes_it_never_trained_on():
+    path = "training/models/any-n/model.zip"
+    policy = ModelPolicy.load(path)
+    assert policy.any_size and policy.options["max_neighbors"] == 24
+    model = load_model(path)  # SB3's own load: a file this repository ships
+    venv = MixedSizeVecEnv([10, 50, 130], 2, **dict(OPTIONS, max_neighbors=24))
+    venv.seed(1)
+    obs = venv.reset()
+    for _ in range(3):
+        obs, *_ = venv.step(model.predict(obs, deterministic=True)[0])
+    np.testing.assert_allclose(
+        policy._act(obs.astype(np.float64), None), model.predict(obs, deterministic=True)[0],
+        atol=1e-5,
+    )  # fmt: skip
+    for n in (10, 50, 1000):
+        policy.check_setting(n, 2)
+    with pytest.raises(ValueError, match="trained in dim 2"):
+        policy.check_setting(50, 3)

@@ -259,6 +259,7 @@ def test_cli_train_interrupt_message_starts_its_own_line(tmp_path, capsys, monke
     [
         f"{CONFIGS}/ppo.yaml:sparse-n10",
         f"{CONFIGS}/ppo.yaml:sparse-n10-unshielded",
+        f"{CONFIGS}/ppo.yaml:any-n",
         f"{CONFIGS}/sac.yaml:sparse-n10",
         f"{CONFIGS}/sac.yaml:tiny",
     ],
@@ -282,10 +283,10 @@ def test_shipped_configs_build_their_env_and_algorithm(config):
     env = swarm_env.parallel_env(**cfg.env)
     assert model.observation_space == env.observation_space("agent_0")
     assert model.action_space == env.action_space("agent_0")
-    assert venv.num_envs == 2 * env.n_agents
+    assert venv.num_envs == 2 * sum(cfg.sizes or [env.n_agents])
 
 
-@pytest.mark.parametrize("setting", ["sparse-n10", "sparse-n10-unshielded"])
+@pytest.mark.parametrize("setting", ["sparse-n10", "sparse-n10-unshielded", "any-n"])
 def test_the_shipped_model_was_trained_on_its_shipped_setting(setting):
     import yaml
 
@@ -296,6 +297,7 @@ def test_the_shipped_model_was_trained_on_its_shipped_setting(setting):
     assert shipped["hyperparams"] == cfg.hyperparams and shipped["algo"] == cfg.algo
     assert shipped["full_radius"] == cfg.full_radius
     assert (shipped["total_timesteps"], shipped["seed"]) == (cfg.total_timesteps, cfg.seed)
+    assert shipped.get("sizes", []) == cfg.sizes
 
 
 def test_sac_trains_briefly(tmp_path):
