@@ -128,7 +128,9 @@ class _Chunk:
     policy: object = None
 
 
-def _chunks(config: StudyConfig, policy=None) -> list[_Chunk]:
+def study_chunks(config: StudyConfig, policy=None) -> list[_Chunk]:
+    """The chunks of a study, in the order ``collect_study`` expects their results (each
+    simulated by ``simulate_chunk``, in any process: a chunk carries its own seeds)."""
     out = []
     for group in config.groups:
         for index in range(math.ceil(config.runs / CHUNK_RUNS)):
@@ -321,7 +323,7 @@ def run_topology_study(
         f"the topology study (N = {config.n_agents}, {len(config.groups)} groups x "
         f"{config.runs} runs x {config.rounds} rounds)",
     )
-    chunks = _chunks(config, policy)
+    chunks = study_chunks(config, policy)
     workers = effective_workers(checks.integer("workers", workers, 1), len(chunks))
     start = time.perf_counter()
     with tqdm(
@@ -330,7 +332,15 @@ def run_topology_study(
     ) as bar:  # fmt: skip
         results = map_chunks(simulate_chunk, chunks, workers, bar.update)
     seconds = time.perf_counter() - start
+    return collect_study(config, chunks, results, seconds, workers, run_series)
 
+
+def collect_study(
+    config: StudyConfig, chunks: list[_Chunk], results: list[dict], seconds: float,
+    workers: int = 1, run_series: bool = False,
+) -> dict:  # fmt: skip
+    """The result of ``run_topology_study`` from its chunks' results (``study_chunks``, in
+    order), for a caller that simulates the chunks of several studies together."""
     groups, per_run, series, kept = {}, {}, {}, {}
     for group in config.groups:
         parts = [r for c, r in zip(chunks, results, strict=True) if c.group == group]
