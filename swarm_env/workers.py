@@ -3,8 +3,10 @@
 ``map_chunks(fn, chunks, workers)`` is ``[fn(c) for c in chunks]`` on up to ``workers``
 processes (capped to the chunks and the usable cores; 1 runs in this process). Results come back
 in chunk order, so an experiment whose chunks draw from their own seeds gives the same result for
-any number of workers. Workers exit when the process that started them dies, even by
-``kill -9`` (``prctl(PR_SET_PDEATHSIG)`` on Linux, a parent-watching thread elsewhere).
+any number of workers. ``map_all_chunks`` gives the same list but hands every chunk out as soon as
+a worker is free (for chunks of very unequal cost, given costliest first), holding all results.
+Workers exit when the process that started them dies, even by ``kill -9``
+(``prctl(PR_SET_PDEATHSIG)`` on Linux, a parent-watching thread elsewhere).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ __all__ = [
     "default_workers",
     "effective_workers",
     "imap_chunks",
+    "map_all_chunks",
     "map_chunks",
     "pool_context",
     "process_pool",
@@ -133,6 +136,34 @@ def map_chunks(
     """``[fn(c) for c in chunks]``, in order, on up to ``workers`` processes (see
     ``imap_chunks``: capped to the chunks and the cores; 1: in this process)."""
     return list(imap_chunks(fn, chunks, workers, progress))
+
+
+def map_all_chunks(
+    fn: Callable, chunks: Sequence, workers: int, progress: Callable[[int], None] | None = None
+) -> list:
+    """``[fn(c) for c in chunks]``, in order, on up to ``workers`` processes, each chunk started
+    as soon as a worker is free and ``progress(1)`` called as each one ends (in any order).
+
+    ``map_chunks`` keeps at most ``4 * workers`` chunks ahead of the first unfinished one, so
+    one long chunk at the front stalls the other workers; here nothing waits for it, and every
+    result is held until the last (the caller's memory, as a list of all results needs).
+    """
+    workers = effective_workers(checks.integer("workers", workers, 1), len(chunks))
+    if workers == 1:
+        return list(_imap(fn, chunks, 1, progress))
+    from concurrent.futures import as_completed
+
+    results: list = [None] * len(chunks)
+    pool = process_pool(workers)
+    try:
+        futures = {pool.submit(fn, chunk): k for k, chunk in enumerate(chunks)}
+        for future in as_completed(futures):
+            results[futures[future]] = future.result()
+            if progress:
+                progress(1)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    return results
 
 
 def default_workers() -> int:

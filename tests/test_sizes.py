@@ -5,6 +5,7 @@ take hours or terabytes if any work started first.
 """
 
 import json
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
@@ -96,6 +97,40 @@ def test_map_chunks_keeps_a_bounded_number_of_chunks_in_flight(monkeypatch):
         ahead.append(pools[0].submitted - consumed)
         assert value == (consumed - 1) ** 2
     assert len(ahead) == 100 and max(ahead) < 4 * 2
+
+
+_OTHERS = {"done": 0}
+_OTHERS_DONE = threading.Condition()
+
+
+def _square_after_others(x: int) -> int:
+    """Chunk 0 returns only once the 29 others have (10 s at most, then it fails)."""
+    with _OTHERS_DONE:
+        if x == 0:
+            assert _OTHERS_DONE.wait_for(lambda: _OTHERS["done"] == 29, timeout=10)
+        else:
+            _OTHERS["done"] += 1
+            _OTHERS_DONE.notify_all()
+    return x * x
+
+
+def test_map_all_chunks_hands_out_every_chunk_while_a_long_one_runs(monkeypatch):
+    """Chunk 0 ends last (it waits for every other chunk); map_chunks would stall behind it with
+    its window, map_all_chunks runs all the others meanwhile and returns the results in order."""
+    pools = []
+
+    def make(workers):
+        pools.append(_CountingPool())
+        return pools[-1]
+
+    monkeypatch.setattr(workers, "usable_cores", lambda: 2)
+    monkeypatch.setattr(workers, "process_pool", make)
+    _OTHERS["done"] = 0
+    done = []
+    out = workers.map_all_chunks(_square_after_others, list(range(30)), 2, done.append)
+    assert out == [x * x for x in range(30)] and done == [1] * 30
+    assert pools[0].submitted == 30
+    assert workers.map_all_chunks(_square_after_others, [3, 4], 1) == [9, 16]  # in this process
 
 
 def test_map_chunks_rejects_bad_workers_before_any_work():
