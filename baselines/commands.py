@@ -1,11 +1,12 @@
 """The experiments' subcommands: ``topology``, ``two-agent``, ``bellman``, ``evaluate``,
-``reproduce``, ``activation`` and ``render``, each added to ``swarm-env`` by an entry point
-(``add_*``) of ``swarm_env.commands``.
+``leaderboard``, ``reproduce``, ``activation`` and ``render``, each added to ``swarm-env`` by an
+entry point (``add_*``) of ``swarm_env.commands``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 
 from baselines.outputs import (
     evaluate_summary,
@@ -182,6 +183,49 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def _names(text: str) -> list[str]:
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected comma-separated policy names, got {text!r}")
+    return names
+
+
+def cmd_leaderboard(args) -> int:
+    from baselines.leaderboard import (
+        MODELS_DIR,
+        LeaderboardConfig,
+        leaderboard_entries,
+        leaderboard_memory,
+        run_leaderboard,
+        summary,
+        write_leaderboard,
+    )
+
+    try:
+        config = LeaderboardConfig(
+            sizes=args.n_agents, groups=args.groups, runs=args.runs, runs_large=args.runs_large,
+            rounds=args.rounds, seed=args.seed, dim=args.dim,
+        )  # fmt: skip
+        if args.models is not None and not os.path.isdir(args.models):
+            raise ValueError(f"--models {args.models!r} is not a folder")
+        entries = leaderboard_entries(args.policies, args.models or MODELS_DIR)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    check_memory(
+        leaderboard_memory(config, entries, args.workers),
+        f"leaderboard with --runs {args.runs} --runs-large {args.runs_large} --rounds "
+        f"{args.rounds} --n-agents " + ",".join(map(str, args.n_agents)),
+    )
+    with run_dir(args, seed=args.seed) as run:
+        result = run_leaderboard(
+            entries, config, workers=args.workers, progress=not args.no_progress
+        )
+        write_leaderboard(run.path, result, run.command)
+    print(summary(result))
+    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
+    return 0
+
+
 def cmd_reproduce(args) -> int:
     from baselines.reproduce import reproduce, reproduce_memory
     from baselines.study import PAPER_SEED
@@ -300,6 +344,60 @@ def add_evaluate(sub) -> None:
     dynamics_options(p)
     run_options(p)
     p.set_defaults(func=cmd_evaluate)
+
+
+def add_leaderboard(sub) -> None:
+    """The ``leaderboard`` subcommand (an entry point of ``swarm_env.commands``)."""
+    from baselines.leaderboard import (
+        GROUPS,
+        LARGE_N,
+        LEADERBOARD_SEED,
+        ROUNDS,
+        RUNS,
+        RUNS_LARGE,
+        SIZES,
+    )
+
+    sizes = ",".join(map(str, SIZES))
+    p = sub.add_parser(
+        "leaderboard", help="every baseline and shipped model on a grid of sizes and starts"
+    )
+    p.add_argument(
+        "--n-agents", type=_sizes, default=list(SIZES),
+        help=f"comma-separated swarm sizes [{sizes}]",
+    )  # fmt: skip
+    p.add_argument(
+        "--groups", type=parse_groups, default=list(GROUPS),
+        help=f"comma-separated topology groups [{','.join(GROUPS)}]",
+    )  # fmt: skip
+    p.add_argument(
+        "--runs", type=positive_int, default=RUNS,
+        help=f"runs per cell below N = {LARGE_N} [{RUNS}]",
+    )  # fmt: skip
+    p.add_argument(
+        "--runs-large", type=positive_int, default=RUNS_LARGE,
+        help=f"runs per cell from N = {LARGE_N} on, where a run costs about 100 of N = 100 "
+        f"[{RUNS_LARGE}]",
+    )  # fmt: skip
+    p.add_argument("--rounds", type=positive_int, default=ROUNDS, help=f"rounds per run [{ROUNDS}]")
+    p.add_argument(
+        "--seed", type=seed_int, default=LEADERBOARD_SEED,
+        help=f"base seed of the starts, held out from training and tuning [{LEADERBOARD_SEED}]",
+    )  # fmt: skip
+    p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="2 or 3 [2]")
+    p.add_argument(
+        "--policies", type=_names, default=None,
+        help="comma-separated subset: baselines (random, alpha[=A], ballistic, tumble, centroid, "
+        "stay), shipped models by folder name, or paths of other models; random and centroid "
+        "always run [every baseline and every model of --models]",
+    )  # fmt: skip
+    p.add_argument(
+        "--models", default=None,
+        help="the folder of shipped models: each subfolder holding a model.zip or "
+        "policy_numpy.npz is one [training/models]",
+    )  # fmt: skip
+    run_options(p)
+    p.set_defaults(func=cmd_leaderboard)
 
 
 def add_reproduce(sub) -> None:

@@ -2,10 +2,10 @@
 
 Each package contributes its own subcommands through the entry-point group
 ``swarm_env.commands`` (``pyproject.toml``): ``baselines.commands`` the experiments (``topology``,
-``two-agent``, ``bellman``, ``evaluate``, ``reproduce``), ``training.commands`` ``train``, and
-this module ``bench``. Each entry point is a function ``add(subparsers)`` that adds one
-subcommand; so this module imports nothing of the layers above it, and another installed package
-can add a subcommand the same way (the README's "Extending").
+``two-agent``, ``bellman``, ``evaluate``, ``leaderboard``, ``reproduce``), ``training.commands``
+``train``, and this module ``bench``. Each entry point is a function ``add(subparsers)`` that
+adds one subcommand; so this module imports nothing of the layers above it, and another installed
+package can add a subcommand the same way (the README's "Extending").
 
 Every subcommand checks all of its input (and that ``--out`` is writable) before any long
 computation, exits with status 2 and a one-line message on bad input (raise ``UsageError``), and
@@ -314,8 +314,8 @@ def add_bench(sub) -> None:
 
 COMMAND_GROUP = "swarm_env.commands"
 ORDER = (
-    "topology", "two-agent", "bellman", "evaluate", "activation", "reproduce", "render", "train",
-    "bench",
+    "topology", "two-agent", "bellman", "evaluate", "leaderboard", "activation", "reproduce",
+    "render", "train", "bench",
 )  # fmt: skip
 """The order of the subcommands in ``--help``; others follow in name order."""
 

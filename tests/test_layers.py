@@ -129,9 +129,9 @@ def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():
     assert found == {
         "topology": "baselines.commands", "two-agent": "baselines.commands",
         "bellman": "baselines.commands", "evaluate": "baselines.commands",
-        "reproduce": "baselines.commands", "activation": "baselines.commands",
-        "render": "baselines.commands", "train": "training.commands",
-        "bench": "swarm_env.cli",
+        "leaderboard": "baselines.commands", "reproduce": "baselines.commands",
+        "activation": "baselines.commands", "render": "baselines.commands",
+        "train": "training.commands", "bench": "swarm_env.cli",
     }  # fmt: skip
 
 
