@@ -16,6 +16,9 @@ from swarm_env.results import write_png  # noqa: E402
 LINEAR_BELOW = 0.01
 """The symmetric-log y axis of the differences is linear within this (units of V): differences
 run from thousandths of V (dense starts) to a hundred (paths of 1000 agents)."""
+GAP_SHOWN = (-100.0, 150.0)
+"""The gap-closed axis (%): a policy that stays put can lose many times the gap, with intervals
+to match, which would flatten every other line; what lies beyond is cut at the frame."""
 
 
 def plot_leaderboard(result: dict, path) -> Path:
@@ -27,7 +30,7 @@ def plot_leaderboard(result: dict, path) -> Path:
     policies = result["policies"]
     cells = {(c["n_agents"], c["group"], c["policy"]): c for c in result["cells"]}
     fig, axes = plt.subplots(
-        2, len(groups), figsize=(3.4 * len(groups), 6.4), sharex=True, squeeze=False
+        2, len(groups), figsize=(3.2 * len(groups) + 2.4, 6.4), sharex=True, squeeze=False
     )
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, p in enumerate(policies):
@@ -72,17 +75,19 @@ def plot_leaderboard(result: dict, path) -> Path:
             ax.grid(alpha=0.3, which="both")
             ax.axhline(0.0, color="black", lw=0.6)
         bottom.set_xlabel("N (agents)")
+        low, high = bottom.get_ylim()
+        bottom.set_ylim(max(low, GAP_SHOWN[0]), min(high, GAP_SHOWN[1]))
     axes[0, 0].set_ylabel("paired difference to random / V\n(median, 95% CI; symlog)")
     axes[1, 0].set_ylabel("gap closed, random to centroid (%)")
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 8), fontsize=8,
-               frameon=False)  # fmt: skip
+    labels: dict = {}
+    for ax in axes.flat:  # every policy once, also one that runs in no cell of the first panel
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            labels.setdefault(label, handle)
+    fig.legend(labels.values(), labels.keys(), loc="center right", fontsize=8, frameon=False)
     o = result["options"]
-    fig.suptitle(
-        f"Leaderboard: final diameter, paired with random on the same starts ({o['rounds']} "
-        f"rounds, seed {o['seed']})"
-    )
-    fig.tight_layout(rect=(0, 0.06, 1, 1))
+    fig.suptitle(f"Leaderboard: final diameter against random, {o['rounds']} rounds, seed "
+                 f"{o['seed']}")  # fmt: skip
+    fig.tight_layout(rect=(0, 0, 1 - 2.2 / fig.get_figwidth(), 1))
     try:
         return write_png(path, fig)
     finally:

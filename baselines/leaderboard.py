@@ -542,7 +542,10 @@ def markdown(result: dict, command: str = "") -> str:
     o = result["options"]
     policies = {p["name"]: p for p in result["policies"]}
     cells = _by_cell(result)
-    runs = ", ".join(f"{r} at N = {n}" for n, r in o["runs_per_size"].items())
+    by_runs: dict = {}
+    for n, r in o["runs_per_size"].items():
+        by_runs.setdefault(r, []).append(n)
+    runs = "; ".join(f"{r} at N = {', '.join(ns)}" for r, ns in by_runs.items())
     lines = [
         "# Leaderboard",
         "",
@@ -580,6 +583,10 @@ def markdown(result: dict, command: str = "") -> str:
             )  # fmt: skip
     for n in o["n_agents"]:
         lines += ["", f"## N = {n} ({o['runs_per_size'][str(n)]} runs per cell)", ""]
+        absent = [p for p in o["policies"]
+                  if all(cells[(n, g)][p]["status"] != "ok" for g in o["groups"])]  # fmt: skip
+        if absent:
+            lines += ["n/a at this size: " + ", ".join(f"`{p}`" for p in absent) + ".", ""]
         head = ["group", "policy", "median [95% CI]", "paired difference to random [95% CI]",
                 "gap closed [95% CI]", "absorbed"]  # fmt: skip
         rows = []
@@ -587,6 +594,8 @@ def markdown(result: dict, command: str = "") -> str:
             for name in o["policies"]:
                 c = cells[(n, g)][name]
                 label = _label(policies[name])
+                if name in absent:
+                    continue
                 if c["status"] != "ok":
                     rows.append([g, label, "n/a", "n/a", "n/a", ""])
                     continue
@@ -610,13 +619,25 @@ def markdown(result: dict, command: str = "") -> str:
         for name, sizes in skipped.items():
             first = next(iter(sizes.values()))
             lines.append(f"- `{name}` at N = {', '.join(map(str, sizes))}: {first}")
+    lines += ["", "![leaderboard](leaderboard.png)", ""]
+    cost = result.get("cell_seconds")
+    if cost:
+        lines += [
+            "## Time",
+            "",
+            f"{result['seconds']:.0f} s with {o['workers']} worker(s). Per policy and size, the "
+            "seconds its chunks took, summed (each on one worker, on a shared machine):",
+            "",
+        ]
+        head = ["policy", *(f"N = {n}" for n in o["n_agents"]), "all"]
+        rows = []
+        for name in o["policies"]:
+            per = [sum(cost[str(n)][g].get(name, 0.0) for g in o["groups"])
+                   for n in o["n_agents"]]  # fmt: skip
+            rows.append([name, *(f"{t:.0f}" for t in per), f"{sum(per):.0f}"])
+        lines += _md_table(head, rows) + [""]
     lines += [
-        "",
-        "![leaderboard](leaderboard.png)",
-        "",
-        f"{result['seconds']:.0f} s with {o['workers']} worker(s); versions: "
-        + ", ".join(f"{k} {v}" for k, v in result["versions"].items())
-        + ".",
+        "Versions: " + ", ".join(f"{k} {v}" for k, v in result["versions"].items()) + ".",
         "",
     ]
     return "\n".join(lines)

@@ -143,7 +143,8 @@ def test_the_command_writes_every_file_with_na_cells(models, tmp_path, capsys):
     assert {(r["n_agents"], r["policy"]) for r in na} == {("12", "sparse-n10")}
     assert all(r["median"] == "" and r["reason"] for r in na)
     text = (out / "LEADERBOARD.md").read_text()
-    assert "centroid (privileged)" in text and "| n/a |" in text and "**" in text
+    assert "centroid (privileged)" in text and "**" in text
+    assert "## N = 12 (6 runs per cell)\n\nn/a at this size: `sparse-n10`." in text
     assert (out / "leaderboard.png").read_bytes().startswith(b"\x89PNG\r\n\x1a\n")
     assert "best policy per cell" in capsys.readouterr().out
 
