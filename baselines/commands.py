@@ -376,8 +376,8 @@ def add_leaderboard(sub) -> None:
     )  # fmt: skip
     p.add_argument(
         "--runs-large", type=positive_int, default=RUNS_LARGE,
-        help=f"runs per cell from N = {LARGE_N} on, where a run costs about 100 of N = 100 "
-        f"[{RUNS_LARGE}]",
+        help=f"runs per cell from N = {LARGE_N} on, where a run costs 50 to 110 times one at "
+        f"N = 100 [{RUNS_LARGE}]",
     )  # fmt: skip
     p.add_argument("--rounds", type=positive_int, default=ROUNDS, help=f"rounds per run [{ROUNDS}]")
     p.add_argument(

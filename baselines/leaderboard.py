@@ -24,9 +24,9 @@ imports nothing of ``training``). A model whose setting does not fit a size
 the pairing and the gap.
 
 Runs: ``runs`` per cell below ``LARGE_N`` agents and ``runs_large`` from it on, where a run of
-1000 agents costs about a hundred times one of 100. Rounds: ``ROUNDS`` (1000); ``random``
-reaches an absorbing configuration in every run within about 720 rounds at N = 10 to 1000, and
-each cell records how many runs of each policy did (``absorbed_runs``).
+1000 agents costs 50 to 110 times one of 100. Rounds: ``ROUNDS`` (1000), by which ``random``
+has reached an absorbing configuration in every run of the default grid (the paired reference
+is final); each cell records how many runs of each policy had (``absorbed_runs``).
 
 The chunks of the whole grid (every size, group and policy) go through one pool, the costliest
 first, with the BLAS thread pool held to one thread per process (threadpoolctl): the models'
@@ -95,7 +95,7 @@ GROUPS = ("sparse", "medium", "dense", "path", "geometric")
 RUNS = 100
 """Runs per cell below ``LARGE_N`` agents."""
 RUNS_LARGE = 5
-"""Runs per cell from ``LARGE_N`` agents on (a run of 1000 agents costs about 100 of 100)."""
+"""Runs per cell from ``LARGE_N`` agents on (a run of 1000 agents costs 50 to 110 of 100)."""
 LARGE_N = 1000
 ROUNDS = 1000
 REFERENCES = ("random", "centroid")
