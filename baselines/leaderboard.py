@@ -253,9 +253,6 @@ class LeaderboardConfig:
     def runs_at(self, n_agents: int) -> int:
         return self.runs_large if n_agents >= LARGE_N else self.runs
 
-    def study(self, n_agents: int) -> StudyConfig:
-        return self.studies[list(self.sizes).index(n_agents)]
-
 
 def leaderboard_memory(config: LeaderboardConfig, entries: Sequence[Entry], workers: int) -> int:
     """Estimated peak bytes: every study's results are held until the grid is done."""
