@@ -1,6 +1,7 @@
 """A recurrent policy beside the shipped one: sb3-contrib's RecurrentPPO (an LSTM) on N = 10.
 
-    python examples/recurrent_trial.py [--steps 3000000] [--runs 200] [--out runs/recurrent]
+    pip install -c constraints.txt -e ".[train,recurrent]"
+    python examples/recurrent_trial.py [--steps 3000000] [--swarms 64] [--runs 200] [--out runs/recurrent]
 
 The shipped policies remember one round (``history: 1``) and read how their ranges changed
 (``RangeChanges``, ``NeighbourSet``). An LSTM could remember more. This trains ``RecurrentPPO``
@@ -99,11 +100,12 @@ def paired(policy: np.ndarray, random: np.ndarray) -> dict:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=3_000_000, help="agent steps to train")
+    parser.add_argument("--swarms", type=int, default=64, help="training swarms of 10 agents")
     parser.add_argument("--runs", type=int, default=200, help="evaluation starts")
     parser.add_argument("--out", type=Path, default=Path("runs/recurrent"))
     args = parser.parse_args(argv)
     start = time.perf_counter()
-    model = train_recurrent(args.steps)
+    model = train_recurrent(args.steps, num_swarms=args.swarms)
     train_s = time.perf_counter() - start
     rng = np.random.default_rng(0)
     state = {"lstm": None}
@@ -128,7 +130,7 @@ def main(argv=None) -> dict:
     if not (np.array_equal(starts, starts_rec) and np.array_equal(starts, starts_ship)):
         raise AssertionError("the policies did not start from the same configurations")
     result = {
-        "steps": args.steps, "runs": args.runs, "train_seconds": round(train_s, 1),
+        "steps": model.num_timesteps, "swarms": args.swarms, "runs": args.runs, "train_seconds": round(train_s, 1),
         "random": {"median": float(np.median(rand))},
         "recurrent_ppo": paired(rec, rand), "sparse-n10": paired(ship, rand),
     }  # fmt: skip
