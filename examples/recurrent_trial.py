@@ -1,7 +1,8 @@
 """A recurrent policy beside the shipped one: sb3-contrib's RecurrentPPO (an LSTM) on N = 10.
 
     pip install -c constraints.txt -e ".[train,recurrent]"
-    python examples/recurrent_trial.py [--steps 3000000] [--swarms 64] [--runs 200] [--out runs/recurrent]
+    python examples/recurrent_trial.py [--steps 3000000] [--swarms 64] [--runs 200] \
+        [--out runs/recurrent]
 
 The shipped policies remember one round (``history: 1``) and read how their ranges changed
 (``RangeChanges``, ``NeighbourSet``). An LSTM could remember more. This trains ``RecurrentPPO``
@@ -130,7 +131,8 @@ def main(argv=None) -> dict:
     if not (np.array_equal(starts, starts_rec) and np.array_equal(starts, starts_ship)):
         raise AssertionError("the policies did not start from the same configurations")
     result = {
-        "steps": model.num_timesteps, "swarms": args.swarms, "runs": args.runs, "train_seconds": round(train_s, 1),
+        "steps": model.num_timesteps, "swarms": args.swarms, "runs": args.runs,
+        "train_seconds": round(train_s, 1),
         "random": {"median": float(np.median(rand))},
         "recurrent_ppo": paired(rec, rand), "sparse-n10": paired(ship, rand),
     }  # fmt: skip
