@@ -117,23 +117,24 @@ def neighbour_set_inputs(obs: np.ndarray, frame_size: int, history: int):
     return rows.astype(np.float32), visible, own.astype(np.float32)
 
 
-def pool(hidden: np.ndarray, visible: np.ndarray) -> np.ndarray:
-    """Mean and max of ``hidden`` ``(..., slots, h)`` over the visible slots: ``(..., 2h)``
-    (zeros for an agent with no neighbour). numpy; ``NeighbourSet`` pools the same in torch."""
-    mask = visible[..., None]
-    count = np.maximum(visible.sum(axis=-1, keepdims=True), 1)
-    mean = np.where(mask, hidden, 0.0).sum(axis=-2) / count
-    top = np.where(mask, hidden, -np.inf).max(axis=-2, initial=-np.inf)
-    top = np.where(visible.any(axis=-1, keepdims=True), top, 0.0)
-    return np.concatenate([mean, top], axis=-1)
-
-
 def neighbour_set_features(obs, frame_size: int, history: int, phi) -> np.ndarray:
-    """``NeighbourSet``'s features in numpy, float64: ``phi`` is a function of the rows (the
-    network, as ``training.model_policy`` runs its layers)."""
+    """``NeighbourSet``'s features in numpy, float64 ``(..., size)``: ``phi`` is a function of
+    rows ``(k, 1 + history)`` (the network, as ``training.model_policy`` runs its layers). Only
+    the visible rows go through it (at N = 1000 most slots are padding), pooled per agent."""
     rows, visible, own = neighbour_set_inputs(obs, frame_size, history)
-    hidden = phi(rows.astype(np.float64))
-    return np.concatenate([pool(hidden, visible), own.astype(np.float64)], axis=-1)
+    lead, slots = visible.shape[:-1], visible.shape[-1]
+    visible = visible.reshape(-1, slots)
+    counts = visible.sum(axis=1)
+    hidden = np.asarray(phi(rows.reshape(-1, slots, rows.shape[-1])[visible]))
+    width = hidden.shape[-1]
+    mean, top = np.zeros((2, len(counts), width))  # an agent with no neighbour pools to zeros
+    some = counts > 0
+    if some.any():
+        starts = (np.cumsum(counts) - counts)[some]  # each agent's rows, one after the other
+        mean[some] = np.add.reduceat(hidden, starts, axis=0) / counts[some, None]
+        top[some] = np.maximum.reduceat(hidden, starts, axis=0)
+    pooled = np.concatenate([mean, top], axis=-1).reshape(lead + (2 * width,))
+    return np.concatenate([pooled, own.astype(np.float64)], axis=-1)
 
 
 def _set_class():

@@ -197,9 +197,10 @@ def run_features(features: dict[str, Any] | None, x: np.ndarray) -> np.ndarray:
 
     frame_size, history = features["frame_size"], features["history"]
     if features["name"] == "NeighbourSet":
-        return neighbour_set_features(
-            x, frame_size, history, lambda r: _forward(features["phi"], r)
-        )
+        # float32, as torch runs it: the per-neighbour network is most of the actor's work.
+        phi = [layer if isinstance(layer, str) else tuple(np.asarray(a, np.float32) for a in layer)
+               for layer in features["phi"]]  # fmt: skip
+        return neighbour_set_features(x, frame_size, history, lambda r: _forward(phi, r))
     return range_change_features(x, frame_size, history).astype(np.float64)
 
 
