@@ -259,6 +259,7 @@ def test_cli_train_interrupt_message_starts_its_own_line(tmp_path, capsys, monke
     [
         f"{CONFIGS}/ppo.yaml:sparse-n10",
         f"{CONFIGS}/ppo.yaml:sparse-n10-unshielded",
+        f"{CONFIGS}/ppo.yaml:any-n",
         f"{CONFIGS}/sac.yaml:sparse-n10",
         f"{CONFIGS}/sac.yaml:tiny",
     ],
@@ -282,10 +283,10 @@ def test_shipped_configs_build_their_env_and_algorithm(config):
     env = swarm_env.parallel_env(**cfg.env)
     assert model.observation_space == env.observation_space("agent_0")
     assert model.action_space == env.action_space("agent_0")
-    assert venv.num_envs == 2 * env.n_agents
+    assert venv.num_envs == 2 * sum(cfg.sizes or [env.n_agents])
 
 
-@pytest.mark.parametrize("setting", ["sparse-n10", "sparse-n10-unshielded"])
+@pytest.mark.parametrize("setting", ["sparse-n10", "sparse-n10-unshielded", "any-n"])
 def test_the_shipped_model_was_trained_on_its_shipped_setting(setting):
     import yaml
 
@@ -296,6 +297,7 @@ def test_the_shipped_model_was_trained_on_its_shipped_setting(setting):
     assert shipped["hyperparams"] == cfg.hyperparams and shipped["algo"] == cfg.algo
     assert shipped["full_radius"] == cfg.full_radius
     assert (shipped["total_timesteps"], shipped["seed"]) == (cfg.total_timesteps, cfg.seed)
+    assert shipped.get("sizes", []) == cfg.sizes
 
 
 def test_sac_trains_briefly(tmp_path):
@@ -490,7 +492,12 @@ def test_example_train_tiny_runs(tmp_path):
 def test_the_shipped_model_loads_with_its_options():
     policy = ModelPolicy.load("training/models/sparse-n10/model.zip")
     assert policy.options["history"] == 1 and policy.options["reward"] == "local"
-    assert policy.full_radius and policy.actor["features"] == (10, 1, 2)
+    assert policy.full_radius and policy.actor["features"] == {
+        "name": "RangeChanges",
+        "frame_size": 10,
+        "history": 1,
+        "dim": 2,
+    }
     result = evaluate(
         policy, StudyConfig(n_agents=10, runs=10, rounds=20, groups=("sparse",)), progress=False,
         compare_with=(),
@@ -501,7 +508,7 @@ def test_the_shipped_model_loads_with_its_options():
 
 
 def test_the_shipped_unshielded_model_loads_with_its_options_and_counts_its_losses():
-    # The safe-RL comparison's model (README, "Safe RL: what the shield buys"), through the safe
+    # The safe-RL comparison's model (docs/training-sb3.md, "Safe RL"), through the safe
     # loader: trained without the shield, with its loss penalty, picking its step length; on a
     # tiny unshielded study every lost edge is counted, and the rates agree with the counts.
     import dataclasses
@@ -512,7 +519,12 @@ def test_the_shipped_unshielded_model_loads_with_its_options_and_counts_its_loss
     opts = policy.options
     assert opts["shield"] is False and opts["max_step"] == 0.5 and opts["loss_penalty"] == 1.0
     assert opts["reward"] == "local" and opts["history"] == 1
-    assert not policy.full_radius and policy.actor["features"] == (10, 1, 2)
+    assert not policy.full_radius and policy.actor["features"] == {
+        "name": "RangeChanges",
+        "frame_size": 10,
+        "history": 1,
+        "dim": 2,
+    }
     dynamics = Dynamics.from_options(opts)
     assert not dynamics.shield and dynamics.max_step == 0.5
     config = StudyConfig(n_agents=10, runs=6, rounds=20, groups=("sparse",), seed=20260101,

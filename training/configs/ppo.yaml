@@ -2,7 +2,7 @@
 # hyperparameters that train on them. Step counts are agent steps (slots x rounds).
 # Train one with: swarm-env train --config training/configs/ppo.yaml --setting NAME --out DIR
 
-# The shipped result (README, "Training"; training/models/sparse-n10): N = 10 sparse swarms,
+# The shipped result (docs/training-sb3.md, "The result"; training/models/sparse-n10): N = 10 sparse swarms,
 # 200 rounds, range-only observations with one round of memory, the agent's own "local" reward,
 # directions only (full radius), and the policy network fed range changes over the radius.
 sparse-n10:
@@ -34,7 +34,7 @@ sparse-n10:
   eval_every: 2000000
   eval_runs: 200
 
-# The safe-RL comparison (README, "Training", "Safe RL: what the shield buys";
+# The safe-RL comparison (docs/training-sb3.md, "Safe RL: what the shield buys";
 # training/models/sparse-n10-unshielded): the sparse-n10 recipe, same hyperparameters, budget
 # and seed, with the shield off. Two things change and one is added:
 # - shield: false. A request of length l moves the agent l * max_step (max_step: 0.5 V, the
@@ -50,7 +50,7 @@ sparse-n10:
 #   at most max_step = 0.5; the shielded policy's episodes return about 0.2. At 1.0 a lost edge
 #   costs at least as much as all the spread any episode can buy the agent, twice the most one
 #   round can, about five times what the shielded policy earns: breaking an edge never pays.
-# Measured (README): degenerate. At 1.0 (the shipped model) and at 0.25 (--set
+# Measured (docs/training-sb3.md): degenerate. At 1.0 (the shipped model) and at 0.25 (--set
 # env.loss_penalty=0.25) PPO learns to run: every agent requests the full step in a fixed
 # direction from round 0, loses its edges in the first rounds and is then never charged again
 # (episode return about -4.5 at 1.0, -1.7 at 0.25, where standing still returns 0); the swarm is
@@ -111,3 +111,44 @@ tiny:
   log_every: 5000
   checkpoint_every: 10000
   eval_runs: 20
+
+# The any-size policy (README, "Training", "One policy for every swarm size";
+# training/models/any-n): the sparse-n10 recipe read as a set. NeighbourSet maps each visible
+# neighbour's range and its change to 32 numbers with one shared network, mean- and max-pools
+# them, and adds the agent's own inputs (none tied to the swarm's size), so the model runs at
+# every n_agents. It trains on swarms of 6 to 32 agents at once (16 swarms of each size, one
+# engine per size) from mixed starts; max_neighbors 24 is one slot count for all of them (the
+# farthest 24 kept, the rest of a small swarm's slots padding). env.n_agents and eval_group
+# set what the evaluations during training measure.
+any-n:
+  algo: ppo
+  num_swarms: 16
+  sizes: [6, 10, 16, 24, 32]
+  total_timesteps: 16000000
+  seed: 1
+  full_radius: true
+  eval_group: sparse
+  env:
+    n_agents: 10
+    topology: mixed
+    max_cycles: 200
+    obs_mode: sorted
+    max_neighbors: 24
+    history: 1
+    reward: local
+  hyperparams:
+    n_steps: 32
+    batch_size: 4096
+    n_epochs: 5
+    learning_rate: 3.0e-4
+    gamma: 0.99
+    gae_lambda: 0.95
+    ent_coef: 0.0
+    policy_kwargs:
+      net_arch: [64, 64]
+      features_extractor_class: NeighbourSet
+      features_extractor_kwargs: {hidden: 32}
+  log_every: 200000
+  checkpoint_every: 2000000
+  eval_every: 2000000
+  eval_runs: 200

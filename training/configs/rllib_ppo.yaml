@@ -1,8 +1,8 @@
 # Ray RLlib PPO settings (new API stack: RLModule + Learner), one policy shared by every agent.
 # Train one with:
 #   swarm-env train --config training/configs/rllib_ppo.yaml --setting NAME --out DIR
-# and join a running Ray cluster with --address HOST:PORT (README, "Distributed training with
-# Ray RLlib"). Needs the rllib extra. Fields (training/rllib_config.py, RllibConfig):
+# and join a running Ray cluster with --address HOST:PORT (docs/training-rllib.md). Needs the
+# rllib extra. Fields (training/rllib_config.py, RllibConfig):
 # - algo: rllib_ppo (what sends `swarm-env train` to RLlib instead of Stable-Baselines3)
 # - iterations: algo.train() calls in all (--resume trains on to it); total_timesteps (agent
 #   steps, 0: none) stops earlier when reached
@@ -12,6 +12,8 @@
 #   minibatch_size count env steps: one step of the whole swarm, n_agents agent steps)
 # - model: RLlib's model_config of the default PPO RLModule (what the numpy export runs)
 # - checkpoint_every: iterations between checkpoints/iter_K
+# - eval_every (agent steps), eval_runs, eval_rounds, eval_group, eval_seed, tensorboard, wandb:
+#   as in the SB3 configs (evaluations.csv, tensorboard/, wandb/)
 
 # The SB3 sparse-n10 environment (N = 10 sparse swarms, 200 rounds, one round of memory, the
 # local reward, full radius) with RLlib's PPO and a 64-64 tanh MLP on the raw observation.
