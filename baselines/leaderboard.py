@@ -92,10 +92,12 @@ study offsets the seed by at most 7000 per group (``GROUP_SEED_OFFSETS``), and t
 
 SIZES = (10, 20, 50, 100, 1000)
 GROUPS = ("sparse", "medium", "dense", "path", "geometric")
-RUNS = 100
-"""Runs per cell below ``LARGE_N`` agents."""
-RUNS_LARGE = 5
-"""Runs per cell from ``LARGE_N`` agents on (a run of 1000 agents costs 50 to 110 of 100)."""
+RUNS = 40
+"""Runs per cell below ``LARGE_N`` agents (the default grid, every baseline and the shipped
+models, in about ten minutes on two cores; ``docs/leaderboard.md`` says what it costs)."""
+RUNS_LARGE = 2
+"""Runs per cell from ``LARGE_N`` agents on: a run of 1000 agents costs 50 to 110 times one of
+100, and ``tumble`` and ``any-n`` some 300 CPU-seconds each over the five groups."""
 LARGE_N = 1000
 ROUNDS = 1000
 REFERENCES = ("random", "centroid")
