@@ -251,3 +251,18 @@ def test_without_the_train_extra_a_shipped_model_is_a_one_line_error(tmp_path):
         capture_output=True, text=True,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.slow
+def test_a_model_that_runs_at_any_size_fills_every_cell():
+    """The shipped any-n model (a set over its neighbours) has a number at N = 12, where the
+    N = 10 model is n/a, from the same folder of models and nothing named in the code."""
+    if not (MODELS_DIR / "any-n" / "model.zip").is_file():
+        pytest.skip("no any-n model shipped")
+    pytest.importorskip("stable_baselines3")
+    entries = leaderboard_entries(["any-n", "sparse-n10"], MODELS_DIR)
+    config = LeaderboardConfig(sizes=(10, 12), groups=("path",), runs=4, rounds=20)
+    result = run_leaderboard(entries, config, workers=1, progress=False)
+    for n in (10, 12):
+        assert cell(result, n, "path", "any-n")["status"] == "ok"
+    assert cell(result, 12, "path", "sparse-n10")["status"] == "n/a"
