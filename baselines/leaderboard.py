@@ -145,7 +145,7 @@ class Entry:
             out["trained"] = {
                 "setting": meta.get("setting"),
                 "algo": meta.get("algo"),
-                "n_agents": options.get("n_agents"),
+                "n_agents": meta.get("sizes") or options.get("n_agents"),
                 "topology": options.get("topology"),
                 "obs_mode": options.get("obs_mode"),
                 "dynamics": Dynamics.from_options(options).describe(),
@@ -509,8 +509,15 @@ def _gap(c: dict, interval: bool = True) -> str:
     if c["gap_closed"] is None:
         return "n/a (no gap)"
     lo, hi = c["gap_closed_ci95"]
-    text = f"{c['gap_closed']:.0%}"
-    return text + (f" [{lo:.0%}, {hi:.0%}]" if interval else "")
+    text = _percent(c["gap_closed"])
+    return text + (f" [{_percent(lo)}, {_percent(hi)}]" if interval else "")
+
+
+def _percent(value: float) -> str:
+    """``value`` as a whole percentage, ``0%`` rather than ``-0%`` for a small negative one."""
+    if round(value * 100) == 0:
+        value = 0.0
+    return f"{value:.0%}"
 
 
 def _by_cell(result: dict) -> dict:
@@ -574,8 +581,10 @@ def markdown(result: dict, command: str = "") -> str:
             t = p.get("trained", {})
             dyn = t.get("dynamics") or {}
             how = ", ".join(f"{k}={v!r}" for k, v in dyn.items())
+            sizes = t.get("n_agents")
+            sizes = ", ".join(map(str, sizes)) if isinstance(sizes, list) else sizes
             lines.append(
-                f"- `{p['name']}` (`{p.get('path', '')}`): trained at N = {t.get('n_agents')} on "
+                f"- `{p['name']}` (`{p.get('path', '')}`): trained at N = {sizes} on "
                 f"`{t.get('topology')}` starts"
                 + (f" with {how}; here it runs in the idealised model, as every policy does."
                    if how else " in the idealised model.")
@@ -631,9 +640,10 @@ def markdown(result: dict, command: str = "") -> str:
         head = ["policy", *(f"N = {n}" for n in o["n_agents"]), "all"]
         rows = []
         for name in o["policies"]:
-            per = [sum(cost[str(n)][g].get(name, 0.0) for g in o["groups"])
+            per = [[cost[str(n)][g][name] for g in o["groups"] if name in cost[str(n)][g]]
                    for n in o["n_agents"]]  # fmt: skip
-            rows.append([name, *(f"{t:.0f}" for t in per), f"{sum(per):.0f}"])
+            shown = [f"{sum(t):.0f}" if t else "n/a" for t in per]
+            rows.append([name, *shown, f"{sum(map(sum, per)):.0f}"])
         lines += _md_table(head, rows) + [""]
     lines += [
         "Versions: " + ", ".join(f"{k} {v}" for k, v in result["versions"].items()) + ".",
