@@ -242,10 +242,17 @@ def test_two_runs_into_one_folder_at_once_are_refused(tmp_path, capsys):
 # --------------------------------------------------------------------------- subprocesses
 
 
+def _default_sigint() -> None:
+    # A shell without job control starts background jobs with SIGINT ignored, and a child
+    # inherits that (Python then never raises KeyboardInterrupt): give the CLI the default.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(args, **kwargs):
     return subprocess.Popen(
-        CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs
-    )
+        CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=_default_sigint, **kwargs,
+    )  # fmt: skip
 
 
 def wait_for_line(proc, prefix: str) -> None:
