@@ -85,3 +85,35 @@ def test_the_environment_page_shows_the_modules_property_table():
     table = docstring_table(swarm_env.dispersion.__doc__)
     assert len(table) == 12 and table["Import"].startswith("`swarm_env.parallel_env()`")
     assert page_table(page) == table
+
+
+def test_the_leaderboard_headlines_are_its_committed_run():
+    """The leaderboard page and the README say what baselines/results/leaderboard holds: the run
+    of the command's defaults, its best-per-cell table, and the counts they quote."""
+    from baselines import leaderboard as lb
+
+    folder = RESULTS / "leaderboard"
+    board = load(folder / "leaderboard.json")
+    o = board["options"]
+    assert board["command"] == "swarm-env leaderboard --out baselines/results/leaderboard"
+    assert (o["runs"], o["runs_large"], o["rounds"], o["seed"]) == (
+        lb.RUNS, lb.RUNS_LARGE, lb.ROUNDS, lb.LEADERBOARD_SEED,
+    )  # fmt: skip
+    assert o["n_agents"] == list(lb.SIZES) and o["groups"] == list(lb.GROUPS)
+    shipped = [p.name for p in lb.discover_models(lb.MODELS_DIR)]
+    assert [p["name"] for p in board["policies"] if p["kind"] == "model"] == shipped
+    page = (ROOT / "docs" / "leaderboard.md").read_text()
+    head, rows = lb.best_table(board)
+    table = "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+                      + ["| " + " | ".join(r) + " |" for r in rows])  # fmt: skip
+    assert table in page and table in (folder / "LEADERBOARD.md").read_text()
+    cells = [n for n in board["best"] for g in board["best"][n]]
+    wins = {name: sum(name in board["best"][n][g] for n in board["best"] for g in board["best"][n])
+            for name in ("any-n", "tumble")}  # fmt: skip
+    above = sum(c["difference_ci95"][0] > 0 for c in board["cells"] if c["policy"] == "any-n")
+    readme, page = (" ".join(text.split()) for text in (README, page))  # wrapping aside
+    for text in (readme, page):
+        assert f"best range-only policy in {wins['any-n']} of the {len(cells)} cells" in text
+        assert f"and `tumble` in {wins['tumble']}" in text
+    assert f"beats `random` with the interval above 0 in {above}." in readme
+    assert f"above 0 in {above} of {len(cells)} cells" in page
