@@ -84,11 +84,10 @@ FORMAT = "swarm-env-leaderboard/1"
 
 LEADERBOARD_SEED = 31_415_927
 """The base seed of the leaderboard's starts, held out: no training or tuning uses it. Training
-seeds its swarms with small integers (``seed + i`` for swarm ``i``, seeds 0 to 2 and 64 swarms in
-the shipped configs), its periodic evaluations and ``evaluate``'s default use
-``baselines.study.PAPER_SEED`` (72010001), and the README's fresh-start evaluations 20260101; a
-study offsets the seed by at most 7000 per group (``GROUP_SEED_OFFSETS``), and this one is over
-10^7 from each."""
+seeds its swarms with small integers (``seed + i`` for swarm ``i``: below 100 in the shipped
+configs), its periodic evaluations and ``evaluate``'s default use ``baselines.study.PAPER_SEED``
+(72010001), and the shipped model's fresh-start evaluations 20260101; a study offsets the seed by
+at most 7000 per group (``GROUP_SEED_OFFSETS``), and this one is over 10^7 from each."""
 
 SIZES = (10, 20, 50, 100, 1000)
 GROUPS = ("sparse", "medium", "dense", "path", "geometric")
