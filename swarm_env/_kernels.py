@@ -224,6 +224,9 @@ def _step(
     now = np.empty((dim, n))
     old_sq = np.empty((n, n))
     row = np.empty(n)
+    row_bits = row.view(np.int64)
+    widest_bits = np.empty(1, dtype=np.int64)
+    widest_sq = widest_bits.view(np.float64)
     far_sq = np.empty(n)
     for b in range(batch):
         if not active[b]:
@@ -334,20 +337,24 @@ def _step(
         )
         if write_view:  # what the agents sense now: one more pass, over the final positions
             # Whole rows, written in order (both triangles: (x_j - x_i)^2 == (x_i - x_j)^2 to
-            # the bit, and contiguous rows vectorise where a mirrored triangle cannot).
-            widest = 0.0
+            # the bit, and contiguous rows vectorise where a mirrored triangle cannot). The
+            # widest pair is the largest bit pattern: squared ranges are finite and >= +0, which
+            # order as int64 as they do as floats, and an integer max vectorises where a float
+            # max (without fast-math) does not.
+            widest = 0
             for i in range(n):
                 _row(now, i, 0, n, row)
                 count = 0
                 for j in range(n):
-                    widest = max(widest, row[j])
+                    widest = max(widest, row_bits[j])
                     ranges[b, i, j] = np.sqrt(row[j])
                     see = row[j] <= vis_sq
                     visible[b, i, j] = see
                     count += see
                 visible[b, i, i] = False
                 n_neighbors[b, i] = count - 1  # row[i] = 0 counted itself
-            diameter[b] = np.sqrt(widest)
+            widest_bits[0] = widest
+            diameter[b] = np.sqrt(widest_sq[0])
 
 
 @njit(cache=True, nogil=True)
@@ -601,6 +608,17 @@ def edges_and_components(pos, vis_sq, edges, components):
                     groups -= _union(parent, i, j)
         edges[b] = count
         components[b] = groups
+
+
+@njit(cache=True, nogil=True)
+def rotate_2d(frames, body, out):
+    """``out[a, k] = frames[a, k, 0] * body[a, 0] + frames[a, k, 1] * body[a, 1]`` over
+    ``(m, 2, 2)`` and ``(m, 2)``: numpy's ``f[..., :, 0] * x + f[..., :, 1] * y`` (two products,
+    then their sum), the same bits without its temporaries."""
+    for a in range(frames.shape[0]):
+        x, y = body[a, 0], body[a, 1]
+        out[a, 0] = frames[a, 0, 0] * x + frames[a, 0, 1] * y
+        out[a, 1] = frames[a, 1, 0] * x + frames[a, 1, 1] * y
 
 
 @njit(cache=True, nogil=True)

@@ -26,7 +26,7 @@ import math
 import numpy as np
 from gymnasium import spaces
 
-from swarm_env import checks
+from swarm_env import _kernels, checks
 
 __all__ = [
     "ACTIONS",
@@ -73,9 +73,18 @@ def to_world(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
 
     One definition for every runner (the engine, the studies), so a policy's requests land the
     same everywhere. Evaluated as ``numpy.einsum("...ij,...j->...i")`` does it; in 2-D written
-    out (``f[..., :, 0] * x + f[..., :, 1] * y``, the same bits, several times faster).
+    out (``f[..., :, 0] * x + f[..., :, 1] * y``, the same bits, several times faster), compiled
+    (``_kernels.rotate_2d``) when the shapes match without broadcasting.
     """
     if body.shape[-1] == 2:
+        if frames.shape[:-2] == body.shape[:-1] and frames.dtype == body.dtype == np.float64:
+            out = np.empty(body.shape)
+            _kernels.rotate_2d(
+                np.ascontiguousarray(frames).reshape(-1, 2, 2),
+                np.ascontiguousarray(body).reshape(-1, 2),
+                out.reshape(-1, 2),
+            )
+            return out
         return frames[..., :, 0] * body[..., 0, None] + frames[..., :, 1] * body[..., 1, None]
     return np.einsum("...ij,...j->...i", frames, body)
 

@@ -319,17 +319,23 @@ class Engine:
                  if p is not None}  # fmt: skip
         n, d, vis = self.n_agents, self.dim, self.visibility
         starts = np.empty((idx.size, n, d))
+        # Each swarm draws from its own generator, in this order: its class ("mixed"), its start
+        # (the swarms of one class together: Topology.sample_each), its body frames.
+        drawn: dict[int, list[int]] = {}
         for k, b in enumerate(idx.tolist()):
-            rng = state.rngs[b]
             if b in given:
                 starts[k] = given[b]
-            else:
-                topology = self.topologies[0]
-                if len(self.topologies) > 1:  # "mixed": a class per episode
-                    topology = self.topologies[int(rng.integers(len(self.topologies)))]
-                starts[k] = topology.sample(rng, 1, n, d, vis)[0]
-            if not self.options.compass:
-                state.frames[b] = draw_body_frames(rng, n, d)
+                continue
+            which = 0
+            if len(self.topologies) > 1:  # "mixed": a class per episode
+                which = int(state.rngs[b].integers(len(self.topologies)))
+            drawn.setdefault(which, []).append(k)
+        for which, rows in drawn.items():
+            rngs = [state.rngs[b] for b in idx[rows].tolist()]
+            starts[rows] = self.topologies[which].sample_each(rngs, n, d, vis)
+        if not self.options.compass:
+            for b in idx.tolist():
+                state.frames[b] = draw_body_frames(state.rngs[b], n, d)
         state.positions[idx] = starts
         state.cycle[idx] = 0
         state.beyond[idx] = False

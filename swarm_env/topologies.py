@@ -162,6 +162,18 @@ class Topology:
     ) -> np.ndarray:
         raise NotImplementedError
 
+    def sample_each(
+        self, rngs: list, n_agents: int, dim: int = 2, visibility: float = 1.0
+    ) -> np.ndarray:
+        """One configuration per generator, ``(len(rngs), n, dim)``: row ``k`` is
+        ``sample(rngs[k], 1, ...)[0]``, with the same bits and each generator left in the same
+        state (what an environment resetting several swarms, each with its own generator,
+        draws). This default calls ``sample`` per generator; a class may batch the work."""
+        out = np.empty((len(rngs), n_agents, dim))
+        for k, rng in enumerate(rngs):
+            out[k] = self.sample(rng, 1, n_agents, dim, visibility)[0]
+        return out
+
 
 class _Sampled:
     """A class whose candidates are drawn by its ``sampling`` field (``SAMPLINGS``)."""
@@ -252,18 +264,42 @@ class RandomConnected(_Sampled, Topology):
                 f"above the class window {[float(v) for v in self.density]}"
             )
 
-    def sample(self, rng, batch, n_agents, dim=2, visibility=1.0):
+    def _prepare(self, batch: int, n_agents: int, dim: int, visibility: float) -> float:
+        """Check the arguments and the class's reach; the visibility as a float."""
         _check_size(batch, n_agents, dim)
         self.check(n_agents)
         vis = validate_visibility(visibility)
-        vis_sq = range_sq_threshold(vis)
-        lo, hi = self.density
-        pairs = n_agents * (n_agents - 1) / 2.0
         # Candidates lie within radius * V of the origin in every coordinate (disk or square):
         # checked once, not per candidate.
         check_coordinates(np.array([self.radius * vis]), vis, f"topology {self._label}")
-        kept: list[np.ndarray] = []
-        have = tried = 0
+        return vis
+
+    def _block_size(self, need: int, tried: int) -> int:
+        """Candidates drawn in the next round, with ``need`` configurations still to find."""
+        return int(min(max(64, 2 * need), 8192, self.max_candidates - tried))
+
+    def _accepted(self, cand: np.ndarray, vis: float) -> np.ndarray:
+        """``(len(cand),)``: which candidates are connected with a density in the window."""
+        vis_sq = range_sq_threshold(vis)
+        n_agents = cand.shape[1]
+        lo, hi = self.density
+        edges = np.empty(len(cand), dtype=np.int64)
+        _kernels.edge_counts(cand, vis_sq, edges)
+        density = edges / (n_agents * (n_agents - 1) / 2.0)
+        ok = (density >= lo) & (density <= hi)
+        if ok.any():  # connectivity only where the density fits (the costly check)
+            connected = np.empty(int(ok.sum()), dtype=np.bool_)
+            _kernels.is_connected(np.ascontiguousarray(cand[ok]), vis_sq, connected)
+            ok[ok] = connected
+        return ok
+
+    def sample(self, rng, batch, n_agents, dim=2, visibility=1.0):
+        vis = self._prepare(batch, n_agents, dim, visibility)
+        return self._fill(rng, batch, n_agents, dim, vis, [], 0)
+
+    def _fill(self, rng, batch, n_agents, dim, vis, kept: list, tried: int) -> np.ndarray:
+        """Rounds of candidates until ``batch`` are accepted (``kept`` so far, after ``tried``)."""
+        have = sum(len(k) for k in kept)
         while have < batch:
             if tried >= self.max_candidates:
                 rate = have / tried
@@ -272,20 +308,54 @@ class RandomConnected(_Sampled, Topology):
                     f"{n_agents} agents in dim {dim} accepted after {tried} candidates "
                     f"(acceptance rate {rate:.2e}); widen the density window or the radius"
                 )
-            size = int(min(max(64, 2 * (batch - have)), 8192, self.max_candidates - tried))
+            size = self._block_size(batch - have, tried)
             cand = _candidates(rng, (size, n_agents), dim, self.radius * vis, self.sampling)
-            edges = np.empty(size, dtype=np.int64)
-            _kernels.edge_counts(cand, vis_sq, edges)
-            density = edges / pairs
-            ok = (density >= lo) & (density <= hi)
-            if ok.any():  # connectivity only where the density fits (the costly check)
-                connected = np.empty(int(ok.sum()), dtype=np.bool_)
-                _kernels.is_connected(np.ascontiguousarray(cand[ok]), vis_sq, connected)
-                ok[ok] = connected
-            kept.append(cand[ok][: batch - have])
+            kept.append(cand[self._accepted(cand, vis)][: batch - have])
             have += len(kept[-1])
             tried += size
         return np.concatenate(kept, axis=0)
+
+    def sample_each(self, rngs, n_agents, dim=2, visibility=1.0):
+        """``Topology.sample_each``, batched: the first round of every generator is drawn, and
+        checked in one pass; only the generators without an accepted candidate go on alone.
+        Groups of generators hold at most 2^20 candidate agents."""
+        vis = self._prepare(1, n_agents, dim, visibility)
+        size = self._block_size(1, 0)
+        if size < 1:  # no candidate allowed: sample's own error
+            return super().sample_each(rngs, n_agents, dim, vis)
+        out = np.empty((len(rngs), n_agents, dim))
+        step = max(1, 2**20 // (size * n_agents))
+        for lo in range(0, len(rngs), step):
+            group = rngs[lo : lo + step]
+            cand = np.stack(
+                [_candidates(g, (size, n_agents), dim, self.radius * vis, self.sampling)
+                 for g in group]
+            )  # fmt: skip
+            first = self._first_accepted(cand, vis)
+            for k, g in enumerate(group):
+                if first[k] >= 0:
+                    out[lo + k] = cand[k, first[k]]
+                else:
+                    out[lo + k] = self._fill(g, 1, n_agents, dim, vis, [], size)[0]
+        return out
+
+    def _first_accepted(self, cand: np.ndarray, vis: float) -> np.ndarray:
+        """``(k,)``: the index of each row's first accepted candidate (``cand`` ``(k, size, n,
+        dim)``), -1 where none is. Checked in chunks of doubling width (1, 2, 4, ...), each only
+        for the rows without one yet: a class that accepts most candidates checks about one a
+        row, and the first accepted is the one a whole-row check would find."""
+        rows, size = np.arange(len(cand)), cand.shape[1]
+        first = np.full(len(cand), -1)
+        lo, width = 0, 1
+        while lo < size and rows.size:
+            hi = min(lo + width, size)
+            chunk = cand[rows, lo:hi]
+            ok = self._accepted(chunk.reshape((-1,) + cand.shape[2:]), vis).reshape(rows.size, -1)
+            found = ok.any(axis=1)
+            first[rows[found]] = lo + ok[found].argmax(axis=1)
+            rows = rows[~found]
+            lo, width = hi, 2 * width
+        return first
 
 
 TOPOLOGIES: dict[str, Topology] = {

@@ -156,16 +156,46 @@ def test_uniform_in_ball_is_numpys_formula_bit_for_bit(dim):
     assert np.array_equal(uniform_in_ball(np.random.default_rng(5), (3000, 12), dim, 1.8), expect)
 
 
-@pytest.mark.parametrize("n, reach", [(10, 0.9), (30, 0.9), (40, 0.01)])
+def test_sorted_frames_rank_ties_and_every_row_length_like_a_sort(rng):
+    # Hand-made views: rows of every length from 0 to 80 visible ranges (one chunk of 16
+    # compares, several, and past the ranking limit), with many exact ties, and ranges that are
+    # distinct in float64 but equal in float32; fewer slots than neighbours for some.
+    from swarm_env.observations import _RANK_UP_TO, SENTINEL, _sorted_frames
+
+    n = 82
+    assert n - 1 > _RANK_UP_TO
+    ranges = rng.choice([0.25, 0.5, 0.75, 0.5 + 2.0**-40], (3, n, n)) * 1.3
+    ranges[1] = rng.random((n, n)) * 1.3
+    visible = np.zeros((3, n, n), dtype=bool)
+    for b in range(3):
+        for i in range(n):
+            m = (i + 27 * b) % n
+            visible[b, i, rng.permutation(n)[:m]] = True
+    counts = visible.sum(axis=2)
+    for slots in (n - 1, 20):
+        out = np.empty((3, n, slots + 1), dtype=np.float32)
+        _sorted_frames(ranges, visible, counts, 1.3, n - 1.0, out)
+        for b in range(3):
+            for i in range(n):
+                seen = np.sort(ranges[b, i][visible[b, i]] / 1.3)[::-1][:slots]
+                expect = np.full(slots, SENTINEL, dtype=np.float32)
+                expect[: seen.size] = seen.astype(np.float32)
+                assert np.array_equal(out[b, i, :slots], expect), (b, i, slots)
+                assert out[b, i, slots] == np.float32(counts[b, i] / (n - 1.0))
+
+
+@pytest.mark.parametrize("n, reach", [(10, 0.9), (30, 0.9), (30, 0.01), (70, 0.01)])
 def test_sorted_frames_are_the_sorted_visible_ranges(n, reach, rng):
-    # Few neighbours are placed at their rank, many (40 agents within V: 39 each) are sorted:
-    # both give the descending multiset.
+    # Few neighbours are placed at their rank (one chunk of 16 compares, or several: 30 agents
+    # within V have 29 each), many (70 agents within V: 69 each) are sorted: each gives the
+    # descending multiset.
     from swarm_env.observations import _RANK_UP_TO, SENTINEL, encode_frames
 
     pos = random_tree_configuration(rng, 20, n, 2, 1.0, reach=reach)
     view = core.range_view(pos, 1.0)
-    if reach < 0.1:
-        assert (view.n_neighbors > _RANK_UP_TO).all()  # the sorting path is the one tested
+    if reach < 0.1:  # every agent sees every other: the path named above is the one tested
+        assert (view.n_neighbors == n - 1).all()
+        assert (n - 1 > _RANK_UP_TO) == (n == 70)
     frames = encode_frames(view, 1.0, "sorted", max_neighbors=n // 2)
     adj = independent_edges(pos, 1.0)
     dist = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
@@ -175,3 +205,17 @@ def test_sorted_frames_are_the_sorted_visible_ranges(n, reach, rng):
             row = frames[b, i, : n // 2]
             assert np.array_equal(row[: seen.size], seen)
             assert (row[seen.size :] == SENTINEL).all()
+
+
+def test_to_world_compiled_is_numpy_bit_for_bit(rng):
+    from swarm_env.actions import draw_body_frames, to_world
+
+    frames = draw_body_frames(rng, 600, 2).reshape(20, 30, 2, 2)
+    body = rng.uniform(-1, 1, (20, 30, 2)) * np.exp(rng.uniform(-30, 30, (20, 30, 1)))
+    expect = frames[..., :, 0] * body[..., 0, None] + frames[..., :, 1] * body[..., 1, None]
+    assert np.array_equal(to_world(frames, body), expect)
+    assert np.array_equal(to_world(frames, body), np.einsum("...ij,...j->...i", frames, body))
+    # Strided inputs (made contiguous) and broadcasting (numpy's own path) give it too.
+    assert np.array_equal(to_world(frames[:, ::2], body[:, ::2]), expect[:, ::2])
+    assert np.array_equal(to_world(frames[:1], body), frames[:1, ..., :, 0] * body[..., 0, None]
+                          + frames[:1, ..., :, 1] * body[..., 1, None])  # fmt: skip

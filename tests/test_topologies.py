@@ -1,5 +1,6 @@
 """Initial configurations meet their definitions; metrics on known graphs."""
 
+import copy
 import dataclasses
 import math
 
@@ -19,6 +20,7 @@ from swarm_env.topologies import (
     initial_positions,
     with_sampling,
 )
+from swarm_env.topologies import _candidates
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -205,6 +207,34 @@ def test_rejection_sampling_gives_up_with_rate(rng):
     hopeless = RandomConnected("hopeless", radius=20.0, density=(0.9, 0.95), max_candidates=5000)
     with pytest.raises(RuntimeError, match=r"'hopeless'.*acceptance rate 0\.00e\+00"):
         hopeless.sample(rng, 10, 10)
+
+
+@pytest.mark.parametrize(
+    "name, sampling, n, dim",
+    [(name, s, n, dim) for name, t in TOPOLOGIES.items() for s in SAMPLINGS
+     for n, dim in [(10, 2), (50, 2), (12, 3)]
+     if s == "disk" or (isinstance(t, (Complete, RandomConnected)) and dim == 2)],
+)  # fmt: skip
+def test_sample_each_is_sample_per_generator(name, sampling, n, dim):
+    # One start per generator, drawn together (the engine's resets) or one by one: the same
+    # bits, and every generator left in the same state (square sampling in 2-D only: in 3-D
+    # its classes accept too few candidates for a quick test).
+    topology = get_topology(name, sampling)
+    together = [np.random.default_rng(s) for s in range(80)]
+    alone = [np.random.default_rng(s) for s in range(80)]
+    if name == "sparse" and (n, dim) == (10, 2):  # 5% (disk) or 1.4% (square) accepted
+        # Some generators find no start in their first round and go on alone: that path too.
+        probe = [copy.deepcopy(g) for g in together]
+        size = topology._block_size(1, 0)
+        first = topology._first_accepted(
+            np.stack([_candidates(g, (size, n), dim, topology.radius * 1.3, sampling)
+                      for g in probe]), 1.3,
+        )  # fmt: skip
+        assert (first < 0).any() and (first > 0).any()
+    got = topology.sample_each(together, n, dim, 1.3)
+    expect = np.stack([topology.sample(g, 1, n, dim, 1.3)[0] for g in alone])
+    assert np.array_equal(got, expect)
+    assert [g.random() for g in together] == [g.random() for g in alone]
 
 
 def test_custom_positions_validated():
