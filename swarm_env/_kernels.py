@@ -611,6 +611,18 @@ def edges_and_components(pos, vis_sq, edges, components):
 
 
 @njit(cache=True, nogil=True)
+def widest_coordinate(pos, out):
+    """``out[b]``: the largest ``|x|`` of any coordinate of swarm ``b`` (``pos`` ``(B, n, dim)``,
+    finite): numpy's ``np.abs(pos).max(axis=(1, 2))`` without its temporary."""
+    for b in range(pos.shape[0]):
+        widest = 0.0
+        for i in range(pos.shape[1]):
+            for k in range(pos.shape[2]):
+                widest = max(widest, abs(pos[b, i, k]))
+        out[b] = widest
+
+
+@njit(cache=True, nogil=True)
 def rotate_2d(frames, body, out):
     """``out[a, k] = frames[a, k, 0] * body[a, 0] + frames[a, k, 1] * body[a, 1]`` over
     ``(m, 2, 2)`` and ``(m, 2)``: numpy's ``f[..., :, 0] * x + f[..., :, 1] * y`` (two products,

@@ -531,7 +531,9 @@ class Engine:
         where the tolerance band's rounding argument ends: their episode is truncated. A round
         moves an agent at most ``V / 2`` (``max_step V`` without the shield), so only ``2e5``
         rounds of drift (``1e5 / max_step``) can get there."""
-        return np.abs(state.positions).max(axis=(1, 2)) > self.coordinate_limit
+        widest = np.empty(state.num_swarms)
+        _kernels.widest_coordinate(state.positions, widest)
+        return widest > self.coordinate_limit
 
     def range_view(self, positions: np.ndarray) -> RangeView | SparseView:
         """What the agents of ``positions`` ``(B, n, dim)`` sense (``core.range_view``, with the
