@@ -649,6 +649,49 @@ def scale_directions(direction, length, out):
                 out[a, i, k] = (direction[a, i, k] / norm) * length[a, i]
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _edge_count(pos, b, vis_sq, c, row):
+    """The visibility edges of swarm ``b``, with scratch ``c`` ``(dim, n)`` and ``row`` ``(n,)``:
+    counted without a data-dependent branch, so the pair loop vectorises."""
+    n, dim = pos.shape[1], pos.shape[2]
+    for i in range(n):
+        for k in range(dim):
+            c[k, i] = pos[b, i, k]
+    count = 0
+    for i in range(n):
+        _row(c, i, i + 1, n, row)
+        for j in range(i + 1, n):
+            count += row[j] <= vis_sq
+    return count
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _connected(pos, b, vis_sq, left, stack):
+    """Whether the visibility graph of swarm ``b`` is connected, with scratch ``left`` and
+    ``stack`` ``(n,)``: a search from agent 0 that scans only the agents it has not reached yet,
+    and stops as soon as none is left or none can be reached."""
+    n = pos.shape[1]
+    for i in range(n - 1):
+        left[i] = i + 1
+    m = n - 1  # agents not reached yet: left[:m]
+    stack[0] = 0
+    top = 1
+    while top > 0 and m > 0:
+        top -= 1
+        u = stack[top]
+        k = 0
+        while k < m:
+            v = left[k]
+            if _sq_range(pos, b, u, v) <= vis_sq:
+                stack[top] = v
+                top += 1
+                m -= 1
+                left[k] = left[m]  # swap-remove v; look at the moved one next
+            else:
+                k += 1
+    return m == 0
+
+
 @njit(cache=True, nogil=True)
 def edge_counts(pos, vis_sq, edges):
     """``edges[b]``: visibility edges of swarm ``b`` (as ``edges_and_components``), counted
@@ -658,45 +701,40 @@ def edge_counts(pos, vis_sq, edges):
     c = np.empty((dim, n))
     row = np.empty(n)
     for b in range(batch):
-        for i in range(n):
-            for k in range(dim):
-                c[k, i] = pos[b, i, k]
-        count = 0
-        for i in range(n):
-            _row(c, i, i + 1, n, row)
-            for j in range(i + 1, n):
-                count += row[j] <= vis_sq
-        edges[b] = count
+        edges[b] = _edge_count(pos, b, vis_sq, c, row)
 
 
 @njit(cache=True, nogil=True)
 def is_connected(pos, vis_sq, out):
     """``out[b]``: the visibility graph of swarm ``b`` is connected (the predicate of
-    ``edges_and_components``). A search from agent 0 that scans only the agents it has not
-    reached yet, and stops as soon as none is left or none can be reached."""
-    batch, n = pos.shape[0], pos.shape[1]
-    left = np.empty(n, dtype=np.int64)  # agents not reached yet: left[:m]
+    ``edges_and_components``)."""
+    n = pos.shape[1]
+    left = np.empty(n, dtype=np.int64)
     stack = np.empty(n, dtype=np.int64)
-    for b in range(batch):
-        for i in range(n - 1):
-            left[i] = i + 1
-        m = n - 1
-        stack[0] = 0
-        top = 1
-        while top > 0 and m > 0:
-            top -= 1
-            u = stack[top]
-            k = 0
-            while k < m:
-                v = left[k]
-                if _sq_range(pos, b, u, v) <= vis_sq:
-                    stack[top] = v
-                    top += 1
-                    m -= 1
-                    left[k] = left[m]  # swap-remove v; look at the moved one next
-                else:
-                    k += 1
-        out[b] = m == 0
+    for b in range(pos.shape[0]):
+        out[b] = _connected(pos, b, vis_sq, left, stack)
+
+
+@njit(cache=True, nogil=True)
+def first_accepted(cand, size, vis_sq, lo, hi, out):
+    """``out[r]``: the first ``c < size`` whose candidate ``cand[r * size + c]`` (``(rows * size,
+    n, dim)``) has an edge density ``edges / (n (n - 1) / 2)`` in ``[lo, hi]`` and a connected
+    visibility graph (``edge_counts`` and ``is_connected``'s tests, in the same arithmetic), or -1:
+    a rejection sampler's test of candidates in order, stopping at the first accepted."""
+    n, dim = cand.shape[1], cand.shape[2]
+    pairs = n * (n - 1) / 2.0
+    c = np.empty((dim, n))
+    row = np.empty(n)
+    left = np.empty(n, dtype=np.int64)
+    stack = np.empty(n, dtype=np.int64)
+    for r in range(out.shape[0]):
+        out[r] = -1
+        for k in range(size):
+            b = r * size + k
+            density = _edge_count(cand, b, vis_sq, c, row) / pairs
+            if lo <= density <= hi and _connected(cand, b, vis_sq, left, stack):
+                out[r] = k
+                break
 
 
 @njit(cache=True, nogil=True)

@@ -341,20 +341,14 @@ class RandomConnected(_Sampled, Topology):
 
     def _first_accepted(self, cand: np.ndarray, vis: float) -> np.ndarray:
         """``(k,)``: the index of each row's first accepted candidate (``cand`` ``(k, size, n,
-        dim)``), -1 where none is. Checked in chunks of doubling width (1, 2, 4, ...), each only
-        for the rows without one yet: a class that accepts most candidates checks about one a
-        row, and the first accepted is the one a whole-row check would find."""
-        rows, size = np.arange(len(cand)), cand.shape[1]
-        first = np.full(len(cand), -1)
-        lo, width = 0, 1
-        while lo < size and rows.size:
-            hi = min(lo + width, size)
-            chunk = cand[rows, lo:hi]
-            ok = self._accepted(chunk.reshape((-1,) + cand.shape[2:]), vis).reshape(rows.size, -1)
-            found = ok.any(axis=1)
-            first[rows[found]] = lo + ok[found].argmax(axis=1)
-            rows = rows[~found]
-            lo, width = hi, 2 * width
+        dim)``), -1 where none is: ``_accepted``'s test, candidate by candidate in one compiled
+        pass that stops at each row's first (a class that accepts most candidates checks about
+        one a row)."""
+        k, size, n_agents, dim = cand.shape
+        first = np.empty(k, dtype=np.int64)
+        lo, hi = self.density
+        flat = np.ascontiguousarray(cand).reshape(k * size, n_agents, dim)
+        _kernels.first_accepted(flat, size, range_sq_threshold(vis), float(lo), float(hi), first)
         return first
 
 
