@@ -168,6 +168,7 @@ def any_size_model(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_a_model_trained_across_sizes_runs_at_any_size_as_sb3_predicts(any_size_model):
     model = load_model(any_size_model / "model.zip")
     assert type(model.policy.features_extractor).__name__ == "NeighbourSet"
@@ -185,6 +186,7 @@ def test_a_model_trained_across_sizes_runs_at_any_size_as_sb3_predicts(any_size_
         assert result["comparison"]["groups"]["sparse"]["policy_median"] > 0
 
 
+@pytest.mark.slow
 def test_training_across_sizes_counts_swarm_episodes(any_size_model):
     with open(any_size_model / "progress.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -217,6 +219,7 @@ def test_max_neighbors_beyond_the_swarm_pads():
     assert frame.shape == (7,) and (frame[3:6] == -1).all() and (frame[:3] >= 0).all()
 
 
+@pytest.mark.slow
 def test_the_shipped_any_size_model_acts_as_sb3_at_sizes_it_never_trained_on():
     path = "training/models/any-n/model.zip"
     policy = ModelPolicy.load(path)

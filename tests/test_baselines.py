@@ -31,6 +31,7 @@ def config():
     return StudyConfig(n_agents=8, runs=50, rounds=300, seed=17)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", list(POLICIES))
 def test_every_policy_is_safe_on_every_topology(name, config):
     result = run_topology_study(config, progress=False, policy=make_policy(name))
@@ -79,6 +80,7 @@ def test_centroid_needs_positions_and_a_compass(rng):
     assert infos["agent_0"]["edges_lost"] == 0
 
 
+@pytest.mark.slow
 def test_centroid_beats_random_and_stay_does_nothing(config):
     random = run_topology_study(config, progress=False, policy=RandomDirection())
     centroid = run_topology_study(config, progress=False, policy=Centroid())
@@ -133,6 +135,7 @@ def test_tumble_keeps_heading_only_while_mean_range_grows(rng):
         policy.act(None, rng)
 
 
+@pytest.mark.slow
 def test_tumble_uses_ranges_only(config):
     """In the batched runner tumble gets range observations and never positions (that the
     observations themselves are range-only is tested on the environment: tests/test_env.py)."""

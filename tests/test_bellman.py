@@ -82,12 +82,14 @@ def ladder() -> dict:
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scheme", bellman.SCHEMES)
 def test_residual_is_tiny(ladder, scheme):
     for out in ladder[scheme]:
         assert out["residual"] < 1e-12
 
 
+@pytest.mark.slow
 def test_h0_is_about_nine_and_a_half(ladder):
     coarse = ladder["linear"][1]
     assert (coarse["cells"], coarse["quadrature"]) == (400, 256)
@@ -110,6 +112,7 @@ def test_refinement_stays_within_the_coarse_error(ladder, scheme):
     assert coarse_error < 0.02
 
 
+@pytest.mark.slow
 def test_cells_approach_the_linear_fine_grid_value(ladder):
     """The paper's protocol converges to the same ``h0`` as the default: at (800, 512) it lies
     within twice its last change of "linear" at (800, 512). For first-order convergence
@@ -122,6 +125,7 @@ def test_cells_approach_the_linear_fine_grid_value(ladder):
     assert abs(cells[2] - fine["h0"]) < 0.01
 
 
+@pytest.mark.slow
 def test_cells_reads_h0_off_the_tensor_grid(ladder):
     """For "cells" ``h0`` is the tensor-grid start row's value; the exact start row's value on
     the same rows is reported beside it and lies above (the tensor grid overstates the one-step
@@ -203,6 +207,7 @@ def test_bellman_matches_a_direct_monte_carlo():
     assert abs(tau.mean() - small["h0"]) < 4.0 * se + discretisation
 
 
+@pytest.mark.slow
 def test_json_contract(ladder):
     out = ladder["linear"][1]
     assert CONTRACT <= set(out)

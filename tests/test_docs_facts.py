@@ -7,6 +7,8 @@ import json
 import re
 from pathlib import Path
 
+import pytest
+
 import swarm_env.dispersion
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -87,6 +89,7 @@ def test_the_environment_page_shows_the_modules_property_table():
     assert page_table(page) == table
 
 
+@pytest.mark.slow
 def test_the_leaderboard_headlines_are_its_committed_run():
     """The leaderboard page and the README say what baselines/results/leaderboard holds: the run
     of the command's defaults, its best-per-cell table, and the counts they quote."""

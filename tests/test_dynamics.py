@@ -201,6 +201,7 @@ def test_multiplicative_ranges_have_relative_spread_sigma():
     assert abs(rel.std() - sigma) < 4 * sigma / math.sqrt(2 * m)
 
 
+@pytest.mark.slow
 def test_quantized_ranges_are_the_nearest_multiple_and_deterministic():
     sigma = 0.05
     got, true, state = measured_errors("quantized", sigma)
@@ -248,6 +249,7 @@ def loss_rate(kappa: float, sigma: float = 0.02, n: int = 10, seed: int = 8):
     return int(state.edges_lost.sum()), edge_rounds
 
 
+@pytest.mark.slow
 def test_losses_occur_without_a_margin_and_fall_as_it_grows():
     rates = {}
     for kappa in (0.0, 1.0, 2.0):
@@ -376,6 +378,7 @@ def test_rounds_to_fraction_is_the_first_round_at_the_fraction():
     assert rounds_to_fraction(d, np.array([1.0, 2.0]), every=10).tolist() == [20, 0]
 
 
+@pytest.mark.slow
 def test_the_activation_study_at_p_1_is_the_synchronous_study_and_slower_at_small_p(tmp_path):
     from baselines.activation import run_activation_study
     from baselines.study import StudyConfig, run_topology_study
@@ -394,6 +397,7 @@ def test_the_activation_study_at_p_1_is_the_synchronous_study_and_slower_at_smal
     )
 
 
+@pytest.mark.slow
 def test_the_activation_command_writes_its_json_and_figure(tmp_path):
     import json
 

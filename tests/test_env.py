@@ -172,6 +172,7 @@ def away_from_farthest_in_state(env):
     return np.where(norm > 0, away / np.where(norm > 0, norm, 1.0), 0.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("topology", ["complete", "dense"])
 def test_adversary_from_state_never_breaks_an_edge(topology, dim):

@@ -54,6 +54,7 @@ def test_parallel_api(options):
         parallel_api_test(swarm_env.parallel_env(**options), num_cycles=1000)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("options", OPTION_SETS, ids=_ids)
 def test_aec_api(options):
     with warnings.catch_warnings():
@@ -65,11 +66,13 @@ def test_max_cycles():
     max_cycles_test(types.SimpleNamespace(parallel_env=swarm_env.parallel_env, env=swarm_env.env))
 
 
+@pytest.mark.slow
 def test_render_rgb_array_and_human():
     # Both render modes of the metadata; SDL_VIDEODRIVER=dummy (conftest) makes "human" headless.
     render_test(swarm_env.env)
 
 
+@pytest.mark.slow
 def test_seed_tests():
     seed_test(swarm_env.env)
     parallel_seed_test(swarm_env.parallel_env)
@@ -120,6 +123,7 @@ def test_spaces_are_cached_float32_and_per_agent():
     assert swarm_env.parallel_env(dim=3).action_space(a).shape == (3,)
 
 
+@pytest.mark.slow
 def test_import_is_light():
     code = "import sys, swarm_env; print('pygame' in sys.modules, 'torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

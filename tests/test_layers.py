@@ -135,6 +135,7 @@ def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():
     }  # fmt: skip
 
 
+@pytest.mark.slow
 def test_without_the_train_extra_train_and_a_model_policy_are_one_line_errors(tmp_path):
     # A fresh interpreter in which torch, SB3 and yaml cannot be imported (as after
     # `pip install -e .` alone): `train` and `evaluate --policy model.zip` say what to install.

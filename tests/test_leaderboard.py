@@ -57,6 +57,7 @@ def cell(result, n, group, policy):
     return found
 
 
+@pytest.mark.slow
 def test_the_cells_are_evaluates_numbers_on_the_same_starts(board):
     """The model, tumble and centroid at N = 10 as ``evaluate`` of the model gives them (it sets
     a trained model beside ballistic, tumble and centroid on the same runs): medians, intervals,

@@ -59,6 +59,7 @@ def test_a_rerun_replaces_the_previous_run_whole(tmp_path, capsys):
     assert "manifest.json" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_read_run_detects_a_changed_or_missing_file(tmp_path):
     assert topology(tmp_path, 1, "6") == 0
     (tmp_path / "topology.json").write_text("{}")
@@ -218,6 +219,7 @@ def test_an_empty_out_is_refused(tmp_path, monkeypatch, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_two_runs_into_one_folder_at_once_are_refused(tmp_path, capsys):
     holder = subprocess.Popen(
         [sys.executable, "-c",
@@ -337,6 +339,7 @@ def _alive(pid: int) -> bool:
     return stat[stat.rindex(")") + 2] != "Z"
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_pool_workers_exit_when_the_parent_is_killed(tmp_path):
     args = ["topology", "--n-agents", "40", "--runs", "400", "--rounds", "5000", "--groups", "path",

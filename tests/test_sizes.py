@@ -59,6 +59,7 @@ def test_train_config_refuses_too_many_swarms():
     assert cfg.num_swarms == 64
 
 
+@pytest.mark.slow
 def test_workers_are_capped_to_chunks_and_cores(tmp_path, monkeypatch):
     monkeypatch.setattr(workers, "usable_cores", lambda: 2)
     assert workers.effective_workers(100, 10) == 2

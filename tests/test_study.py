@@ -53,6 +53,7 @@ def test_contract_and_guarantees(small_study):
     json.dumps(result)  # serialisable
 
 
+@pytest.mark.slow
 def test_workers_do_not_change_results(small_study):
     cfg, result = small_study
     two = run_topology_study(cfg, workers=2, progress=False)
@@ -97,6 +98,7 @@ def _first_chunk_starts(cfg: StudyConfig, group: str) -> np.ndarray:
                        cfg.dim, cfg.visibility)  # fmt: skip
 
 
+@pytest.mark.slow
 def test_square_sampling_reaches_the_starts(small_study):
     """A square study starts from the square classes' draws (on the same seed streams as the
     disk study, so the starts differ only by the sampling) and records its sampling."""
@@ -119,6 +121,7 @@ def test_square_sampling_reaches_the_starts(small_study):
         assert densities[0] != densities[1]
 
 
+@pytest.mark.slow
 def test_cli_topology_writes_contract(tmp_path, capsys):
     rc = main([
         "topology", "--n-agents", "6", "--runs", "10", "--rounds", "50", "--groups",
@@ -143,6 +146,7 @@ def test_cli_topology_writes_contract(tmp_path, capsys):
     assert "complete" in out and "path" in out and "diam/V" in out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["topology", "evaluate"])
 def test_cli_sampling_reaches_the_study(command, tmp_path, capsys):
     """``--sampling square`` on both commands: the study's starts are the square ones (the

@@ -15,12 +15,12 @@ from swarm_env.topologies import (
     Complete,
     RandomConnected,
     Topology,
+    _candidates,
     custom_positions,
     get_topology,
     initial_positions,
     with_sampling,
 )
-from swarm_env.topologies import _candidates
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -211,14 +211,15 @@ def test_rejection_sampling_gives_up_with_rate(rng):
 
 @pytest.mark.parametrize(
     "name, sampling, n, dim",
-    [(name, s, n, dim) for name, t in TOPOLOGIES.items() for s in SAMPLINGS
-     for n, dim in [(10, 2), (50, 2), (12, 3)]
-     if s == "disk" or (isinstance(t, (Complete, RandomConnected)) and dim == 2)],
+    [(name, s, n, dim) for name in ("complete", "path", "sparse", "medium", "dense")
+     for s in SAMPLINGS for n, dim in [(10, 2), (50, 2), (12, 3)]
+     if s == "disk" or dim == 2] + [("geometric", "disk", 10, 2)],
 )  # fmt: skip
 def test_sample_each_is_sample_per_generator(name, sampling, n, dim):
     # One start per generator, drawn together (the engine's resets) or one by one: the same
     # bits, and every generator left in the same state (square sampling in 2-D only: in 3-D
-    # its classes accept too few candidates for a quick test).
+    # its classes accept too few candidates for a quick test; a large-swarm class for the
+    # default, which calls sample per generator).
     topology = get_topology(name, sampling)
     together = [np.random.default_rng(s) for s in range(80)]
     alone = [np.random.default_rng(s) for s in range(80)]

@@ -77,6 +77,7 @@ def test_ppo_learns_to_move_apart_and_beats_stay(tmp_path):
     assert stay < 0.25 and learned > 0.95
 
 
+@pytest.mark.slow
 def test_train_writes_every_file(trained):
     out, summary = trained
     for name in ("model.zip", "config.yaml", "progress.csv", "evaluations.csv", "train.json",
@@ -124,6 +125,7 @@ def test_model_policy_acts_as_model_predict_and_reencodes_like_the_env(trained):
         obs, *_ = env.step(dict(zip(env.possible_agents, requests, strict=True)))
 
 
+@pytest.mark.slow
 def test_histogram_model_observes_as_the_env(tmp_path):
     cfg = tiny(
         total_timesteps=800, checkpoint_every=0, eval_runs=2,
@@ -195,6 +197,7 @@ def test_cli_evaluate_under_other_observations_is_a_one_line_error(trained, tmp_
     assert not (tmp_path / "o").exists()  # nothing ran, nothing was written
 
 
+@pytest.mark.slow
 def test_seeded_training_is_repeatable(tmp_path, trained):
     out, _ = trained
     again = tmp_path / "again"
@@ -209,6 +212,7 @@ def test_seeded_training_is_repeatable(tmp_path, trained):
     ]
 
 
+@pytest.mark.slow
 def test_cli_train_smoke_run(tmp_path, capsys):
     code = main([
         "train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny",
@@ -300,6 +304,7 @@ def test_the_shipped_model_was_trained_on_its_shipped_setting(setting):
     assert shipped.get("sizes", []) == cfg.sizes
 
 
+@pytest.mark.slow
 def test_sac_trains_briefly(tmp_path):
     cfg, _ = load_config(f"{CONFIGS}/sac.yaml", "tiny", ["total_timesteps=600",
                          "hyperparams.learning_starts=200", "eval_runs=2"])  # fmt: skip
@@ -378,6 +383,7 @@ def test_resume_from_missing_or_corrupt_checkpoint_says_so(tmp_path, capsys):
         ModelPolicy.load(foreign)
 
 
+@pytest.mark.slow
 def test_interrupted_run_keeps_its_last_checkpoint_usable(tmp_path, monkeypatch):
     from stable_baselines3 import PPO
 
@@ -411,6 +417,7 @@ def test_interrupted_run_keeps_its_last_checkpoint_usable(tmp_path, monkeypatch)
         train(tiny(env={"n_agents": 7, "topology": "sparse"}), out, resume=out, progress=False)
 
 
+@pytest.mark.slow
 def test_range_change_features_model_round_trip(tmp_path):
     from training.features import range_change_features
 
@@ -457,6 +464,7 @@ def test_bad_features_extractor_names_the_key(overrides, message):
         load_config(f"{CONFIGS}/ppo.yaml", "tiny", overrides)
 
 
+@pytest.mark.slow
 def test_full_radius_models_always_use_the_whole_radius(tmp_path):
     cfg = tiny(total_timesteps=800, checkpoint_every=0, eval_runs=2, full_radius=True)
     train(cfg, tmp_path, progress=False)

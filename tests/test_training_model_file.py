@@ -133,6 +133,7 @@ def test_a_crafted_model_evaluates_without_running_its_code(model_zip, tmp_path)
     assert ours == direct["comparison"]["policies"]["sparse"][str(model_zip)]
 
 
+@pytest.mark.slow
 def test_a_zip_bomb_is_refused_before_any_member_is_inflated(model_zip, tmp_path, monkeypatch):
     bomb = tmp_path / "bomb.zip"
     contents = members(model_zip)

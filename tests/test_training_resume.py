@@ -76,6 +76,7 @@ def test_every_zip_is_signed_with_a_private_key(finished, signing_key):
     assert not list(finished.rglob(".*partial*"))
 
 
+@pytest.mark.slow
 def test_resume_refuses_an_unsigned_or_changed_checkpoint(finished, tmp_path, capsys):
     unsigned = tmp_path / "unsigned.zip"
     shutil.copy(finished / "checkpoints" / "step_0000002304.zip", unsigned)
@@ -121,6 +122,7 @@ def test_a_key_other_users_can_read_is_refused(finished, signing_key):
         os.chmod(signing_key, 0o600)
 
 
+@pytest.mark.slow
 def test_resume_cuts_the_logs_back_to_the_checkpoint_and_continues_them(finished, tmp_path):
     """A run killed after its 2304-step checkpoint while the CSVs ran on to the end."""
     run = tmp_path / "run"
@@ -141,6 +143,7 @@ def test_resume_cuts_the_logs_back_to_the_checkpoint_and_continues_them(finished
     assert read_csv(run / "progress.csv")[:2] == read_csv(finished / "progress.csv")[:2]
 
 
+@pytest.mark.slow
 def test_ctrl_c_mid_rollout_resumes_from_the_rollouts_start(finished, tmp_path, monkeypatch):
     import training.train as pipeline
 
@@ -172,6 +175,7 @@ def test_ctrl_c_mid_rollout_resumes_from_the_rollouts_start(finished, tmp_path, 
         assert column(run / name, "timesteps") == column(finished / name, "timesteps"), name
 
 
+@pytest.mark.slow
 def test_resume_a_folder_with_no_checkpoint_from_its_model_zip(tmp_path, capsys):
     import yaml
 

@@ -170,6 +170,7 @@ def test_wandb_offline_run_holds_the_config_and_the_tensorboard_scalars(tmp_path
     assert last == float(evals[-1]["policy_median"])  # float64 through JSON: exactly
 
 
+@pytest.mark.slow
 def test_wandb_run_files_go_in_the_training_folder_by_default(tmp_path, monkeypatch):
     pytest.importorskip("wandb", reason="the wandb extra: pip install -e '.[wandb]'")
     from training.tracking import finish_wandb, start_wandb

@@ -78,6 +78,7 @@ def test_directions_are_uniform_unit_vectors():
 # --------------------------------------------------------------------------- statistics
 
 
+@pytest.mark.slow
 def test_first_round_moments(result):
     assert result["edges_lost"] == 0
     assert abs(result["mean_d1"] - 2.0 / math.pi) < 4.0 * result["mean_d1_se"]
@@ -85,6 +86,7 @@ def test_first_round_moments(result):
     assert result["theory"] == {"mean_d1": 2.0 / math.pi, "mean_d1_sq": 0.5}
 
 
+@pytest.mark.slow
 def test_drift_lemma(result):
     grid = [row["d"] for row in result["drift"]]
     assert grid == list(two_agent.DEFAULT_DRIFT_GRID)
@@ -94,6 +96,7 @@ def test_drift_lemma(result):
         assert abs(row["mc_gain"] - row["theory_gain"]) < 4.0 * row["se"], row
 
 
+@pytest.mark.slow
 def test_hitting_time_matches_bellman(result):
     """MC mean hitting time from coincidence against ``h_b(0)`` of the Bellman equation.
 
@@ -113,6 +116,7 @@ def test_hitting_time_matches_bellman(result):
     assert 9.3 < ht["mean"] < 9.7
 
 
+@pytest.mark.slow
 def test_series_are_consistent(result):
     s = result["series"]
     rounds = result["rounds"]
@@ -177,6 +181,7 @@ def test_workers_do_not_change_the_result(monkeypatch):
 # --------------------------------------------------------------------------- the contract
 
 
+@pytest.mark.slow
 def test_json_contract(result):
     assert CONTRACT <= set(result)
     assert set(result["hitting_time"]) == HITTING_TIME_KEYS
@@ -241,6 +246,7 @@ def test_bad_inputs_raise_before_any_work(kwargs, name):
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("plot", ["plot_drift", "plot_occupancy", "plot_hitting_times"])
 def test_figures_are_png(result, tmp_path, plot):
     path = tmp_path / f"{plot}.png"
@@ -251,6 +257,7 @@ def test_figures_are_png(result, tmp_path, plot):
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left behind
 
 
+@pytest.mark.slow
 def test_hitting_time_figure_marks_bellman(result, tmp_path):
     path = figures_two_agent.plot_hitting_times(result, tmp_path / "h.png", bellman_h0=9.5)
     assert path.read_bytes().startswith(PNG_SIGNATURE)
@@ -259,6 +266,7 @@ def test_hitting_time_figure_marks_bellman(result, tmp_path):
 # --------------------------------------------------------------------------- the command line
 
 
+@pytest.mark.slow
 def test_cli_one_run_has_no_standard_errors(tmp_path, capsys):
     from swarm_env.cli import main
 
@@ -270,6 +278,7 @@ def test_cli_one_run_has_no_standard_errors(tmp_path, capsys):
     assert "+- n/a" in text and "no standard error (one sample)" in text
 
 
+@pytest.mark.slow
 def test_cli_target_no_run_reaches_is_reported_honestly(tmp_path, capsys):
     from swarm_env.cli import main
 
@@ -289,6 +298,7 @@ def test_rounds_that_cannot_fit_are_refused_before_any_work():
         run_two_agent(runs=10**12, rounds=10**12, progress=False)
 
 
+@pytest.mark.slow
 def test_long_runs_draw_the_hitting_times_as_one_outline(tmp_path, monkeypatch):
     """More than 2000 rounds: no bar per round (300,000 bars took minutes and GBs)."""
     from matplotlib.axes import Axes
