@@ -693,18 +693,6 @@ def _connected(pos, b, vis_sq, left, stack):
 
 
 @njit(cache=True, nogil=True)
-def edge_counts(pos, vis_sq, edges):
-    """``edges[b]``: visibility edges of swarm ``b`` (as ``edges_and_components``), counted
-    without a data-dependent branch, so the pair loop vectorises: a rejection sampler's first,
-    cheap filter."""
-    batch, n, dim = pos.shape
-    c = np.empty((dim, n))
-    row = np.empty(n)
-    for b in range(batch):
-        edges[b] = _edge_count(pos, b, vis_sq, c, row)
-
-
-@njit(cache=True, nogil=True)
 def is_connected(pos, vis_sq, out):
     """``out[b]``: the visibility graph of swarm ``b`` is connected (the predicate of
     ``edges_and_components``)."""
@@ -715,24 +703,37 @@ def is_connected(pos, vis_sq, out):
         out[b] = _connected(pos, b, vis_sq, left, stack)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _accept(cand, b, vis_sq, lo, hi, c, row, left, stack):
+    """A rejection sampler's test of candidate ``b``: its edge density ``edges / (n (n - 1) /
+    2)`` lies in ``[lo, hi]`` (the cheap filter) and its visibility graph is connected."""
+    n = cand.shape[1]
+    density = _edge_count(cand, b, vis_sq, c, row) / (n * (n - 1) / 2.0)
+    return lo <= density <= hi and _connected(cand, b, vis_sq, left, stack)
+
+
+@njit(cache=True, nogil=True)
+def accepted(cand, vis_sq, lo, hi, out):
+    """``out[b]``: ``_accept``'s test of every candidate ``cand[b]`` ``(m, n, dim)``."""
+    n, dim = cand.shape[1], cand.shape[2]
+    c, row = np.empty((dim, n)), np.empty(n)
+    left, stack = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
+    for b in range(cand.shape[0]):
+        out[b] = _accept(cand, b, vis_sq, lo, hi, c, row, left, stack)
+
+
 @njit(cache=True, nogil=True)
 def first_accepted(cand, size, vis_sq, lo, hi, out):
-    """``out[r]``: the first ``c < size`` whose candidate ``cand[r * size + c]`` (``(rows * size,
-    n, dim)``) has an edge density ``edges / (n (n - 1) / 2)`` in ``[lo, hi]`` and a connected
-    visibility graph (``edge_counts`` and ``is_connected``'s tests, in the same arithmetic), or -1:
-    a rejection sampler's test of candidates in order, stopping at the first accepted."""
+    """``out[r]``: the first ``k < size`` whose candidate ``cand[r * size + k]`` (``(rows * size,
+    n, dim)``) passes ``_accept``, or -1: candidates tested in order, stopping at each row's
+    first accepted."""
     n, dim = cand.shape[1], cand.shape[2]
-    pairs = n * (n - 1) / 2.0
-    c = np.empty((dim, n))
-    row = np.empty(n)
-    left = np.empty(n, dtype=np.int64)
-    stack = np.empty(n, dtype=np.int64)
+    c, row = np.empty((dim, n)), np.empty(n)
+    left, stack = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     for r in range(out.shape[0]):
         out[r] = -1
         for k in range(size):
-            b = r * size + k
-            density = _edge_count(cand, b, vis_sq, c, row) / pairs
-            if lo <= density <= hi and _connected(cand, b, vis_sq, left, stack):
+            if _accept(cand, r * size + k, vis_sq, lo, hi, c, row, left, stack):
                 out[r] = k
                 break
 

@@ -280,17 +280,9 @@ class RandomConnected(_Sampled, Topology):
 
     def _accepted(self, cand: np.ndarray, vis: float) -> np.ndarray:
         """``(len(cand),)``: which candidates are connected with a density in the window."""
-        vis_sq = range_sq_threshold(vis)
-        n_agents = cand.shape[1]
+        ok = np.empty(len(cand), dtype=np.bool_)
         lo, hi = self.density
-        edges = np.empty(len(cand), dtype=np.int64)
-        _kernels.edge_counts(cand, vis_sq, edges)
-        density = edges / (n_agents * (n_agents - 1) / 2.0)
-        ok = (density >= lo) & (density <= hi)
-        if ok.any():  # connectivity only where the density fits (the costly check)
-            connected = np.empty(int(ok.sum()), dtype=np.bool_)
-            _kernels.is_connected(np.ascontiguousarray(cand[ok]), vis_sq, connected)
-            ok[ok] = connected
+        _kernels.accepted(cand, range_sq_threshold(vis), float(lo), float(hi), ok)
         return ok
 
     def sample(self, rng, batch, n_agents, dim=2, visibility=1.0):
@@ -341,9 +333,8 @@ class RandomConnected(_Sampled, Topology):
 
     def _first_accepted(self, cand: np.ndarray, vis: float) -> np.ndarray:
         """``(k,)``: the index of each row's first accepted candidate (``cand`` ``(k, size, n,
-        dim)``), -1 where none is: ``_accepted``'s test, candidate by candidate in one compiled
-        pass that stops at each row's first (a class that accepts most candidates checks about
-        one a row)."""
+        dim)``), -1 where none is: ``_accepted``'s test, candidate by candidate, stopping at
+        each row's first (a class that accepts most candidates checks about one a row)."""
         k, size, n_agents, dim = cand.shape
         first = np.empty(k, dtype=np.int64)
         lo, hi = self.density

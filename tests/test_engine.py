@@ -67,12 +67,19 @@ def test_edges_and_components_agree_with_the_graph(rng):
     _kernels.edges_and_components(cand, core.range_sq_threshold(vis), edges, comps)
     assert np.array_equal(edges, metrics.edge_count(cand, vis))
     assert np.array_equal(comps, metrics.n_components(cand, vis))
-    counts = np.empty(300, dtype=np.int64)
-    _kernels.edge_counts(cand, core.range_sq_threshold(vis), counts)
-    assert np.array_equal(counts, edges)
     connected = np.empty(300, dtype=bool)
     _kernels.is_connected(cand, core.range_sq_threshold(vis), connected)
     assert np.array_equal(connected, comps == 1)
+    # The rejection sampler's test: a density in the window, and connected.
+    density = edges / (8 * 7 / 2.0)
+    for lo, hi in [(0.05, 0.35), (0.3, 0.6), (0.0, 1.0)]:
+        ok = np.empty(300, dtype=bool)
+        _kernels.accepted(cand, core.range_sq_threshold(vis), lo, hi, ok)
+        assert np.array_equal(ok, (density >= lo) & (density <= hi) & (comps == 1))
+        first = np.empty(60, dtype=np.int64)
+        _kernels.first_accepted(cand, 5, core.range_sq_threshold(vis), lo, hi, first)
+        rows = ok.reshape(60, 5)
+        assert np.array_equal(first, np.where(rows.any(axis=1), rows.argmax(axis=1), -1))
     assert len(set(comps.tolist())) > 2  # the sample has connected and split configurations
 
 
