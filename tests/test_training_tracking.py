@@ -89,6 +89,29 @@ def test_tensorboard_holds_sb3s_scalars_and_the_csv_columns_at_their_steps(tmp_p
 
 
 @pytest.mark.slow
+def test_a_resumed_run_goes_on_in_its_tensorboard_folder_without_what_it_cut(tmp_path):
+    # A run killed after its checkpoint at 1536 steps, its CSVs and TensorBoard gone on to 3072.
+    # Resumed, TensorBoard shows what the cut-back CSVs hold: nothing twice, nothing stale.
+    out = tmp_path / "run"
+    train(tiny(tensorboard=True, checkpoint_every=1500), out, setting="tiny", progress=False)
+    (out / "checkpoints" / "step_0000003072.zip").unlink(missing_ok=True)
+    (out / "model.zip").unlink()
+    first = read_csv(out / "progress.csv")
+    train(tiny(tensorboard=True, checkpoint_every=1500), out, setting="tiny", progress=False,
+          resume=out)  # fmt: skip
+    assert not (out / "tensorboard" / "run_2").exists()
+    series = tensorboard_scalars(out / "tensorboard" / "run_1", files=3)  # old, marker, new
+    assert [s for s, _ in series["time/fps"]] == [ROLLOUT * k for k in range(1, 5)]
+    progress, evals = read_csv(out / "progress.csv"), read_csv(out / "evaluations.csv")
+    kept = [r for r in first if int(r["timesteps"]) <= 1536]
+    assert kept and progress[: len(kept)] == kept  # then the resumed run's own rows
+    assert [r["timesteps"] for r in progress] == [r["timesteps"] for r in first]
+    assert progress[len(kept)]["wall_s"] != first[len(kept)]["wall_s"]
+    assert_series_match_csv(series, progress, "progress", PROGRESS_FIELDS[2:])
+    assert_series_match_csv(series, evals, "eval", EVAL_COLUMNS)
+
+
+@pytest.mark.slow
 def test_tensorboard_not_installed_is_a_one_line_note_and_the_run_trains(tmp_path):
     # A fresh interpreter in which `import tensorboard` fails (SB3 then has no SummaryWriter and
     # raises if it is given a tensorboard folder): the run trains, without a tensorboard/.

@@ -19,11 +19,13 @@ def read_csv(path):
         return list(csv.DictReader(f))
 
 
-def tensorboard_scalars(folder: Path) -> dict[str, list[tuple[int, float]]]:
-    """Every scalar series of the one event file in ``folder``, read with TensorBoard's reader."""
+def tensorboard_scalars(folder: Path, files: int = 1) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar series of the ``files`` event files in ``folder`` (one writer; a resumed run
+    adds its purge marker's and its own), read with TensorBoard's reader as TensorBoard shows
+    them."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    assert len(list(folder.glob("events.out.tfevents.*"))) == 1  # one writer
+    assert len(list(folder.glob("events.out.tfevents.*"))) == files
     acc = EventAccumulator(str(folder), size_guidance={"scalars": 0})  # 0: keep every event
     acc.Reload()
     return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}

@@ -12,7 +12,9 @@ Both trackers see the same scalars, the ones that pass through the model's SB3 l
   ``eval/<column>`` for those of ``evaluations.csv`` (``policy_median``, ``random_median``,
   ``median_difference``, ``ci95_low``, ``ci95_high``).
 
-``tensorboard: true`` lets SB3 write ``DIR/tensorboard/run_1/`` (a resumed run goes on in it);
+``tensorboard: true`` lets SB3 write ``DIR/tensorboard/run_1/`` (a resumed run goes on in it,
+and what it had logged past the checkpoint is hidden first, as the CSVs are cut back to it:
+``purge_tensorboard``);
 ``wandb: true`` adds a W&B output to the same logger (``wandb_output``) and logs the resolved
 config with the run (``wandb_session``: ``start_wandb`` before training, ``finish_wandb`` after
 it, marked failed when training raised).
@@ -33,8 +35,8 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
-    "WANDB_PROJECT", "finish_wandb", "log_scalars", "start_wandb", "tensorboard_dir",
-    "trackers_logger", "wandb_output", "wandb_session",
+    "WANDB_PROJECT", "finish_wandb", "log_scalars", "purge_tensorboard", "start_wandb",
+    "tensorboard_dir", "trackers_logger", "wandb_output", "wandb_session",
 ]  # fmt: skip
 
 WANDB_PROJECT = "swarm-env"
@@ -134,6 +136,27 @@ def wandb_session(enabled: bool, config: dict[str, Any], name: str, out: Path) -
         finish_wandb(run, exit_code=1)
         raise
     finish_wandb(run)
+
+
+def purge_tensorboard(out: Path, steps: int) -> None:
+    """Hide from TensorBoard what the latest run folder of ``out`` (``tensorboard/run_<k>``,
+    where a resumed run goes on) holds past agent step ``steps``, the checkpoint a run resumes
+    from: the scalars its CSVs no longer hold once cut back to it. A small event file of its
+    own holds a START marker at ``steps + 1`` (torch's ``SummaryWriter(purge_step=...)``), and
+    TensorBoard's reader drops every event read before it at or past that step. Call it before
+    the resumed run opens its writer, so that the marker's file sorts before the new events'.
+    Nothing to do without the folder, or without TensorBoard."""
+    from stable_baselines3.common.utils import get_latest_run_id
+
+    folder = Path(out) / "tensorboard"
+    latest = get_latest_run_id(str(folder), "run") if folder.is_dir() else 0
+    if latest == 0:
+        return
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return
+    SummaryWriter(log_dir=str(folder / f"run_{latest}"), purge_step=steps + 1).close()
 
 
 def trackers_logger(tensorboard: bool, wandb_run, out: Path, resumed: bool):

@@ -448,6 +448,7 @@ def _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_ru
     done = model.num_timesteps
     if checkpoint is not None:
         wall, episodes = cut_logs(out, done)
+        tracking.purge_tensorboard(out, done)  # before learn() opens SB3's writer
     meta["actor"] = describe_actor(model)
     setattr(model, META_KEY, meta)
     evaluator = Evaluator(cfg, meta)

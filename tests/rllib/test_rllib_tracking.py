@@ -4,6 +4,7 @@ TensorBoard's ``EventAccumulator`` and its ``.wandb`` log with W&B's own message
 against the run's CSVs (``training.tracking``, ``training.run_logs``)."""
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -93,3 +94,31 @@ def test_the_offline_wandb_run_holds_the_config_and_the_tensorboard_scalars(run)
         assert [v for _, v in logged[tag]] == pytest.approx([v for _, v in points], rel=1e-6)
     last = dict(logged["eval/policy_median"])[3 * ITERATION]
     assert last == float(read_csv(run / "evaluations.csv")[-1]["policy_median"])
+
+
+def test_a_resumed_run_goes_on_in_its_tensorboard_folder_without_what_it_cut(run, tmp_path):
+    # Resumed from iteration 2 (its later checkpoint gone) to 4: the CSVs are cut back to 2,400
+    # steps and go on, and TensorBoard shows just what they hold, nothing twice, nothing stale.
+    out = tmp_path / "run"
+    shutil.copytree(run, out)
+    shutil.rmtree(out / "checkpoints" / "iter_000003")
+    before = read_csv(out / "progress.csv")
+    proc = subprocess.run(
+        [sys.executable, "-c", MAIN, "train", "--config", YAML, "--setting", "tiny",
+         "--set", "iterations=4", "--set", "eval_every=2000", "--set", "eval_runs=4",
+         "--set", "tensorboard=true", "--resume", str(out), "--no-progress", "--out", str(out)],
+        capture_output=True, text=True, cwd=ROOT,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    progress, evals = read_csv(out / "progress.csv"), read_csv(out / "evaluations.csv")
+    steps = [ITERATION * k for k in (1, 2, 3, 4)]
+    assert [int(r["timesteps"]) for r in progress] == steps and progress[:2] == before[:2]
+    # The first run's evaluation at 3,600 steps is cut; the resumed run's at 4,000 and the final
+    # one are the same row, after iteration 4.
+    assert [int(r["timesteps"]) for r in evals] == [2 * ITERATION, 4 * ITERATION]
+    assert not (out / "tensorboard" / "run_2").exists()
+    series = tensorboard_scalars(out / "tensorboard" / "run_1", files=3)  # old, marker, new
+    for tag in RLLIB_SCALARS:
+        assert [s for s, _ in series[tag]] == steps, tag
+    assert_series_match_csv(series, progress, "progress", PROGRESS_FIELDS[2:])
+    assert_series_match_csv(series, evals, "eval", EVAL_COLUMNS)
