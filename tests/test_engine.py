@@ -163,6 +163,28 @@ def test_uniform_in_ball_is_numpys_formula_bit_for_bit(dim):
     assert np.array_equal(uniform_in_ball(np.random.default_rng(5), (3000, 12), dim, 1.8), expect)
 
 
+def test_outrank_is_the_stable_descending_rank_and_ignores_what_lies_past_the_row(rng):
+    from numba import njit
+
+    from swarm_env._simd import LANES, outrank
+
+    @njit
+    def ranks(row, m):
+        out = np.empty(m, dtype=np.int64)
+        for j in range(m):
+            out[j] = 0
+            for c in range((m + LANES - 1) // LANES):
+                out[j] += outrank(row, c * LANES, row[j], j, m)
+        return out
+
+    for m in range(70):
+        row = np.full(m + LANES, 9.0, dtype=np.float32)  # larger than any value: never counted
+        row[:m] = rng.choice([0.1, 0.2, 0.3, 0.5], m)
+        expect = np.empty(m, dtype=np.int64)
+        expect[np.argsort(-row[:m], kind="stable")] = np.arange(m)
+        assert np.array_equal(ranks(row, m), expect), m
+
+
 def test_sorted_frames_rank_ties_and_every_row_length_like_a_sort(rng):
     # Hand-made views: rows of every length from 0 to 80 visible ranges (one chunk of 16
     # compares, several, and past the ranking limit), with many exact ties, and ranges that are
