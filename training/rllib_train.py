@@ -407,8 +407,7 @@ def train_rllib(
     }
     if checkpoint is not None:
         state.update({k: saved[k] for k in ("iteration", "timesteps", "episodes")})
-    if checkpoint is not None:  # before the logger opens its writer
-        tracking.purge_tensorboard(out, state["timesteps"])
+        tracking.purge_tensorboard(out, state["timesteps"])  # before the logger opens its writer
     with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wandb_run:
         logger = tracking.trackers_logger(cfg.tensorboard, wandb_run, out, checkpoint is not None)
         try:
