@@ -50,6 +50,7 @@ import json
 import os
 import re
 import shutil
+import stat
 import tempfile
 import uuid
 from collections.abc import Iterable, Sequence
@@ -68,6 +69,7 @@ __all__ = [
     "prepare_out_dir",
     "prepare_out_file",
     "read_run",
+    "release_out_dir",
     "write_csv",
     "write_json",
     "write_png",
@@ -162,8 +164,38 @@ def _make_dir(out: Path) -> None:
         raise ValueError(f"cannot write to output folder {str(out)!r}: {_why(err)}") from None
 
 
-# Locks this process holds: folder (resolved) -> [file descriptor, holders].
-_HELD: dict[str, list[int]] = {}
+# Locks this process holds: folder (resolved) -> [file descriptor, holders, lock file path].
+_HELD: dict[str, list] = {}
+
+
+def _open_lock(out: Path) -> int:
+    """The lock file's descriptor, never through a symlink and never truncating (ValueError)."""
+    path = out / LOCK_NAME
+    flags = os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags, 0o666 & ~_umask())
+    except OSError as err:
+        if os.path.islink(path):
+            raise ValueError(
+                f"output folder {str(out)!r} holds {LOCK_NAME} as a symbolic link, which swarm-env "
+                "never follows; remove it (a swarm-env run makes a plain file)"
+            ) from None
+        raise ValueError(f"cannot write to output folder {str(out)!r}: {_why(err)}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise ValueError(
+            f"output folder {str(out)!r} holds {LOCK_NAME} but it is not a plain file; remove it"
+        )
+    return fd
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    """Whether ``path`` is (still) the file open as ``fd``: not removed or replaced since."""
+    try:
+        here, there = os.fstat(fd), os.lstat(path)
+    except OSError:
+        return False
+    return (here.st_dev, here.st_ino) == (there.st_dev, there.st_ino)
 
 
 def _acquire(out: Path) -> str:
@@ -172,11 +204,10 @@ def _acquire(out: Path) -> str:
         _HELD[key][1] += 1
         return key
     path = out / LOCK_NAME
-    try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
-    except OSError as err:
-        raise ValueError(f"cannot write to output folder {str(out)!r}: {_why(err)}") from None
-    if fcntl is not None:
+    for _ in range(100):
+        fd = _open_lock(out)
+        if fcntl is None:
+            break
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -187,10 +218,20 @@ def _acquire(out: Path) -> str:
                 + (f" (process {holder})" if holder.isdigit() else "")
                 + "; wait for it or choose another --out"
             ) from None
+        # The run that held it removes the file before it lets go (``_release``): a lock taken
+        # on a file no longer at ``path`` locks nothing; open the file there now and lock that.
+        if _same_file(fd, path):
+            break
+        os.close(fd)
+    else:  # pragma: no cover - a hundred runs ending one after another while this one starts
+        raise ValueError(f"output folder {str(out)!r} is in use by other swarm-env runs; retry")
+    # The holder's PID, for the message above: written over the first 16 bytes, never
+    # truncating, and only into a file that is nothing but a lock (no other name, no content).
+    info = os.fstat(fd)
+    if info.st_nlink == 1 and info.st_size <= 16:
         with contextlib.suppress(OSError):
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, str(os.getpid()).encode(), 0)
-    _HELD[key] = [fd, 1]
+            os.pwrite(fd, str(os.getpid()).encode().ljust(16), 0)
+    _HELD[key] = [fd, 1, str(path)]
     return key
 
 
@@ -201,7 +242,22 @@ def _release(key: str) -> None:
     entry[1] -= 1
     if entry[1] == 0:
         del _HELD[key]
-        os.close(entry[0])  # closing the descriptor releases the flock
+        fd, _, path = entry
+        # Removed while still locked, and only if it is still our file: a run that opened it
+        # before the removal finds, once it has the lock, that the name no longer leads to it,
+        # and starts over (``_acquire``); so the folder is never held twice, and a finished
+        # folder keeps no lock file.
+        if _same_file(fd, Path(path)):
+            with contextlib.suppress(OSError):
+                os.unlink(path)
+        os.close(fd)  # closing the descriptor releases the flock
+
+
+def release_out_dir(path: str | os.PathLike) -> None:
+    """Let go of the lock ``prepare_out_dir`` took on ``path`` (its lock file removed once the
+    last holder in this process lets go); nothing if this process does not hold it."""
+    with contextlib.suppress(OSError):
+        _release(str(Path(path).resolve()))
 
 
 def _safe_name(name) -> bool:

@@ -23,7 +23,7 @@ from swarm_env.cli import main
 from swarm_env.results import read_run, write_json
 
 PNG = b"\x89PNG\r\n\x1a\n"
-RUN_OWN = {"manifest.json", ".swarm-env.lock"}  # what a run adds besides its result files
+RUN_OWN = {"manifest.json"}  # what a run adds besides its result files (the lock goes)
 
 
 @pytest.fixture(scope="module")

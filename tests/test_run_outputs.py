@@ -118,7 +118,7 @@ def test_leftovers_are_cleaned_and_other_files_kept(tmp_path):
     (tmp_path / ".hidden").write_text("mine too")
     assert main(["bellman", "--cells", "40", "--quadrature", "16", "--out", str(tmp_path)]) == 0
     names = {p.name for p in tmp_path.iterdir()}
-    assert names == {"bellman.json", MANIFEST, "notes.txt", ".hidden", ".swarm-env.lock"}
+    assert names == {"bellman.json", MANIFEST, "notes.txt", ".hidden"}  # no lock file left
     assert list(read_run(tmp_path)["files"]) == ["bellman.json"]
 
 
@@ -292,7 +292,7 @@ def test_kill_9_after_the_first_size_leaves_no_mix(tmp_path):
     assert topology(out, 3, "6") == 0
     after = read_run(out)
     assert after["seed"] == 3 and visible(out) == set(after["files"]) | {MANIFEST}
-    assert not [p for p in out.iterdir() if p.name.startswith(".") and p.name != ".swarm-env.lock"]
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]
     assert seeds_on_disk(out) == {3}
 
 

@@ -70,7 +70,7 @@ def test_every_zip_is_signed_with_a_private_key(finished, signing_key):
         "step_0000002304.zip", "step_0000004608.zip", "model.zip"
     ]  # fmt: skip
     for path in zips:
-        assert signature_path(path).read_text().startswith("hmac-sha256 ")
+        assert signature_path(path).read_text().startswith("swarm-env-sig/2 run=")
         check_resumable(path)  # no error
     assert key_path() == signing_key and stat.S_IMODE(signing_key.stat().st_mode) == 0o600
     assert not list(finished.rglob(".*partial*"))
@@ -80,7 +80,8 @@ def test_every_zip_is_signed_with_a_private_key(finished, signing_key):
 def test_resume_refuses_an_unsigned_or_changed_checkpoint(finished, tmp_path, capsys):
     unsigned = tmp_path / "unsigned.zip"
     shutil.copy(finished / "checkpoints" / "step_0000002304.zip", unsigned)
-    changed = tmp_path / "changed.zip"
+    shutil.copytree(finished, tmp_path / "run")  # changed in place: its name, run and step hold
+    changed = tmp_path / "run" / "checkpoints" / "step_0000002304.zip"
     with zipfile.ZipFile(finished / "checkpoints" / "step_0000002304.zip") as z:
         contents = {name: z.read(name) for name in z.namelist()}
     data = json.loads(contents["data"])
@@ -89,13 +90,11 @@ def test_resume_refuses_an_unsigned_or_changed_checkpoint(finished, tmp_path, ca
     with zipfile.ZipFile(changed, "w") as z:
         for name, blob in contents.items():
             z.writestr(name, blob)
-    shutil.copy(signature_path(finished / "checkpoints" / "step_0000002304.zip"),
-                signature_path(changed))  # fmt: skip
     for path, message in [(unsigned, "was not signed by this user's `swarm-env train`"),
                           (changed, "does not match its signature")]:  # fmt: skip
         with pytest.raises(UntrustedCheckpoint, match=message):
             train(tiny(), tmp_path / "api", resume=path, progress=False)
-        out = tmp_path / f"out_{path.stem}"
+        out = tmp_path / f"out_{path.parent.name}"
         code = main(["train", "--config", CONFIG, "--setting", "tiny", "--resume", str(path),
                      "--no-progress", "--out", str(out)])  # fmt: skip
         err = capsys.readouterr().err.strip()

@@ -8,6 +8,7 @@ import os
 import sys
 
 from swarm_env.cli import UsageError, out_dir
+from swarm_env.results import OutputError, release_out_dir
 
 
 def _train_command(args) -> str:
@@ -61,7 +62,7 @@ def cmd_train(args) -> int:
     if args.address:
         raise UsageError("--address joins a Ray cluster: it applies to RLlib configs only")
     _require(TRAIN_EXTRA, "training needs the train extra", "train")  # train imports them next
-    from training.config import ConfigError, load_config
+    from training.config import load_config
     from training.train import check_resumable, find_checkpoint, train
 
     try:
@@ -76,7 +77,7 @@ def cmd_train(args) -> int:
             cfg, out, setting, resume=args.resume, progress=not args.no_progress,
             command=_train_command(args), trust_checkpoint=args.trust_checkpoint,
         )  # fmt: skip
-    except ConfigError as err:
+    except (ValueError, OutputError) as err:  # ConfigError, a refused checkpoint, a full disk
         raise UsageError(str(err)) from None
     except BrokenPipeError:  # e.g. piped into `head`: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -113,6 +114,7 @@ def cmd_train(args) -> int:
         if (out / tracker).is_dir():
             written.append(f"{tracker}/")
     print(f"wrote {out}: {', '.join(written)}")
+    release_out_dir(out)  # the run is over: its lock file goes
     return 0
 
 

@@ -34,7 +34,9 @@ from __future__ import annotations
 import importlib
 import io
 import json
+import os
 import re
+import stat
 import zipfile
 import zlib
 from dataclasses import dataclass
@@ -58,6 +60,7 @@ __all__ = [
     "META_KEY",
     "check_meta",
     "read_actor",
+    "read_bytes",
     "read_data",
     "read_meta",
 ]
@@ -189,13 +192,39 @@ def _check_sizes(archive: zipfile.ZipFile, where: str) -> None:
         )
 
 
-def _read_members(path: Path, names: tuple[str, ...]) -> dict[str, bytes]:
-    """The members ``names`` of the zip ``path``, every size bound checked first."""
-    if not path.is_file():
+def read_bytes(path: str | Path) -> bytes:
+    """The whole file ``path`` (a model or checkpoint zip), read once, its size bounded first
+    (``MAX_TOTAL_BYTES``): ValueError when it is missing, not a plain file or too large. The
+    caller checks and loads these bytes, never the file again (it may have changed since)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise ValueError(f"{path} is not a plain file")
+            if size > MAX_TOTAL_BYTES:
+                raise ValueError(
+                    f"{path} is {size:,} bytes, over the bound of {MAX_TOTAL_BYTES:,} bytes "
+                    "(256 MiB) for a model file; refused before reading it"
+                )
+            blob = f.read(MAX_TOTAL_BYTES + 1)
+    except OSError as err:
+        raise ValueError(f"no model or checkpoint at {path} ({err.strerror or err})") from None
+    if len(blob) > MAX_TOTAL_BYTES:  # grew while read
+        raise ValueError(f"{path} is over the bound of 256 MiB for a model file")
+    return blob
+
+
+def _read_members(
+    path: Path, names: tuple[str, ...], blob: bytes | None = None
+) -> dict[str, bytes]:
+    """The members ``names`` of the zip ``path`` (or of its bytes ``blob``, read before), every
+    size bound checked first."""
+    if blob is None and not path.is_file():
         raise ValueError(f"no model or checkpoint at {path}")
     out = {}
     try:
-        with zipfile.ZipFile(path) as archive:
+        with zipfile.ZipFile(path if blob is None else io.BytesIO(blob)) as archive:
             _check_sizes(archive, str(path))
             for name in names:
                 with archive.open(name) as member:
@@ -209,10 +238,11 @@ def _read_members(path: Path, names: tuple[str, ...]) -> dict[str, bytes]:
     return out
 
 
-def read_data(path: str | Path) -> dict[str, Any]:
-    """The ``data`` JSON of a saved model, parsed (nothing in it decoded or unpickled)."""
+def read_data(path: str | Path, blob: bytes | None = None) -> dict[str, Any]:
+    """The ``data`` JSON of a saved model (the file ``path``, or its bytes ``blob``), parsed
+    (nothing in it decoded or unpickled)."""
     path = Path(path)
-    blob = _read_members(path, ("data",))["data"]
+    blob = _read_members(path, ("data",), blob)["data"]
     try:
         data = json.loads(blob)
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as err:
@@ -258,10 +288,11 @@ def check_meta(meta: Any, where: str) -> tuple[dict[str, Any], Any]:
     return meta, env
 
 
-def read_meta(path: str | Path) -> dict[str, Any]:
-    """The checked ``swarm_env`` block of a saved model; ValueError as ``check_meta``."""
+def read_meta(path: str | Path, blob: bytes | None = None) -> dict[str, Any]:
+    """The checked ``swarm_env`` block of a saved model (or of its bytes ``blob``); ValueError
+    as ``check_meta``."""
     path = Path(path)
-    return check_meta(read_data(path).get(META_KEY), str(path))[0]
+    return check_meta(read_data(path, blob).get(META_KEY), str(path))[0]
 
 
 # -- the actor ----------------------------------------------------------------------------------
@@ -278,7 +309,7 @@ def _state_dict(path: Path, blob: bytes) -> dict[str, np.ndarray]:
     try:
         state = torch.load(io.BytesIO(blob), map_location="cpu", weights_only=True)
     except Exception as err:  # any failure of torch's restricted unpickler: not loadable
-        raise _unreadable(path, f"policy.pth: {type(err).__name__}: {err}") from None
+        raise _unreadable(path, f"policy.pth: {_torch_refusal(err)}") from None
     if not isinstance(state, dict):
         raise _unreadable(path, "policy.pth does not hold a state dict")
     out = {}
@@ -289,6 +320,22 @@ def _state_dict(path: Path, blob: bytes) -> dict[str, np.ndarray]:
             raise ValueError(f"{path}: policy.pth entry {name!r} is not a float tensor")
         out[name] = value.detach().cpu().numpy().astype(np.float64)
     return out
+
+
+def _torch_refusal(err: Exception) -> str:
+    """One line for a failure of ``torch.load(weights_only=True)``. Torch's own message runs
+    over many lines and suggests ``weights_only=False``, which would run the file's code: only
+    its reason is kept (the object the restricted reader refused)."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    reason = next((ln for ln in lines if "Unsupported" in ln or "WeightsUnpickler" in ln), "")
+    reason = reason.split("WeightsUnpickler error:", 1)[-1].strip()
+    if "weights_only" in reason or not reason:
+        reason = lines[0] if lines and "weights_only" not in lines[0] else type(err).__name__
+    reason = re.split(r"\. (Please|Check|To |You )", reason, maxsplit=1)[0].rstrip(".")
+    return (
+        f"it holds more than tensors, and the restricted reader, which runs no code from the "
+        f"file, refused it ({reason[:200]})"
+    )
 
 
 def _activation(spec: Any, where: str):

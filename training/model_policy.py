@@ -29,7 +29,6 @@ mean ``tanh(mu)`` (SAC, TD3), or the arg-max logit (discrete actions), as SB3's
 from __future__ import annotations
 
 import math
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -62,20 +61,27 @@ def read_model_meta(spec: str | Path) -> dict[str, Any]:
     return read_meta(model_path(spec))
 
 
-def load_model(spec: str | Path, env=None, **kwargs):
-    """The SB3 model of a ``model.zip`` or checkpoint (``algo`` from its options), on the CPU.
+def load_model(spec: str | Path, env=None, blob: bytes | None = None, **kwargs):
+    """The SB3 model of a ``model.zip`` or checkpoint (``algo`` from its options), on the CPU;
+    with ``blob`` (the file's bytes, read and checked before: ``--resume``), from those bytes,
+    never from the file again.
 
     SB3's ``load`` unpickles the zip's serialised items: this runs whatever code the file holds.
     Call it only on files you trust like a script (``--resume`` checks the signature first);
-    ``ModelPolicy.load`` evaluates a model without it.
+    ``ModelPolicy.load`` evaluates a model without it. ValueError (one line) for any failure.
     """
-    path = model_path(spec)
-    meta = read_model_meta(path)
+    import io
+
+    path = model_path(spec) if blob is None else Path(spec)
+    meta = read_meta(path, blob)
     cls = _algorithm_class(meta["algo"])
     try:
-        return cls.load(path, env=env, device="cpu", **kwargs)
-    except (zipfile.BadZipFile, EOFError, RuntimeError, KeyError, ValueError) as err:
-        raise ValueError(f"{path} could not be loaded as a {meta['algo']} model: {err}") from None
+        return cls.load(path if blob is None else io.BytesIO(blob), env=env, device="cpu", **kwargs)
+    except Exception as err:  # whatever SB3 or the unpickler raise: one line, no traceback
+        reason = " ".join(str(err).split())[:300] or type(err).__name__
+        raise ValueError(
+            f"{path} could not be loaded as a {meta['algo']} model: {type(err).__name__}: {reason}"
+        ) from None
 
 
 def observation_size(options: dict[str, Any], n_agents: int, dim: int) -> int:

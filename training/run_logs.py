@@ -19,16 +19,18 @@ first cuts both files back to its checkpoint's step (``cut_logs``).
 from __future__ import annotations
 
 import csv
+import io
+import os
 import time
 from pathlib import Path
 
-from swarm_env.results import write_csv
+from swarm_env.results import write_csv, write_text
 from training import tracking
 from training.config import ConfigError
 
 __all__ = [
-    "EVAL_FIELDS", "PROGRESS_FIELDS", "CsvLog", "Evaluator", "cut_logs", "write_eval_rows",
-    "write_progress_row",
+    "EVAL_FIELDS", "PROGRESS_FIELDS", "CsvLog", "Evaluator", "cut_log", "cut_logs",
+    "write_eval_rows", "write_progress_row",
 ]  # fmt: skip
 
 PROGRESS_FIELDS = (
@@ -46,11 +48,20 @@ class CsvLog:
 
     def __init__(self, path: Path, fields: tuple[str, ...], append: bool):
         new = not (append and path.exists())
-        self.file = path.open("w" if new else "a", newline="")
+        if new:  # a fresh file by a temporary name, renamed into place: nothing planted is opened
+            header = io.StringIO()
+            csv.writer(header).writerow(fields)
+            write_text(path, header.getvalue())
+        try:  # the file now at ``path``, never through a link planted there
+            fd = os.open(path, os.O_WRONLY | os.O_APPEND | getattr(os, "O_NOFOLLOW", 0))
+        except OSError:
+            if path.is_symlink():
+                raise ConfigError(
+                    f"{path} is a symbolic link, which swarm-env never writes through; remove it"
+                ) from None
+            raise
+        self.file = os.fdopen(fd, "a", newline="")
         self.writer = csv.writer(self.file)
-        if new:
-            self.writer.writerow(fields)
-            self.file.flush()
 
     def write(self, row: list) -> None:
         self.writer.writerow(row)
@@ -138,7 +149,7 @@ def _row_steps(row: list[str], fields: tuple[str, ...]) -> int | None:
         return None
 
 
-def _cut_log(path: Path, fields: tuple[str, ...], steps: int) -> list[list[str]]:
+def cut_log(path: Path, fields: tuple[str, ...], steps: int) -> list[list[str]]:
     """Keep the rows of the CSV ``path`` logged at or before ``steps`` (rewritten atomically)."""
     if not path.is_file():
         return []
@@ -160,8 +171,8 @@ def _cut_log(path: Path, fields: tuple[str, ...], steps: int) -> list[list[str]]
 def cut_logs(out: Path, steps: int) -> tuple[float, int]:
     """Cut ``progress.csv`` and ``evaluations.csv`` back to ``steps``; the ``wall_s`` and
     ``episodes`` (swarm episodes) to continue from."""
-    progress = _cut_log(out / "progress.csv", PROGRESS_FIELDS, steps)
-    evals = _cut_log(out / "evaluations.csv", EVAL_FIELDS, steps)
+    progress = cut_log(out / "progress.csv", PROGRESS_FIELDS, steps)
+    evals = cut_log(out / "evaluations.csv", EVAL_FIELDS, steps)
     walls = [float(rows[-1][1]) for rows in (progress, evals) if rows]
     episodes = int(progress[-1][4]) if progress else 0
     return max(walls, default=0.0), episodes

@@ -6,9 +6,15 @@ holds, so trust it like a script. (Evaluation never does this: ``ModelPolicy.loa
 weights and the options without unpickling anything.)
 
 ``swarm-env train`` therefore signs every zip it writes (``checkpoints/*.zip`` and ``model.zip``)
-with an HMAC-SHA256 of its bytes, keyed by a per-user secret, in a sidecar ``<name>.zip.sig``;
-``--resume`` checks it before SB3 opens the file and otherwise refuses with a one-line error
-naming ``--trust-checkpoint`` (the explicit "I trust this file" switch).
+in a sidecar ``<name>.zip.sig``: an HMAC-SHA256, keyed by a per-user secret, over the file's
+bytes *and* what it is: its run (the random ``run_id`` of the run folder's ``run.json``, made by
+the run's first ``train``), its name and its step. The signature is computed over the bytes in
+memory before they are written, and ``--resume`` reads a checkpoint into memory once, checks the
+signature over those bytes and loads the model from the same bytes; so a file swapped on disk
+after the check, or rewritten through a temporary name, is never what runs. A checkpoint copied
+in from another run, or renamed, is refused like an unsigned one, with a one-line error naming
+``--trust-checkpoint`` (the explicit "I trust this file" switch). Signatures of earlier versions
+(``hmac-sha256 <digest>``, of the bytes alone) are refused the same way.
 
 The key: 32 random bytes (hex), created on first use with mode 0600 at
 ``$SWARM_ENV_KEY_FILE`` if set, else ``$XDG_CONFIG_HOME/swarm-env/checkpoint.key``, else
@@ -17,34 +23,47 @@ refused (``chmod 600`` it).
 
 What this protects against: a zip you downloaded, were sent, or found in a shared folder being
 resumed by mistake (no valid signature without your key), and a signed checkpoint that was
-changed afterwards (the HMAC covers every byte). What it does not: anyone who can read your key
-file (your account, root, a backup of your home) can sign anything; a file you pass with
-``--trust-checkpoint`` is not checked at all; and a signature says only that your own
-``swarm-env train`` wrote those bytes, not that the code that ran then was benign. Checkpoints
-copied to another machine or account need ``--trust-checkpoint`` there (or the same key).
+changed afterwards (the HMAC covers every byte), or moved between runs or names. What it does
+not: someone who can write the run folder can still delete or truncate files, copy another of
+your runs' folders over it whole (its ``run.json`` included), or put back an older checkpoint
+of the same run with its signature (a replay: the resume then goes on from that step); anyone
+who can read your key file (your account, root, a backup of your home) can sign anything; a
+file you pass with ``--trust-checkpoint`` is not checked at all; and a signature says only that
+your own ``swarm-env train`` wrote those bytes, not that the code that ran then was benign.
+Checkpoints copied to another machine or account need ``--trust-checkpoint`` there (or the
+same key).
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
+import json
 import os
+import re
 import secrets
 import stat
+import tempfile
 from pathlib import Path
 
 __all__ = [
     "KEY_ENV",
+    "RUN_FILE",
     "UntrustedCheckpoint",
     "key_path",
     "load_key",
+    "new_run_id",
+    "read_run_id",
+    "run_folder",
     "sign",
     "signature_path",
     "verify",
+    "write_private",
 ]
 
 KEY_ENV = "SWARM_ENV_KEY_FILE"
-SCHEME = "hmac-sha256"
+SCHEME = "hmac-sha256"  # the earlier signature, of the bytes alone: refused now (see `verify`)
 
 
 class UntrustedCheckpoint(ValueError):
@@ -109,27 +128,81 @@ def load_key(create: bool = False) -> bytes | None:
     return key
 
 
-def _digest(path: Path, key: bytes) -> str:
-    mac = hmac.new(key, digestmod=hashlib.sha256)
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            mac.update(block)
-    return mac.hexdigest()
+SCHEME_V2 = "swarm-env-sig/2"
+"""The signature of a file as one run's file of that name at that step (``sign``)."""
+MAX_SIDECAR_BYTES = 4096
+RUN_FILE = "run.json"
+"""The run folder's identity: ``{"run_id": <32 hex digits>}``, made by the run's first ``train``."""
+_RUN_ID = re.compile(r"[0-9a-f]{32}")
 
 
-def sign(path: str | Path, key: bytes, name: str | None = None) -> Path:
-    """Write the signature of the file ``path`` as the sidecar of ``name`` (default: ``path``),
-    atomically. ``name`` lets a writer sign its temporary file before renaming it into place."""
+def run_folder(path: str | Path) -> Path:
+    """The run folder a checkpoint belongs to: ``DIR`` for ``DIR/checkpoints/NAME`` and for
+    ``DIR/NAME`` (``model.zip``)."""
     path = Path(path)
-    target = signature_path(path.with_name(name) if name else path)
-    tmp = target.with_name(f".{target.name}.partial")
-    tmp.write_text(f"{SCHEME} {_digest(path, key)}\n")
-    os.replace(tmp, target)
+    return path.parent.parent if path.parent.name == "checkpoints" else path.parent
+
+
+def read_run_id(folder: str | Path) -> str | None:
+    """The run id recorded in ``folder/run.json``; None when there is none (or it is malformed)."""
+    try:
+        with open(Path(folder) / RUN_FILE, "rb") as f:
+            data = json.loads(f.read(MAX_SIDECAR_BYTES))
+    except (OSError, ValueError):
+        return None
+    run_id = data.get("run_id") if isinstance(data, dict) else None
+    return run_id if isinstance(run_id, str) and _RUN_ID.fullmatch(run_id) else None
+
+
+def new_run_id() -> str:
+    return secrets.token_hex(16)
+
+
+def _digest(key: bytes, data: bytes, run_id: str, name: str, step: int) -> str:
+    """HMAC-SHA256 of the file's SHA-256 with everything it is signed as."""
+    message = "\n".join((SCHEME_V2, run_id, name, str(int(step)), hashlib.sha256(data).hexdigest()))
+    return hmac.new(key, message.encode(), hashlib.sha256).hexdigest()
+
+
+def write_private(target: Path, data: bytes) -> Path:
+    """Write ``data`` to ``target`` atomically through a fresh temporary file beside it
+    (``mkstemp``: ``O_CREAT | O_EXCL``, so no planted name or link is ever opened or followed),
+    flushed to disk, then renamed over ``target`` (a link there is replaced, not followed)."""
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".partial")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
     return target
 
 
-def verify(path: str | Path) -> None:
-    """UntrustedCheckpoint unless ``path`` carries a valid signature of this user's key."""
+def sign(data: bytes, key: bytes, target: str | Path, run_id: str, step: int) -> Path:
+    """Write the sidecar of ``target`` (``<name>.sig``, atomically): the signature of ``data``
+    as the file ``target.name`` of the run ``run_id`` at agent step (or iteration) ``step``.
+    Sign the bytes you are about to write, from memory, never a file read back from disk."""
+    target = Path(target)
+    digest = _digest(key, data, run_id, target.name, step)
+    line = f"{SCHEME_V2} run={run_id} name={target.name} step={int(step)} {digest}\n"
+    return write_private(signature_path(target), line.encode())
+
+
+def _read_sidecar(sig: Path) -> str:
+    fd = os.open(sig, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    with os.fdopen(fd, "rb") as f:
+        return f.read(MAX_SIDECAR_BYTES).decode()
+
+
+def verify(data: bytes, path: str | Path, step: int, run_id: str | None = None) -> None:
+    """UntrustedCheckpoint unless ``data`` (the bytes read from ``path``, once, by the caller,
+    who then uses those same bytes) carries a valid signature of this user's key as the file
+    ``path.name`` of its run folder's run (``run_id``, default: ``read_run_id(run_folder(path))``)
+    at ``step``."""
     path = Path(path)
     hint = (
         "a checkpoint is code as much as data (resuming unpickles it); if you trust this file "
@@ -146,12 +219,40 @@ def verify(path: str | Path) -> None:
             f"{key_path()}); {hint}"
         )
     try:
-        scheme, _, digest = sig.read_text().strip().partition(" ")
+        fields = _read_sidecar(sig).split()
     except (OSError, UnicodeDecodeError):
         raise UntrustedCheckpoint(
             f"{path} was not signed by this user's `swarm-env train` (no {sig.name}); {hint}"
         ) from None
-    if scheme != SCHEME or not hmac.compare_digest(digest.encode(), _digest(path, key).encode()):
+    if fields[:1] == [SCHEME]:
+        raise UntrustedCheckpoint(
+            f"{path} carries a signature of an earlier swarm-env, which did not bind a file to "
+            f"its run, name and step; {hint}"
+        )
+    claims = dict(f.split("=", 1) for f in fields[1:-1] if "=" in f)
+    if fields[:1] != [SCHEME_V2] or len(fields) != 5 or set(claims) != {"run", "name", "step"}:
+        raise UntrustedCheckpoint(f"{path}: {sig.name} is not a swarm-env signature; {hint}")
+    run_id = read_run_id(run_folder(path)) if run_id is None else run_id
+    if run_id is None:
+        raise UntrustedCheckpoint(
+            f"{path} is not in a swarm-env training folder (no valid {RUN_FILE} in "
+            f"{run_folder(path)}), so it cannot be checked as one of its run's files; {hint}"
+        )
+    if claims["run"] != run_id:
+        raise UntrustedCheckpoint(
+            f"{path} was signed as a file of another run (run {claims['run']}; this folder's "
+            f"{RUN_FILE} says run {run_id}): copied in from elsewhere; {hint}"
+        )
+    if claims["name"] != path.name:
+        raise UntrustedCheckpoint(
+            f"{path} was signed as {claims['name']!r} (renamed since); {hint}"
+        )
+    if claims["step"] != str(int(step)):
+        raise UntrustedCheckpoint(
+            f"{path} was signed at step {claims['step']} but holds step {int(step)}; {hint}"
+        )
+    expected = _digest(key, data, run_id, path.name, step)
+    if not hmac.compare_digest(fields[-1].encode(), expected.encode()):
         raise UntrustedCheckpoint(
             f"{path} does not match its signature {sig.name} (changed since `swarm-env train` "
             f"wrote it, or signed with another key); {hint}"

@@ -53,7 +53,6 @@ scratch is: same config and seed, same model (``tests/test_training.py``).
 
 from __future__ import annotations
 
-import os
 import platform
 import sys
 import time
@@ -62,22 +61,39 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.results import write_json, write_text
+from swarm_env.results import (
+    OutputError,
+    _culprit,
+    prepare_out_dir,
+    release_out_dir,
+    write_json,
+    write_text,
+)
 from training import signing, tracking
 from training.config import ConfigError, TrainConfig
-from training.model_file import META_KEY, algorithm_class, env_options, read_data
-from training.model_policy import ModelPolicy, describe_actor, load_model, read_model_meta
+from training.model_file import (
+    META_KEY,
+    algorithm_class,
+    env_options,
+    read_bytes,
+    read_data,
+    read_meta,
+)
+from training.model_policy import ModelPolicy, describe_actor, load_model
 from training.run_logs import (
     EVAL_FIELDS,
     PROGRESS_FIELDS,
     CsvLog,
     Evaluator,
+    cut_log,
     cut_logs,
     write_eval_rows,
     write_progress_row,
 )
 
-__all__ = ["check_resumable", "find_checkpoint", "make_training_env", "train"]
+__all__ = [
+    "check_resumable", "find_checkpoint", "make_training_env", "read_resumable", "train",
+]  # fmt: skip
 
 # -- the environment ----------------------------------------------------------------------------
 
@@ -148,26 +164,39 @@ def full_radius_env(venv):
 # -- files --------------------------------------------------------------------------------------
 
 
-def _atomic_save(model, path: Path, key: bytes | None) -> Path:
-    """``model.save`` to a temporary file beside ``path``, signed (``key``), then renamed: never a
-    half-written zip, and a new checkpoint's signature is in place before the checkpoint."""
+def _atomic_save(model, path: Path, key: bytes | None, run_id: str) -> Path:
+    """``model.save`` into memory, its signature (``key``: of those bytes, as this run's file
+    ``path.name`` at the model's step) written, then the bytes written to a fresh temporary
+    file beside ``path`` (``mkstemp``: no planted name or link is opened or followed) and
+    renamed over it: never a half-written zip, never a signature of bytes read back from disk,
+    and a new checkpoint's signature is in place before the checkpoint."""
+    import io
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.partial.zip")
-    model.save(tmp)
+    buffer = io.BytesIO()
+    model.save(buffer)
+    data = buffer.getvalue()
     if key is not None:
-        signing.sign(tmp, key, name=path.name)
+        signing.sign(data, key, path, run_id, model.num_timesteps)
     else:
         signing.signature_path(path).unlink(missing_ok=True)
-    os.replace(tmp, path)
+    signing.write_private(path, data)
     return path
 
 
+# Hidden partial files a killed run left: ``signing.write_private``'s ``.NAME.XXXXXXXX.partial``,
+# and the fixed names earlier versions used (``.NAME.partial.zip``, ``.NAME.zip.sig.partial``).
+_PARTIALS = (".*.partial", ".*.partial.zip", ".*.sig.partial")
+
+
 def _remove_partials(out: Path) -> None:
-    """Hidden partial files a killed run left (``.NAME.partial.zip``, ``.NAME.zip.sig.partial``)."""
+    """Remove the hidden partial files a killed run left (a link among them: the link only)."""
     for folder in (out, out / "checkpoints"):
-        if folder.is_dir():
-            for leftover in (*folder.glob(".*.partial.zip"), *folder.glob(".*.sig.partial")):
-                leftover.unlink(missing_ok=True)
+        if folder.is_dir() and not folder.is_symlink():
+            for pattern in _PARTIALS:
+                for leftover in folder.glob(pattern):
+                    if leftover.is_symlink() or leftover.is_file():
+                        leftover.unlink(missing_ok=True)
 
 
 def _signing_key() -> bytes | None:
@@ -210,14 +239,27 @@ def find_checkpoint(spec: str | Path) -> Path:
     return path
 
 
-def check_resumable(checkpoint: Path, trust: bool = False) -> dict[str, Any]:
-    """The ``swarm_env`` block of ``checkpoint`` once it may be resumed from: readable (without
-    unpickling) and signed by this user's ``swarm-env train``, or ``trust``. ValueError (an
+def read_resumable(checkpoint: Path, trust: bool = False) -> tuple[bytes, dict[str, Any]]:
+    """``(bytes, swarm_env block)`` of ``checkpoint`` once it may be resumed from: read into
+    memory once (the caller loads the model from these bytes, never from the file again),
+    readable without unpickling, and signed by this user's ``swarm-env train`` as this file of
+    its run folder's run at its step (``training.signing``), or ``trust``. ValueError (an
     ``UntrustedCheckpoint`` for the signature) otherwise."""
-    meta = read_model_meta(checkpoint)
+    checkpoint = Path(checkpoint)
+    blob = read_bytes(checkpoint)
+    data = read_data(checkpoint, blob)
+    meta = read_meta(checkpoint, blob)
     if not trust:
-        signing.verify(checkpoint)
-    return meta
+        steps = data.get("num_timesteps")
+        if isinstance(steps, bool) or not isinstance(steps, int):
+            raise ValueError(f"{checkpoint} holds no step count (num_timesteps)")
+        signing.verify(blob, checkpoint, steps)
+    return blob, meta
+
+
+def check_resumable(checkpoint: Path, trust: bool = False) -> dict[str, Any]:
+    """The ``swarm_env`` block of ``checkpoint`` once it may be resumed (``read_resumable``)."""
+    return read_resumable(checkpoint, trust)[1]
 
 
 def _timesteps_of(path: Path) -> int:
@@ -229,8 +271,8 @@ def _timesteps_of(path: Path) -> int:
 
 
 def _monitor_callback(
-    cfg, out: Path, evaluator, append: bool, progress: bool, start_wall: float, key, episodes=0,
-    wandb_run=None,
+    cfg, out: Path, evaluator, append: bool, progress: bool, start_wall: float, key, run_id,
+    episodes=0, wandb_run=None,
 ):  # fmt: skip
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm.auto import tqdm
@@ -261,6 +303,7 @@ def _monitor_callback(
             self.rollout_start, self.collecting = t, False
             every = cfg.eval_every
             self.next_eval = (t // every + 1) * every if every else None
+            self.last_eval = None  # the step of the latest evaluation
             self.last = (t, time.perf_counter(), self._env_seconds())
             self.paused = 0.0  # seconds spent evaluating since the last row
             self.bar = tqdm(
@@ -303,7 +346,7 @@ def _monitor_callback(
             t = self.num_timesteps
             self.rollout_start, self.collecting = t, True
             if self.checkpoint_due:
-                _atomic_save(self.model, out / "checkpoints" / f"step_{t:010d}.zip", key)
+                _atomic_save(self.model, out / "checkpoints" / f"step_{t:010d}.zip", key, run_id)
                 self.checkpoint_due = False
 
         def _on_rollout_end(self) -> None:
@@ -330,11 +373,19 @@ def _monitor_callback(
             self.last, self.paused = (t, now, env_s), 0.0
             self.bar.set_postfix_str(f"{steps / busy:,.0f} steps/s")
 
-        def evaluate_now(self, compare_with=()) -> dict:
+        def evaluate_now(self, compare_with=(), final: bool = False) -> dict:
             start = time.perf_counter()
             policy = ModelPolicy.from_model(self.model, evaluator.meta, label="model")
             result = evaluator(policy, compare_with)
-            write_eval_rows(self.evals, self.logger, self.num_timesteps, start_wall, result)
+            t = self.num_timesteps
+            if final and self.last_eval == t:
+                # An evaluation at this step ran before the last update (total_timesteps a
+                # multiple of eval_every): the final model's rows replace it, one row a step.
+                self.evals.close()
+                cut_log(out / "evaluations.csv", EVAL_FIELDS, t - 1)
+                self.evals = CsvLog(out / "evaluations.csv", EVAL_FIELDS, append=True)
+            write_eval_rows(self.evals, self.logger, t, start_wall, result)
+            self.last_eval = t
             self.paused += time.perf_counter() - start
             return result
 
@@ -353,24 +404,86 @@ def _monitor_callback(
 # -- the pipeline -------------------------------------------------------------------------------
 
 
-def _resume_point(resume, meta: dict, trust_checkpoint: bool) -> Path:
-    """The checkpoint to resume from: readable, signed (or trusted) and of this config's algo
-    and options (ValueError / ConfigError naming the difference)."""
+RESUME_MAY_CHANGE = (
+    "total_timesteps", "checkpoint_every", "log_every", "eval_every", "eval_runs", "eval_rounds",
+    "eval_group", "eval_seed", "tensorboard", "wandb", "torch_threads",
+)  # fmt: skip
+"""The config keys a resumed run may change (they are applied as they are recorded); every
+other key is what the model trains with, so ``--resume`` refuses a change to it."""
+
+
+def _training_config(resolved: dict) -> dict:
+    """The part of a resolved config a resumed run keeps (stored in every checkpoint), in the
+    form the zip's JSON gives back."""
+    import json
+
+    kept = {k: v for k, v in resolved.items() if k not in (*RESUME_MAY_CHANGE, "setting")}
+    return json.loads(json.dumps(kept))
+
+
+def _changed_keys(saved: Any, now: dict, prefix: str = "") -> list[str]:
+    """The dotted keys where ``now`` differs from ``saved``."""
+    if not isinstance(saved, dict) or not isinstance(now, dict):
+        return [prefix.rstrip(".")] if saved != now else []
+    out = []
+    for key in sorted(set(saved) | set(now), key=str):
+        out += _changed_keys(saved.get(key), now.get(key), f"{prefix}{key}.")
+    return out
+
+
+def _resume_point(resume, meta: dict, trust_checkpoint: bool, config: dict):
+    """``(checkpoint, its bytes)`` to resume from: read once, signed (or trusted), of this
+    config's algo and options, and trained with this config's hyperparameters (ValueError /
+    ConfigError naming the difference)."""
     checkpoint = find_checkpoint(resume)
-    saved = check_resumable(checkpoint, trust_checkpoint)  # ValueError if not
+    blob, saved = read_resumable(checkpoint, trust_checkpoint)  # ValueError if not
     same = saved.get("full_radius", False) == meta["full_radius"]
     if saved["algo"] != meta["algo"] or saved["env"] != meta["env"] or not same:
         raise ConfigError(
             f"checkpoint {checkpoint} was trained with algo {saved['algo']!r} and env "
             f"{saved['env']}; this config has algo {meta['algo']!r} and env {meta['env']}"
         )
-    return checkpoint
+    if isinstance(saved.get("config"), dict):  # written since the run's config was stored
+        changed = _changed_keys(saved["config"], config)
+        if changed:
+            raise ConfigError(
+                f"--resume: checkpoint {checkpoint} was trained with other values of "
+                f"{', '.join(changed)} than this config's; a resumed run trains on with the "
+                f"checkpoint's, so resume with the run's own config (its config.yaml), or train "
+                f"from scratch into a new --out (only {', '.join(RESUME_MAY_CHANGE)} may change)"
+            )
+    return checkpoint, blob
 
 
-def _make_model(cfg: TrainConfig, venv, meta: dict, checkpoint: Path | None, tensorboard):
-    """The model to train: loaded from ``checkpoint`` (seeded for its step), or a new one."""
-    if checkpoint is not None:
-        model = load_model(checkpoint, env=venv, tensorboard_log=tensorboard)
+def _check_out(out: Path, checkpoint: Path | None) -> None:
+    """ConfigError unless ``out`` may take this run: a fresh run an empty folder, a resumed one
+    its checkpoint's own run folder or an empty one (never two runs mixed in one folder)."""
+    try:
+        entries = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+    except OSError:
+        return  # not there yet (train makes it) or unreadable (the first write says so)
+    if not entries:
+        return
+    shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
+    if checkpoint is None:
+        raise ConfigError(
+            f"--out {out} is not empty (it holds {shown}): a fresh run never mixes with another; "
+            f"continue the run there with --resume {out}, or choose a new --out"
+        )
+    if signing.run_folder(checkpoint).resolve() != out.resolve():
+        raise ConfigError(
+            f"--out {out} is not empty (it holds {shown}) and is not the run folder of the "
+            f"checkpoint {checkpoint}: resume into {signing.run_folder(checkpoint)} or into a "
+            "new --out"
+        )
+
+
+def _make_model(cfg: TrainConfig, venv, meta: dict, resumed: tuple | None, tensorboard):
+    """The model to train: loaded from the checkpoint's bytes (``resumed``: ``(path, bytes)``,
+    read and checked before; the file is not opened again), seeded for its step, or a new one."""
+    if resumed is not None:
+        checkpoint, blob = resumed
+        model = load_model(checkpoint, env=venv, blob=blob, tensorboard_log=tensorboard)
         model.set_random_seed(cfg.seed + model.num_timesteps)
         return model
     try:
@@ -425,26 +538,49 @@ def train(
     import yaml
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    resolved = {"setting": setting, **cfg.to_dict()}
     meta = {
         "algo": cfg.algo, "env": env_options(cfg.env), "full_radius": cfg.full_radius,
         "setting": setting, "format": 2, **({"sizes": cfg.sizes} if cfg.sizes else {}),
+        "config": _training_config(resolved),
     }  # fmt: skip
-    checkpoint = None if resume is None else _resume_point(resume, meta, trust_checkpoint)
-    key = _signing_key()
-    _remove_partials(out)
-    torch.set_num_threads(cfg.torch_threads)
-    resolved = {"setting": setting, **cfg.to_dict()}
-    write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
-    with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wandb_run:
-        return _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_run)
+    resumed = None
+    if resume is not None:
+        resumed = _resume_point(resume, meta, trust_checkpoint, meta["config"])
+    try:
+        prepare_out_dir(out)  # locked (again, under the CLI) until this run ends
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    try:
+        _check_out(out, None if resumed is None else resumed[0])
+        key = _signing_key()
+        _remove_partials(out)
+        run_id = signing.read_run_id(out)
+        if run_id is None:  # this run's identity, which its signatures carry
+            run_id = signing.new_run_id()
+            write_json(out / signing.RUN_FILE, {"run_id": run_id})
+        torch.set_num_threads(cfg.torch_threads)
+        write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
+        with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wandb_run:
+            return _train(
+                cfg, out, setting, meta, resumed, (key, run_id), progress, command, wandb_run
+            )
+    except OSError as err:  # a full disk, a folder made read-only: one line, no traceback
+        raise OutputError(
+            f"cannot write {_culprit(err)} in {out}: {err.strerror or err}; what the run wrote "
+            f"so far is there (resume with --resume {out})"
+        ) from None
+    finally:
+        release_out_dir(out)
 
 
-def _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_run) -> dict:
+def _train(cfg, out, setting, meta, resumed, signer, progress, command, wandb_run) -> dict:
     """``train`` from the environment on, with the W&B run (or None) started."""
+    key, run_id = signer
+    checkpoint = None if resumed is None else resumed[0]
     venv = make_training_env(cfg)
     wall, episodes = 0.0, 0
-    model = _make_model(cfg, venv, meta, checkpoint, tracking.tensorboard_dir(cfg.tensorboard, out))
+    model = _make_model(cfg, venv, meta, resumed, tracking.tensorboard_dir(cfg.tensorboard, out))
     done = model.num_timesteps
     if checkpoint is not None:
         wall, episodes = cut_logs(out, done)
@@ -455,8 +591,8 @@ def _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_ru
     start = time.perf_counter()
     # The CSVs' clock: a resumed run goes on from the last row it kept.
     monitor = _monitor_callback(
-        cfg, out, evaluator, checkpoint is not None, progress, start - wall, key, episodes,
-        wandb_run,
+        cfg, out, evaluator, checkpoint is not None, progress, start - wall, key, run_id,
+        episodes, wandb_run,
     )  # fmt: skip
     remaining = max(cfg.total_timesteps - done, 0)
     from baselines.evaluate import COMPARED
@@ -469,10 +605,13 @@ def _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_ru
                 tb_log_name="run",
             )  # fmt: skip
         train_seconds = time.perf_counter() - start
-        if hasattr(monitor, "progress"):  # it learned: the final row and evaluation
-            if model.num_timesteps > monitor.last[0]:
-                monitor.log_row()
-            final = monitor.evaluate_now(COMPARED)
+        learned = hasattr(monitor, "progress")
+        if learned and model.num_timesteps > monitor.last[0]:  # the final row
+            monitor.log_row()
+        # The model before its final evaluation: an evaluation that fails leaves it saved.
+        _atomic_save(model, out / "model.zip", key, run_id)
+        if learned:
+            final = monitor.evaluate_now(COMPARED, final=True)
         else:  # nothing left to learn
             final = evaluator(ModelPolicy.from_model(model, meta, label="model"), COMPARED)
     except KeyboardInterrupt:
@@ -480,13 +619,12 @@ def _train(cfg, out, setting, meta, checkpoint, key, progress, command, wandb_ru
         if hasattr(monitor, "collecting"):
             model.num_timesteps = monitor.resume_point()  # the collected part is discarded
         steps = model.num_timesteps
-        _atomic_save(model, out / "checkpoints" / f"interrupted_{steps:010d}.zip", key)
+        _atomic_save(model, out / "checkpoints" / f"interrupted_{steps:010d}.zip", key, run_id)
         raise
     finally:
         if remaining and hasattr(model, "_logger"):  # `learn` configured it: close its files
             model.logger.close()
     monitor.close()
-    _atomic_save(model, out / "model.zip", key)
     evaluation = {k: v for k, v in final.items() if k not in ("per_run", "series")}
     write_json(out / "evaluation.json", evaluation)
     summary = _summary(cfg, setting, model, venv, done, train_seconds, checkpoint, command, final)
