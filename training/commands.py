@@ -89,6 +89,8 @@ def cmd_train(args) -> int:
             file=sys.stderr,
         )
         return 130
+    finally:
+        release_out_dir(out)  # the run is over: its lock file goes
     print(
         f"trained {setting} ({summary['algo']}, {summary['vec_env']} vec env, "
         f"{summary['num_envs']} slots): {summary['trained_timesteps']:,} agent steps in "
@@ -114,7 +116,6 @@ def cmd_train(args) -> int:
         if (out / tracker).is_dir():
             written.append(f"{tracker}/")
     print(f"wrote {out}: {', '.join(written)}")
-    release_out_dir(out)  # the run is over: its lock file goes
     return 0
 
 
