@@ -360,12 +360,10 @@ def test_one_evaluation_a_step_and_the_model_saved_before_the_final_one(tmp_path
 def test_a_full_disk_is_one_line(tmp_path, monkeypatch, capsys):
     import errno
 
-    import training.train as pipeline
-
-    def full(path, data):
+    def full(path, write, binary=False):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
-    monkeypatch.setattr(pipeline, "write_json", full)
+    monkeypatch.setattr(results, "_atomic", full)  # every result file: the first write fails
     code, err = cli_train(tmp_path / "out", capsys=capsys)
     assert code == 2 and len(err.splitlines()) == 1, err
     assert "No space left on device" in err and "run.json" in err, err

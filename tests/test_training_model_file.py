@@ -289,3 +289,28 @@ def test_a_model_with_unexpected_layers_is_refused(model_zip, tmp_path):
         write_zip(tmp_path / "layers.zip", dict(contents, **{"policy.pth": blob.getvalue()}))
         with pytest.raises(ValueError, match=message):
             ModelPolicy.load(tmp_path / "layers.zip")
+
+
+def test_a_pickle_in_the_weights_is_refused_in_one_line_of_ours(model_zip, tmp_path, capsys):
+    """Torch's restricted reader refuses it with many lines that suggest weights_only=False
+    (which would run it); the refusal is one line of ours that never does."""
+    import io
+
+    import torch
+
+    marker = tmp_path / "code-ran"
+    contents = members(model_zip)
+    blob = io.BytesIO()
+    torch.save({"mlp_extractor.policy_net.0.weight": _Payload(f"open({str(marker)!r}, 'w')")}, blob)
+    write_zip(tmp_path / "pickled.zip", dict(contents, **{"policy.pth": blob.getvalue()}))
+    with pytest.raises(ValueError) as err:
+        ModelPolicy.load(tmp_path / "pickled.zip")
+    message = str(err.value)
+    assert len(message.splitlines()) == 1 and "weights_only" not in message, message
+    assert "restricted reader" in message and "Unsupported global" in message, message
+    code = main(["evaluate", "--policy", str(tmp_path / "pickled.zip"), "--topology", "sparse",
+                 "--n-agents", "6", "--runs", "2", "--rounds", "2", "--no-progress",
+                 "--out", str(tmp_path / "eval")])  # fmt: skip
+    err_text = capsys.readouterr().err.strip()
+    assert code == 2 and len(err_text.splitlines()) == 1 and "weights_only" not in err_text
+    assert not marker.exists()

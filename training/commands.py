@@ -145,7 +145,7 @@ def cmd_train_rllib(args) -> int:
             command=_train_command(args), address=args.address,
             trust_checkpoint=args.trust_checkpoint,
         )  # fmt: skip
-    except ValueError as err:
+    except (ValueError, OutputError) as err:
         raise UsageError(str(err)) from None
     except KeyboardInterrupt:
         print(
@@ -154,6 +154,8 @@ def cmd_train_rllib(args) -> int:
             file=sys.stderr,
         )
         return 130
+    finally:
+        release_out_dir(out)  # the run is over: its lock file goes
     print(
         f"trained {setting} (rllib_ppo, {summary['num_env_runners']} env runners): "
         f"{summary['iterations']} iterations, {summary['trained_timesteps']:,} agent steps in "

@@ -69,7 +69,14 @@ from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 from ray.tune.registry import register_env
 
-from swarm_env.results import write_json, write_text
+from swarm_env.results import (
+    OutputError,
+    _culprit,
+    prepare_out_dir,
+    release_out_dir,
+    write_json,
+    write_text,
+)
 from training import numpy_policy, signing, tracking
 from training.config import ConfigError
 from training.model_file import env_options
@@ -79,7 +86,10 @@ from training.run_logs import (
     PROGRESS_FIELDS,
     CsvLog,
     Evaluator,
+    changed_keys,
+    check_out,
     cut_logs,
+    run_identity,
     write_eval_rows,
     write_progress_row,
 )
@@ -100,6 +110,19 @@ ENV_NAME = "swarm_env"
 MODULE_ID = "shared"
 META_FILE = "swarm_env.json"
 MANIFEST = "swarm_env_manifest.json"
+RESUME_MAY_CHANGE = (
+    "iterations", "total_timesteps", "checkpoint_every", "eval_every", "eval_runs",
+    "eval_rounds", "eval_group", "eval_seed", "tensorboard", "wandb", "torch_threads",
+    "num_env_runners",
+)  # fmt: skip
+"""The config keys a resumed run may change (applied as recorded); ``--resume`` refuses a
+change to any other (what the module trains with)."""
+
+
+def _training_config(resolved: dict) -> dict:
+    """The part of a resolved config a resumed run keeps (in every checkpoint's state)."""
+    kept = {k: v for k, v in resolved.items() if k not in (*RESUME_MAY_CHANGE, "setting")}
+    return json.loads(json.dumps(kept))
 
 
 # -- the environment ----------------------------------------------------------------------------
@@ -265,25 +288,46 @@ def _hashes(path: Path) -> dict[str, str]:
     return out
 
 
-def _save_checkpoint(algo, out: Path, state: dict, key: bytes | None) -> Path:
-    """``algo.save_to_path`` into ``checkpoints/iter_<K>``, the step counts beside it, every
-    file's hash in a signed manifest; written under a hidden name, then renamed."""
-    final = out / "checkpoints" / f"iter_{state['iteration']:06d}"
-    tmp = final.with_name(f".{final.name}.partial")
+def _save_checkpoint(algo, out: Path, state: dict, signer: tuple) -> Path:
+    """``algo.save_to_path`` into a private temporary folder outside the run (``mkdtemp``), the
+    step counts beside it, every file's hash in a manifest signed from memory (``signer``:
+    ``(key or None, run_id)``; as ``iter_<K>/swarm_env_manifest.json`` of this run at iteration
+    K); then copied into a fresh hidden folder beside ``checkpoints/iter_<K>`` (``mkdtemp``:
+    no planted name or link is written through) and renamed into place. So what is signed is
+    what RLlib wrote, never something put into the run folder meanwhile."""
     import shutil
+    import tempfile
 
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.parent.mkdir(parents=True, exist_ok=True)
-    algo.save_to_path(str(tmp.resolve()))
-    (tmp / META_FILE).write_text(json.dumps(state, indent=1) + "\n")
-    manifest = tmp / MANIFEST
-    manifest.write_text(json.dumps({"sha256": _hashes(tmp)}, indent=1) + "\n")
-    if key is not None:
-        signing.sign(manifest, key)
-    if final.exists():
+    key, run_id = signer
+    final = out / "checkpoints" / f"iter_{state['iteration']:06d}"
+    final.parent.mkdir(parents=True, exist_ok=True)
+    private = Path(tempfile.mkdtemp(prefix="swarm-env-rllib-"))
+    try:
+        saved = private / "checkpoint"
+        algo.save_to_path(str(saved))
+        (saved / META_FILE).write_text(json.dumps(state, indent=1) + "\n")
+        manifest = (json.dumps({"sha256": _hashes(saved)}, indent=1) + "\n").encode()
+        (saved / MANIFEST).write_bytes(manifest)
+        if key is not None:
+            name = f"{final.name}/{MANIFEST}"
+            signing.sign(manifest, key, saved / MANIFEST, run_id, state["iteration"], name=name)
+        tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.", suffix=".partial"))
+        shutil.copytree(saved, tmp, dirs_exist_ok=True)
+        os.chmod(tmp, 0o777 & ~_umask())
+    finally:
+        shutil.rmtree(private, ignore_errors=True)
+    if final.is_symlink() or final.is_file():
+        final.unlink()
+    elif final.exists():
         shutil.rmtree(final)
     os.replace(tmp, final)
     return final
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def find_rllib_checkpoint(spec: str | Path) -> Path:
@@ -298,24 +342,69 @@ def find_rllib_checkpoint(spec: str | Path) -> Path:
     return found[-1]
 
 
-def check_rllib_resumable(checkpoint: Path, trust: bool = False) -> dict[str, Any]:
-    """The checkpoint's ``swarm_env.json`` once it may be restored: its manifest signed by this
-    user's ``swarm-env train`` and every file matching it (or ``trust``); ValueError otherwise."""
+def private_checkpoint(checkpoint: Path, trust: bool = False) -> tuple[Path, dict[str, Any]]:
+    """``(copy, state)``: ``checkpoint`` copied into a private temporary folder outside the run
+    (``mkdtemp``, the caller removes it), and its ``swarm_env.json``, once the copy may be
+    restored: its manifest signed by this user's ``swarm-env train`` as this checkpoint of its
+    run folder's run at its iteration, and every file of the copy matching it (or ``trust``);
+    ValueError otherwise. Restore from the copy: what was checked is what RLlib reads, whatever
+    happens to the run folder meanwhile."""
+    import shutil
+    import tempfile
+
+    checkpoint = Path(checkpoint)
+    private = Path(tempfile.mkdtemp(prefix="swarm-env-rllib-"))
+    copy = private / "checkpoint"
     try:
-        state = json.loads((checkpoint / META_FILE).read_text())
+        try:
+            shutil.copytree(checkpoint, copy, symlinks=True)
+        except (OSError, shutil.Error) as err:
+            raise ValueError(f"{checkpoint} could not be read: {err}") from None
+        if any(p.is_symlink() for p in copy.rglob("*")):
+            raise ValueError(
+                f"{checkpoint} holds symbolic links, which no checkpoint swarm-env writes holds; "
+                "refused"
+            )
+        state = _read_state(checkpoint, copy)
+        if not trust:
+            manifest = (copy / MANIFEST).read_bytes() if (copy / MANIFEST).is_file() else b""
+            signing.verify(
+                manifest, checkpoint / MANIFEST, state["iteration"],
+                run_id=signing.read_run_id(checkpoint.parent.parent),
+                name=f"{checkpoint.name}/{MANIFEST}",
+                sidecar=signing.signature_path(copy / MANIFEST),
+            )  # fmt: skip  # UntrustedCheckpoint (a ValueError) names --trust-checkpoint
+            recorded = json.loads(manifest).get("sha256")
+            if recorded != _hashes(copy):
+                raise signing.UntrustedCheckpoint(
+                    f"{checkpoint}: its files do not match its signed manifest (changed since "
+                    "`swarm-env train` wrote it); resume with --trust-checkpoint if you trust it"
+                )
+    except BaseException:
+        shutil.rmtree(private, ignore_errors=True)
+        raise
+    return copy, state
+
+
+def _read_state(checkpoint: Path, copy: Path) -> dict[str, Any]:
+    try:
+        state = json.loads((copy / META_FILE).read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ValueError(f"{checkpoint / META_FILE} is not readable: {err}") from None
     if not isinstance(state, dict) or not {"iteration", "timesteps", "env"} <= set(state):
         raise ValueError(f"{checkpoint / META_FILE} is not a swarm-env RLlib checkpoint state")
-    if not trust:
-        manifest = checkpoint / MANIFEST
-        signing.verify(manifest)  # UntrustedCheckpoint (a ValueError) names --trust-checkpoint
-        recorded = json.loads(manifest.read_text()).get("sha256")
-        if recorded != _hashes(checkpoint):
-            raise signing.UntrustedCheckpoint(
-                f"{checkpoint}: its files do not match its signed manifest (changed since "
-                "`swarm-env train` wrote it); resume with --trust-checkpoint if you trust it"
-            )
+    if isinstance(state["iteration"], bool) or not isinstance(state["iteration"], int):
+        raise ValueError(f"{checkpoint / META_FILE} holds no iteration count")
+    return state
+
+
+def check_rllib_resumable(checkpoint: Path, trust: bool = False) -> dict[str, Any]:
+    """The checkpoint's ``swarm_env.json`` once it may be restored (``private_checkpoint``; the
+    copy it checked is removed)."""
+    import shutil
+
+    copy, state = private_checkpoint(checkpoint, trust)
+    shutil.rmtree(copy.parent, ignore_errors=True)
     return state
 
 
@@ -366,8 +455,7 @@ def train_rllib(
     unsigned (unless ``trust_checkpoint``) or of other options, and ConfigError for
     hyperparameters ``PPOConfig.training`` does not take, or when ``cfg.wandb`` is on and the
     W&B run cannot start."""
-    import torch
-    import yaml
+    import shutil
 
     out = Path(out)
     meta = {
@@ -377,25 +465,68 @@ def train_rllib(
         "setting": setting,
     }
     check_hyperparams(cfg)
-    checkpoint, saved = None, None
+    resolved = {"setting": setting, **cfg.to_dict()}
+    checkpoint, saved, restore = None, None, None
     if resume is not None:
         checkpoint = find_rllib_checkpoint(resume)
-        saved = check_rllib_resumable(checkpoint, trust_checkpoint)
-        if saved["env"] != meta["env"] or saved.get("full_radius") != cfg.full_radius:
-            raise ConfigError(
-                f"checkpoint {checkpoint} was trained with env {saved['env']}; "
-                f"this config has env {meta['env']}"
-            )
-    if address:
-        check_address(address)
-    config = build_config(cfg)
-    out.mkdir(parents=True, exist_ok=True)
+        restore, saved = private_checkpoint(checkpoint, trust_checkpoint)
+    try:
+        if saved is not None:
+            _check_saved(checkpoint, saved, meta, cfg, _training_config(resolved))
+        if address:
+            check_address(address)
+        config = build_config(cfg)
+        try:
+            prepare_out_dir(out)  # locked (again, under the CLI) until this run ends
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
+        try:
+            check_out(out, checkpoint)
+            resumed = None if checkpoint is None else (checkpoint, saved, restore)
+            return _run(cfg, out, setting, config, meta, resolved, resumed, progress, command,
+                        address)  # fmt: skip
+        except OSError as err:  # a full disk, a folder made read-only: one line
+            raise OutputError(
+                f"cannot write {_culprit(err)} in {out}: {err.strerror or err}; what the run "
+                f"wrote so far is there (resume with --resume {out})"
+            ) from None
+        finally:
+            release_out_dir(out)
+    finally:
+        if restore is not None:
+            shutil.rmtree(restore.parent, ignore_errors=True)
+
+
+def _check_saved(checkpoint: Path, saved: dict, meta: dict, cfg, fixed: dict) -> None:
+    """ConfigError unless the checkpoint's state was trained on this config's options and
+    hyperparameters (those a resume may not change)."""
+    if saved["env"] != meta["env"] or saved.get("full_radius") != cfg.full_radius:
+        raise ConfigError(
+            f"checkpoint {checkpoint} was trained with env {saved['env']}; "
+            f"this config has env {meta['env']}"
+        )
+    changed = changed_keys(saved["config"], fixed) if "config" in saved else []
+    if changed:
+        raise ConfigError(
+            f"--resume: checkpoint {checkpoint} was trained with other values of "
+            f"{', '.join(changed)} than this config's; a resumed run trains on with the "
+            f"checkpoint's, so resume with the run's own config (its config.yaml), or train "
+            f"from scratch into a new --out (only {', '.join(RESUME_MAY_CHANGE)} may change)"
+        )
+
+
+def _run(cfg, out, setting, config, meta, resolved, resumed, progress, command, address):
+    """``train_rllib`` once ``out`` is locked and may take the run: ``resumed`` is
+    ``(checkpoint, its state, the checked private copy to restore)`` or None."""
+    import torch
+    import yaml
+
     try:
         key = signing.load_key(create=True)
     except (OSError, ValueError) as err:
         print(f"warning: checkpoints will not be signed ({err})", file=sys.stderr)
         key = None
-    resolved = {"setting": setting, **cfg.to_dict()}
+    run_id = run_identity(out)
     write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
     torch.set_num_threads(cfg.torch_threads)
     state = {
@@ -404,14 +535,19 @@ def train_rllib(
         "episodes": 0,
         "env": meta["env"],
         "full_radius": cfg.full_radius,
+        "config": _training_config(resolved),
     }
-    if checkpoint is not None:
+    checkpoint, restore = None, None
+    if resumed is not None:
+        checkpoint, saved, restore = resumed
         state.update({k: saved[k] for k in ("iteration", "timesteps", "episodes")})
         tracking.purge_tensorboard(out, state["timesteps"])  # before the logger opens its writer
     with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wandb_run:
-        logger = tracking.trackers_logger(cfg.tensorboard, wandb_run, out, checkpoint is not None)
+        logger = tracking.trackers_logger(cfg.tensorboard, wandb_run, out, resumed is not None)
         try:
-            done = _train(cfg, out, config, meta, state, checkpoint, key, progress, address, logger)
+            done = _train(
+                cfg, out, config, meta, state, restore, (key, run_id), progress, address, logger
+            )
         finally:
             if logger is not None:
                 logger.close()
@@ -441,15 +577,16 @@ def train_rllib(
     return summary
 
 
-def _train(cfg, out, config, meta, state, checkpoint, key, progress, address, logger):
+def _train(cfg, out, config, meta, state, restore, signer, progress, address, logger):
     """``train_rllib`` from Ray's start to the final evaluation: ``(agent steps trained,
     seconds of training, the final evaluation)``. ``state`` (the checkpoint's counts, or zeros)
-    goes on; ``logger``: the trackers' (None: none)."""
+    goes on; ``restore``: the checked private copy of the checkpoint to restore (or None);
+    ``signer``: ``(key, run_id)``; ``logger``: the trackers' (None: none)."""
     from tqdm.auto import tqdm
 
     from baselines.evaluate import COMPARED
 
-    resumed = checkpoint is not None
+    resumed = restore is not None
     wall = cut_logs(out, state["timesteps"])[0] if resumed else 0.0
     evaluator = Evaluator(cfg, meta)
     log = CsvLog(out / "progress.csv", PROGRESS_FIELDS, append=resumed)
@@ -474,7 +611,7 @@ def _train(cfg, out, config, meta, state, checkpoint, key, progress, address, lo
     try:
         algo = config.build_algo()
         if resumed:
-            algo.restore_from_path(str(checkpoint.resolve()))
+            algo.restore_from_path(str(restore.resolve()))  # the copy checked, not the folder
         start = time.perf_counter()
         start_wall = start - wall  # the CSVs' clock: a resumed run goes on from its last row
         bar = tqdm(
@@ -497,7 +634,7 @@ def _train(cfg, out, config, meta, state, checkpoint, key, progress, address, lo
                 bar.update(1)
                 bar.set_postfix(steps=f"{state['timesteps']:,}", ret=row[5], diam=row[6])
                 if cfg.checkpoint_every and state["iteration"] % cfg.checkpoint_every == 0:
-                    _save_checkpoint(algo, out, state, key)
+                    _save_checkpoint(algo, out, state, signer)
                     last_saved = state["iteration"]
                 # The last iteration's evaluation is the final one, below.
                 if next_eval is not None and state["timesteps"] >= next_eval and not finished():
@@ -506,12 +643,12 @@ def _train(cfg, out, config, meta, state, checkpoint, key, progress, address, lo
                     next_eval = (state["timesteps"] // every + 1) * every
         except KeyboardInterrupt:
             bar.close()
-            _save_checkpoint(algo, out, state, key)
+            _save_checkpoint(algo, out, state, signer)
             raise
         bar.close()
         train_seconds = time.perf_counter() - start
         if last_saved != state["iteration"]:  # the final state, unless just saved
-            _save_checkpoint(algo, out, state, key)
+            _save_checkpoint(algo, out, state, signer)
         export_actor(algo.get_module(MODULE_ID), meta, out)
     finally:
         if algo is not None:

@@ -23,14 +23,15 @@ import io
 import os
 import time
 from pathlib import Path
+from typing import Any
 
-from swarm_env.results import write_csv, write_text
-from training import tracking
+from swarm_env.results import write_csv, write_json, write_text
+from training import signing, tracking
 from training.config import ConfigError
 
 __all__ = [
-    "EVAL_FIELDS", "PROGRESS_FIELDS", "CsvLog", "Evaluator", "cut_log", "cut_logs",
-    "write_eval_rows", "write_progress_row",
+    "EVAL_FIELDS", "PROGRESS_FIELDS", "CsvLog", "Evaluator", "changed_keys", "check_out",
+    "cut_log", "cut_logs", "run_identity", "write_eval_rows", "write_progress_row",
 ]  # fmt: skip
 
 PROGRESS_FIELDS = (
@@ -176,3 +177,49 @@ def cut_logs(out: Path, steps: int) -> tuple[float, int]:
     walls = [float(rows[-1][1]) for rows in (progress, evals) if rows]
     episodes = int(progress[-1][4]) if progress else 0
     return max(walls, default=0.0), episodes
+
+
+# -- the run folder -----------------------------------------------------------------------------
+
+
+def run_identity(out: Path) -> str:
+    """The run id of ``out`` (``run.json``), made and written if it has none: what every
+    signature of the run's checkpoints carries (``training.signing``)."""
+    run_id = signing.read_run_id(out)
+    if run_id is None:
+        run_id = signing.new_run_id()
+        write_json(out / signing.RUN_FILE, {"run_id": run_id})
+    return run_id
+
+
+def changed_keys(saved: Any, now: dict, prefix: str = "") -> list[str]:
+    """The dotted keys where ``now`` differs from ``saved``."""
+    if not isinstance(saved, dict) or not isinstance(now, dict):
+        return [prefix.rstrip(".")] if saved != now else []
+    out = []
+    for key in sorted(set(saved) | set(now), key=str):
+        out += changed_keys(saved.get(key), now.get(key), f"{prefix}{key}.")
+    return out
+
+
+def check_out(out: Path, checkpoint: Path | None) -> None:
+    """ConfigError unless ``out`` may take this run: a fresh run an empty folder, a resumed one
+    its checkpoint's own run folder or an empty one (never two runs mixed in one folder)."""
+    try:
+        entries = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+    except OSError:
+        return  # not there yet (train makes it) or unreadable (the first write says so)
+    if not entries:
+        return
+    shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
+    if checkpoint is None:
+        raise ConfigError(
+            f"--out {out} is not empty (it holds {shown}): a fresh run never mixes with another; "
+            f"continue the run there with --resume {out}, or choose a new --out"
+        )
+    if signing.run_folder(checkpoint).resolve() != out.resolve():
+        raise ConfigError(
+            f"--out {out} is not empty (it holds {shown}) and is not the run folder of the "
+            f"checkpoint {checkpoint}: resume into {signing.run_folder(checkpoint)} or into a "
+            "new --out"
+        )

@@ -182,13 +182,17 @@ def write_private(target: Path, data: bytes) -> Path:
     return target
 
 
-def sign(data: bytes, key: bytes, target: str | Path, run_id: str, step: int) -> Path:
+def sign(
+    data: bytes, key: bytes, target: str | Path, run_id: str, step: int, name: str | None = None
+) -> Path:
     """Write the sidecar of ``target`` (``<name>.sig``, atomically): the signature of ``data``
-    as the file ``target.name`` of the run ``run_id`` at agent step (or iteration) ``step``.
-    Sign the bytes you are about to write, from memory, never a file read back from disk."""
+    as the file ``name`` (default ``target.name``; no spaces) of the run ``run_id`` at agent
+    step (or iteration) ``step``. Sign the bytes you are about to write, from memory, never a
+    file read back from disk."""
     target = Path(target)
-    digest = _digest(key, data, run_id, target.name, step)
-    line = f"{SCHEME_V2} run={run_id} name={target.name} step={int(step)} {digest}\n"
+    name = target.name if name is None else name
+    digest = _digest(key, data, run_id, name, step)
+    line = f"{SCHEME_V2} run={run_id} name={name} step={int(step)} {digest}\n"
     return write_private(signature_path(target), line.encode())
 
 
@@ -198,17 +202,22 @@ def _read_sidecar(sig: Path) -> str:
         return f.read(MAX_SIDECAR_BYTES).decode()
 
 
-def verify(data: bytes, path: str | Path, step: int, run_id: str | None = None) -> None:
+def verify(
+    data: bytes, path: str | Path, step: int, run_id: str | None = None, name: str | None = None,
+    sidecar: str | Path | None = None,
+) -> None:  # fmt: skip
     """UntrustedCheckpoint unless ``data`` (the bytes read from ``path``, once, by the caller,
     who then uses those same bytes) carries a valid signature of this user's key as the file
-    ``path.name`` of its run folder's run (``run_id``, default: ``read_run_id(run_folder(path))``)
-    at ``step``."""
+    ``name`` (default ``path.name``) of its run folder's run (``run_id``, default:
+    ``read_run_id(run_folder(path))``) at ``step``. ``sidecar``: where the signature is read
+    (default: beside ``path``)."""
     path = Path(path)
+    name = path.name if name is None else name
     hint = (
         "a checkpoint is code as much as data (resuming unpickles it); if you trust this file "
         "like a script, resume with --trust-checkpoint"
     )
-    sig = signature_path(path)
+    sig = signature_path(path) if sidecar is None else Path(sidecar)
     try:
         key = load_key(create=False)
     except (OSError, ValueError) as err:
@@ -243,7 +252,7 @@ def verify(data: bytes, path: str | Path, step: int, run_id: str | None = None) 
             f"{path} was signed as a file of another run (run {claims['run']}; this folder's "
             f"{RUN_FILE} says run {run_id}): copied in from elsewhere; {hint}"
         )
-    if claims["name"] != path.name:
+    if claims["name"] != name:
         raise UntrustedCheckpoint(
             f"{path} was signed as {claims['name']!r} (renamed since); {hint}"
         )
@@ -251,7 +260,7 @@ def verify(data: bytes, path: str | Path, step: int, run_id: str | None = None) 
         raise UntrustedCheckpoint(
             f"{path} was signed at step {claims['step']} but holds step {int(step)}; {hint}"
         )
-    expected = _digest(key, data, run_id, path.name, step)
+    expected = _digest(key, data, run_id, name, step)
     if not hmac.compare_digest(fields[-1].encode(), expected.encode()):
         raise UntrustedCheckpoint(
             f"{path} does not match its signature {sig.name} (changed since `swarm-env train` "

@@ -85,8 +85,11 @@ from training.run_logs import (
     PROGRESS_FIELDS,
     CsvLog,
     Evaluator,
+    changed_keys,
+    check_out,
     cut_log,
     cut_logs,
+    run_identity,
     write_eval_rows,
     write_progress_row,
 )
@@ -421,16 +424,6 @@ def _training_config(resolved: dict) -> dict:
     return json.loads(json.dumps(kept))
 
 
-def _changed_keys(saved: Any, now: dict, prefix: str = "") -> list[str]:
-    """The dotted keys where ``now`` differs from ``saved``."""
-    if not isinstance(saved, dict) or not isinstance(now, dict):
-        return [prefix.rstrip(".")] if saved != now else []
-    out = []
-    for key in sorted(set(saved) | set(now), key=str):
-        out += _changed_keys(saved.get(key), now.get(key), f"{prefix}{key}.")
-    return out
-
-
 def _resume_point(resume, meta: dict, trust_checkpoint: bool, config: dict):
     """``(checkpoint, its bytes)`` to resume from: read once, signed (or trusted), of this
     config's algo and options, and trained with this config's hyperparameters (ValueError /
@@ -444,7 +437,7 @@ def _resume_point(resume, meta: dict, trust_checkpoint: bool, config: dict):
             f"{saved['env']}; this config has algo {meta['algo']!r} and env {meta['env']}"
         )
     if isinstance(saved.get("config"), dict):  # written since the run's config was stored
-        changed = _changed_keys(saved["config"], config)
+        changed = changed_keys(saved["config"], config)
         if changed:
             raise ConfigError(
                 f"--resume: checkpoint {checkpoint} was trained with other values of "
@@ -453,29 +446,6 @@ def _resume_point(resume, meta: dict, trust_checkpoint: bool, config: dict):
                 f"from scratch into a new --out (only {', '.join(RESUME_MAY_CHANGE)} may change)"
             )
     return checkpoint, blob
-
-
-def _check_out(out: Path, checkpoint: Path | None) -> None:
-    """ConfigError unless ``out`` may take this run: a fresh run an empty folder, a resumed one
-    its checkpoint's own run folder or an empty one (never two runs mixed in one folder)."""
-    try:
-        entries = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
-    except OSError:
-        return  # not there yet (train makes it) or unreadable (the first write says so)
-    if not entries:
-        return
-    shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
-    if checkpoint is None:
-        raise ConfigError(
-            f"--out {out} is not empty (it holds {shown}): a fresh run never mixes with another; "
-            f"continue the run there with --resume {out}, or choose a new --out"
-        )
-    if signing.run_folder(checkpoint).resolve() != out.resolve():
-        raise ConfigError(
-            f"--out {out} is not empty (it holds {shown}) and is not the run folder of the "
-            f"checkpoint {checkpoint}: resume into {signing.run_folder(checkpoint)} or into a "
-            "new --out"
-        )
 
 
 def _make_model(cfg: TrainConfig, venv, meta: dict, resumed: tuple | None, tensorboard):
@@ -552,13 +522,10 @@ def train(
     except ValueError as err:
         raise ConfigError(str(err)) from None
     try:
-        _check_out(out, None if resumed is None else resumed[0])
+        check_out(out, None if resumed is None else resumed[0])
         key = _signing_key()
         _remove_partials(out)
-        run_id = signing.read_run_id(out)
-        if run_id is None:  # this run's identity, which its signatures carry
-            run_id = signing.new_run_id()
-            write_json(out / signing.RUN_FILE, {"run_id": run_id})
+        run_id = run_identity(out)
         torch.set_num_threads(cfg.torch_threads)
         write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
         with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wandb_run:
