@@ -70,6 +70,7 @@ __all__ = [
     "prepare_out_file",
     "read_run",
     "release_out_dir",
+    "write_bytes",
     "write_csv",
     "write_json",
     "write_png",
@@ -132,6 +133,11 @@ def write_csv(path: str | os.PathLike, header: Sequence[str], rows: Iterable[Seq
 def write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text``, atomically."""
     return _atomic(Path(path), lambda f: f.write(text))
+
+
+def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data``, atomically."""
+    return _atomic(Path(path), lambda f: f.write(data), binary=True)
 
 
 def write_png(path: str | os.PathLike, fig, dpi: int = 120) -> Path:

@@ -323,7 +323,7 @@ def test_a_resume_with_other_hyperparameters_is_refused(finished, tmp_path, caps
     changed = tiny(hyperparams={**tiny().hyperparams, "n_epochs": 2, "learning_rate": 1e-3})
     with pytest.raises(ValueError, match="hyperparams.learning_rate, hyperparams.n_epochs than"):
         train(changed, run, resume=run, progress=False)
-    with pytest.raises(ValueError, match=r"other values of seed than .*its config\.yaml"):
+    with pytest.raises(ValueError, match=r"values of seed than .*config\.yaml lists them"):
         train(tiny(seed=3), run, resume=run, progress=False)
     assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
 

@@ -25,6 +25,7 @@ RLlib's env runner sends the environment for ``Box(-1, 1)`` with exploration off
 
 from __future__ import annotations
 
+import io
 import json
 import zipfile
 from pathlib import Path
@@ -33,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from baselines.policies import UnknownPolicyFormat
+from swarm_env.results import write_bytes, write_text
 from training.model_file import (
     ACTIVATIONS,
     MAX_TOTAL_BYTES,
@@ -108,10 +110,12 @@ def write(
         "log_std_clip": float(log_std_clip),
     }
     npz = folder / NPZ_NAME
-    tmp = folder / f".{NPZ_NAME}.partial.npz"
-    np.savez(tmp, **arrays)
-    (folder / JSON_NAME).write_text(json.dumps(description, indent=1) + "\n")
-    tmp.replace(npz)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    # Each by a fresh temporary name, renamed into place: a link planted in the folder is
+    # replaced, never written through.
+    write_text(folder / JSON_NAME, json.dumps(description, indent=1) + "\n")
+    write_bytes(npz, buffer.getvalue())
     return npz
 
 

@@ -86,8 +86,8 @@ from training.run_logs import (
     PROGRESS_FIELDS,
     CsvLog,
     Evaluator,
-    changed_keys,
     check_out,
+    check_same_training,
     cut_logs,
     run_identity,
     write_eval_rows,
@@ -505,19 +505,14 @@ def _check_saved(checkpoint: Path, saved: dict, meta: dict, cfg, fixed: dict) ->
             f"checkpoint {checkpoint} was trained with env {saved['env']}; "
             f"this config has env {meta['env']}"
         )
-    changed = changed_keys(saved["config"], fixed) if "config" in saved else []
-    if changed:
-        raise ConfigError(
-            f"--resume: checkpoint {checkpoint} was trained with other values of "
-            f"{', '.join(changed)} than this config's; a resumed run trains on with the "
-            f"checkpoint's, so resume with the run's own config (its config.yaml), or train "
-            f"from scratch into a new --out (only {', '.join(RESUME_MAY_CHANGE)} may change)"
-        )
+    check_same_training(checkpoint, saved.get("config"), fixed, RESUME_MAY_CHANGE)
 
 
 def _run(cfg, out, setting, config, meta, resolved, resumed, progress, command, address):
     """``train_rllib`` once ``out`` is locked and may take the run: ``resumed`` is
     ``(checkpoint, its state, the checked private copy to restore)`` or None."""
+    import shutil
+
     import torch
     import yaml
 
@@ -527,6 +522,11 @@ def _run(cfg, out, setting, config, meta, resolved, resumed, progress, command, 
         print(f"warning: checkpoints will not be signed ({err})", file=sys.stderr)
         key = None
     run_id = run_identity(out)
+    for leftover in (out / "checkpoints").glob(".iter_*.partial"):  # of a killed save
+        if leftover.is_symlink() or leftover.is_file():
+            leftover.unlink()
+        elif leftover.is_dir():
+            shutil.rmtree(leftover, ignore_errors=True)
     write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
     torch.set_num_threads(cfg.torch_threads)
     state = {

@@ -31,6 +31,7 @@ from training.config import ConfigError
 
 __all__ = [
     "EVAL_FIELDS", "PROGRESS_FIELDS", "CsvLog", "Evaluator", "changed_keys", "check_out",
+    "check_same_training",
     "cut_log", "cut_logs", "run_identity", "write_eval_rows", "write_progress_row",
 ]  # fmt: skip
 
@@ -190,6 +191,20 @@ def run_identity(out: Path) -> str:
         run_id = signing.new_run_id()
         write_json(out / signing.RUN_FILE, {"run_id": run_id})
     return run_id
+
+
+def check_same_training(checkpoint: Path, saved: Any, now: dict, may_change) -> None:
+    """ConfigError listing the keys where ``now`` (the part of the config a model trains with)
+    differs from ``saved`` (what the checkpoint stored; nothing to check when it stored none):
+    a resumed run trains on with the checkpoint's values, so a changed one would be a lie."""
+    changed = changed_keys(saved, now) if isinstance(saved, dict) else []
+    if changed:
+        raise ConfigError(
+            f"--resume: checkpoint {checkpoint} was trained with other values of "
+            f"{', '.join(changed)} than this config's; a resumed run trains on with the "
+            f"checkpoint's, so resume with the run's own values (its config.yaml lists them), "
+            f"or train from scratch into a new --out (only {', '.join(may_change)} may change)"
+        )
 
 
 def changed_keys(saved: Any, now: dict, prefix: str = "") -> list[str]:

@@ -85,8 +85,8 @@ from training.run_logs import (
     PROGRESS_FIELDS,
     CsvLog,
     Evaluator,
-    changed_keys,
     check_out,
+    check_same_training,
     cut_log,
     cut_logs,
     run_identity,
@@ -436,15 +436,7 @@ def _resume_point(resume, meta: dict, trust_checkpoint: bool, config: dict):
             f"checkpoint {checkpoint} was trained with algo {saved['algo']!r} and env "
             f"{saved['env']}; this config has algo {meta['algo']!r} and env {meta['env']}"
         )
-    if isinstance(saved.get("config"), dict):  # written since the run's config was stored
-        changed = changed_keys(saved["config"], config)
-        if changed:
-            raise ConfigError(
-                f"--resume: checkpoint {checkpoint} was trained with other values of "
-                f"{', '.join(changed)} than this config's; a resumed run trains on with the "
-                f"checkpoint's, so resume with the run's own config (its config.yaml), or train "
-                f"from scratch into a new --out (only {', '.join(RESUME_MAY_CHANGE)} may change)"
-            )
+    check_same_training(checkpoint, saved.get("config"), config, RESUME_MAY_CHANGE)
     return checkpoint, blob
 
 

@@ -214,3 +214,67 @@ def test_an_unreachable_address_is_a_one_line_error(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and f"--address 127.0.0.1:{port}: no Ray cluster reachable" in lines[0]
     assert not (tmp_path / "o" / "config.yaml").exists()
+
+
+def test_a_checkpoint_renamed_or_of_another_run_is_refused(run, tmp_path):
+    """A writer of the run folder renames a signed checkpoint to be the newest, or copies in one
+    of another run: its manifest's signature names the run and the folder, so both are refused
+    before Ray starts, and the logs stay as they were."""
+    from training import signing
+    from training.rllib_train import check_rllib_resumable, find_rllib_checkpoint
+
+    renamed = tmp_path / "renamed"
+    shutil.copytree(run, renamed)
+    (renamed / "checkpoints" / "iter_000002").rename(renamed / "checkpoints" / "iter_000099")
+    assert find_rllib_checkpoint(renamed).name == "iter_000099"
+    with pytest.raises(signing.UntrustedCheckpoint, match="renamed since"):
+        check_rllib_resumable(find_rllib_checkpoint(renamed))
+    other = tmp_path / "other"
+    shutil.copytree(run, other)
+    (other / signing.RUN_FILE).write_text(json.dumps({"run_id": signing.new_run_id()}))
+    with pytest.raises(signing.UntrustedCheckpoint, match="of another run"):
+        check_rllib_resumable(find_rllib_checkpoint(other))
+    before = (renamed / "progress.csv").read_bytes()
+    proc = _swarm_env("train", "--config", YAML, "--setting", "tiny", "--set", "iterations=3",
+                      "--resume", str(renamed), "--no-progress", "--out", str(renamed))  # fmt: skip
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "renamed since" in lines[0], proc.stderr
+    assert (renamed / "progress.csv").read_bytes() == before
+
+
+def test_the_restored_copy_is_the_checked_one_whatever_the_folder_does(run, tmp_path):
+    """``private_checkpoint`` checks a copy outside the run folder, and the resume restores that
+    copy: a file changed in the folder after the check does not reach it."""
+    from training.rllib_train import MANIFEST, _hashes, private_checkpoint
+
+    out = tmp_path / "run"
+    shutil.copytree(run, out)
+    checkpoint = out / "checkpoints" / "iter_000002"
+    copy, state = private_checkpoint(checkpoint)
+    try:
+        assert state["iteration"] == 2 and not copy.is_relative_to(out)
+        with open(checkpoint / "algorithm_state.pkl", "ab") as f:  # the swap, after the check
+            f.write(b"attacker")
+        recorded = json.loads((copy / MANIFEST).read_text())["sha256"]
+        assert _hashes(copy) == recorded != _hashes(checkpoint)
+    finally:
+        shutil.rmtree(copy.parent)
+
+
+def test_a_fresh_run_into_a_used_folder_is_refused_before_ray_starts(run, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(run, out)
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    proc = _swarm_env("train", "--config", YAML, "--setting", "tiny", "--no-progress",
+                      "--out", str(out))  # fmt: skip
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "is not empty" in lines[0], proc.stderr
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    # ...nor may a resume change what the module trains with.
+    proc = _swarm_env("train", "--config", YAML, "--setting", "tiny", "--set", "iterations=3",
+                      "--set", "hyperparams.lr=0.01", "--resume", str(out), "--no-progress",
+                      "--out", str(out))  # fmt: skip
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert "other values of hyperparams.lr" in lines[0], lines[0]
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
