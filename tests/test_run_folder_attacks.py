@@ -350,11 +350,17 @@ def test_one_evaluation_a_step_and_the_model_saved_before_the_final_one(tmp_path
     def fail(self, policy, compare_with=()):
         raise ValueError("evaluation failed")
 
+    small = tiny(total_timesteps=800, eval_every=0, checkpoint_every=0)
     monkeypatch.setattr(run_logs.Evaluator, "__call__", fail)
     with pytest.raises(ValueError, match="evaluation failed"):
-        train(tiny(total_timesteps=800, eval_every=0, checkpoint_every=0), tmp_path / "f",
-              progress=False)  # fmt: skip
+        train(small, tmp_path / "f", progress=False)
     assert check_resumable(tmp_path / "f" / "model.zip")["algo"] == "ppo"
+    assert column(tmp_path / "f" / "evaluations.csv", "timesteps") == []
+    # Resumed, it has nothing left to learn: it evaluates and writes the missing final row, once.
+    monkeypatch.undo()
+    for _ in range(2):
+        train(small, tmp_path / "f", resume=tmp_path / "f", progress=False)
+        assert column(tmp_path / "f" / "evaluations.csv", "timesteps") == [1536]
 
 
 def test_a_full_disk_is_one_line(tmp_path, monkeypatch, capsys):

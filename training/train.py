@@ -8,7 +8,10 @@
                             the resolved environment options and the actor's activation, layer
                             sizes and features extractor, so ``ModelPolicy.load`` and
                             ``swarm-env evaluate --policy DIR/model.zip`` need nothing else and
-                            unpickle nothing), written last, after the final rows of the CSVs
+                            unpickle nothing), written after the final row of
+                            ``progress.csv`` and before the final evaluation
+``run.json``                the run's random id (made by its first ``train``), which every
+                            signature of its zips carries
 ``config.yaml``             the resolved config (every field, defaults filled, overrides applied)
 ``progress.csv``            a row every ``log_every`` agent steps: ``timesteps``, ``wall_s``,
                             ``steps_per_s`` (agent steps per second of training, learning
@@ -27,8 +30,9 @@
                             ``interrupted_<timesteps>.zip`` on Ctrl-C (at the current rollout's
                             start: the part collected since is discarded); each written
                             atomically, so a killed run leaves its last checkpoint whole
-``*.zip.sig``               beside every zip: its HMAC-SHA256 under this user's key
-                            (``training.signing``), which ``resume`` checks
+``*.zip.sig``               beside every zip: its HMAC-SHA256 under this user's key, over its
+                            bytes, the run id, its name and step (``training.signing``), which
+                            ``resume`` checks
 ``train.json``              wall time, steps, throughput, the command, the versions
 ``learning_curve.png``      training episodes' final diameter and the evaluations against steps
 ``tensorboard/``            with ``tensorboard: true``: SB3's scalars and the CSVs' columns
@@ -43,12 +47,15 @@
 when that has at least as many steps, e.g. a finished run given a larger ``total_timesteps``)
 continues a run to its ``total_timesteps``. Resuming uses SB3's ``load``, which unpickles the
 file: a checkpoint is code as much as data, so ``resume`` refuses one that does not carry this
-user's signature unless ``trust_checkpoint=True`` (``--trust-checkpoint``). The CSVs in ``out``
-are cut back to the checkpoint's step (rows logged after it are dropped, rewritten atomically)
-and go on from there, ``wall_s`` and ``episodes`` continuing from the last row kept, so their
-step columns are those of an uninterrupted run. The swarms' states are not in a checkpoint: a
-resumed run starts fresh episodes, so it is not bit-identical to an uninterrupted one. A run from
-scratch is: same config and seed, same model (``tests/test_training.py``).
+user's signature unless ``trust_checkpoint=True`` (``--trust-checkpoint``); it reads the file
+once, checks those bytes and loads the model from them. ``out`` must be new or empty for a fresh
+run, and the checkpoint's own run folder (or new or empty) for a resumed one; a resume refuses
+a config that differs from the checkpoint's in anything but ``RESUME_MAY_CHANGE``. The CSVs in
+``out`` are cut back to the checkpoint's step (rows logged after it are dropped, rewritten
+atomically) and go on from there, ``wall_s`` and ``episodes`` continuing from the last row
+kept, so their step columns are those of an uninterrupted run. The swarms' states are not in a
+checkpoint: a resumed run starts fresh episodes, so it is not bit-identical to an uninterrupted
+one. A run from scratch is: same config and seed, same model (``tests/test_training.py``).
 """
 
 from __future__ import annotations
@@ -573,6 +580,7 @@ def _train(cfg, out, setting, meta, resumed, signer, progress, command, wandb_ru
             final = monitor.evaluate_now(COMPARED, final=True)
         else:  # nothing left to learn
             final = evaluator(ModelPolicy.from_model(model, meta, label="model"), COMPARED)
+            _final_rows_if_missing(out, done, start - wall, final)
     except KeyboardInterrupt:
         monitor.close()  # ends the progress bar's line first
         if hasattr(monitor, "collecting"):
@@ -593,6 +601,20 @@ def _train(cfg, out, setting, meta, resumed, signer, progress, command, wandb_ru
     plot_learning_curve(out)
     venv.close()
     return summary
+
+
+def _final_rows_if_missing(out: Path, steps: int, start_wall: float, final: dict) -> None:
+    """The final evaluation's rows, for a resume with nothing left to learn whose
+    ``evaluations.csv`` has none at ``steps`` (a run stopped between saving ``model.zip`` and
+    writing them); nothing when they are there (a finished run evaluated again)."""
+    rows = cut_log(out / "evaluations.csv", EVAL_FIELDS, steps)
+    if rows and rows[-1][0] == str(steps):
+        return
+    log = CsvLog(out / "evaluations.csv", EVAL_FIELDS, append=True)
+    try:
+        write_eval_rows(log, None, steps, start_wall, final)
+    finally:
+        log.close()
 
 
 def _resolve_hyperparams(cfg: TrainConfig, env: dict) -> dict[str, Any]:
