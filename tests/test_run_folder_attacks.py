@@ -226,6 +226,15 @@ def test_links_planted_at_every_name_a_run_writes_change_nothing_outside(
     for name, blob in kept.items():
         assert (tmp_path / f"{name}.outside").read_bytes() == blob
         assert not (run2 / name).is_symlink() and max(column(run2 / name, "timesteps")) >= 3000
+    # A folder the run writes into, planted as a link to one outside: refused before any work.
+    run3 = copy_run(finished, tmp_path, "run3")
+    elsewhere = tmp_path / "elsewhere"
+    (run3 / "checkpoints").rename(elsewhere)
+    (run3 / "checkpoints").symlink_to(elsewhere)
+    kept = {p.name: p.read_bytes() for p in elsewhere.iterdir()}
+    with pytest.raises(ValueError, match="checkpoints is a symbolic link"):
+        train(tiny(total_timesteps=7000), run3, resume=run3, progress=False)
+    assert {p.name: p.read_bytes() for p in elsewhere.iterdir()} == kept
 
 
 def test_a_log_link_planted_after_the_cut_is_refused(tmp_path, victim):

@@ -220,6 +220,12 @@ def changed_keys(saved: Any, now: dict, prefix: str = "") -> list[str]:
 def check_out(out: Path, checkpoint: Path | None) -> None:
     """ConfigError unless ``out`` may take this run: a fresh run an empty folder, a resumed one
     its checkpoint's own run folder or an empty one (never two runs mixed in one folder)."""
+    for folder in ("checkpoints", "tensorboard", "wandb"):  # what a run writes into
+        if (out / folder).is_symlink():
+            raise ConfigError(
+                f"{out / folder} is a symbolic link, which swarm-env never writes through; "
+                "remove it (a run makes its own folder)"
+            )
     try:
         entries = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
     except OSError:
