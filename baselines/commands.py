@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
 from baselines.outputs import (
     evaluate_summary,
@@ -192,10 +193,10 @@ def _names(text: str) -> list[str]:
 
 def cmd_leaderboard(args) -> int:
     from baselines.leaderboard import (
-        MODELS_DIR,
         LeaderboardConfig,
         leaderboard_entries,
         leaderboard_memory,
+        models_found,
         run_leaderboard,
         summary,
         write_leaderboard,
@@ -208,9 +209,11 @@ def cmd_leaderboard(args) -> int:
         )  # fmt: skip
         if args.models is not None and not os.path.isdir(args.models):
             raise ValueError(f"--models {args.models!r} is not a folder")
-        entries = leaderboard_entries(args.policies, args.models or MODELS_DIR)
+        entries = leaderboard_entries(args.policies, args.models)
     except ValueError as err:
         raise UsageError(str(err)) from None
+    if args.policies is None:  # every model: say which were found, and where
+        print(f"swarm-env leaderboard: {models_found(args.models)}", file=sys.stderr)
     check_memory(
         leaderboard_memory(config, entries, args.workers),
         f"leaderboard with --runs {args.runs} --runs-large {args.runs_large} --rounds "
@@ -328,8 +331,9 @@ def add_evaluate(sub) -> None:
     p.add_argument(
         "--policy",
         required=True,
-        help="a baseline (random, alpha[=A], ballistic, tumble, centroid, stay) or a "
-        "trained model.zip or RLlib run folder (policy_numpy.npz)",
+        help="a baseline (random, alpha[=A], ballistic, tumble, centroid, stay), a shipped "
+        "model by name (any-n, sparse-n10, sparse-n10-unshielded), or a trained model.zip or "
+        "RLlib run folder (policy_numpy.npz)",
     )
     p.add_argument(
         "--topology",
@@ -394,7 +398,7 @@ def add_leaderboard(sub) -> None:
     p.add_argument(
         "--models", default=None,
         help="the folder of shipped models: each subfolder holding a model.zip or "
-        "policy_numpy.npz is one [training/models]",
+        "policy_numpy.npz is one [the installed package's shipped models, training/models]",
     )  # fmt: skip
     run_options(p)
     p.set_defaults(func=cmd_leaderboard)
@@ -521,8 +525,9 @@ def add_render(sub) -> None:
     p = sub.add_parser("render", help="a video of one episode of a policy (or two side by side)")
     p.add_argument(
         "--policy", required=True,
-        help="a baseline (random, alpha[=A], ballistic, tumble, centroid, stay) or a "
-        "trained model.zip or RLlib run folder (policy_numpy.npz)",
+        help="a baseline (random, alpha[=A], ballistic, tumble, centroid, stay), a shipped "
+        "model by name (any-n, sparse-n10, sparse-n10-unshielded), or a trained model.zip or "
+        "RLlib run folder (policy_numpy.npz)",
     )  # fmt: skip
     p.add_argument(
         "--side-by-side", metavar="POLICY2",

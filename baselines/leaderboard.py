@@ -16,12 +16,13 @@ So a leaderboard cell equals ``swarm-env evaluate --n-agents N --topology GROUP 
 the same policy with the same runs and rounds (tested).
 
 Policies: every baseline of the registry (``baselines.policies.POLICIES``, privileged ones
-labelled), and every shipped model, found at run time: each folder under ``training/models/``
-holding a ``model.zip`` or a ``policy_numpy.npz``, loaded with ``load_policy`` (so this layer
-imports nothing of ``training``). A model whose setting does not fit a size
-(``check_setting`` raises ValueError, e.g. a ``sorted`` observation with ``N - 1`` slots) gets
-``n/a`` in that size's cells, with the reason. ``random`` and ``centroid`` always run: they are
-the pairing and the gap.
+labelled), and every shipped model, found at run time in the installed package
+(``baselines.policies.shipped_models``: each folder under ``training/models/`` holding a
+``model.zip`` or a ``policy_numpy.npz``, a wheel's as a checkout's), or in the folder
+``models_dir``, loaded with ``load_policy`` (so this layer imports nothing of ``training``). A
+model whose setting does not fit a size (``check_setting`` raises ValueError, e.g. a ``sorted``
+observation with ``N - 1`` slots) gets ``n/a`` in that size's cells, with the reason. ``random``
+and ``centroid`` always run: they are the pairing and the gap.
 
 Runs: ``runs`` per cell below ``LARGE_N`` agents and ``runs_large`` from it on, where a run of
 1000 agents costs 50 to 110 times one of 100. Rounds: ``ROUNDS`` (1000), by which ``random``
@@ -51,7 +52,15 @@ from baselines.evaluate import (
     median_with_interval,
     paired_comparison,
 )
-from baselines.policies import POLICIES, Policy, load_policy, make_policy
+from baselines.policies import (
+    MODEL_FILES,
+    POLICIES,
+    Policy,
+    load_policy,
+    make_policy,
+    model_folders,
+    shipped_models,
+)
 from baselines.study import (
     CHUNK_RUNS,
     GROUP_SEED_OFFSETS,
@@ -77,6 +86,7 @@ __all__ = [
     "LeaderboardConfig",
     "discover_models",
     "leaderboard_entries",
+    "models_found",
     "run_leaderboard",
 ]
 
@@ -102,9 +112,15 @@ ROUNDS = 1000
 REFERENCES = ("random", "centroid")
 """The pairing (``random``) and the far end of the gap (``centroid``): they always run."""
 
-MODELS_DIR = Path(__file__).resolve().parents[1] / "training" / "models"
-"""Where the shipped models are found (this checkout's ``training/models``)."""
-MODEL_FILES = ("model.zip", "policy_numpy.npz")
+
+def _shipped_dir() -> Path | None:
+    folders = {p.parent for p in shipped_models().values()}
+    return folders.pop() if len(folders) == 1 else None
+
+
+MODELS_DIR = _shipped_dir()
+"""The folder of the shipped models in the installed package (``training/models``, found with
+``importlib.resources``), or None when none is installed."""
 
 
 @dataclass
@@ -152,14 +168,24 @@ class Entry:
         return out
 
 
-def discover_models(folder: str | Path = MODELS_DIR) -> list[Path]:
+def discover_models(folder: str | Path | None = None) -> list[Path]:
     """The folders directly under ``folder`` that hold a ``model.zip`` or ``policy_numpy.npz``,
-    in name order (none when ``folder`` does not exist)."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        return []
-    return sorted(
-        p for p in folder.iterdir() if p.is_dir() and any((p / f).is_file() for f in MODEL_FILES)
+    in name order (none when ``folder`` does not exist); ``None``: the shipped models of the
+    installed packages (``shipped_models``)."""
+    if folder is None:
+        return sorted(shipped_models().values(), key=lambda p: p.name)
+    return model_folders(folder)
+
+
+def models_found(models_dir: str | Path | None = None) -> str:
+    """The line the command prints on stderr: which models the leaderboard found, and where."""
+    found = discover_models(models_dir)
+    where = f"in {models_dir}" if models_dir is not None else "shipped with the installed package"
+    if not found:
+        return f"no models found {where}: the leaderboard runs the baselines only"
+    folders = sorted({str(p.parent) for p in found})
+    return f"{len(found)} models {where} ({', '.join(folders)}): " + ", ".join(
+        p.name for p in found
     )
 
 
@@ -182,9 +208,10 @@ def _load_model(path: Path) -> Policy:
 
 
 def leaderboard_entries(
-    names: Sequence[str] | None = None, models_dir: str | Path = MODELS_DIR
+    names: Sequence[str] | None = None, models_dir: str | Path | None = None
 ) -> list[Entry]:
-    """The leaderboard's policies: every baseline and every model of ``models_dir``, or only
+    """The leaderboard's policies: every baseline and every model of ``models_dir`` (None: the
+    shipped models, ``discover_models``), or only
     ``names`` (baselines, ``alpha=A``, names of those models, or paths of other models) with
     ``random`` and ``centroid`` added. ValueError for an unknown name, a repeated one, or a model
     that cannot be loaded (before any work)."""

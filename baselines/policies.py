@@ -47,8 +47,10 @@ __all__ = [
     "act_in_env",
     "load_policy",
     "make_policy",
+    "model_folders",
     "register_policy",
     "run_env_episode",
+    "shipped_models",
     "mean_visible_range",
 ]
 
@@ -228,6 +230,11 @@ def make_policy(name: str) -> Policy:
 
 POLICY_LOADERS = "swarm_env.policy_loaders"
 """The entry-point group of loaders of trained policies: ``loader(path) -> Policy``."""
+SHIPPED_MODELS = "swarm_env.shipped_models"
+"""The entry-point group of the folders of shipped models: ``folder() -> Path | None``, each
+folder holding one folder per model (``training`` registers ``training/models``)."""
+MODEL_FILES = ("model.zip", "policy_numpy.npz")
+"""What makes a folder a model's: one of these files in it."""
 
 
 class UnknownPolicyFormat(ValueError):
@@ -235,36 +242,88 @@ class UnknownPolicyFormat(ValueError):
     ``load_policy`` then tries the next loader (any other error is the answer)."""
 
 
-def load_policy(spec: str) -> Policy:
-    """A baseline by name (``make_policy``) or a trained model from a path (``.zip`` or folder).
+def model_folders(folder) -> list:
+    """The folders directly under ``folder`` that hold a ``model.zip`` or ``policy_numpy.npz``,
+    in name order (none when ``folder`` does not exist)."""
+    from pathlib import Path
 
-    A path goes to the loaders registered under the entry-point group ``POLICY_LOADERS``
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    return sorted(
+        p for p in folder.iterdir() if p.is_dir() and any((p / f).is_file() for f in MODEL_FILES)
+    )
+
+
+def shipped_models() -> dict:
+    """The models the installed packages ship, by name: ``{name: folder}``, from the folders
+    of the entry-point group ``SHIPPED_MODELS`` (the installed package's own files, found with
+    ``importlib.resources``: the same in a wheel and in a checkout). A name two packages ship
+    is the first one's, in the order of the entry points' names."""
+    from importlib.metadata import entry_points
+
+    found: dict = {}
+    for ep in sorted(entry_points(group=SHIPPED_MODELS), key=lambda ep: ep.name):
+        try:
+            folder = ep.load()()
+        except ImportError:
+            continue
+        for path in model_folders(folder) if folder is not None else []:
+            found.setdefault(path.name, path)
+    return found
+
+
+def _train_hint() -> str:
+    from swarm_env.install import extra_hint
+
+    return extra_hint("train")
+
+
+def load_policy(spec: str) -> Policy:
+    """A baseline by name (``make_policy``), a shipped model by name (``any-n``, ``sparse-n10``:
+    ``shipped_models``) or a trained model from a path (``.zip`` or folder).
+
+    A model goes to the loaders registered under the entry-point group ``POLICY_LOADERS``
     (``training`` registers ``ModelPolicy.load``, which unpickles nothing: weights and options
     only, sizes bounded, so evaluating a zip never runs code from it, and the numpy export of
     an RLlib run); so ``baselines`` needs no import of ``training``. The loaders are tried in
     the order of their names; one that raises ``UnknownPolicyFormat`` passes the path on.
-    ValueError when no loader is installed or none can read it.
+    ValueError for an unknown name, when no loader is installed or none can read it.
     """
+    label = None
     if not (spec.endswith(".zip") or "/" in spec):
-        return make_policy(spec)
+        if spec.partition("=")[0] in POLICIES:
+            return make_policy(spec)
+        shipped = shipped_models()
+        if spec not in shipped:
+            names = ", ".join(shipped) or "none installed"
+            raise ValueError(
+                f"unknown policy {spec!r}; choose one of {', '.join(POLICIES)}, a shipped model "
+                f"({names}), or give a model's path"
+            )
+        label, spec = spec, str(shipped[spec])
     from importlib.metadata import entry_points
 
     loaders = sorted(entry_points(group=POLICY_LOADERS), key=lambda ep: ep.name)
     errors, declined = [], []
     for ep in loaders:
         try:
-            return ep.load()(spec)
+            policy = ep.load()(spec)
         except UnknownPolicyFormat as err:  # not this loader's kind of file: the next one
             declined.append(f"{ep.name}: {err}")
+            continue
         except ImportError as err:  # e.g. the train extra (torch) is not installed
             errors.append(f"{ep.name}: {err}")
+            continue
+        if label is not None and hasattr(policy, "label"):
+            policy.label = label  # tables and records name a shipped model by its name
+        return policy
     if not loaders:
-        raise ValueError(f"{spec}: no loader of trained policies is installed (pip install -e .)")
+        raise ValueError(f"{spec}: no loader of trained policies is installed (reinstall it)")
     if not errors:
         raise ValueError(f"{spec}: no installed loader reads it: " + "; ".join(declined))
     raise ValueError(
-        f"{spec}: a trained model needs the train extra "
-        f"(pip install -c constraints.txt -e '.[train]'): " + "; ".join(errors)
+        f"{spec}: this model needs the train extra ({_train_hint()}): " + "; ".join(errors)
     )
 
 

@@ -136,9 +136,10 @@ def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():
 
 
 @pytest.mark.slow
-def test_without_the_train_extra_train_and_a_model_policy_are_one_line_errors(tmp_path):
+def test_without_the_train_extra_train_is_a_one_line_error_and_a_model_evaluates(tmp_path):
     # A fresh interpreter in which torch, SB3 and yaml cannot be imported (as after
-    # `pip install -e .` alone): `train` and `evaluate --policy model.zip` say what to install.
+    # `pip install swarm-env` alone): `train` says what to install; `evaluate --policy
+    # model.zip` runs (its weights are read without torch: training.model_file.read_state_dict).
     import subprocess
     import sys
 
@@ -149,10 +150,26 @@ def test_without_the_train_extra_train_and_a_model_policy_are_one_line_errors(tm
         "from swarm_env.cli import main\n"
         "sys.exit(main(sys.argv[1:]))\n"
     )
-    for args in (["train", "--config", "training/configs/ppo.yaml", "--out", str(tmp_path)],
-                 ["evaluate", "--policy", "training/models/sparse-n10/model.zip", "--runs", "2",
-                  "--rounds", "5", "--out", str(tmp_path / "e")]):  # fmt: skip
-        proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
-        assert proc.returncode == 2, proc.stderr
-        lines = proc.stderr.strip().splitlines()
-        assert len(lines) == 1 and "train extra" in lines[0], proc.stderr
+    args = ["train", "--config", "training/configs/ppo.yaml", "--out", str(tmp_path / "t")]
+    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "train extra" in lines[0], proc.stderr
+    assert 'pip install "swarm-env[train]"' in lines[0]
+    args = [
+        "evaluate",
+        "--policy",
+        "training/models/sparse-n10/model.zip",
+        "--runs",
+        "2",
+        "--rounds",
+        "5",
+        "--topology",
+        "path",
+        "--no-progress",
+        "--out",
+        str(tmp_path / "e"),
+    ]
+    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "e" / "evaluate.json").is_file()

@@ -225,9 +225,10 @@ def test_runs_per_cell_drop_at_large_sizes():
 
 
 @pytest.mark.slow
-def test_without_the_train_extra_a_shipped_model_is_a_one_line_error(tmp_path):
-    """The shipped models need torch to load; without it the command says so before any work,
-    and a subset without the models still runs."""
+def test_without_the_train_extra_the_shipped_models_still_run(tmp_path):
+    """The shipped models' weights are read without torch (training.model_file): without the
+    train extra the leaderboard runs them, and says on stderr which models it found where."""
+    import json
     import subprocess
     import sys
 
@@ -244,14 +245,11 @@ def test_without_the_train_extra_a_shipped_model_is_a_one_line_error(tmp_path):
         [sys.executable, "-c", code, *base, "--out", str(tmp_path / "a")],
         capture_output=True, text=True,
     )  # fmt: skip
-    assert proc.returncode == 2, proc.stderr
-    assert "needs the train extra" in proc.stderr and "--policies" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "a").exists()
-    proc = subprocess.run(
-        [sys.executable, "-c", code, *base, "--policies", "tumble", "--out", str(tmp_path / "b")],
-        capture_output=True, text=True,
-    )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
+    assert "3 models shipped with the installed package" in proc.stderr
+    result = json.loads((tmp_path / "a" / "leaderboard.json").read_text())
+    models = {p["name"] for p in result["policies"] if p["kind"] == "model"}
+    assert models == {"any-n", "sparse-n10", "sparse-n10-unshielded"}
 
 
 @pytest.mark.slow

@@ -38,7 +38,7 @@ SB3's logger, which writes its trackers' files): checked before any work."""
 
 def _require(modules, what: str, extras: str) -> None:
     """UsageError naming the top-level packages of ``modules`` that cannot be imported and the
-    extras that install them."""
+    extras that install them (in the form that fits this install: ``swarm_env.install``)."""
     missing = []
     for name in modules:
         try:
@@ -46,17 +46,27 @@ def _require(modules, what: str, extras: str) -> None:
         except ImportError:
             missing.append(name.split(".")[0])
     if missing:
-        raise UsageError(
-            f"{what} (missing: {', '.join(missing)}): "
-            f"pip install -c constraints.txt -e '.[{extras}]'"
-        )
+        from swarm_env.install import extra_hint
+
+        raise UsageError(f"{what} (missing: {', '.join(missing)}): {extra_hint(extras)}")
+
+
+def _config_file(args) -> str:
+    """``--config`` as a file: a path, or a shipped config's name (``training.shipped``)."""
+    from training.shipped import resolve_config
+
+    try:
+        return resolve_config(args.config)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
 
 
 def cmd_train(args) -> int:
 
     from training.rllib_config import RLLIB_ALGOS, config_algo
 
-    if config_algo(args.config, args.setting, args.set or []) in RLLIB_ALGOS:
+    config = _config_file(args)
+    if config_algo(config, args.setting, args.set or []) in RLLIB_ALGOS:
         return cmd_train_rllib(args)
     if args.address:
         raise UsageError("--address joins a Ray cluster: it applies to RLlib configs only")
@@ -65,7 +75,7 @@ def cmd_train(args) -> int:
     from training.train import check_resumable, find_checkpoint, train
 
     try:
-        cfg, setting = load_config(args.config, args.setting, args.set or [])
+        cfg, setting = load_config(config, args.setting, args.set or [])
         if args.resume:  # readable and signed (or trusted), before any work
             check_resumable(find_checkpoint(args.resume), args.trust_checkpoint)
     except ValueError as err:
@@ -123,7 +133,7 @@ def cmd_train_rllib(args) -> int:
     from training.rllib_config import load_rllib_config
 
     try:
-        cfg, setting = load_rllib_config(args.config, args.setting, args.set or [])
+        cfg, setting = load_rllib_config(_config_file(args), args.setting, args.set or [])
         from training import rllib_train
 
         rllib_train.check_hyperparams(cfg)
@@ -176,7 +186,11 @@ def add_train(sub) -> None:
     p = sub.add_parser(
         "train", help="train a direction policy with Stable-Baselines3 (or Ray RLlib)"
     )
-    p.add_argument("--config", required=True, help="YAML config (training/configs/ has ours)")
+    p.add_argument(
+        "--config", required=True,
+        help="a YAML config file, or the name of a shipped one: ppo, sac, rllib_ppo "
+        "(training/configs/ of the installed package)",
+    )  # fmt: skip
     p.add_argument("--setting", help="setting of the config file (needed if it holds several)")
     p.add_argument(
         "--set", action="append", metavar="KEY=VALUE",
