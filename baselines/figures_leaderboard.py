@@ -21,29 +21,50 @@ GAP_SHOWN = (-100.0, 150.0)
 to match, which would flatten every other line; what lies beyond is cut at the frame."""
 
 
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "*", "h", "p")
+"""One marker per policy, beside its colour, so that lines stay apart in print and for readers
+who do not tell the colours apart."""
+
+
+def _styles(policies: list[dict]) -> dict[str, dict]:
+    """A distinct colour and marker per policy: ``random`` black (the reference line at 0),
+    privileged ones dashed, models with hollow markers."""
+    colors = plt.get_cmap("tab10").colors
+    out, k = {}, 0
+    for p in policies:
+        name = p["name"]
+        if name == "random":
+            color, marker = "black", "."
+        else:
+            color, marker = colors[k % len(colors)], MARKERS[k % len(MARKERS)]
+            k += 1
+        out[name] = {
+            "color": color, "marker": marker, "ls": "--" if p["privileged"] else "-",
+            "ms": 5, "capsize": 2, "lw": 1.3,
+            "mfc": "white" if p["kind"] == "model" else color,
+            "label": name + (" (privileged)" if p["privileged"] else "")
+            + (" (model)" if p["kind"] == "model" else ""),
+        }  # fmt: skip
+    return out
+
+
 def plot_leaderboard(result: dict, path) -> Path:
-    """A column per group: on top the median paired difference to ``random`` with its 95%
-    interval, below the gap closed with its interval; x is N (log scale), one line per policy
-    (privileged ones dashed, n/a sizes left out)."""
+    """A row per group: left the median paired difference to ``random`` with its 95%
+    interval, right the gap closed with its interval; x is N (log scale), one line per policy,
+    each with its own colour and marker (privileged ones dashed, models hollow, n/a sizes left
+    out), the legend under the panels. Tall rather than wide, so that it reads at the width of
+    a page's column."""
     groups = result["options"]["groups"]
     sizes = result["options"]["n_agents"]
     policies = result["policies"]
     cells = {(c["n_agents"], c["group"], c["policy"]): c for c in result["cells"]}
     fig, axes = plt.subplots(
-        2, len(groups), figsize=(3.2 * len(groups) + 2.4, 6.4), sharex=True, squeeze=False
+        len(groups), 2, figsize=(8.0, 2.3 * len(groups) + 1.6), sharex=True, squeeze=False
     )
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for k, p in enumerate(policies):
+    styles = _styles(policies)
+    for p in policies:
         name = p["name"]
-        style = {
-            "color": "black" if name == "random" else colors[k % len(colors)],
-            "ls": "--" if p["privileged"] else "-",
-            "marker": "s" if p["kind"] == "model" else "o",
-            "ms": 4,
-            "capsize": 2,
-            "lw": 1.2,
-            "label": name + (" (privileged)" if p["privileged"] else ""),
-        }
+        style = styles[name]
         for j, g in enumerate(groups):
             ok = [cells[(n, g, name)] for n in sizes if cells[(n, g, name)]["status"] == "ok"]
             if not ok:
@@ -56,38 +77,42 @@ def plot_leaderboard(result: dict, path) -> Path:
                 diff = np.array([c["median_difference"] for c in ok])
                 dlo = diff - [c["difference_ci95"][0] for c in ok]
                 dhi = [c["difference_ci95"][1] for c in ok] - diff
-            axes[0, j].errorbar(x, diff, yerr=[dlo, dhi], **style)
+            axes[j, 0].errorbar(x, diff, yerr=[dlo, dhi], **style)
             gap = [c for c in ok if c["gap_closed"] is not None]
             if gap:
                 gx = np.array([c["n_agents"] for c in gap], dtype=float)
                 gv = np.array([c["gap_closed"] for c in gap])
                 glo = gv - [c["gap_closed_ci95"][0] for c in gap]
                 ghi = [c["gap_closed_ci95"][1] for c in gap] - gv
-                axes[1, j].errorbar(gx, 100 * gv, yerr=[100 * glo, 100 * ghi], **style)
+                axes[j, 1].errorbar(gx, 100 * gv, yerr=[100 * glo, 100 * ghi], **style)
     for j, g in enumerate(groups):
-        top, bottom = axes[0, j], axes[1, j]
-        top.set_title(g)
-        top.set_yscale("symlog", linthresh=LINEAR_BELOW)
-        for ax in (top, bottom):
+        left, right = axes[j, 0], axes[j, 1]
+        left.set_yscale("symlog", linthresh=LINEAR_BELOW)
+        left.set_ylabel(f"{g}\ndifference / V")
+        right.set_ylabel("gap closed (%)")
+        for ax in (left, right):
             ax.set_xscale("log")
             ax.set_xticks(sizes, [str(n) for n in sizes])
             ax.minorticks_off()
             ax.grid(alpha=0.3, which="both")
             ax.axhline(0.0, color="black", lw=0.6)
-        bottom.set_xlabel("N (agents)")
-        low, high = bottom.get_ylim()
-        bottom.set_ylim(max(low, GAP_SHOWN[0]), min(high, GAP_SHOWN[1]))
-    axes[0, 0].set_ylabel("paired difference to random / V\n(median, 95% CI; symlog)")
-    axes[1, 0].set_ylabel("gap closed, random to centroid (%)")
+        low, high = right.get_ylim()
+        right.set_ylim(max(low, GAP_SHOWN[0]), min(high, GAP_SHOWN[1]))
+    axes[0, 0].set_title("paired difference to random\n(median, 95% CI; symlog)", fontsize=10)
+    axes[0, 1].set_title("gap closed, random to centroid\n(median, 95% CI)", fontsize=10)
+    for ax in axes[-1]:
+        ax.set_xlabel("N (agents)")
     labels: dict = {}
     for ax in axes.flat:  # every policy once, also one that runs in no cell of the first panel
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             labels.setdefault(label, handle)
-    fig.legend(labels.values(), labels.keys(), loc="center right", fontsize=8, frameon=False)
+    fig.legend(labels.values(), labels.keys(), loc="lower center", ncol=3, fontsize=8,
+               frameon=False)  # fmt: skip
     o = result["options"]
     fig.suptitle(f"Leaderboard: final diameter against random, {o['rounds']} rounds, seed "
-                 f"{o['seed']}")  # fmt: skip
-    fig.tight_layout(rect=(0, 0, 1 - 2.2 / fig.get_figwidth(), 1))
+                 f"{o['seed']}", fontsize=11)  # fmt: skip
+    rows = -(-len(labels) // 3)
+    fig.tight_layout(rect=(0, (0.25 * rows + 0.2) / fig.get_figheight(), 1, 1))
     try:
         return write_png(path, fig)
     finally:

@@ -34,6 +34,22 @@ def _save(fig, path) -> Path:
         plt.close(fig)
 
 
+LOG_TICKS = (1, 1.5, 2, 3, 5, 7)
+"""The labelled ticks of a decade on a log axis (1, 1.5, 2, 3, 5, 7, 10, 15, 20, 30...), so
+that a value such as 17 or 44 can be read between two labels; the other integers are ticks
+without labels."""
+
+
+def _log_axis(ax) -> None:
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_locator(LogLocator(base=10, subs=LOG_TICKS))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.yaxis.set_minor_locator(LogLocator(base=10, subs=tuple(range(1, 10))))
+    ax.yaxis.set_minor_formatter(NullFormatter())
+
+
 def _final_diameter_axes(ax, result: dict, title: str, log: bool = False) -> None:
     groups = list(result["groups"])
     data = [result["per_run"][g]["final_diameter"] for g in groups]
@@ -45,7 +61,10 @@ def _final_diameter_axes(ax, result: dict, title: str, log: bool = False) -> Non
     ax.set_xticks(range(1, len(groups) + 1), groups)
     ax.set_ylabel("final diameter / V" + (" (log scale)" if log else ""))
     if log:
-        ax.set_yscale("log")
+        _log_axis(ax)
+        for k, d in enumerate(data, start=1):  # the median, readable whatever the ticks
+            median = float(np.median(d))
+            ax.annotate(f"{median:.3g}", (k + 0.12, median), fontsize=7, va="center")
     ax.set_title(title)
     ax.grid(axis="y", which="both", alpha=0.3)
 

@@ -1,6 +1,8 @@
 """The code of the README and of the pages in docs/ runs: every ```python block, every example a
 page includes, and every `swarm-env` command line of a ```bash block parses with the live parser."""
 
+import contextlib
+import io
 import re
 import shlex
 import subprocess
@@ -113,9 +115,22 @@ def test_an_included_example_runs(name, tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
 
 
+INLINE = re.compile(r"(?<!`)`([^`]+)`(?!`)")
+PLACEHOLDER = re.compile(r"[A-Z][A-Z0-9_]*")
+"""A token (or a part of one between ``/ = , :``) in capitals: ``N``, ``K``, ``DIR``, ``PATH``."""
+
+
+def _optional_parts_removed(line: str) -> str:
+    while re.search(r"\[[^\[\]]*\]", line):
+        line = re.sub(r"\s*\[[^\[\]]*\]", "", line)
+    return line
+
+
 def command_lines(page: Path):
     """The `swarm-env` command lines of a page's bash blocks, with the block's shell variables
-    (`E="..."`) expanded and optional parts (`[--set key=value ...]`) left out."""
+    (`E="..."`) expanded and optional parts (`[--set key=value ...]`) left out; then those of
+    its inline code that give flags (`swarm-env evaluate --policy any-n ...`, over a line break
+    too), which a reader pastes as well."""
     for lang, body in fences(page):
         if lang != "bash":
             continue
@@ -131,9 +146,11 @@ def command_lines(page: Path):
                     continue
                 for name, value in variables.items():
                     part = part.replace(f"${name}", value)
-                while re.search(r"\[[^\[\]]*\]", part):
-                    part = re.sub(r"\s*\[[^\[\]]*\]", "", part)
-                yield part
+                yield _optional_parts_removed(part)
+    for span in INLINE.findall(FENCE.sub("", page.read_text())):
+        span = " ".join(span.split())
+        if span.startswith("swarm-env ") and " -" in span:
+            yield _optional_parts_removed(span)
 
 
 def test_the_pages_show_every_subcommand():
@@ -142,12 +159,50 @@ def test_the_pages_show_every_subcommand():
     assert shown == set(subparsers.choices)
 
 
-@pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
-def test_every_command_of_a_page_parses(page, capsys):
+def test_the_command_check_reads_inline_code_and_fails_what_would_fail():
+    # The checker itself, on a page made for it: inline commands over a line break are read,
+    # and a missing required argument or a placeholder fails.
+    text = (
+        "Run `swarm-env evaluate --policy any-n\n--out runs/a` or `swarm-env train` (a name);\n"
+        "```bash\nswarm-env topology --out runs/b\n```\n"
+    )
+    page = Path(__file__).parent / "_inline_check.md"
+    try:
+        page.write_text(text)
+        lines = list(command_lines(page))
+    finally:
+        page.unlink()
+    assert lines == [
+        "swarm-env topology --out runs/b",
+        "swarm-env evaluate --policy any-n --out runs/a",
+    ]
+    assert _command_problem("swarm-env evaluate --policy any-n --out runs/a") is None
+    assert "required: --out" in _command_problem("swarm-env evaluate --policy any-n")
+    assert "placeholder" in _command_problem("swarm-env topology --n-agents N --out runs/x")
+    assert "placeholder" in _command_problem("swarm-env evaluate --policy DIR/model.zip --out x")
+    assert _command_problem("swarm-env topology --help") is None
+
+
+def _command_problem(line: str) -> str | None:
+    """Why ``line`` would not run as written (None when it parses with the live parser)."""
+    argv = shlex.split(line, comments=True)[1:]
+    for token in argv:
+        parts = [p for p in re.split(r"[/=,:]", token) if p]
+        if any(PLACEHOLDER.fullmatch(p) for p in parts):
+            return f"{token!r} is a placeholder"
     parser = build_parser()
-    for line in command_lines(page):
-        argv = shlex.split(line, comments=True)[1:]
-        try:
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
             parser.parse_args(argv)
-        except SystemExit:
-            pytest.fail(f"{page.name}: {line}\n{capsys.readouterr().err}")
+    except SystemExit as stop:
+        if stop.code == 0:  # --help
+            return None
+        return (err.getvalue().strip().splitlines() or ["exit status 2"])[-1]
+    return None
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[p.name for p in PAGES])
+def test_every_command_of_a_page_parses(page):
+    problems = [f"{line}: {why}" for line in command_lines(page) if (why := _command_problem(line))]
+    assert not problems, f"{page.name}:\n" + "\n".join(problems)
