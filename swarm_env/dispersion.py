@@ -38,6 +38,7 @@ accepts.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from typing import Any
 
 import numpy as np
@@ -438,6 +439,17 @@ class _CheckedAEC(parallel_to_aec_wrapper):
 def env(**kwargs: Any) -> OrderEnforcingWrapper:
     """The environment with the AEC API (PettingZoo's ``parallel_to_aec``, order enforced)."""
     return OrderEnforcingWrapper(_CheckedAEC(RangeOnlyDispersion(**kwargs)))
+
+
+def _signature_of_the_env(factory, returns) -> None:
+    """Give ``factory(**kwargs)`` the keyword arguments of ``RangeOnlyDispersion`` in its
+    signature (``help``, ``inspect.signature``, the API pages), as if it spelled them out."""
+    params = list(inspect.signature(RangeOnlyDispersion.__init__).parameters.values())[1:]
+    factory.__signature__ = inspect.Signature(params, return_annotation=returns)
+
+
+_signature_of_the_env(parallel_env, RangeOnlyDispersion)
+_signature_of_the_env(env, OrderEnforcingWrapper)
 
 
 def _register() -> None:
