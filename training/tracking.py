@@ -51,9 +51,11 @@ def tensorboard_dir(enabled: bool, out: Path) -> str | None:
     try:
         import tensorboard as _  # noqa: F401
     except ImportError:
+        from swarm_env.install import extra_hint
+
         print(
             "tensorboard: true, but tensorboard is not installed (it is in the train extra: "
-            "pip install -c constraints.txt -e '.[train]'); training without it",
+            f"{extra_hint('train')}); training without it",
             file=sys.stderr,
         )
         return None
