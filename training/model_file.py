@@ -10,8 +10,10 @@ is unpickled:
   ``swarm-env train`` writes, ``use_sde``, the observation shape, and the readable attributes of
   ``policy_kwargs``: net arch, activation, features extractor); no ``":serialized:"`` item is
   decoded;
-- ``policy.pth`` goes through ``torch.load(..., weights_only=True)`` (torch's restricted
-  unpickler: tensors and plain containers only);
+- ``policy.pth`` goes through ``read_state_dict``, a reader of torch's zip format written for
+  state dicts: its unpickler resolves only the four names a state dict of float tensors uses,
+  each to numpy code of this module, and refuses every other global before looking it up; the
+  storages' and tensors' sizes are checked against the file. No torch is needed;
 - the environment options are checked as the environment checks them (the environment is
   constructed from them; ValueError otherwise), and the actor is rebuilt as numpy layers from the
   state dict, every shape checked against the environment's spaces.
