@@ -292,8 +292,8 @@ def test_a_model_with_unexpected_layers_is_refused(model_zip, tmp_path):
 
 
 def test_a_pickle_in_the_weights_is_refused_in_one_line_of_ours(model_zip, tmp_path, capsys):
-    """Torch's restricted reader refuses it with many lines that suggest weights_only=False
-    (which would run it); the refusal is one line of ours that never does."""
+    """A pickle that calls something is refused by our reader of the weights before it looks the
+    callable up: one line of ours, never torch's advice of weights_only=False."""
     import io
 
     import torch
@@ -307,7 +307,7 @@ def test_a_pickle_in_the_weights_is_refused_in_one_line_of_ours(model_zip, tmp_p
         ModelPolicy.load(tmp_path / "pickled.zip")
     message = str(err.value)
     assert len(message.splitlines()) == 1 and "weights_only" not in message, message
-    assert "restricted reader" in message and "Unsupported global" in message, message
+    assert "exec" in message and "refused without importing it" in message, message
     code = main(["evaluate", "--policy", str(tmp_path / "pickled.zip"), "--topology", "sparse",
                  "--n-agents", "6", "--runs", "2", "--rounds", "2", "--no-progress",
                  "--out", str(tmp_path / "eval")])  # fmt: skip
