@@ -64,6 +64,10 @@ on a loaded 2-core machine: 3.3 against 3.7 ms in 2-D, 4.1 to 6.2 against 15.6 m
 DENSE_FACTOR = 4
 """Dense cells (bucket = cell number) while the bounding box holds at most
 ``DENSE_FACTOR * n + 64`` cells; hashed buckets beyond."""
+_MAX_CELLS = 2.0**40
+"""Far more cells per axis than a swarm inside the coordinate bound spans (``2e5 + 1``): a larger
+cell coordinate, or a NaN one (a coordinate that is not finite, which the core never passes), is
+refused before its cast to an index (which would be undefined)."""
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # 2**64 / golden ratio (Fibonacci hashing)
 
 
@@ -128,7 +132,10 @@ def _build(c, side, info, cc, key, order, start, sc, scell):
             lo = min(lo, c[k, i])
         hi = 0
         for i in range(n):
-            v = np.int64(np.floor((c[k, i] - lo) / side))
+            f = np.floor((c[k, i] - lo) / side)
+            if not f < _MAX_CELLS:  # NaN or inf (never from the core, which checks positions)
+                raise ValueError("grid index: coordinates must be finite and within the bound")
+            v = np.int64(f)
             cc[axis, i] = v  # cell coordinates by agent index for now
             hi = max(hi, v)
         box[axis] = hi + 1
@@ -326,7 +333,7 @@ def _mark_lost(info, cc, order, start, sc, scell, offsets, now, vis_sq, cuts, sp
                 if hashed and scell[q] != cell:
                     continue
                 j = order[q]
-                if _sq(sc, p, q) <= vis_sq and _sq(now, i, j) > vis_sq:
+                if _sq(sc, p, q) <= vis_sq and not _sq(now, i, j) <= vis_sq:
                     if cuts[i] >= 0.0:
                         cuts[i] = -cuts[i] - 1.0
                     if cuts[j] >= 0.0:

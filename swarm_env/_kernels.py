@@ -66,6 +66,7 @@ _SETTLE_COORDINATE = 2.0**-52
 _SETTLE_VISIBILITY = 2.0**-49
 # A move the exact check has halved this many times is put back where it was.
 _MAX_HALVINGS = 60
+_FLOAT_MAX = 1.7976931348623157e308  # the largest finite float64
 
 EVERYONE = np.zeros((0, 0), dtype=np.bool_)
 """The ``moving`` of a round in which every agent moves (the synchronous model)."""
@@ -172,12 +173,14 @@ def _move(req, b, i, r, fraction, old, now):
 
     The plain ``r / sqrt(norm_sq) * req`` wherever the squared norm is finite (the step's hot
     loop writes that out itself); a finite request too long for it (beyond about 1.3e154) is
-    divided by its largest component ``big`` first."""
+    divided by its largest component ``big`` first. A request that is not finite (a NaN or an
+    infinity, which the callers refuse) leaves the agent where it was: no coordinate ever
+    becomes NaN, so every loop over the new positions terminates."""
     norm_sq = 0.0
     for k in range(req.shape[2]):
         norm_sq += req[b, i, k] * req[b, i, k]
     big = 1.0
-    if norm_sq == np.inf:
+    if not norm_sq < np.inf:  # too long to square, or not finite
         big = 0.0
         for k in range(req.shape[2]):
             big = max(big, abs(req[b, i, k]))
@@ -185,6 +188,10 @@ def _move(req, b, i, r, fraction, old, now):
         for k in range(req.shape[2]):
             t = req[b, i, k] / big
             norm_sq += t * t
+        if not norm_sq < np.inf:  # NaN: a component was NaN or infinite (inf / inf)
+            for k in range(req.shape[2]):
+                now[k, i] = old[k, i]
+            return
     scale = r if norm_sq <= 1.0 else r / np.sqrt(norm_sq)
     for k in range(req.shape[2]):
         now[k, i] = old[k, i] + scale * (req[b, i, k] / big) * fraction
@@ -269,7 +276,7 @@ def _step(
             norm_sq = 0.0
             for k in range(dim):
                 norm_sq += req[b, i, k] * req[b, i, k]
-            if norm_sq == np.inf:  # a finite request too long to square: see _move
+            if not norm_sq < np.inf:  # too long to square (or not finite): see _move
                 _move(req, b, i, r, 1.0, old, now)
                 continue
             scale = r if norm_sq <= 1.0 else r / np.sqrt(norm_sq)
@@ -308,7 +315,7 @@ def _step(
             for i in range(n):
                 _row(now, i, i + 1, n, row)
                 for j in range(i + 1, n):
-                    if old_sq[i, j] <= vis_sq and row[j] > vis_sq:
+                    if old_sq[i, j] <= vis_sq and not row[j] <= vis_sq:  # as n_lost counts
                         for m in (i, j):
                             if old_sq[m, m] >= 0.0:
                                 old_sq[m, m] = -old_sq[m, m] - 1.0
@@ -626,11 +633,18 @@ def widest_coordinate(pos, out):
 def rotate_2d(frames, body, out):
     """``out[a, k] = frames[a, k, 0] * body[a, 0] + frames[a, k, 1] * body[a, 1]`` over
     ``(m, 2, 2)`` and ``(m, 2)``: numpy's ``f[..., :, 0] * x + f[..., :, 1] * y`` (two products,
-    then their sum), the same bits without its temporaries."""
+    then their sum), the same bits without its temporaries. A finite row whose result overflows
+    is rotated at a quarter of its length (``actions.to_world``): finite in, finite out."""
     for a in range(frames.shape[0]):
         x, y = body[a, 0], body[a, 1]
-        out[a, 0] = frames[a, 0, 0] * x + frames[a, 0, 1] * y
-        out[a, 1] = frames[a, 1, 0] * x + frames[a, 1, 1] * y
+        u = frames[a, 0, 0] * x + frames[a, 0, 1] * y
+        v = frames[a, 1, 0] * x + frames[a, 1, 1] * y
+        if not (abs(u) <= _FLOAT_MAX and abs(v) <= _FLOAT_MAX):  # overflowed (or not finite)
+            x, y = x * 0.25, y * 0.25
+            u = frames[a, 0, 0] * x + frames[a, 0, 1] * y
+            v = frames[a, 1, 0] * x + frames[a, 1, 1] * y
+        out[a, 0] = u
+        out[a, 1] = v
 
 
 @njit(cache=True, nogil=True)

@@ -11,9 +11,10 @@ type         space                         request in the body frame
 ===========  ============================  =======================================================
 vector       ``Box(-1, 1, (dim,))``        the action itself; longer than 1 it is projected onto
                                            the unit sphere (so ``(1, 1)`` means full radius along
-                                           the diagonal); zero means stay
+                                           the diagonal), however long (``shorten_huge``); zero
+                                           means stay
 angle (2-D)  ``Box(-1, 1, (1,))``          ``(cos(pi a), sin(pi a))``: heading ``pi a``, full
-                                           radius
+                                           radius (``|a| >= 2**53``, an even integer: heading 0)
 discrete     ``Discrete(n_directions+1)``  0 means stay; ``k >= 1`` the unit heading ``k - 1``
                                            of ``headings(dim, n_directions)``, full radius
 ===========  ============================  =======================================================
@@ -39,6 +40,7 @@ __all__ = [
     "draw_body_frames",
     "headings",
     "register_action",
+    "shorten_huge",
     "to_world",
 ]
 
@@ -68,6 +70,12 @@ def draw_body_frames(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
     )
 
 
+_TAME_SQ = 2.0**1000
+"""Below this sum of squares (a ``vdot`` over a whole array) no entry is near overflow: every
+row's squared norm is finite, and a rotation of it cannot overflow (``shorten_huge``,
+``to_world``)."""
+
+
 def to_world(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
     """Body-frame vectors ``(..., dim)`` in world axes: ``frames (..., dim, dim) @ body``.
 
@@ -75,18 +83,59 @@ def to_world(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
     same everywhere. Evaluated as ``numpy.einsum("...ij,...j->...i")`` does it; in 2-D written
     out (``f[..., :, 0] * x + f[..., :, 1] * y``, the same bits, several times faster), compiled
     (``_kernels.rotate_2d``) when the shapes match without broadcasting.
+
+    Finite vectors give finite ones: a vector whose rotation would overflow (a component beyond
+    about ``1.7e308 / 3``) is rotated at a quarter of its length instead (exact, a power of two:
+    the same direction, still far longer than 1, so the shield projects it onto the unit sphere
+    all the same). Other vectors keep the bits above.
     """
     if body.shape[-1] == 2:
         if frames.shape[:-2] == body.shape[:-1] and frames.dtype == body.dtype == np.float64:
             out = np.empty(body.shape)
-            _kernels.rotate_2d(
+            _kernels.rotate_2d(  # the quarter-length rule is in the kernel (a branch per row)
                 np.ascontiguousarray(frames).reshape(-1, 2, 2),
                 np.ascontiguousarray(body).reshape(-1, 2),
                 out.reshape(-1, 2),
             )
             return out
+    if np.vdot(body, body) <= _TAME_SQ:  # also False for a NaN or an infinity
+        return _rotate(frames, body)
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = _rotate(frames, body)
+        bad = ~np.isfinite(out).all(axis=-1)
+        if bad.any():
+            f = np.broadcast_to(frames, out.shape + out.shape[-1:])[bad]
+            v = np.broadcast_to(body, out.shape)[bad] * 0.25
+            out[bad] = _rotate(f, v)
+    return out
+
+
+def _rotate(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
+    if body.shape[-1] == 2:
         return frames[..., :, 0] * body[..., 0, None] + frames[..., :, 1] * body[..., 1, None]
     return np.einsum("...ij,...j->...i", frames, body)
+
+
+def shorten_huge(requests: np.ndarray) -> np.ndarray:
+    """Finite requests ``(m, dim)`` float64 with every row's squared norm finite: a row whose
+    squared norm overflows (a component beyond about ``1.3e154``) is divided by its largest
+    ``|component|``, as the core's step does before projecting it (``_kernels._move``), so the
+    step moves it by the same bits; other rows (and an array without such a row) are returned
+    as they are. What the history of requests records then stays right, and no rotation of a
+    row overflows (``to_world``). Costs one ``vdot`` over the array."""
+    if np.vdot(requests, requests) <= _TAME_SQ:
+        return requests
+    with np.errstate(over="ignore"):
+        sq = requests[:, 0] * requests[:, 0]
+        for k in range(1, requests.shape[1]):
+            sq = sq + requests[:, k] * requests[:, k]  # the kernel's order: x, then y, then z
+    over = sq == np.inf
+    if not over.any():
+        return requests
+    out = requests.copy()  # never the caller's array
+    rows = out[over]
+    out[over] = rows / np.abs(rows).max(axis=1, keepdims=True)
+    return out
 
 
 def headings(dim: int, n_directions: int) -> np.ndarray:
@@ -201,7 +250,7 @@ class _BoxAction(ActionType):
         if arr.shape != (m, self.width):
             raise ValueError(f"actions must have shape ({m}, {self.width}), got {arr.shape}")
         arr = np.asarray(arr, dtype=np.float64)
-        if not np.isfinite(arr.sum()):  # a NaN or an infinity (or a sum that overflowed)
+        if not np.vdot(arr, arr) <= _TAME_SQ:  # a NaN or an infinity (or a huge value)
             finite = np.isfinite(arr).all(axis=1)
             if not finite.all():
                 row = int(np.argmin(finite))
@@ -210,7 +259,9 @@ class _BoxAction(ActionType):
 
 
 class VectorAction(_BoxAction):
-    """``Box(-1, 1, (dim,))``: the request itself, projected onto the unit ball by the core."""
+    """``Box(-1, 1, (dim,))``: the request itself, projected onto the unit ball by the core
+    (rows too long to square in float64 divided by their largest component first:
+    ``shorten_huge``)."""
 
     name = "vector"
 
@@ -222,7 +273,7 @@ class VectorAction(_BoxAction):
         return spaces.Box(-1.0, 1.0, (self.dim,), dtype=np.float32)
 
     def decode(self, actions, name=None):
-        return self._checked(actions, name)
+        return shorten_huge(self._checked(actions, name))
 
 
 class AngleAction(_BoxAction):
@@ -239,7 +290,10 @@ class AngleAction(_BoxAction):
         return spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
 
     def decode(self, actions, name=None):
-        angle = self._checked(actions, name)[:, 0] * math.pi
+        a = self._checked(actions, name)[:, 0]
+        if not np.vdot(a, a) <= _TAME_SQ:  # |a| >= 2**53 is an even integer: heading 0
+            a = np.where(np.abs(a) < 2.0**53, a, 0.0)  # (pi a overflows from about 5.7e307)
+        angle = a * math.pi
         return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
 
 
@@ -287,9 +341,9 @@ class DiscreteAction(ActionType):
         if arr.ndim != 1:
             raise ValueError(f"discrete actions must have shape (m,), got {arr.shape}")
         if arr.dtype.kind == "f":
-            finite = np.isfinite(arr)
-            index = np.where(finite, arr, -1.0).astype(np.int64)
-            bad = ~finite | (index != arr)
+            fits = np.abs(arr) <= self.n_directions + 1.0  # False for NaN: no cast overflows
+            index = np.where(fits, arr, -1.0).astype(np.int64)
+            bad = ~fits | (index != arr)
         else:
             index = arr.astype(np.int64)
             bad = np.zeros(arr.shape, dtype=bool)
