@@ -123,12 +123,24 @@ class SwarmBatch:
         Returns ``(obs (B, n, obs_dim) float32, rewards (B,) or (B, n) float64, terminated (B,),
         truncated (B,))``.
         """
+        return self.step_requests(self.decode(actions))
+
+    def decode(self, actions: np.ndarray, first_slot: int = 0) -> np.ndarray:
+        """The checked body-frame requests ``(B, n, dim)`` of ``actions`` (``Engine.decode``),
+        changing nothing: ValueError naming the slot (numbered from ``first_slot``) of a bad
+        action, or the shape expected."""
         if not self.swarms.started:
             raise RuntimeError("call reset_swarms() (or the vector env's reset()) first")
         n = self.n_agents
-        out = self.engine.step(
-            self.swarms, actions, lambda row: f"slot {row} (swarm {row // n}, agent_{row % n})"
+        return self.engine.decode(
+            self.swarms,
+            actions,
+            lambda row: f"slot {first_slot + row} (swarm {row // n}, agent_{row % n})",
         )
+
+    def step_requests(self, requests: np.ndarray):
+        """``step`` from the requests ``decode`` returned."""
+        out = self.engine.step_requests(self.swarms, requests)
         return out.observations, out.rewards, out.terminated.copy(), out.truncated
 
     # -- views ----------------------------------------------------------------------------

@@ -431,7 +431,9 @@ def check_requests(requests: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     if not np.issubdtype(req.dtype, np.number) or np.iscomplexobj(req):
         raise ValueError(f"requests must be real numbers, got dtype {req.dtype}")
     req = np.ascontiguousarray(req, dtype=np.float64)
-    if not np.isfinite(req).all():
+    # One vdot (no temporary): finite whenever every request is finite and none is huge; a
+    # NaN, an infinity or a sum that overflowed takes the exact check.
+    if not np.vdot(req, req) < np.inf and not np.isfinite(req).all():
         bad = tuple(int(v) for v in np.argwhere(~np.isfinite(req))[0])
         raise ValueError(
             f"requests must be finite; swarm {bad[0]}, agent {bad[1]} requested {req[bad[:2]]}"

@@ -430,8 +430,8 @@ class _CheckedAEC(parallel_to_aec_wrapper):
     def step(self, action: Any) -> None:
         agent = self.agent_selection
         if not (self.terminations[agent] or self.truncations[agent]):
-            kind = self.env.engine.action
-            kind.decode(kind.stack([action], [agent]), lambda row: f"agent {agent!r}")
+            engine = self.env.engine
+            engine.requests(engine.action.stack([action], [agent]), lambda row: f"agent {agent!r}")
         super().step(action)
 
 

@@ -39,13 +39,22 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 
 from swarm_env import _grid, _kernels, checks, metrics
-from swarm_env.actions import ACTIONS, draw_body_frames, to_world
+from swarm_env.actions import (
+    ACTIONS,
+    AngleAction,
+    DiscreteAction,
+    VectorAction,
+    draw_body_frames,
+    shorten_huge,
+    to_world,
+)
 from swarm_env.core import (
     RangeView,
     SparseView,
     StepResult,
     _range_view,
     check_coordinates,
+    check_requests,
     coordinate_limit,
     range_sq_threshold,
     sparse_range_view,
@@ -179,6 +188,10 @@ class Engine:
             o.obs_mode, o.n_agents, max_neighbors=o.max_neighbors, bins=o.bins
         )
         self.action = ACTIONS[o.action_type](o.dim, o.n_directions)
+        # The built-in types decode to finite requests whose squared norms are finite; another
+        # registered type's requests are checked (and shortened) by the engine.
+        self._checked_types = type(self.action) in (VectorAction, AngleAction, DiscreteAction)
+        self.action_shape = self.action.space().shape or ()
         self.reward = REWARDS[o.reward]
         self.dynamics = o.dynamics
         self.loss_penalty = o.loss_penalty
@@ -387,7 +400,15 @@ class Engine:
         ``active`` ``(B,)`` (default all): swarms left out must be absorbing; they stay as they
         are (their ``cycle`` still counts). The returned arrays are buffers of the state, valid
         until the next ``advance``: copy what you keep.
+
+        Every check comes first (requests of the wrong shape or not finite, positions past the
+        bound, ``observe`` with inactive swarms: ValueError), so a refused round changes nothing.
         """
+        req = check_requests(world, state.positions.shape)
+        return self._advance(state, req, active, observe)
+
+    def _advance(self, state, req, active=None, observe=False) -> StepResult:
+        """``advance`` on requests already checked: C float64 ``(B, n, dim)``, finite."""
         # As core.step: beyond the bound the band's rounding argument ends (``step`` truncates
         # an episode there and marks the swarm; a caller who goes on gets this ValueError).
         if state.beyond.any() or not observe:
@@ -396,8 +417,9 @@ class Engine:
             active = self._all_active(state.num_swarms)
         elif observe and not np.all(active):
             raise ValueError("advance(observe=True) moves every swarm: active must be all")
+        # Nothing has changed yet; from here on nothing raises (the kernels terminate on any
+        # input, and finite requests keep every coordinate finite).
         out = state.next_round()
-        req = np.ascontiguousarray(world, dtype=np.float64)
         movers = self.dynamics.movers(state.rngs, active, self.n_agents)
         if self.dynamics.exact:
             self._shielded_round(state, req, active, movers, observe, out)
@@ -492,6 +514,41 @@ class Engine:
         range view of the positions."""
         return self._view(state.positions) if self.dynamics.exact else state.view
 
+    def decode(self, state: SwarmState, actions: np.ndarray, names=None) -> np.ndarray:
+        """The body-frame requests ``(B, n, dim)`` of actions ``(B * n, ...)``, one row per
+        agent (swarm ``b``'s agent ``i`` in row ``b * n + i``), ``names(row)`` naming a row in
+        errors; changes nothing. Every row is finite, with a finite squared norm (a longer one
+        is divided by its largest component, ``actions.shorten_huge``), so no rotation of it
+        overflows. ValueError for a bad action or a wrong number of rows."""
+        b, n, d = state.num_swarms, self.n_agents, self.dim
+        check_rows(actions, b * n, self.action_shape, f"{b} swarm(s) of {n} agents")
+        return self.requests(actions, names).reshape(b, n, d)
+
+    def requests(self, actions: np.ndarray, names=None) -> np.ndarray:
+        """``decode`` of any number ``m`` of actions: requests ``(m, dim)``, checked (the AEC
+        form checks each agent's action so at its turn)."""
+        body = self.action.decode(actions, names)
+        if self._checked_types:
+            return body
+        # A registered type: the engine checks what it decoded to.
+        body = np.asarray(body, dtype=np.float64)
+        m, d = len(np.atleast_1d(actions)), self.dim
+        if body.size != m * d:
+            raise ValueError(
+                f"action type {self.options.action_type!r} decoded requests of shape "
+                f"{body.shape}; the engine needs one request per action, {(m, d)}"
+            )
+        body = body.reshape(m, d)
+        finite = np.isfinite(body).all(axis=1)
+        if not finite.all():
+            row = int(np.argmin(finite))
+            who = names(row) if names else f"slot {row}"
+            raise ValueError(
+                f"action type {self.options.action_type!r} decoded the action of {who} to "
+                f"{body[row]}; requests must be finite"
+            )
+        return shorten_huge(body)
+
     def step(self, state: SwarmState, actions: np.ndarray, names=None) -> Transition:
         """One round of every swarm from actions ``(B * n, ...)``, one row per agent (swarm
         ``b``'s agent ``i`` in row ``b * n + i``); ``names(row)`` names a row in errors.
@@ -501,10 +558,18 @@ class Engine:
         """
         if not state.started:
             raise RuntimeError("reset the swarms first")
-        b, n, d = state.num_swarms, self.n_agents, self.dim
-        body = self.action.decode(actions, names).reshape(b, n, d)
+        return self.step_requests(state, self.decode(state, actions, names))
+
+    def step_requests(self, state: SwarmState, body: np.ndarray) -> Transition:
+        """``step`` from the body-frame requests ``decode`` returned (so that several batches
+        can all be checked before any of them moves)."""
+        if not state.started:
+            raise RuntimeError("reset the swarms first")
         world = body if self.options.compass else to_world(state.frames, body)
-        result = self.advance(state, world, observe=True)
+        # decode's requests and their rotations are finite: the checks of advance, but those
+        # on the requests, remain.
+        world = np.ascontiguousarray(world, dtype=np.float64)
+        result = self._advance(state, world, observe=True)
         state.beyond = self.out_of_bounds(state)
         vis, view = self.visibility, state.view
         # A copy: a measure may be one of the state's arrays (the diameter), updated in place.
@@ -589,6 +654,20 @@ class Engine:
         rel = (pos - pos.mean(axis=1, keepdims=True)) / self.visibility
         out = rel.astype(np.float32).reshape(pos.shape[0], -1)
         return out if swarm is None else out[0]
+
+
+def check_rows(actions: Any, rows: int, item: tuple, what: str) -> None:
+    """ValueError unless ``actions`` has ``rows`` rows (one per agent of ``what``), naming the
+    shape expected: ``(rows,) + item``, ``item`` one agent's action shape."""
+    try:
+        shape = np.shape(actions)
+    except ValueError:  # ragged: the decoder names the bad row
+        return
+    if not shape or shape[0] != rows:
+        raise ValueError(
+            f"actions must have shape {(rows,) + tuple(item)}, one row per agent of {what}; "
+            f"got shape {shape}"
+        )
 
 
 def check_seed(seed: Any) -> int:

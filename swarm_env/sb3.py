@@ -107,7 +107,7 @@ class SwarmVecEnv(VecEnv):
         self.metadata["render_fps"] = 15
         self._returns = np.zeros(self.num_envs)
         self._start = time.perf_counter()
-        self._actions = None
+        self._requests = None  # the checked requests of the last step_async
         self._infos: list[dict] | None = None
 
     # -- the VecEnv API -------------------------------------------------------------------
@@ -148,11 +148,16 @@ class SwarmVecEnv(VecEnv):
         return infos
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = actions
+        """Checks ``actions`` ``(num_envs, ...)`` now (ValueError naming the slot, or the shape
+        expected), so that a refused step changes nothing."""
+        self._requests = None
+        self._requests = self.batch.decode(actions)
 
     def step_wait(self):
         batch, n = self.batch, self.n_agents
-        obs, rewards, terminated, truncated = batch.step(self._actions)
+        if self._requests is None:
+            raise RuntimeError("call step_async(actions) (or step) first")
+        obs, rewards, terminated, truncated = batch.step_requests(self._requests)
         slot_rewards = np.repeat(rewards, n) if rewards.ndim == 1 else rewards.reshape(-1)
         self._returns += slot_rewards
         done = terminated | truncated
@@ -342,8 +347,18 @@ class MixedSizeVecEnv(VecEnv):
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        for part, lo, hi in zip(self.parts, self._bounds[:-1], self._bounds[1:], strict=True):
-            part.step_async(actions[lo:hi])
+        """Checks every part's actions before any part takes them: a refused step changes
+        nothing."""
+        from swarm_env.engine import check_rows
+
+        what = " and ".join(f"{p.num_swarms} swarm(s) of {p.n_agents} agents" for p in self.parts)
+        check_rows(actions, self.num_envs, self.action_space.shape or (), what)
+        requests = [
+            part.batch.decode(actions[lo:hi], first_slot=int(lo))
+            for part, lo, hi in zip(self.parts, self._bounds[:-1], self._bounds[1:], strict=True)
+        ]
+        for part, req in zip(self.parts, requests, strict=True):
+            part._requests = req
 
     def step_wait(self):
         outs = [part.step_wait() for part in self.parts]
