@@ -184,11 +184,13 @@ def _move(req, b, i, r, fraction, old, now):
         big = 0.0
         for k in range(req.shape[2]):
             big = max(big, abs(req[b, i, k]))
-        norm_sq = 0.0
-        for k in range(req.shape[2]):
-            t = req[b, i, k] / big
-            norm_sq += t * t
-        if not norm_sq < np.inf:  # NaN: a component was NaN or infinite (inf / inf)
+        norm_sq = np.nan
+        if 0.0 < big < np.inf:  # else an infinity, or only NaNs (which max passes over)
+            norm_sq = 0.0
+            for k in range(req.shape[2]):
+                t = req[b, i, k] / big
+                norm_sq += t * t
+        if not norm_sq < np.inf:  # NaN: a component was NaN or infinite
             for k in range(req.shape[2]):
                 now[k, i] = old[k, i]
             return
