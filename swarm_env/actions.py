@@ -237,7 +237,10 @@ class _BoxAction(ActionType):
                 )
         raise ValueError(f"actions must stack into shape {(len(agents),) + shape}")
 
-    def _checked(self, actions, name) -> np.ndarray:
+    def _checked(self, actions, name) -> tuple[np.ndarray, bool]:
+        """The actions as ``(m, width)`` float64, every one finite (else ValueError naming the
+        row), and whether they are calm: their sum of squares at most ``_TAME_SQ``, so no
+        entry is near overflow (one ``vdot``, which also finds a NaN or an infinity)."""
         name = name or (lambda row: f"slot {row}")
         arr = np.asarray(actions)
         if not _real(arr):
@@ -250,12 +253,13 @@ class _BoxAction(ActionType):
         if arr.shape != (m, self.width):
             raise ValueError(f"actions must have shape ({m}, {self.width}), got {arr.shape}")
         arr = np.asarray(arr, dtype=np.float64)
-        if not np.vdot(arr, arr) <= _TAME_SQ:  # a NaN or an infinity (or a huge value)
+        calm = bool(np.vdot(arr, arr) <= _TAME_SQ)  # False for a NaN, an infinity, a huge value
+        if not calm:
             finite = np.isfinite(arr).all(axis=1)
             if not finite.all():
                 row = int(np.argmin(finite))
                 raise ValueError(f"action of {name(row)} must be finite, got {arr[row]}")
-        return arr
+        return arr, calm
 
 
 class VectorAction(_BoxAction):
@@ -273,7 +277,8 @@ class VectorAction(_BoxAction):
         return spaces.Box(-1.0, 1.0, (self.dim,), dtype=np.float32)
 
     def decode(self, actions, name=None):
-        return shorten_huge(self._checked(actions, name))
+        arr, calm = self._checked(actions, name)
+        return arr if calm else shorten_huge(arr)
 
 
 class AngleAction(_BoxAction):
@@ -290,8 +295,9 @@ class AngleAction(_BoxAction):
         return spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
 
     def decode(self, actions, name=None):
-        a = self._checked(actions, name)[:, 0]
-        if not np.vdot(a, a) <= _TAME_SQ:  # |a| >= 2**53 is an even integer: heading 0
+        arr, calm = self._checked(actions, name)
+        a = arr[:, 0]
+        if not calm:  # |a| >= 2**53 is an even integer: heading 0
             a = np.where(np.abs(a) < 2.0**53, a, 0.0)  # (pi a overflows from about 5.7e307)
         angle = a * math.pi
         return np.stack([np.cos(angle), np.sin(angle)], axis=-1)
