@@ -11,8 +11,9 @@ dataclass, ``SwarmState``; the rules are an ``Engine`` built from ``EnvOptions``
 ``Engine.reset(state, swarms)``  new episodes for some swarms: the start drawn from the topology
                                  with the swarm's own generator (or given positions), body
                                  frames, counters, the spanning tree, the first observations
-``Engine.step(state, actions)``  one round: decode the actions, rotate them into the world, the
-                                 model's round (``advance``), encode, reward, episode end
+``Engine.step(state, actions)``  one round: decode the actions (``Engine.decode``: checked,
+                                 before any change), rotate them into the world, the model's
+                                 round (``advance``), encode, reward, episode end
 ``Engine.advance(state, req)``   the model's round alone: the shielded core step on world-frame
                                  requests, edge counters, connectivity, absorption
 ``Engine.agent_infos`` ...       the infos and the privileged ``global_state``
