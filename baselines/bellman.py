@@ -87,10 +87,23 @@ from numba import njit
 
 from swarm_env import checks
 
-__all__ = ["SCHEMES", "bellman_memory", "check_bellman", "solve_bellman", "transition_rows"]
+__all__ = [
+    "MAX_QUADRATURE",
+    "MAX_TRANSITIONS",
+    "SCHEMES",
+    "bellman_memory",
+    "check_bellman",
+    "solve_bellman",
+    "transition_rows",
+]
 
 SCHEMES = ("linear", "cells")
 """The discretisations of ``solve_bellman`` (module docstring): the default first."""
+MAX_QUADRATURE = 16_384
+"""The most quadrature points per angle ``Q`` (64 times the default)."""
+MAX_TRANSITIONS = 2e10
+"""The most transitions the rows may evaluate, about ``M Q^2 / 4``: a few ns each, so a minute or
+two (the default (M, Q) = (400, 256) evaluates 6.6e6)."""
 
 
 def _check_scheme(scheme: Any) -> None:
@@ -259,6 +272,18 @@ def check_bellman(
             "angle and never move apart (the mean hitting time is infinite)"
         )
     check_fits(bellman_memory(cells), f"the Bellman solve with M = {cells} cells")
+    if quadrature > MAX_QUADRATURE:
+        raise ValueError(
+            f"quadrature must be an integer in [2, {MAX_QUADRATURE}], got {quadrature!r} (the "
+            f"rows evaluate about M Q^2 / 4 transitions; the default Q is 256)"
+        )
+    work = cells * quadrature * quadrature / 4
+    if work > MAX_TRANSITIONS:
+        raise ValueError(
+            f"the Bellman solve with (M, Q) = ({cells}, {quadrature}) would evaluate about "
+            f"{work:.2g} transitions (M Q^2 / 4), more than {MAX_TRANSITIONS:.0e} (a minute or "
+            "two); lower the cells or the quadrature points"
+        )
     return cells, quadrature, float(target), scheme
 
 

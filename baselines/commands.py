@@ -20,6 +20,7 @@ from swarm_env.cli import (
     band_from_args,
     band_options,
     check_memory,
+    comma_items,
     dynamics_from_args,
     dynamics_options,
     parse_groups,
@@ -35,7 +36,7 @@ from swarm_env.results import write_json
 
 def _sizes(text: str) -> list[int]:
     try:
-        sizes = [int(t) for t in text.split(",") if t.strip()]
+        sizes = [int(t) for t in comma_items(text, "integers like 10 or 10,20,50")]
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"expected integers like 10 or 10,20,50, got {text!r}"
@@ -184,10 +185,7 @@ def cmd_evaluate(args) -> int:
 
 
 def _names(text: str) -> list[str]:
-    names = [t.strip() for t in text.split(",") if t.strip()]
-    if not names:
-        raise argparse.ArgumentTypeError(f"expected comma-separated policy names, got {text!r}")
-    return names
+    return comma_items(text, "comma-separated policy names")
 
 
 def cmd_leaderboard(args) -> int:
@@ -429,13 +427,22 @@ def _activations(text: str):
 
 def cmd_activation(args) -> int:
     from baselines.activation import plot, run_activation_study, summary
-    from baselines.study import StudyConfig
+    from baselines.study import StudyConfig, study_memory
 
     try:
         for group in args.groups:
             StudyConfig(n_agents=args.n_agents, groups=(group,))  # a clear error before work
+        # What run_activation_study runs per activation (one at a time): every round recorded.
+        config = StudyConfig(
+            n_agents=args.n_agents, runs=args.runs, rounds=args.rounds,
+            groups=tuple(args.groups), seed=args.seed, record_every=1,
+        )  # fmt: skip
     except ValueError as err:
         raise UsageError(str(err)) from None
+    check_memory(
+        study_memory(config, args.workers),
+        f"activation with --runs {args.runs} --rounds {args.rounds} --n-agents {args.n_agents}",
+    )
     with run_dir(args, seed=args.seed) as run:
         result = run_activation_study(
             n_agents=args.n_agents, runs=args.runs, rounds=args.rounds, groups=args.groups,

@@ -20,6 +20,7 @@ import argparse
 import contextlib
 import math
 import os
+import re
 import shlex
 import sys
 from collections.abc import Sequence
@@ -38,8 +39,22 @@ class UsageError(Exception):
     """Bad input found before any work started."""
 
 
+_NEGATIVE_NUMBER = re.compile(
+    r"^-(?:[0-9][0-9_]*\.?[0-9_]*(?:[eE][-+]?[0-9]+)?|\.[0-9]+(?:[eE][-+]?[0-9]+)?"
+    r"|(?i:inf|infinity|nan))$"
+)
+"""What reads as a negative number, not an option: argparse's own test takes ``-1`` and ``-.5``
+only, so ``--range-noise -inf`` or ``-1e308`` ended in "expected one argument" instead of the
+option's own message."""
+
+
 class _Parser(argparse.ArgumentParser):
-    """Bad arguments end with one line on stderr and status 2 (no usage dump)."""
+    """Bad arguments end with one line on stderr and status 2 (no usage dump); a negative number
+    in any spelling (``-1e308``, ``-inf``) is an option's value (``_NEGATIVE_NUMBER``)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -65,7 +80,17 @@ seed_int = int_at_least(0, "a non-negative integer")
 
 
 def parse_groups(text: str) -> list[str]:
-    return [g.strip() for g in text.split(",") if g.strip()]
+    """An argparse type: comma-separated names, none empty (``''`` and ``a,,b`` are refused)."""
+    return comma_items(text, "comma-separated topology groups")
+
+
+def comma_items(text: str, what: str) -> list[str]:
+    """The stripped items of a comma-separated list, or an ArgumentTypeError naming ``what``
+    if the list or one of its items is empty."""
+    items = [g.strip() for g in text.split(",")]
+    if not all(items):
+        raise argparse.ArgumentTypeError(f"expected {what}, none empty; got {text!r}")
+    return items
 
 
 def out_dir(args) -> object:
@@ -112,13 +137,20 @@ def check_memory(needed: int, what: str) -> None:
         raise UsageError(str(err)) from None
 
 
+MAX_SECONDS = 86_400.0
+"""The longest duration an option takes (a day): ``bench --seconds 1e308`` would never end."""
+
+
 def positive_seconds(text: str) -> float:
+    """An argparse type: a number of seconds in (0, ``MAX_SECONDS``]."""
     try:
         value = float(text)
     except ValueError:
         value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {text!r}")
+    if not (math.isfinite(value) and 0 < value <= MAX_SECONDS):
+        raise argparse.ArgumentTypeError(
+            f"expected a number of seconds in (0, {MAX_SECONDS:.0f}] (a day at most), got {text!r}"
+        )
     return value
 
 

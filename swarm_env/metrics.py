@@ -10,7 +10,8 @@ neighbour lists from the grid index (``core.sparse_range_view``: memory linear i
 ``n x n`` array) and ``normalized_diameter`` a pruned search for the widest pair (agents by
 distance from the centroid, farthest first, pairs skipped once their bound cannot win). Both
 paths give the same values, bit for bit (tested up to N = 300 in 2-D and 3-D); only time and
-memory differ. ``hop_diameter`` is one breadth-first search per agent: ``O(n E)`` time.
+memory differ. ``hop_diameter`` is one breadth-first search per agent: ``O(n E)`` time (two in all
+for a tree, such as a path: ``O(n)``).
 """
 
 from __future__ import annotations
@@ -218,7 +219,16 @@ def _csr_hop_diameter(lists: SparseView) -> np.ndarray:
     hops, parent = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     queue = np.empty(n, dtype=np.int64)
     out = np.zeros(batch, dtype=np.int64)
+    edges = lists.n_neighbors.sum(axis=1) // 2
     for b in range(batch):
+        if edges[b] == n - 1:  # connected if a tree: two searches find its diameter exactly
+            _kernels.csr_bfs(lists.indptr, lists.neighbors, b, 0, hops, parent, queue)
+            if (hops < 0).any():
+                out[b] = -1
+                continue
+            end = int(np.argmax(hops))  # a farthest agent is an end of a longest path
+            out[b] = _kernels.csr_bfs(lists.indptr, lists.neighbors, b, end, hops, parent, queue)
+            continue
         for source in range(n):
             far = _kernels.csr_bfs(lists.indptr, lists.neighbors, b, source, hops, parent, queue)
             if (hops < 0).any():

@@ -131,6 +131,35 @@ class EnvOptions:
                 "loss_penalty has no effect: with exact ranges and the shield on no edge is ever "
                 "lost; give range_noise > 0 or shield=False"
             )
+        self.check_memory()
+
+    def observation_size(self) -> int:
+        """The length of one agent's observation: ``history + 1`` frames (``max_neighbors + 1``
+        numbers for ``sorted``, ``bins + 2`` for ``histogram``) and ``history`` past requests."""
+        frame = self.max_neighbors + 1 if self.obs_mode == "sorted" else self.bins + 2
+        return frame * (self.history + 1) + self.history * self.dim
+
+    def memory(self) -> int:
+        """Estimated bytes one swarm of these options holds: per agent a few float32 copies of
+        its observation (the frames, the history, the dict a step returns, the space's bounds)
+        and its neighbour lists; the all-pairs range matrices below the grid's size."""
+        n = self.n_agents
+        per_agent = 8 * 4 * self.observation_size() + 24 * 8 * self.dim
+        pairs = 0 if uses_grid(n, self.dim) else 6 * 8 * n * n
+        neighbours = 16 * n * min(n - 1, 32)  # index and range of about 8 to 32 neighbours
+        return n * per_agent + pairs + neighbours
+
+    def check_memory(self) -> None:
+        """ValueError naming the sizes if one swarm of these options would not fit in the memory
+        available now (``bins=10**9`` would allocate gigabytes before any other refusal)."""
+        from swarm_env.memory import check_fits
+
+        what = f"an environment of n_agents={self.n_agents}"
+        if self.obs_mode == "histogram":
+            what += f", bins={self.bins}"
+        else:
+            what += f", max_neighbors={self.max_neighbors}"
+        check_fits(self.memory(), what + f" and history={self.history}")
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> EnvOptions:

@@ -63,6 +63,7 @@ import numpy as np
 
 from swarm_env import _kernels, checks
 from swarm_env.core import (
+    COORDINATE_BOUND,
     as_positions,
     check_coordinates,
     range_sq_threshold,
@@ -219,6 +220,20 @@ class Path(Topology):
 
     def degree_bound(self, n_agents: int, dim: int = 2) -> float:
         return 2.0  # exactly the consecutive edges
+
+    def max_agents(self) -> int:
+        """The longest path whose ends lie within ``COORDINATE_BOUND`` V of the origin."""
+        return int(2 * COORDINATE_BOUND / self.spacing) + 1
+
+    def check(self, n_agents: int) -> None:
+        # Its ends lie at +-(n - 1) spacing / 2 V: beyond the coordinate bound past this many.
+        if n_agents > self.max_agents():
+            raise ValueError(
+                f"topology 'path' holds at most {self.max_agents():,} agents at spacing "
+                f"{self.spacing:g} V (its ends must lie within {COORDINATE_BOUND:g} V of the "
+                f"origin), got n_agents={n_agents:,}; the large-swarm starts (geometric, "
+                "lattice, blob) take more"
+            )
 
     def with_sampling(self, sampling: str) -> Path:
         """Itself for either sampling: a path draws nothing, so the sampling does not apply (a

@@ -142,12 +142,12 @@ def test_map_chunks_rejects_bad_workers_before_any_work():
     assert calls == []
 
 
-@pytest.mark.parametrize("seconds", ["nan", "-1", "0", "inf", "x"])
-def test_bench_seconds_must_be_finite_and_positive(seconds, capsys):
+@pytest.mark.parametrize("seconds", ["nan", "-1", "0", "inf", "-inf", "x", "1e308", "86401"])
+def test_bench_seconds_must_be_positive_and_at_most_a_day(seconds, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["bench", "--seconds", seconds])
     assert exc.value.code == 2
-    assert "finite number of seconds > 0" in capsys.readouterr().err
+    assert "seconds in (0, 86400] (a day at most)" in capsys.readouterr().err
 
 
 def test_bench_json_folder_refused_before_measuring(tmp_path, capsys):

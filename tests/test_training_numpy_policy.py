@@ -115,8 +115,11 @@ def test_pickled_arrays_are_never_loaded(tmp_path):
         tmp_path / numpy_policy.NPZ_NAME,
         lambda a: a.update(mean_bias=np.array([object(), object()], dtype=object)),
     )
-    with pytest.raises(ValueError, match="allow_pickle"):
+    with pytest.raises(ValueError) as err:
         numpy_policy.load(tmp_path)
+    message = str(err.value)  # one line naming the file and the array
+    assert "\n" not in message and "allow_pickle" in message
+    assert message.startswith(f"{tmp_path / numpy_policy.NPZ_NAME}: array 'mean_bias'")
 
 
 @pytest.mark.parametrize(

@@ -19,6 +19,9 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import math
+import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +39,14 @@ class ConfigError(ValueError):
 VEC_ENVS = ("native", "supersuit")
 # Keyword arguments of the SB3 algorithm that the pipeline sets itself.
 _RESERVED_HYPERPARAMS = ("policy", "env", "seed", "device", "tensorboard_log", "verbose")
+
+MAX_CONFIG_BYTES = 1 << 20
+"""The largest config file read (1 MiB; ours are a few KiB): a larger one is refused unread."""
+MAX_TIMESTEPS = 10**12
+"""The most agent steps a run may ask for (``total_timesteps``): about 100 days at 10^5 agent
+steps per second, this project's throughput on one core."""
+MAX_SEED = 2**32 - 1
+"""The largest seed: what ``numpy.random.seed`` (SB3's ``set_random_seed``) accepts."""
 
 
 @dataclass
@@ -63,9 +74,9 @@ class TrainConfig:
     vec_env: str = "native"
     """``native`` (``swarm_env.vec_env.SwarmVecEnv``) or ``supersuit`` (the generic PettingZoo
     path: ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``, one copy per swarm)."""
-    total_timesteps: int = field(default=1_000_000, metadata={"min": 1})
+    total_timesteps: int = field(default=1_000_000, metadata={"min": 1, "max": MAX_TIMESTEPS})
     """Agent steps to train for (SB3's ``num_timesteps`` counts every slot)."""
-    seed: int = field(default=0, metadata={"min": 0})
+    seed: int = field(default=0, metadata={"min": 0, "max": MAX_SEED})
     """Seeds SB3 (torch, numpy, the action space) and the swarms: same seed, same run."""
     policy: str = "MlpPolicy"
     """SB3 policy class name."""
@@ -87,7 +98,7 @@ class TrainConfig:
     """Rounds of each evaluation run (0: the environment's ``max_cycles``)."""
     eval_group: str = ""
     """Topology group of the evaluations ("": the environment's ``topology``)."""
-    eval_seed: int = field(default=PAPER_SEED, metadata={"min": 0})
+    eval_seed: int = field(default=PAPER_SEED, metadata={"min": 0, "max": MAX_SEED})
     """Base seed of the evaluations: its starts are drawn apart from the training swarms'."""
     tensorboard: bool = False
     """Log SB3's scalars and ours (``progress/*``, ``eval/*``: ``training.tracking``) to
@@ -112,16 +123,18 @@ _TYPES = {
 
 
 def _check_value(key: str, value: Any) -> Any:
-    kind = _TYPES[key]
+    kind, given = _TYPES[key], value
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
                 value = int(value)  # 4e6 in YAML
             else:
                 raise ConfigError(f"{key} must be an integer, got {value!r}")
-        low = _FIELDS[key].metadata.get("min")
+        low, high = _FIELDS[key].metadata.get("min"), _FIELDS[key].metadata.get("max")
+        if high is not None and low is not None and not low <= value <= high:
+            raise ConfigError(f"{key} must be an integer in [{low}, {high:,}], got {given!r}")
         if low is not None and value < low:
-            raise ConfigError(f"{key} must be an integer >= {low}, got {value!r}")
+            raise ConfigError(f"{key} must be an integer >= {low}, got {given!r}")
     elif kind is bool and not isinstance(value, bool):
         raise ConfigError(f"{key} must be true or false, got {value!r}")
     elif kind is str and not isinstance(value, str):
@@ -202,10 +215,204 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                 f"hyperparams.{key}: not a parameter of {cfg.algo.upper()}; "
                 f"known: {', '.join(accepted)}"
             )
+    check_hyperparams(cfg.hyperparams, cfg.algo)
+    check_threads(cfg.torch_threads)
     check_size(cfg, probe, params)
+    check_evaluation(cfg, env_options(cfg.env))
     if cfg.wandb:
         check_wandb_installed()
     return cfg
+
+
+def usable_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def check_threads(threads: int, key: str = "torch_threads") -> None:
+    """ConfigError unless ``threads`` is at most the usable cores (torch crashes far above)."""
+    cores = usable_cores()
+    if threads > cores:
+        raise ConfigError(
+            f"{key} must be an integer in [1, {cores}] (the cores this machine lets the run "
+            f"use), got {threads!r}"
+        )
+
+
+def _real(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _number(low: float, high: float = math.inf, low_open=False, high_open=False):
+    """A rule: a finite real number in the interval (the brackets as given)."""
+    lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
+    text = (
+        f"a finite number in {lo}{low:g}, {high:g}{hi}"
+        if math.isfinite(high)
+        else (f"a finite number {'>' if low_open else '>='} {low:g}")
+    )
+
+    def check(value: Any) -> str | None:
+        if not _real(value) or not math.isfinite(value):
+            return text
+        if (
+            value < low
+            or (low_open and value == low)
+            or value > high
+            or (high_open and value == high)
+        ):
+            return text
+        return None
+
+    return check
+
+
+def _integer(low: int, high: int = 2**31 - 1):
+    def check(value: Any) -> str | None:
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if not isinstance(value, int) or isinstance(value, bool) or not low <= value <= high:
+            return f"an integer in [{low}, {high:,}]"
+        return None
+
+    check.integer = True
+    return check
+
+
+def _optional(rule):
+    def check(value: Any) -> str | None:
+        if value is None:
+            return None
+        reason = rule(value)
+        return None if reason is None else f"null or {reason}"
+
+    return check
+
+
+def _boolean(value: Any) -> str | None:
+    return None if isinstance(value, bool) else "true or false"
+
+
+def _ent_coef(value: Any) -> str | None:  # SAC: "auto", "auto_0.1" or a number
+    if isinstance(value, str) and re.fullmatch(r"auto(_\d*\.?\d+(e-?\d+)?)?", value):
+        return None
+    reason = _number(0.0)(value)
+    return None if reason is None else "'auto', 'auto_<initial value>' or " + reason
+
+
+def _train_freq(value: Any) -> str | None:  # SAC, TD3: n, or [n, "step" | "episode"]
+    if isinstance(value, list) and len(value) == 2 and value[1] in ("step", "episode"):
+        value = value[0]
+    reason = _integer(1)(value)
+    return None if reason is None else "an integer >= 1 or [n, 'step' | 'episode']"
+
+
+_HYPERPARAM_RULES = {
+    "learning_rate": _number(0.0, low_open=True),
+    "gamma": _number(0.0, 1.0),
+    "gae_lambda": _number(0.0, 1.0),
+    "clip_range": _number(0.0, low_open=True),
+    "clip_range_vf": _optional(_number(0.0, low_open=True)),
+    "vf_coef": _number(0.0),
+    "max_grad_norm": _number(0.0, low_open=True),
+    "target_kl": _optional(_number(0.0, low_open=True)),
+    "tau": _number(0.0, 1.0, low_open=True),
+    "target_policy_noise": _number(0.0),
+    "target_noise_clip": _number(0.0),
+    "rms_prop_eps": _number(0.0, low_open=True),
+    "n_steps": _integer(1),
+    "batch_size": _integer(1),
+    "n_epochs": _integer(1),
+    "buffer_size": _integer(1),
+    "learning_starts": _integer(0),
+    "gradient_steps": _integer(-1),
+    "policy_delay": _integer(1),
+    "sde_sample_freq": _integer(-1),
+    "stats_window_size": _integer(1),
+    "target_update_interval": _integer(1),
+    "train_freq": _train_freq,
+    "normalize_advantage": _boolean,
+    "use_sde": _boolean,
+    "use_rms_prop": _boolean,
+    "use_sde_at_warmup": _boolean,
+    "optimize_memory_usage": _boolean,
+}
+"""What each SB3 hyperparameter accepts from a config (a rule returns what is allowed, or None
+when the value is allowed); ``ent_coef`` depends on the algorithm (SAC's may be ``"auto"``)."""
+
+MAX_NET_PARAMETERS = 10**9
+"""The most weights a ``net_arch`` may ask for (4 GiB of float32, before the optimiser's copies)."""
+
+
+def check_hyperparams(hyperparams: dict, algo: str) -> None:
+    """ConfigError naming the first hyperparameter whose value SB3 would not train with: NaN,
+    infinite or out of its range (``gamma`` in [0, 1], ``learning_rate`` > 0, ...), or a
+    ``policy_kwargs.net_arch`` that is not a list of positive layer widths (or one per head).
+    An integer setting written as a float (``n_steps: 2e3``) becomes the integer."""
+    for key, value in hyperparams.items():
+        if key == "ent_coef":
+            rule = _ent_coef if algo == "sac" else _number(0.0)
+        else:
+            rule = _HYPERPARAM_RULES.get(key)
+        reason = None if rule is None else rule(value)
+        if reason is not None:
+            raise ConfigError(f"hyperparams.{key} must be {reason}, got {value!r}")
+        if getattr(rule, "integer", False) and isinstance(value, float):
+            hyperparams[key] = int(value)  # 2e3 in YAML: the integer SB3 needs
+    kwargs = hyperparams.get("policy_kwargs")
+    if kwargs is None:
+        return
+    if not isinstance(kwargs, dict):
+        raise ConfigError(f"hyperparams.policy_kwargs must be a mapping, got {kwargs!r}")
+    if "net_arch" in kwargs:
+        check_net_arch(kwargs["net_arch"], "hyperparams.policy_kwargs.net_arch")
+
+
+def check_net_arch(arch: Any, key: str) -> None:
+    """ConfigError unless ``arch`` is a list of layer widths, or a mapping of head names to such
+    lists, with at most ``MAX_NET_PARAMETERS`` weights between consecutive layers."""
+    heads = arch if isinstance(arch, dict) else {"": arch}
+    for head, widths in heads.items():
+        ok = isinstance(widths, list) and all(
+            isinstance(w, int) and not isinstance(w, bool) and 1 <= w <= 2**20 for w in widths
+        )
+        if not ok:
+            raise ConfigError(
+                f"{key} must be a list of layer widths in [1, {2**20:,}] (or a mapping of heads "
+                f"to such lists), got {arch!r}"
+            )
+        weights = sum(a * b for a, b in zip(widths, widths[1:], strict=False))
+        if weights > MAX_NET_PARAMETERS:
+            raise ConfigError(
+                f"{key}{'.' + head if head else ''}: {widths} holds {weights:,} weights between "
+                f"its layers, more than {MAX_NET_PARAMETERS:,} (4 GiB); use smaller layers"
+            )
+
+
+def check_evaluation(cfg, options: dict) -> None:
+    """ConfigError naming ``eval_runs`` / ``eval_rounds`` if the evaluations (the policy's runs
+    and ``random``'s, kept together) would not fit in the memory available, or the study
+    refuses them (what ``run_logs.Evaluator`` builds, checked before any training)."""
+    from baselines.study import StudyConfig, study_memory
+    from swarm_env.dynamics import Dynamics
+    from swarm_env.memory import check_fits
+
+    try:
+        study = StudyConfig(
+            n_agents=options["n_agents"], runs=cfg.eval_runs,
+            rounds=cfg.eval_rounds or options["max_cycles"],
+            groups=(cfg.eval_group or options["topology"],), seed=cfg.eval_seed,
+            dim=options["dim"], dynamics=Dynamics.from_options(options),
+        )  # fmt: skip
+        check_fits(
+            study_memory(study, 1, studies=2),
+            f"the evaluations with eval_runs {cfg.eval_runs} and eval_rounds {study.rounds}",
+        )
+    except ValueError as err:
+        raise ConfigError(f"eval_runs / eval_rounds: {err}") from None
 
 
 def _check_sizes(cfg: TrainConfig) -> None:
@@ -293,9 +500,11 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     if not sep or not key.strip():
         raise ConfigError(f"--set expects key=value, got {text!r}")
     try:
-        value = yaml.safe_load(raw)
+        value = yaml.load(raw, Loader=_loader())  # a SafeLoader: builds plain data only
+    except ConfigError as err:
+        raise ConfigError(f"--set {key}: {err}") from None
     except yaml.YAMLError as err:
-        raise ConfigError(f"--set {key}: cannot read {raw!r}: {err}") from None
+        raise ConfigError(f"--set {key}: cannot read {raw!r}: {_one_line(err)}") from None
     if isinstance(value, str):  # YAML 1.1 reads 3e-4 as a string
         try:
             value = float(value)
@@ -304,15 +513,84 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     return key.strip().split("."), value
 
 
-def _settings(path: Path) -> dict[str, dict]:
+_FLOAT = re.compile(
+    r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?|\.[0-9][0-9_]*(?:[eE][-+]?[0-9]+)?"
+    r"|[0-9][0-9_]*[eE][-+]?[0-9]+)$"
+)
+"""A float as YAML 1.2 and a person read it: ``3e-4``, ``4.8e2``, ``1E6`` as well as YAML 1.1's
+``3.0e-4`` (which alone PyYAML's resolver takes for a number; ``3e-4`` would be a string)."""
+
+
+def _one_line(err: Exception) -> str:
+    return " ".join(str(err).split())
+
+
+def _loader():
+    """A ``yaml.SafeLoader`` (plain data only, nothing constructed or run) that reads ``3e-4``
+    as a float and refuses a mapping that repeats a key, and aliases (a config needs none; an
+    alias bomb expands into copies when the config is copied)."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        def compose_node(self, parent, index):
+            if self.check_event(yaml.AliasEvent):
+                mark = self.peek_event().start_mark
+                raise ConfigError(f"line {mark.line + 1}: YAML aliases (*name) are not accepted")
+            return super().compose_node(parent, index)
+
+        def construct_mapping(self, node, deep=False):
+            self.flatten_mapping(node)
+            seen = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    repeated = key in seen
+                    seen.add(key)
+                except TypeError:  # an unhashable key: the constructor's own error follows
+                    break
+                if repeated:
+                    line = key_node.start_mark.line + 1
+                    raise ConfigError(f"line {line}: key {key!r} appears twice in one mapping")
+            return super().construct_mapping(node, deep=deep)
+
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
+    Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, Loader.construct_mapping)
+    return Loader
+
+
+def read_yaml(path: Path) -> Any:
+    """The YAML file ``path`` as data (``_loader``); ConfigError naming the file if it is
+    missing, larger than ``MAX_CONFIG_BYTES``, not UTF-8 text or not valid YAML."""
     import yaml
 
     if not path.is_file():
         raise ConfigError(f"config file {path} does not exist")
     try:
-        data = yaml.safe_load(path.read_text())
+        with open(path, "rb") as handle:
+            data = handle.read(MAX_CONFIG_BYTES + 1)
+    except OSError as err:
+        raise ConfigError(f"config file {path} cannot be read: {err.strerror or err}") from None
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError(
+            f"config file {path} is larger than {MAX_CONFIG_BYTES // 1024} KiB; a config is a "
+            "few KiB of YAML"
+        )
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {path} is not UTF-8 text") from None
+    try:
+        return yaml.load(text, Loader=_loader())
+    except ConfigError as err:
+        raise ConfigError(f"config file {path}: {err}") from None
     except yaml.YAMLError as err:
-        raise ConfigError(f"config file {path} is not valid YAML: {err}") from None
+        raise ConfigError(f"config file {path} is not valid YAML: {_one_line(err)}") from None
+    except RecursionError:
+        raise ConfigError(f"config file {path} nests too deeply") from None
+
+
+def _settings(path: Path) -> dict[str, dict]:
+    data = read_yaml(path)
     if not isinstance(data, dict) or not data:
         raise ConfigError(f"config file {path} must hold a mapping of settings (or one config)")
     if any(key in _FIELDS for key in data):

@@ -159,7 +159,15 @@ def _arrays(path: Path, names: set[str]) -> dict[str, np.ndarray]:
                     f"{where}: arrays {sorted(found)} do not match its description "
                     f"(expected {sorted(names)})"
                 )
-            out = {name: npz[name] for name in names}
+            out = {}
+            for name in sorted(names):
+                try:
+                    out[name] = npz[name]
+                except ValueError as err:  # an object array: numpy refuses to unpickle it
+                    raise ValueError(
+                        f"{where}: array {name!r} cannot be read without unpickling it "
+                        f"({' '.join(str(err).split())}); a numpy export holds float arrays only"
+                    ) from None
     except (OSError, zipfile.BadZipFile, EOFError) as err:
         raise ValueError(f"{where} is not a readable npz: {err}") from None
     for name, value in out.items():
