@@ -60,14 +60,21 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+MAX_INT = 2**63 - 1
+"""The largest integer an option takes (numpy's int64): a size past it cannot be an array's, and
+the memory estimates stay within float range."""
+
+
 def int_at_least(low: int, what: str):
-    """An argparse type: an integer >= ``low``."""
+    """An argparse type: an integer in [``low``, ``MAX_INT``]."""
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             value = low - 1
+        if value > MAX_INT:
+            raise argparse.ArgumentTypeError(f"expected {what} <= 2**63 - 1, got {text!r}")
         if value < low:
             raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
         return value

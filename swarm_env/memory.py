@@ -35,7 +35,10 @@ def available_bytes() -> int:
 
 def format_bytes(nbytes: float) -> str:
     """``1536`` -> ``'1.5 KiB'``; three significant digits, binary units up to EiB."""
-    value = float(nbytes)
+    try:
+        value = float(nbytes)
+    except OverflowError:  # an int past float's range (sizes like 10**400)
+        return "more than 1e308 EiB"
     for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
         if abs(value) < 1024:
             return f"{value:.3g} {unit}"

@@ -45,6 +45,8 @@ MAX_CONFIG_BYTES = 1 << 20
 MAX_TIMESTEPS = 10**12
 """The most agent steps a run may ask for (``total_timesteps``): about 100 days at 10^5 agent
 steps per second, this project's throughput on one core."""
+MAX_INT = 2**63 - 1
+"""The largest integer any other key takes (numpy's int64)."""
 MAX_SEED = 2**32 - 1
 """The largest seed: what ``numpy.random.seed`` (SB3's ``set_random_seed``) accepts."""
 
@@ -130,7 +132,7 @@ def _check_value(key: str, value: Any) -> Any:
                 value = int(value)  # 4e6 in YAML
             else:
                 raise ConfigError(f"{key} must be an integer, got {value!r}")
-        low, high = _FIELDS[key].metadata.get("min"), _FIELDS[key].metadata.get("max")
+        low, high = _FIELDS[key].metadata.get("min"), _FIELDS[key].metadata.get("max", MAX_INT)
         if high is not None and low is not None and not low <= value <= high:
             raise ConfigError(f"{key} must be an integer in [{low}, {high:,}], got {given!r}")
         if low is not None and value < low:
@@ -299,7 +301,7 @@ def _boolean(value: Any) -> str | None:
 def _ent_coef(value: Any) -> str | None:  # SAC: "auto", "auto_0.1" or a number
     if isinstance(value, str) and re.fullmatch(r"auto(_\d*\.?\d+(e-?\d+)?)?", value):
         return None
-    reason = _number(0.0)(value)
+    reason = _number(0.0, _COEF)(value)
     return None if reason is None else "'auto', 'auto_<initial value>' or " + reason
 
 
@@ -310,19 +312,23 @@ def _train_freq(value: Any) -> str | None:  # SAC, TD3: n, or [n, "step" | "epis
     return None if reason is None else "an integer >= 1 or [n, 'step' | 'episode']"
 
 
+_COEF = 1e6
+"""The largest coefficient or clip a config may give: far above any useful one, far below where
+torch's float32 overflows (``clip_range: 1e308`` ended in an overflow after training started)."""
+
 _HYPERPARAM_RULES = {
-    "learning_rate": _number(0.0, low_open=True),
+    "learning_rate": _number(0.0, 1.0, low_open=True),
     "gamma": _number(0.0, 1.0),
     "gae_lambda": _number(0.0, 1.0),
-    "clip_range": _number(0.0, low_open=True),
-    "clip_range_vf": _optional(_number(0.0, low_open=True)),
-    "vf_coef": _number(0.0),
-    "max_grad_norm": _number(0.0, low_open=True),
-    "target_kl": _optional(_number(0.0, low_open=True)),
+    "clip_range": _number(0.0, _COEF, low_open=True),
+    "clip_range_vf": _optional(_number(0.0, _COEF, low_open=True)),
+    "vf_coef": _number(0.0, _COEF),
+    "max_grad_norm": _number(0.0, _COEF, low_open=True),
+    "target_kl": _optional(_number(0.0, _COEF, low_open=True)),
     "tau": _number(0.0, 1.0, low_open=True),
-    "target_policy_noise": _number(0.0),
-    "target_noise_clip": _number(0.0),
-    "rms_prop_eps": _number(0.0, low_open=True),
+    "target_policy_noise": _number(0.0, _COEF),
+    "target_noise_clip": _number(0.0, _COEF),
+    "rms_prop_eps": _number(0.0, 1.0, low_open=True),
     "n_steps": _integer(1),
     "batch_size": _integer(1),
     "n_epochs": _integer(1),
@@ -354,7 +360,7 @@ def check_hyperparams(hyperparams: dict, algo: str) -> None:
     An integer setting written as a float (``n_steps: 2e3``) becomes the integer."""
     for key, value in hyperparams.items():
         if key == "ent_coef":
-            rule = _ent_coef if algo == "sac" else _number(0.0)
+            rule = _ent_coef if algo == "sac" else _number(0.0, _COEF)
         else:
             rule = _HYPERPARAM_RULES.get(key)
         reason = None if rule is None else rule(value)
