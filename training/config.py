@@ -132,9 +132,11 @@ def _check_value(key: str, value: Any) -> Any:
                 value = int(value)  # 4e6 in YAML
             else:
                 raise ConfigError(f"{key} must be an integer, got {value!r}")
-        low, high = _FIELDS[key].metadata.get("min"), _FIELDS[key].metadata.get("max", MAX_INT)
+        low, high = _FIELDS[key].metadata.get("min"), _FIELDS[key].metadata.get("max")
         if high is not None and low is not None and not low <= value <= high:
             raise ConfigError(f"{key} must be an integer in [{low}, {high:,}], got {given!r}")
+        if value > MAX_INT:
+            raise ConfigError(f"{key} must be an integer <= 2**63 - 1, got {given!r}")
         if low is not None and value < low:
             raise ConfigError(f"{key} must be an integer >= {low}, got {given!r}")
     elif kind is bool and not isinstance(value, bool):
