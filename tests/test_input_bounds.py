@@ -253,3 +253,22 @@ def test_cli_train_refuses_bad_hyperparameters_before_out_is_touched(tmp_path, c
     assert main(argv) == 2
     assert "hyperparams.gamma must be a finite number in [0, 1], got 5" in _error(capsys)
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("hyperparams.lr=.nan", r"hyperparams.lr must be a finite number in \(0, 1\], got nan"),
+        ("hyperparams.lambda_=-5", r"hyperparams.lambda_ must be a finite number in \[0, 1\]"),
+        ("hyperparams.entropy_coeff=1e308", "hyperparams.entropy_coeff must be"),
+        ("torch_threads=100000", r"torch_threads must be an integer in \[1, "),
+        ("eval_runs=1e12", "eval_runs / eval_rounds: .* would need about"),
+        ("model.fcnet_hiddens=[100000, 100000]", "10,000,000,000 weights"),
+        ("seed=1e20", "seed must be an integer <= 4,294,967,295"),
+    ],
+)
+def test_rllib_configs_take_the_same_bounds(override, message):
+    from training.rllib_config import load_rllib_config
+
+    with pytest.raises(ConfigError, match=message):
+        load_rllib_config(f"{CONFIGS}/rllib_ppo.yaml", "tiny", [override])

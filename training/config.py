@@ -355,21 +355,25 @@ MAX_NET_PARAMETERS = 10**9
 """The most weights a ``net_arch`` may ask for (4 GiB of float32, before the optimiser's copies)."""
 
 
+def check_rules(values: dict, rules: dict, prefix: str) -> None:
+    """ConfigError naming the first key of ``values`` that its rule in ``rules`` refuses (keys
+    without a rule pass); integer settings written as floats become integers in place."""
+    for key, value in values.items():
+        rule = rules.get(key)
+        reason = None if rule is None else rule(value)
+        if reason is not None:
+            raise ConfigError(f"{prefix}{key} must be {reason}, got {value!r}")
+        if getattr(rule, "integer", False) and isinstance(value, float):
+            values[key] = int(value)
+
+
 def check_hyperparams(hyperparams: dict, algo: str) -> None:
     """ConfigError naming the first hyperparameter whose value SB3 would not train with: NaN,
     infinite or out of its range (``gamma`` in [0, 1], ``learning_rate`` > 0, ...), or a
     ``policy_kwargs.net_arch`` that is not a list of positive layer widths (or one per head).
     An integer setting written as a float (``n_steps: 2e3``) becomes the integer."""
-    for key, value in hyperparams.items():
-        if key == "ent_coef":
-            rule = _ent_coef if algo == "sac" else _number(0.0, _COEF)
-        else:
-            rule = _HYPERPARAM_RULES.get(key)
-        reason = None if rule is None else rule(value)
-        if reason is not None:
-            raise ConfigError(f"hyperparams.{key} must be {reason}, got {value!r}")
-        if getattr(rule, "integer", False) and isinstance(value, float):
-            hyperparams[key] = int(value)  # 2e3 in YAML: the integer SB3 needs
+    ent_coef = _ent_coef if algo == "sac" else _number(0.0, _COEF)
+    check_rules(hyperparams, dict(_HYPERPARAM_RULES, ent_coef=ent_coef), "hyperparams.")
     kwargs = hyperparams.get("policy_kwargs")
     if kwargs is None:
         return

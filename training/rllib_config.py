@@ -24,8 +24,18 @@ from typing import Any
 
 from baselines.study import PAPER_SEED
 from training.config import (
+    _COEF,
+    MAX_INT,
+    MAX_SEED,
     ConfigError,
+    _integer,
+    _number,
+    _optional,
     _settings,
+    check_evaluation,
+    check_net_arch,
+    check_rules,
+    check_threads,
     check_wandb_installed,
     parse_override,
     read_setting,
@@ -108,6 +118,23 @@ class RllibConfig:
 
 _FIELDS = {f.name: f for f in dataclasses.fields(RllibConfig)}
 _DICTS = ("env", "hyperparams", "model")
+_HYPERPARAM_RULES = {
+    "lr": _number(0.0, 1.0, low_open=True),
+    "gamma": _number(0.0, 1.0),
+    "lambda_": _number(0.0, 1.0),
+    "clip_param": _number(0.0, _COEF, low_open=True),
+    "vf_clip_param": _number(0.0, _COEF, low_open=True),
+    "entropy_coeff": _number(0.0, _COEF),
+    "vf_loss_coeff": _number(0.0, _COEF),
+    "kl_coeff": _number(0.0, _COEF),
+    "kl_target": _number(0.0, _COEF, low_open=True),
+    "grad_clip": _optional(_number(0.0, _COEF, low_open=True)),
+    "train_batch_size_per_learner": _integer(1),
+    "minibatch_size": _integer(1),
+    "num_epochs": _integer(1),
+}
+"""What the ``PPOConfig.training`` values a config may give accept (``training.config``'s rules:
+NaN and infinities refused, each in its range)."""
 
 
 def _check(key: str, value: Any) -> Any:
@@ -118,6 +145,9 @@ def _check(key: str, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{key} must be an integer, got {value!r}")
         low = _FIELDS[key].metadata.get("min")
+        high = MAX_SEED if key in ("seed", "eval_seed") else MAX_INT
+        if value > high:
+            raise ConfigError(f"{key} must be an integer <= {high:,}, got {value!r}")
         if low is not None and value < low:
             raise ConfigError(f"{key} must be an integer >= {low}, got {value!r}")
     elif kind is bool and not isinstance(value, bool):
@@ -176,6 +206,7 @@ def validate(cfg: RllibConfig) -> RllibConfig:
             )
             if not ok:
                 raise ConfigError(f"model.{key} must be a list of layer sizes, got {value!r}")
+            check_net_arch(value, f"model.{key}")
         elif key.endswith("activation") and value not in _ACTIVATIONS:
             raise ConfigError(f"model.{key} must be one of {', '.join(_ACTIVATIONS)}")
         elif key == "vf_share_layers" and not isinstance(value, bool):
@@ -183,6 +214,9 @@ def validate(cfg: RllibConfig) -> RllibConfig:
     for key in cfg.hyperparams:
         if key in RESERVED_HYPERPARAMS:
             raise ConfigError(f"hyperparams.{key}: set the network under `model:` instead")
+    check_rules(cfg.hyperparams, _HYPERPARAM_RULES, "hyperparams.")
+    check_threads(cfg.torch_threads)
+    check_evaluation(cfg, env_options(cfg.env))
     if cfg.wandb:
         check_wandb_installed()
     return cfg
