@@ -1,7 +1,7 @@
-"""Fuzz the command line: every numeric and choice flag of every subcommand, and every numeric key
-of a ``train`` config, given NaN, infinities, zero, -1, 1e308, 10**30, an empty and an unknown
-value. Each case must end in a valid run (rc 0) or a one-line error (rc 2, no traceback), never a
-traceback, a crash or a hang.
+"""Fuzz the command line: every numeric and choice flag of every subcommand, and every numeric and
+choice key of a ``train`` config, given NaN, infinities, zero, -1, 1e308, 10**30, an empty and an
+unknown value. Each case must end in a valid run (rc 0) or a one-line error (rc 2, no
+traceback), never a traceback, a crash or a hang.
 
 The cases run in two worker processes (one per core), each importing the project once and calling
 ``swarm_env.cli.main`` per case under its own time limit (``signal.alarm``). A case that is still
@@ -49,13 +49,15 @@ TRAIN_CONFIG = textwrap.dedent(
 
 CONFIG_KEYS = {
     "": ["num_swarms", "total_timesteps", "seed", "torch_threads", "log_every",
-         "checkpoint_every", "eval_every", "eval_runs", "eval_rounds", "eval_seed"],
+         "checkpoint_every", "eval_every", "eval_runs", "eval_rounds", "eval_seed",
+         "algo", "vec_env", "eval_group", "full_radius", "sizes", "tensorboard"],
     "hyperparams": ["learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
-                    "max_grad_norm", "n_steps", "batch_size", "n_epochs"],
+                    "max_grad_norm", "n_steps", "batch_size", "n_epochs", "policy_kwargs"],
     "env": ["n_agents", "bins", "history", "max_cycles", "max_neighbors", "visibility",
-            "range_noise", "n_directions"],
+            "range_noise", "n_directions", "topology", "obs_mode", "action_type", "reward"],
 }  # fmt: skip
-"""The numeric keys of a ``train`` config that are fuzzed, by the mapping they sit in."""
+"""The keys of a ``train`` config that are fuzzed (every numeric one, and the choices), by the
+mapping they sit in."""
 
 YAML_VALUES = [".nan", ".inf", "-.inf", "0", "-1", "1e308", str(10**30), "''", "bogus"]
 

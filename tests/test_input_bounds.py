@@ -200,6 +200,13 @@ def test_bad_yaml_is_one_line_naming_the_file(tmp_path, text, message):
     assert str(err.value).startswith(f"config file {path}") and "\n" not in str(err.value)
 
 
+def test_a_config_that_is_not_a_regular_file_is_refused_unread(tmp_path):
+    with pytest.raises(ConfigError, match="config file /dev/zero is not a regular file"):
+        load_config("/dev/zero")
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "missing.yaml")
+
+
 def test_an_oversized_config_is_refused_unread(tmp_path):
     path = tmp_path / "huge.yaml"
     path.write_text("#" * (MAX_CONFIG_BYTES + 1))  # comments only: nothing to parse, still too big
@@ -221,6 +228,7 @@ def test_an_oversized_config_is_refused_unread(tmp_path):
         ("hyperparams.n_steps=0", r"hyperparams.n_steps must be an integer in \[1,"),
         ("hyperparams.policy_kwargs={net_arch: [100000, 100000]}", "10,000,000,000 weights"),
         ("hyperparams.policy_kwargs={net_arch: [64, x]}", "net_arch must be a list of layer"),
+        ("hyperparams.policy_kwargs=5", "hyperparams.policy_kwargs must be a mapping, got 5"),
         ("torch_threads=100000", r"torch_threads must be an integer in \[1, "),
         ("total_timesteps=1e308", r"total_timesteps must be an integer in \[1, 1,000,000,000,000"),
         ("seed=1e20", "seed must be an integer in"),

@@ -200,6 +200,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             )
     elif cfg.env.get("topology", "sparse") not in ("complete", "path", "sparse", "medium", "dense"):
         raise ConfigError("eval_group: set it when env.topology is not a single named group")
+    check_hyperparams(cfg.hyperparams, cfg.algo)  # policy_kwargs a mapping, from here on
     extractor = (cfg.hyperparams.get("policy_kwargs") or {}).get("features_extractor_class")
     if extractor is not None:
         from training.features import EXTRACTORS
@@ -219,7 +220,6 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                 f"hyperparams.{key}: not a parameter of {cfg.algo.upper()}; "
                 f"known: {', '.join(accepted)}"
             )
-    check_hyperparams(cfg.hyperparams, cfg.algo)
     check_threads(cfg.torch_threads)
     check_size(cfg, probe, params)
     check_evaluation(cfg, env_options(cfg.env))
@@ -576,7 +576,8 @@ def read_yaml(path: Path) -> Any:
     import yaml
 
     if not path.is_file():
-        raise ConfigError(f"config file {path} does not exist")
+        what = "is not a regular file" if path.exists() else "does not exist"
+        raise ConfigError(f"config file {path} {what}")
     try:
         with open(path, "rb") as handle:
             data = handle.read(MAX_CONFIG_BYTES + 1)
