@@ -102,6 +102,7 @@ def _comb(rng, teeth: int) -> np.ndarray:
     return np.asarray(points)[None]
 
 
+@pytest.mark.slow
 def test_the_hop_diameter_of_a_tree_is_that_of_every_search():
     rng = np.random.default_rng(3)
     for teeth in (43, 60, 80):
@@ -138,6 +139,7 @@ pytest.importorskip("stable_baselines3")
 from training.config import (  # noqa: E402
     MAX_CONFIG_BYTES,
     ConfigError,
+    _loader,
     load_config,
     parse_override,
     read_yaml,
@@ -176,10 +178,11 @@ def read_yaml_text(folder, text: str):
 
 @settings(derandomize=True, max_examples=200, deadline=None)
 @given(value=st.floats(allow_nan=False, allow_infinity=False))
-def test_every_float_spelling_reads_back_as_the_number(value, tmp_path_factory):
-    folder = tmp_path_factory.mktemp("f")
+def test_every_float_spelling_reads_back_as_the_number(value):
+    import yaml
+
     for text in (repr(value), f"{value:.17e}", f"{value:.16E}".replace("E+", "E")):
-        assert read_yaml_text(folder, f"x: {text}") == {"x": value}
+        assert yaml.load(f"x: {text}", Loader=_loader()) == {"x": value}
 
 
 @pytest.mark.parametrize(
@@ -226,6 +229,7 @@ def test_an_oversized_config_is_refused_unread(tmp_path):
         ("hyperparams.ent_coef=.nan", "hyperparams.ent_coef must be"),
         ("hyperparams.vf_coef=1e308", "hyperparams.vf_coef must be"),
         ("hyperparams.n_steps=0", r"hyperparams.n_steps must be an integer in \[1,"),
+        ("hyperparams.batch_size=1", "batch_size must be >= 2 with normalize_advantage"),
         ("hyperparams.policy_kwargs={net_arch: [100000, 100000]}", "10,000,000,000 weights"),
         ("hyperparams.policy_kwargs={net_arch: [64, x]}", "net_arch must be a list of layer"),
         ("hyperparams.policy_kwargs=5", "hyperparams.policy_kwargs must be a mapping, got 5"),
@@ -248,8 +252,9 @@ def test_bad_hyperparameters_and_sizes_are_refused_at_load(tmp_path, override, m
 def test_sac_takes_an_automatic_entropy_coefficient():
     cfg, _ = load_config(f"{CONFIGS}/sac.yaml", "tiny", ["hyperparams.ent_coef=auto_0.1"])
     assert cfg.hyperparams["ent_coef"] == "auto_0.1"
-    with pytest.raises(ConfigError, match="'auto', 'auto_<initial value>' or"):
-        load_config(f"{CONFIGS}/sac.yaml", "tiny", ["hyperparams.ent_coef=autox"])
+    for bad in ("autox", "auto_0", "auto_nan", "auto_-1", "nan"):
+        with pytest.raises(ConfigError, match="'auto', 'auto_<initial value in"):
+            load_config(f"{CONFIGS}/sac.yaml", "tiny", [f"hyperparams.ent_coef={bad}"])
 
 
 @pytest.mark.slow

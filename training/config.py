@@ -300,11 +300,20 @@ def _boolean(value: Any) -> str | None:
     return None if isinstance(value, bool) else "true or false"
 
 
-def _ent_coef(value: Any) -> str | None:  # SAC: "auto", "auto_0.1" or a number
-    if isinstance(value, str) and re.fullmatch(r"auto(_\d*\.?\d+(e-?\d+)?)?", value):
-        return None
-    reason = _number(0.0, _COEF)(value)
-    return None if reason is None else "'auto', 'auto_<initial value>' or " + reason
+def _ent_coef(value: Any) -> str | None:  # SAC: "auto", "auto_<initial value>" or a number
+    allowed = "'auto', 'auto_<initial value in (0, 1e6]>' or a finite number in [0, 1e+06]"
+    if isinstance(value, str):
+        head, _, initial = value.partition("_")
+        if head != "auto":
+            return allowed
+        if not initial:
+            return None
+        try:
+            start = float(initial)
+        except ValueError:
+            return allowed
+        return None if 0.0 < start <= _COEF else allowed
+    return None if _number(0.0, _COEF)(value) is None else allowed
 
 
 def _train_freq(value: Any) -> str | None:  # SAC, TD3: n, or [n, "step" | "episode"]
@@ -374,6 +383,12 @@ def check_hyperparams(hyperparams: dict, algo: str) -> None:
     An integer setting written as a float (``n_steps: 2e3``) becomes the integer."""
     ent_coef = _ent_coef if algo == "sac" else _number(0.0, _COEF)
     check_rules(hyperparams, dict(_HYPERPARAM_RULES, ent_coef=ent_coef), "hyperparams.")
+    if algo == "ppo" and hyperparams.get("normalize_advantage", True):
+        if hyperparams.get("batch_size", 64) < 2:  # SB3 asserts it: advantages of one sample
+            raise ConfigError(
+                "hyperparams.batch_size must be >= 2 with normalize_advantage (PPO normalises "
+                "the advantages of each batch), got 1"
+            )
     kwargs = hyperparams.get("policy_kwargs")
     if kwargs is None:
         return
