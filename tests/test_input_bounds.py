@@ -176,6 +176,7 @@ def read_yaml_text(folder, text: str):
     return read_yaml(path)
 
 
+@pytest.mark.slow
 @settings(derandomize=True, max_examples=200, deadline=None)
 @given(value=st.floats(allow_nan=False, allow_infinity=False))
 def test_every_float_spelling_reads_back_as_the_number(value):

@@ -18,6 +18,7 @@ that names the key.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import inspect
 import math
 import os
@@ -552,6 +553,7 @@ def _one_line(err: Exception) -> str:
     return " ".join(str(err).split())
 
 
+@functools.cache
 def _loader():
     """A ``yaml.SafeLoader`` (plain data only, nothing constructed or run) that reads ``3e-4``
     as a float and refuses a mapping that repeats a key, and aliases (a config needs none; an
