@@ -161,6 +161,11 @@ def test_yaml_numbers_read_as_a_person_means_them(tmp_path):
     cfg, _ = load_config(path)
     assert cfg.hyperparams["learning_rate"] == 3e-4 and cfg.hyperparams["gamma"] == 0.99
     assert cfg.hyperparams["n_epochs"] == 1 and type(cfg.hyperparams["n_epochs"]) is int
+    cfg, _ = load_config(path, None, ["env.n_agents=1.2e1", "env.max_cycles=4e0"])
+    assert cfg.env["n_agents"] == 12 and type(cfg.env["n_agents"]) is int
+    assert type(cfg.env["max_cycles"]) is int
+    with pytest.raises(ConfigError, match="n_agents must be an integer >= 2, got 12.5"):
+        load_config(path, None, ["env.n_agents=1.25e1"])
     assert parse_override("hyperparams.learning_rate=3e-4") == (
         ["hyperparams", "learning_rate"],
         3e-4,

@@ -178,6 +178,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             raise ConfigError(
                 f"env.{key}: unknown environment option; known: {', '.join(sorted(known))}"
             )
+        value, default = cfg.env[key], known[key]
+        integer = isinstance(default, int) and not isinstance(default, bool)
+        if (integer or key == "max_neighbors") and isinstance(value, float) and value.is_integer():
+            cfg.env[key] = int(value)  # n_agents: 1e3 is the integer a person means
     from swarm_env.dispersion import RangeOnlyDispersion
 
     try:
