@@ -284,6 +284,8 @@ def test_cli_train_refuses_bad_hyperparameters_before_out_is_touched(tmp_path, c
         ("eval_runs=1e12", "eval_runs / eval_rounds: .* would need about"),
         ("model.fcnet_hiddens=[100000, 100000]", "10,000,000,000 weights"),
         ("seed=1e20", "seed must be an integer <= 4,294,967,295"),
+        ("iterations=1e308", "iterations must be an integer <= 1,000,000, got"),
+        ("total_timesteps=1e13", "total_timesteps must be an integer <= 1,000,000,000,000"),
     ],
 )
 def test_rllib_configs_take_the_same_bounds(override, message):

@@ -27,6 +27,7 @@ from training.config import (
     _COEF,
     MAX_INT,
     MAX_SEED,
+    MAX_TIMESTEPS,
     ConfigError,
     _integer,
     _number,
@@ -116,6 +117,8 @@ class RllibConfig:
         return dataclasses.asdict(self)
 
 
+MAX_ITERATIONS = 10**6
+"""The most training iterations a run may ask for: a day or more at the smallest batches."""
 _FIELDS = {f.name: f for f in dataclasses.fields(RllibConfig)}
 _DICTS = ("env", "hyperparams", "model")
 _HYPERPARAM_RULES = {
@@ -138,16 +141,17 @@ NaN and infinities refused, each in its range)."""
 
 
 def _check(key: str, value: Any) -> Any:
-    kind = type(getattr(RllibConfig(), key))
+    kind, given = type(getattr(RllibConfig(), key)), value
     if kind is int:
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{key} must be an integer, got {value!r}")
         low = _FIELDS[key].metadata.get("min")
-        high = MAX_SEED if key in ("seed", "eval_seed") else MAX_INT
+        high = {"seed": MAX_SEED, "eval_seed": MAX_SEED, "total_timesteps": MAX_TIMESTEPS,
+                "iterations": MAX_ITERATIONS}.get(key, MAX_INT)  # fmt: skip
         if value > high:
-            raise ConfigError(f"{key} must be an integer <= {high:,}, got {value!r}")
+            raise ConfigError(f"{key} must be an integer <= {high:,}, got {given!r}")
         if low is not None and value < low:
             raise ConfigError(f"{key} must be an integer >= {low}, got {value!r}")
     elif kind is bool and not isinstance(value, bool):
