@@ -2,7 +2,7 @@
 
 Each round each agent moves with probability ``p`` (``activation = p``), or one agent drawn
 uniformly moves (``"sequential"``); the shield stays exact, so no edge is lost
-(``swarm_env.dynamics``). For each activation the topology study is run on the same starts (the
+(``swarm_env.sim.dynamics``). For each activation the topology study is run on the same starts (the
 seed decides them, not the activation), and per run:
 
 * the final diameter (over V), and
@@ -22,7 +22,7 @@ import time
 import numpy as np
 
 from baselines.study import PAPER_SEED, StudyConfig, run_topology_study, stats
-from swarm_env.dynamics import SEQUENTIAL, Dynamics
+from swarm_env.sim.dynamics import SEQUENTIAL, Dynamics
 
 __all__ = ["ACTIVATIONS", "rounds_to_fraction", "run_activation_study"]
 
@@ -80,7 +80,7 @@ def run_activation_study(
 
 def summary(result: dict) -> str:
     """The printed table: one row per activation and group."""
-    from swarm_env.cli import table
+    from swarm_env.run.cli import table
 
     rows = []
     for entry in result["activations"]:
@@ -109,7 +109,7 @@ def plot(result: dict, path):
     import matplotlib.pyplot as plt
 
     from baselines.figures_topology import COLORS
-    from swarm_env.results import write_png
+    from swarm_env.run.results import write_png
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
     acts = [e["activation"] for e in result["activations"]]

@@ -16,7 +16,7 @@ from baselines.outputs import (
     two_agent_summary,
     write_topology,
 )
-from swarm_env.cli import (
+from swarm_env.run.cli import (
     UsageError,
     band_from_args,
     band_options,
@@ -31,8 +31,8 @@ from swarm_env.cli import (
     say,
     seed_int,
 )
-from swarm_env.dynamics import Dynamics
-from swarm_env.results import write_json
+from swarm_env.run.results import write_json
+from swarm_env.sim.dynamics import Dynamics
 
 
 def _sizes(text: str) -> list[int]:
@@ -248,7 +248,7 @@ def cmd_reproduce(args) -> int:
 
 
 def _sampling_option(p) -> None:
-    from swarm_env.topologies import SAMPLINGS
+    from swarm_env.task.topologies import SAMPLINGS
 
     p.add_argument(
         "--sampling", choices=SAMPLINGS, default=SAMPLINGS[0],
@@ -412,7 +412,7 @@ def add_reproduce(sub) -> None:
 
 
 def _activations(text: str):
-    from swarm_env.dynamics import SEQUENTIAL, Dynamics
+    from swarm_env.sim.dynamics import SEQUENTIAL, Dynamics
 
     out = []
     for part in text.split(","):
@@ -493,7 +493,7 @@ def _fps(text: str) -> float:
 
 def cmd_render(args) -> int:
     from baselines import video
-    from swarm_env.results import OutputError, prepare_out_file
+    from swarm_env.run.results import OutputError, prepare_out_file
 
     specs = [args.policy] + ([args.side_by_side] if args.side_by_side else [])
     try:
@@ -527,7 +527,7 @@ def cmd_render(args) -> int:
 def add_render(sub) -> None:
     """The ``render`` subcommand (an entry point of ``swarm_env.commands``)."""
     from baselines.video import MAX_ROUNDS, SIZES
-    from swarm_env.cli import int_at_least
+    from swarm_env.run.cli import int_at_least
 
     p = sub.add_parser("render", help="a video of one episode of a policy (or two side by side)")
     p.add_argument(

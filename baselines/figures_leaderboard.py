@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from swarm_env.results import write_png  # noqa: E402
+from swarm_env.run.results import write_png  # noqa: E402
 
 LINEAR_BELOW = 0.01
 """The symmetric-log y axis of the differences is linear within this (units of V): differences

@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from swarm_env.results import write_png  # noqa: E402
+from swarm_env.run.results import write_png  # noqa: E402
 
 COLORS = {
     "complete": "#1b9e77",

@@ -17,7 +17,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from swarm_env.results import write_png
+from swarm_env.run.results import write_png
 
 __all__ = ["plot_drift", "plot_hitting_times", "plot_occupancy"]
 

@@ -154,7 +154,7 @@ class Entry:
             out["path"] = self.path
         options = getattr(self.policy, "options", None)
         if options is not None:  # a trained model: the setting it was trained in
-            from swarm_env.dynamics import Dynamics
+            from swarm_env.sim.dynamics import Dynamics
 
             meta = getattr(self.policy, "meta", {})
             out["trained"] = {
@@ -289,7 +289,7 @@ def leaderboard_memory(config: LeaderboardConfig, entries: Sequence[Entry], work
 
 def _cost(chunk) -> float:
     """A rough cost of a chunk, to hand out the costliest first (rounds are the same for all)."""
-    from swarm_env.topologies import get_topology
+    from swarm_env.task.topologies import get_topology
 
     cfg = chunk.config
     degree = get_topology(chunk.group).degree_bound(cfg.n_agents, cfg.dim)
@@ -321,7 +321,7 @@ def _simulate(config: LeaderboardConfig, entries: Sequence[Entry], workers: int,
     ones that cannot run ``{(n, name): reason}``."""
     from tqdm.auto import tqdm
 
-    from swarm_env.workers import map_all_chunks
+    from swarm_env.run.workers import map_all_chunks
 
     studies, skipped = [], {}
     for study in config.studies:
@@ -688,7 +688,7 @@ def _md_table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
 
 def summary(result: dict) -> str:
     """The printed headline: the best policy per cell that is not privileged."""
-    from swarm_env.cli import table
+    from swarm_env.run.cli import table
 
     o = result["options"]
     head, rows = best_table(result)
@@ -703,7 +703,7 @@ def summary(result: dict) -> str:
 def write_leaderboard(out: Path, result: dict, command: str = "") -> None:
     """``leaderboard.json``, ``leaderboard.csv``, ``LEADERBOARD.md`` and ``leaderboard.png``."""
     from baselines.figures_leaderboard import plot_leaderboard
-    from swarm_env.results import write_csv, write_json, write_text
+    from swarm_env.run.results import write_csv, write_json, write_text
 
     out = Path(out)
     write_json(out / "leaderboard.json", dict(result, command=command))

@@ -3,8 +3,8 @@
 
 from __future__ import annotations
 
-from swarm_env.cli import table
-from swarm_env.results import write_csv, write_json
+from swarm_env.run.cli import table
+from swarm_env.run.results import write_csv, write_json
 
 
 def topology_summary(result: dict) -> str:

@@ -30,9 +30,9 @@ from __future__ import annotations
 import numpy as np
 
 from swarm_env import checks
-from swarm_env.core import SparseView, random_directions
-from swarm_env.observations import encode_frames
 from swarm_env.options import LARGE_SWARM_SLOTS
+from swarm_env.sim.core import SparseView, random_directions
+from swarm_env.task.observations import encode_frames
 
 __all__ = [
     "POLICIES",
@@ -86,7 +86,7 @@ class Policy:
         self.shape = (batch, n, dim)
 
     def observe(self, view, visibility: float) -> np.ndarray:
-        """The observation ``act`` takes, from a batch's ``swarm_env.core.RangeView``: by
+        """The observation ``act`` takes, from a batch's ``swarm_env.sim.core.RangeView``: by
         default the ``sorted`` frame with every neighbour slot, ``(batch, n, n)`` float32; from
         a large swarm's neighbour lists (``core.SparseView``) the farthest
         ``options.LARGE_SWARM_SLOTS`` (64), so that no ``n x n`` array is made. A policy that

@@ -94,7 +94,7 @@ def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool =
     from baselines.bellman import solve_bellman
     from baselines.outputs import topology_figures, write_topology
     from baselines.two_agent import run_two_agent
-    from swarm_env.results import write_json, write_text
+    from swarm_env.run.results import write_json, write_text
 
     size = QUICK if quick else FULL
     start = time.perf_counter()

@@ -8,7 +8,7 @@ its swarms every round but skips the arithmetic of swarms that are absorbing (fr
 cannot change), and stops once all of them are, which leaves the results unchanged.
 
 ``StudyConfig.sampling`` chooses how the random-connected classes (and ``complete``) draw their
-starts: ``"disk"`` (the default) or ``"square"``, the paper's (``swarm_env.topologies``,
+starts: ``"disk"`` (the default) or ``"square"``, the paper's (``swarm_env.task.topologies``,
 ``with_sampling``; ``path`` is the same either way). Both use the same seed streams.
 
 Connectivity is known at every round without recomputation: with no edge lost in a round the new
@@ -16,7 +16,7 @@ graph contains the old one, so it stays connected; components are recounted only
 that lost an edge (which the exact shield never lets happen).
 
 ``StudyConfig.dynamics`` runs the study beyond the idealised model (range noise, asynchronous
-activation, no shield: ``swarm_env.dynamics``). Each swarm then has its own generator for the
+activation, no shield: ``swarm_env.sim.dynamics``). Each swarm then has its own generator for the
 round's activation draws and range noise, spawned from the chunk's seed, and the study reports
 the edges lost per edge-round (``edge_rounds``: the visibility edges present at the start of each
 round, summed over the rounds a swarm moved).
@@ -32,12 +32,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from swarm_env import checks
-from swarm_env.actions import draw_body_frames, to_world
-from swarm_env.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.core import random_directions, uses_grid, validate_visibility
-from swarm_env.dynamics import IDEAL, Dynamics
 from swarm_env.engine import Engine
-from swarm_env.metrics import (
+from swarm_env.options import EnvOptions
+from swarm_env.run.workers import effective_workers, map_chunks
+from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.sim.core import random_directions, uses_grid, validate_visibility
+from swarm_env.sim.dynamics import IDEAL, Dynamics
+from swarm_env.sim.metrics import (
     boundary_edges,
     edge_density,
     hop_diameter,
@@ -46,9 +47,8 @@ from swarm_env.metrics import (
     spanning_tree,
     tree_lengths,
 )
-from swarm_env.options import EnvOptions
-from swarm_env.topologies import TOPOLOGIES, check_sampling, get_topology
-from swarm_env.workers import effective_workers, map_chunks
+from swarm_env.task.actions import draw_body_frames, to_world
+from swarm_env.task.topologies import TOPOLOGIES, check_sampling, get_topology
 
 PAPER_SEED = 72_010_001
 CHUNK_RUNS = 50

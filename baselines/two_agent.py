@@ -3,8 +3,8 @@
 Two agents start at the same point (``D_0 = 0``) with ``V = 1``; every round each draws a uniform
 direction and jumps its full certified radius. ``D_t = ||p_2(t) - p_1(t)||`` is recorded after
 each round ``t = 1 .. rounds``. Agents move through the core's shielded step
-(``swarm_env._kernels.shielded_step``, called exactly as ``swarm_env.core.step`` calls it, on
-preallocated buffers): the certified radius and the tolerance band are the core's, not
+(``swarm_env.sim.kernels.shield.shielded_step``, called exactly as ``swarm_env.sim.core.step``
+calls it, on preallocated buffers): the certified radius and the tolerance band are the core's, not
 re-implemented here, so ``D_t`` is the distance the core reports (``farthest_next``).
 
 Directions: each agent's direction is a uniform point of the unit disk (two uniforms, rejected
@@ -45,10 +45,11 @@ from numba import njit
 from tqdm import tqdm
 
 from baselines.study import PAPER_SEED  # the paper's base seed, defined once
-from swarm_env import _kernels, checks
-from swarm_env.band import DEFAULT_BAND
-from swarm_env.core import range_sq_threshold
-from swarm_env.workers import effective_workers, imap_chunks
+from swarm_env import checks
+from swarm_env.run.workers import effective_workers, imap_chunks
+from swarm_env.sim import kernels
+from swarm_env.sim.band import DEFAULT_BAND
+from swarm_env.sim.core import range_sq_threshold
 
 __all__ = [
     "CHUNK_RUNS",
@@ -145,11 +146,11 @@ class _ShieldedPairs:
     def step(self, rng: np.random.Generator) -> np.ndarray:
         """Move every swarm one shielded round; return ``D`` after the move, (batch,) view."""
         self.draw_directions(rng)
-        _kernels.shielded_step(
+        kernels.shield.shielded_step(
             self.positions,
             self._requests,
             self._active,
-            _kernels.EVERYONE,
+            kernels.shield.EVERYONE,
             VISIBILITY,
             self._vis_sq,
             DEFAULT_BAND.margin,

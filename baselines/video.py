@@ -1,6 +1,6 @@
 """Episode videos: a policy (or two side by side, from the same start) as a GIF or an MP4.
 
-The frames are the PettingZoo environment's ``rgb_array`` renderer (``swarm_env.rendering``,
+The frames are the PettingZoo environment's ``rgb_array`` renderer (``swarm_env.envs.rendering``,
 ``RangeOnlyDispersion.render``), each with a header strip above it that names the policy and
 gives the round and the normalised diameter (drawn with Pillow, which matplotlib already
 depends on); the environment's picture itself is left untouched below the strip.
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.policies import Policy, _check_env, act_in_env, load_policy
-from swarm_env.dynamics import IDEAL, Dynamics
+from swarm_env.sim.dynamics import IDEAL, Dynamics
 
 __all__ = [
     "FORMATS",

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm_env.sb3 import make_vec_env
+from swarm_env.envs.sb3 import make_vec_env
 from training.config import load_config
 from training.supersuit_env import supersuit_vec_env
 from training.train import train

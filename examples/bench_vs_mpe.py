@@ -24,7 +24,7 @@ import importlib.metadata
 import json
 
 import swarm_env
-from swarm_env.bench import env_row, env_steps_per_second
+from swarm_env.run.bench import env_row, env_steps_per_second
 
 SPREAD_NAMES = ("simple_spread_v4", "simple_spread_v3")
 

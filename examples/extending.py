@@ -19,12 +19,12 @@ import numpy as np
 import swarm_env
 from baselines.policies import Policy, make_policy, register_policy
 from baselines.study import StudyConfig, run_topology_study
-from swarm_env import cli
-from swarm_env.actions import ActionType, register_action
-from swarm_env.observations import Encoding, register_encoding
-from swarm_env.results import write_json
-from swarm_env.rewards import Reward, register_reward
-from swarm_env.topologies import Topology, register_topology
+from swarm_env.run import cli
+from swarm_env.run.results import write_json
+from swarm_env.task.actions import ActionType, register_action
+from swarm_env.task.observations import Encoding, register_encoding
+from swarm_env.task.rewards import Reward, register_reward
+from swarm_env.task.topologies import Topology, register_topology
 
 
 # -- a reward: the change of the mean number of neighbours per agent (team reward) ------------
@@ -162,10 +162,10 @@ def __getattr__(name: str):
 def register_all() -> None:
     """Register the extensions (once per process)."""
     from baselines.policies import POLICIES
-    from swarm_env.actions import ACTIONS
-    from swarm_env.observations import OBSERVATIONS
-    from swarm_env.rewards import REWARDS
-    from swarm_env.topologies import TOPOLOGIES
+    from swarm_env.task.actions import ACTIONS
+    from swarm_env.task.observations import OBSERVATIONS
+    from swarm_env.task.rewards import REWARDS
+    from swarm_env.task.topologies import TOPOLOGIES
 
     if "mean_degree" not in REWARDS:
         register_reward(MeanDegree())

@@ -5,7 +5,7 @@
 For N = 10 and 50 and kappa = 0, 1, 2, 3, 4, 6 it runs the topology study (every group, random
 directions, Gaussian ranges of sigma V) with the robust radius ``(V - d_max_measured - kappa sigma
 V) / 2`` and prints a Markdown table: the worst-case loss bound per edge and round
-(``swarm_env.dynamics.loss_bound``), the measured losses per 10^6 edge-rounds over all groups,
+(``swarm_env.sim.dynamics.loss_bound``), the measured losses per 10^6 edge-rounds over all groups,
 the disconnected runs, and the median final diameter of the sparse group. Each row is the same as::
 
     swarm-env topology --n-agents N --range-noise SIGMA --noise-margin K --runs R --rounds T \\
@@ -21,7 +21,7 @@ import argparse
 import time
 
 from baselines.study import StudyConfig, run_topology_study
-from swarm_env.dynamics import Dynamics, loss_bound
+from swarm_env.sim.dynamics import Dynamics, loss_bound
 
 KAPPAS = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)
 

@@ -13,7 +13,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
-from swarm_env.sb3 import make_vec_env
+from swarm_env.envs.sb3 import make_vec_env
 
 
 class Progress(BaseCallback):

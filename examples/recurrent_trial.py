@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.evaluate import bootstrap_median_interval
-from swarm_env.sb3 import SwarmVecEnv
+from swarm_env.envs.sb3 import SwarmVecEnv
 from training.model_policy import load_model
 from training.train import full_radius_env
 

@@ -1,10 +1,11 @@
 """swarm-env: range-only swarm dispersion with a certified-radius safety shield."""
 
-# The large-swarm starts register themselves in ``swarm_env.topologies.TOPOLOGIES``: every use of
-# a submodule imports this package first, so they are always there.
-from swarm_env import large_starts  # noqa: F401
-from swarm_env.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.core import (
+# The large-swarm starts register themselves in ``swarm_env.task.topologies.TOPOLOGIES``: every use
+# of a submodule imports this package first, so they are always there.
+# The PettingZoo environment (module ``swarm_env.envs.pettingzoo``): parallel and AEC factories.
+from swarm_env.envs.pettingzoo import env, parallel_env, raw_env
+from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.sim.core import (
     StepResult,
     certified_radius,
     farthest_range,
@@ -13,9 +14,7 @@ from swarm_env.core import (
     step,
     visibility_graph,
 )
-
-# The PettingZoo environment (module ``swarm_env.dispersion``): parallel and AEC factories.
-from swarm_env.dispersion import env, parallel_env, raw_env
+from swarm_env.task import large_starts  # noqa: F401
 
 __version__ = "0.1.0"
 

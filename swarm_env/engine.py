@@ -1,8 +1,8 @@
 """The engine: the rules of an episode, once, for a batch of ``B`` swarms.
 
 Every adapter runs these rules and adds only its API's conventions: the PettingZoo environment
-(``swarm_env.dispersion``) is a batch of one seen through dicts, the SB3 vector environment
-(``swarm_env.sb3``) a batch of ``B`` seen as ``B * n`` slots, and the experiments
+(``swarm_env.envs.pettingzoo``) is a batch of one seen through dicts, the SB3 vector environment
+(``swarm_env.envs.sb3``) a batch of ``B`` seen as ``B * n`` slots, and the experiments
 (``baselines.study``) advance the model with their own requests. The state is one explicit
 dataclass, ``SwarmState``; the rules are an ``Engine`` built from ``EnvOptions``:
 
@@ -39,17 +39,11 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from swarm_env import _grid, _kernels, checks, metrics
-from swarm_env.actions import (
-    ACTIONS,
-    AngleAction,
-    DiscreteAction,
-    VectorAction,
-    draw_body_frames,
-    shorten_huge,
-    to_world,
-)
-from swarm_env.core import (
+from swarm_env import checks
+from swarm_env.memory import available_bytes, format_bytes
+from swarm_env.options import EnvOptions
+from swarm_env.sim import grid, kernels, metrics
+from swarm_env.sim.core import (
     RangeView,
     SparseView,
     StepResult,
@@ -61,11 +55,18 @@ from swarm_env.core import (
     sparse_range_view,
     uses_grid,
 )
-from swarm_env.memory import available_bytes, format_bytes
-from swarm_env.observations import History, make_encoding, observation_bounds
-from swarm_env.options import EnvOptions
-from swarm_env.rewards import REWARDS
-from swarm_env.topologies import custom_positions
+from swarm_env.task.actions import (
+    ACTIONS,
+    AngleAction,
+    DiscreteAction,
+    VectorAction,
+    draw_body_frames,
+    shorten_huge,
+    to_world,
+)
+from swarm_env.task.observations import History, make_encoding, observation_bounds
+from swarm_env.task.rewards import REWARDS
+from swarm_env.task.topologies import custom_positions
 
 __all__ = ["Engine", "SwarmState", "Transition"]
 
@@ -365,7 +366,7 @@ class Engine:
             diameter = metrics.normalized_diameter(starts, vis)
         else:
             connected = np.empty(idx.size, dtype=np.bool_)
-            _kernels.is_connected(starts, self.vis_sq, connected)
+            kernels.graph.is_connected(starts, self.vis_sq, connected)
             state.connected[idx] = connected
             state.edges[idx] = view.visible.sum(axis=(1, 2)) // 2
             diameter = view.ranges.max(axis=(1, 2)) / vis
@@ -448,7 +449,7 @@ class Engine:
 
     def _shielded_round(self, state, req, active, movers, observe, out) -> None:
         """The shield on exact ranges: the certified radius and the exact no-loss check."""
-        moving = _kernels.EVERYONE if movers is None else movers
+        moving = kernels.shield.EVERYONE if movers is None else movers
         args = (self.visibility, self.vis_sq, self.band.margin, self.boundary_range)
         outs = (
             out.positions, out.radius, out.farthest, out.farthest_next, out.edges_lost,
@@ -456,13 +457,13 @@ class Engine:
         )  # fmt: skip
         if self.large:  # the grid index; the view and diameter in their own passes
             out.farthest_next[:] = state.view.farthest  # kept for the inactive swarms
-            _grid.shielded_step(state.positions, req, active, moving, *args, _grid.REACH, *outs)
+            grid.shielded_step(state.positions, req, active, moving, *args, grid.REACH, *outs)
             if observe:
                 state.view = self._view(out.positions)
                 state.diameter[:] = metrics.normalized_diameter(out.positions, self.visibility)
         elif observe:
             view = state.view
-            _kernels.observed_shielded_step(
+            kernels.shield.observed_shielded_step(
                 state.positions, req, moving, *args, *outs, view.ranges, view.visible,
                 view.n_neighbors, view.radius, state.diameter,
             )  # fmt: skip
@@ -471,7 +472,7 @@ class Engine:
                 state.diameter /= self.visibility
         else:
             out.farthest_next[:] = state.view.farthest  # kept for the inactive swarms
-            _kernels.shielded_step(state.positions, req, active, moving, *args, *outs)
+            kernels.shield.shielded_step(state.positions, req, active, moving, *args, *outs)
 
     def _free_round(self, state, req, active, movers, out) -> None:
         """Range noise or no shield: each agent moves by the radius it computed from what it
@@ -486,12 +487,12 @@ class Engine:
         if movers is not None:
             out.radius[~movers] = 0.0
         np.copyto(out.farthest, view.farthest)
-        _kernels.free_step(
+        kernels.shield.free_step(
             state.positions, req, out.radius, self.vis_sq, out.positions, out.edges_lost,
             out.edges_gained, state.agent_losses,
         )  # fmt: skip
         out.reverted.fill(0)
-        _kernels.range_view(
+        kernels.shield.range_view(
             out.positions, self.vis_sq, vis, self.band.margin, self.boundary_range, view.ranges,
             view.visible, view.n_neighbors, view.farthest, view.radius,
         )  # fmt: skip
@@ -598,7 +599,7 @@ class Engine:
         moves an agent at most ``V / 2`` (``max_step V`` without the shield), so only ``2e5``
         rounds of drift (``1e5 / max_step``) can get there."""
         widest = np.empty(state.num_swarms)
-        _kernels.widest_coordinate(state.positions, widest)
+        kernels.geometry.widest_coordinate(state.positions, widest)
         return widest > self.coordinate_limit
 
     def range_view(self, positions: np.ndarray) -> RangeView | SparseView:

@@ -19,13 +19,13 @@ from typing import Any
 import numpy as np
 
 from swarm_env import checks
-from swarm_env.actions import ACTIONS
-from swarm_env.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.core import uses_grid, validate_visibility
-from swarm_env.dynamics import Dynamics
-from swarm_env.observations import OBSERVATIONS
-from swarm_env.rewards import REWARDS
-from swarm_env.topologies import TOPOLOGIES, Topology, check_sampling, get_topology
+from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.sim.core import uses_grid, validate_visibility
+from swarm_env.sim.dynamics import Dynamics
+from swarm_env.task.actions import ACTIONS
+from swarm_env.task.observations import OBSERVATIONS
+from swarm_env.task.rewards import REWARDS
+from swarm_env.task.topologies import TOPOLOGIES, Topology, check_sampling, get_topology
 
 __all__ = ["LARGE_SWARM_SLOTS", "MIXED", "EnvOptions"]
 
@@ -39,7 +39,7 @@ the default is every neighbour, ``n_agents - 1``): the ``sorted`` observation ke
 
 MAX_PADDED_SLOTS = 1024
 """``max_neighbors`` may exceed ``n_agents - 1`` (the extra slots always padding) up to this many:
-swarms of several sizes then share one observation size (``swarm_env.sb3.MixedSizeVecEnv``)."""
+swarms of several sizes then share one observation size (``swarm_env.envs.sb3.MixedSizeVecEnv``)."""
 
 
 def _choice(name: str, value: Any, choices) -> Any:
@@ -57,7 +57,7 @@ def flag(name: str, value: Any) -> bool:
 
 @dataclass(frozen=True)
 class EnvOptions:
-    """Every option of an episode. See ``swarm_env.dispersion.RangeOnlyDispersion`` for each.
+    """Every option of an episode. See ``swarm_env.envs.pettingzoo.RangeOnlyDispersion`` for each.
 
     Build with ``EnvOptions.from_kwargs(**kwargs)`` (validates) or ``EnvOptions()`` (defaults);
     ``max_neighbors`` is resolved (``None`` becomes ``n_agents - 1``).

@@ -14,7 +14,7 @@ import torch  # noqa: E402
 import swarm_env  # noqa: E402
 from baselines.evaluate import evaluate  # noqa: E402
 from baselines.study import StudyConfig  # noqa: E402
-from swarm_env.sb3 import MixedSizeVecEnv, SwarmVecEnv  # noqa: E402
+from swarm_env.envs.sb3 import MixedSizeVecEnv, SwarmVecEnv  # noqa: E402
 from training.config import ConfigError, TrainConfig, validate  # noqa: E402
 from training.features import NeighbourSet, neighbour_set_inputs  # noqa: E402
 from training.model_policy import ModelPolicy, load_model, run_features  # noqa: E402

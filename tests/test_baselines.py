@@ -19,8 +19,8 @@ from baselines.policies import (
     run_env_episode,
 )
 from baselines.study import StudyConfig, run_topology_study
-from swarm_env.cli import main
-from swarm_env.results import read_run, write_json
+from swarm_env.run.cli import main
+from swarm_env.run.results import read_run, write_json
 
 PNG = b"\x89PNG\r\n\x1a\n"
 RUN_OWN = {"manifest.json"}  # what a run adds besides its result files (the lock goes)
@@ -337,8 +337,8 @@ def test_policies_respect_the_unit_ball(rng):
 
 def test_independent_check_of_a_policy_run(config):
     """A centroid run replayed through core.step: edges recomputed with numpy never shrink."""
-    import swarm_env.core as core
-    from swarm_env.topologies import initial_positions
+    import swarm_env.sim.core as core
+    from swarm_env.task.topologies import initial_positions
 
     rng = np.random.default_rng(4)
     pos = initial_positions("dense", rng, 20, 8)

@@ -265,7 +265,7 @@ def test_cells_that_cannot_fit_are_refused_before_any_work():
 
 
 def test_cli_scheme(tmp_path, capsys):
-    from swarm_env.cli import main
+    from swarm_env.run.cli import main
 
     rc = main(["bellman", "--cells", "60", "--quadrature", "32", "--scheme", "cells",
                "--out", str(tmp_path / "c")])  # fmt: skip
@@ -284,7 +284,7 @@ def test_cli_scheme(tmp_path, capsys):
 
 
 def test_cli_coarse_grid_one_line(tmp_path, capsys):
-    from swarm_env.cli import main
+    from swarm_env.run.cli import main
 
     for quadrature in ("1", "3"):
         out = tmp_path / quadrature

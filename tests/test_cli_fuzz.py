@@ -4,8 +4,8 @@ unknown value. Each case must end in a valid run (rc 0) or a one-line error (rc 
 traceback), never a traceback, a crash or a hang.
 
 The cases run in two worker processes (one per core), each importing the project once and calling
-``swarm_env.cli.main`` per case under its own time limit (``signal.alarm``). A case that is still
-running when its limit fires counts as fine only if it is clearly doing work: it got past the
+``swarm_env.run.cli.main`` per case under its own time limit (``signal.alarm``). A case that is
+still running when its limit fires counts as fine only if it is clearly doing work: it got past the
 checks (its run folder was opened, ``--out`` exists, or it printed its first rows); a case stuck
 where the alarm cannot reach (a kernel) or that crashes the worker stops the batch, and the test
 names it. The subcommands and their flags come from the live parser, so a flag added later is
@@ -23,7 +23,7 @@ import textwrap
 
 import pytest
 
-from swarm_env.cli import build_parser
+from swarm_env.run.cli import build_parser
 
 pytestmark = pytest.mark.slow
 
@@ -144,7 +144,7 @@ WORKER = r"""
 import contextlib, io, json, os, signal, sys, traceback
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-import swarm_env.cli as cli
+import swarm_env.run.cli as cli
 
 
 class Timeout(BaseException):

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import swarm_env as se
-from swarm_env.band import ToleranceBand
-from swarm_env.metrics import boundary_edges, is_absorbing, locked_agents
+from swarm_env.sim.band import ToleranceBand
+from swarm_env.sim.metrics import boundary_edges, is_absorbing, locked_agents
 
 
 def test_boundary_locking_freezes_both_endpoints_forever(rng):
@@ -64,7 +64,7 @@ def test_absorbing_configurations_have_at_least_n_over_2_boundary_edges(n, rng):
 
 def test_absorbing_implies_n_over_2_on_random_simulations(rng):
     """Whatever the dynamics reaches: every absorbing state found has >= n/2 boundary edges."""
-    from swarm_env.topologies import initial_positions
+    from swarm_env.task.topologies import initial_positions
 
     pos = initial_positions("dense", rng, 100, 7)
     for _ in range(3000):

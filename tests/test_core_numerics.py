@@ -1,5 +1,5 @@
 """The core's float64 range: huge requests, extreme V, the coordinate bound, frozen configurations
-and strict input checks (the derivations are in ``swarm_env.band``)."""
+and strict input checks (the derivations are in ``swarm_env.sim.band``)."""
 
 import math
 
@@ -8,17 +8,17 @@ import pytest
 from conftest import independent_edges
 
 import swarm_env as se
-from swarm_env import _kernels, band, core
-from swarm_env.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.metrics import (
+from swarm_env.sim import band, core, kernels
+from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.sim.metrics import (
     edge_count,
     is_absorbing,
     locked_agents,
     normalized_diameter,
     settled_agents,
 )
-from swarm_env.reference import reference_step
-from swarm_env.topologies import (
+from swarm_env.sim.reference import reference_step
+from swarm_env.task.topologies import (
     Complete,
     Path,
     RandomConnected,
@@ -135,8 +135,8 @@ def test_the_bound_is_the_bands_rounding_argument():
     assert not ZERO_BAND.above_floors
     # at 1e6 V the default margin would no longer cover the rounding
     assert u * (16 + math.sqrt(3) * (1e6 + 0.5)) > DEFAULT_BAND.margin
-    assert _kernels._SETTLE_COORDINATE == band.SETTLE_COORDINATE
-    assert _kernels._SETTLE_VISIBILITY == band.SETTLE_VISIBILITY
+    assert kernels.shield._SETTLE_COORDINATE == band.SETTLE_COORDINATE
+    assert kernels.shield._SETTLE_VISIBILITY == band.SETTLE_VISIBILITY
 
 
 @pytest.mark.parametrize("v", [1e-100, 2.5, 1e100])

@@ -7,10 +7,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import swarm_env as se
-from swarm_env.band import ToleranceBand
-from swarm_env.metrics import n_components
-from swarm_env.reference import reference_step
-from swarm_env.topologies import initial_positions
+from swarm_env.sim.band import ToleranceBand
+from swarm_env.sim.metrics import n_components
+from swarm_env.sim.reference import reference_step
+from swarm_env.task.topologies import initial_positions
 
 
 def run_and_check(pos, visibility, rounds, request_fn, band=se.DEFAULT_BAND):

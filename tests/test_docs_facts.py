@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-import swarm_env.dispersion
+import swarm_env.envs.pettingzoo
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "baselines" / "results"
@@ -84,7 +84,7 @@ def page_table(page: str) -> dict[str, str]:
 
 def test_the_environment_page_shows_the_modules_property_table():
     page = (ROOT / "docs" / "environment.md").read_text()
-    table = docstring_table(swarm_env.dispersion.__doc__)
+    table = docstring_table(swarm_env.envs.pettingzoo.__doc__)
     assert len(table) == 12 and table["Import"].startswith("`swarm_env.parallel_env()`")
     assert page_table(page) == table
 

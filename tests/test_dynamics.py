@@ -9,10 +9,10 @@ import pytest
 from conftest import away_from_farthest, independent_edges, random_tree_configuration
 
 import swarm_env
-from swarm_env import _kernels, core
-from swarm_env.dynamics import Dynamics, loss_bound
 from swarm_env.engine import Engine
 from swarm_env.options import EnvOptions
+from swarm_env.sim import core, kernels
+from swarm_env.sim.dynamics import Dynamics, loss_bound
 
 
 def engine(**options) -> Engine:
@@ -63,7 +63,7 @@ def test_bad_options_are_one_line_errors_naming_the_option(options, message):
 
 
 def test_the_cli_refuses_a_meaningless_option(tmp_path, capsys):
-    from swarm_env.cli import main
+    from swarm_env.run.cli import main
 
     code = main(["topology", "--runs", "2", "--rounds", "2", "--noise-margin", "1",
                  "--out", str(tmp_path / "x"), "--no-progress"])  # fmt: skip
@@ -87,9 +87,9 @@ def test_a_mask_of_every_agent_is_the_synchronous_kernel_bit_for_bit(dim, rng):
     pos = random_tree_configuration(rng, 30, 8, dim, vis, reach=0.999)
     req = away_from_farthest(pos, vis)
     outs = []
-    for moving in (_kernels.EVERYONE, np.ones((30, 8), dtype=bool)):
+    for moving in (kernels.shield.EVERYONE, np.ones((30, 8), dtype=bool)):
         out = core.StepResult.empty(np.empty_like(pos))
-        _kernels.shielded_step(
+        kernels.shield.shielded_step(
             pos, req, np.ones(30, dtype=bool), moving, vis, core.range_sq_threshold(vis), 1e-10,
             vis * (1 - 1e-9), out.positions, out.radius, out.farthest, out.farthest_next,
             out.edges_lost, out.edges_gained, out.reverted, out.absorbing,
@@ -284,7 +284,7 @@ def test_edges_and_connectivity_follow_the_true_positions(rng):
         after = independent_edges(state.positions, 1.0)
         lost += (before & ~after).sum(axis=(1, 2)) // 2
         assert np.array_equal(state.edges, after.sum(axis=(1, 2)) // 2)
-        from swarm_env.metrics import n_components
+        from swarm_env.sim.metrics import n_components
 
         assert np.array_equal(state.connected, n_components(state.positions, 1.0) == 1)
     assert np.array_equal(state.edges_lost, lost) and lost.sum() > 0
@@ -401,7 +401,7 @@ def test_the_activation_study_at_p_1_is_the_synchronous_study_and_slower_at_smal
 def test_the_activation_command_writes_its_json_and_figure(tmp_path):
     import json
 
-    from swarm_env.cli import main
+    from swarm_env.run.cli import main
 
     out = tmp_path / "act"
     assert main(["activation", "--activation", "1,0.5", "--runs", "5", "--rounds", "50",
@@ -429,7 +429,7 @@ def test_the_envs_range_view_is_what_the_observations_hold_under_noise():
 
 def test_evaluate_says_when_a_model_runs_in_another_model_than_it_trained_in(tmp_path, capsys):
     pytest.importorskip("torch")
-    from swarm_env.cli import main
+    from swarm_env.run.cli import main
 
     args = ["evaluate", "--policy", "training/models/sparse-n10/model.zip", "--topology",
             "sparse", "--runs", "3", "--rounds", "5", "--no-progress"]  # fmt: skip

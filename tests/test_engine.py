@@ -7,11 +7,11 @@ import pytest
 from conftest import away_from_farthest, independent_edges, random_tree_configuration
 
 import swarm_env
-from swarm_env import _kernels, core, metrics
-from swarm_env.band import ToleranceBand
-from swarm_env.batch import SwarmBatch
 from swarm_env.engine import Engine
+from swarm_env.envs.batch import SwarmBatch
 from swarm_env.options import EnvOptions
+from swarm_env.sim import core, kernels, metrics
+from swarm_env.sim.band import ToleranceBand
 
 
 def engine(**options) -> Engine:
@@ -64,20 +64,20 @@ def test_edges_and_components_agree_with_the_graph(rng):
     cand = rng.uniform(-1.5, 1.5, (300, 8, 2))
     edges = np.empty(300, dtype=np.int64)
     comps = np.empty(300, dtype=np.int64)
-    _kernels.edges_and_components(cand, core.range_sq_threshold(vis), edges, comps)
+    kernels.graph.edges_and_components(cand, core.range_sq_threshold(vis), edges, comps)
     assert np.array_equal(edges, metrics.edge_count(cand, vis))
     assert np.array_equal(comps, metrics.n_components(cand, vis))
     connected = np.empty(300, dtype=bool)
-    _kernels.is_connected(cand, core.range_sq_threshold(vis), connected)
+    kernels.graph.is_connected(cand, core.range_sq_threshold(vis), connected)
     assert np.array_equal(connected, comps == 1)
     # The rejection sampler's test: a density in the window, and connected.
     density = edges / (8 * 7 / 2.0)
     for lo, hi in [(0.05, 0.35), (0.3, 0.6), (0.0, 1.0)]:
         ok = np.empty(300, dtype=bool)
-        _kernels.accepted(cand, core.range_sq_threshold(vis), lo, hi, ok)
+        kernels.sampling.accepted(cand, core.range_sq_threshold(vis), lo, hi, ok)
         assert np.array_equal(ok, (density >= lo) & (density <= hi) & (comps == 1))
         first = np.empty(60, dtype=np.int64)
-        _kernels.first_accepted(cand, 5, core.range_sq_threshold(vis), lo, hi, first)
+        kernels.sampling.first_accepted(cand, 5, core.range_sq_threshold(vis), lo, hi, first)
         rows = ok.reshape(60, 5)
         assert np.array_equal(first, np.where(rows.any(axis=1), rows.argmax(axis=1), -1))
     assert len(set(comps.tolist())) > 2  # the sample has connected and split configurations
@@ -135,7 +135,7 @@ def test_bool_and_complex_actions_are_refused(action_type, action, message):
 
 
 def test_an_episode_is_truncated_where_the_coordinate_bound_ends():
-    from swarm_env.core import COORDINATE_BOUND
+    from swarm_env.sim.core import COORDINATE_BOUND
 
     env = swarm_env.parallel_env(n_agents=3, topology="complete", compass=True, max_cycles=50)
     edge = COORDINATE_BOUND - 0.3  # a round moves at most V / 2: the next one crosses the bound
@@ -154,7 +154,7 @@ def test_an_episode_is_truncated_where_the_coordinate_bound_ends():
 @pytest.mark.parametrize("dim", [2, 3])
 def test_uniform_in_ball_is_numpys_formula_bit_for_bit(dim):
     # The starts of every study depend on these bits: the compiled placement must not move them.
-    from swarm_env.topologies import uniform_in_ball
+    from swarm_env.task.topologies import uniform_in_ball
 
     rng = np.random.default_rng(5)
     direction = rng.standard_normal((3000, 12, dim))
@@ -166,7 +166,7 @@ def test_uniform_in_ball_is_numpys_formula_bit_for_bit(dim):
 def test_outrank_is_the_stable_descending_rank_and_ignores_what_lies_past_the_row(rng):
     from numba import njit
 
-    from swarm_env._simd import LANES, outrank
+    from swarm_env.sim.simd import LANES, outrank
 
     @njit
     def ranks(row, m):
@@ -189,7 +189,7 @@ def test_sorted_frames_rank_ties_and_every_row_length_like_a_sort(rng):
     # Hand-made views: rows of every length from 0 to 80 visible ranges (one chunk of 16
     # compares, several, and past the ranking limit), with many exact ties, and ranges that are
     # distinct in float64 but equal in float32; fewer slots than neighbours for some.
-    from swarm_env.observations import _RANK_UP_TO, SENTINEL, _sorted_frames
+    from swarm_env.task.observations import _RANK_UP_TO, SENTINEL, _sorted_frames
 
     n = 82
     assert n - 1 > _RANK_UP_TO
@@ -218,7 +218,7 @@ def test_sorted_frames_are_the_sorted_visible_ranges(n, reach, rng):
     # Few neighbours are placed at their rank (one chunk of 16 compares, or several: 30 agents
     # within V have 29 each), many (70 agents within V: 69 each) are sorted: each gives the
     # descending multiset.
-    from swarm_env.observations import _RANK_UP_TO, SENTINEL, encode_frames
+    from swarm_env.task.observations import _RANK_UP_TO, SENTINEL, encode_frames
 
     pos = random_tree_configuration(rng, 20, n, 2, 1.0, reach=reach)
     view = core.range_view(pos, 1.0)
@@ -237,7 +237,7 @@ def test_sorted_frames_are_the_sorted_visible_ranges(n, reach, rng):
 
 
 def test_to_world_compiled_is_numpy_bit_for_bit(rng):
-    from swarm_env.actions import draw_body_frames, to_world
+    from swarm_env.task.actions import draw_body_frames, to_world
 
     frames = draw_body_frames(rng, 600, 2).reshape(20, 30, 2, 2)
     body = rng.uniform(-1, 1, (20, 30, 2)) * np.exp(rng.uniform(-30, 30, (20, 30, 1)))

@@ -6,10 +6,10 @@ import pytest
 from conftest import independent_edges
 
 import swarm_env
-from swarm_env import core, metrics
-from swarm_env.band import DEFAULT_BAND
-from swarm_env.observations import SENTINEL
-from swarm_env.topologies import get_topology
+from swarm_env.sim import core, metrics
+from swarm_env.sim.band import DEFAULT_BAND
+from swarm_env.task.observations import SENTINEL
+from swarm_env.task.topologies import get_topology
 
 
 def random_actions(env, rng):
@@ -243,7 +243,7 @@ def test_env_and_core_give_the_same_trajectory(compass, dim):
     for _ in range(300):
         body = rng.uniform(-1, 1, (n, dim)) * rng.uniform(0.5, 1.5)  # some longer than 1
         _, rewards, *_ = env.step({a: body[i] for i, a in enumerate(env.agents)})
-        # Body to world as documented (swarm_env.actions.to_world): einsum's sum over j.
+        # Body to world as documented (swarm_env.task.actions.to_world): einsum's sum over j.
         world = body if compass else np.einsum("nij,nj->ni", frames, body)
         pos = core.step(pos, world[None], vis).positions
         assert np.array_equal(env.positions, pos[0])
@@ -597,7 +597,7 @@ def test_aec_refuses_a_bad_action_at_its_own_turn():
 
 
 def test_batched_encodings_are_the_environments_observations():
-    from swarm_env.observations import histogram_observations, sorted_observations
+    from swarm_env.task.observations import histogram_observations, sorted_observations
 
     pos = get_topology("medium").sample(np.random.default_rng(8), 6, 10, 2, 1.5)
     sorted_batch = sorted_observations(pos, 1.5)

@@ -19,7 +19,7 @@ from pettingzoo.test import (
 )
 
 import swarm_env
-from swarm_env.dispersion import ENV_ID, RangeOnlyDispersion
+from swarm_env.envs.pettingzoo import ENV_ID, RangeOnlyDispersion
 
 # Every observation mode, action type, reward, dim, compass setting and history appears at
 # least once, several in combination.

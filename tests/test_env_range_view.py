@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from conftest import independent_edges
 
-from swarm_env import core
-from swarm_env.band import ToleranceBand
-from swarm_env.topologies import initial_positions
+from swarm_env.sim import core
+from swarm_env.sim.band import ToleranceBand
+from swarm_env.task.topologies import initial_positions
 
 
 @pytest.mark.parametrize("dim", [2, 3])

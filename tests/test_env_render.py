@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import swarm_env
-from swarm_env.rendering import draw_swarm
+from swarm_env.envs.rendering import draw_swarm
 
 BLACK, RED, BLUE, GREY = (0, 0, 0), (220, 30, 30), (40, 80, 200), (190, 190, 190)
 

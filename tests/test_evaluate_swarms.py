@@ -11,7 +11,7 @@ pytest.importorskip("stable_baselines3")
 
 from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
 
-from swarm_env.sb3 import SwarmEvalCallback, SwarmVecEnv, evaluate_swarms  # noqa: E402
+from swarm_env.envs.sb3 import SwarmEvalCallback, SwarmVecEnv, evaluate_swarms  # noqa: E402
 
 OPTIONS = {"n_agents": 6, "topology": "sparse", "max_cycles": 8}
 
@@ -68,7 +68,7 @@ def test_episodes_are_divided_among_the_swarms_and_bad_input_is_refused():
         evaluate_swarms(RowModel(), venv, n_episodes=0)
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from swarm_env.sb3 import make_vec_env
+    from swarm_env.envs.sb3 import make_vec_env
 
     other = DummyVecEnv([lambda: __import__("gymnasium").make("CartPole-v1")])
     with pytest.raises(ValueError, match="needs a SwarmVecEnv"):

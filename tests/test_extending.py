@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import swarm_env
-from swarm_env.batch import SwarmBatch
+from swarm_env.envs.batch import SwarmBatch
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "extending.py"
 
@@ -25,10 +25,10 @@ def ext():
     yield module
     # Leave the registries as other tests expect them ("mixed" draws from every topology).
     from baselines.policies import POLICIES
-    from swarm_env.actions import ACTIONS
-    from swarm_env.observations import OBSERVATIONS
-    from swarm_env.rewards import REWARDS
-    from swarm_env.topologies import TOPOLOGIES
+    from swarm_env.task.actions import ACTIONS
+    from swarm_env.task.observations import OBSERVATIONS
+    from swarm_env.task.rewards import REWARDS
+    from swarm_env.task.topologies import TOPOLOGIES
     from training.model_file import ALGORITHMS
 
     for registry, name in ((REWARDS, "mean_degree"), (OBSERVATIONS, "nearest"),
@@ -79,8 +79,8 @@ def test_a_registered_action_type_and_topology_drive_the_vector_batch(ext):
 
 
 def test_names_are_registered_once(ext):
-    from swarm_env.rewards import register_reward
-    from swarm_env.topologies import register_topology
+    from swarm_env.task.rewards import register_reward
+    from swarm_env.task.topologies import register_topology
 
     with pytest.raises(ValueError, match="already registered"):
         register_reward(ext.MeanDegree())
@@ -104,8 +104,8 @@ def test_a_registered_policy_runs_in_the_studies(ext):
 
 
 def test_an_experiment_added_as_a_subcommand_writes_one_run(ext, tmp_path, capsys):
-    from swarm_env import cli
-    from swarm_env.results import read_run
+    from swarm_env.run import cli
+    from swarm_env.run.results import read_run
 
     parser = cli._Parser(prog="swarm-env")
     ext.add_spread(parser.add_subparsers(dest="command", required=True))

@@ -20,8 +20,10 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import swarm_env
-from swarm_env import _grid, _kernels, core
-from swarm_env.actions import (
+from swarm_env.envs.batch import SwarmBatch
+from swarm_env.sim import core, grid, kernels
+from swarm_env.sim.band import DEFAULT_BAND
+from swarm_env.task.actions import (
     AngleAction,
     DiscreteAction,
     VectorAction,
@@ -29,8 +31,6 @@ from swarm_env.actions import (
     shorten_huge,
     to_world,
 )
-from swarm_env.band import DEFAULT_BAND
-from swarm_env.batch import SwarmBatch
 
 BIG = np.finfo(np.float64).max  # 1.7976931348623157e308
 TINY = 5e-324  # the smallest subnormal
@@ -195,12 +195,12 @@ def test_the_shielded_kernels_keep_an_agent_with_a_request_that_is_not_finite(n,
     req[0, 2, 0] = -np.inf
     req[0, 3] = [BIG] * dim  # finite: projected
     vis_sq = core.range_sq_threshold(1.0)
-    args = (pos, req, np.ones(1, dtype=bool), _kernels.EVERYONE, 1.0, vis_sq,
+    args = (pos, req, np.ones(1, dtype=bool), kernels.shield.EVERYONE, 1.0, vis_sq,
             DEFAULT_BAND.margin, DEFAULT_BAND.boundary_range(1.0))  # fmt: skip
-    for kernel in (_kernels.shielded_step, _grid.shielded_step):
+    for kernel in (kernels.shield.shielded_step, grid.shielded_step):
         outs = _outs(1, n, dim)
-        if kernel is _grid.shielded_step:
-            kernel(*args, _grid.REACH, *outs)
+        if kernel is grid.shielded_step:
+            kernel(*args, grid.REACH, *outs)
         else:
             kernel(*args, *outs)
         new, radius, lost = outs[0], outs[1], outs[4]
@@ -224,7 +224,7 @@ def test_the_unshielded_kernel_keeps_an_agent_with_a_request_that_is_not_finite(
     lost, gained = np.empty(1, dtype=np.int64), np.empty(1, dtype=np.int64)
     by_agent = np.empty((1, 8), dtype=np.int64)
     radius = np.full((1, 8), 0.3)
-    _kernels.free_step(pos, req, radius, core.range_sq_threshold(1.0), new, lost, gained,
+    kernels.shield.free_step(pos, req, radius, core.range_sq_threshold(1.0), new, lost, gained,
                        by_agent)  # fmt: skip
     assert np.isfinite(new).all()
     assert np.array_equal(new[0, :2], pos[0, :2])
@@ -235,16 +235,16 @@ def test_the_unshielded_kernel_keeps_an_agent_with_a_request_that_is_not_finite(
 def test_the_grid_index_refuses_a_coordinate_that_is_not_finite(bad, rng):
     pos = rng.normal(size=(2, 40))
     pos[1, 7] = bad
-    g = _grid._alloc(2, 40)
+    g = grid._alloc(2, 40)
     with pytest.raises(ValueError, match="grid index: coordinates must be finite"):
-        _grid._build(pos, 1.0 + _grid.SIDE_SLACK, *g)
+        grid._build(pos, 1.0 + grid.SIDE_SLACK, *g)
 
 
 def test_the_rotation_kernel_rotates_an_overflowing_row_at_a_quarter(rng):
     frames = draw_body_frames(rng, 3, 2)
     body = np.array([[BIG, BIG], [BIG, -BIG], [0.25, 0.5]])
     out = np.empty((3, 2))
-    _kernels.rotate_2d(frames, body, out)
+    kernels.geometry.rotate_2d(frames, body, out)
     quarter = frames[:, :, 0] * (body[:, 0, None] * 0.25) + frames[:, :, 1] * (body[:, 1, None]
                                                                              * 0.25)  # fmt: skip
     with np.errstate(over="ignore"):
@@ -398,7 +398,7 @@ def test_aec_env_projects_huge_actions():
 
 def test_vector_envs_project_huge_actions():
     pytest.importorskip("stable_baselines3")
-    from swarm_env.sb3 import MixedSizeVecEnv, SwarmVecEnv
+    from swarm_env.envs.sb3 import MixedSizeVecEnv, SwarmVecEnv
 
     venv = SwarmVecEnv(2, n_agents=5, topology="complete")
     venv.reset()
@@ -487,7 +487,7 @@ def test_a_refused_parallel_or_aec_step_changes_nothing():
 def test_the_vector_env_names_the_shape_it_expects():
     """The issue's case: a ``(7, 2)`` array for 8 slots was numpy's reshape error."""
     pytest.importorskip("stable_baselines3")
-    from swarm_env.sb3 import MixedSizeVecEnv, SwarmVecEnv
+    from swarm_env.envs.sb3 import MixedSizeVecEnv, SwarmVecEnv
 
     venv = SwarmVecEnv(2, n_agents=4, topology="complete")
     venv.reset()
@@ -518,7 +518,7 @@ def test_the_vector_env_names_the_shape_it_expects():
 
 
 def test_a_registered_action_type_that_decodes_to_nan_is_refused():
-    from swarm_env.actions import ACTIONS, register_action
+    from swarm_env.task.actions import ACTIONS, register_action
 
     class Broken(VectorAction):
         name = "broken-for-test"

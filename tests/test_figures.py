@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import swarm_env
 from baselines.figures_leaderboard import _styles
 from baselines.figures_topology import _log_axis
-from swarm_env.dispersion import RangeOnlyDispersion
+from swarm_env.envs.pettingzoo import RangeOnlyDispersion
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""The uniform-grid index (``swarm_env._grid``): the same bits as the all-pairs kernels in every
+"""The uniform-grid index (``swarm_env.sim.grid``): the same bits as the all-pairs kernels in every
 output of the step and the range view, on spread, degenerate and far-apart configurations, with
 and without the tolerance band; and, at N = 10^4, no edge lost by an independent count."""
 
@@ -13,9 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import swarm_env as se
-from swarm_env import _grid, _kernels, core
-from swarm_env.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.bench import geometric_start
+from swarm_env.run.bench import geometric_start
+from swarm_env.sim import core, grid, kernels
+from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 
 ZERO_BAND = ToleranceBand(margin=0.0, lock=0.0)
 FIELDS = ("positions", "radius", "farthest", "farthest_next", "edges_lost", "edges_gained",
@@ -33,7 +33,7 @@ def both_steps(pos, req, visibility=1.0, band=DEFAULT_BAND, active=None, moving=
     bit and return the outputs (a dict)."""
     batch, n = pos.shape[:2]
     active = np.ones(batch, dtype=bool) if active is None else active
-    moving = _kernels.EVERYONE if moving is None else moving
+    moving = kernels.shield.EVERYONE if moving is None else moving
     args = (pos, req, active, moving, visibility, core.range_sq_threshold(visibility),
             band.margin, band.boundary_range(visibility))  # fmt: skip
     outs = []
@@ -47,8 +47,8 @@ def both_steps(pos, req, visibility=1.0, band=DEFAULT_BAND, active=None, moving=
         })  # fmt: skip
         # farthest of an inactive swarm is read from farthest_next: the same input for both
         outs[-1]["farthest_next"][:] = 0.25
-    _kernels.shielded_step(*args, *(outs[0][k] for k in FIELDS))
-    _grid.shielded_step(*args, _grid.REACH, *(outs[1][k] for k in FIELDS))
+    kernels.shield.shielded_step(*args, *(outs[0][k] for k in FIELDS))
+    grid.shielded_step(*args, grid.REACH, *(outs[1][k] for k in FIELDS))
     for k in FIELDS:
         assert np.array_equal(bits(outs[0][k]), bits(outs[1][k])), k
     return outs[1]
@@ -58,8 +58,8 @@ def grid_kind(pos, visibility=1.0):
     """``'dense'`` or ``'hashed'``: the kind of cells the grid takes for each swarm."""
     kinds = []
     for p in pos:
-        g = _grid._alloc(p.shape[1], p.shape[0])
-        _grid._build(np.ascontiguousarray(p.T), visibility * (1 + _grid.SIDE_SLACK), *g)
+        g = grid._alloc(p.shape[1], p.shape[0])
+        grid._build(np.ascontiguousarray(p.T), visibility * (1 + grid.SIDE_SLACK), *g)
         kinds.append("dense" if g[0][0] < 0 else "hashed")
     return kinds
 
@@ -77,10 +77,10 @@ def configuration(kind, rng, batch, n, dim, visibility=1.0):
     if kind == "lattice":  # on cell boundaries: pairs exactly V apart along the axes
         k = int(np.ceil(n ** (1 / dim)))
         axes = np.meshgrid(*[np.arange(k)] * dim, indexing="ij")
-        grid = np.stack([a.ravel() for a in axes], -1)[:n] * v
-        return np.repeat(grid[None], batch, 0) - rng.integers(0, 3, (batch, 1, dim)) * v
+        lattice = np.stack([a.ravel() for a in axes], -1)[:n] * v
+        return np.repeat(lattice[None], batch, 0) - rng.integers(0, 3, (batch, 1, dim)) * v
     if kind == "cell-edges":  # on the grid's own cell boundaries, lo + k * side
-        side = v * (1 + _grid.SIDE_SLACK)
+        side = v * (1 + grid.SIDE_SLACK)
         return rng.integers(-3, 4, (batch, n, dim)) * side
     if kind == "negative":
         return random_tree_configuration(rng, batch, n, dim, v) - 1234.5 * v
@@ -313,7 +313,7 @@ MEMORY_SCRIPT = """
 import json, resource, sys
 import numpy as np
 import swarm_env as se
-from swarm_env import core
+from swarm_env.sim import core
 n, dim = int(sys.argv[1]), int(sys.argv[2])
 rng = np.random.default_rng(0)
 radius = (n / 8.0) ** (1 / dim)
@@ -343,8 +343,8 @@ def test_memory_stays_linear_at_a_hundred_thousand_agents(dim):
 def test_bench_large_rows(tmp_path, monkeypatch, capsys):
     """``swarm-env bench --large``: its rows and their format at small sizes (numbers not
     asserted, but no edge lost and the start's mean degree near 8 where the rim matters little)."""
-    from swarm_env import bench
-    from swarm_env.cli import main
+    from swarm_env.run import bench
+    from swarm_env.run.cli import main
 
     monkeypatch.setattr(bench, "LARGE_SIZES", (60, 2000))
     monkeypatch.setattr(bench, "LARGE_ENV_SETTINGS", ((150, 2),))

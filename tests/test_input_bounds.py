@@ -9,11 +9,11 @@ from hypothesis import strategies as st
 
 import swarm_env
 from baselines.bellman import MAX_QUADRATURE, check_bellman
-from swarm_env import _kernels, metrics
-from swarm_env.cli import main
 from swarm_env.memory import format_bytes
 from swarm_env.options import EnvOptions
-from swarm_env.topologies import get_topology
+from swarm_env.run.cli import main
+from swarm_env.sim import kernels, metrics
+from swarm_env.task.topologies import get_topology
 
 pytest.importorskip("yaml")
 
@@ -113,7 +113,7 @@ def test_the_hop_diameter_of_a_tree_is_that_of_every_search():
         assert lists.n_neighbors.sum() // 2 == n - 1  # a tree
         hops, parent, queue = (np.empty(n, dtype=np.int64) for _ in range(3))
         every = max(
-            _kernels.csr_bfs(lists.indptr, lists.neighbors, 0, s, hops, parent, queue)
+            kernels.graph.csr_bfs(lists.indptr, lists.neighbors, 0, s, hops, parent, queue)
             for s in range(n)
         )
         assert metrics.hop_diameter(pos, 1.0)[0] == every

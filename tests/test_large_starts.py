@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 import swarm_env
-from swarm_env import core
-from swarm_env.large_starts import Blob, Geometric, Lattice, visible_pairs
-from swarm_env.metrics import n_components
-from swarm_env.topologies import TOPOLOGIES, get_topology
+from swarm_env.sim import core
+from swarm_env.sim.metrics import n_components
+from swarm_env.task.large_starts import Blob, Geometric, Lattice, visible_pairs
+from swarm_env.task.topologies import TOPOLOGIES, get_topology
 
 
 def grid_edges(pos: np.ndarray, vis: float) -> list[set]:

@@ -19,7 +19,7 @@ PACKAGES = ("swarm_env", "baselines", "training")
 RANK = {"swarm_env": 0, "baselines": 1, "training": 2}
 SHIMS = {
     # old path -> the module it forwards to (and may import, lazily)
-    "swarm_env.study": "baselines.study",
+    "baselines.study": "baselines.study",
 }
 
 
@@ -60,7 +60,7 @@ def imports_of(name: str, path: Path) -> set[str]:
                 targets.add(sub if sub in MODULES else base)
     out = set()
     for target in targets:
-        # ``import swarm_env.core.x`` names the innermost project module it reaches.
+        # ``import swarm_env.sim.core.x`` names the innermost project module it reaches.
         while target and target not in MODULES:
             target = target.rpartition(".")[0]
         if target and target != name:
@@ -107,19 +107,9 @@ def test_no_import_cycles():
 
 def test_the_graph_is_read_from_the_source():
     # The checker itself: known arrows are found, lazy ones included.
-    assert "swarm_env.core" in GRAPH["swarm_env.engine"]
-    assert "swarm_env.engine" in GRAPH["swarm_env.dispersion"]
+    assert "swarm_env.sim.core" in GRAPH["swarm_env.engine"]
+    assert "swarm_env.engine" in GRAPH["swarm_env.envs.pettingzoo"]
     assert any(t.startswith("baselines") for t in GRAPH["training.train"])
-
-
-def test_the_old_study_path_still_works_and_warns():
-    import swarm_env.study as old
-    from baselines.study import StudyConfig
-
-    with pytest.warns(DeprecationWarning, match="moved to baselines.study.StudyConfig"):
-        assert old.StudyConfig is StudyConfig
-    with pytest.raises(AttributeError):
-        old.no_such_name  # noqa: B018
 
 
 def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():
@@ -131,7 +121,7 @@ def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():
         "bellman": "baselines.commands", "evaluate": "baselines.commands",
         "leaderboard": "baselines.commands", "reproduce": "baselines.commands",
         "activation": "baselines.commands", "render": "baselines.commands",
-        "train": "training.commands", "bench": "swarm_env.cli",
+        "train": "training.commands", "bench": "swarm_env.run.cli",
     }  # fmt: skip
 
 
@@ -147,7 +137,7 @@ def test_without_the_train_extra_train_is_a_one_line_error_and_a_model_evaluates
         "import sys\n"
         "for name in ('torch', 'stable_baselines3', 'yaml'):\n"
         "    sys.modules[name] = None  # `import name` now fails as if it were not installed\n"
-        "from swarm_env.cli import main\n"
+        "from swarm_env.run.cli import main\n"
         "sys.exit(main(sys.argv[1:]))\n"
     )
     args = ["train", "--config", "training/configs/ppo.yaml", "--out", str(tmp_path / "t")]

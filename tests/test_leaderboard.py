@@ -21,8 +21,8 @@ from baselines.leaderboard import (
 )
 from baselines.policies import load_policy
 from baselines.study import PAPER_SEED, StudyConfig
-from swarm_env.cli import main
-from swarm_env.results import read_run
+from swarm_env.run.cli import main
+from swarm_env.run.results import read_run
 
 MODEL = MODELS_DIR / "sparse-n10"  # sorted observations of n - 1 slots: it runs at N = 10 only
 SIZES, GROUPS, RUNS, ROUNDS = (10, 12), ("sparse", "path"), 8, 40
@@ -236,7 +236,7 @@ def test_without_the_train_extra_the_shipped_models_still_run(tmp_path):
         "import sys\n"
         "for name in ('torch', 'stable_baselines3'):\n"
         "    sys.modules[name] = None  # `import name` now fails as if it were not installed\n"
-        "from swarm_env.cli import main\n"
+        "from swarm_env.run.cli import main\n"
         "sys.exit(main(sys.argv[1:]))\n"
     )
     base = ["leaderboard", "--n-agents", "10", "--groups", "path", "--runs", "2", "--rounds", "3",

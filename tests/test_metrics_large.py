@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from conftest import random_tree_configuration
 
-from swarm_env import core, metrics
-from swarm_env.band import ToleranceBand
-from swarm_env.large_starts import Geometric, Lattice
-from swarm_env.topologies import get_topology
+from swarm_env.sim import core, metrics
+from swarm_env.sim.band import ToleranceBand
+from swarm_env.task.large_starts import Geometric, Lattice
+from swarm_env.task.topologies import get_topology
 
 METRICS = ("normalized_diameter", "edge_count", "edge_density", "n_components",
            "hop_diameter", "boundary_edges")  # fmt: skip
@@ -57,7 +57,7 @@ def test_boundary_edges_and_the_tree_agree_with_the_band_switched_off(monkeypatc
 
 
 def test_the_widest_pair_is_the_all_pairs_maximum_on_hard_shapes(rng):
-    from swarm_env import _kernels
+    from swarm_env.sim import kernels
 
     angle = rng.uniform(0, 2 * np.pi, (4, 400))
     shapes = [
@@ -68,10 +68,10 @@ def test_the_widest_pair_is_the_all_pairs_maximum_on_hard_shapes(rng):
     ]
     for pos in shapes:
         got = np.empty(pos.shape[0])
-        _kernels.widest_pair(np.ascontiguousarray(pos), got)
+        kernels.geometry.widest_pair(np.ascontiguousarray(pos), got)
         expect = (((pos[:, :, None] - pos[:, None]) ** 2).sum(-1)).max(axis=(1, 2))
         sq = np.empty_like(pos[:, :, :1].repeat(pos.shape[1], 2))
-        _kernels.pairwise_sq_ranges(np.ascontiguousarray(pos), sq)
+        kernels.geometry.pairwise_sq_ranges(np.ascontiguousarray(pos), sq)
         assert np.array_equal(got, sq.max(axis=(1, 2)))
         np.testing.assert_allclose(got, expect, rtol=1e-12, atol=0)
 

@@ -18,8 +18,8 @@ pytest.importorskip("yaml")
 
 from test_training_resume import column, tiny  # noqa: E402
 
-from swarm_env import results  # noqa: E402
-from swarm_env.cli import main  # noqa: E402
+from swarm_env.run import results  # noqa: E402
+from swarm_env.run.cli import main  # noqa: E402
 from training import signing  # noqa: E402
 from training.signing import UntrustedCheckpoint, signature_path  # noqa: E402
 from training.train import check_resumable, train  # noqa: E402

@@ -1,4 +1,4 @@
-"""Output folders hold one run, whole (swarm_env.results), and pool workers die with their parent.
+"""Output folders hold one run, whole (swarm_env.run.results); pool workers die with their parent.
 
 The subprocess tests kill or interrupt a real ``swarm-env`` process at a point it announces (a
 line it prints), never after a fixed delay, and check what is left on disk.
@@ -15,11 +15,11 @@ from pathlib import Path
 
 import pytest
 
-from swarm_env import results as results_module
-from swarm_env.cli import main
-from swarm_env.results import MANIFEST, STAGING_PREFIX, RunDir, read_run, write_json
+from swarm_env.run import results as results_module
+from swarm_env.run.cli import main
+from swarm_env.run.results import MANIFEST, STAGING_PREFIX, RunDir, read_run, write_json
 
-CLI = [sys.executable, "-m", "swarm_env.cli"]
+CLI = [sys.executable, "-m", "swarm_env.run.cli"]
 SMALL = ["--runs", "10", "--rounds", "50", "--groups", "complete,path", "--no-progress"]
 
 
@@ -223,7 +223,7 @@ def test_an_empty_out_is_refused(tmp_path, monkeypatch, capsys):
 def test_two_runs_into_one_folder_at_once_are_refused(tmp_path, capsys):
     holder = subprocess.Popen(
         [sys.executable, "-c",
-         "import sys; from swarm_env.results import RunDir\n"
+         "import sys; from swarm_env.run.results import RunDir\n"
          f"r = RunDir({str(tmp_path)!r}).open(); print('locked', flush=True); sys.stdin.read()"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
@@ -368,10 +368,12 @@ def test_pool_workers_exit_when_the_parent_is_killed(tmp_path):
 @pytest.mark.slow
 def test_a_worker_whose_parent_is_gone_exits_at_once():
     """The pool initializer with a parent pid that is not its parent's: it ends the process."""
-    code = "from swarm_env.workers import _exit_with_parent; _exit_with_parent(1); print('alive')"
+    code = (
+        "from swarm_env.run.workers import _exit_with_parent; _exit_with_parent(1); print('alive')"
+    )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 1 and "alive" not in done.stdout
-    code = "import os; from swarm_env.workers import _exit_with_parent\n"
+    code = "import os; from swarm_env.run.workers import _exit_with_parent\n"
     code += "_exit_with_parent(os.getppid()); print('alive')"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and "alive" in done.stdout

@@ -9,7 +9,7 @@ import pytest
 from baselines.leaderboard import discover_models, leaderboard_entries, models_found
 from baselines.policies import load_policy, shipped_models
 from swarm_env import install
-from swarm_env.cli import main
+from swarm_env.run.cli import main
 from training.shipped import config_names, configs_folder, models_folder, resolve_config
 
 

@@ -10,9 +10,9 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from swarm_env import workers
-from swarm_env.cli import main
 from swarm_env.memory import check_fits, format_bytes
+from swarm_env.run import workers
+from swarm_env.run.cli import main
 
 
 @pytest.mark.parametrize(
@@ -167,8 +167,8 @@ def test_bench_json_unwritable_at_the_end_is_one_line(tmp_path, monkeypatch, cap
     def denied(path, data):
         raise PermissionError(13, "Permission denied", str(path))
 
-    monkeypatch.setattr("swarm_env.bench.run_bench", fake_bench)
-    monkeypatch.setattr("swarm_env.cli.write_json", denied)
+    monkeypatch.setattr("swarm_env.run.bench.run_bench", fake_bench)
+    monkeypatch.setattr("swarm_env.run.cli.write_json", denied)
     assert main(["bench", "--json", str(tmp_path / "b.json")]) == 1
     captured = capsys.readouterr()
     assert len(captured.err.strip().splitlines()) == 1

@@ -15,9 +15,9 @@ from baselines.study import (
     StudyConfig,
     run_topology_study,
 )
-from swarm_env.cli import main
-from swarm_env.metrics import edge_density, normalized_diameter
-from swarm_env.topologies import get_topology, initial_positions
+from swarm_env.run.cli import main
+from swarm_env.sim.metrics import edge_density, normalized_diameter
+from swarm_env.task.topologies import get_topology, initial_positions
 
 STAT = {"median", "q25", "q75", "p05", "p95"}
 GROUP_KEYS = {
@@ -229,7 +229,7 @@ def test_cli_bench_json_rows(tmp_path, capsys):
 def test_zero_band_needs_the_exact_check_and_it_holds():
     """With margin = lock = 0, float64 rounding would lose edges in the study; the
     exact check reverts those moves and no edge is lost."""
-    from swarm_env.band import ToleranceBand
+    from swarm_env.sim.band import ToleranceBand
 
     cfg = StudyConfig(runs=50, rounds=2000, groups=["dense", "path"], seed=1,
                       band=ToleranceBand(0.0, 0.0))  # fmt: skip

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import independent_edges
 
-from swarm_env import metrics
-from swarm_env.topologies import (
+from swarm_env.sim import metrics
+from swarm_env.task.topologies import (
     SAMPLINGS,
     TOPOLOGIES,
     Complete,
@@ -262,14 +262,14 @@ def test_spanning_tree_is_bfs_tree_of_visible_edges(rng):
     tree_adj = np.zeros_like(adj)
     tree_adj[rows, tree[..., 0], tree[..., 1]] = True
     tree_adj |= tree_adj.transpose(0, 2, 1)
-    from swarm_env import _kernels
+    from swarm_env.sim import kernels
 
     comps = np.empty(50, dtype=np.int64)
-    _kernels.components(tree_adj, comps)
+    kernels.graph.components(tree_adj, comps)
     assert (comps == 1).all()
     # BFS: the tree's hop depth equals the graph's hop distance from agent 0.
     hops = np.empty((50, 12), dtype=np.int64)
-    _kernels.bfs_hops(adj, 0, hops)
+    kernels.graph.bfs_hops(adj, 0, hops)
     depth = np.zeros((50, 12), dtype=np.int64)
     for _ in range(12):
         depth[:, 1:] = depth[rows, tree[..., 0]] + 1
@@ -294,7 +294,7 @@ def test_the_env_option_sampling_draws_the_square_class():
     from gymnasium.utils import seeding
 
     import swarm_env
-    from swarm_env.topologies import get_topology, with_sampling
+    from swarm_env.task.topologies import get_topology, with_sampling
 
     env = swarm_env.parallel_env(n_agents=8, topology="dense", sampling="square", compass=True)
     env.reset(seed=5)

@@ -11,11 +11,11 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
 import swarm_env  # noqa: E402
-import swarm_env.vec_env  # noqa: E402
+import swarm_env.envs.sb3  # noqa: E402
 from baselines.evaluate import evaluate  # noqa: E402
 from baselines.policies import load_policy, make_policy  # noqa: E402
 from baselines.study import StudyConfig, run_topology_study  # noqa: E402
-from swarm_env.cli import main  # noqa: E402
+from swarm_env.run.cli import main  # noqa: E402
 from training.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
 from training.model_file import env_options  # noqa: E402
 from training.model_policy import ModelPolicy, load_model  # noqa: E402
@@ -432,7 +432,7 @@ def test_range_change_features_model_round_trip(tmp_path):
     assert type(model.policy.features_extractor).__name__ == "RangeChanges"
     policy = ModelPolicy.load(tmp_path / "model.zip")
     policy.reset(1, 6, 2, np.random.default_rng(0))
-    venv = swarm_env.vec_env.make_vec_env(2, **cfg.env)
+    venv = swarm_env.envs.sb3.make_vec_env(2, **cfg.env)
     venv.seed(0)
     obs = venv.reset()
     for _ in range(4):
@@ -521,7 +521,7 @@ def test_the_shipped_unshielded_model_loads_with_its_options_and_counts_its_loss
     # tiny unshielded study every lost edge is counted, and the rates agree with the counts.
     import dataclasses
 
-    from swarm_env.dynamics import Dynamics
+    from swarm_env.sim.dynamics import Dynamics
 
     policy = ModelPolicy.load("training/models/sparse-n10-unshielded/model.zip")
     opts = policy.options

@@ -21,7 +21,7 @@ pytest.importorskip("yaml")
 from baselines.evaluate import evaluate  # noqa: E402
 from baselines.policies import load_policy  # noqa: E402
 from baselines.study import StudyConfig  # noqa: E402
-from swarm_env.cli import main  # noqa: E402
+from swarm_env.run.cli import main  # noqa: E402
 from training.config import TrainConfig, env_options, validate  # noqa: E402
 from training.model_file import MAX_MEMBER_BYTES  # noqa: E402
 from training.model_policy import ModelPolicy, extract_actor, load_model  # noqa: E402
@@ -200,7 +200,7 @@ def sb3_model(tmp_path, algo, options, policy_kwargs):
     the first format (no ``actor`` description): the loader reads policy_kwargs' readable part."""
     import stable_baselines3 as sb3
 
-    from swarm_env.vec_env import make_vec_env
+    from swarm_env.envs.sb3 import make_vec_env
 
     venv = make_vec_env(2, **options)
     cls = {"ppo": sb3.PPO, "a2c": sb3.A2C, "sac": sb3.SAC, "td3": sb3.TD3}[algo]

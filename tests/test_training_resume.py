@@ -17,7 +17,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
-from swarm_env.cli import main  # noqa: E402
+from swarm_env.run.cli import main  # noqa: E402
 from training.config import TrainConfig, load_config, validate  # noqa: E402
 from training.signing import UntrustedCheckpoint, key_path, signature_path  # noqa: E402
 from training.train import check_resumable, find_checkpoint, train  # noqa: E402
@@ -212,7 +212,7 @@ KILL_RUN = [
 
 
 def start_train(out, resume: bool):
-    command = [sys.executable, "-c", "from swarm_env.cli import main; raise SystemExit(main())",
+    command = [sys.executable, "-c", "from swarm_env.run.cli import main; raise SystemExit(main())",
                "train", "--config", CONFIG, "--setting", "tiny", *KILL_RUN, "--no-progress",
                "--out", str(out)] + (["--resume", str(out)] if resume else [])  # fmt: skip
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

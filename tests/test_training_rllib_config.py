@@ -74,7 +74,7 @@ def _cli(args, block=()):
         "import sys\n"
         f"for name in {tuple(block)!r}:\n"
         "    sys.modules[name] = None  # `import name` now fails as if it were not installed\n"
-        "from swarm_env.cli import main\n"
+        "from swarm_env.run.cli import main\n"
         "sys.exit(main(sys.argv[1:]))\n"
     )
     return subprocess.run(

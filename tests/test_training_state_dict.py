@@ -198,7 +198,7 @@ def test_a_model_evaluates_without_torch(tmp_path):
     # The shipped any-n by name, in an interpreter where torch (and SB3) cannot be imported.
     code = (
         "import sys\nsys.modules['torch'] = None\nsys.modules['stable_baselines3'] = None\n"
-        "from swarm_env.cli import main\n"
+        "from swarm_env.run.cli import main\n"
         "sys.exit(main(['evaluate', '--policy', 'any-n', '--n-agents', '12', '--topology', "
         f"'sparse', '--runs', '2', '--rounds', '20', '--workers', '1', '--no-progress', '--out', "
         f"{str(tmp_path / 'out')!r}]))\n"

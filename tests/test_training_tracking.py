@@ -19,7 +19,7 @@ from trackers import (
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
-from swarm_env.cli import main  # noqa: E402
+from swarm_env.run.cli import main  # noqa: E402
 from training.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
 from training.train import PROGRESS_FIELDS, train  # noqa: E402
 
@@ -118,7 +118,7 @@ def test_tensorboard_not_installed_is_a_one_line_note_and_the_run_trains(tmp_pat
     code = (
         "import sys\n"
         "sys.modules['tensorboard'] = None  # `import tensorboard` fails as if not installed\n"
-        "from swarm_env.cli import main\n"
+        "from swarm_env.run.cli import main\n"
         "sys.exit(main(sys.argv[1:]))\n"
     )
     args = [

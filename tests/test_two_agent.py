@@ -15,8 +15,8 @@ import pytest
 from baselines import figures_two_agent, two_agent
 from baselines.bellman import solve_bellman
 from baselines.two_agent import run_two_agent
-from swarm_env import core
-from swarm_env.band import DEFAULT_BAND
+from swarm_env.sim import core
+from swarm_env.sim.band import DEFAULT_BAND
 
 CONTRACT = {
     "runs",
@@ -268,7 +268,7 @@ def test_hitting_time_figure_marks_bellman(result, tmp_path):
 
 @pytest.mark.slow
 def test_cli_one_run_has_no_standard_errors(tmp_path, capsys):
-    from swarm_env.cli import main
+    from swarm_env.run.cli import main
 
     assert main(["two-agent", "--runs", "1", "--rounds", "5", "--out", str(tmp_path),
                  "--no-progress", "--workers", "1"]) == 0  # fmt: skip
@@ -280,7 +280,7 @@ def test_cli_one_run_has_no_standard_errors(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_cli_target_no_run_reaches_is_reported_honestly(tmp_path, capsys):
-    from swarm_env.cli import main
+    from swarm_env.run.cli import main
 
     assert main(["two-agent", "--runs", "100", "--rounds", "1", "--target", "0.999999",
                  "--out", str(tmp_path), "--no-progress", "--workers", "1"]) == 0  # fmt: skip

@@ -12,7 +12,8 @@ pytest.importorskip("stable_baselines3")
 
 from stable_baselines3.common.vec_env import VecCheckNan, VecEnv  # noqa: E402
 
-from swarm_env.vec_env import SwarmBatch, make_vec_env  # noqa: E402
+from swarm_env.envs.batch import SwarmBatch  # noqa: E402
+from swarm_env.envs.sb3 import make_vec_env  # noqa: E402
 
 OPTION_SETS = [
     {"n_agents": 6, "max_cycles": 12, "history": 2},
@@ -41,8 +42,8 @@ def random_actions(venv, rng, steps):
 @pytest.mark.slow
 def test_importing_swarm_env_needs_no_torch():
     code = (
-        "import sys, swarm_env, swarm_env.vec_env\n"
-        "from swarm_env.vec_env import SwarmBatch\n"
+        "import sys, swarm_env\n"
+        "from swarm_env.envs.batch import SwarmBatch\n"
         "SwarmBatch(2, n_agents=4, topology='complete').reset_swarms()\n"
         "bad = [m for m in ('torch', 'stable_baselines3', 'supersuit') if m in sys.modules]\n"
         "assert not bad, bad\n"

@@ -11,7 +11,7 @@ import swarm_env
 
 pytest.importorskip("stable_baselines3")
 
-from swarm_env.sb3 import SwarmVecEnv  # noqa: E402
+from swarm_env.envs.sb3 import SwarmVecEnv  # noqa: E402
 
 OPTIONS = {"n_agents": 5, "topology": "medium", "max_cycles": 6}
 

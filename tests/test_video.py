@@ -7,7 +7,7 @@ from PIL import Image
 import swarm_env
 from baselines import video
 from baselines.policies import act_in_env, make_policy
-from swarm_env.cli import main
+from swarm_env.run.cli import main
 
 MODEL = "training/models/sparse-n10/model.zip"
 
@@ -171,7 +171,7 @@ def test_an_episode_that_ends_early_keeps_its_last_picture_and_the_video_stops_w
 
 
 def test_the_model_flags_reach_the_rendered_episodes(tmp_path, capsys):
-    from swarm_env.dynamics import Dynamics
+    from swarm_env.sim.dynamics import Dynamics
 
     episodes = video.start_episodes(["random"], rounds=5, dynamics=Dynamics(shield=False))
     assert episodes[0].env.options.dynamics == Dynamics(shield=False)

@@ -7,8 +7,8 @@ import importlib
 import os
 import sys
 
-from swarm_env.cli import UsageError, out_dir
-from swarm_env.results import OutputError, release_out_dir
+from swarm_env.run.cli import UsageError, out_dir
+from swarm_env.run.results import OutputError, release_out_dir
 
 
 def _train_command(args) -> str:

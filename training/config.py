@@ -70,12 +70,12 @@ class TrainConfig:
     """Swarms stepped together; the vector env has ``num_swarms * n_agents`` slots."""
     sizes: list = field(default_factory=list)
     """Swarm sizes to train on at once (``[]``: ``env.n_agents`` alone): ``num_swarms`` swarms
-    of each, one engine per size in one vector env (``swarm_env.sb3.MixedSizeVecEnv``), all
+    of each, one engine per size in one vector env (``swarm_env.envs.sb3.MixedSizeVecEnv``), all
     with the options of ``env`` but ``n_agents``. ``sorted`` observations need
     ``env.max_neighbors`` (one slot count for every size). ``env.n_agents`` stays the size the
     evaluations and the saved options use."""
     vec_env: str = "native"
-    """``native`` (``swarm_env.vec_env.SwarmVecEnv``) or ``supersuit`` (the generic PettingZoo
+    """``native`` (``swarm_env.envs.sb3.SwarmVecEnv``) or ``supersuit`` (the generic PettingZoo
     path: ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``, one copy per swarm)."""
     total_timesteps: int = field(default=1_000_000, metadata={"min": 1, "max": MAX_TIMESTEPS})
     """Agent steps to train for (SB3's ``num_timesteps`` counts every slot)."""
@@ -182,7 +182,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         integer = isinstance(default, int) and not isinstance(default, bool)
         if (integer or key == "max_neighbors") and isinstance(value, float) and value.is_integer():
             cfg.env[key] = int(value)  # n_agents: 1e3 is the integer a person means
-    from swarm_env.dispersion import RangeOnlyDispersion
+    from swarm_env.envs.pettingzoo import RangeOnlyDispersion
 
     try:
         probe = RangeOnlyDispersion(**cfg.env)
@@ -196,7 +196,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.full_radius and cfg.env.get("action_type", "vector") != "vector":
         raise ConfigError("full_radius applies to env.action_type 'vector' (the others use it)")
     if cfg.eval_group:
-        from swarm_env.topologies import TOPOLOGIES
+        from swarm_env.task.topologies import TOPOLOGIES
 
         if cfg.eval_group not in TOPOLOGIES:
             raise ConfigError(
@@ -429,8 +429,8 @@ def check_evaluation(cfg, options: dict) -> None:
     and ``random``'s, kept together) would not fit in the memory available, or the study
     refuses them (what ``run_logs.Evaluator`` builds, checked before any training)."""
     from baselines.study import StudyConfig, study_memory
-    from swarm_env.dynamics import Dynamics
     from swarm_env.memory import check_fits
+    from swarm_env.sim.dynamics import Dynamics
 
     try:
         study = StudyConfig(
@@ -451,7 +451,7 @@ def _check_sizes(cfg: TrainConfig) -> None:
     """``sizes``: the native vector env, one observation size for all, each size valid."""
     if not cfg.sizes:
         return
-    from swarm_env.dispersion import RangeOnlyDispersion
+    from swarm_env.envs.pettingzoo import RangeOnlyDispersion
 
     if cfg.vec_env != "native":
         raise ConfigError("sizes: swarms of several sizes need vec_env 'native'")

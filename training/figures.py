@@ -6,7 +6,7 @@ import csv
 import json
 from pathlib import Path
 
-from swarm_env.results import write_png
+from swarm_env.run.results import write_png
 
 __all__ = ["plot_learning_curve"]
 

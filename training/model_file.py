@@ -153,7 +153,7 @@ def env_options(env: dict) -> dict[str, Any]:
     """The environment options of ``env`` with every default filled in (what a model saves)."""
     import inspect
 
-    from swarm_env.dispersion import RangeOnlyDispersion
+    from swarm_env.envs.pettingzoo import RangeOnlyDispersion
 
     params = inspect.signature(RangeOnlyDispersion.__init__).parameters
     resolved = {
@@ -274,7 +274,7 @@ def check_meta(meta: Any, where: str) -> tuple[dict[str, Any], Any]:
         raise ValueError(f"{where}: the stored environment options are not a mapping")
     if not isinstance(meta.get("full_radius", False), bool):
         raise ValueError(f"{where}: full_radius must be true or false")
-    from swarm_env.dispersion import RangeOnlyDispersion
+    from swarm_env.envs.pettingzoo import RangeOnlyDispersion
 
     known = env_options({})
     unknown = [k for k in options if k not in known or str(k).startswith("render")]

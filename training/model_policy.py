@@ -14,7 +14,7 @@ code from evaluates without running any of it. (``load_model``, SB3's ``load``, 
 
 The runner hands the policy the agents' range view (``Policy.observe``); the policy encodes it
 with the model's own encoding, exactly as the environment it was trained in does (the same
-``swarm_env.observations`` encoding, from the same ranges), and keeps the history of frames and
+``swarm_env.task.observations`` encoding, from the same ranges), and keeps the history of frames and
 of its own requests in a batch ``RangeEncoder``, as the environment keeps it. Actions become
 body-frame requests with the environment's ``ActionDecoder``.
 
@@ -35,8 +35,8 @@ from typing import Any
 import numpy as np
 
 from baselines.policies import Policy
-from swarm_env.actions import ActionDecoder
-from swarm_env.observations import RangeEncoder
+from swarm_env.task.actions import ActionDecoder
+from swarm_env.task.observations import RangeEncoder
 from training.model_file import ALGORITHMS, META_KEY, read_actor, read_meta
 from training.model_file import algorithm_class as _algorithm_class
 

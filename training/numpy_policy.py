@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from baselines.policies import UnknownPolicyFormat
-from swarm_env.results import write_bytes, write_text
+from swarm_env.run.results import write_bytes, write_text
 from training.model_file import (
     ACTIVATIONS,
     MAX_TOTAL_BYTES,

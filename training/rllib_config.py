@@ -178,7 +178,7 @@ def validate(cfg: RllibConfig) -> RllibConfig:
             raise ConfigError(
                 f"env.{key}: not an option of a training environment; known: {', '.join(names)}"
             )
-    from swarm_env.dispersion import RangeOnlyDispersion
+    from swarm_env.envs.pettingzoo import RangeOnlyDispersion
 
     try:
         RangeOnlyDispersion(**cfg.env)
@@ -193,7 +193,7 @@ def validate(cfg: RllibConfig) -> RllibConfig:
     if cfg.full_radius and action_type != "vector":
         raise ConfigError("full_radius applies to env.action_type 'vector' (the others use it)")
     if cfg.eval_group:
-        from swarm_env.topologies import TOPOLOGIES
+        from swarm_env.task.topologies import TOPOLOGIES
 
         if cfg.eval_group not in TOPOLOGIES:
             raise ConfigError(f"eval_group must be one of {', '.join(TOPOLOGIES)} or empty")

@@ -69,7 +69,7 @@ from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 from ray.tune.registry import register_env
 
-from swarm_env.results import (
+from swarm_env.run.results import (
     OutputError,
     _culprit,
     prepare_out_dir,

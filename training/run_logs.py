@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from swarm_env.results import write_csv, write_json, write_text
+from swarm_env.run.results import write_csv, write_json, write_text
 from training import signing, tracking
 from training.config import ConfigError
 
@@ -106,7 +106,7 @@ class Evaluator:
 
     def __init__(self, cfg, meta: dict):
         from baselines.study import StudyConfig
-        from swarm_env.dynamics import Dynamics
+        from swarm_env.sim.dynamics import Dynamics
 
         opts = meta["env"]
         self.meta = meta

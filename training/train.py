@@ -68,7 +68,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env.results import (
+from swarm_env.run.results import (
     OutputError,
     _culprit,
     prepare_out_dir,
@@ -113,11 +113,11 @@ def make_training_env(cfg: TrainConfig):
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
     if cfg.sizes:
-        from swarm_env.sb3 import MixedSizeVecEnv
+        from swarm_env.envs.sb3 import MixedSizeVecEnv
 
         venv = MixedSizeVecEnv(cfg.sizes, cfg.num_swarms, **cfg.env)
     elif cfg.vec_env == "native":
-        from swarm_env.vec_env import make_vec_env
+        from swarm_env.envs.sb3 import make_vec_env
 
         venv = make_vec_env(cfg.num_swarms, **cfg.env)
     else:

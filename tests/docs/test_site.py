@@ -15,7 +15,7 @@ pytest.importorskip("sphinxarg", reason="the docs extra is not installed")
 pytest.importorskip("myst_parser", reason="the docs extra is not installed")
 pytest.importorskip("furo", reason="the docs extra is not installed")
 
-from swarm_env.cli import build_parser  # noqa: E402
+from swarm_env.run.cli import build_parser  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
 
@@ -38,7 +38,7 @@ def test_the_site_builds_with_warnings_as_errors(site):
     assert build.stderr == ""
     for page in DOCS.glob("*.md"):
         assert (html / page.with_suffix(".html").name).is_file(), page.name
-    assert (html / "api" / "swarm_env.core.html").is_file()
+    assert (html / "api" / "swarm_env.sim.core.html").is_file()
     assert (html / "api" / "training.rllib_train.html").is_file()
 
 

@@ -26,7 +26,7 @@ from training.run_logs import PROGRESS_FIELDS
 
 ROOT = Path(__file__).resolve().parents[2]
 YAML = str(ROOT / "training" / "configs" / "rllib_ppo.yaml")
-MAIN = "import sys; from swarm_env.cli import main; sys.exit(main(sys.argv[1:]))"
+MAIN = "import sys; from swarm_env.run.cli import main; sys.exit(main(sys.argv[1:]))"
 # tiny: 200 env steps of 6 agents an iteration, 1,200 agent steps; three iterations.
 ITERATION = 1200
 EVAL_COLUMNS = ("policy_median", "random_median", "median_difference", "ci95_low", "ci95_high")

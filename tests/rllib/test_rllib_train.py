@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[2]
 YAML = str(ROOT / "training" / "configs" / "rllib_ppo.yaml")
 
 
-MAIN = "import sys; from swarm_env.cli import main; sys.exit(main(sys.argv[1:]))"
+MAIN = "import sys; from swarm_env.run.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
 def _swarm_env(*args):

@@ -1,9 +1,9 @@
 """The Stable-Baselines3 vector environment: ``B`` swarms of ``n`` agents as ``B * n`` slots.
 
 ====================  ====================================================================
-Import                ``from swarm_env.sb3 import SwarmVecEnv`` (imports SB3: ``train``
+Import                ``from swarm_env.envs.sb3 import SwarmVecEnv`` (imports SB3: ``train``
                       extra)
-Without SB3           ``swarm_env.batch.SwarmBatch``: the same batch in plain numpy
+Without SB3           ``swarm_env.envs.batch.SwarmBatch``: the same batch in plain numpy
 Slots                 ``num_envs = num_swarms * n_agents``; slot ``b * n + i`` is agent ``i``
                       of swarm ``b`` (parameter sharing: one policy acts for every agent)
 Options               every keyword of ``swarm_env.parallel_env`` (render: ``rgb_array``
@@ -59,28 +59,24 @@ swarms: one episode per swarm episode, its return the mean of its agents' return
 reward that is the team return: every agent gets the same); ``SwarmEvalCallback`` is
 ``EvalCallback`` with ``evaluate_swarms`` in place of ``evaluate_policy``.
 
-``SwarmVecEnv`` is a plain ``VecEnv`` subclass over a ``swarm_env.batch.SwarmBatch``; it adds
+``SwarmVecEnv`` is a plain ``VecEnv`` subclass over a ``swarm_env.envs.batch.SwarmBatch``; it adds
 only SB3's conventions. This module imports Stable-Baselines3; ``import swarm_env`` does not.
 """
 
 from __future__ import annotations
 
 import inspect
-import os
 import time
 import warnings
 from typing import Any
 
 import numpy as np
-from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import VecEnv, sync_envs_normalization
+from stable_baselines3.common.vec_env import VecEnv
 
-from swarm_env.batch import SWARM_FIELDS, SwarmBatch
+from swarm_env.envs.batch import SWARM_FIELDS, SwarmBatch
 
-__all__ = [
-    "MixedSizeVecEnv", "SwarmEvalCallback", "SwarmVecEnv", "evaluate_swarms", "make_vec_env",
-]  # fmt: skip
+__all__ = ["SwarmVecEnv", "make_vec_env"]
 
 
 class SwarmVecEnv(VecEnv):
@@ -270,266 +266,6 @@ class SwarmVecEnv(VecEnv):
         return [self.batch.render(b) for b in range(self.num_swarms)]
 
 
-class MixedSizeVecEnv(VecEnv):
-    """Swarms of several sizes in one SB3 ``VecEnv``: one ``SwarmVecEnv`` (one engine) per size,
-    their slots one after the other (the first part's ``num_swarms * n`` slots, then the next's).
-
-    ``MixedSizeVecEnv(sizes, num_swarms=16, **options)``: ``num_swarms`` swarms of each size in
-    ``sizes`` (an int for all, or one per size), every part built with ``options`` and its own
-    ``n_agents``. Every part must give the same observation and action spaces, so the ``sorted``
-    observation needs ``max_neighbors`` set (slots beyond a swarm's ``n - 1`` are padding) and
-    ``histogram`` works as it is; a policy that reads its neighbours as a set
-    (``training.features.NeighbourSet``) then learns from every size at once. Each slot behaves
-    as in its part (auto-reset per swarm, the same infos); ``seed(s)`` gives the swarms seeds
-    ``s, s + 1, ...`` in slot order, so no two swarms share one. ``get_attr`` / ``set_attr`` /
-    ``env_method`` go to each slot's part; ``swarm_starts`` marks each swarm's first slot.
-    """
-
-    def __init__(self, sizes, num_swarms=16, agent_infos: bool = False, **env_kwargs: Any):
-        from swarm_env import checks
-
-        sizes = [checks.integer("sizes", n, 2) for n in sizes]
-        if not sizes or len(set(sizes)) != len(sizes):
-            raise ValueError(f"sizes must be distinct swarm sizes, got {sizes}")
-        counts = [num_swarms] * len(sizes) if isinstance(num_swarms, int) else list(num_swarms)
-        if len(counts) != len(sizes):
-            raise ValueError(f"num_swarms: give one count, or one per size ({len(sizes)})")
-        env_kwargs.pop("n_agents", None)
-        self.parts = [
-            SwarmVecEnv(b, agent_infos=agent_infos, n_agents=n, **env_kwargs)
-            for n, b in zip(sizes, counts, strict=True)
-        ]
-        first = self.parts[0]
-        for part in self.parts[1:]:
-            if part.observation_space != first.observation_space:
-                raise ValueError(
-                    f"swarms of {part.n_agents} and of {first.n_agents} agents observe shapes "
-                    f"{part.observation_space.shape} and {first.observation_space.shape}: set "
-                    "max_neighbors (one slot count for every size)"
-                )
-        self.sizes = sizes
-        self.render_mode = None
-        self._bounds = np.cumsum([0] + [p.num_envs for p in self.parts])
-        super().__init__(int(self._bounds[-1]), first.observation_space, first.action_space)
-
-    def _split(self, indices) -> list[tuple[SwarmVecEnv, list[int]]]:
-        """The slots ``indices`` as ``(part, its slots)``, in order, runs of one part together."""
-        out: list[tuple[SwarmVecEnv, list[int]]] = []
-        for slot in self._get_indices(indices):
-            k = int(np.searchsorted(self._bounds, slot, side="right")) - 1
-            local = slot - int(self._bounds[k])
-            if out and out[-1][0] is self.parts[k]:
-                out[-1][1].append(local)
-            else:
-                out.append((self.parts[k], [local]))
-        return out
-
-    def seed(self, seed: int | None = None) -> list[int | None]:
-        if seed is None:
-            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
-        seeds: list[int | None] = []
-        for part in self.parts:
-            seeds += part.seed(seed)
-            seed += part.num_swarms
-        return seeds
-
-    def set_options(self, options: list[dict] | dict | None = None) -> None:
-        if isinstance(options, list):
-            for part, lo in zip(self.parts, self._bounds, strict=False):
-                part.set_options(options[lo : lo + part.num_envs])
-        else:
-            for part in self.parts:
-                part.set_options(options)
-
-    def reset(self) -> np.ndarray:
-        obs = np.concatenate([part.reset() for part in self.parts])
-        self.reset_infos = [info for part in self.parts for info in part.reset_infos]
-        return obs
-
-    def step_async(self, actions: np.ndarray) -> None:
-        """Checks every part's actions before any part takes them: a refused step changes
-        nothing."""
-        from swarm_env.engine import check_rows
-
-        what = " and ".join(f"{p.num_swarms} swarm(s) of {p.n_agents} agents" for p in self.parts)
-        check_rows(actions, self.num_envs, self.action_space.shape or (), what)
-        requests = [
-            part.batch.decode(actions[lo:hi], first_slot=int(lo))
-            for part, lo, hi in zip(self.parts, self._bounds[:-1], self._bounds[1:], strict=True)
-        ]
-        for part, req in zip(self.parts, requests, strict=True):
-            part._requests = req
-
-    def step_wait(self):
-        outs = [part.step_wait() for part in self.parts]
-        self.reset_infos = [info for part in self.parts for info in part.reset_infos]
-        obs, rewards, dones = (np.concatenate([o[k] for o in outs]) for k in range(3))
-        return obs, rewards, dones, [info for o in outs for info in o[3]]
-
-    def close(self) -> None:
-        for part in self.parts:
-            part.close()
-
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        return [v for part, slots in self._split(indices) for v in part.get_attr(attr_name, slots)]
-
-    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        if attr_name == "max_cycles" and indices is None:
-            for part in self.parts:
-                part.set_attr(attr_name, value)
-            return
-        for part, slots in self._split(indices):
-            part.set_attr(attr_name, value, slots)
-
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
-        return [
-            v for part, slots in self._split(indices)
-            for v in part.env_method(method_name, *method_args, indices=slots, **method_kwargs)
-        ]  # fmt: skip
-
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [
-            v for part, slots in self._split(indices)
-            for v in part.env_is_wrapped(wrapper_class, slots)
-        ]  # fmt: skip
-
-    @property
-    def swarm_starts(self) -> np.ndarray:
-        return np.concatenate([part.swarm_starts for part in self.parts])
-
-    def get_images(self) -> list[np.ndarray | None]:
-        return [None] * sum(part.num_swarms for part in self.parts)
-
-
 def make_vec_env(num_swarms: int = 64, agent_infos: bool = False, **env_kwargs: Any):
     """``SwarmVecEnv(num_swarms, agent_infos, **env_kwargs)``: B swarms as ``B * n`` SB3 slots."""
     return SwarmVecEnv(num_swarms, agent_infos=agent_infos, **env_kwargs)
-
-
-def _swarm_layout(venv) -> tuple[int, int]:
-    """``(num_swarms, n_agents)`` of a ``SwarmVecEnv``, wrapped or not; ValueError otherwise."""
-    try:
-        num_swarms = int(venv.get_attr("num_swarms", [0])[0])
-        n = int(venv.get_attr("n_agents", [0])[0])
-    except (AttributeError, TypeError, ValueError):
-        num_swarms = n = 0
-    if num_swarms < 1 or n < 1 or num_swarms * n != venv.num_envs:
-        raise ValueError(
-            "evaluate_swarms needs a SwarmVecEnv (wrapped or not): num_envs = num_swarms * "
-            f"n_agents slots; got {type(venv).__name__} with {venv.num_envs} envs"
-        )
-    return num_swarms, n
-
-
-def evaluate_swarms(
-    model, venv, n_episodes: int = 10, deterministic: bool = True, seed: int | None = None
-) -> tuple[list[float], list[int]]:
-    """Run ``model`` on a ``SwarmVecEnv`` for ``n_episodes`` swarm episodes, not slot episodes.
-
-    ``model`` is anything with SB3's ``predict(obs, state, episode_start, deterministic)``; the
-    vector env may be wrapped (``VecNormalize`` ...: the returns are read from the unwrapped
-    env's ``episode`` infos, so they are the raw rewards, as with SB3's ``Monitor``). As
-    ``evaluate_policy`` does, the episodes are divided among the swarms in advance (swarm ``b``
-    plays ``(n_episodes + b) // num_swarms``), so short episodes are not favoured. With
-    ``seed``, ``venv.seed(seed)`` before the reset: the same starts every call.
-
-    Returns ``(returns, lengths)``, one entry per swarm episode in the order they ended:
-    the episode's return averaged over the swarm's agents (with a team reward, every agent's
-    return is the team return, so this is the team return; with a per-agent reward, ``"local"``,
-    the mean of the agents' returns) and its length in rounds.
-    """
-    if isinstance(n_episodes, bool) or int(n_episodes) != n_episodes or n_episodes < 1:
-        raise ValueError(f"n_episodes must be a positive integer, got {n_episodes!r}")
-    num_swarms, n = _swarm_layout(venv)
-    targets = np.array([(int(n_episodes) + b) // num_swarms for b in range(num_swarms)])
-    counts = np.zeros(num_swarms, dtype=int)
-    returns: list[float] = []
-    lengths: list[int] = []
-    if seed is not None:
-        venv.seed(seed)
-    obs = venv.reset()
-    states = None
-    episode_starts = np.ones(venv.num_envs, dtype=bool)
-    while (counts < targets).any():
-        actions, states = model.predict(
-            obs, state=states, episode_start=episode_starts, deterministic=deterministic
-        )
-        obs, _, dones, infos = venv.step(actions)
-        episode_starts = dones
-        # Every slot of a swarm ends together: the swarm's first slot says.
-        for b in np.flatnonzero(np.asarray(dones).reshape(num_swarms, n)[:, 0]).tolist():
-            if counts[b] >= targets[b]:
-                continue
-            episodes = [infos[b * n + k].get("episode") for k in range(n)]
-            if any(e is None for e in episodes):
-                raise ValueError(
-                    f"swarm {b} ended without Monitor's 'episode' infos: a wrapper removed them"
-                )
-            returns.append(float(np.mean([e["r"] for e in episodes])))
-            lengths.append(int(episodes[0]["l"]))
-            counts[b] += 1
-    return returns, lengths
-
-
-class SwarmEvalCallback(EvalCallback):
-    """SB3's ``EvalCallback`` that counts swarms: ``n_eval_episodes`` swarm episodes per
-    evaluation through ``evaluate_swarms``, so the mean return and ``best_model`` are chosen
-    over swarms, not over ``n_agents`` copies of each swarm's team return.
-
-    ``SwarmEvalCallback(eval_venv, n_eval_episodes=..., eval_freq=..., seed=None, ...)``: the
-    arguments of ``EvalCallback`` (``eval_venv`` a ``SwarmVecEnv``; ``render`` is not supported),
-    plus ``seed``: when given, every evaluation starts from the same swarms (``venv.seed``), so
-    evaluations differ only by the model. Logs ``eval/mean_reward`` and ``eval/mean_ep_length``,
-    writes ``evaluations.npz`` under ``log_path`` (one result per swarm episode) and saves
-    ``best_model`` under ``best_model_save_path``, as ``EvalCallback`` does.
-    """
-
-    def __init__(self, eval_env, *args: Any, seed: int | None = None, **kwargs: Any):
-        super().__init__(eval_env, *args, **kwargs)
-        if self.render:
-            raise ValueError("SwarmEvalCallback does not render; leave render=False")
-        _swarm_layout(self.eval_env)
-        self.seed = seed
-
-    def _on_step(self) -> bool:
-        if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
-            return True
-        if self.model.get_vec_normalize_env() is not None:
-            sync_envs_normalization(self.training_env, self.eval_env)
-        returns, lengths = evaluate_swarms(
-            self.model, self.eval_env, self.n_eval_episodes, self.deterministic, self.seed
-        )
-        if self.log_path is not None:
-            self.evaluations_timesteps.append(self.num_timesteps)
-            self.evaluations_results.append(returns)
-            self.evaluations_length.append(lengths)
-            np.savez(
-                self.log_path,
-                timesteps=self.evaluations_timesteps,
-                results=self.evaluations_results,
-                ep_lengths=self.evaluations_length,
-            )
-        mean_reward, std_reward = float(np.mean(returns)), float(np.std(returns))
-        mean_length = float(np.mean(lengths))
-        self.last_mean_reward = mean_reward
-        if self.verbose >= 1:
-            print(
-                f"Eval num_timesteps={self.num_timesteps}, swarm episode_reward="
-                f"{mean_reward:.2f} +/- {std_reward:.2f} over {len(returns)} swarm episodes"
-            )
-        self.logger.record("eval/mean_reward", mean_reward)
-        self.logger.record("eval/mean_ep_length", mean_length)
-        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
-        self.logger.dump(self.num_timesteps)
-        continue_training = True
-        if mean_reward > self.best_mean_reward:
-            if self.verbose >= 1:
-                print("New best mean reward!")
-            if self.best_model_save_path is not None:
-                self.model.save(os.path.join(self.best_model_save_path, "best_model"))
-            self.best_mean_reward = mean_reward
-            if self.callback_on_new_best is not None:
-                continue_training = self.callback_on_new_best.on_step()
-        if self.callback is not None:
-            continue_training = continue_training and self._on_event()
-        return continue_training

@@ -10,8 +10,8 @@ package can add a subcommand the same way (docs/extending.md).
 Every subcommand checks all of its input (and that ``--out`` is writable) before any long
 computation, exits with status 2 and a one-line message on bad input (raise ``UsageError``), and
 writes results atomically: a command that writes several files writes them as one run
-(``run_dir``, ``swarm_env.results``), which replaces the previous run in ``--out`` as a whole or,
-if interrupted, not at all. The helpers below are what the subcommands share.
+(``run_dir``, ``swarm_env.run.results``), which replaces the previous run in ``--out`` as a whole
+or, if interrupted, not at all. The helpers below are what the subcommands share.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 
-from swarm_env.results import (
+from swarm_env.run.results import (
     OutputError,
     RunDir,
     prepare_out_dir,
@@ -113,7 +113,7 @@ _INTERRUPTED = ["nothing was written"]
 
 @contextlib.contextmanager
 def run_dir(args, seed=None, **extra):
-    """The staging folder of this run in ``--out`` (``swarm_env.results.RunDir``): the files
+    """The staging folder of this run in ``--out`` (``swarm_env.run.results.RunDir``): the files
     written into ``run.path`` replace the previous run in ``--out`` when the block ends."""
     command = shlex.join(["swarm-env", *(getattr(args, "argv", None) or sys.argv[1:])])
     try:
@@ -171,7 +171,7 @@ def table(header: Sequence[str], rows: Sequence[Sequence]) -> str:
 
 def run_options(p: argparse.ArgumentParser) -> None:
     """Options every long-running experiment shares: ``--workers``, ``--out``, ``--no-progress``."""
-    from swarm_env.workers import default_workers
+    from swarm_env.run.workers import default_workers
 
     p.add_argument(
         "--workers", type=positive_int, default=default_workers(),
@@ -183,8 +183,8 @@ def run_options(p: argparse.ArgumentParser) -> None:
 
 
 def band_options(p: argparse.ArgumentParser) -> None:
-    """The tolerance band (units of V), see ``swarm_env.band``."""
-    from swarm_env.band import DEFAULT_BAND
+    """The tolerance band (units of V), see ``swarm_env.sim.band``."""
+    from swarm_env.sim.band import DEFAULT_BAND
 
     p.add_argument(
         "--band-margin",
@@ -202,7 +202,7 @@ def band_options(p: argparse.ArgumentParser) -> None:
 
 def band_from_args(args):
     """The ``ToleranceBand`` of ``band_options``."""
-    from swarm_env.band import ToleranceBand
+    from swarm_env.sim.band import ToleranceBand
 
     return ToleranceBand(margin=args.band_margin, lock=args.band_lock)
 
@@ -219,8 +219,9 @@ def _activation(text: str):
 
 
 def dynamics_options(p: argparse.ArgumentParser) -> None:
-    """The model beyond the paper's (``swarm_env.dynamics``): range noise, activation, shield."""
-    from swarm_env.dynamics import NOISE_MODELS
+    """The model beyond the paper's (``swarm_env.sim.dynamics``): range noise, activation,
+    shield."""
+    from swarm_env.sim.dynamics import NOISE_MODELS
 
     g = p.add_argument_group("model", "beyond the idealised model (lengths in units of V)")
     g.add_argument(
@@ -252,7 +253,7 @@ def dynamics_options(p: argparse.ArgumentParser) -> None:
 
 def dynamics_from_args(args):
     """The ``Dynamics`` of ``dynamics_options`` (a ``UsageError`` naming a bad option)."""
-    from swarm_env.dynamics import Dynamics
+    from swarm_env.sim.dynamics import Dynamics
 
     try:
         return Dynamics(**{name: getattr(args, name) for name in Dynamics.names()})
@@ -283,7 +284,7 @@ def _report_large_env(row: dict) -> None:
 
 
 def cmd_bench(args) -> int:
-    from swarm_env.bench import bench_workers, run_bench, run_large_bench, run_large_env_bench
+    from swarm_env.run.bench import bench_workers, run_bench, run_large_bench, run_large_env_bench
 
     if args.json is not None:
         try:
@@ -402,8 +403,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    # ``python -m swarm_env.cli``: run the imported module's main, whose state (the interrupt
+    # ``python -m swarm_env.run.cli``: run the imported module's main, whose state (the interrupt
     # message) the subcommands update, not this ``__main__`` copy's.
-    from swarm_env.cli import main as _main
+    from swarm_env.run.cli import main as _main
 
     sys.exit(_main())

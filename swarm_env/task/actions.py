@@ -3,8 +3,8 @@
 An agent has no compass: it acts in its own *body frame*, a rotation drawn once per episode
 (``draw_body_frames``). Every action type is turned into a *displacement request* in the body
 frame, a vector in the closed unit ball whose length is the fraction of the certified radius used
-(the core's convention, ``swarm_env.core.step``); the environment rotates it into the world frame
-and the core's shield scales it.
+(the core's convention, ``swarm_env.sim.core.step``); the environment rotates it into the world
+frame and the core's shield scales it.
 
 ===========  ============================  =======================================================
 type         space                         request in the body frame
@@ -27,7 +27,8 @@ import math
 import numpy as np
 from gymnasium import spaces
 
-from swarm_env import _kernels, checks
+from swarm_env import checks
+from swarm_env.sim import kernels
 
 __all__ = [
     "ACTIONS",
@@ -82,7 +83,7 @@ def to_world(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
     One definition for every runner (the engine, the studies), so a policy's requests land the
     same everywhere. Evaluated as ``numpy.einsum("...ij,...j->...i")`` does it; in 2-D written
     out (``f[..., :, 0] * x + f[..., :, 1] * y``, the same bits, several times faster), compiled
-    (``_kernels.rotate_2d``) when the shapes match without broadcasting.
+    (``kernels.geometry.rotate_2d``) when the shapes match without broadcasting.
 
     Finite vectors give finite ones: a vector whose rotation would overflow (a component beyond
     about ``1.7e308 / 3``) is rotated at a quarter of its length instead (exact, a power of two:
@@ -92,7 +93,8 @@ def to_world(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
     if body.shape[-1] == 2:
         if frames.shape[:-2] == body.shape[:-1] and frames.dtype == body.dtype == np.float64:
             out = np.empty(body.shape)
-            _kernels.rotate_2d(  # the quarter-length rule is in the kernel (a branch per row)
+            # The quarter-length rule is in the kernel (a branch per row).
+            kernels.geometry.rotate_2d(
                 np.ascontiguousarray(frames).reshape(-1, 2, 2),
                 np.ascontiguousarray(body).reshape(-1, 2),
                 out.reshape(-1, 2),
@@ -119,7 +121,7 @@ def _rotate(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
 def shorten_huge(requests: np.ndarray) -> np.ndarray:
     """Finite requests ``(m, dim)`` float64 with every row's squared norm finite: a row whose
     squared norm overflows (a component beyond about ``1.3e154``) is divided by its largest
-    ``|component|``, as the core's step does before projecting it (``_kernels._move``), so the
+    ``|component|``, as the core's step does before projecting it (``kernels.shield._move``), so the
     step moves it by the same bits; other rows (and an array without such a row) are returned
     as they are. What the history of requests records then stays right, and no rotation of a
     row overflows (``to_world``). Costs one ``vdot`` over the array."""

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_env.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.core import range_view, sparse_range_view, uses_grid
+from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.sim.core import range_view, sparse_range_view, uses_grid
 
 __all__ = ["SwarmWindow", "draw_swarm"]
 

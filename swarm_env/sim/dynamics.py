@@ -71,7 +71,8 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env import _kernels, checks
+from swarm_env import checks
+from swarm_env.sim import kernels
 
 __all__ = ["NOISE_MODELS", "SEQUENTIAL", "Dynamics", "loss_bound"]
 
@@ -213,7 +214,7 @@ class Dynamics:
         if self.random_noise:
             for row, rng in zip(noise, rngs, strict=True):
                 rng.standard_normal(out=row)
-        _kernels.measure_ranges(
+        kernels.shield.measure_ranges(
             view.ranges, view.visible, noise, NOISE_MODELS.index(self.noise_model),
             self.range_noise, visibility, band.margin, self.sensor_margin * visibility,
             band.boundary_range(visibility), view.farthest, view.radius,

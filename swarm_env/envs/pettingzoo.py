@@ -49,13 +49,13 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from swarm_env import checks
-from swarm_env.actions import action_values
-from swarm_env.band import DEFAULT_BAND
-from swarm_env.core import RangeView
 from swarm_env.engine import Engine, SwarmState, check_seed
 from swarm_env.options import EnvOptions, flag
-from swarm_env.rewards import REWARDS
-from swarm_env.topologies import Topology
+from swarm_env.sim.band import DEFAULT_BAND
+from swarm_env.sim.core import RangeView
+from swarm_env.task.actions import action_values
+from swarm_env.task.rewards import REWARDS
+from swarm_env.task.topologies import Topology
 
 __all__ = ["ENV_ID", "REWARDS", "RangeOnlyDispersion", "env", "parallel_env", "raw_env"]
 
@@ -73,7 +73,7 @@ class RangeOnlyDispersion(ParallelEnv):
     rewards, episode end, infos, state) are the engine's, the same as the vector environment's.
 
     ## Action Space
-    A displacement request in the agent's own body frame (``swarm_env.actions``):
+    A displacement request in the agent's own body frame (``swarm_env.task.actions``):
 
     - ``"vector"`` (default): ``Box(-1, 1, (dim,), float32)``. Projected onto the unit ball;
       its length is the fraction of the certified radius used; zero means stay.
@@ -88,7 +88,7 @@ class RangeOnlyDispersion(ParallelEnv):
 
     ## Observation Space
     ``Box(float32)``, a permutation-invariant encoding of the agent's range multiset in units of
-    V (``swarm_env.observations``):
+    V (``swarm_env.task.observations``):
 
     ===============  =============================================  ===========================
     ``obs_mode``     frame                                          values
@@ -108,7 +108,7 @@ class RangeOnlyDispersion(ParallelEnv):
 
     - ``"diameter"`` (default): change of the normalised diameter (largest pairwise range / V).
     - ``"tree_stretch"``: change of the mean length, in V, of the edges of the spanning tree of
-      the initial graph (BFS from agent 0, ``swarm_env.metrics.spanning_tree``).
+      the initial graph (BFS from agent 0, ``swarm_env.sim.metrics.spanning_tree``).
     - ``"local"`` (per agent): change of the agent's mean range, in V, to the neighbours visible
       at the time (the neighbour set itself may grow between the two rounds). With range noise
       these are its measured ranges (what the agent can compute itself); the other rewards are
@@ -119,7 +119,7 @@ class RangeOnlyDispersion(ParallelEnv):
     swarm lost, from a per-agent reward for each edge the agent was an end of.
 
     ## Starting State
-    Positions from ``topology`` (``swarm_env.topologies``), drawn with ``self.np_random``, or
+    Positions from ``topology`` (``swarm_env.task.topologies``), drawn with ``self.np_random``, or
     ``reset(options={"positions": array (n_agents, dim)})`` in world units (validated: finite,
     connected). Other option keys are ignored.
 
@@ -151,12 +151,12 @@ class RangeOnlyDispersion(ParallelEnv):
     - ``n_agents`` (10): number of agents, >= 2.
     - ``visibility`` (1.0): the visibility radius V, world units, > 0.
     - ``dim`` (2): 2 or 3.
-    - ``topology`` ("sparse"): a name of ``swarm_env.topologies.TOPOLOGIES`` (``"complete"``,
+    - ``topology`` ("sparse"): a name of ``swarm_env.task.topologies.TOPOLOGIES`` (``"complete"``,
       ``"path"``, ``"sparse"``, ``"medium"``, ``"dense"``), a ``Topology``, or ``"mixed"`` (one
       of the named classes possible for ``n_agents``, drawn uniformly per episode).
     - ``sampling`` ("disk"): how the random classes (and ``complete``) draw their candidates:
       uniform in the disk (ball) of their radius, or ``"square"`` (cube), the paper's protocol
-      (``swarm_env.topologies.with_sampling``).
+      (``swarm_env.task.topologies.with_sampling``).
     - ``max_cycles`` (200): rounds before truncation, >= 1.
     - ``obs_mode`` ("sorted"): ``"sorted"`` or ``"histogram"``.
     - ``max_neighbors`` (None = n_agents - 1): range slots of ``"sorted"``, in [1, max(n_agents - 1,
@@ -168,10 +168,10 @@ class RangeOnlyDispersion(ParallelEnv):
     - ``compass`` (False): True puts every body frame on the world frame.
     - ``reward`` ("diameter"): ``"diameter"``, ``"tree_stretch"`` or ``"local"``.
     - ``band_margin`` (1e-10), ``band_lock`` (1e-9): the tolerance band, units of V
-      (``swarm_env.band.ToleranceBand``).
+      (``swarm_env.sim.band.ToleranceBand``).
     - ``range_noise`` (0), ``noise_model`` ("gaussian"), ``noise_margin`` (0), ``activation``
       (1), ``shield`` (True), ``max_step`` (None: 0.5 without the shield): the model beyond the
-      paper's, see ``swarm_env.dynamics`` (range noise with a robust radius, asynchronous
+      paper's, see ``swarm_env.sim.dynamics`` (range noise with a robust radius, asynchronous
       activation, the unshielded mode).
     - ``loss_penalty`` (0): subtracted from the reward per edge lost (above).
     - ``render_mode`` (None): None, ``"human"`` or ``"rgb_array"``.
@@ -287,7 +287,7 @@ class RangeOnlyDispersion(ParallelEnv):
         return self._state.frames[0].copy()
 
     def range_view(self) -> RangeView:
-        """The range view of the swarm now, a batch of one (``swarm_env.core.RangeView``): what
+        """The range view of the swarm now, a batch of one (``swarm_env.sim.core.RangeView``): what
         the agents sense (with range noise each visible range is the agent's own measurement,
         the one its observation holds).
 
@@ -377,7 +377,7 @@ class RangeOnlyDispersion(ParallelEnv):
             )
             return None
         self._require_reset()
-        from swarm_env.rendering import SwarmWindow, draw_swarm
+        from swarm_env.envs.rendering import SwarmWindow, draw_swarm
 
         frame = draw_swarm(
             self._state.positions[0], self.visibility, self.band, self.render_size,
@@ -461,7 +461,7 @@ def _register() -> None:
     for kind, entry in (("parallel", "parallel_env"), ("aec", "env")):
         registry = registration.aec_registry if kind == "aec" else registration.parallel_registry
         if ENV_ID.replace("_v0", "-v0") not in registry:
-            registration.register(kind, ENV_ID, entry_point=f"swarm_env.dispersion:{entry}")
+            registration.register(kind, ENV_ID, entry_point=f"swarm_env.envs.pettingzoo:{entry}")
 
 
 _register()

@@ -15,7 +15,7 @@ dense        uniform in a disk of radius ``0.84 V``, kept if connected with dens
 Edge density is edges over ``n (n - 1) / 2``. Rejection sampling draws candidates in rounds and
 gives up after ``max_candidates`` with an error naming the class and its acceptance rate. Every
 configuration, drawn or given, lies within the coordinate bound ``|x| <= 1e5 V``
-(``swarm_env.core.COORDINATE_BOUND``); a class whose parameters would leave it is a ValueError.
+(``swarm_env.sim.core.COORDINATE_BOUND``); a class whose parameters would leave it is a ValueError.
 
 Sampling: disk or square
 ------------------------
@@ -61,15 +61,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_env import _kernels, checks
-from swarm_env.core import (
+from swarm_env import checks
+from swarm_env.sim import kernels
+from swarm_env.sim.core import (
     COORDINATE_BOUND,
     as_positions,
     check_coordinates,
     range_sq_threshold,
     validate_visibility,
 )
-from swarm_env.metrics import n_components
+from swarm_env.sim.metrics import n_components
 
 __all__ = [
     "TOPOLOGIES",
@@ -112,7 +113,7 @@ def uniform_in_ball(rng: np.random.Generator, shape: tuple[int, int], dim: int, 
     direction = rng.standard_normal(shape + (dim,))
     length = radius * rng.random(shape) ** (1.0 / dim)
     out = np.empty_like(direction)
-    _kernels.scale_directions(direction, length, out)
+    kernels.geometry.scale_directions(direction, length, out)
     return out
 
 
@@ -297,7 +298,7 @@ class RandomConnected(_Sampled, Topology):
         """``(len(cand),)``: which candidates are connected with a density in the window."""
         ok = np.empty(len(cand), dtype=np.bool_)
         lo, hi = self.density
-        _kernels.accepted(cand, range_sq_threshold(vis), float(lo), float(hi), ok)
+        kernels.sampling.accepted(cand, range_sq_threshold(vis), float(lo), float(hi), ok)
         return ok
 
     def sample(self, rng, batch, n_agents, dim=2, visibility=1.0):
@@ -354,7 +355,9 @@ class RandomConnected(_Sampled, Topology):
         first = np.empty(k, dtype=np.int64)
         lo, hi = self.density
         flat = np.ascontiguousarray(cand).reshape(k * size, n_agents, dim)
-        _kernels.first_accepted(flat, size, range_sq_threshold(vis), float(lo), float(hi), first)
+        kernels.sampling.first_accepted(
+            flat, size, range_sq_threshold(vis), float(lo), float(hi), first
+        )
         return first
 
 
@@ -421,7 +424,7 @@ def custom_positions(positions: np.ndarray, visibility: float = 1.0) -> np.ndarr
     """Validate user-given positions ``(n, dim)`` or ``(batch, n, dim)``; return a batch.
 
     ValueError when not finite, of the wrong shape, outside the coordinate bound
-    ``|x| <= COORDINATE_BOUND * V`` (``swarm_env.core``), or when a swarm's visibility graph is
+    ``|x| <= COORDINATE_BOUND * V`` (``swarm_env.sim.core``), or when a swarm's visibility graph is
     not connected (the guarantees start from a connected graph).
     """
     vis = validate_visibility(visibility)

@@ -1,7 +1,7 @@
-"""A uniform-grid spatial index under the core (numba). Private: ``swarm_env.core`` picks it.
+"""A uniform-grid spatial index under the core (numba). Private: ``swarm_env.sim.core`` picks it.
 
-Every pass of ``_kernels`` visits all pairs of a swarm: ``O(n^2)`` per step. Here each swarm gets
-a cell list of its agents (cubic cells of side ``s = V (1 + 2**-20) / reach``, agents counting-
+Every pass of ``kernels.shield`` visits all pairs of a swarm: ``O(n^2)`` per step. Here each swarm
+gets a cell list of its agents (cubic cells of side ``s = V (1 + 2**-20) / reach``, agents counting-
 sorted by cell), and a pass visits, for each agent, only the agents of the ``(2 reach + 1)**dim``
 cells around its own: ``O(n)`` per step at a bounded density, and memory linear in ``n`` (no
 ``n x n`` array anywhere).
@@ -28,14 +28,14 @@ at the same density). Either way memory is ``O(n)``. The price of the index is a
 the same ``n (n - 1) / 2`` pairs as the all-pairs loop, 1.2 to 1.5 times slower than that loop's
 vectorised rows.
 
-Same bits as the all-pairs kernels. A squared range is formed as ``_kernels._row`` forms it (``dx
-* dx + dy * dy (+ dz * dz)``, coordinate order; ``fl(a - b) = -fl(b - a)``, so either order of the
-pair gives the same bits), the visibility predicate is the same comparison, the radius comes from
-``_kernels._radius``, a move from ``_kernels._move`` (with fraction 1 it is ``_step``'s
-``old + scale * req`` exactly), a halving from ``_kernels._halve`` and absorbing from
-``_kernels._all_settled``. Maxima (``d_max``) and counts (edges) do not depend on the order in which
-pairs are visited, and the exact check marks every endpoint of a lost edge in one pass before it
-halves any move, as ``_step`` does, so the halving loop does not depend on it either.
+Same bits as the all-pairs kernels. A squared range is formed as ``kernels.geometry._row`` forms it
+(``dx * dx + dy * dy (+ dz * dz)``, coordinate order; ``fl(a - b) = -fl(b - a)``, so either order
+of the pair gives the same bits), the visibility predicate is the same comparison, the radius comes
+from ``kernels.shield._radius``, a move from ``kernels.shield._move`` (with fraction 1 it is
+``_step``'s ``old + scale * req`` exactly), a halving from ``kernels.shield._halve`` and absorbing
+from ``kernels.shield._all_settled``. Maxima (``d_max``) and counts (edges) do not depend on the
+order in which pairs are visited, and the exact check marks every endpoint of a lost edge in one
+pass before it halves any move, as ``_step`` does, so the halving loop does not depend on it either.
 
 The step, per swarm: grid ``G0`` of the old positions; pass over ``G0``: ``d_max`` and the number
 ``E0`` of visible pairs; the move; then, until no edge is lost: grid ``G1`` of the new positions;
@@ -51,7 +51,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from swarm_env._kernels import _all_settled, _halve, _move, _radius
+from swarm_env.sim.kernels.shield import _all_settled, _halve, _move, _radius
 
 SIDE_SLACK = 2.0**-20
 """The cell side is ``V (1 + SIDE_SLACK) / reach``: wide enough that rounding never puts a visible
@@ -211,7 +211,8 @@ def _spans(info, stencil, cc, scell, start, p, spans):
 
 @njit(cache=True, nogil=True, inline="always")
 def _sq(c, i, j):
-    """Squared range of ``i`` and ``j`` (coordinates ``c`` ``(dim, n)``), as ``_kernels._row``."""
+    """Squared range of ``i`` and ``j`` (coordinates ``c`` ``(dim, n)``), as
+    ``kernels.geometry._row``."""
     if c.shape[0] == 2:
         dx = c[0, i] - c[0, j]
         dy = c[1, i] - c[1, j]
@@ -345,7 +346,8 @@ def shielded_step(
     pos, req, active, moving, visibility, vis_sq, margin, boundary_range, reach,
     new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
 ):  # fmt: skip
-    """``_kernels.shielded_step`` (same arguments, and ``reach``: the stencil's cells each way),
+    """``kernels.shield.shielded_step`` (same arguments, and ``reach``: the stencil's cells each
+    way),
     on cell lists: the same bits in every output, in time and memory linear in ``n`` at a bounded
     density (module docstring)."""
     some = moving.shape[0] > 0
@@ -382,7 +384,7 @@ def shielded_step(
         edges = _far_before(info0, cc0, order0, start0, sc0, scell0, st0, vis_sq, fs, spans)
         for p in range(n):
             far_sq[order0[p]] = fs[p]
-        # The shield (_kernels._step's rule): each request scaled to its agent's radius.
+        # The shield (kernels.shield._step's rule): each request scaled to its agent's radius.
         for i in range(n):
             far, r = _radius(far_sq[i], visibility, margin, boundary_range)
             farthest[b, i] = far
@@ -446,7 +448,7 @@ def view_counts(
     pos, vis_sq, visibility, margin, boundary_range, reach, n_neighbors, far, radius
 ):  # fmt: skip
     """The sparse range view's first pass: ``n_neighbors``, ``far`` (``d_max``) and ``radius``
-    ``(B, n)``, equal bit for bit to ``_kernels.range_view``'s."""
+    ``(B, n)``, equal bit for bit to ``kernels.shield.range_view``'s."""
     batch, n, dim = pos.shape
     side = visibility * (1.0 + SIDE_SLACK) / reach
     dense_st, hashed_st = _stencil(dim, reach, False, True), _stencil(dim, reach, False, False)
@@ -494,7 +496,8 @@ def view_counts(
 def view_fill(pos, vis_sq, visibility, reach, indptr, neighbors, ranges):
     """The sparse range view's second pass: with ``indptr`` ``(B, n + 1)`` filled (offsets into
     the flat ``neighbors`` and ``ranges``), write each agent's visible neighbours in ascending
-    index order and their ranges (``sqrt`` of the squared range, as ``_kernels.range_view``)."""
+    index order and their ranges (``sqrt`` of the squared range, as
+    ``kernels.shield.range_view``)."""
     batch, n, dim = pos.shape
     side = visibility * (1.0 + SIDE_SLACK) / reach
     dense_st, hashed_st = _stencil(dim, reach, True, True), _stencil(dim, reach, True, False)

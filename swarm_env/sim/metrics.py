@@ -2,7 +2,7 @@
 
 Distances are in world units except ``normalized_diameter`` (units of V). Boundary edges, locked
 and settled agents and absorbing configurations are defined by the tolerance band
-(``swarm_env.band``); ``is_absorbing`` agrees with the step's ``absorbing`` flag bit for bit.
+(``swarm_env.sim.band``); ``is_absorbing`` agrees with the step's ``absorbing`` flag bit for bit.
 
 Large swarms: from ``core.GRID_MIN_AGENTS`` agents the graph metrics (``edge_count``,
 ``edge_density``, ``n_components``, ``hop_diameter``, ``spanning_tree``, ``boundary_edges``) read
@@ -18,9 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_env import _kernels
-from swarm_env.band import DEFAULT_BAND, SETTLE_COORDINATE, SETTLE_VISIBILITY, ToleranceBand
-from swarm_env.core import (
+from swarm_env.sim import kernels
+from swarm_env.sim.band import DEFAULT_BAND, SETTLE_COORDINATE, SETTLE_VISIBILITY, ToleranceBand
+from swarm_env.sim.core import (
     SparseView,
     as_positions,
     certified_radius,
@@ -62,7 +62,7 @@ def normalized_diameter(positions: np.ndarray, visibility: float) -> np.ndarray:
     pos = as_positions(positions, visibility=vis)
     if uses_grid(pos.shape[1], pos.shape[2]):
         widest = np.empty(pos.shape[0])
-        _kernels.widest_pair(pos, widest)
+        kernels.geometry.widest_pair(pos, widest)
         return np.sqrt(widest) / vis
     return pairwise_ranges(pos).max(axis=(1, 2)) / vis
 
@@ -86,11 +86,11 @@ def n_components(positions: np.ndarray, visibility: float) -> np.ndarray:
     lists = _lists(positions, visibility)
     if lists is not None:
         out = np.empty(lists.indptr.shape[0], dtype=np.int64)
-        _kernels.csr_components(lists.indptr, lists.neighbors, out)
+        kernels.graph.csr_components(lists.indptr, lists.neighbors, out)
         return out
     adj = visibility_graph(positions, visibility)
     out = np.empty(adj.shape[0], dtype=np.int64)
-    _kernels.components(adj, out)
+    kernels.graph.components(adj, out)
     return out
 
 
@@ -108,7 +108,7 @@ def hop_diameter(positions: np.ndarray, visibility: float) -> np.ndarray:
     best = np.zeros(batch, dtype=np.int64)
     unreachable = np.zeros(batch, dtype=bool)
     for source in range(n):
-        _kernels.bfs_hops(adj, source, hops)
+        kernels.graph.bfs_hops(adj, source, hops)
         best = np.maximum(best, hops.max(axis=1))
         unreachable |= (hops < 0).any(axis=1)
     best[unreachable] = -1
@@ -127,11 +127,11 @@ def spanning_tree(positions: np.ndarray, visibility: float) -> np.ndarray:
         parent = np.empty((batch, n), dtype=np.int64)
         hops, queue = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
         for b in range(batch):
-            _kernels.csr_bfs(lists.indptr, lists.neighbors, b, 0, hops, parent[b], queue)
+            kernels.graph.csr_bfs(lists.indptr, lists.neighbors, b, 0, hops, parent[b], queue)
     else:
         adj = visibility_graph(positions, visibility)
         parent = np.empty(adj.shape[:2], dtype=np.int64)
-        _kernels.bfs_tree(adj, parent)
+        kernels.graph.bfs_tree(adj, parent)
     if (parent[:, 1:] < 0).any():
         b = int(np.argmax((parent[:, 1:] < 0).any(axis=1)))
         raise ValueError(f"spanning_tree: the visibility graph of swarm {b} is not connected")
@@ -174,7 +174,7 @@ def settled_agents(
 ) -> np.ndarray:
     """Free agents whose certified radius is at most their ``settle_bound``, ``(batch, n)``:
     float64 cannot certify any move of them. Never true inside the coordinate bound with a band
-    at or above the floors (the default); see ``swarm_env.band``."""
+    at or above the floors (the default); see ``swarm_env.sim.band``."""
     vis = validate_visibility(visibility)
     pos = as_positions(positions, visibility=vis)
     free = ~locked_agents(pos, vis, band)
@@ -222,15 +222,19 @@ def _csr_hop_diameter(lists: SparseView) -> np.ndarray:
     edges = lists.n_neighbors.sum(axis=1) // 2
     for b in range(batch):
         if edges[b] == n - 1:  # connected if a tree: two searches find its diameter exactly
-            _kernels.csr_bfs(lists.indptr, lists.neighbors, b, 0, hops, parent, queue)
+            kernels.graph.csr_bfs(lists.indptr, lists.neighbors, b, 0, hops, parent, queue)
             if (hops < 0).any():
                 out[b] = -1
                 continue
             end = int(np.argmax(hops))  # a farthest agent is an end of a longest path
-            out[b] = _kernels.csr_bfs(lists.indptr, lists.neighbors, b, end, hops, parent, queue)
+            out[b] = kernels.graph.csr_bfs(
+                lists.indptr, lists.neighbors, b, end, hops, parent, queue
+            )
             continue
         for source in range(n):
-            far = _kernels.csr_bfs(lists.indptr, lists.neighbors, b, source, hops, parent, queue)
+            far = kernels.graph.csr_bfs(
+                lists.indptr, lists.neighbors, b, source, hops, parent, queue
+            )
             if (hops < 0).any():
                 out[b] = -1
                 break

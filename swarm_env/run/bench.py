@@ -27,12 +27,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from swarm_env import _kernels
-from swarm_env.band import DEFAULT_BAND
-from swarm_env.core import random_directions, range_sq_threshold
-from swarm_env.reference import reference_step
-from swarm_env.topologies import initial_positions
-from swarm_env.workers import process_pool, usable_cores
+from swarm_env.run.workers import process_pool, usable_cores
+from swarm_env.sim import kernels
+from swarm_env.sim.band import DEFAULT_BAND
+from swarm_env.sim.core import random_directions, range_sq_threshold
+from swarm_env.sim.reference import reference_step
+from swarm_env.task.topologies import initial_positions
 
 CORE_SETTINGS = ((10, 1000), (50, 100), (2, 100_000))
 
@@ -55,8 +55,8 @@ def _measure_core(n: int, batch: int, seconds: float, seed: int, start_at: float
     def one_step():
         nonlocal pos, new_pos
         req = random_directions(rng, batch, n, 2)
-        _kernels.shielded_step(
-            pos, req, active, _kernels.EVERYONE, 1.0, vis_sq, DEFAULT_BAND.margin, b_range,
+        kernels.shield.shielded_step(
+            pos, req, active, kernels.shield.EVERYONE, 1.0, vis_sq, DEFAULT_BAND.margin, b_range,
             new_pos, radius, far, far_next, lost, gained, reverted, absorbing,
         )  # fmt: skip
         pos, new_pos = new_pos, pos
@@ -132,11 +132,11 @@ VEC_ENV_SETTINGS = ((10, 1000), (50, 100))
 
 
 def bench_vec_env(n: int, num_swarms: int, seconds: float = 1.5) -> dict | None:
-    """The SB3 vector env (``swarm_env.sb3.SwarmVecEnv``, ``num_swarms`` sparse swarms of ``n``
+    """The SB3 vector env (``swarm_env.envs.sb3.SwarmVecEnv``, ``num_swarms`` sparse swarms of ``n``
     agents, ``max_cycles=200``) through ``step``: observations, rewards, auto-resets and the
     infos, random actions drawn in advance. One row, or None without Stable-Baselines3."""
     try:
-        from swarm_env.sb3 import make_vec_env
+        from swarm_env.envs.sb3 import make_vec_env
     except ImportError:
         return None
     venv = make_vec_env(num_swarms, n_agents=n, topology=_start_topology(n), max_cycles=200)
@@ -178,7 +178,7 @@ def bench_core(n: int, batch: int, workers: int = 1, seconds: float = 1.5) -> di
 
 
 def bench_reference(n: int, batch: int, seconds: float = 1.5) -> dict:
-    """Measure the plain-numpy reference step (``swarm_env.reference``) for scale; one row."""
+    """Measure the plain-numpy reference step (``swarm_env.sim.reference``) for scale; one row."""
     steps, elapsed = _measure_reference(n, batch, seconds, 0)
     return _row("numpy_reference", n, batch, 1, steps / elapsed)
 
@@ -207,8 +207,8 @@ def _measure_large(component: str, n: int, dim: int, seconds: float, seed: int) 
     peak resident memory (``ru_maxrss``) at the end."""
     import resource
 
-    from swarm_env import _grid
-    from swarm_env.core import sparse_range_view
+    from swarm_env.sim import grid
+    from swarm_env.sim.core import sparse_range_view
 
     rng = np.random.default_rng(seed)
     start = geometric_start(rng, n, dim)
@@ -219,17 +219,17 @@ def _measure_large(component: str, n: int, dim: int, seconds: float, seed: int) 
     lost, gained, reverted = (np.empty(1, dtype=np.int64) for _ in range(3))
     absorbing = np.zeros(1, dtype=bool)
     active = np.ones(1, dtype=bool)
-    args = (active, _kernels.EVERYONE, 1.0, range_sq_threshold(1.0), DEFAULT_BAND.margin,
+    args = (active, kernels.shield.EVERYONE, 1.0, range_sq_threshold(1.0), DEFAULT_BAND.margin,
             DEFAULT_BAND.boundary_range(1.0))  # fmt: skip
     outs = (new_pos, radius, far, far_next, lost, gained, reverted, absorbing)
-    grid = component == "grid"
+    on_grid = component == "grid"
 
     def one_step(k: int) -> float:
         t0 = time.perf_counter()
-        if grid:
-            _grid.shielded_step(pos, requests[k % 8], *args, _grid.REACH, *outs)
+        if on_grid:
+            grid.shielded_step(pos, requests[k % 8], *args, grid.REACH, *outs)
         else:
-            _kernels.shielded_step(pos, requests[k % 8], *args, *outs)
+            kernels.shield.shielded_step(pos, requests[k % 8], *args, *outs)
         return time.perf_counter() - t0
 
     one_step(0)  # compile (or load from numba's cache) outside the timed loop
@@ -320,7 +320,7 @@ def bench_large_env(component: str, n: int, swarms: int, seconds: float = 1.5) -
         swarms = 1
     else:
         try:
-            from swarm_env.sb3 import make_vec_env
+            from swarm_env.envs.sb3 import make_vec_env
         except ImportError:
             return None
         env = make_vec_env(swarms, **options)

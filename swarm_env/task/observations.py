@@ -19,8 +19,8 @@ does not depend on the order of the neighbours. Ranges are in units of ``V``, so
 ``history = k > 0`` appends memory (the paper's agents are oblivious; this is opt-in):
 ``[frame_t, frame_{t-1}, ..., frame_{t-k}, a_{t-1}, ..., a_{t-k}]``, most recent first, where
 ``a`` is the agent's own displacement request in its body frame (``dim`` numbers in the unit
-ball, see ``swarm_env.actions``). At reset the past is filled as if the agent had stood still for
-``k`` rounds: copies of the first frame and zero requests.
+ball, see ``swarm_env.task.actions``). At reset the past is filled as if the agent had stood still
+for ``k`` rounds: copies of the first frame and zero requests.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ from gymnasium import spaces
 from numba import njit
 
 from swarm_env import checks
-from swarm_env._simd import LANES, outrank
-from swarm_env.core import RangeView, SparseView, range_view
+from swarm_env.sim.core import RangeView, SparseView, range_view
+from swarm_env.sim.simd import LANES, outrank
 
 __all__ = [
     "OBSERVATIONS",
@@ -61,9 +61,9 @@ _RANK_UP_TO = 64  # neighbours up to which ranking beats sorting (measured: equa
 @njit(cache=True, nogil=True, inline="always")
 def _rank_descending(row, m, out, slots):
     """``out[:slots]``: the ``m <= _RANK_UP_TO`` values of ``row`` (float32, with
-    ``_simd.LANES`` slots of room past them) in descending order, padded with ``SENTINEL`` (the
+    ``simd.LANES`` slots of room past them) in descending order, padded with ``SENTINEL`` (the
     largest ``slots`` kept). Each value goes to its rank, the number of larger ones, ties broken
-    by position (``_simd.outrank``: 16 compares at a time, no data-dependent branch).
+    by position (``simd.outrank``: 16 compares at a time, no data-dependent branch).
 
     Ranking float32 values gives the float32 of the float64 order: rounding is monotone, and
     values that round together are equal in the output."""

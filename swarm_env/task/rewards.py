@@ -10,7 +10,7 @@ name              per agent  quantity
 ================  =========  ======================================================================
 ``diameter``      no         the normalised diameter: the largest pairwise range over V
 ``tree_stretch``  no         the mean length, in V, of the edges of the spanning tree of the
-                             initial graph (BFS from agent 0, ``swarm_env.metrics.spanning_tree``)
+                             initial graph (BFS from agent 0, ``metrics.spanning_tree``)
 ``local``         yes        the agent's mean range, in V, to the neighbours visible at the time
                              (the neighbour set itself may grow between the two rounds)
 ================  =========  ======================================================================
@@ -20,8 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_env import checks, metrics
-from swarm_env.core import RangeView, SparseView
+from swarm_env import checks
+from swarm_env.sim import metrics
+from swarm_env.sim.core import RangeView, SparseView
 
 __all__ = ["REWARDS", "Diameter", "LocalSpread", "Reward", "TreeStretch", "register_reward"]
 

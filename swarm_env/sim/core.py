@@ -14,15 +14,15 @@ computes). The loops evaluate it without a square root, as
 root is still <= V: the two are equivalent for every input, so an independent numpy
 re-computation agrees with the core to the last ulp.
 
-The accepted range (derived in ``swarm_env.band``): ``V`` in ``[1e-100, 1e100]`` and coordinates
+The accepted range (derived in ``swarm_env.sim.band``): ``V`` in ``[1e-100, 1e100]`` and coordinates
 with ``|x| <= COORDINATE_BOUND * V = 1e5 V``. Every function that takes positions and ``V``
 checks both (a ValueError naming the bound), the step included: a step moves an agent by at most
 ``V / 2``, so positions can drift out of the bound over many rounds, and the next step refuses
 them. ``check_coordinates`` is the same check, one pass of ``max |x|``, for a caller to run itself.
 
 Two implementations of the step, one result. Below ``GRID_MIN_AGENTS`` (128 agents per swarm, 2-D
-and 3-D) ``step`` runs the all-pairs loops of ``_kernels``; from it, the uniform-grid index of
-``_grid`` (cell lists of side ``V``, linear in ``n`` at a bounded density). Both form the same
+and 3-D) ``step`` runs the all-pairs loops of ``kernels``; from it, the uniform-grid index of
+``grid`` (cell lists of side ``V``, linear in ``n`` at a bounded density). Both form the same
 squared ranges in the same predicate, so every output agrees bit for bit. The crossover, measured
 per swarm (batches of 1, 16 and 64, 8 steps from the start, best of several starts, 2-core machine):
 from uniform disk (ball) starts of mean degree 8 the grid is as fast from N = 48 (2-D) and 64 to 96
@@ -41,8 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm_env import _grid, _kernels
-from swarm_env.band import (
+from swarm_env.sim import grid, kernels
+from swarm_env.sim.band import (
     COORDINATE_BOUND,
     DEFAULT_BAND,
     VISIBILITY_MAX,
@@ -147,7 +147,7 @@ def range_sq_threshold(visibility: float) -> float:
 
 
 GRID_MIN_AGENTS = {2: 128, 3: 128}
-"""``step`` runs on the uniform-grid index (``swarm_env._grid``) from this many agents per swarm
+"""``step`` runs on the uniform-grid index (``swarm_env.sim.grid``) from this many agents per swarm
 (by ``dim``), the all-pairs kernels below it; both give the same bits. Measured crossover (module
 docstring)."""
 
@@ -188,13 +188,13 @@ def pairwise_ranges(positions: np.ndarray) -> np.ndarray:
     """Ranges ``||p_i - p_j||`` of every pair, shape ``(batch, n, n)``, zero on the diagonal."""
     pos = as_positions(positions)
     sq = np.empty(pos.shape[:2] + (pos.shape[1],))
-    _kernels.pairwise_sq_ranges(pos, sq)
+    kernels.geometry.pairwise_sq_ranges(pos, sq)
     return np.sqrt(sq, out=sq)
 
 
 def _pairwise_sq(pos: np.ndarray) -> np.ndarray:
     sq = np.empty(pos.shape[:2] + (pos.shape[1],))
-    _kernels.pairwise_sq_ranges(pos, sq)
+    kernels.geometry.pairwise_sq_ranges(pos, sq)
     return sq
 
 
@@ -213,7 +213,7 @@ def farthest_range(positions: np.ndarray, visibility: float) -> np.ndarray:
     vis = validate_visibility(visibility)
     pos = as_positions(positions, visibility=vis)
     far_sq = np.empty(pos.shape[:2])
-    _kernels.farthest_sq(pos, range_sq_threshold(vis), far_sq)
+    kernels.geometry.farthest_sq(pos, range_sq_threshold(vis), far_sq)
     return np.sqrt(np.maximum(far_sq, 0.0))
 
 
@@ -224,10 +224,10 @@ def certified_radius(
     vis = validate_visibility(visibility)
     pos = as_positions(positions, visibility=vis)
     far_sq = np.empty(pos.shape[:2])
-    _kernels.farthest_sq(pos, range_sq_threshold(vis), far_sq)
+    kernels.geometry.farthest_sq(pos, range_sq_threshold(vis), far_sq)
     far = np.empty_like(far_sq)
     radius = np.empty_like(far_sq)
-    _kernels.certified_radius(far_sq, vis, band.margin, band.boundary_range(vis), far, radius)
+    kernels.shield.certified_radius(far_sq, vis, band.margin, band.boundary_range(vis), far, radius)
     return radius
 
 
@@ -259,7 +259,7 @@ def _range_view(pos: np.ndarray, vis: float, band: ToleranceBand) -> RangeView:
         farthest=np.empty((batch, n)),
         radius=np.empty((batch, n)),
     )
-    _kernels.range_view(
+    kernels.shield.range_view(
         pos,
         range_sq_threshold(vis),
         vis,
@@ -329,7 +329,7 @@ def sparse_range_view(
     positions: np.ndarray, visibility: float, band: ToleranceBand = DEFAULT_BAND
 ) -> SparseView:
     """``range_view`` as neighbour lists (``SparseView``), on a uniform-grid index whatever ``n``:
-    time and memory linear in ``n`` at a bounded density (``swarm_env._grid``). The path for
+    time and memory linear in ``n`` at a bounded density (``swarm_env.sim.grid``). The path for
     large swarms, where ``RangeView``'s ``(batch, n, n)`` arrays do not fit."""
     vis = validate_visibility(visibility)
     pos = as_positions(positions, visibility=vis)
@@ -338,7 +338,7 @@ def sparse_range_view(
     n_neighbors = np.empty((batch, n), dtype=np.int64)
     farthest = np.empty((batch, n))
     radius = np.empty((batch, n))
-    _grid.view_counts(pos, vis_sq, vis, band.margin, band.boundary_range(vis), _grid.REACH,
+    grid.view_counts(pos, vis_sq, vis, band.margin, band.boundary_range(vis), grid.REACH,
                       n_neighbors, farthest, radius)  # fmt: skip
     ends = np.cumsum(n_neighbors.ravel())
     indptr = np.empty((batch, n + 1), dtype=np.int64)
@@ -348,7 +348,7 @@ def sparse_range_view(
     total = int(ends[-1]) if ends.size else 0
     neighbors = np.empty(total, dtype=np.int64)
     ranges = np.empty(total)
-    _grid.view_fill(pos, vis_sq, vis, _grid.REACH, indptr, neighbors, ranges)
+    grid.view_fill(pos, vis_sq, vis, grid.REACH, indptr, neighbors, ranges)
     return SparseView(indptr, neighbors, ranges, n_neighbors, farthest, radius)
 
 
@@ -395,7 +395,7 @@ class StepResult:
         reverted: agents whose move the exact no-loss check shortened (halved, or undid)
             ``(batch,)`` int; never with the default band inside the coordinate bound.
         absorbing: whether the new configuration is absorbing ``(batch,)``: every agent locked
-            or settled (``swarm_env.band``; with the default band: every agent locked).
+            or settled (``swarm_env.sim.band``; with the default band: every agent locked).
     """
 
     positions: np.ndarray
@@ -455,7 +455,7 @@ def step(
             a longer (finite) request is projected onto the unit sphere, so a request's length is
             the fraction of the certified radius used and a zero request means stay.
         visibility: the visibility radius ``V``, in ``[VISIBILITY_MIN, VISIBILITY_MAX]``.
-        band: the tolerance band (see ``swarm_env.band``).
+        band: the tolerance band (see ``swarm_env.sim.band``).
 
     Returns:
         A ``StepResult``; the inputs are not modified. Its positions lie within
@@ -473,14 +473,14 @@ def step(
     req = check_requests(requests, pos.shape)
     batch, n, dim = pos.shape
     out = StepResult.empty(np.empty_like(pos))
-    args = (pos, req, np.ones(batch, dtype=np.bool_), _kernels.EVERYONE, vis,
+    args = (pos, req, np.ones(batch, dtype=np.bool_), kernels.shield.EVERYONE, vis,
             range_sq_threshold(vis), band.margin, band.boundary_range(vis))  # fmt: skip
     outs = (out.positions, out.radius, out.farthest, out.farthest_next, out.edges_lost,
             out.edges_gained, out.reverted, out.absorbing)  # fmt: skip
     if uses_grid(n, dim):
-        _grid.shielded_step(*args, _grid.REACH, *outs)
+        grid.shielded_step(*args, grid.REACH, *outs)
     else:
-        _kernels.shielded_step(*args, *outs)
+        kernels.shield.shielded_step(*args, *outs)
     return out
 
 

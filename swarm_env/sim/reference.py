@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from swarm_env.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.core import range_sq_threshold
+from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
+from swarm_env.sim.core import range_sq_threshold
 
 
 def squared_ranges(pos: np.ndarray) -> np.ndarray:

@@ -1,7 +1,7 @@
 """``SwarmBatch``: ``B`` swarms of the environment stepped as one batch, in plain numpy.
 
 The engine (``swarm_env.engine``) and the state of ``B`` swarms behind the attribute interface
-the vector environment (``swarm_env.sb3.SwarmVecEnv``) and its users read: options, spaces, the
+the vector environment (``swarm_env.envs.sb3.SwarmVecEnv``) and its users read: options, spaces, the
 per-swarm fields, ``reset_swarms`` / ``step`` / ``agent_infos`` / ``state``. No auto-reset.
 """
 
@@ -155,10 +155,10 @@ class SwarmBatch:
 
     def render(self, swarm: int) -> np.ndarray:
         """One swarm's frame ``(render_size, render_size, 3)`` uint8, drawn as the PettingZoo
-        environment draws it (``swarm_env.rendering.draw_swarm``), whatever ``render_mode``."""
+        environment draws it (``swarm_env.envs.rendering.draw_swarm``), whatever ``render_mode``."""
         if not self.swarms.started:
             raise RuntimeError("call reset_swarms() (or the vector env's reset()) first")
-        from swarm_env.rendering import draw_swarm
+        from swarm_env.envs.rendering import draw_swarm
 
         swarm = checks.integer("swarm", swarm, 0, self.num_swarms - 1)
         return draw_swarm(

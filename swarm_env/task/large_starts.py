@@ -1,8 +1,8 @@
 """Starts for large swarms (10^3 to 10^5 agents), drawn without looking at all pairs.
 
-The classes of ``swarm_env.topologies`` test every pair of a candidate; these find neighbours with
-a k-d tree (``scipy.spatial.cKDTree``, so time and memory grow with the edges, about ``k N / 2``)
-and are registered beside them (``TOPOLOGIES``, ``--groups``), but are left out of ``"mixed"``:
+The classes of ``swarm_env.task.topologies`` test every pair of a candidate; these find neighbours
+with a k-d tree (``scipy.spatial.cKDTree``, so time and memory grow with the edges, about ``k N /
+2``) and are registered beside them (``TOPOLOGIES``, ``--groups``), but are left out of ``"mixed"``:
 
 ===========  ====================================================================================
 geometric    uniform in a disk (ball) sized for a mean degree ``k`` (default 8): the largest
@@ -43,8 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_env import checks
-from swarm_env.core import check_coordinates, range_sq_threshold, validate_visibility
-from swarm_env.topologies import Topology, register_topology, uniform_in_ball
+from swarm_env.sim.core import check_coordinates, range_sq_threshold, validate_visibility
+from swarm_env.task.topologies import Topology, register_topology, uniform_in_ball
 
 __all__ = ["LATTICES", "MAX_SPACING", "Blob", "Geometric", "Lattice", "visible_pairs"]
 

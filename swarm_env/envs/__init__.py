@@ -1,0 +1,2 @@
+"""The adapters: each translates the engine to one API (PettingZoo, a numpy batch,
+Stable-Baselines3) or draws it."""
