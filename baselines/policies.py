@@ -31,7 +31,7 @@ import numpy as np
 
 from swarm_env import checks
 from swarm_env.options import LARGE_SWARM_SLOTS
-from swarm_env.sim.core import SparseView, random_directions
+from swarm_env.sim.core import random_directions
 from swarm_env.task.observations import encode_frames
 
 __all__ = [
@@ -63,6 +63,14 @@ def mean_visible_range(obs: np.ndarray) -> np.ndarray:
     return np.where(seen, ranges, 0.0).sum(axis=-1) / np.maximum(count, 1)
 
 
+def _every_slot(view, visibility: float) -> np.ndarray:
+    return encode_frames(view, visibility, "sorted")
+
+
+def _farthest_slots(view, visibility: float) -> np.ndarray:
+    return encode_frames(view, visibility, "sorted", max_neighbors=LARGE_SWARM_SLOTS)
+
+
 class Policy:
     """The interface. Subclasses set the class attributes and implement ``act``.
 
@@ -91,9 +99,7 @@ class Policy:
         a large swarm's neighbour lists (``core.SparseView``) the farthest
         ``options.LARGE_SWARM_SLOTS`` (64), so that no ``n x n`` array is made. A policy that
         reads another encoding overrides this (a trained model does)."""
-        if isinstance(view, SparseView):
-            return encode_frames(view, visibility, "sorted", max_neighbors=LARGE_SWARM_SLOTS)
-        return encode_frames(view, visibility, "sorted")
+        return view.apply(_every_slot, _farthest_slots, visibility)
 
     def act(
         self, obs: np.ndarray | None, rng: np.random.Generator, positions: np.ndarray | None = None

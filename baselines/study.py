@@ -35,8 +35,9 @@ from swarm_env import checks
 from swarm_env.engine import Engine
 from swarm_env.options import EnvOptions
 from swarm_env.run.workers import effective_workers, map_chunks
+from swarm_env.sim.backend import choose_backend
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.sim.core import random_directions, uses_grid, validate_visibility
+from swarm_env.sim.core import random_directions, validate_visibility
 from swarm_env.sim.dynamics import IDEAL, Dynamics
 from swarm_env.sim.metrics import (
     boundary_edges,
@@ -282,8 +283,8 @@ def study_memory(config: StudyConfig, workers: int = 1, studies: int = 1) -> int
     runs float64) until all are in, one group's concatenated copy, the per-run lists and
     percentile series as Python floats, and the CSV rows; per worker, one chunk's
     ``(CHUNK_RUNS, n, n)`` pairwise matrices (a few float64 and bool arrays) and series, or for
-    large swarms (the grid's neighbour lists, ``core.uses_grid``) lists bounded by twice the
-    groups' ``Topology.degree_bound``.
+    large swarms (the grid's neighbour lists, ``sim.backend.choose_backend``) lists bounded by
+    twice the groups' ``Topology.degree_bound``.
     """
     groups = len(config.groups)
     records = config.rounds // config.record_every + 1
@@ -292,10 +293,9 @@ def study_memory(config: StudyConfig, workers: int = 1, studies: int = 1) -> int
     held = groups * (config.runs * per_run + series)
     chunk = min(CHUNK_RUNS, config.runs)
     n = config.n_agents
-    pairs = n * n * 4 * _F64
-    if config.dynamics.exact and uses_grid(n, config.dim):  # neighbour lists
-        degree = get_topology(_densest_group(config)).degree_bound(n, config.dim)
-        pairs = n * min(2.0 * degree, n - 1.0) * 4 * _F64
+    backend = choose_backend(n, config.dim, config.visibility, config.band, config.dynamics.exact)
+    degree = get_topology(_densest_group(config)).degree_bound(n, config.dim)
+    pairs = n * backend.listed_per_agent(min(2.0 * degree, n - 1.0)) * 4 * _F64
     worker = chunk * (pairs + n * config.dim * 12 * _F64 + 3 * records * _F64)
     return int(studies * held + max(1, workers) * worker)
 

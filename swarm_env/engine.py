@@ -42,18 +42,15 @@ from gymnasium.utils import seeding
 from swarm_env import checks
 from swarm_env.memory import available_bytes, format_bytes
 from swarm_env.options import EnvOptions
-from swarm_env.sim import grid, kernels, metrics
+from swarm_env.sim import kernels, metrics
+from swarm_env.sim.backend import choose_backend
 from swarm_env.sim.core import (
     RangeView,
     SparseView,
     StepResult,
-    _range_view,
     check_coordinates,
     check_requests,
     coordinate_limit,
-    range_sq_threshold,
-    sparse_range_view,
-    uses_grid,
 )
 from swarm_env.task.actions import (
     ACTIONS,
@@ -113,7 +110,7 @@ class SwarmState:
     diameter: np.ndarray
     tree: np.ndarray | None
     measure: np.ndarray
-    view: RangeView
+    view: RangeView | SparseView
     history: History
     rngs: list
     beyond: np.ndarray
@@ -197,13 +194,14 @@ class Engine:
         self.reward = REWARDS[o.reward]
         self.dynamics = o.dynamics
         self.loss_penalty = o.loss_penalty
-        # Large swarms (from core.GRID_MIN_AGENTS) run on the grid index with neighbour lists
-        # (SparseView): memory linear in n. Off the exact shield the all-pairs path remains.
-        self.large = self.dynamics.exact and uses_grid(o.n_agents, o.dim)
+        # How the pairs are held and stepped, chosen once (sim.backend): large swarms (from
+        # core.GRID_MIN_AGENTS) on the grid index with neighbour lists (SparseView), memory
+        # linear in n; the others, and every swarm off the exact shield, on all pairs.
+        self.backend = choose_backend(o.n_agents, o.dim, o.visibility, o.band, self.dynamics.exact)
+        self._round = self._shielded_round if self.dynamics.exact else self._free_round
         self.obs_size = self.encoding.frame_size * (o.history + 1) + o.history * o.dim
         self.check_memory(1)  # before the observation bounds, which may be large themselves
         self.obs_low, self.obs_high = observation_bounds(self.encoding, o.history, o.dim)
-        self.vis_sq = range_sq_threshold(o.visibility)
         self.boundary_range = o.band.boundary_range(o.visibility)
         self.coordinate_limit = coordinate_limit(o.visibility)
         self._active: np.ndarray | None = None
@@ -230,9 +228,7 @@ class Engine:
         """An estimate of the memory one swarm of the state and a round's temporaries take."""
         n, d = self.n_agents, self.dim
         frame, k = self.encoding.frame_size, self.options.history
-        pairs = 2 * 9 * n * n  # the range view (float64 ranges, bool visibility), twice in a round
-        if self.large:  # neighbour lists: 16 bytes a listed pair, twice a round
-            pairs = 2 * 16 * n * self.degree_bound()
+        pairs = self.backend.pair_bytes(self.degree_bound())  # the view, twice in a round
         if self.options.dynamics.noisy:
             pairs += 8 * n * n  # a round's draws of range noise
         agents = n * (4 * 8 * d + 8 * d * d + 8 * 8)
@@ -266,23 +262,6 @@ class Engine:
         self.check_memory(num_swarms)
         b, n, d = num_swarms, self.n_agents, self.dim
         measure_shape = (b, n) if self.reward.per_agent else (b,)
-        if self.large:
-            view = SparseView(
-                indptr=np.zeros((b, n + 1), dtype=np.int64),
-                neighbors=np.zeros(0, dtype=np.int64),
-                ranges=np.zeros(0),
-                n_neighbors=np.zeros((b, n), dtype=np.int64),
-                farthest=np.zeros((b, n)),
-                radius=np.zeros((b, n)),
-            )
-        else:
-            view = RangeView(
-                ranges=np.zeros((b, n, n)),
-                visible=np.zeros((b, n, n), dtype=bool),
-                n_neighbors=np.zeros((b, n), dtype=np.int64),
-                farthest=np.zeros((b, n)),
-                radius=np.zeros((b, n)),
-            )
         return SwarmState(
             positions=np.zeros((b, n, d)),
             frames=np.broadcast_to(np.eye(d), (b, n, d, d)).copy(),
@@ -297,7 +276,7 @@ class Engine:
             diameter=np.zeros(b),
             tree=np.zeros((b, n - 1, 2), dtype=np.int64) if self.reward.uses_tree else None,
             measure=np.zeros(measure_shape),
-            view=view,
+            view=self.backend.new_view(b),
             history=History.empty(b, n, self.encoding.frame_size, self.options.history, d),
             rngs=[seeding.np_random(None)[0] for _ in range(b)],
             beyond=np.zeros(b, dtype=bool),
@@ -359,17 +338,10 @@ class Engine:
         state.reverted[idx] = 0
         if state.tree is not None:
             state.tree[idx] = metrics.spanning_tree(starts, vis)
-        view = self._view(starts)
-        if self.large:
-            state.connected[idx] = metrics.n_components(starts, vis) == 1
-            state.edges[idx] = view.n_neighbors.sum(axis=1) // 2
-            diameter = metrics.normalized_diameter(starts, vis)
-        else:
-            connected = np.empty(idx.size, dtype=np.bool_)
-            kernels.graph.is_connected(starts, self.vis_sq, connected)
-            state.connected[idx] = connected
-            state.edges[idx] = view.visible.sum(axis=(1, 2)) // 2
-            diameter = view.ranges.max(axis=(1, 2)) / vis
+        view = self.backend.view(starts)
+        connected, edges, diameter = self.backend.start_stats(starts, view)
+        state.connected[idx] = connected
+        state.edges[idx] = edges
         state.diameter[idx] = diameter
         if self.dynamics.exact:
             locked = (view.farthest >= self.boundary_range).all(axis=1)
@@ -378,10 +350,7 @@ class Engine:
         else:
             self.dynamics.measure(view, [state.rngs[b] for b in idx.tolist()], vis, self.band)
             locked = self._stuck(view)
-        if self.large:  # the lists of the whole batch (the others' rows are unchanged)
-            state.view = view if idx.size == state.num_swarms else self._view(state.positions)
-        else:
-            _set_rows(state.view, idx, view)
+        state.view = self.backend.store(state.view, idx, view, state.positions)
         state.absorbing[idx] = locked
         tree = None if state.tree is None else state.tree[idx]
         state.measure[idx] = self.reward.measure(starts, view, diameter, tree, vis)
@@ -423,10 +392,7 @@ class Engine:
         # input, and finite requests keep every coordinate finite).
         out = state.next_round()
         movers = self.dynamics.movers(state.rngs, active, self.n_agents)
-        if self.dynamics.exact:
-            self._shielded_round(state, req, active, movers, observe, out)
-        else:
-            self._free_round(state, req, active, movers, out)
+        self._round(state, req, active, movers, observe, out)
         state.positions, state.spare_positions = out.positions, state.positions
         state.cycle += 1
         state.edges += out.edges_gained
@@ -448,36 +414,19 @@ class Engine:
         return out
 
     def _shielded_round(self, state, req, active, movers, observe, out) -> None:
-        """The shield on exact ranges: the certified radius and the exact no-loss check."""
+        """The shield on exact ranges: the certified radius and the exact no-loss check, on the
+        backend's pairs (with ``observe`` the view and diameter of the new positions too)."""
         moving = kernels.shield.EVERYONE if movers is None else movers
-        args = (self.visibility, self.vis_sq, self.band.margin, self.boundary_range)
-        outs = (
-            out.positions, out.radius, out.farthest, out.farthest_next, out.edges_lost,
-            out.edges_gained, out.reverted, out.absorbing,
-        )  # fmt: skip
-        if self.large:  # the grid index; the view and diameter in their own passes
-            out.farthest_next[:] = state.view.farthest  # kept for the inactive swarms
-            grid.shielded_step(state.positions, req, active, moving, *args, grid.REACH, *outs)
-            if observe:
-                state.view = self._view(out.positions)
-                state.diameter[:] = metrics.normalized_diameter(out.positions, self.visibility)
-        elif observe:
-            view = state.view
-            kernels.shield.observed_shielded_step(
-                state.positions, req, moving, *args, *outs, view.ranges, view.visible,
-                view.n_neighbors, view.radius, state.diameter,
-            )  # fmt: skip
-            np.copyto(view.farthest, out.farthest_next)
-            if self.visibility != 1.0:  # dividing by 1.0 is exact: skip it
-                state.diameter /= self.visibility
-        else:
-            out.farthest_next[:] = state.view.farthest  # kept for the inactive swarms
-            kernels.shield.shielded_step(state.positions, req, active, moving, *args, *outs)
+        state.view = self.backend.shielded_round(
+            state.view, state.positions, req, active, moving, observe, out, state.diameter
+        )
 
-    def _free_round(self, state, req, active, movers, out) -> None:
+    def _free_round(self, state, req, active, movers, observe, out) -> None:
         """Range noise or no shield: each agent moves by the radius it computed from what it
         measured (or by ``max_step``), unchecked; then what the agents sense is measured anew,
-        every round (the next radius needs it)."""
+        every round (the next radius needs it). Only on all pairs (``choose_backend``: the
+        noise is drawn for every pair), and kept here: the radii, the noise and the absorbing
+        test are the dynamics' (``self.dynamics``), the move and the view the backend's."""
         view, vis = state.view, self.visibility
         if self.dynamics.shield:
             np.copyto(out.radius, view.radius)  # the robust radius of the measured ranges
@@ -487,16 +436,8 @@ class Engine:
         if movers is not None:
             out.radius[~movers] = 0.0
         np.copyto(out.farthest, view.farthest)
-        kernels.shield.free_step(
-            state.positions, req, out.radius, self.vis_sq, out.positions, out.edges_lost,
-            out.edges_gained, state.agent_losses,
-        )  # fmt: skip
-        out.reverted.fill(0)
-        kernels.shield.range_view(
-            out.positions, self.vis_sq, vis, self.band.margin, self.boundary_range, view.ranges,
-            view.visible, view.n_neighbors, view.farthest, view.radius,
-        )  # fmt: skip
-        np.divide(view.ranges.max(axis=(1, 2)), vis, out=state.diameter)
+        self.backend.free_round(view, state.positions, req, out, state.agent_losses,
+                                state.diameter)  # fmt: skip
         self.dynamics.measure(view, state.rngs, vis, self.band)
         np.copyto(out.farthest_next, view.farthest)
         out.absorbing[:] = self._stuck(view)
@@ -510,11 +451,11 @@ class Engine:
             return (view.radius == 0.0).all(axis=1)
         return np.zeros(view.radius.shape[0], dtype=bool)
 
-    def sensed(self, state: SwarmState) -> RangeView:
+    def sensed(self, state: SwarmState) -> RangeView | SparseView:
         """What the agents of ``state`` sense at their current positions (measured ranges with
         range noise): the state's view where the engine keeps it current every round, else the
         range view of the positions."""
-        return self._view(state.positions) if self.dynamics.exact else state.view
+        return self.backend.view(state.positions) if self.dynamics.exact else state.view
 
     def decode(self, state: SwarmState, actions: np.ndarray, names=None) -> np.ndarray:
         """The body-frame requests ``(B, n, dim)`` of actions ``(B * n, ...)``, one row per
@@ -603,15 +544,10 @@ class Engine:
         return widest > self.coordinate_limit
 
     def range_view(self, positions: np.ndarray) -> RangeView | SparseView:
-        """What the agents of ``positions`` ``(B, n, dim)`` sense (``core.range_view``, with the
-        engine's visibility and band; positions not re-checked); for large swarms (``large``)
-        as neighbour lists (``core.sparse_range_view``)."""
-        return self._view(positions)
-
-    def _view(self, positions: np.ndarray) -> RangeView | SparseView:
-        if self.large:
-            return sparse_range_view(positions, self.visibility, self.band)
-        return _range_view(positions, self.visibility, self.band)
+        """What the agents of ``positions`` ``(B, n, dim)`` sense, in the backend's layout
+        (``backend.view``: a ``core.RangeView``, or for large swarms neighbour lists, a
+        ``core.SparseView``), with the engine's visibility and band; positions not re-checked."""
+        return self.backend.view(positions)
 
     def _all_active(self, b: int) -> np.ndarray:
         if self._active is None or self._active.size != b:
@@ -687,8 +623,3 @@ def _indices(swarms, batch: int) -> np.ndarray:
     if arr.dtype == bool:
         return np.flatnonzero(arr)
     return np.atleast_1d(arr).astype(np.int64)
-
-
-def _set_rows(target: RangeView, idx: np.ndarray, rows: RangeView) -> None:
-    for name in ("ranges", "visible", "n_neighbors", "farthest", "radius"):
-        getattr(target, name)[idx] = getattr(rows, name)

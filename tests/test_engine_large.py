@@ -17,7 +17,7 @@ def run(monkeypatch, large: bool, steps: int = 12, **options):
     # The crossover moved so that the same swarm takes one path or the other.
     monkeypatch.setitem(core.GRID_MIN_AGENTS, dim, 2 if large else 10**9)
     eng = Engine(EnvOptions.from_kwargs(**options))
-    assert eng.large == large
+    assert eng.backend.name == ("grid" if large else "dense")
     state = eng.new_state(3)
     eng.seed(state, [1, 2, 3])
     trace = [eng.reset(state)]
@@ -122,7 +122,7 @@ def test_the_memory_estimate_follows_the_starts_neighbours():
     with pytest.raises(ValueError, match=r"n_agents=100000 .* would need about .* GiB"):
         swarm_env.parallel_env(n_agents=100_000, topology="complete")
     engine = Engine(EnvOptions(n_agents=100_000, topology="geometric"))
-    assert engine.large and engine.degree_bound() == 24.0  # twice 1.5 x 8
+    assert engine.backend.name == "grid" and engine.degree_bound() == 24.0  # twice 1.5 x 8
     assert engine.bytes_per_swarm() < 200 * 2**20
     from baselines.study import StudyConfig, study_memory
 

@@ -291,7 +291,7 @@ def check_round(batch: SwarmBatch, actions: np.ndarray, seed: int) -> None:
     state, engine = batch.swarms, batch.engine
     before = state.positions.copy()
     if engine.dynamics.exact:
-        bound = engine._view(before).radius.copy()
+        bound = engine.range_view(before).radius.copy()
     elif engine.dynamics.shield:
         bound = state.view.radius.copy()  # the robust radius of the measured ranges
     else:

@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_env.sim.backend import choose_backend
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.sim.core import range_view, sparse_range_view, uses_grid
+from swarm_env.sim.core import as_positions, validate_visibility
 
 __all__ = ["SwarmWindow", "draw_swarm"]
 
@@ -74,17 +75,11 @@ def draw_swarm(
 ) -> np.ndarray:
     """Draw one swarm, ``positions (n, dim)`` world units, as a ``(size, size, 3)`` uint8 frame."""
     n, dim = positions.shape
-    if uses_grid(n, dim):  # a large swarm: neighbour lists, memory linear in n
-        lists = sparse_range_view(positions[None], visibility, band)
-        ends = np.repeat(np.arange(n), lists.n_neighbors[0])
-        keep = ends < lists.neighbors
-        first, second, pair_ranges = ends[keep], lists.neighbors[keep], lists.ranges[keep]
-        radius, farthest = lists.radius[0], lists.farthest[0]
-    else:
-        view = range_view(positions[None], visibility, band)
-        first, second = np.nonzero(np.triu(view.visible[0]))
-        pair_ranges = view.ranges[0][first, second]
-        radius, farthest = view.radius[0], view.farthest[0]
+    # A large swarm as neighbour lists (memory linear in n), a small one as all pairs.
+    vis = validate_visibility(visibility)
+    view = choose_backend(n, dim, vis, band).view(as_positions(positions[None], visibility=vis))
+    first, second, pair_ranges = view.edge_list(0)
+    radius, farthest = view.radius[0], view.farthest[0]
     xy = positions[:, :2]
     centre = xy.mean(axis=0)
     half = np.abs(xy - centre).max() + 0.6 * visibility

@@ -249,6 +249,21 @@ class RangeView:
     farthest: np.ndarray
     radius: np.ndarray
 
+    def apply(self, all_pairs, lists, *args):
+        """``all_pairs(self, *args)``: of a computation with one form per view layout (a
+        compiled kernel each), the form for all pairs; ``SparseView.apply`` calls ``lists``."""
+        return all_pairs(self, *args)
+
+    def range_sums(self) -> np.ndarray:
+        """``(batch, n)``: each agent's sum of its visible ranges (numpy's sum over the row)."""
+        return (self.ranges * self.visible).sum(axis=2)
+
+    def edge_list(self, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(first, second, ranges)`` of swarm ``b``'s visible pairs ``first < second``, by
+        ``first`` then ``second``: the same arrays from both view layouts."""
+        first, second = np.nonzero(np.triu(self.visible[b]))
+        return first, second, self.ranges[b][first, second]
+
 
 def _range_view(pos: np.ndarray, vis: float, band: ToleranceBand) -> RangeView:
     batch, n = pos.shape[:2]
@@ -323,6 +338,25 @@ class SparseView:
         """``(neighbours, ranges)`` of agent ``i`` of swarm ``b``: views into the flat arrays."""
         lo, hi = int(self.indptr[b, i]), int(self.indptr[b, i + 1])
         return self.neighbors[lo:hi], self.ranges[lo:hi]
+
+    def apply(self, all_pairs, lists, *args):
+        """``lists(self, *args)``: the neighbour-list form (``RangeView.apply``)."""
+        return lists(self, *args)
+
+    def range_sums(self) -> np.ndarray:
+        """``(batch, n)``: each agent's sum of its listed ranges, in neighbour order (the last
+        bits may differ from ``RangeView.range_sums``, numpy's pairwise sum)."""
+        batch, n = self.n_neighbors.shape
+        agent = np.repeat(np.arange(batch * n), self.n_neighbors.ravel())
+        return np.bincount(agent, weights=self.ranges, minlength=batch * n).reshape(batch, n)
+
+    def edge_list(self, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``RangeView.edge_list``: swarm ``b``'s visible pairs ``first < second`` and ranges."""
+        lo, hi = int(self.indptr[b, 0]), int(self.indptr[b, -1])
+        ends = np.repeat(np.arange(self.n_neighbors.shape[1]), self.n_neighbors[b])
+        neighbors, ranges = self.neighbors[lo:hi], self.ranges[lo:hi]
+        keep = ends < neighbors
+        return ends[keep], neighbors[keep], ranges[keep]
 
 
 def sparse_range_view(

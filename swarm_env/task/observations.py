@@ -200,6 +200,27 @@ def _histogram_frames_csr(indptr, ranges, counts, farthest, visibility, denom, o
             out[b, i, bins + 1] = farthest[b, i] / visibility
 
 
+# The frame kernels' two forms, as ``RangeView.apply`` / ``SparseView.apply`` call them.
+
+
+def _sorted_all_pairs(view, visibility, denom, out):
+    _sorted_frames(view.ranges, view.visible, view.n_neighbors, visibility, denom, out)
+
+
+def _sorted_lists(view, visibility, denom, out):
+    _sorted_frames_csr(view.indptr, view.ranges, view.n_neighbors, visibility, denom, out)
+
+
+def _histogram_all_pairs(view, visibility, denom, out):
+    _histogram_frames(view.ranges, view.visible, view.n_neighbors, view.farthest, visibility,
+                      denom, out)  # fmt: skip
+
+
+def _histogram_lists(view, visibility, denom, out):
+    _histogram_frames_csr(view.indptr, view.ranges, view.n_neighbors, view.farthest, visibility,
+                          denom, out)  # fmt: skip
+
+
 class Encoding:
     """A fixed-size, permutation-invariant frame of each agent's range multiset.
 
@@ -226,7 +247,8 @@ class Encoding:
         """``(batch, n, frame_size)`` float32 from a range view in world units: a ``RangeView``,
         or for large swarms a ``SparseView`` (neighbour lists; the engine's view from
         ``core.GRID_MIN_AGENTS`` agents). An encoding that reads only ``n_neighbors``,
-        ``farthest`` and ``radius`` works with both as it is."""
+        ``farthest`` and ``radius`` works with both as it is; one with a kernel per layout
+        hands both to ``view.apply(all_pairs, lists, ...)``, which calls the one that fits."""
         raise NotImplementedError
 
 
@@ -248,10 +270,7 @@ class SortedRanges(Encoding):
         out = np.empty((batch, n, self.frame_size), dtype=np.float32)
         # Ranges are divided by V (not multiplied by 1 / V): division is monotone, so a visible
         # range r <= V gives r / V <= 1 exactly.
-        if isinstance(view, SparseView):
-            _sorted_frames_csr(view.indptr, view.ranges, view.n_neighbors, visibility, n - 1.0, out)
-        else:
-            _sorted_frames(view.ranges, view.visible, view.n_neighbors, visibility, n - 1.0, out)
+        view.apply(_sorted_all_pairs, _sorted_lists, visibility, n - 1.0, out)
         return out
 
 
@@ -270,15 +289,7 @@ class RangeHistogram(Encoding):
     def frames(self, view, visibility):
         batch, n = view.farthest.shape
         out = np.empty((batch, n, self.frame_size), dtype=np.float32)
-        if isinstance(view, SparseView):
-            _histogram_frames_csr(
-                view.indptr, view.ranges, view.n_neighbors, view.farthest, visibility, n - 1.0, out
-            )
-        else:
-            _histogram_frames(
-                view.ranges, view.visible, view.n_neighbors, view.farthest, visibility, n - 1.0,
-                out,
-            )  # fmt: skip
+        view.apply(_histogram_all_pairs, _histogram_lists, visibility, n - 1.0, out)
         return out
 
 

@@ -43,7 +43,7 @@ class Reward:
     def measure(
         self,
         positions: np.ndarray,
-        view: RangeView,
+        view: RangeView | SparseView,
         diameter: np.ndarray,
         tree: np.ndarray | None,
         visibility: float,
@@ -73,13 +73,7 @@ class LocalSpread(Reward):
     per_agent = True
 
     def measure(self, positions, view, diameter, tree, visibility):
-        if isinstance(view, SparseView):  # large swarms: sums in neighbour order
-            batch, n = view.n_neighbors.shape
-            agent = np.repeat(np.arange(batch * n), view.n_neighbors.ravel())
-            total = np.bincount(agent, weights=view.ranges, minlength=batch * n).reshape(batch, n)
-        else:
-            total = (view.ranges * view.visible).sum(axis=2)
-        return total / np.maximum(view.n_neighbors, 1) / visibility
+        return view.range_sums() / np.maximum(view.n_neighbors, 1) / visibility
 
 
 REWARDS: dict[str, Reward] = {}
