@@ -4,6 +4,7 @@
 # of a submodule imports this package first, so they are always there.
 # The PettingZoo environment (module ``swarm_env.envs.pettingzoo``): parallel and AEC factories.
 from swarm_env.envs.pettingzoo import env, parallel_env, raw_env
+from swarm_env.options import EnvOptions
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.sim.core import (
     StepResult,
@@ -20,6 +21,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "DEFAULT_BAND",
+    "EnvOptions",
     "StepResult",
     "ToleranceBand",
     "certified_radius",

@@ -7,12 +7,20 @@ environment and the engine under both take exactly these keywords; ``EnvOptions.
 turns keywords into options, a TypeError for an unknown keyword and a ValueError naming the
 option and what it accepts for a bad value. Lengths are in world units (the units of
 ``visibility``) unless stated.
+
+Each option is declared once, as a field with its default, its help text and its bounds
+(``option``, ``Option``). The declaration is the one source of what the others show: the
+signature and the docstring of ``swarm_env.parallel_env``, the keys of a training config's
+``env:`` block, the help of the CLI flags that set options, and (checked by a test) the table of
+options in ``docs/environment.md``. A new option is one field here and one row in that table.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import numbers
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,13 +29,19 @@ import numpy as np
 from swarm_env import checks
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.sim.core import uses_grid, validate_visibility
-from swarm_env.sim.dynamics import Dynamics
+from swarm_env.sim.dynamics import NOISE_MODELS, Dynamics
 from swarm_env.task.actions import ACTIONS
 from swarm_env.task.observations import OBSERVATIONS
 from swarm_env.task.rewards import REWARDS
-from swarm_env.task.topologies import TOPOLOGIES, Topology, check_sampling, get_topology
+from swarm_env.task.topologies import (
+    SAMPLINGS,
+    TOPOLOGIES,
+    Topology,
+    check_sampling,
+    get_topology,
+)
 
-__all__ = ["LARGE_SWARM_SLOTS", "MIXED", "EnvOptions"]
+__all__ = ["LARGE_SWARM_SLOTS", "MIXED", "EnvOptions", "Option", "option"]
 
 MIXED = "mixed"
 """The ``topology`` that draws one of the possible named classes per episode."""
@@ -55,52 +69,152 @@ def flag(name: str, value: Any) -> bool:
     return bool(value)
 
 
-@dataclass(frozen=True)
-class EnvOptions:
-    """Every option of an episode. See ``swarm_env.envs.pettingzoo.RangeOnlyDispersion`` for each.
+def _dim(name: str, value: Any) -> int:
+    if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value not in (2, 3):
+        raise ValueError(f"{name} must be 2 or 3 (an integer), got {value!r}")
+    return int(value)
 
-    Build with ``EnvOptions.from_kwargs(**kwargs)`` (validates) or ``EnvOptions()`` (defaults);
-    ``max_neighbors`` is resolved (``None`` becomes ``n_agents - 1``).
+
+@dataclass(frozen=True)
+class Option:
+    """The declaration of one option (``EnvOptions``): its help text and its bounds.
+
+    ``check(name, value)`` returns the checked value or raises a ValueError naming the option;
+    ``low`` (an integer >= ``low``) and ``choices`` (one of these names) are the generic checks,
+    and also what the CLI and the docs show. ``choices`` may be a registry (a dict): it is read
+    when an option is checked, so a name registered later is accepted. An option with none of
+    them is checked by ``EnvOptions.__post_init__`` together with the options it depends on.
     """
 
-    n_agents: int = 10
-    visibility: float = 1.0
-    dim: int = 2
-    topology: str | Topology = "sparse"
-    sampling: str = "disk"
-    max_cycles: int = 200
-    obs_mode: str = "sorted"
-    max_neighbors: int | None = None
-    bins: int = 16
-    history: int = 0
-    action_type: str = "vector"
-    n_directions: int = 8
-    compass: bool = False
-    reward: str = "diameter"
-    band_margin: float = DEFAULT_BAND.margin
-    band_lock: float = DEFAULT_BAND.lock
-    range_noise: float = 0.0
-    noise_model: str = "gaussian"
-    noise_margin: float = 0.0
-    activation: float | str = 1.0
-    shield: bool = True
-    max_step: float | None = None
-    loss_penalty: float = 0.0
+    help: str
+    low: int | None = None
+    choices: Any = None
+    check: Callable[[str, Any], Any] | None = None
+
+    def validate(self, name: str, value: Any) -> Any:
+        """``value`` checked against the declared bounds (unchanged if none is declared)."""
+        if self.check is not None:
+            return self.check(name, value)
+        if self.low is not None:
+            return checks.integer(name, value, self.low)
+        if self.choices is not None:
+            return _choice(name, value, tuple(self.choices))
+        return value
+
+    def accepts(self) -> str:
+        """What the generic bounds accept, in words ("" where a ``check`` of its own decides and
+        ``help`` says what it accepts)."""
+        if self.check is not None:
+            return ""
+        if self.low is not None:
+            return f"an integer >= {self.low}"
+        if self.choices is not None:
+            return "one of " + ", ".join(map(repr, self.choices))
+        return ""
+
+
+def option(default: Any, help: str, **bounds: Any) -> Any:
+    """A field of ``EnvOptions`` with its default, help text and bounds (``Option``)."""
+    return field(default=default, metadata={"option": Option(help, **bounds)})
+
+
+@dataclass(frozen=True)
+class EnvOptions:
+    """Every option of an episode, each declared once with its help text and bounds.
+
+    Build with ``EnvOptions.from_kwargs(**kwargs)`` (validates) or ``EnvOptions()`` (defaults);
+    ``max_neighbors`` is resolved (``None`` becomes ``n_agents - 1``). ``EnvOptions.help(name)``
+    and ``EnvOptions.declaration(name)`` are what the environment's signature and docstring,
+    the CLI flags and the training configs read; ``band`` and ``dynamics`` are derived.
+    """
+
+    n_agents: int = option(10, "number of agents", low=2)
+    visibility: float = option(
+        1.0,
+        "the visibility radius V, world units, a real number in [1e-100, 1e100]",
+        check=lambda _, value: validate_visibility(value),
+    )
+    dim: int = option(2, "2 (plane) or 3 (space)", choices=(2, 3), check=_dim)
+    topology: str | Topology = option(
+        "sparse",
+        "the starting class: a name of swarm_env.task.topologies.TOPOLOGIES, a Topology, or "
+        "'mixed' (one of the named classes possible for n_agents, drawn uniformly per episode)",
+    )
+    sampling: str = option(
+        SAMPLINGS[0],
+        "where complete and the random-connected classes draw their candidates: 'disk' (the "
+        "disk or ball of their radius R) or 'square' (half-side R, a cube in 3-D; the paper's "
+        "protocol); path is the same either way",
+        choices=SAMPLINGS,
+        check=lambda _, value: check_sampling(value),
+    )
+    max_cycles: int = option(200, "rounds before truncation", low=1)
+    obs_mode: str = option("sorted", "the observation encoding", choices=OBSERVATIONS)
+    max_neighbors: int | None = option(
+        None,
+        "range slots of 'sorted', in [1, max(n_agents - 1, 1024)] (None: n_agents - 1, at most "
+        "64 in a large swarm); slots beyond n_agents - 1 are always padding (one size for "
+        "swarms of several sizes)",
+    )
+    bins: int = option(16, "range bins of 'histogram'", low=1)
+    history: int = option(0, "frames and own requests remembered", low=0)
+    action_type: str = option("vector", "the action type", choices=ACTIONS)
+    n_directions: int = option(8, "headings of 'discrete'", low=1)
+    compass: bool = option(False, "True puts every body frame on the world frame", check=flag)
+    reward: str = option("diameter", "the reward", choices=REWARDS)
+    band_margin: float = option(
+        DEFAULT_BAND.margin,
+        "the tolerance band's margin, subtracted from every radius (units of V)",
+    )
+    band_lock: float = option(
+        DEFAULT_BAND.lock,
+        "the tolerance band's lock: the radius below which an agent is locked (units of V)",
+    )
+    range_noise: float = option(
+        Dynamics.range_noise,
+        "sigma, units of V: each agent measures each visible neighbour's range with this noise, "
+        "every round, independently",
+        check=checks.nonnegative,
+    )
+    noise_model: str = option(
+        Dynamics.noise_model,
+        "additive gaussian, multiplicative, or quantized to a resolution of sigma",
+        choices=NOISE_MODELS,
+    )
+    noise_margin: float = option(
+        Dynamics.noise_margin,
+        "kappa: the robust radius is (V - measured d_max - kappa sigma V) / 2",
+        check=checks.nonnegative,
+    )
+    activation: float | str = option(
+        Dynamics.activation,
+        "each agent moves each round with this probability in (0, 1], or 'sequential': one "
+        "agent per round",
+    )
+    shield: bool = option(
+        Dynamics.shield,
+        "True: every step is capped at the agent's certified radius; False: no cap, an agent "
+        "moves its request times max_step and edges can break",
+        check=flag,
+    )
+    max_step: float | None = option(
+        Dynamics.max_step,
+        "the step without the shield, in (0, 1] (units of V; None: 0.5); only with shield=False",
+    )
+    loss_penalty: float = option(
+        0.0,
+        "subtracted from the reward per visibility edge lost (only where edges can be lost)",
+        check=checks.nonnegative,
+    )
     band: ToleranceBand = field(init=False, repr=False, compare=False)
     dynamics: Dynamics = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: the checked values replace the given ones
-        set_(self, "n_agents", checks.integer("n_agents", self.n_agents, 2))
-        set_(self, "visibility", validate_visibility(self.visibility))
-        dim = self.dim
-        if not isinstance(dim, numbers.Integral) or isinstance(dim, bool) or dim not in (2, 3):
-            raise ValueError(f"dim must be 2 or 3 (an integer), got {dim!r}")
-        set_(self, "dim", int(dim))
-        check_sampling(self.sampling)
+        for f in dataclasses.fields(self):  # the declared bounds, in declaration order
+            if f.init:
+                set_(self, f.name, f.metadata["option"].validate(f.name, getattr(self, f.name)))
         self.topologies()  # checks the topology and that it can hold n_agents
-        set_(self, "max_cycles", checks.integer("max_cycles", self.max_cycles, 1))
-        _choice("obs_mode", self.obs_mode, tuple(OBSERVATIONS))
         slots = self.max_neighbors
         if slots is None:  # every neighbour in a small swarm, the farthest 64 in a large one
             slots = self.n_agents - 1
@@ -109,13 +223,7 @@ class EnvOptions:
         # More slots than neighbours pad every frame: one frame size for swarms of several sizes.
         top = max(self.n_agents - 1, MAX_PADDED_SLOTS)
         set_(self, "max_neighbors", checks.integer("max_neighbors", slots, 1, top))
-        set_(self, "bins", checks.integer("bins", self.bins, 1))
-        set_(self, "history", checks.integer("history", self.history, 0))
-        _choice("action_type", self.action_type, tuple(ACTIONS))
-        set_(self, "n_directions", checks.integer("n_directions", self.n_directions, 1))
         ACTIONS[self.action_type].check_dim(self.dim)
-        set_(self, "compass", flag("compass", self.compass))
-        _choice("reward", self.reward, tuple(REWARDS))
         try:
             band = ToleranceBand(margin=self.band_margin, lock=self.band_lock)
         except ValueError as err:
@@ -125,7 +233,6 @@ class EnvOptions:
         for name, value in dynamics.options().items():
             set_(self, name, value)
         set_(self, "dynamics", dynamics)
-        set_(self, "loss_penalty", checks.nonnegative("loss_penalty", self.loss_penalty))
         if self.loss_penalty > 0.0 and dynamics.exact:
             raise ValueError(
                 "loss_penalty has no effect: with exact ranges and the shield on no edge is ever "
@@ -177,6 +284,40 @@ class EnvOptions:
     def keywords(cls) -> tuple[str, ...]:
         """The option names, in declaration order."""
         return tuple(f.name for f in dataclasses.fields(cls) if f.init)
+
+    @classmethod
+    def declaration(cls, name: str) -> Option:
+        """The declaration of option ``name`` (its help text and bounds); KeyError if unknown."""
+        fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+        return fields[name].metadata["option"]
+
+    @classmethod
+    def default(cls, name: str) -> Any:
+        """The default of option ``name`` as declared (``max_neighbors``: None)."""
+        return {f.name: f.default for f in dataclasses.fields(cls) if f.init}[name]
+
+    @classmethod
+    def help(cls, name: str) -> str:
+        """The help text of option ``name``, with what its bounds accept."""
+        spec = cls.declaration(name)
+        accepts = spec.accepts()
+        return f"{spec.help}; {accepts}" if accepts else spec.help
+
+    @classmethod
+    def signature(cls) -> list[inspect.Parameter]:
+        """The options as keyword-only parameters with their defaults and types."""
+        return [
+            inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default,
+                              annotation=f.type)
+            for f in dataclasses.fields(cls) if f.init
+        ]  # fmt: skip
+
+    @classmethod
+    def docs(cls) -> str:
+        """One bullet per option, ``- ``name`` (default): help``: a docstring's Arguments."""
+        return "\n".join(
+            f"- ``{name}`` ({cls.default(name)!r}): {cls.help(name)}." for name in cls.keywords()
+        )
 
     def as_dict(self) -> dict[str, Any]:
         """The options as keywords (``from_kwargs(**o.as_dict()) == o``)."""
