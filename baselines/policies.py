@@ -329,9 +329,9 @@ def load_policy(spec: str) -> Policy:
 
 def _check_env(policy: Policy, env) -> None:
     problems = []
-    if env.action_type != "vector":
-        problems.append(f"action_type='vector' (got {env.action_type!r})")
-    if (policy.privileged or not policy.body_frame) and not env.compass:
+    if env.options.action_type != "vector":
+        problems.append(f"action_type='vector' (got {env.options.action_type!r})")
+    if (policy.privileged or not policy.body_frame) and not env.options.compass:
         problems.append("compass=True (it acts in the world frame)")
     if problems:
         raise ValueError(
@@ -342,17 +342,19 @@ def _check_env(policy: Policy, env) -> None:
 def act_in_env(policy: Policy, env, observations: dict, rng: np.random.Generator) -> dict:
     """One round of ``policy`` in a ``swarm_env.parallel_env``: observations dict -> actions dict.
 
-    Call ``policy.reset(1, env.n_agents, env.dim, rng)`` after each ``env.reset``. A policy that
-    observes encodes what the agents sense its own way (``policy.observe`` of the environment's
-    ``range_view()``), whatever the environment's observation options, so ``observations`` is
-    not read (it is kept for older callers). Privileged policies read ``env.state()``
-    (positions relative to the centroid, units of V) and need ``compass=True``; ValueError when
-    the environment's options do not fit the policy.
+    Call ``policy.reset(1, o.n_agents, o.dim, rng)`` (``o = env.options``) after each
+    ``env.reset``. A policy that observes encodes what the agents sense its own way
+    (``policy.observe`` of the environment's ``range_view()``), whatever the environment's
+    observation options, so ``observations`` is not read (it is kept for older callers).
+    Privileged policies read ``env.state()`` (positions relative to the centroid, units of V)
+    and need ``compass=True``; ValueError when the environment's options do not fit the policy.
     """
     _check_env(policy, env)
     agents = env.possible_agents
-    obs = policy.observe(env.range_view(), env.visibility) if policy.observes else None
-    positions = env.state().reshape(1, env.n_agents, env.dim) if policy.privileged else None
+    obs = policy.observe(env.range_view(), env.options.visibility) if policy.observes else None
+    positions = (
+        env.state().reshape(1, env.options.n_agents, env.options.dim) if policy.privileged else None
+    )
     req = np.asarray(policy.act(obs, rng, positions=positions), dtype=np.float64)[0]
     return {a: req[i].astype(np.float32) for i, a in enumerate(agents)}
 
@@ -361,7 +363,7 @@ def run_env_episode(policy: Policy, env, seed: int) -> dict:
     """Play one episode of ``policy`` in ``env`` from ``reset(seed=seed)``; the last infos."""
     rng = np.random.default_rng(seed)
     observations, infos = env.reset(seed=seed)
-    policy.reset(1, env.n_agents, env.dim, rng)
+    policy.reset(1, env.options.n_agents, env.options.dim, rng)
     while env.agents:
         observations, _, _, _, infos = env.step(act_in_env(policy, env, observations, rng))
     return infos

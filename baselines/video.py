@@ -147,7 +147,7 @@ def start_episodes(
         _check_env(policy, env)
         rng = np.random.default_rng(seed)
         observations, infos = env.reset(seed=seed)
-        policy.reset(1, env.n_agents, env.dim, rng)
+        policy.reset(1, env.options.n_agents, env.options.dim, rng)
         diameter = float(next(iter(infos.values()))["diameter"])
         episodes.append(Episode(policy, env, rng, _label(spec, policy), observations, diameter))
     return episodes

@@ -171,8 +171,9 @@ class Transition:
 class Engine:
     """The rules of ``options`` for batches of swarms; holds no per-swarm state.
 
-    ``max_cycles`` may be changed on the engine (``engine.max_cycles = k``); every other option
-    is fixed at construction.
+    ``max_cycles`` may be changed on the engine (``engine.max_cycles = k``, which replaces
+    ``options`` by a validated copy, so ``options.max_cycles`` is always the one in use); every
+    other option is fixed at construction.
     """
 
     def __init__(self, options: EnvOptions):
@@ -184,7 +185,6 @@ class Engine:
             o.visibility,
             o.band,
         )
-        self.max_cycles = o.max_cycles
         self.topologies = o.topologies()
         self.encoding = make_encoding(
             o.obs_mode, o.n_agents, max_neighbors=o.max_neighbors, bins=o.bins
@@ -207,6 +207,15 @@ class Engine:
         self.boundary_range = o.band.boundary_range(o.visibility)
         self.coordinate_limit = coordinate_limit(o.visibility)
         self._active: np.ndarray | None = None
+
+    @property
+    def max_cycles(self) -> int:
+        """Rounds before truncation: ``options.max_cycles``."""
+        return self.options.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self.options = self.options.replace(max_cycles=value)  # validated: an integer >= 1
 
     # -- spaces ---------------------------------------------------------------------------------
 

@@ -51,7 +51,7 @@ def test_range_only_policies_in_the_environment(name, fraction):
     rng = np.random.default_rng(3)
     obs, infos = env.reset(seed=3)
     policy = make_policy(name)
-    policy.reset(1, env.n_agents, env.dim, rng)
+    policy.reset(1, env.options.n_agents, env.options.dim, rng)
     start, diameter = env.positions, infos["agent_0"]["diameter"]
     radius = np.array([infos[a]["certified_radius"] for a in env.agents])  # V = 1
     obs, _, _, _, infos = env.step(act_in_env(policy, env, obs, rng))

@@ -162,12 +162,12 @@ def test_observations_are_range_only(obs_mode, dim):
 
 def away_from_farthest_in_state(env):
     """Each agent's unit direction straight away from its farthest neighbour, from ``state()``."""
-    s = env.state().reshape(env.n_agents, env.dim).astype(np.float64)
+    s = env.state().reshape(env.options.n_agents, env.options.dim).astype(np.float64)
     diff = s[:, None, :] - s[None, :, :]
     dist = np.linalg.norm(diff, axis=-1)
-    visible = (dist <= 1.0) & ~np.eye(env.n_agents, dtype=bool)
+    visible = (dist <= 1.0) & ~np.eye(env.options.n_agents, dtype=bool)
     far = np.where(visible, dist, -1.0).argmax(axis=1)
-    away = diff[np.arange(env.n_agents), far]
+    away = diff[np.arange(env.options.n_agents), far]
     norm = np.linalg.norm(away, axis=1, keepdims=True)
     return np.where(norm > 0, away / np.where(norm > 0, norm, 1.0), 0.0)
 
@@ -196,7 +196,7 @@ def test_adversary_from_state_never_breaks_an_edge(topology, dim):
             assert info["edges_lost"] == 0 and info["connected"]
             absorbed += all(term.values())
         # Read from state(), every initial edge is still within V (float32 rounding aside).
-        s = env.state().reshape(env.n_agents, dim).astype(np.float64)
+        s = env.state().reshape(env.options.n_agents, dim).astype(np.float64)
         dist = np.linalg.norm(s[:, None] - s[None], axis=-1)
         assert (dist[initial] <= 1.0 + 1e-6).all()
         assert metrics.n_components(env.positions[None], 1.0)[0] == 1
@@ -262,7 +262,7 @@ def test_body_frames_are_random_rotations_or_the_world_frame():
             frames @ frames.transpose(0, 2, 1), np.broadcast_to(eye, frames.shape), atol=1e-12
         )
         np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-12)
-        assert len({tuple(np.round(f.ravel(), 6)) for f in frames}) == env.n_agents
+        assert len({tuple(np.round(f.ravel(), 6)) for f in frames}) == env.options.n_agents
         env.reset(seed=4)
         assert np.array_equal(frames, env.body_frames)
         compass = swarm_env.parallel_env(dim=dim, topology="dense", compass=True)

@@ -100,9 +100,9 @@ def test_metadata_and_factories():
 def test_registry_makes_both_apis():
     par = pettingzoo.make("parallel", ENV_ID, n_agents=6, max_cycles=7)
     assert isinstance(par, RangeOnlyDispersion)
-    assert par.n_agents == 6 and par.max_cycles == 7
+    assert par.options.n_agents == 6 and par.max_cycles == 7
     aec = pettingzoo.make("aec", ENV_ID, dim=3)
-    assert isinstance(aec, pettingzoo.AECEnv) and aec.unwrapped.dim == 3
+    assert isinstance(aec, pettingzoo.AECEnv) and aec.unwrapped.options.dim == 3
 
 
 def test_spaces_are_cached_float32_and_per_agent():

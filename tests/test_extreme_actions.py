@@ -317,8 +317,10 @@ def check_round(batch: SwarmBatch, actions: np.ndarray, seed: int) -> None:
 
 def mode_actions(mode: str):
     batch = batch_of(mode)
-    rows = batch.num_swarms * batch.n_agents
-    return extreme_actions(rows, 1 if MODES[mode].get("action_type") == "angle" else batch.dim)
+    rows = batch.num_swarms * batch.options.n_agents
+    return extreme_actions(
+        rows, 1 if MODES[mode].get("action_type") == "angle" else batch.options.dim
+    )
 
 
 def _mode_test(mode: str, examples: int):
@@ -346,7 +348,7 @@ def test_huge_actions_in_every_mode_many_examples(mode):
 def test_huge_actions_on_the_grid_the_issues_example(mode):
     """The reported case: ``[1.7e308, 1.7e308]`` for every agent (it segfaulted or raised)."""
     batch = batch_of(mode)
-    actions = np.full((batch.num_swarms * batch.n_agents, batch.dim), 1.7e308)
+    actions = np.full((batch.num_swarms * batch.options.n_agents, batch.options.dim), 1.7e308)
     for seed in (0, 1):
         check_round(batch, actions, seed)
 
@@ -354,7 +356,9 @@ def test_huge_actions_on_the_grid_the_issues_example(mode):
 @pytest.mark.parametrize("mode", ["default", "dim3", "range_noise", "no_shield"])
 def test_the_issues_example_in_the_small_modes(mode):
     batch = batch_of(mode)
-    check_round(batch, np.full((batch.num_swarms * batch.n_agents, batch.dim), 1.7e308), 0)
+    check_round(
+        batch, np.full((batch.num_swarms * batch.options.n_agents, batch.options.dim), 1.7e308), 0
+    )
 
 
 def test_discrete_actions_in_every_frame():
@@ -443,7 +447,10 @@ def test_a_refused_batch_step_changes_nothing(mode):
     batch = batch_of(mode)
     batch.seed([4, 5])
     batch.reset_swarms()
-    rows, width = batch.num_swarms * batch.n_agents, 1 if mode == "angle" else batch.dim
+    rows, width = (
+        batch.num_swarms * batch.options.n_agents,
+        1 if mode == "angle" else batch.options.dim,
+    )
     batch.step(np.zeros((rows, width)))
     snap = snapshot(batch.swarms)
     bad = np.zeros((rows, width))

@@ -47,4 +47,4 @@ def test_the_factories_show_the_environments_arguments():
         params = inspect.signature(factory).parameters
         assert list(params) == env_params and "n_agents" in params
     assert inspect.signature(swarm_env.parallel_env).return_annotation is RangeOnlyDispersion
-    assert swarm_env.parallel_env(n_agents=8).n_agents == 8  # the call is unchanged
+    assert swarm_env.parallel_env(n_agents=8).options.n_agents == 8  # the call is unchanged

@@ -116,7 +116,7 @@ def test_model_policy_acts_as_model_predict_and_reencodes_like_the_env(trained):
     rng = np.random.default_rng(0)
     policy.reset(1, 6, 2, rng)
     while env.agents:
-        requests = policy.act(policy.observe(env.range_view(), env.visibility), rng)[0]
+        requests = policy.act(policy.observe(env.range_view(), env.options.visibility), rng)[0]
         stacked = np.stack([obs[a] for a in env.possible_agents])
         # The policy's own encoding of the range view is the env's observation.
         np.testing.assert_array_equal(policy.observation[0], stacked)
@@ -287,7 +287,7 @@ def test_shipped_configs_build_their_env_and_algorithm(config):
     env = swarm_env.parallel_env(**cfg.env)
     assert model.observation_space == env.observation_space("agent_0")
     assert model.action_space == env.action_space("agent_0")
-    assert venv.num_envs == 2 * sum(cfg.sizes or [env.n_agents])
+    assert venv.num_envs == 2 * sum(cfg.sizes or [env.options.n_agents])
 
 
 @pytest.mark.parametrize("setting", ["sparse-n10", "sparse-n10-unshielded", "any-n"])

@@ -63,7 +63,7 @@ def test_in_the_environment_it_acts_on_the_environments_own_observation(tmp_path
     env = swarm_env.parallel_env(**OPTIONS)
     observations, _ = env.reset(seed=3)
     rng = np.random.default_rng(0)
-    policy.reset(1, env.n_agents, env.dim, rng)
+    policy.reset(1, env.options.n_agents, env.options.dim, rng)
     for _ in range(3):
         actions = act_in_env(policy, env, observations, rng)
         for agent, action in actions.items():

@@ -113,7 +113,7 @@ def test_parity_with_the_pettingzoo_env(options):
     venv.seed(seed)
     obs = venv.reset()
     envs = [swarm_env.parallel_env(**options) for _ in range(swarms)]
-    n = envs[0].n_agents
+    n = envs[0].options.n_agents
     ref = [env.reset(seed=seed + b) for b, env in enumerate(envs)]
     for b in range(swarms):
         np.testing.assert_array_equal(obs[b * n : (b + 1) * n], np.stack(list(ref[b][0].values())))

@@ -65,7 +65,9 @@ def test_without_rgb_array_get_images_warns_and_render_options_stay_out_of_the_o
     with pytest.warns(UserWarning, match="render_mode"):
         assert venv.render() is None
     drawn = SwarmVecEnv(2, render_mode="rgb_array", render_size=64, **OPTIONS)
-    assert "render_size" not in drawn.batch.options and drawn.get_attr("render_size", 0) == [64]
+    assert "render_size" not in drawn.batch.options.keywords() and drawn.get_attr(
+        "render_size", 0
+    ) == [64]
     assert drawn.get_attr("render_mode", [0, 9]) == ["rgb_array", "rgb_array"]
     with pytest.raises(RuntimeError, match="reset"):
         drawn.get_images()

@@ -53,7 +53,7 @@ def test_side_by_side_starts_from_the_same_positions_and_body_frames():
     assert not np.array_equal(first[:top, :80], first[:top, 82:])  # different names
     # A world-frame policy puts both on the compass, so the starts still agree.
     c, d = video.start_episodes(["centroid", "random"], seed=7, rounds=3, size=80)
-    assert c.env.compass and d.env.compass
+    assert c.env.options.compass and d.env.options.compass
     np.testing.assert_array_equal(c.env.body_frames, d.env.body_frames)
 
 

@@ -494,7 +494,7 @@ def training_memory(cfg: TrainConfig, env, params) -> int:
     agent = env.possible_agents[0]
     obs = int(np.prod(env.observation_space(agent).shape))
     act = max(1, int(np.prod(env.action_space(agent).shape)))
-    parts, dim = slot_counts(cfg, len(env.possible_agents)), int(getattr(env, "dim", 2))
+    parts, dim = slot_counts(cfg, len(env.possible_agents)), env.options.dim
     slots = sum(b * n for b, n in parts)
 
     def setting(name: str, fallback: int) -> int:

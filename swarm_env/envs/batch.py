@@ -41,9 +41,10 @@ class SwarmBatch:
     Attributes (per swarm, batch-first, read from the engine's state): ``positions``
     ``(B, n, dim)`` float64 world units, ``body_frames`` ``(B, n, dim, dim)`` (identity with
     ``compass``), ``cycle`` ``(B,)`` rounds since reset, ``diameter`` ``(B,)`` normalised,
-    ``edges_lost`` / ``edges_gained`` ``(B,)`` since reset, ``connected`` ``(B,)``; plus every
-    option (``n_agents``, ``obs_mode``, ``reward``, ...) and one agent's ``observation_space`` /
-    ``action_space``. ``engine`` and ``swarms`` (the ``SwarmState``) are the parts themselves.
+    ``edges_lost`` / ``edges_gained`` ``(B,)`` since reset, ``connected`` ``(B,)``; the options
+    (``options``, the engine's ``EnvOptions``: ``options.n_agents``, ...; ``max_cycles`` may be
+    set) and one agent's ``observation_space`` / ``action_space``. ``engine`` and ``swarms``
+    (the ``SwarmState``) are the parts themselves.
 
     Rendering: ``render_mode`` None (default) or ``"rgb_array"``, ``render_disks`` (True) and
     ``render_size`` (512, >= 64) as in ``parallel_env``; ``render(swarm)`` draws one swarm's
@@ -71,26 +72,25 @@ class SwarmBatch:
         self.render_mode = render_mode
         self.render_disks = flag("render_disks", render_disks)
         self.render_size = checks.integer("render_size", render_size, 64)
-        options = EnvOptions.from_kwargs(**env_kwargs)
-        self.options = dict(env_kwargs)
-        self.env_options = options
-        for name in options.keywords():
-            if name != "max_cycles":
-                setattr(self, name, getattr(options, name))
-        self.band = options.band
         self.num_swarms = num_swarms
-        self.engine = Engine(options)
+        self.engine = Engine(EnvOptions.from_kwargs(**env_kwargs))
         self.swarms: SwarmState = self.engine.new_state(num_swarms)
         self.observation_space = self.engine.observation_space()
         self.action_space = self.engine.action_space()
 
     @property
+    def options(self) -> EnvOptions:
+        """The options of every swarm (the engine's: ``options.max_cycles`` is the one in use)."""
+        return self.engine.options
+
+    @property
     def max_cycles(self) -> int:
+        """Rounds before truncation; setting it (validated) changes the engine's options."""
         return self.engine.max_cycles
 
     @max_cycles.setter
     def max_cycles(self, value: int) -> None:
-        self.engine.max_cycles = checks.integer("max_cycles", value, 1)
+        self.engine.max_cycles = value
 
     # The swarm fields, as arrays of the state.
     positions = property(lambda self: self.swarms.positions)
@@ -131,7 +131,7 @@ class SwarmBatch:
         action, or the shape expected."""
         if not self.swarms.started:
             raise RuntimeError("call reset_swarms() (or the vector env's reset()) first")
-        n = self.n_agents
+        n = self.options.n_agents
         return self.engine.decode(
             self.swarms,
             actions,
@@ -161,8 +161,9 @@ class SwarmBatch:
         from swarm_env.envs.rendering import draw_swarm
 
         swarm = checks.integer("swarm", swarm, 0, self.num_swarms - 1)
+        o = self.options
         return draw_swarm(
-            self.positions[swarm], self.visibility, self.band, self.render_size, self.render_disks
+            self.positions[swarm], o.visibility, o.band, self.render_size, self.render_disks
         )
 
     def state(self, swarm: int | None = None) -> np.ndarray:

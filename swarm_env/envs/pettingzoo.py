@@ -51,11 +51,9 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 from swarm_env import checks
 from swarm_env.engine import Engine, SwarmState, check_seed
 from swarm_env.options import EnvOptions, flag
-from swarm_env.sim.band import DEFAULT_BAND
 from swarm_env.sim.core import RangeView
 from swarm_env.task.actions import action_values
 from swarm_env.task.rewards import REWARDS
-from swarm_env.task.topologies import Topology
 
 __all__ = ["ENV_ID", "REWARDS", "RangeOnlyDispersion", "env", "parallel_env", "raw_env"]
 
@@ -148,35 +146,9 @@ class RangeOnlyDispersion(ParallelEnv):
     because the graph stays connected (unbounded where edges can be lost).
 
     ## Arguments
-    - ``n_agents`` (10): number of agents, >= 2.
-    - ``visibility`` (1.0): the visibility radius V, world units, > 0.
-    - ``dim`` (2): 2 or 3.
-    - ``topology`` ("sparse"): a name of ``swarm_env.task.topologies.TOPOLOGIES`` (``"complete"``,
-      ``"path"``, ``"sparse"``, ``"medium"``, ``"dense"``), a ``Topology``, or ``"mixed"`` (one
-      of the named classes possible for ``n_agents``, drawn uniformly per episode).
-    - ``sampling`` ("disk"): how the random classes (and ``complete``) draw their candidates:
-      uniform in the disk (ball) of their radius, or ``"square"`` (cube), the paper's protocol
-      (``swarm_env.task.topologies.with_sampling``).
-    - ``max_cycles`` (200): rounds before truncation, >= 1.
-    - ``obs_mode`` ("sorted"): ``"sorted"`` or ``"histogram"``.
-    - ``max_neighbors`` (None = n_agents - 1): range slots of ``"sorted"``, in [1, max(n_agents - 1,
-      1024)]; slots beyond n_agents - 1 are always padding (one size for swarms of several sizes).
-    - ``bins`` (16): range bins of ``"histogram"``, >= 1.
-    - ``history`` (0): frames and own requests remembered, >= 0.
-    - ``action_type`` ("vector"): ``"vector"``, ``"angle"`` or ``"discrete"``.
-    - ``n_directions`` (8): headings of ``"discrete"``, >= 1.
-    - ``compass`` (False): True puts every body frame on the world frame.
-    - ``reward`` ("diameter"): ``"diameter"``, ``"tree_stretch"`` or ``"local"``.
-    - ``band_margin`` (1e-10), ``band_lock`` (1e-9): the tolerance band, units of V
-      (``swarm_env.sim.band.ToleranceBand``).
-    - ``range_noise`` (0), ``noise_model`` ("gaussian"), ``noise_margin`` (0), ``activation``
-      (1), ``shield`` (True), ``max_step`` (None: 0.5 without the shield): the model beyond the
-      paper's, see ``swarm_env.sim.dynamics`` (range noise with a robust radius, asynchronous
-      activation, the unshielded mode).
-    - ``loss_penalty`` (0): subtracted from the reward per edge lost (above).
-    - ``render_mode`` (None): None, ``"human"`` or ``"rgb_array"``.
-    - ``render_disks`` (True): draw the certified disks.
-    - ``render_size`` (512): frame side in pixels, >= 64.
+    Keyword-only; every option of ``swarm_env.options.EnvOptions`` (where each is declared, with
+    its help text and bounds) and the render options. The list below is generated from those
+    declarations when the module is imported:
     """
 
     metadata = {
@@ -189,53 +161,19 @@ class RangeOnlyDispersion(ParallelEnv):
     def __init__(
         self,
         *,
-        n_agents: int = 10,
-        visibility: float = 1.0,
-        dim: int = 2,
-        topology: str | Topology = "sparse",
-        sampling: str = "disk",
-        max_cycles: int = 200,
-        obs_mode: str = "sorted",
-        max_neighbors: int | None = None,
-        bins: int = 16,
-        history: int = 0,
-        action_type: str = "vector",
-        n_directions: int = 8,
-        compass: bool = False,
-        reward: str = "diameter",
-        band_margin: float = DEFAULT_BAND.margin,
-        band_lock: float = DEFAULT_BAND.lock,
-        range_noise: float = 0.0,
-        noise_model: str = "gaussian",
-        noise_margin: float = 0.0,
-        activation: float | str = 1.0,
-        shield: bool = True,
-        max_step: float | None = None,
-        loss_penalty: float = 0.0,
         render_mode: str | None = None,
         render_disks: bool = True,
         render_size: int = 512,
+        **options: Any,
     ):
-        options = EnvOptions(
-            n_agents=n_agents, visibility=visibility, dim=dim, topology=topology,
-            sampling=sampling, max_cycles=max_cycles, obs_mode=obs_mode,
-            max_neighbors=max_neighbors, bins=bins, history=history, action_type=action_type,
-            n_directions=n_directions, compass=compass, reward=reward, band_margin=band_margin,
-            band_lock=band_lock, range_noise=range_noise, noise_model=noise_model,
-            noise_margin=noise_margin, activation=activation, shield=shield, max_step=max_step,
-            loss_penalty=loss_penalty,
-        )  # fmt: skip
+        # The signature help() and inspect show is the declared one (``_SIGNATURE`` below).
+        self.engine = Engine(EnvOptions.from_kwargs(**options))
         self.render_mode = _render_mode(render_mode)
         self.render_disks = flag("render_disks", render_disks)
         self.render_size = checks.integer("render_size", render_size, 64)
-        self.options = options
-        for name in options.keywords():  # env.n_agents, env.obs_mode, ... as resolved
-            setattr(self, name, getattr(options, name))
-        self.band = options.band
-        self.engine = Engine(options)
         self._state: SwarmState = self.engine.new_state(1)
 
-        self.possible_agents = [f"agent_{i}" for i in range(options.n_agents)]
+        self.possible_agents = [f"agent_{i}" for i in range(self.options.n_agents)]
         self.agents: list[str] = []
         self.observation_spaces = {a: self.engine.observation_space() for a in self.possible_agents}
         self.action_spaces = {a: self.engine.action_space() for a in self.possible_agents}
@@ -251,6 +189,22 @@ class RangeOnlyDispersion(ParallelEnv):
     @np_random.setter
     def np_random(self, rng: np.random.Generator) -> None:
         self._state.rngs[0] = rng
+
+    @property
+    def options(self) -> EnvOptions:
+        """The options of this environment, resolved (``max_neighbors``) and validated: the
+        engine's, so ``options.max_cycles`` is the one in use."""
+        return self.engine.options
+
+    @property
+    def max_cycles(self) -> int:
+        """Rounds before truncation; setting it (validated, an integer >= 1) changes the
+        engine's options from the next step on."""
+        return self.engine.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self.engine.max_cycles = value
 
     @property
     def _topologies(self):
@@ -379,10 +333,10 @@ class RangeOnlyDispersion(ParallelEnv):
         self._require_reset()
         from swarm_env.envs.rendering import SwarmWindow, draw_swarm
 
+        o = self.options
         frame = draw_swarm(
-            self._state.positions[0], self.visibility, self.band, self.render_size,
-            self.render_disks,
-        )  # fmt: skip
+            self._state.positions[0], o.visibility, o.band, self.render_size, self.render_disks
+        )
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:
@@ -439,6 +393,35 @@ class _CheckedAEC(parallel_to_aec_wrapper):
 def env(**kwargs: Any) -> OrderEnforcingWrapper:
     """The environment with the AEC API (PettingZoo's ``parallel_to_aec``, order enforced)."""
     return OrderEnforcingWrapper(_CheckedAEC(RangeOnlyDispersion(**kwargs)))
+
+
+RENDER_OPTIONS = {
+    "render_mode": "None, 'human' or 'rgb_array'",
+    "render_disks": "draw the certified disks",
+    "render_size": "frame side in pixels, >= 64",
+}
+"""The keywords of the environment that are not ``EnvOptions`` (they change no episode)."""
+
+
+def _declared_signature() -> inspect.Signature:
+    """``__init__``'s signature as declared: every option (``EnvOptions.signature``), then the
+    render options with the defaults ``__init__`` gives them."""
+    params = inspect.signature(RangeOnlyDispersion.__init__).parameters
+    render = [params[name] for name in RENDER_OPTIONS]
+    return inspect.Signature([params["self"], *EnvOptions.signature(), *render])
+
+
+def _declared_arguments() -> str:
+    """The docstring's Arguments list: the declared options, then the render options."""
+    params = inspect.signature(RangeOnlyDispersion.__init__).parameters
+    render = [f"- ``{k}`` ({params[k].default!r}): {v}." for k, v in RENDER_OPTIONS.items()]
+    return "\n".join([EnvOptions.docs(), *render])
+
+
+RangeOnlyDispersion.__init__.__signature__ = _declared_signature()
+RangeOnlyDispersion.__doc__ = inspect.cleandoc(RangeOnlyDispersion.__doc__) + (
+    "\n\n" + _declared_arguments() + "\n"
+)
 
 
 def _signature_of_the_env(factory, returns) -> None:

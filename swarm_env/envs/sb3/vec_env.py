@@ -75,8 +75,13 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import VecEnv
 
 from swarm_env.envs.batch import SWARM_FIELDS, SwarmBatch
+from swarm_env.options import EnvOptions
 
 __all__ = ["SwarmVecEnv", "make_vec_env"]
+
+OPTIONS = frozenset(EnvOptions.keywords())
+"""The option names: ``get_attr`` reads them from the options, ``set_attr`` refuses them (but
+``max_cycles``)."""
 
 
 class SwarmVecEnv(VecEnv):
@@ -93,7 +98,7 @@ class SwarmVecEnv(VecEnv):
         self.batch = SwarmBatch(num_swarms, **env_kwargs)
         self.agent_infos = bool(agent_infos)
         self.num_swarms = self.batch.num_swarms
-        self.n_agents = self.batch.n_agents
+        self.n_agents = self.batch.options.n_agents  # slots per swarm
         self.render_mode = self.batch.render_mode  # read by VecEnv.__init__ through get_attr
         self._slot_attrs: dict[int, dict[str, Any]] = {}
         super().__init__(
@@ -212,6 +217,8 @@ class SwarmVecEnv(VecEnv):
                 out.append(value.copy() if isinstance(value, np.ndarray) else value.item())
             elif attr_name in ("render_mode", "num_swarms", "agent_infos", "metadata"):
                 out.append(getattr(self, attr_name, None))
+            elif attr_name in OPTIONS:
+                out.append(getattr(self.batch.options, attr_name))
             else:
                 out.append(getattr(self.batch, attr_name))  # AttributeError if unknown
         return out
@@ -221,9 +228,9 @@ class SwarmVecEnv(VecEnv):
         if attr_name == "max_cycles":
             if len(set(slots)) != self.num_envs:
                 raise ValueError("max_cycles is shared by every slot: set it with indices=None")
-            self.batch.max_cycles = value
+            self.batch.max_cycles = value  # the engine's options, validated
             return
-        if hasattr(self.batch, attr_name) or attr_name in SWARM_FIELDS:
+        if attr_name in OPTIONS or hasattr(self.batch, attr_name) or attr_name in SWARM_FIELDS:
             raise ValueError(
                 f"{attr_name} is fixed when the vector environment is built; make a new one"
             )
