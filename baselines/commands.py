@@ -16,6 +16,7 @@ from baselines.outputs import (
     two_agent_summary,
     write_topology,
 )
+from swarm_env.options import EnvOptions
 from swarm_env.run.cli import (
     UsageError,
     band_from_args,
@@ -24,6 +25,7 @@ from swarm_env.run.cli import (
     comma_items,
     dynamics_from_args,
     dynamics_options,
+    option_help,
     parse_groups,
     positive_int,
     run_dir,
@@ -248,13 +250,16 @@ def cmd_reproduce(args) -> int:
 
 
 def _sampling_option(p) -> None:
-    from swarm_env.task.topologies import SAMPLINGS
-
     p.add_argument(
-        "--sampling", choices=SAMPLINGS, default=SAMPLINGS[0],
-        help="where the random-connected classes and complete draw their candidates: disk "
-        "(radius R) or square (half-side R, the paper's; a cube in 3-D); path is the same "
-        f"either way [{SAMPLINGS[0]}]",
+        "--sampling", choices=EnvOptions.declaration("sampling").choices,
+        default=EnvOptions.default("sampling"), help=option_help("sampling"),
+    )  # fmt: skip
+
+
+def _dim_option(p) -> None:
+    p.add_argument(
+        "--dim", type=int, choices=EnvOptions.declaration("dim").choices,
+        default=EnvOptions.default("dim"), help=option_help("dim"),
     )  # fmt: skip
 
 
@@ -282,7 +287,7 @@ def add_topology(sub) -> None:
         "--groups", type=parse_groups, default=list(GROUPS),
         help=f"comma-separated groups [{','.join(GROUPS)}]",
     )  # fmt: skip
-    p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="2 or 3 [2]")
+    _dim_option(p)
     _sampling_option(p)
     band_options(p)
     dynamics_options(p)
@@ -386,7 +391,7 @@ def add_leaderboard(sub) -> None:
         "--seed", type=seed_int, default=LEADERBOARD_SEED,
         help=f"base seed of the starts, held out from training and tuning [{LEADERBOARD_SEED}]",
     )  # fmt: skip
-    p.add_argument("--dim", type=int, choices=(2, 3), default=2, help="2 or 3 [2]")
+    _dim_option(p)
     p.add_argument(
         "--policies", type=_names, default=None,
         help="comma-separated subset: baselines (random, alpha[=A], ballistic, tumble, centroid, "

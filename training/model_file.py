@@ -150,17 +150,11 @@ def algorithm_class(name: str):
 
 
 def env_options(env: dict) -> dict[str, Any]:
-    """The environment options of ``env`` with every default filled in (what a model saves)."""
-    import inspect
+    """The environment options of ``env`` with every default filled in (what a model saves):
+    the keys of a config's ``env:`` block are the options declared in ``EnvOptions``."""
+    from swarm_env.options import EnvOptions
 
-    from swarm_env.envs.pettingzoo import RangeOnlyDispersion
-
-    params = inspect.signature(RangeOnlyDispersion.__init__).parameters
-    resolved = {
-        name: p.default
-        for name, p in params.items()
-        if p.kind is p.KEYWORD_ONLY and not name.startswith("render")
-    }
+    resolved = {name: EnvOptions.default(name) for name in EnvOptions.keywords()}
     resolved.update(env)
     return resolved
 

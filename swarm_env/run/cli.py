@@ -182,22 +182,23 @@ def run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def option_help(name: str, default: str | None = None) -> str:
+    """The help of the flag that sets environment option ``name``: the help text declared in
+    ``swarm_env.options.EnvOptions``, then the default (``default``, else the declared one)."""
+    from swarm_env.options import EnvOptions
+
+    shown = EnvOptions.default(name) if default is None else default
+    shown = f"{shown:g}" if isinstance(shown, float) else shown
+    return f"{EnvOptions.declaration(name).help} [{shown}]"
+
+
 def band_options(p: argparse.ArgumentParser) -> None:
     """The tolerance band (units of V), see ``swarm_env.sim.band``."""
-    from swarm_env.sim.band import DEFAULT_BAND
+    from swarm_env.options import EnvOptions
 
-    p.add_argument(
-        "--band-margin",
-        type=float,
-        default=DEFAULT_BAND.margin,
-        help=f"margin subtracted from every radius [{DEFAULT_BAND.margin:g}]",
-    )
-    p.add_argument(
-        "--band-lock",
-        type=float,
-        default=DEFAULT_BAND.lock,
-        help=f"radius below which an agent is locked [{DEFAULT_BAND.lock:g}]",
-    )
+    for name in ("band_margin", "band_lock"):
+        flag = "--" + name.replace("_", "-")
+        p.add_argument(flag, type=float, default=EnvOptions.default(name), help=option_help(name))
 
 
 def band_from_args(args):
@@ -220,34 +221,33 @@ def _activation(text: str):
 
 def dynamics_options(p: argparse.ArgumentParser) -> None:
     """The model beyond the paper's (``swarm_env.sim.dynamics``): range noise, activation,
-    shield."""
-    from swarm_env.sim.dynamics import NOISE_MODELS
+    shield. Defaults, choices and help are the options' declarations (``EnvOptions``)."""
+    from swarm_env.options import EnvOptions
 
+    default = EnvOptions.default
     g = p.add_argument_group("model", "beyond the idealised model (lengths in units of V)")
     g.add_argument(
-        "--range-noise", type=float, default=0.0,
-        help="sigma: each agent measures each neighbour's range with this noise [0]",
+        "--range-noise", type=float, default=default("range_noise"),
+        help=option_help("range_noise"),
     )  # fmt: skip
     g.add_argument(
-        "--noise-model", choices=NOISE_MODELS, default="gaussian",
-        help="additive gaussian, multiplicative, or quantized to a resolution of sigma [gaussian]",
+        "--noise-model", choices=EnvOptions.declaration("noise_model").choices,
+        default=default("noise_model"), help=option_help("noise_model"),
     )  # fmt: skip
     g.add_argument(
-        "--noise-margin", type=float, default=0.0,
-        help="kappa: the robust radius is (V - measured d_max - kappa sigma V) / 2 [0]",
+        "--noise-margin", type=float, default=default("noise_margin"),
+        help=option_help("noise_margin"),
     )  # fmt: skip
     g.add_argument(
-        "--activation", type=_activation, default=1.0,
-        help="each agent moves each round with this probability, or 'sequential': one agent "
-        "per round [1]",
+        "--activation", type=_activation, default=default("activation"),
+        help=option_help("activation"),
     )  # fmt: skip
     g.add_argument(
-        "--no-shield", dest="shield", action="store_false",
-        help="no certified cap: an agent moves its request times --max-step; edges can break",
+        "--no-shield", dest="shield", action="store_false", help=option_help("shield"),
     )  # fmt: skip
     g.add_argument(
-        "--max-step", type=float, default=None,
-        help="the step without the shield (only with --no-shield) [0.5]",
+        "--max-step", type=float, default=default("max_step"),
+        help=option_help("max_step", "0.5"),
     )  # fmt: skip
 
 
