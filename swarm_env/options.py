@@ -79,11 +79,13 @@ def _dim(name: str, value: Any) -> int:
 class Option:
     """The declaration of one option (``EnvOptions``): its help text and its bounds.
 
-    ``check(name, value)`` returns the checked value or raises a ValueError naming the option;
     ``low`` (an integer >= ``low``) and ``choices`` (one of these names) are the generic checks,
     and also what the CLI and the docs show. ``choices`` may be a registry (a dict): it is read
-    when an option is checked, so a name registered later is accepted. An option with none of
-    them is checked by ``EnvOptions.__post_init__`` together with the options it depends on.
+    when an option is checked, so a name registered later is accepted. ``check(name, value)``,
+    where given, decides instead (returning the checked value, or a ValueError naming the
+    option), with a message of its own; ``choices`` then only tells the CLI what it accepts. An
+    option with none of them is checked by ``EnvOptions.__post_init__`` together with the
+    options it depends on.
     """
 
     help: str

@@ -166,7 +166,7 @@ class RangeOnlyDispersion(ParallelEnv):
         render_size: int = 512,
         **options: Any,
     ):
-        # The signature help() and inspect show is the declared one (``_SIGNATURE`` below).
+        # help() and inspect show the declared signature (``_declared_signature`` below).
         self.engine = Engine(EnvOptions.from_kwargs(**options))
         self.render_mode = _render_mode(render_mode)
         self.render_disks = flag("render_disks", render_disks)
