@@ -10,7 +10,7 @@ dataclass, ``SwarmState``; the rules are an ``Engine`` built from ``EnvOptions``
 ``Engine.new_state(B)``          a state of ``B`` swarms (memory checked before allocating)
 ``Engine.reset(state, swarms)``  new episodes for some swarms: the start drawn from the topology
                                  with the swarm's own generator (or given positions), body
-                                 frames, counters, the spanning tree, the first observations
+                                 frames, counters, the reward's own state, the first observations
 ``Engine.step(state, actions)``  one round: decode the actions (``Engine.decode``: checked,
                                  before any change), rotate them into the world, the model's
                                  round (``advance``), encode, reward, episode end
@@ -56,7 +56,6 @@ from swarm_env.sim.core import (
     uses_grid,
 )
 from swarm_env.task.actions import (
-    ACTIONS,
     AngleAction,
     DiscreteAction,
     VectorAction,
@@ -64,8 +63,8 @@ from swarm_env.task.actions import (
     shorten_huge,
     to_world,
 )
-from swarm_env.task.observations import History, make_encoding, observation_bounds
-from swarm_env.task.rewards import REWARDS
+from swarm_env.task.component import Context
+from swarm_env.task.observations import History, observation_bounds
 from swarm_env.task.topologies import custom_positions
 
 __all__ = ["Engine", "SwarmState", "Transition"]
@@ -89,8 +88,9 @@ class SwarmState:
         absorbing: ``(B,)`` every agent is locked (or, below the band's floors, settled): the
             configuration cannot change.
         diameter: ``(B,)`` largest pairwise range over V.
-        tree: ``(B, n - 1, 2)`` the spanning tree of the start (rewards that use it), else None.
         measure: ``(B,)`` or ``(B, n)`` the reward's quantity at the last round.
+        reward_state: what the reward keeps of each episode (``Reward.new_state``; the
+            ``tree_stretch`` reward's spanning trees of the starts), or None.
         view: the range view of the current positions: what the agents sense (with range noise,
             each visible ``ranges[b, i, j]`` is ``i``'s measurement of ``j``, and ``farthest``
             and ``radius`` come from the measured ranges).
@@ -111,8 +111,8 @@ class SwarmState:
     connected: np.ndarray
     absorbing: np.ndarray
     diameter: np.ndarray
-    tree: np.ndarray | None
     measure: np.ndarray
+    reward_state: Any
     view: RangeView
     history: History
     rngs: list
@@ -185,16 +185,15 @@ class Engine:
             o.band,
         )
         self.max_cycles = o.max_cycles
-        self.topologies = o.topologies()
-        self.encoding = make_encoding(
-            o.obs_mode, o.n_agents, max_neighbors=o.max_neighbors, bins=o.bins
-        )
-        self.action = ACTIONS[o.action_type](o.dim, o.n_directions)
+        # The components, resolved once by the options (a name or an instance each).
+        c = o.components
+        self.topologies, self.encoding, self.action, self.reward = (
+            list(c.topologies), c.encoding, c.action, c.reward,
+        )  # fmt: skip
         # The built-in types decode to finite requests whose squared norms are finite; another
         # registered type's requests are checked (and shortened) by the engine.
         self._checked_types = type(self.action) in (VectorAction, AngleAction, DiscreteAction)
         self.action_shape = self.action.space().shape or ()
-        self.reward = REWARDS[o.reward]
         self.dynamics = o.dynamics
         self.loss_penalty = o.loss_penalty
         # Large swarms (from core.GRID_MIN_AGENTS) run on the grid index with neighbour lists
@@ -295,8 +294,8 @@ class Engine:
             connected=np.ones(b, dtype=bool),
             absorbing=np.zeros(b, dtype=bool),
             diameter=np.zeros(b),
-            tree=np.zeros((b, n - 1, 2), dtype=np.int64) if self.reward.uses_tree else None,
             measure=np.zeros(measure_shape),
+            reward_state=self.reward.new_state(b, self.options),
             view=view,
             history=History.empty(b, n, self.encoding.frame_size, self.options.history, d),
             rngs=[seeding.np_random(None)[0] for _ in range(b)],
@@ -357,8 +356,6 @@ class Engine:
         state.edges_lost[idx] = 0
         state.edges_gained[idx] = 0
         state.reverted[idx] = 0
-        if state.tree is not None:
-            state.tree[idx] = metrics.spanning_tree(starts, vis)
         view = self._view(starts)
         if self.large:
             state.connected[idx] = metrics.n_components(starts, vis) == 1
@@ -383,8 +380,9 @@ class Engine:
         else:
             _set_rows(state.view, idx, view)
         state.absorbing[idx] = locked
-        tree = None if state.tree is None else state.tree[idx]
-        state.measure[idx] = self.reward.measure(starts, view, diameter, tree, vis)
+        ctx = Context(starts, view, diameter, vis, self.options, idx, state.reward_state)
+        self.reward.reset(ctx)
+        state.measure[idx] = self.reward.measure(ctx)
         state.started = True
         return state.history.reset(self.encoding.frames(view, vis), idx)
 
@@ -574,10 +572,11 @@ class Engine:
         result = self._advance(state, world, observe=True)
         state.beyond = self.out_of_bounds(state)
         vis, view = self.visibility, state.view
-        # A copy: a measure may be one of the state's arrays (the diameter), updated in place.
-        measure = np.array(
-            self.reward.measure(state.positions, view, state.diameter, state.tree, vis)
+        ctx = Context(
+            state.positions, view, state.diameter, vis, self.options, _ALL, state.reward_state
         )
+        # A copy: a measure may be one of the state's arrays (the diameter), updated in place.
+        measure = np.array(self.reward.measure(ctx))
         rewards = measure - state.measure
         state.measure = measure
         if self.loss_penalty:
@@ -656,6 +655,9 @@ class Engine:
         rel = (pos - pos.mean(axis=1, keepdims=True)) / self.visibility
         out = rel.astype(np.float32).reshape(pos.shape[0], -1)
         return out if swarm is None else out[0]
+
+
+_ALL = slice(None)  # a round's Context: every swarm of the state
 
 
 def check_rows(actions: Any, rows: int, item: tuple, what: str) -> None:

@@ -22,12 +22,13 @@ from swarm_env import checks
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.sim.core import uses_grid, validate_visibility
 from swarm_env.sim.dynamics import Dynamics
-from swarm_env.task.actions import ACTIONS
-from swarm_env.task.observations import OBSERVATIONS
-from swarm_env.task.rewards import REWARDS
+from swarm_env.task.actions import ACTIONS, ActionType
+from swarm_env.task.component import resolve
+from swarm_env.task.observations import OBSERVATIONS, Encoding
+from swarm_env.task.rewards import REWARDS, Reward
 from swarm_env.task.topologies import TOPOLOGIES, Topology, check_sampling, get_topology
 
-__all__ = ["LARGE_SWARM_SLOTS", "MIXED", "EnvOptions"]
+__all__ = ["LARGE_SWARM_SLOTS", "MIXED", "Components", "EnvOptions"]
 
 MIXED = "mixed"
 """The ``topology`` that draws one of the possible named classes per episode."""
@@ -42,12 +43,6 @@ MAX_PADDED_SLOTS = 1024
 swarms of several sizes then share one observation size (``swarm_env.envs.sb3.MixedSizeVecEnv``)."""
 
 
-def _choice(name: str, value: Any, choices) -> Any:
-    if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}")
-    return value
-
-
 def flag(name: str, value: Any) -> bool:
     """``value`` as a bool if it is one (numpy's included); ValueError naming ``name`` if not."""
     if not isinstance(value, (bool, np.bool_)):
@@ -56,11 +51,35 @@ def flag(name: str, value: Any) -> bool:
 
 
 @dataclass(frozen=True)
+class Components:
+    """The components of an episode, resolved once from the options: what the engine uses.
+
+    Attributes:
+        topologies: the classes a start is drawn from (one; several for ``"mixed"``), each
+            drawing its candidates by the ``sampling`` option.
+        encoding: the observation encoding (``obs_mode``).
+        action: the action type (``action_type``), for the options' ``dim``.
+        reward: the reward (``reward``).
+    """
+
+    topologies: tuple[Topology, ...]
+    encoding: Encoding
+    action: ActionType
+    reward: Reward
+
+
+@dataclass(frozen=True)
 class EnvOptions:
     """Every option of an episode. See ``swarm_env.envs.pettingzoo.RangeOnlyDispersion`` for each.
 
     Build with ``EnvOptions.from_kwargs(**kwargs)`` (validates) or ``EnvOptions()`` (defaults);
     ``max_neighbors`` is resolved (``None`` becomes ``n_agents - 1``).
+
+    The components (``topology``, ``obs_mode``, ``action_type``, ``reward``) are each a
+    registered name or an instance (a ``Topology``, an ``Encoding``, an ``ActionType`` for the
+    options' ``dim``, a ``Reward``); the fields keep what was given (names stay names, for YAML
+    and the command line) and ``components`` holds them resolved, once. Options compare equal
+    when their fields do (instances by class and parameters, so a pickled copy is equal).
     """
 
     n_agents: int = 10
@@ -69,14 +88,14 @@ class EnvOptions:
     topology: str | Topology = "sparse"
     sampling: str = "disk"
     max_cycles: int = 200
-    obs_mode: str = "sorted"
+    obs_mode: str | Encoding = "sorted"
     max_neighbors: int | None = None
     bins: int = 16
     history: int = 0
-    action_type: str = "vector"
+    action_type: str | ActionType = "vector"
     n_directions: int = 8
     compass: bool = False
-    reward: str = "diameter"
+    reward: str | Reward = "diameter"
     band_margin: float = DEFAULT_BAND.margin
     band_lock: float = DEFAULT_BAND.lock
     range_noise: float = 0.0
@@ -88,6 +107,7 @@ class EnvOptions:
     loss_penalty: float = 0.0
     band: ToleranceBand = field(init=False, repr=False, compare=False)
     dynamics: Dynamics = field(init=False, repr=False, compare=False)
+    components: Components = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: the checked values replace the given ones
@@ -98,9 +118,8 @@ class EnvOptions:
             raise ValueError(f"dim must be 2 or 3 (an integer), got {dim!r}")
         set_(self, "dim", int(dim))
         check_sampling(self.sampling)
-        self.topologies()  # checks the topology and that it can hold n_agents
+        topologies = tuple(self._topologies())  # checks the topology and that it holds n_agents
         set_(self, "max_cycles", checks.integer("max_cycles", self.max_cycles, 1))
-        _choice("obs_mode", self.obs_mode, tuple(OBSERVATIONS))
         slots = self.max_neighbors
         if slots is None:  # every neighbour in a small swarm, the farthest 64 in a large one
             slots = self.n_agents - 1
@@ -110,12 +129,22 @@ class EnvOptions:
         top = max(self.n_agents - 1, MAX_PADDED_SLOTS)
         set_(self, "max_neighbors", checks.integer("max_neighbors", slots, 1, top))
         set_(self, "bins", checks.integer("bins", self.bins, 1))
+        # After max_neighbors and bins, which a registered encoding may read (building one
+        # allocates nothing of its frame's size: the memory is checked below).
+        encoding = resolve("obs_mode", self.obs_mode, OBSERVATIONS, Encoding, self._build)
         set_(self, "history", checks.integer("history", self.history, 0))
-        _choice("action_type", self.action_type, tuple(ACTIONS))
+        if not isinstance(self.action_type, ActionType):
+            resolve("action_type", self.action_type, ACTIONS, ActionType)  # the name first
         set_(self, "n_directions", checks.integer("n_directions", self.n_directions, 1))
-        ACTIONS[self.action_type].check_dim(self.dim)
+        action = resolve("action_type", self.action_type, ACTIONS, ActionType, self._build)
+        type(action).check_dim(self.dim)
+        if action.dim != self.dim:
+            raise ValueError(
+                f"action_type {action!r} acts in dim = {action.dim}, the options' dim is {self.dim}"
+            )
         set_(self, "compass", flag("compass", self.compass))
-        _choice("reward", self.reward, tuple(REWARDS))
+        reward = resolve("reward", self.reward, REWARDS, Reward)
+        set_(self, "components", Components(topologies, encoding, action, reward))
         try:
             band = ToleranceBand(margin=self.band_margin, lock=self.band_lock)
         except ValueError as err:
@@ -133,10 +162,15 @@ class EnvOptions:
             )
         self.check_memory()
 
+    def _build(self, cls: type) -> Any:
+        """A registered component class built from these options (``cls.from_options``)."""
+        return cls.from_options(self)
+
     def observation_size(self) -> int:
-        """The length of one agent's observation: ``history + 1`` frames (``max_neighbors + 1``
-        numbers for ``sorted``, ``bins + 2`` for ``histogram``) and ``history`` past requests."""
-        frame = self.max_neighbors + 1 if self.obs_mode == "sorted" else self.bins + 2
+        """The length of one agent's observation: ``history + 1`` frames of the encoding
+        (``max_neighbors + 1`` numbers for ``sorted``, ``bins + 2`` for ``histogram``) and
+        ``history`` past requests."""
+        frame = self.components.encoding.frame_size
         return frame * (self.history + 1) + self.history * self.dim
 
     def memory(self) -> int:
@@ -157,8 +191,10 @@ class EnvOptions:
         what = f"an environment of n_agents={self.n_agents}"
         if self.obs_mode == "histogram":
             what += f", bins={self.bins}"
-        else:
+        elif self.obs_mode == "sorted":
             what += f", max_neighbors={self.max_neighbors}"
+        else:
+            what += f", obs_mode={self.obs_mode!r} ({self.components.encoding.frame_size} a frame)"
         check_fits(self.memory(), what + f" and history={self.history}")
 
     @classmethod
@@ -191,7 +227,7 @@ class EnvOptions:
         values.update(changes)
         return type(self).from_kwargs(**values)
 
-    def topologies(self) -> list[Topology]:
+    def _topologies(self) -> list[Topology]:
         """The classes a start is drawn from: one, or every named class that can hold
         ``n_agents`` for ``"mixed"`` (one drawn uniformly per episode), each drawing its
         candidates by ``sampling``."""

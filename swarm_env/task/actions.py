@@ -23,12 +23,14 @@ discrete     ``Discrete(n_directions+1)``  0 means stay; ``k >= 1`` the unit hea
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
 from swarm_env import checks
 from swarm_env.sim import kernels
+from swarm_env.task.component import Component, resolve
 
 __all__ = [
     "ACTIONS",
@@ -175,12 +177,13 @@ def _agent(agents: list[str]):
     return lambda row: f"agent {agents[row]!r}"
 
 
-class ActionType:
+class ActionType(Component):
     """How one kind of action becomes a body-frame displacement request.
 
     Subclasses set ``name``, build their ``space`` and turn an array of ``m`` actions into
-    requests ``(m, dim)`` (``decode``), naming the offending row in every ValueError. Registered
-    in ``ACTIONS`` by name: the ``action_type`` option.
+    requests ``(m, dim)`` (``decode``), naming the offending row in every ValueError. The
+    ``action_type`` option takes an instance (for the options' ``dim``) or the name of a class
+    registered in ``ACTIONS``, which ``from_options`` builds.
     """
 
     name = "action"
@@ -188,6 +191,12 @@ class ActionType:
     def __init__(self, dim: int, n_directions: int = 8):
         self.dim = dim
         self.n_directions = n_directions
+
+    @classmethod
+    def from_options(cls, options: Any) -> ActionType:
+        """The action type of ``options`` (an ``EnvOptions``) when ``action_type`` names this
+        class: ``cls(options.dim, options.n_directions)``."""
+        return cls(options.dim, options.n_directions)
 
     @classmethod
     def check_dim(cls, dim: int) -> None:
@@ -367,7 +376,10 @@ ACTIONS: dict[str, type[ActionType]] = {}
 
 
 def register_action(cls: type[ActionType]) -> type[ActionType]:
-    """Add an ``ActionType`` subclass to ``ACTIONS`` under its ``name`` (usable as a decorator)."""
+    """Add an ``ActionType`` subclass to ``ACTIONS`` under its ``name`` (usable as a decorator):
+    ``action_type="name"`` then builds it with ``cls.from_options(options)``."""
+    if not (isinstance(cls, type) and issubclass(cls, ActionType)):
+        raise ValueError(f"register_action takes an ActionType subclass, got {cls!r}")
     return checks.register(ACTIONS, cls.name, cls, "action type")
 
 
@@ -386,12 +398,13 @@ class ActionDecoder:
     ValueError naming the agent (or slot), before anything is changed.
     """
 
-    def __init__(self, action_type: str, dim: int, n_directions: int = 8):
+    def __init__(self, action_type: str | ActionType, dim: int, n_directions: int = 8):
         self.action_type = action_type
         self.dim = dim
         self.n_directions = n_directions
-        self.kind = ACTIONS[action_type](dim, n_directions)
-        if action_type == "discrete":
+        self.kind = resolve("action_type", action_type, ACTIONS, ActionType,
+                            lambda cls: cls(dim, n_directions))  # fmt: skip
+        if isinstance(self.kind, DiscreteAction):
             self.table = self.kind.table
 
     def space(self) -> spaces.Space:

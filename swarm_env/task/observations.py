@@ -26,6 +26,8 @@ for ``k`` rounds: copies of the first frame and zero requests.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -34,6 +36,7 @@ from numba import njit
 from swarm_env import checks
 from swarm_env.sim.core import RangeView, SparseView, range_view
 from swarm_env.sim.simd import LANES, outrank
+from swarm_env.task.component import Component, resolve
 
 __all__ = [
     "OBSERVATIONS",
@@ -200,26 +203,34 @@ def _histogram_frames_csr(indptr, ranges, counts, farthest, visibility, denom, o
             out[b, i, bins + 1] = farthest[b, i] / visibility
 
 
-class Encoding:
+class Encoding(Component):
     """A fixed-size, permutation-invariant frame of each agent's range multiset.
 
-    Subclasses set ``name`` and ``params`` (the option names they read, beside ``n_agents``),
-    and give one frame per agent of a batch from the batch's range view (``frames``), with the
-    frame's bounds (``low``, ``high``, float32 ``(frame_size,)``). Registered by name in
-    ``OBSERVATIONS``: the ``obs_mode`` option. The history of ``history > 0`` is the engine's and
-    the same for every encoding (``History``).
+    The ``obs_mode`` option takes an instance (``obs_mode=MyEncoding(k=5)``: the parameters are
+    the constructor's) or the name of a class registered in ``OBSERVATIONS``, which
+    ``from_options`` builds from the options (reading the option fields it needs: ``sorted``
+    reads ``max_neighbors``, ``histogram`` reads ``bins``). A subclass sets ``name``, its frame's
+    bounds ``low`` and ``high`` (float32 ``(frame_size,)``: given to this constructor, or
+    properties) and gives one frame per agent of a batch from the batch's range view
+    (``frames``): what the agents sense, and nothing else. The history of ``history > 0`` is the
+    engine's and the same for every encoding (``History``).
     """
 
     name = "encoding"
-    params: tuple[str, ...] = ()
 
-    def __init__(self, n_agents: int, low: np.ndarray, high: np.ndarray):
-        self.n_agents = n_agents
+    def __init__(self, low: np.ndarray, high: np.ndarray):
         self.low = np.asarray(low, dtype=np.float32)
         self.high = np.asarray(high, dtype=np.float32)
 
+    @classmethod
+    def from_options(cls, options: Any) -> Encoding:
+        """The encoding of ``options`` (an ``EnvOptions``, or any object with the fields it
+        reads) when ``obs_mode`` names this class: ``cls()`` unless a subclass reads options."""
+        return cls()
+
     @property
     def frame_size(self) -> int:
+        """The numbers in one frame."""
         return self.low.size
 
     def frames(self, view: RangeView | SparseView, visibility: float) -> np.ndarray:
@@ -235,13 +246,29 @@ class SortedRanges(Encoding):
     then the neighbour count over ``n - 1`` (``M = max_neighbors``; the farthest ``M`` kept)."""
 
     name = "sorted"
-    params = ("max_neighbors",)
 
-    def __init__(self, n_agents: int, max_neighbors: int | None = None):
-        self.max_neighbors = n_agents - 1 if max_neighbors is None else max_neighbors
-        low = np.full(self.max_neighbors + 1, SENTINEL)
+    def __init__(self, max_neighbors: int):
+        self.max_neighbors = checks.integer("max_neighbors", max_neighbors, 1)
+
+    @classmethod
+    def from_options(cls, options):
+        return cls(options.max_neighbors)
+
+    # Bounds made when asked (once, for the spaces): the options check the memory a frame
+    # size needs before anything of that size is allocated.
+    @property
+    def frame_size(self) -> int:
+        return self.max_neighbors + 1
+
+    @property
+    def low(self) -> np.ndarray:
+        low = np.full(self.frame_size, SENTINEL, dtype=np.float32)
         low[-1] = 0.0
-        super().__init__(n_agents, low, np.ones_like(low))
+        return low
+
+    @property
+    def high(self) -> np.ndarray:
+        return np.ones(self.frame_size, dtype=np.float32)
 
     def frames(self, view, visibility):
         batch, n = view.farthest.shape
@@ -260,12 +287,25 @@ class RangeHistogram(Encoding):
     ``n - 1`` and ``d_max / V`` (``B = bins`` bins of width ``1 / B``, the last one closed)."""
 
     name = "histogram"
-    params = ("bins",)
 
-    def __init__(self, n_agents: int, bins: int = 16):
-        self.bins = bins
-        low = np.zeros(bins + 2)
-        super().__init__(n_agents, low, np.ones_like(low))
+    def __init__(self, bins: int = 16):
+        self.bins = checks.integer("bins", bins, 1)
+
+    @classmethod
+    def from_options(cls, options):
+        return cls(options.bins)
+
+    @property
+    def frame_size(self) -> int:
+        return self.bins + 2
+
+    @property
+    def low(self) -> np.ndarray:
+        return np.zeros(self.frame_size, dtype=np.float32)
+
+    @property
+    def high(self) -> np.ndarray:
+        return np.ones(self.frame_size, dtype=np.float32)
 
     def frames(self, view, visibility):
         batch, n = view.farthest.shape
@@ -287,7 +327,10 @@ OBSERVATIONS: dict[str, type[Encoding]] = {}
 
 
 def register_encoding(cls: type[Encoding]) -> type[Encoding]:
-    """Add an ``Encoding`` subclass to ``OBSERVATIONS`` under its ``name`` (a decorator too)."""
+    """Add an ``Encoding`` subclass to ``OBSERVATIONS`` under its ``name`` (a decorator too):
+    ``obs_mode="name"`` then builds it with ``cls.from_options(options)``."""
+    if not (isinstance(cls, type) and issubclass(cls, Encoding)):
+        raise ValueError(f"register_encoding takes an Encoding subclass, got {cls!r}")
     return checks.register(OBSERVATIONS, cls.name, cls, "encoding")
 
 
@@ -298,12 +341,14 @@ OBS_MODES = tuple(OBSERVATIONS)
 """The built-in encoding names (kept for older code; ``OBSERVATIONS`` is the registry)."""
 
 
-def make_encoding(mode: str, n_agents: int, **options) -> Encoding:
-    """The encoding ``mode`` for ``n_agents``, reading the options it names in ``params``."""
-    if mode not in OBSERVATIONS:
-        raise ValueError(f"mode must be one of {', '.join(map(repr, OBSERVATIONS))}; got {mode!r}")
-    cls = OBSERVATIONS[mode]
-    return cls(n_agents, **{k: options[k] for k in cls.params if options.get(k) is not None})
+def make_encoding(mode: str | Encoding, n_agents: int, **options) -> Encoding:
+    """The encoding ``mode`` (a name in ``OBSERVATIONS``, or an ``Encoding``, returned as it is)
+    for ``n_agents`` outside an environment: built by its ``from_options`` from ``options``
+    (``max_neighbors``, default ``n_agents - 1``; ``bins``, default 16; any others)."""
+    fields = {"n_agents": n_agents, "max_neighbors": n_agents - 1, "bins": 16}
+    fields.update({k: v for k, v in options.items() if v is not None})
+    return resolve("obs_mode", mode, OBSERVATIONS, Encoding,
+                   lambda cls: cls.from_options(SimpleNamespace(**fields)))  # fmt: skip
 
 
 def encode_frames(

@@ -1,16 +1,20 @@
 """Rewards: each a change over one round of a measured quantity, so a return telescopes.
 
-A reward is a ``Reward`` subclass registered by name in ``REWARDS``. It measures a quantity of a
-batch of swarms (``measure``: one value per swarm, or per agent when ``per_agent``); the engine
-hands each agent the change of that quantity over the round, so an episode's return is the final
-minus the initial value. Adding one is a class and a line here (``docs/extending.md``).
+A reward is a ``Reward``: the ``reward=`` option takes one (an instance) or the name of one
+registered in ``REWARDS``. It measures a quantity of a batch of swarms from one ``Context``
+(``measure``: one value per swarm, or per agent when ``per_agent``); the engine hands each agent
+the change of that quantity over the round, so an episode's return is the final minus the
+initial value. A reward that remembers something of the episode declares its own state
+(``new_state``, started by ``reset`` for the swarms that begin an episode): the engine keeps it
+in the swarms' state without knowing what it is. Adding one is a class (``docs/extending.md``).
 
 ================  =========  ======================================================================
 name              per agent  quantity
 ================  =========  ======================================================================
 ``diameter``      no         the normalised diameter: the largest pairwise range over V
 ``tree_stretch``  no         the mean length, in V, of the edges of the spanning tree of the
-                             initial graph (BFS from agent 0, ``metrics.spanning_tree``)
+                             initial graph (BFS from agent 0, ``metrics.spanning_tree``; the
+                             tree is the reward's own state)
 ``local``         yes        the agent's mean range, in V, to the neighbours visible at the time
                              (the neighbour set itself may grow between the two rounds)
 ================  =========  ======================================================================
@@ -18,61 +22,78 @@ name              per agent  quantity
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from swarm_env import checks
 from swarm_env.sim import metrics
-from swarm_env.sim.core import RangeView, SparseView
+from swarm_env.sim.core import SparseView
+from swarm_env.task.component import Component, Context
 
 __all__ = ["REWARDS", "Diameter", "LocalSpread", "Reward", "TreeStretch", "register_reward"]
 
 
-class Reward:
+class Reward(Component):
     """A measured quantity whose change over a round is the reward.
 
+    Subclasses set ``name`` and ``per_agent`` and give ``measure``; one with a state of its own
+    (something it remembers from the start of an episode) gives ``new_state`` and ``reset``
+    too. A reward is one object for every swarm: what differs per swarm is in that state.
+
     Attributes:
-        name: the ``reward=`` option that selects it.
-        per_agent: ``measure`` gives ``(batch, n)`` (each agent its own), else ``(batch,)``.
-        uses_tree: needs the spanning tree of the initial graph (the engine keeps it).
+        name: the ``reward=`` option that selects it once registered (``register_reward``).
+        per_agent: ``measure`` gives ``(b, n)`` (each agent its own), else ``(b,)``.
     """
 
     name = "reward"
     per_agent = False
-    uses_tree = False
 
-    def measure(
-        self,
-        positions: np.ndarray,
-        view: RangeView,
-        diameter: np.ndarray,
-        tree: np.ndarray | None,
-        visibility: float,
-    ) -> np.ndarray:
-        """The quantity for swarms ``positions`` ``(batch, n, dim)`` with their range ``view``
-        and normalised ``diameter`` ``(batch,)``, already computed by the engine."""
+    def new_state(self, num_swarms: int, options: Any) -> Any:
+        """This reward's own state for ``num_swarms`` swarms of the ``EnvOptions`` ``options``
+        (kept by the engine in ``SwarmState.reward_state``, copied with it; usually arrays,
+        batch-first); None (the default) for none."""
+        return None
+
+    def reset(self, ctx: Context) -> None:
+        """Start the episodes of the swarms of ``ctx`` (rows ``ctx.swarms`` of ``ctx.state``)
+        from their start (``ctx.positions``, ``ctx.view``). The default has nothing to do."""
+
+    def measure(self, ctx: Context) -> np.ndarray:
+        """The quantity for the swarms of ``ctx``: ``(b,)``, or ``(b, n)`` when ``per_agent``.
+        It may be an array the engine owns (the ``ctx.diameter`` itself): the engine copies it."""
         raise NotImplementedError
 
 
 class Diameter(Reward):
     name = "diameter"
 
-    def measure(self, positions, view, diameter, tree, visibility):
-        return diameter
+    def measure(self, ctx):
+        return ctx.diameter
 
 
 class TreeStretch(Reward):
-    name = "tree_stretch"
-    uses_tree = True
+    """Its state: the spanning tree of each swarm's initial graph, ``(B, n - 1, 2)`` edges."""
 
-    def measure(self, positions, view, diameter, tree, visibility):
-        return metrics.tree_lengths(positions, tree).mean(axis=1) / visibility
+    name = "tree_stretch"
+
+    def new_state(self, num_swarms, options):
+        return np.zeros((num_swarms, options.n_agents - 1, 2), dtype=np.int64)
+
+    def reset(self, ctx):
+        ctx.state[ctx.swarms] = metrics.spanning_tree(ctx.positions, ctx.visibility)
+
+    def measure(self, ctx):
+        tree = ctx.state[ctx.swarms]
+        return metrics.tree_lengths(ctx.positions, tree).mean(axis=1) / ctx.visibility
 
 
 class LocalSpread(Reward):
     name = "local"
     per_agent = True
 
-    def measure(self, positions, view, diameter, tree, visibility):
+    def measure(self, ctx):
+        view, visibility = ctx.view, ctx.visibility
         if isinstance(view, SparseView):  # large swarms: sums in neighbour order
             batch, n = view.n_neighbors.shape
             agent = np.repeat(np.arange(batch * n), view.n_neighbors.ravel())
@@ -87,7 +108,10 @@ REWARDS: dict[str, Reward] = {}
 
 
 def register_reward(reward: Reward) -> Reward:
-    """Add ``reward`` to ``REWARDS`` under its ``name`` (ValueError if the name is taken)."""
+    """Add ``reward`` (an instance) to ``REWARDS`` under its ``name`` (ValueError if the name is
+    taken); ``reward="name"`` then selects it."""
+    if not isinstance(reward, Reward):
+        raise ValueError(f"register_reward takes a Reward instance, got {reward!r}")
     return checks.register(REWARDS, reward.name, reward, "reward")
 
 
