@@ -32,6 +32,7 @@ import numpy as np
 from swarm_env import checks
 from swarm_env.options import LARGE_SWARM_SLOTS
 from swarm_env.sim.core import SparseView, random_directions
+from swarm_env.task.actions import VectorAction
 from swarm_env.task.observations import encode_frames
 
 __all__ = [
@@ -213,8 +214,14 @@ for _cls in (RandomDirection, Alpha, Ballistic, Tumble, Centroid, Stay):
     register_policy(_cls)
 
 
-def make_policy(name: str) -> Policy:
-    """A policy by name; ``alpha=0.25`` style sets alpha. ValueError naming the choices."""
+def make_policy(name: str | Policy) -> Policy:
+    """A policy by name (a fresh instance of the class registered in ``POLICIES``; ``alpha=0.25``
+    style sets alpha), or a ``Policy`` instance, returned as it is. ValueError naming the
+    choices."""
+    if isinstance(name, Policy):
+        return name
+    if not isinstance(name, str):
+        raise ValueError(f"a policy is a name or a Policy, got {name!r}")
     base, _, arg = name.partition("=")
     if base not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
@@ -279,9 +286,10 @@ def _train_hint() -> str:
     return extra_hint("train")
 
 
-def load_policy(spec: str) -> Policy:
+def load_policy(spec: str | Policy) -> Policy:
     """A baseline by name (``make_policy``), a shipped model by name (``any-n``, ``sparse-n10``:
-    ``shipped_models``) or a trained model from a path (``.zip`` or folder).
+    ``shipped_models``), a trained model from a path (``.zip`` or folder), or a ``Policy``
+    instance (returned as it is).
 
     A model goes to the loaders registered under the entry-point group ``POLICY_LOADERS``
     (``training`` registers ``ModelPolicy.load``, which unpickles nothing: weights and options
@@ -290,6 +298,8 @@ def load_policy(spec: str) -> Policy:
     the order of their names; one that raises ``UnknownPolicyFormat`` passes the path on.
     ValueError for an unknown name, when no loader is installed or none can read it.
     """
+    if isinstance(spec, Policy) or not isinstance(spec, str):
+        return make_policy(spec)
     label = None
     if not (spec.endswith(".zip") or "/" in spec):
         if spec.partition("=")[0] in POLICIES:
@@ -329,7 +339,7 @@ def load_policy(spec: str) -> Policy:
 
 def _check_env(policy: Policy, env) -> None:
     problems = []
-    if env.action_type != "vector":
+    if type(env.engine.action) is not VectorAction:
         problems.append(f"action_type='vector' (got {env.action_type!r})")
     if (policy.privileged or not policy.body_frame) and not env.compass:
         problems.append("compass=True (it acts in the world frame)")
