@@ -121,6 +121,7 @@ class SwarmState:
     spare_positions: np.ndarray | None = None
     _round: StepResult | None = None
     _spare_round: StepResult | None = None
+    _context: Context | None = None
 
     def next_round(self) -> StepResult:
         """The buffers a round writes its outputs into (allocated once, then reused)."""
@@ -137,6 +138,16 @@ class SwarmState:
                 self._spare_round = self._round
                 self._round = dataclasses.replace(self._round, positions=self.spare_positions)
         return self._round
+
+    def context(self, options: EnvOptions) -> Context:
+        """The ``Context`` of a round (every swarm), made once and then reused (a round is a hot
+        path): the engine sets what may change (``positions``, ``view``) before each use."""
+        if self._context is None:
+            self._context = Context(
+                self.positions, self.view, self.diameter, options.visibility, options, _ALL,
+                self.reward_state,
+            )  # fmt: skip
+        return self._context
 
     @property
     def num_swarms(self) -> int:
@@ -572,9 +583,10 @@ class Engine:
         result = self._advance(state, world, observe=True)
         state.beyond = self.out_of_bounds(state)
         vis, view = self.visibility, state.view
-        ctx = Context(
-            state.positions, view, state.diameter, vis, self.options, _ALL, state.reward_state
-        )
+        ctx = state.context(self.options)
+        ctx.positions, ctx.view, ctx.diameter, ctx.state = (
+            state.positions, view, state.diameter, state.reward_state,
+        )  # fmt: skip
         # A copy: a measure may be one of the state's arrays (the diameter), updated in place.
         measure = np.array(self.reward.measure(ctx))
         rewards = measure - state.measure
