@@ -3,9 +3,11 @@ an experiment with its own ``swarm-env`` subcommand, and a training algorithm.
 
     python examples/extending.py
 
-Each extension is a class (or function) and one registration; after it, the name works
-wherever the built-in ones do (``swarm_env.parallel_env(reward=...)``, the vector env, the
-studies, ``swarm-env train``). docs/extending.md says where each kind lives;
+A reward, an encoding, an action type or a topology is a class; an instance of it is an option
+value as it is (``swarm_env.parallel_env(obs_mode=Nearest(k=3))``), and after one registration
+its name works wherever the built-in names do (``reward="mean_degree"``, the vector env, the
+studies, YAML configs, ``swarm-env train``). None of them edits the package: the engine reads
+each through its interface. docs/extending.md says where each kind lives;
 ``tests/test_extending.py`` runs every one of them.
 """
 
@@ -22,7 +24,7 @@ from baselines.study import StudyConfig, run_topology_study
 from swarm_env.run import cli
 from swarm_env.run.results import write_json
 from swarm_env.task.actions import ActionType, register_action
-from swarm_env.task.observations import Encoding, register_encoding
+from swarm_env.task.observations import SENTINEL, Encoding, register_encoding
 from swarm_env.task.rewards import Reward, register_reward
 from swarm_env.task.topologies import Topology, register_topology
 
@@ -31,23 +33,45 @@ from swarm_env.task.topologies import Topology, register_topology
 class MeanDegree(Reward):
     name = "mean_degree"
 
-    def measure(self, positions, view, diameter, tree, visibility):
-        return view.n_neighbors.mean(axis=1)
+    def measure(self, ctx):
+        return ctx.view.n_neighbors.mean(axis=1)
 
 
-# -- an observation encoding: the nearest range and the neighbour count -------------------------
+# -- a reward with a state of its own: each agent's distance from where it started, in V --------
+class Displacement(Reward):
+    name = "displacement"
+    per_agent = True
+
+    def new_state(self, num_swarms, options):  # the starts, kept by the engine for each swarm
+        return np.zeros((num_swarms, options.n_agents, options.dim))
+
+    def reset(self, ctx):  # ctx.swarms: the rows of the swarms that start an episode
+        ctx.state[ctx.swarms] = ctx.positions
+
+    def measure(self, ctx):
+        moved = ctx.positions - ctx.state[ctx.swarms]
+        return np.sqrt((moved * moved).sum(axis=-1)) / ctx.visibility
+
+
+# -- an observation encoding with a parameter: the k nearest ranges, ascending, and the count ----
 class Nearest(Encoding):
     name = "nearest"
 
-    def __init__(self, n_agents: int):
-        super().__init__(n_agents, low=np.zeros(2), high=np.ones(2))
+    def __init__(self, k: int = 1):
+        self.k = k
+        super().__init__(low=np.r_[np.full(k, SENTINEL), 0.0], high=np.ones(k + 1))
 
-    def frames(self, view, visibility):
+    # By name (obs_mode="nearest") it is Nearest.from_options(options): Nearest(); a subclass
+    # could read an option field here instead (as "sorted" reads max_neighbors).
+
+    def frames(self, view, visibility):  # what the agents sense: here, all-pairs ranges
         batch, n = view.farthest.shape
-        ranges = np.where(view.visible, view.ranges, np.inf).min(axis=2)
-        nearest = np.where(view.n_neighbors > 0, ranges / visibility, 0.0)
-        count = view.n_neighbors / (n - 1.0)
-        return np.stack([nearest, count], axis=-1).astype(np.float32)
+        near = np.sort(np.where(view.visible, view.ranges / visibility, np.inf), axis=2)
+        out = np.full((batch, n, self.k + 1), SENTINEL, dtype=np.float32)
+        kept = min(self.k, n - 1)
+        out[..., :kept] = np.where(np.isfinite(near[..., :kept]), near[..., :kept], SENTINEL)
+        out[..., -1] = view.n_neighbors / (n - 1.0)
+        return out
 
 
 # -- an action type: one number, the fraction of the radius along the body x axis --------------
@@ -73,7 +97,7 @@ class Throttle(ActionType):
         return out
 
 
-# -- a topology: agents on a circle, neighbours 0.8 V apart -------------------------------------
+# -- a topology: agents on a circle, neighbours ``spacing`` V apart -----------------------------
 @dataclass(frozen=True)
 class Ring(Topology):
     spacing: float = 0.8
@@ -169,6 +193,8 @@ def register_all() -> None:
 
     if "mean_degree" not in REWARDS:
         register_reward(MeanDegree())
+    if "displacement" not in REWARDS:
+        register_reward(Displacement())
     if "nearest" not in OBSERVATIONS:
         register_encoding(Nearest)
     if "throttle" not in ACTIONS:
@@ -187,6 +213,26 @@ def register_all() -> None:
         )
 
 
+def instances() -> dict:
+    """The new encoding, reward and topology given as instances: no registration needed."""
+    return {"obs_mode": Nearest(k=3), "reward": Displacement(), "topology": Ring(spacing=0.6)}
+
+
+def vec_env_returns(num_swarms: int = 4, rounds: int = 10) -> np.ndarray:
+    """The same components in the SB3 vector env (``num_swarms * n_agents`` slots): each slot's
+    return over ``rounds`` rounds of full-radius moves along the body x axis."""
+    from swarm_env.envs.sb3 import make_vec_env
+
+    vec = make_vec_env(num_swarms, n_agents=8, max_cycles=rounds, **instances())
+    vec.seed(0)
+    vec.reset()
+    total = np.zeros(vec.num_envs)
+    for _ in range(rounds):
+        _, rewards, _, _ = vec.step(np.tile([1.0, 0.0], (vec.num_envs, 1)))
+        total += rewards
+    return total
+
+
 def main() -> None:
     register_all()
     env = swarm_env.parallel_env(
@@ -203,6 +249,15 @@ def main() -> None:
     print(f"observation of agent_0: {obs['agent_0'].tolist()}")
     print(f"return (change of mean degree): {total:+.3f}")
     print(f"edges lost: {info['edges_lost']}, connected: {info['connected']}")
+    env = swarm_env.parallel_env(n_agents=8, max_cycles=20, **instances())
+    obs, _ = env.reset(seed=0)
+    print(f"Nearest(k=3) of agent_0 at the start: {np.round(obs['agent_0'], 3).tolist()}")
+    try:
+        returns = vec_env_returns()
+    except ImportError:  # the vector env needs the train extra (Stable-Baselines3)
+        returns = None
+    if returns is not None:
+        print(f"vector env, mean displacement after 10 rounds: {returns.mean():.3f} V")
     spread = spread_by_size("circling", (6, 12), runs=10, rounds=100, seed=0)
     print("circling, median final diameter: " + ", ".join(
         f"N = {n}: {d:.3f} V" for n, d in spread["median"].items()))  # fmt: skip

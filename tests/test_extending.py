@@ -31,7 +31,8 @@ def ext():
     from swarm_env.task.topologies import TOPOLOGIES
     from training.model_file import ALGORITHMS
 
-    for registry, name in ((REWARDS, "mean_degree"), (OBSERVATIONS, "nearest"),
+    for registry, name in ((REWARDS, "mean_degree"), (REWARDS, "displacement"),
+                           (OBSERVATIONS, "nearest"),
                            (ACTIONS, "throttle"), (TOPOLOGIES, "ring"), (POLICIES, "circling"),
                            (ALGORITHMS, "counting_ppo")):  # fmt: skip
         registry.pop(name, None)
@@ -64,6 +65,77 @@ def test_a_registered_encoding_observes_what_it_says(ext):
     np.fill_diagonal(dist, np.inf)
     assert obs["agent_2"][0] == pytest.approx(dist[2].min(), rel=1e-6)
     assert all(env.observation_space(a).contains(o) for a, o in obs.items())
+
+
+def test_an_encoding_with_its_own_parameter_is_an_instance(ext):
+    env = swarm_env.parallel_env(n_agents=6, topology="dense", obs_mode=ext.Nearest(k=3))
+    obs, _ = env.reset(seed=1)
+    assert env.observation_space("agent_0").shape == (4,)
+    pos = env.positions
+    dist = np.sort(np.linalg.norm(pos[:, None] - pos[None], axis=-1), axis=1)[:, 1:]
+    np.testing.assert_allclose(obs["agent_2"][:3], dist[2, :3], rtol=1e-6)
+    assert all(env.observation_space(a).contains(o) for a, o in obs.items())
+    # Named, it is built by Nearest.from_options: the default k = 1.
+    named = swarm_env.parallel_env(n_agents=6, topology="dense", obs_mode="nearest")
+    assert named.observation_space("agent_0").shape == (2,)
+
+
+def test_a_reward_with_its_own_state_is_one_class(ext):
+    env = swarm_env.parallel_env(n_agents=8, topology="sparse", reward=ext.Displacement())
+    env.reset(seed=2)
+    start = env.positions.copy()
+    rng = np.random.default_rng(0)
+    total = np.zeros(8)
+    for _ in range(5):
+        _, rewards, _, _, _ = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
+        total += [rewards[a] for a in env.possible_agents]
+    # The return telescopes: each agent's distance from its own start, kept by the reward.
+    np.testing.assert_allclose(total, np.linalg.norm(env.positions - start, axis=1), atol=1e-12)
+    assert env.engine.reward.new_state(3, env.options).shape == (3, 8, 2)
+    env.reset(seed=3)  # a new episode restarts the reward's state
+    _, rewards, _, _, _ = env.step({a: np.zeros(2) for a in env.agents})
+    assert all(r == 0.0 for r in rewards.values())
+
+
+def test_the_new_components_run_in_the_vector_env(ext):
+    pytest.importorskip("stable_baselines3")
+    returns = ext.vec_env_returns(num_swarms=3, rounds=6)
+    assert returns.shape == (24,) and np.all(returns > 0)  # every agent moved off its start
+    from swarm_env.envs.sb3 import make_vec_env
+
+    vec = make_vec_env(2, n_agents=8, **ext.instances())
+    assert vec.observation_space.shape == (4,)
+    vec.seed(0)
+    obs = vec.reset()
+    assert obs.shape == (16, 4)
+    np.testing.assert_allclose(obs[:, :2], 0.6, rtol=1e-6)  # Ring(spacing=0.6): two at 0.6 V
+
+
+def test_components_given_as_instances_equal_their_names(ext):
+    """The built-in classes as instances give the bits of their names (the same rules)."""
+    from swarm_env.task.actions import DiscreteAction
+    from swarm_env.task.observations import RangeHistogram
+    from swarm_env.task.rewards import TreeStretch
+    from swarm_env.task.topologies import TOPOLOGIES
+
+    named = swarm_env.parallel_env(
+        n_agents=7, topology="medium", obs_mode="histogram", bins=5, action_type="discrete",
+        n_directions=6, reward="tree_stretch",
+    )  # fmt: skip
+    given = swarm_env.parallel_env(
+        n_agents=7, topology=TOPOLOGIES["medium"], obs_mode=RangeHistogram(5),
+        action_type=DiscreteAction(2, 6), reward=TreeStretch(),
+    )  # fmt: skip
+    a, _ = named.reset(seed=4)
+    b, _ = given.reset(seed=4)
+    rng = np.random.default_rng(1)
+    for _ in range(8):
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])
+        act = {k: int(rng.integers(7)) for k in a}
+        a, ra, *_ = named.step(act)
+        b, rb, *_ = given.step(act)
+        assert ra == rb
 
 
 def test_a_registered_action_type_and_topology_drive_the_vector_batch(ext):
