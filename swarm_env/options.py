@@ -30,9 +30,10 @@ from swarm_env import checks
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.sim.core import uses_grid, validate_visibility
 from swarm_env.sim.dynamics import NOISE_MODELS, Dynamics
-from swarm_env.task.actions import ACTIONS
-from swarm_env.task.observations import OBSERVATIONS
-from swarm_env.task.rewards import REWARDS
+from swarm_env.task.actions import ACTIONS, ActionType
+from swarm_env.task.component import resolve
+from swarm_env.task.observations import OBSERVATIONS, Encoding
+from swarm_env.task.rewards import REWARDS, Reward
 from swarm_env.task.topologies import (
     SAMPLINGS,
     TOPOLOGIES,
@@ -41,7 +42,7 @@ from swarm_env.task.topologies import (
     get_topology,
 )
 
-__all__ = ["LARGE_SWARM_SLOTS", "MIXED", "EnvOptions", "Option", "option"]
+__all__ = ["LARGE_SWARM_SLOTS", "MIXED", "Components", "EnvOptions", "Option", "option"]
 
 MIXED = "mixed"
 """The ``topology`` that draws one of the possible named classes per episode."""
@@ -120,6 +121,36 @@ def option(default: Any, help: str, **bounds: Any) -> Any:
     return field(default=default, metadata={"option": Option(help, **bounds)})
 
 
+def _component(registry: dict, base: type):
+    """The declared check of a component option: an instance of ``base`` as it is, else a name
+    of ``registry`` (read when checked: names registered later count); ``__post_init__``
+    resolves both, once."""
+
+    def check(name: str, value: Any) -> Any:
+        resolve(name, value, registry, base)  # ValueError naming the choices and the base
+        return value
+
+    return check
+
+
+@dataclass(frozen=True)
+class Components:
+    """The components of an episode, resolved once from the options: what the engine uses.
+
+    Attributes:
+        topologies: the classes a start is drawn from (one; several for ``"mixed"``), each
+            drawing its candidates by the ``sampling`` option.
+        encoding: the observation encoding (``obs_mode``).
+        action: the action type (``action_type``), for the options' ``dim``.
+        reward: the reward (``reward``).
+    """
+
+    topologies: tuple[Topology, ...]
+    encoding: Encoding
+    action: ActionType
+    reward: Reward
+
+
 @dataclass(frozen=True)
 class EnvOptions:
     """Every option of an episode, each declared once with its help text and bounds.
@@ -127,7 +158,14 @@ class EnvOptions:
     Build with ``EnvOptions.from_kwargs(**kwargs)`` (validates) or ``EnvOptions()`` (defaults);
     ``max_neighbors`` is resolved (``None`` becomes ``n_agents - 1``). ``EnvOptions.help(name)``
     and ``EnvOptions.declaration(name)`` are what the environment's signature and docstring,
-    the CLI flags and the training configs read; ``band`` and ``dynamics`` are derived.
+    the CLI flags and the training configs read; ``band``, ``dynamics`` and ``components``
+    are derived.
+
+    The components (``topology``, ``obs_mode``, ``action_type``, ``reward``) are each a
+    registered name or an instance (a ``Topology``, an ``Encoding``, an ``ActionType`` for the
+    options' ``dim``, a ``Reward``); the fields keep what was given (names stay names, for YAML
+    and the command line) and ``components`` holds them resolved, once. Options compare equal
+    when their fields do (instances by class and parameters, so a pickled copy is equal).
     """
 
     n_agents: int = option(10, "number of agents", low=2)
@@ -151,7 +189,12 @@ class EnvOptions:
         check=lambda _, value: check_sampling(value),
     )
     max_cycles: int = option(200, "rounds before truncation", low=1)
-    obs_mode: str = option("sorted", "the observation encoding", choices=OBSERVATIONS)
+    obs_mode: str | Encoding = option(
+        "sorted",
+        "the observation encoding: a name of OBSERVATIONS or an Encoding",
+        choices=OBSERVATIONS,
+        check=_component(OBSERVATIONS, Encoding),
+    )
     max_neighbors: int | None = option(
         None,
         "range slots of 'sorted', in [1, max(n_agents - 1, 1024)] (None: n_agents - 1, at most "
@@ -160,10 +203,20 @@ class EnvOptions:
     )
     bins: int = option(16, "range bins of 'histogram'", low=1)
     history: int = option(0, "frames and own requests remembered", low=0)
-    action_type: str = option("vector", "the action type", choices=ACTIONS)
+    action_type: str | ActionType = option(
+        "vector",
+        "the action type: a name of ACTIONS or an ActionType (for the options' dim)",
+        choices=ACTIONS,
+        check=_component(ACTIONS, ActionType),
+    )
     n_directions: int = option(8, "headings of 'discrete'", low=1)
     compass: bool = option(False, "True puts every body frame on the world frame", check=flag)
-    reward: str = option("diameter", "the reward", choices=REWARDS)
+    reward: str | Reward = option(
+        "diameter",
+        "the reward: a name of REWARDS or a Reward",
+        choices=REWARDS,
+        check=_component(REWARDS, Reward),
+    )
     band_margin: float = option(
         DEFAULT_BAND.margin,
         "the tolerance band's margin, subtracted from every radius (units of V)",
@@ -210,13 +263,14 @@ class EnvOptions:
     )
     band: ToleranceBand = field(init=False, repr=False, compare=False)
     dynamics: Dynamics = field(init=False, repr=False, compare=False)
+    components: Components = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: the checked values replace the given ones
         for f in dataclasses.fields(self):  # the declared bounds, in declaration order
             if f.init:
                 set_(self, f.name, f.metadata["option"].validate(f.name, getattr(self, f.name)))
-        self.topologies()  # checks the topology and that it can hold n_agents
+        topologies = tuple(self._topologies())  # checks the topology and that it holds n_agents
         slots = self.max_neighbors
         if slots is None:  # every neighbour in a small swarm, the farthest 64 in a large one
             slots = self.n_agents - 1
@@ -225,7 +279,17 @@ class EnvOptions:
         # More slots than neighbours pad every frame: one frame size for swarms of several sizes.
         top = max(self.n_agents - 1, MAX_PADDED_SLOTS)
         set_(self, "max_neighbors", checks.integer("max_neighbors", slots, 1, top))
-        ACTIONS[self.action_type].check_dim(self.dim)
+        # After max_neighbors and bins, which a registered encoding may read (building one
+        # allocates nothing of its frame's size: the memory is checked below).
+        encoding = resolve("obs_mode", self.obs_mode, OBSERVATIONS, Encoding, self._build)
+        action = resolve("action_type", self.action_type, ACTIONS, ActionType, self._build)
+        type(action).check_dim(self.dim)
+        if action.dim != self.dim:
+            raise ValueError(
+                f"action_type {action!r} acts in dim = {action.dim}, the options' dim is {self.dim}"
+            )
+        reward = resolve("reward", self.reward, REWARDS, Reward)
+        set_(self, "components", Components(topologies, encoding, action, reward))
         try:
             band = ToleranceBand(margin=self.band_margin, lock=self.band_lock)
         except ValueError as err:
@@ -242,10 +306,15 @@ class EnvOptions:
             )
         self.check_memory()
 
+    def _build(self, cls: type) -> Any:
+        """A registered component class built from these options (``cls.from_options``)."""
+        return cls.from_options(self)
+
     def observation_size(self) -> int:
-        """The length of one agent's observation: ``history + 1`` frames (``max_neighbors + 1``
-        numbers for ``sorted``, ``bins + 2`` for ``histogram``) and ``history`` past requests."""
-        frame = self.max_neighbors + 1 if self.obs_mode == "sorted" else self.bins + 2
+        """The length of one agent's observation: ``history + 1`` frames of the encoding
+        (``max_neighbors + 1`` numbers for ``sorted``, ``bins + 2`` for ``histogram``) and
+        ``history`` past requests."""
+        frame = self.components.encoding.frame_size
         return frame * (self.history + 1) + self.history * self.dim
 
     def memory(self) -> int:
@@ -266,8 +335,10 @@ class EnvOptions:
         what = f"an environment of n_agents={self.n_agents}"
         if self.obs_mode == "histogram":
             what += f", bins={self.bins}"
-        else:
+        elif self.obs_mode == "sorted":
             what += f", max_neighbors={self.max_neighbors}"
+        else:
+            what += f", obs_mode={self.obs_mode!r} ({self.components.encoding.frame_size} a frame)"
         check_fits(self.memory(), what + f" and history={self.history}")
 
     @classmethod
@@ -334,7 +405,7 @@ class EnvOptions:
         values.update(changes)
         return type(self).from_kwargs(**values)
 
-    def topologies(self) -> list[Topology]:
+    def _topologies(self) -> list[Topology]:
         """The classes a start is drawn from: one, or every named class that can hold
         ``n_agents`` for ``"mixed"`` (one drawn uniformly per episode), each drawing its
         candidates by ``sampling``."""
