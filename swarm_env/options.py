@@ -105,14 +105,14 @@ class Option:
         return value
 
     def accepts(self) -> str:
-        """What the generic bounds accept, in words ("" where a ``check`` of its own decides and
-        ``help`` says what it accepts)."""
+        """What the generic bounds accept, in words: the ``choices`` where there are some, else ""
+        where a ``check`` of its own decides (``help`` says what it accepts)."""
+        if self.choices is not None:  # the names, also where a check of its own decides
+            return "one of " + ", ".join(map(repr, self.choices))
         if self.check is not None:
             return ""
         if self.low is not None:
             return f"an integer >= {self.low}"
-        if self.choices is not None:
-            return "one of " + ", ".join(map(repr, self.choices))
         return ""
 
 

@@ -146,7 +146,10 @@ def test_integer_bounds_come_from_the_declaration(name):
 @pytest.mark.parametrize("name", ["obs_mode", "action_type", "reward", "noise_model"])
 def test_choices_come_from_the_declaration(name):
     choices = ", ".join(map(repr, EnvOptions.declaration(name).choices))
-    with pytest.raises(ValueError, match=re.escape(f"{name} must be one of {choices}; got 'x'")):
+    # A component option also names the base class an instance may have.
+    with pytest.raises(
+        ValueError, match=re.escape(f"{name} must be one of {choices}") + ".*got 'x'$"
+    ):
         EnvOptions(**{name: "x"})
 
 
