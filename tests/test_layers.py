@@ -1,26 +1,93 @@
-"""The layers point one way and no module imports itself back: read from the source's imports.
+"""The house's floors: every import points to the same or a lower floor, and none closes a cycle.
 
-``swarm_env`` (the environment) imports nothing of ``baselines`` or ``training``; ``baselines``
-(the paper's experiments and reference policies) nothing of ``training``; and the graph of
-imports between the project's modules has no cycle. Every import counts, those inside functions
-too (they are arrows all the same, only later). A module that only re-exports a moved one for
-older code, with a DeprecationWarning, is listed in ``SHIMS`` with the one arrow it may have.
+Read from the source's imports: every import counts, those inside functions too (they are arrows
+all the same, only later). The floors, lowest first (``FLOORS``):
+
+0. ``swarm_env.checks``, ``swarm_env.memory``, ``swarm_env.install``: helpers with no model in them
+1. ``swarm_env.sim``: the model (shielded step, kernels, grid, band, dynamics, metrics, reference)
+2. ``swarm_env.task``: the episode's components (actions, observations, rewards, topologies)
+3. ``swarm_env.options``, ``swarm_env.engine``: the rules of an episode for ``B`` swarms
+4. ``swarm_env.envs``: the adapters (PettingZoo, the numpy batch, SB3, rendering)
+5. ``swarm_env.run``: what every experiment shares (results, workers, bench, the CLI shell)
+6. ``swarm_env`` itself (``swarm_env/__init__.py``, the public names): nothing in the package
+   imports from it, so it is the top of ``swarm_env``
+7. ``baselines``: the paper's experiments and reference policies
+8. ``training``: the SB3 and RLlib pipelines
+
+Modules on one floor may import each other (the cycle test keeps that honest). A new module of
+``swarm_env`` must be placed on a floor here, and the top of ``swarm_env`` holds at most eight
+modules: the rest belongs in a subpackage.
 """
 
 from __future__ import annotations
 
 import ast
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("swarm_env", "baselines", "training")
-RANK = {"swarm_env": 0, "baselines": 1, "training": 2}
-SHIMS = {
-    # old path -> the module it forwards to (and may import, lazily)
-    "baselines.study": "baselines.study",
-}
+FLOORS: tuple[tuple[str, ...], ...] = (
+    ("swarm_env.checks", "swarm_env.memory", "swarm_env.install"),
+    ("swarm_env.sim",),
+    ("swarm_env.task",),
+    ("swarm_env.options", "swarm_env.engine"),
+    ("swarm_env.envs",),
+    ("swarm_env.run",),
+    ("swarm_env",),
+    ("baselines",),
+    ("training",),
+)
+TOP_MODULES_AT_MOST = 8
+
+
+def floor_of(module: str, floors: Iterable[Iterable[str]] = FLOORS) -> int | None:
+    """The floor of ``module``: that of the longest listed name equal to it or a package above it
+    (``swarm_env`` names only the package root; its modules are listed one by one), else None."""
+    best, best_len = None, -1
+    for rank, names in enumerate(floors):
+        for name in names:
+            inside = module.startswith(name + ".") and name != "swarm_env"
+            if (module == name or inside) and len(name) > best_len:
+                best, best_len = rank, len(name)
+    return best
+
+
+def upward_arrows(
+    graph: Mapping[str, Iterable[str]], floor: Callable[[str], int | None] = floor_of
+) -> list[tuple[str, str]]:
+    """Every import ``(importer, imported)`` of ``graph`` that runs up a floor."""
+    return sorted(
+        (name, target)
+        for name, targets in graph.items()
+        for target in targets
+        if floor(target) > floor(name)
+    )
+
+
+def cycles(graph: Mapping[str, Iterable[str]]) -> list[list[str]]:
+    """The cycles a depth-first search of ``graph`` meets (a back edge closes one)."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+    found = []
+
+    def visit(node: str) -> None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                found.append(stack[stack.index(nxt) :] + [nxt])
+            elif nxt not in state:
+                visit(nxt)
+        stack.pop()
+        state[node] = 2
+
+    for node in sorted(graph):
+        if node not in state:
+            visit(node)
+    return found
 
 
 def module_name(path: Path) -> str:
@@ -71,45 +138,72 @@ def imports_of(name: str, path: Path) -> set[str]:
 GRAPH = {name: imports_of(name, path) for name, path in MODULES.items()}
 
 
+def test_every_module_has_a_floor():
+    unplaced = sorted(name for name in MODULES if floor_of(name) is None)
+    assert not unplaced, f"place these modules on a floor in FLOORS: {unplaced}"
+
+
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_imports_point_down(name):
-    rank = RANK[name.split(".")[0]]
-    upward = sorted(
-        target
-        for target in GRAPH[name]
-        if RANK[target.split(".")[0]] > rank and SHIMS.get(name) != target
-    )
-    assert not upward, f"{name} imports a higher layer: {upward}"
+    upward = [target for _, target in upward_arrows({name: GRAPH[name]})]
+    assert not upward, f"{name} (floor {floor_of(name)}) imports a higher floor: {upward}"
+
+
+def test_nothing_in_swarm_env_imports_the_package_root():
+    # ``from swarm_env import checks`` names the module ``swarm_env.checks``; ``from swarm_env
+    # import parallel_env`` names the root, whose names are for users (use the defining module).
+    inside = sorted(n for n, t in GRAPH.items() if n.startswith("swarm_env.") and "swarm_env" in t)
+    assert not inside, f"import from the defining module, not the package root: {inside}"
+
+
+def test_at_most_eight_modules_at_the_top_of_swarm_env():
+    top = sorted(p.name for p in (ROOT / "swarm_env").glob("*.py"))
+    assert len(top) <= TOP_MODULES_AT_MOST, f"{len(top)} modules at the top of swarm_env: {top}"
 
 
 def test_no_import_cycles():
-    # Depth-first search over the module graph; a back edge is a cycle.
-    state: dict[str, int] = {}
-    stack: list[str] = []
-    cycles = []
-
-    def visit(node: str) -> None:
-        state[node] = 1
-        stack.append(node)
-        for nxt in sorted(GRAPH[node]):
-            if state.get(nxt) == 1:
-                cycles.append(stack[stack.index(nxt) :] + [nxt])
-            elif nxt not in state:
-                visit(nxt)
-        stack.pop()
-        state[node] = 2
-
-    for node in sorted(GRAPH):
-        if node not in state:
-            visit(node)
-    assert not cycles, "import cycles: " + "; ".join(" -> ".join(c) for c in cycles)
+    found = cycles(GRAPH)
+    assert not found, "import cycles: " + "; ".join(" -> ".join(c) for c in found)
 
 
 def test_the_graph_is_read_from_the_source():
     # The checker itself: known arrows are found, lazy ones included.
     assert "swarm_env.sim.core" in GRAPH["swarm_env.engine"]
     assert "swarm_env.engine" in GRAPH["swarm_env.envs.pettingzoo"]
+    assert "swarm_env.envs.sb3" in GRAPH["swarm_env.run.bench"]  # inside a function
     assert any(t.startswith("baselines") for t in GRAPH["training.train"])
+
+
+def test_the_floors_rank_as_listed():
+    assert floor_of("swarm_env.checks") == 0
+    assert floor_of("swarm_env.sim.kernels.shield") == 1
+    assert floor_of("swarm_env.task.rewards") == 2
+    assert floor_of("swarm_env.engine") == floor_of("swarm_env.options") == 3
+    assert floor_of("swarm_env.envs.sb3.callbacks") == 4
+    assert floor_of("swarm_env.run.cli") == 5
+    assert floor_of("swarm_env") == 6
+    assert floor_of("baselines.leaderboard") == 7
+    assert floor_of("training.shipped") == 8
+    assert floor_of("swarm_env.newmodule") is None  # a new top-level module must be placed
+
+
+def test_a_planted_upward_arrow_or_cycle_is_caught():
+    # The checks themselves, on a graph with one arrow up each way and one cycle.
+    planted = {
+        "swarm_env.sim.core": {"swarm_env.sim.band", "swarm_env.engine"},  # sim -> engine: up
+        "swarm_env.task.rewards": {"swarm_env.sim.metrics"},  # down: fine
+        "swarm_env.envs.batch": {"swarm_env"},  # an adapter importing the package root: up
+        "baselines.policies": {"swarm_env", "training.model_policy"},  # one fine, one up
+        "swarm_env.sim.band": set(),
+    }
+    assert upward_arrows(planted) == [
+        ("baselines.policies", "training.model_policy"),
+        ("swarm_env.envs.batch", "swarm_env"),
+        ("swarm_env.sim.core", "swarm_env.engine"),
+    ]
+    assert cycles(planted) == []
+    planted["swarm_env.sim.band"] = {"swarm_env.sim.core"}  # same floor, but a cycle
+    assert cycles(planted) == [["swarm_env.sim.band", "swarm_env.sim.core", "swarm_env.sim.band"]]
 
 
 def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():

@@ -120,11 +120,9 @@ def bench_parallel_env(n: int = 10, steps: int = 20_000) -> dict:
     """``swarm_env.parallel_env`` through the full Parallel dict API with random actions drawn
     in advance (sampling ``action_space`` each step would time gymnasium, not the env); episodes
     run until absorbing and are reset inside the timed loop. One row."""
-    import swarm_env
+    from swarm_env.envs.pettingzoo import parallel_env
 
-    rate = env_steps_per_second(
-        lambda: swarm_env.parallel_env(n_agents=n, max_cycles=10 * steps), steps, 0
-    )
+    rate = env_steps_per_second(lambda: parallel_env(n_agents=n, max_cycles=10 * steps), steps, 0)
     return env_row("parallel_env", n, rate)
 
 
@@ -300,12 +298,12 @@ def bench_large_env(component: str, n: int, swarms: int, seconds: float = 1.5) -
     from ``geometric`` starts with ``histogram`` observations (``max_cycles=200``), random
     actions drawn in advance, episodes reset inside the timed loop. One row (None for the vector
     env without Stable-Baselines3)."""
-    import swarm_env
+    from swarm_env.envs.pettingzoo import parallel_env
 
     options = {"n_agents": n, "topology": "geometric", "obs_mode": "histogram", "max_cycles": 200}
     rng = np.random.default_rng(0)
     if component == "parallel_env":
-        env = swarm_env.parallel_env(**options)
+        env = parallel_env(**options)
         env.reset(seed=0)
         actions = [
             {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents}
