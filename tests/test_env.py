@@ -298,7 +298,7 @@ def test_action_types_map_to_the_documented_requests():
 
 def test_discrete_headings_in_3d_are_unit_and_spread():
     env = swarm_env.parallel_env(dim=3, action_type="discrete", n_directions=12)
-    table = env._decoder.table
+    table = env.engine.action.table
     assert np.array_equal(table[0], np.zeros(3))
     np.testing.assert_allclose(np.linalg.norm(table[1:], axis=1), 1.0)
     np.testing.assert_allclose(table[1:].mean(axis=0), 0.0, atol=0.1)
@@ -593,7 +593,7 @@ def test_aec_refuses_a_bad_action_at_its_own_turn():
     for _ in range(10):
         twin.step(good_action)
     assert np.array_equal(aec.unwrapped.positions, twin.unwrapped.positions)
-    assert aec.unwrapped._cycle == 1
+    assert aec.unwrapped.cycle == 1
 
 
 def test_batched_encodings_are_the_environments_observations():

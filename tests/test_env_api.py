@@ -174,10 +174,10 @@ def test_bad_argument_values_are_value_errors(options, message):
 
 def test_mixed_uses_only_possible_classes():
     env = swarm_env.parallel_env(topology="mixed", n_agents=3)
-    names = {t.name for t in env._topologies}
+    names = {t.name for t in env.engine.topologies}
     # A connected graph on 3 agents has density >= 2/3: above medium's and sparse's windows.
     assert names == {"complete", "path", "dense"}
-    assert {t.name for t in swarm_env.parallel_env(topology="mixed")._topologies} == {
+    assert {t.name for t in swarm_env.parallel_env(topology="mixed").engine.topologies} == {
         "complete",
         "path",
         "sparse",

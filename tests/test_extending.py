@@ -49,7 +49,7 @@ def test_a_registered_reward_is_the_change_of_its_measure(ext):
     env = swarm_env.parallel_env(n_agents=8, topology="sparse", reward="mean_degree")
     env.reset(seed=3)
     rng = np.random.default_rng(0)
-    degree = lambda: env.engine.range_view(env._state.positions).n_neighbors.mean()  # noqa: E731
+    degree = lambda: env.engine.range_view(env.positions[None]).n_neighbors.mean()  # noqa: E731
     before = degree()
     _, rewards, _, _, _ = env.step({a: rng.uniform(-1, 1, 2) for a in env.agents})
     assert rewards["agent_0"] == pytest.approx(degree() - before, abs=1e-12)

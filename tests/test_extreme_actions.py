@@ -291,7 +291,7 @@ def check_round(batch: SwarmBatch, actions: np.ndarray, seed: int) -> None:
     state, engine = batch.swarms, batch.engine
     before = state.positions.copy()
     if engine.dynamics.exact:
-        bound = engine._view(before).radius.copy()
+        bound = engine.range_view(before).radius.copy()
     elif engine.dynamics.shield:
         bound = state.view.radius.copy()  # the robust radius of the measured ranges
     else:
@@ -392,7 +392,7 @@ def test_aec_env_projects_huge_actions():
         env.step(next(rows))
     positions = env.unwrapped.positions
     assert np.isfinite(positions).all()
-    assert env.unwrapped._cycle == 1
+    assert env.unwrapped.cycle == 1
     assert env.infos["agent_0"]["edges_lost"] == 0
 
 
@@ -466,22 +466,22 @@ def test_a_refused_batch_step_changes_nothing(mode):
 def test_a_refused_parallel_or_aec_step_changes_nothing():
     env = swarm_env.parallel_env(n_agents=8, topology="sparse", range_noise=0.05)
     env.reset(seed=3)
-    snap, agents = snapshot(env._state), list(env.agents)
+    snap, agents = snapshot(env.swarms), list(env.agents)
     actions = {a: np.zeros(2) for a in env.agents}
     actions["agent_5"] = np.array([np.inf, 1.0])
     with pytest.raises(ValueError, match="agent 'agent_5' must be finite"):
         env.step(actions)
-    assert_unchanged(env._state, snap)
+    assert_unchanged(env.swarms, snap)
     assert env.agents == agents
     aec = swarm_env.env(n_agents=8, topology="sparse", shield=False)
     aec.reset(seed=3)
     inner = aec.unwrapped
-    snap = snapshot(inner._state)
+    snap = snapshot(inner.swarms)
     aec.step(np.array([BIG, BIG]))
     with pytest.raises(ValueError, match="agent 'agent_1' must be finite"):
         aec.step(np.array([np.nan, 0.0]))
     assert aec.agent_selection == "agent_1"
-    assert_unchanged(inner._state, snap)
+    assert_unchanged(inner.swarms, snap)
 
 
 def test_the_vector_env_names_the_shape_it_expects():

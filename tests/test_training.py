@@ -144,7 +144,7 @@ def test_histogram_model_observes_as_the_env(tmp_path):
         np.testing.assert_array_equal(
             policy.observation[0], np.stack([obs[a] for a in env.possible_agents])
         )
-        actions = {a: int(np.argmax(np.all(np.isclose(env._decoder.table, r), 1)))
+        actions = {a: int(np.argmax(np.all(np.isclose(env.engine.action.table, r), 1)))
                    for a, r in zip(env.possible_agents, requests, strict=True)}  # fmt: skip
         obs, *_ = env.step(actions)
 

@@ -253,16 +253,16 @@ class RangeOnlyDispersion(ParallelEnv):
         self._state.rngs[0] = rng
 
     @property
-    def _topologies(self):
-        return self.engine.topologies
-
-    @property
-    def _decoder(self):
-        return self.engine.action
-
-    @property
-    def _cycle(self) -> int:
+    def cycle(self) -> int:
+        """Rounds stepped since the last reset (the AEC env counts a round when its last
+        agent acts)."""
         return int(self._state.cycle[0])
+
+    @property
+    def swarms(self) -> SwarmState:
+        """The engine's state of this env's one swarm (``swarm_env.engine.SwarmState``, a batch
+        of one): the live arrays, not copies, as ``SwarmBatch.swarms``; read, do not write."""
+        return self._state
 
     # -- spaces ---------------------------------------------------------------------------
 

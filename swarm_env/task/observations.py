@@ -37,7 +37,6 @@ from swarm_env.sim.simd import LANES, outrank
 
 __all__ = [
     "OBSERVATIONS",
-    "OBS_MODES",
     "SENTINEL",
     "Encoding",
     "History",
@@ -293,9 +292,6 @@ def register_encoding(cls: type[Encoding]) -> type[Encoding]:
 
 for _cls in (SortedRanges, RangeHistogram):
     register_encoding(_cls)
-
-OBS_MODES = tuple(OBSERVATIONS)
-"""The built-in encoding names (kept for older code; ``OBSERVATIONS`` is the registry)."""
 
 
 def make_encoding(mode: str, n_agents: int, **options) -> Encoding:
