@@ -16,7 +16,7 @@ The runner hands the policy the agents' range view (``Policy.observe``); the pol
 with the model's own encoding, exactly as the environment it was trained in does (the same
 ``swarm_env.task.observations`` encoding, from the same ranges), and keeps the history of frames and
 of its own requests in a batch ``RangeEncoder``, as the environment keeps it. Actions become
-body-frame requests with the environment's ``ActionDecoder``.
+body-frame requests with the environment's action type (``swarm_env.task.actions.ACTIONS``).
 
 The actor network is numpy (linear layers and Tanh / ReLU / LeakyReLU / ELU / SiLU / GELU
 activations: SB3's MLP policies): evaluation needs no torch, the study's worker processes get
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from baselines.policies import Policy
-from swarm_env.task.actions import ActionDecoder
+from swarm_env.task.actions import ACTIONS
 from swarm_env.task.observations import RangeEncoder
 from training.model_file import ALGORITHMS, META_KEY, read_actor, read_meta
 from training.model_file import algorithm_class as _algorithm_class
@@ -327,7 +327,7 @@ class ModelPolicy(Policy):
             opts.get("obs_mode", "sorted"), n, dim, 1.0, opts.get("max_neighbors") or n - 1,
             int(opts.get("bins", 16)), int(opts.get("history", 0)), batch=batch,
         )  # fmt: skip
-        self.decoder = ActionDecoder(self.action_type, dim, int(opts.get("n_directions", 8)))
+        self.action = ACTIONS[self.action_type](dim, int(opts.get("n_directions", 8)))
         self._last = None
 
     def observe(self, view, visibility: float) -> np.ndarray:
@@ -348,7 +348,7 @@ class ModelPolicy(Policy):
         actions = self._act(x, rng)
         if self.full_radius:
             actions = unit_requests(actions)
-        requests = self.decoder.batch_requests(actions).reshape(batch, n, self.shape[2])
+        requests = self.action.decode(actions).reshape(batch, n, self.shape[2])
         self._last = requests
         return requests
 

@@ -32,8 +32,6 @@ from swarm_env.sim import kernels
 
 __all__ = [
     "ACTIONS",
-    "ACTION_TYPES",
-    "ActionDecoder",
     "ActionType",
     "AngleAction",
     "DiscreteAction",
@@ -169,10 +167,6 @@ def _has_bool(values: list) -> bool:
         if t is bool or t is np.bool_ or (t is np.ndarray and v.dtype.kind == "b"):
             return True
     return False
-
-
-def _agent(agents: list[str]):
-    return lambda row: f"agent {agents[row]!r}"
 
 
 class ActionType:
@@ -373,48 +367,6 @@ def register_action(cls: type[ActionType]) -> type[ActionType]:
 
 for _cls in (VectorAction, AngleAction, DiscreteAction):
     register_action(_cls)
-
-ACTION_TYPES = tuple(ACTIONS)
-"""The built-in action type names (kept for older code; ``ACTIONS`` is the registry)."""
-
-
-class ActionDecoder:
-    """An action type with the dict interface of the PettingZoo environment.
-
-    ``requests(actions_dict, agents)`` gives body-frame requests ``(n, dim)``;
-    ``batch_requests(array)`` the same from an array of actions. Every bad action raises
-    ValueError naming the agent (or slot), before anything is changed.
-    """
-
-    def __init__(self, action_type: str, dim: int, n_directions: int = 8):
-        self.action_type = action_type
-        self.dim = dim
-        self.n_directions = n_directions
-        self.kind = ACTIONS[action_type](dim, n_directions)
-        if action_type == "discrete":
-            self.table = self.kind.table
-
-    def space(self) -> spaces.Space:
-        """A new action space of one agent (float32 boxes)."""
-        return self.kind.space()
-
-    def requests(self, actions: dict, agents: list[str], finite: bool = True) -> np.ndarray:
-        """Body-frame requests ``(n, dim)`` float64, one row per agent of ``agents`` in order.
-
-        ``finite`` is kept for older callers: every request is checked.
-        """
-        return self.kind.decode(
-            self.kind.stack(action_values(actions, agents), agents), _agent(agents)
-        )
-
-    def batch_requests(self, actions: np.ndarray, names=None) -> np.ndarray:
-        """Body-frame requests ``(m, dim)`` float64 from an array of ``m`` actions.
-
-        ``actions`` is ``(m, dim)`` (vector), ``(m, 1)`` or ``(m,)`` (angle), or ``(m,)`` integers
-        (discrete; integral floats are accepted, as vectorised policies emit them). A bad array is
-        a ValueError naming the row by ``names(row)`` (default ``"slot {row}"``).
-        """
-        return self.kind.decode(actions, names)
 
 
 def action_values(actions: dict, agents: list[str]) -> list:
