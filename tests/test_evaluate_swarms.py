@@ -134,3 +134,33 @@ def test_swarm_eval_callback_picks_the_best_model_by_the_per_swarm_mean(tmp_path
     assert saved["results"].shape == (3, 3)  # three evaluations of three swarm episodes
     best = PPO.load(tmp_path / "best" / "best_model.zip", device="cpu")
     np.testing.assert_array_equal(best.policy.action_net.bias.detach().numpy(), [1.0, 0.0])
+
+
+# SB3's ``EvalCallback._on_step`` as ``SwarmEvalCallback._on_step`` mirrors it (stable-baselines3
+# 2.9.2): the sha256 of its source normalised by ``ast.unparse`` (no comments, one layout).
+MIRRORED_SB3 = "2.9.2"
+MIRRORED_ON_STEP = "f5f86f96e3b6a15564d2b5ba5a4e8b7d46a7e82fa1f219ea1d6581040ddc2de1"
+
+
+def test_the_callback_step_still_mirrors_sb3s():
+    # SB3's step calls ``evaluate_policy`` as a global of its module, so a subclass cannot swap in
+    # ``evaluate_swarms`` without patching SB3: SwarmEvalCallback copies the step instead, and this
+    # test says when SB3's step has changed under the copy.
+    import ast
+    import hashlib
+    import inspect
+    import textwrap
+
+    import stable_baselines3
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    source = ast.unparse(ast.parse(textwrap.dedent(inspect.getsource(EvalCallback._on_step))))
+    assert hashlib.sha256(source.encode()).hexdigest() == MIRRORED_ON_STEP, (
+        f"stable-baselines3 {stable_baselines3.__version__}'s EvalCallback._on_step differs from "
+        f"the one (of {MIRRORED_SB3}) that swarm_env.envs.sb3.callbacks.SwarmEvalCallback._on_step "
+        "mirrors. Diff the two releases' step and carry each change into the copy (the "
+        "VecNormalize sync, what is appended and saved to evaluations.npz, the logged keys, the "
+        "best-model save, callback_on_new_best and the after-evaluation callback), then set "
+        "MIRRORED_SB3 and MIRRORED_ON_STEP to the new release and this hash:\n"
+        + hashlib.sha256(source.encode()).hexdigest()
+    )
