@@ -16,10 +16,9 @@ the tests: the public functions are in ``swarm_env.sim.core``.
 Numba's cache (``cache=True``) is keyed on the source file of each compiled function, and a
 compiled function embeds the kernels it calls from other files (inlined or not) without
 recording them. So after editing a kernel that another file calls, touch the files that call it
-too, callers of callers included (an edit of ``geometry`` reaches ``shield``, ``graph``,
-``sampling`` and ``swarm_env/sim/grid.py``; of ``graph``, ``sampling``; of ``shield``,
-``grid.py``), or delete ``swarm_env/**/__pycache__/*.nb*``: else the cached callers keep
-running the old code.
+too, callers of callers included (an edit of ``geometry`` reaches ``shield``, ``graph`` and
+``sampling``; of ``graph``, ``sampling``; of ``shield``, ``swarm_env/sim/grid.py``), or delete
+``swarm_env/**/__pycache__/*.nb*``: else the cached callers keep running the old code.
 """
 
 from swarm_env.sim.kernels import geometry, graph, sampling, shield
