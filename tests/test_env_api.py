@@ -130,6 +130,37 @@ def test_import_is_light():
     assert out.stdout.split() == ["False", "False"]
 
 
+def test_the_public_names_come_from_their_modules():
+    from swarm_env.envs import pettingzoo
+    from swarm_env.options import EnvOptions
+    from swarm_env.task import actions, observations, rewards, topologies
+
+    assert swarm_env.parallel_env is pettingzoo.parallel_env and swarm_env.env is pettingzoo.env
+    assert swarm_env.raw_env is pettingzoo.raw_env and swarm_env.EnvOptions is EnvOptions
+    assert swarm_env.TOPOLOGIES is topologies.TOPOLOGIES and "geometric" in swarm_env.TOPOLOGIES
+    assert swarm_env.OBSERVATIONS is observations.OBSERVATIONS
+    assert swarm_env.REWARDS is rewards.REWARDS and swarm_env.ACTIONS is actions.ACTIONS
+    assert set(swarm_env.__all__) <= set(dir(swarm_env))
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        swarm_env.nope  # noqa: B018
+
+
+@pytest.mark.slow
+def test_make_vec_env_imports_sb3_on_first_use_only():
+    code = (
+        "import sys, swarm_env\n"
+        "assert 'stable_baselines3' not in sys.modules\n"
+        "from swarm_env.envs.sb3.vec_env import make_vec_env\n"
+        "assert swarm_env.make_vec_env is make_vec_env\n"
+    )
+    pytest.importorskip("stable_baselines3")
+    subprocess.run([sys.executable, "-c", code], check=True)
+    code = "import sys\nsys.modules['stable_baselines3'] = None\nimport swarm_env\n"
+    code += "swarm_env.make_vec_env\n"  # as if SB3 were not installed
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 1 and 'pip install "swarm-env[train]"' in out.stderr
+
+
 def test_unknown_keyword_is_a_type_error():
     with pytest.raises(TypeError, match="n_agent"):
         swarm_env.parallel_env(n_agent=10)
