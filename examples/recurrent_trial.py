@@ -26,13 +26,14 @@ from pathlib import Path
 import numpy as np
 
 from baselines.evaluate import bootstrap_median_interval
+from baselines.policies import shipped_models
 from swarm_env.envs.sb3 import SwarmVecEnv
 from training.model_policy import load_model
 from training.train import full_radius_env
 
 ENV = {"n_agents": 10, "topology": "sparse", "max_cycles": 200, "reward": "local"}
 EVAL_SEED = 20260101
-SHIPPED = "training/models/sparse-n10/model.zip"
+SHIPPED = "sparse-n10"  # a shipped model, by name (baselines.policies.shipped_models)
 
 
 def train_recurrent(steps: int, seed: int = 1, num_swarms: int = 64):
@@ -120,7 +121,7 @@ def main(argv=None) -> dict:
     def random(obs, _):
         return rng.standard_normal((len(obs), 2))  # unit-scaled: a uniform direction
 
-    shipped_model = load_model(SHIPPED)
+    shipped_model = load_model(shipped_models()[SHIPPED] / "model.zip")
 
     def shipped(obs, _):
         return shipped_model.predict(obs, deterministic=True)[0]
