@@ -31,8 +31,6 @@ myst_heading_anchors = 3
 
 # The API reference: one page per public module, generated at build time from the docstrings.
 autosummary_generate = True
-# Older import paths kept for existing code: their objects are documented where they live.
-autosummary_context = {"skip_modules": ["baselines.study", "swarm_env.envs.sb3"]}
 autodoc_member_order = "bysource"
 autodoc_default_options = {"show-inheritance": True}
 # The RLlib backend imports Ray, which has a venv of its own (docs/training-rllib.md).
