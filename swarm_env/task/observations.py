@@ -40,7 +40,6 @@ from swarm_env.task.component import Component, resolve
 
 __all__ = [
     "OBSERVATIONS",
-    "OBS_MODES",
     "SENTINEL",
     "Encoding",
     "History",
@@ -347,9 +346,6 @@ def register_encoding(cls: type[Encoding]) -> type[Encoding]:
 
 for _cls in (SortedRanges, RangeHistogram):
     register_encoding(_cls)
-
-OBS_MODES = tuple(OBSERVATIONS)
-"""The built-in encoding names (kept for older code; ``OBSERVATIONS`` is the registry)."""
 
 
 def make_encoding(mode: str | Encoding, n_agents: int, **options) -> Encoding:
