@@ -30,7 +30,7 @@ from gymnasium import spaces
 
 from swarm_env import checks
 from swarm_env.sim import kernels
-from swarm_env.task.component import Component, resolve
+from swarm_env.task.component import Component
 
 __all__ = [
     "ACTIONS",
