@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env import checks
+from swarm_env.sim.backend import choose_backend
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.sim.core import uses_grid, validate_visibility
 from swarm_env.sim.dynamics import NOISE_MODELS, Dynamics
@@ -320,12 +321,12 @@ class EnvOptions:
     def memory(self) -> int:
         """Estimated bytes one swarm of these options holds: per agent a few float32 copies of
         its observation (the frames, the history, the dict a step returns, the space's bounds)
-        and its neighbour lists; the all-pairs range matrices below the grid's size."""
+        and its pairs as its view backend holds them (all pairs, or the grid's neighbour lists
+        of up to 32 neighbours an agent)."""
         n = self.n_agents
         per_agent = 8 * 4 * self.observation_size() + 24 * 8 * self.dim
-        pairs = 0 if uses_grid(n, self.dim) else 6 * 8 * n * n
-        neighbours = 16 * n * min(n - 1, 32)  # index and range of about 8 to 32 neighbours
-        return n * per_agent + pairs + neighbours
+        backend = choose_backend(n, self.dim, self.visibility, self.band, self.dynamics.exact)
+        return int(n * per_agent + backend.pair_bytes(min(n - 1.0, 32.0)))
 
     def check_memory(self) -> None:
         """ValueError naming the sizes if one swarm of these options would not fit in the memory
