@@ -8,7 +8,9 @@ The cases run in two worker processes (one per core), each importing the project
 running when its limit fires counts as fine only if it is clearly doing work: it got past the
 checks (its run folder was opened, ``--out`` exists, or it printed its first rows); a case stuck
 where the alarm cannot reach (a kernel) or that crashes the worker stops the batch, and the test
-names it. The subcommands and their flags come from the live parser, so a flag added later is
+names it. A worker whose case ran out of time exits and a fresh one takes the rest: the alarm may
+have fired inside a compilation (numba's) or a half-made state, which the next case must not
+inherit. The subcommands and their flags come from the live parser, so a flag added later is
 fuzzed too.
 """
 
@@ -178,6 +180,7 @@ for line in sys.stdin:
             or out.getvalue().strip() != ""
         )
         result["rc"] = "working" if working else "timeout"
+        result["restart"] = True
     except BaseException:
         result["rc"] = "traceback"
         result["traceback"] = traceback.format_exc(limit=4)
@@ -185,48 +188,57 @@ for line in sys.stdin:
         signal.alarm(0)
     result["stderr"] = err.getvalue()
     print(json.dumps(result), flush=True)
+    if result.get("restart"):  # interrupted anywhere: the rest in a fresh process
+        break
 """
 
 
 def _run_batches(cases: list[dict], folder, batch_seconds: float) -> tuple[list[dict], list[str]]:
-    """Run ``cases`` in two workers; the results, and a line per worker that died or hung.
-    Cases, results and the workers' stderr go through files in ``folder`` (no pipe to fill)."""
+    """Run ``cases`` in two workers at a time; the results, and a line per worker that died or
+    hung. A worker that stopped after a case ran out of time is followed by a fresh one for the
+    cases it left. Cases, results and the workers' stderr go through files in ``folder`` (no pipe
+    to fill)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     env = dict(os.environ, MPLBACKEND="Agg", PYTHONHASHSEED="0")
-    halves = [cases[0::2], cases[1::2]]
-    procs = []
-    for k, half in enumerate(halves):
-        given, got, log = (folder / f"worker{k}.{ext}" for ext in ("in", "out", "err"))
-        given.write_text("".join(json.dumps(c) + "\n" for c in half))
-        with open(given) as stdin, open(got, "w") as stdout, open(log, "w") as stderr:
-            procs.append(
-                subprocess.Popen(
+
+    def run_half(k: int, half: list[dict]) -> tuple[list[dict], list[str]]:
+        results: list[dict] = []
+        attempt = 0
+        while len(results) < len(half):
+            left = half[len(results) :]
+            name = f"worker{k}.{attempt}"
+            given, got, log = (folder / f"{name}.{ext}" for ext in ("in", "out", "err"))
+            given.write_text("".join(json.dumps(c) + "\n" for c in left))
+            with open(given) as stdin, open(got, "w") as stdout, open(log, "w") as stderr:
+                proc = subprocess.Popen(
                     [sys.executable, "-c", WORKER, str(CASE_SECONDS)],
-                    stdin=stdin,
-                    stdout=stdout,
-                    stderr=stderr,
-                    env=env,
+                    stdin=stdin, stdout=stdout, stderr=stderr, env=env,
                 )  # fmt: skip
-            )
-    results, broken = [], []
-    for k, (proc, half) in enumerate(zip(procs, halves, strict=True)):
-        try:
-            proc.wait(timeout=batch_seconds)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        text = (folder / f"worker{k}.out").read_text()
-        lines = [json.loads(line) for line in text.splitlines() if line.strip()]
-        done = [r for r in lines if "rc" in r]
-        results += done
-        if len(done) < len(half):
-            started = [r["start"] for r in lines if "start" in r]
-            last = started[-1] if started else half[0]["argv"]
-            err = (folder / f"worker{k}.err").read_text()[-500:]
-            broken.append(
-                f"worker ended (rc {proc.returncode}) in swarm-env {' '.join(map(repr, last))}: "
-                f"{err}"
-            )
-    return results, broken
+                try:
+                    proc.wait(timeout=batch_seconds)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+            lines = [json.loads(line) for line in got.read_text().splitlines() if line.strip()]
+            done = [r for r in lines if "rc" in r]
+            results += done
+            attempt += 1
+            if done and done[-1].get("restart") and proc.returncode == 0:
+                continue  # stopped after a case ran out of time: a fresh worker goes on
+            if len(results) < len(half):
+                started = [r["start"] for r in lines if "start" in r]
+                last = started[-1] if started else left[0]["argv"]
+                err = log.read_text()[-500:]
+                return results, [
+                    f"worker ended (rc {proc.returncode}) in swarm-env "
+                    f"{' '.join(map(repr, last))}: {err}"
+                ]
+        return results, []
+
+    with ThreadPoolExecutor(2) as pool:
+        parts = list(pool.map(run_half, (0, 1), (cases[0::2], cases[1::2])))
+    return [r for part in parts for r in part[0]], [b for part in parts for b in part[1]]
 
 
 def _failures(results: list[dict]) -> list[str]:
