@@ -40,7 +40,7 @@ autodoc_mock_imports = ["ray"]
 # network at build time), so references into them are not checked.
 nitpicky = True
 _OUTSIDE = (
-    "numpy|np|pathlib|os|collections|argparse|typing|concurrent|contextlib|json|io|"
+    "numpy|np|pathlib|os|collections|argparse|typing|concurrent|contextlib|json|io|inspect|"
     "gymnasium|pettingzoo|stable_baselines3|torch|ray|supersuit|matplotlib|scipy|numba"
 )
 nitpick_ignore_regex = [
