@@ -47,6 +47,7 @@ def _ids(options):
     return ",".join(f"{k}={v}" for k, v in options.items()) or "defaults"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("options", OPTION_SETS, ids=_ids)
 def test_parallel_api(options):
     with warnings.catch_warnings():

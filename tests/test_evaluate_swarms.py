@@ -97,6 +97,7 @@ def test_evaluate_policy_no_longer_warns_about_a_missing_monitor_but_counts_slot
     assert sorted(set(returns)) == pytest.approx(sorted(per_swarm))
 
 
+@pytest.mark.slow
 def test_swarm_eval_callback_picks_the_best_model_by_the_per_swarm_mean(tmp_path):
     torch = pytest.importorskip("torch")
     from stable_baselines3 import PPO
