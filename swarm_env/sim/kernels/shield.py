@@ -37,7 +37,7 @@ EVERYONE = np.zeros((0, 0), dtype=np.bool_)
 
 @njit(cache=True, nogil=True, inline="always")
 def _settle_bound(c, i, visibility):
-    """The settle bound of agent ``i`` (coordinates ``c`` (dim, n)), ``swarm_env.band``: float64
+    """The settle bound of agent ``i`` (coordinates ``c`` (dim, n)), ``swarm_env.sim.band``: float64
     cannot certify any move of a free agent whose radius is at most this."""
     big = 0.0
     for k in range(c.shape[0]):
