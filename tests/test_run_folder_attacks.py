@@ -382,3 +382,31 @@ def test_a_full_disk_is_one_line(tmp_path, monkeypatch, capsys):
     code, err = cli_train(tmp_path / "out", capsys=capsys)
     assert code == 2 and len(err.splitlines()) == 1, err
     assert "No space left on device" in err and "run.json" in err, err
+
+
+def test_a_fifo_planted_as_the_newest_checkpoint_is_refused_not_waited_on(finished, tmp_path):
+    """A FIFO opens only when a writer comes: read plainly, the resume would wait for ever. It
+    is opened without blocking and refused as not a plain file (an alarm fails the test instead
+    of hanging it)."""
+    import signal
+
+    from training.model_file import read_bytes
+
+    out = tmp_path / "run"
+    shutil.copytree(finished, out)
+    fifo = out / "checkpoints" / "step_9999999999.zip"
+    os.mkfifo(fifo)
+
+    def hung(signum, frame):
+        raise AssertionError("opening the FIFO blocked")
+
+    previous = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(10)
+    try:
+        with pytest.raises(ValueError, match="is not a plain file"):
+            read_bytes(fifo)
+        with pytest.raises(ValueError, match="is not a plain file"):
+            check_resumable(fifo)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)

@@ -4,6 +4,7 @@
 These need neither Ray nor torch: the export is written from plain arrays here. That the arrays
 an RLlib run writes act as RLlib's own module does is tested in ``tests/rllib``."""
 
+import io
 import json
 import zipfile
 
@@ -120,6 +121,24 @@ def test_pickled_arrays_are_never_loaded(tmp_path):
     message = str(err.value)  # one line naming the file and the array
     assert "\n" not in message and "allow_pickle" in message
     assert message.startswith(f"{tmp_path / numpy_policy.NPZ_NAME}: array 'mean_bias'")
+
+
+def test_an_array_claiming_more_than_its_member_holds_is_refused_before_allocating(tmp_path):
+    """numpy allocates what an array's header says before it finds the data missing: a header of
+    shape (2**43,) float64 (64 TiB) over a few bytes is refused from the header alone."""
+    _export(tmp_path)
+    npz = tmp_path / numpy_policy.NPZ_NAME
+    with zipfile.ZipFile(npz) as archive:
+        members = {info.filename: archive.read(info) for info in archive.infolist()}
+    header = {"descr": "<f8", "fortran_order": False, "shape": (2**43,)}
+    fake = io.BytesIO()
+    np.lib.format.write_array_header_1_0(fake, header)
+    members["mean_bias.npy"] = fake.getvalue() + bytes(16)  # the magic, the header, 16 bytes
+    with zipfile.ZipFile(npz, "w") as archive:
+        for name, blob in members.items():
+            archive.writestr(name, blob)
+    with pytest.raises(ValueError, match=r"array 'mean_bias.npy' claims 70,368,744,177,664 bytes"):
+        numpy_policy.load(tmp_path)
 
 
 @pytest.mark.parametrize(

@@ -164,7 +164,8 @@ def test_a_refused_module_is_never_imported():
         (_tensor(offset=1), {"0": FOUR}, "reaches past its storage of 4 elements"),
         (_tensor(offset=4, size=(1,)), {"0": FOUR}, "reaches past its storage"),
         (_tensor(size=(2, 3), stride=(3, 1)), {"0": FOUR}, "reaches past its storage"),
-        (_tensor(size=(2**31 - 1, 2**31 - 1), stride=(0, 0)), {"0": FOUR}, "over the bound"),
+        (_tensor(size=(2**31 - 1, 2**31 - 1), stride=(2**31 - 1, 1)), {"0": FOUR}, "over the"),
+        (_tensor(size=(2**24,), stride=(0,)), {"0": FOUR}, "repeats its storage"),
         (_tensor(key="7"), {"0": FOUR}, "storage 7 is not in the file"),
         (_tensor(key="../0"), {"0": FOUR}, "is not a storage reference"),
         (_tensor(size=(4,), stride=(1, 1)), {"0": FOUR}, "shape and stride do not match"),
@@ -173,6 +174,22 @@ def test_a_refused_module_is_never_imported():
 def test_storages_and_tensors_out_of_bounds_are_refused(tensor, storages, match):
     with pytest.raises(ValueError, match=match):
         read_state_dict(_pth(_state({"w": tensor}), storages))
+
+
+@pytest.mark.slow
+def test_tensors_are_bounded_in_all_not_only_each():
+    """Views of one storage count each time: five 64 MiB views of one stored 64 MiB storage
+    would be 320 MiB out of a file of a few hundred KB (deflated zeros)."""
+    numel = 2**24
+    pickled = _state({f"w{i}": _tensor(numel=numel, size=(numel,)) for i in range(5)})
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("archive/data.pkl", pickled)
+        z.writestr("archive/byteorder", "little")
+        z.writestr("archive/data/0", bytes(4 * numel))
+    assert len(buf.getvalue()) < 2**20
+    with pytest.raises(ValueError, match="tensors take over 268,435,456 bytes"):
+        read_state_dict(buf.getvalue())
 
 
 def test_other_malformed_files_are_refused():

@@ -196,7 +196,9 @@ def read_bytes(path: str | Path) -> bytes:
     caller checks and loads these bytes, never the file again (it may have changed since)."""
     path = Path(path)
     try:
-        with open(path, "rb") as f:
+        # O_NONBLOCK: a FIFO planted under a checkpoint's name opens at once (and is refused
+        # below) instead of blocking; it changes nothing for a plain file.
+        with os.fdopen(os.open(path, os.O_RDONLY | os.O_NONBLOCK), "rb") as f:
             size = os.fstat(f.fileno()).st_size
             if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
                 raise ValueError(f"{path} is not a plain file")
@@ -373,8 +375,13 @@ def _rebuild_tensor(storage, offset, size, stride, requires_grad, hooks, metadat
         raise pickle.UnpicklingError("policy.pth: a tensor has gradient hooks")
     if metadata is not None and not (isinstance(metadata, dict) and not metadata):
         raise pickle.UnpicklingError("policy.pth: a tensor carries metadata")
+    if any(s == 0 and n > 1 for n, s in zip(size, stride, strict=True)):
+        raise pickle.UnpicklingError(
+            "policy.pth: a tensor repeats its storage (a zero stride), which no saved state "
+            "dict holds"
+        )
     count = math.prod(size)
-    if count * storage.itemsize > MAX_MEMBER_BYTES:  # e.g. a huge shape over a zero stride
+    if count * storage.itemsize > MAX_MEMBER_BYTES:
         raise pickle.UnpicklingError(
             f"policy.pth: a tensor of shape {size} is over the bound of {MAX_MEMBER_BYTES:,} bytes"
         )
@@ -404,8 +411,20 @@ class _StateDictUnpickler(pickle.Unpickler):
     def __init__(self, data: bytes, storages, order: str):
         super().__init__(io.BytesIO(data))
         self.storages, self.order, self.loaded = storages, order, {}
+        self.total = 0  # bytes of the tensors made so far: views of one storage count each time
+
+    def _rebuild_counted(self, *args):
+        tensor = _rebuild_tensor(*args)
+        self.total += tensor.array.nbytes
+        if self.total > MAX_TOTAL_BYTES:
+            raise pickle.UnpicklingError(
+                f"policy.pth: its tensors take over {MAX_TOTAL_BYTES:,} bytes (256 MiB) in all"
+            )
+        return tensor
 
     def find_class(self, module, name):
+        if (module, name) == ("torch._utils", "_rebuild_tensor_v2"):
+            return self._rebuild_counted
         if (module, name) in self.ALLOWED:
             return self.ALLOWED[module, name]
         if module == "torch" and name in _STORAGE_DTYPES:

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -146,6 +147,31 @@ def _description(path: Path) -> dict[str, Any]:
     return data
 
 
+def _check_headers(path: Path, where: str) -> None:
+    """Refuse an array whose header claims more bytes than its member holds: numpy allocates
+    what the header says before it finds the data missing (``(2**43,)`` is 32 TiB)."""
+    fmt = np.lib.format
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                with archive.open(info) as member:
+                    version = fmt.read_magic(member)
+                    read = {(1, 0): fmt.read_array_header_1_0, (2, 0): fmt.read_array_header_2_0}
+                    if version not in read:
+                        raise ValueError(f"{where}: array {info.filename!r} has npy {version}")
+                    shape, _, dtype = read[version](member)
+                    claimed = math.prod(shape) * dtype.itemsize
+                    if claimed > info.file_size:
+                        raise ValueError(
+                            f"{where}: array {info.filename!r} claims {claimed:,} bytes "
+                            f"(shape {shape}) but holds {info.file_size:,}"
+                        )
+    except (zipfile.BadZipFile, OSError, EOFError) as err:
+        raise ValueError(f"{where} is not a readable npz: {err}") from None
+    except ValueError as err:  # numpy's own refusal of a malformed header
+        raise ValueError(f"{where}: {' '.join(str(err).split())}") from None
+
+
 def _arrays(path: Path, names: set[str]) -> dict[str, np.ndarray]:
     where = str(path)
     try:
@@ -155,6 +181,7 @@ def _arrays(path: Path, names: set[str]) -> dict[str, np.ndarray]:
         raise ValueError(f"{where} is not a readable npz: {err}") from None
     if path.stat().st_size > MAX_TOTAL_BYTES:
         raise ValueError(f"{where} is over {MAX_TOTAL_BYTES:,} bytes; refused before reading it")
+    _check_headers(path, where)
     try:
         with np.load(path, allow_pickle=False) as npz:
             found = set(npz.files)
