@@ -164,6 +164,32 @@ def _set_class():
             )
 
         def forward(self, observations):
+            """Only the visible rows go through ``phi`` (an N = 10 sparse agent sees two to
+            four of its slots): packed one after the other, then pooled per agent with
+            segment sums and maxima; an agent with no neighbour pools to zeros."""
+            rows, visible, own = neighbour_set_inputs(
+                observations.detach().cpu().numpy(), self.frame_size, self.history
+            )
+            device = observations.device
+            lead, slots = visible.shape[:-1], visible.shape[-1]
+            flat = visible.reshape(-1, slots)
+            agent, slot = np.nonzero(flat)  # the visible rows, agent by agent
+            packed = torch.as_tensor(rows.reshape(-1, slots, rows.shape[-1])[agent, slot],
+                                     device=device)  # fmt: skip
+            hidden = self.phi(packed)
+            index = torch.as_tensor(agent, device=device)
+            count = torch.as_tensor(flat.sum(axis=1), device=device).clamp(min=1).unsqueeze(-1)
+            zeros = hidden.new_zeros((len(flat), self.hidden))
+            mean = zeros.index_add(0, index, hidden) / count
+            top = zeros.scatter_reduce(
+                0, index.unsqueeze(-1).expand_as(hidden), hidden, "amax", include_self=False
+            )
+            pooled = torch.cat([mean, top], dim=-1).reshape(*lead, 2 * self.hidden)
+            return torch.cat([pooled, torch.as_tensor(own, device=device)], dim=-1)
+
+        def masked_forward(self, observations):
+            """The same features computed over every slot, padding masked out (the reference
+            the packed ``forward`` is tested against)."""
             rows, visible, own = neighbour_set_inputs(
                 observations.detach().cpu().numpy(), self.frame_size, self.history
             )
