@@ -354,6 +354,24 @@ def run_large_env_bench(
     return rows
 
 
+BENCH_SUITES = "swarm_env.bench_suites"
+"""Entry points through which a layer above adds a suite (``train``: ``training.bench``)."""
+
+
+def bench_suite(name: str) -> Callable | None:
+    """The suite ``name`` of ``BENCH_SUITES`` (a function of ``seconds`` and ``report``
+    returning rows), or None where no installed package provides it."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=BENCH_SUITES):
+        if ep.name == name:
+            try:
+                return ep.load()
+            except ImportError:
+                return None
+    return None
+
+
 def check_seconds(seconds) -> float:
     """``seconds`` as a float if it is a finite number > 0, else ValueError."""
     try:

@@ -286,11 +286,15 @@ def _report_large_env(row: dict) -> None:
 def cmd_bench(args) -> int:
     from swarm_env.run.bench import bench_workers, run_bench, run_large_bench, run_large_env_bench
 
+    if args.training and args.large:
+        raise UsageError("bench: choose one of --large and --training")
     if args.json is not None:
         try:
             prepare_out_file(args.json)
         except ValueError as err:
             raise UsageError(str(err)) from None
+    if args.training:
+        return _bench_training(args)
     if args.large:
         print(f"{'component':>10}  dim  n_agents  degree  ms/step  best ms/step"
               "  agent-steps/s  lost  peak RSS MiB")  # fmt: skip
@@ -315,6 +319,30 @@ def cmd_bench(args) -> int:
         )
 
     rows = run_bench(workers=args.workers, seconds=args.seconds, report=report)
+    return _write_rows(args.json, rows)
+
+
+def _report_training(row: dict) -> None:
+    print(
+        f"{row['component']:>9}  {row['setting']:>10}  {row['steps']:>9,}  {row['seconds']:>7.1f}"
+        f"  {row['agent_steps_per_s']:>13,.0f}",
+        flush=True,
+    )
+
+
+def _bench_training(args) -> int:
+    from swarm_env.run.bench import bench_suite
+
+    suite = bench_suite("train")
+    if suite is None:
+        from swarm_env.install import extra_hint
+
+        raise UsageError(f"bench --training needs the train extra: {extra_hint('train')}")
+    print(f"{'component':>9}  {'setting':>10}  {'steps':>9}  {'seconds':>7}  agent-steps/s")
+    rows = suite(seconds=args.seconds, report=_report_training)
+    rates = {row["setting"]: row["agent_steps_per_s"] for row in rows}
+    if rates.get("sparse-n10") and "any-n" in rates:
+        print(f"any-n / sparse-n10: {rates['any-n'] / rates['sparse-n10']:.2f}")
     return _write_rows(args.json, rows)
 
 
@@ -346,6 +374,12 @@ def add_bench(sub) -> None:
         action="store_true",
         help="instead: one large swarm (N = 100 to 10^5, geometric start, mean degree ~8) on the "
         "grid index, ms per step and peak memory",
+    )
+    p.add_argument(
+        "--training",
+        action="store_true",
+        help="instead: PPO training agent-steps/s of the shipped settings sparse-n10 and any-n "
+        "(--seconds each, after a warm-up; the train extra)",
     )
     p.set_defaults(func=cmd_bench)
 
