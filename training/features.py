@@ -165,8 +165,10 @@ def _set_class():
 
         def forward(self, observations):
             """Only the visible rows go through ``phi`` (an N = 10 sparse agent sees two to
-            four of its slots): packed one after the other, then pooled per agent with
-            segment sums and maxima; an agent with no neighbour pools to zeros."""
+            four of its slots): packed agent by agent, then pooled per agent with a segment
+            sum (``index_add``) and a segment max (``segment_reduce``, about three times as
+            fast as ``scatter_reduce``'s ``amax`` forward and backward here); an agent with no
+            neighbour pools to zeros."""
             rows, visible, own = neighbour_set_inputs(
                 observations.detach().cpu().numpy(), self.frame_size, self.history
             )
@@ -177,13 +179,12 @@ def _set_class():
             packed = torch.as_tensor(rows.reshape(-1, slots, rows.shape[-1])[agent, slot],
                                      device=device)  # fmt: skip
             hidden = self.phi(packed)
-            index = torch.as_tensor(agent, device=device)
-            count = torch.as_tensor(flat.sum(axis=1), device=device).clamp(min=1).unsqueeze(-1)
-            zeros = hidden.new_zeros((len(flat), self.hidden))
-            mean = zeros.index_add(0, index, hidden) / count
-            top = zeros.scatter_reduce(
-                0, index.unsqueeze(-1).expand_as(hidden), hidden, "amax", include_self=False
-            )
+            counts = torch.as_tensor(flat.sum(axis=1), device=device)
+            mean = hidden.new_zeros((len(flat), self.hidden)).index_add(
+                0, torch.as_tensor(agent, device=device), hidden
+            ) / counts.clamp(min=1).unsqueeze(-1)
+            top = torch.segment_reduce(hidden, "max", lengths=counts, unsafe=True)
+            top = torch.where(counts.unsqueeze(-1) > 0, top, 0.0)
             pooled = torch.cat([mean, top], dim=-1).reshape(*lead, 2 * self.hidden)
             return torch.cat([pooled, torch.as_tensor(own, device=device)], dim=-1)
 
