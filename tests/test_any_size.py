@@ -86,6 +86,40 @@ def test_the_set_features_ignore_the_order_of_the_neighbours_and_the_padding():
     assert np.abs(_torch_features(extractor, moved) - base).max() > 1e-3
 
 
+def _random_set_observations(agents=300, frame_size=SLOTS + 1, seed=0):
+    """``sorted`` observations (history 1) with random ranges and random visible slots, the
+    first ten agents with no neighbour and the next ten with every slot visible."""
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(0.0, 1.0, (agents, 2 * frame_size + 2))
+    visible = rng.uniform(size=(agents, frame_size - 1)) < rng.uniform(size=(agents, 1))
+    visible[:10], visible[10:20] = False, True
+    for k in range(2):
+        lo = k * frame_size
+        obs[:, lo : lo + frame_size - 1] = np.where(visible, obs[:, lo : lo + frame_size - 1], -1)
+    return obs
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_packed_forward_equals_the_masked_one(seed):
+    # phi runs on the visible rows only, pooled by segments: the features and their gradients
+    # are those of the forward over every slot with the padding masked out.
+    obs = torch.as_tensor(_random_set_observations(seed=seed), dtype=torch.float32)
+    extractor = _extractor(seed=seed)
+    packed, masked = extractor(obs), extractor.masked_forward(obs)
+    assert (packed[:10, :32] == 0).all()  # no neighbour: both pools are zeros
+    np.testing.assert_allclose(packed.detach().numpy(), masked.detach().numpy(), rtol=0,
+                               atol=1e-6)  # fmt: skip
+    weights = torch.as_tensor(np.random.default_rng(seed).normal(size=packed.shape),
+                              dtype=torch.float32)  # fmt: skip
+    grads = []
+    for out in (packed, masked):
+        extractor.zero_grad()
+        (out * weights).sum().backward()
+        grads.append([p.grad.clone() for p in extractor.parameters()])
+    for a, b in zip(*grads, strict=True):
+        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-4, atol=1e-5)
+
+
 def test_the_set_inputs_by_hand():
     # Two neighbours at 0.6 and 0.3 V, before at 0.5 and 0.3: radius (1 - 0.5) / 2 = 0.25.
     new, old = [0.3, -1.0, 0.6, 2 / 5], [0.5, 0.3, -1.0, 2 / 5]

@@ -219,6 +219,13 @@ def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():
     }  # fmt: skip
 
 
+def test_the_bench_suites_come_from_the_training_layer():
+    from importlib.metadata import entry_points
+
+    found = {ep.name: ep.value for ep in entry_points(group="swarm_env.bench_suites")}
+    assert found == {"train": "training.bench:run_training_bench"}
+
+
 @pytest.mark.slow
 def test_without_the_train_extra_train_is_a_one_line_error_and_a_model_evaluates(tmp_path):
     # A fresh interpreter in which torch, SB3 and yaml cannot be imported (as after
@@ -237,6 +244,12 @@ def test_without_the_train_extra_train_is_a_one_line_error_and_a_model_evaluates
     args = ["train", "--config", "training/configs/ppo.yaml", "--out", str(tmp_path / "t")]
     proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
     assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "train extra" in lines[0], proc.stderr
+    assert 'pip install "swarm-env[train]"' in lines[0]
+    args = ["bench", "--training", "--seconds", "0.1"]  # the training layer's suite: the same
+    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stdout == "", proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "train extra" in lines[0], proc.stderr
     assert 'pip install "swarm-env[train]"' in lines[0]

@@ -322,7 +322,9 @@ def cmd_bench(args) -> int:
     return _write_rows(args.json, rows)
 
 
-def _report_training(row: dict) -> None:
+def _report_training(row: dict, first: bool) -> None:
+    if first:  # the header with the first row: the suite checks its extra before any output
+        print(f"{'component':>9}  {'setting':>10}  {'steps':>9}  {'seconds':>7}  agent-steps/s")
     print(
         f"{row['component']:>9}  {row['setting']:>10}  {row['steps']:>9,}  {row['seconds']:>7.1f}"
         f"  {row['agent_steps_per_s']:>13,.0f}",
@@ -338,8 +340,13 @@ def _bench_training(args) -> int:
         from swarm_env.install import extra_hint
 
         raise UsageError(f"bench --training needs the train extra: {extra_hint('train')}")
-    print(f"{'component':>9}  {'setting':>10}  {'steps':>9}  {'seconds':>7}  agent-steps/s")
-    rows = suite(seconds=args.seconds, report=_report_training)
+    shown: list[dict] = []
+
+    def report(row: dict) -> None:
+        _report_training(row, first=not shown)
+        shown.append(row)
+
+    rows = suite(seconds=args.seconds, report=report)
     rates = {row["setting"]: row["agent_steps_per_s"] for row in rows}
     if rates.get("sparse-n10") and "any-n" in rates:
         print(f"any-n / sparse-n10: {rates['any-n'] / rates['sparse-n10']:.2f}")
