@@ -164,6 +164,33 @@ def _set_class():
             )
 
         def forward(self, observations):
+            """Only the visible rows go through ``phi`` (an N = 10 sparse agent sees two to
+            four of its slots): packed agent by agent, then pooled per agent with a segment
+            sum (``index_add``) and a segment max (``segment_reduce``, about three times as
+            fast as ``scatter_reduce``'s ``amax`` forward and backward here); an agent with no
+            neighbour pools to zeros."""
+            rows, visible, own = neighbour_set_inputs(
+                observations.detach().cpu().numpy(), self.frame_size, self.history
+            )
+            device = observations.device
+            lead, slots = visible.shape[:-1], visible.shape[-1]
+            flat = visible.reshape(-1, slots)
+            agent, slot = np.nonzero(flat)  # the visible rows, agent by agent
+            packed = torch.as_tensor(rows.reshape(-1, slots, rows.shape[-1])[agent, slot],
+                                     device=device)  # fmt: skip
+            hidden = self.phi(packed)
+            counts = torch.as_tensor(flat.sum(axis=1), device=device)
+            mean = hidden.new_zeros((len(flat), self.hidden)).index_add(
+                0, torch.as_tensor(agent, device=device), hidden
+            ) / counts.clamp(min=1).unsqueeze(-1)
+            top = torch.segment_reduce(hidden, "max", lengths=counts, unsafe=True)
+            top = torch.where(counts.unsqueeze(-1) > 0, top, 0.0)
+            pooled = torch.cat([mean, top], dim=-1).reshape(*lead, 2 * self.hidden)
+            return torch.cat([pooled, torch.as_tensor(own, device=device)], dim=-1)
+
+        def masked_forward(self, observations):
+            """The same features computed over every slot, padding masked out (the reference
+            the packed ``forward`` is tested against)."""
             rows, visible, own = neighbour_set_inputs(
                 observations.detach().cpu().numpy(), self.frame_size, self.history
             )
