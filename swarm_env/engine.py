@@ -138,7 +138,8 @@ class SwarmState:
 
     def context(self, options: EnvOptions) -> Context:
         """The ``Context`` of a round (every swarm), made once and then reused (a round is a hot
-        path): the engine sets what may change (``positions``, ``view``) before each use."""
+        path): the engine sets what may change (``positions``, ``view``, ``diameter``,
+        ``options``, ``state``) before each use."""
         if self._context is None:
             self._context = Context(
                 self.positions, self.view, self.diameter, options.visibility, options, _ALL,
@@ -534,8 +535,10 @@ class Engine:
         state.beyond = self.out_of_bounds(state)
         vis, view = self.visibility, state.view
         ctx = state.context(self.options)
-        ctx.positions, ctx.view, ctx.diameter, ctx.state = (
-            state.positions, view, state.diameter, state.reward_state,
+        # Everything that may have changed since the last round, the options included
+        # (``max_cycles`` replaces them): the context is reused, not rebuilt.
+        ctx.positions, ctx.view, ctx.diameter, ctx.options, ctx.state = (
+            state.positions, view, state.diameter, self.options, state.reward_state,
         )  # fmt: skip
         # A copy: a measure may be one of the state's arrays (the diameter), updated in place.
         measure = np.array(self.reward.measure(ctx))

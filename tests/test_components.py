@@ -133,3 +133,23 @@ def test_policies_are_names_or_instances():
 
     policy.reset(1, 5, 2, np.random.default_rng(0))
     assert set(act_in_env(policy, env, obs, np.random.default_rng(0))) == set(env.agents)
+
+
+def test_a_reward_reads_the_options_in_use_after_max_cycles_changes():
+    """The round's context is reused; setting ``max_cycles`` replaces the engine's options, and
+    the next round's context carries the new ones."""
+    seen = []
+
+    class Probe(Reward):
+        name = "probe"
+
+        def measure(self, ctx):
+            seen.append(ctx.options.max_cycles)
+            return np.zeros(ctx.positions.shape[0])
+
+    env = swarm_env.parallel_env(n_agents=6, reward=Probe())
+    env.reset(seed=0)
+    env.step({a: np.zeros(2) for a in env.agents})
+    env.max_cycles = 7
+    env.step({a: np.zeros(2) for a in env.agents})
+    assert seen == [200, 200, 7]
