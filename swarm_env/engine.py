@@ -82,6 +82,11 @@ class SwarmState:
         agent_losses: ``(B, n)`` the edges each agent lost in the last round (kept only where
             edges can be lost: with range noise or without the shield).
         connected: ``(B,)`` the visibility graph is connected.
+        degrees: ``(B, n)`` each agent's visibility edges now (true positions; kept only where
+            edges can be lost).
+        start_edges: the edges at the episode's start, ``(B,)`` of the swarm or ``(B, n)`` of
+            each agent for a per-agent reward; ``missing``: how many of them were missing at
+            the last round (``penalty="net_losses"`` charges its growth).
         absorbing: ``(B,)`` every agent is locked (or, below the band's floors, settled): the
             configuration cannot change.
         diameter: ``(B,)`` largest pairwise range over V.
@@ -106,6 +111,9 @@ class SwarmState:
     reverted: np.ndarray
     agent_losses: np.ndarray
     connected: np.ndarray
+    degrees: np.ndarray
+    start_edges: np.ndarray
+    missing: np.ndarray
     absorbing: np.ndarray
     diameter: np.ndarray
     measure: np.ndarray
@@ -205,6 +213,8 @@ class Engine:
         self.action_shape = self.action.space().shape or ()
         self.dynamics = o.dynamics
         self.loss_penalty = o.loss_penalty
+        self._charge = {"losses": self._losses, "net_losses": self._net_losses,
+                        "disconnected": self._disconnected}[o.penalty]  # fmt: skip
         # How the pairs are held and stepped, chosen once (sim.backend): large swarms (from
         # core.GRID_MIN_AGENTS) on the grid index with neighbour lists (SparseView), memory
         # linear in n; the others, and every swarm off the exact shield, on all pairs.
@@ -292,6 +302,9 @@ class Engine:
             reverted=np.zeros(b, dtype=np.int64),
             agent_losses=np.zeros((b, n), dtype=np.int64),
             connected=np.ones(b, dtype=bool),
+            degrees=np.zeros((b, n), dtype=np.int64),
+            start_edges=np.zeros(measure_shape, dtype=np.int64),
+            missing=np.zeros(measure_shape, dtype=np.int64),
             absorbing=np.zeros(b, dtype=bool),
             diameter=np.zeros(b),
             measure=np.zeros(measure_shape),
@@ -360,6 +373,9 @@ class Engine:
         connected, edges, diameter = self.backend.start_stats(starts, view)
         state.connected[idx] = connected
         state.edges[idx] = edges
+        state.degrees[idx] = view.n_neighbors  # exact: the noise is measured below
+        state.start_edges[idx] = state.degrees[idx] if self.reward.per_agent else edges
+        state.missing[idx] = 0
         state.diameter[idx] = diameter
         if self.dynamics.exact:
             locked = (view.farthest >= self.boundary_range).all(axis=1)
@@ -457,6 +473,7 @@ class Engine:
         np.copyto(out.farthest, view.farthest)
         self.backend.free_round(view, state.positions, req, out, state.agent_losses,
                                 state.diameter)  # fmt: skip
+        np.copyto(state.degrees, view.n_neighbors)  # exact: before the noise
         self.dynamics.measure(view, state.rngs, vis, self.band)
         np.copyto(out.farthest_next, view.farthest)
         out.absorbing[:] = self._stuck(view)
@@ -545,8 +562,7 @@ class Engine:
         rewards = measure - state.measure
         state.measure = measure
         if self.loss_penalty:
-            lost = state.agent_losses if self.reward.per_agent else result.edges_lost
-            rewards -= self.loss_penalty * lost
+            rewards -= self.loss_penalty * self._charge(state, result)
         obs = state.history.push(self.encoding.frames(view, vis), body)
         return Transition(
             observations=obs,
@@ -556,6 +572,26 @@ class Engine:
             requests=body,
             result=result,
         )
+
+    # -- what loss_penalty charges (``penalty``), in the reward's shape ---------------------------
+
+    def _losses(self, state: SwarmState, result: StepResult) -> np.ndarray:
+        """The edges lost in the round: of the swarm, or each agent those it was an end of."""
+        return state.agent_losses if self.reward.per_agent else result.edges_lost
+
+    def _net_losses(self, state: SwarmState, result: StepResult) -> np.ndarray:
+        """The growth of the start's edges now missing (negative when an edge re-forms), so a
+        run's charges sum to the edges missing at its end, however often one flickered."""
+        now = state.degrees if self.reward.per_agent else state.edges
+        missing = np.maximum(state.start_edges - now, 0)
+        charge = missing - state.missing
+        state.missing[...] = missing
+        return charge
+
+    def _disconnected(self, state: SwarmState, result: StepResult) -> np.ndarray:
+        """1 for every round the visibility graph is disconnected (each agent, if per agent)."""
+        cut = (~state.connected).astype(np.float64)
+        return cut[:, None] if self.reward.per_agent else cut
 
     def out_of_bounds(self, state: SwarmState) -> np.ndarray:
         """``(B,)`` swarms with a coordinate beyond ``core.COORDINATE_BOUND * V`` (``1e5 V``),

@@ -34,7 +34,7 @@ from swarm_env.sim.dynamics import NOISE_MODELS, Dynamics
 from swarm_env.task.actions import ACTIONS, ActionType
 from swarm_env.task.component import resolve
 from swarm_env.task.observations import OBSERVATIONS, Encoding
-from swarm_env.task.rewards import REWARDS, Reward
+from swarm_env.task.rewards import PENALTIES, REWARDS, Reward
 from swarm_env.task.topologies import (
     SAMPLINGS,
     TOPOLOGIES,
@@ -259,8 +259,17 @@ class EnvOptions:
     )
     loss_penalty: float = option(
         0.0,
-        "subtracted from the reward per visibility edge lost (only where edges can be lost)",
+        "subtracted from the reward per visibility edge lost (only where edges can be lost; "
+        "what counts as a loss: penalty)",
         check=checks.nonnegative,
+    )
+    penalty: str = option(
+        "losses",
+        "what loss_penalty charges: 'losses' every edge lost in the round (a re-formed edge "
+        "is free); 'net_losses' the growth of the edges missing below the start's count (a "
+        "re-formed edge pays its loss back); 'disconnected' every round the visibility graph "
+        "is disconnected",
+        choices=PENALTIES,
     )
     band: ToleranceBand = field(init=False, repr=False, compare=False)
     dynamics: Dynamics = field(init=False, repr=False, compare=False)
@@ -300,6 +309,8 @@ class EnvOptions:
         for name, value in dynamics.options().items():
             set_(self, name, value)
         set_(self, "dynamics", dynamics)
+        if self.penalty != "losses" and self.loss_penalty == 0.0:
+            raise ValueError(f"penalty={self.penalty!r} has no effect without loss_penalty > 0")
         if self.loss_penalty > 0.0 and dynamics.exact:
             raise ValueError(
                 "loss_penalty has no effect: with exact ranges and the shield on no edge is ever "

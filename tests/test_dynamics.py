@@ -49,6 +49,8 @@ def true_ranges(pos: np.ndarray) -> np.ndarray:
         ({"shield": "no"}, "shield must be True or False"),
         ({"loss_penalty": 1.0}, "loss_penalty has no effect: with exact ranges and the shield"),
         ({"loss_penalty": -1.0, "shield": False}, "loss_penalty must be a finite number >= 0"),
+        ({"shield": False, "penalty": "net_losses"}, "penalty='net_losses' has no effect"),
+        ({"shield": False, "loss_penalty": 1.0, "penalty": "edges"}, "penalty must be one of"),
         # Options that the setting makes meaningless say so instead of being ignored.
         ({"noise_margin": 2.0}, "noise_margin has no effect with range_noise=0"),
         ({"noise_model": "quantized"}, "noise_model='quantized' has no effect with range_noise=0"),
@@ -327,6 +329,70 @@ def test_the_loss_penalty_is_charged_per_edge_lost(reward, rng):
         np.testing.assert_array_equal(tb.rewards, ta.rewards - 0.25 * lost)
         seen += int(tb.result.edges_lost.sum())
     assert seen > 0
+
+
+def _connected(positions: np.ndarray) -> np.ndarray:
+    """Each swarm's visibility graph is connected, by scipy's components of a numpy recount."""
+    from scipy.sparse.csgraph import connected_components
+
+    adj = independent_edges(positions, 1.0)
+    return np.array([connected_components(a, directed=False)[0] == 1 for a in adj])
+
+
+NET_LOSS_SETTINGS = [
+    dict(shield=False, max_step=0.3),
+    dict(range_noise=0.05),  # the shield on measured ranges: the true edges decide
+]
+
+
+@pytest.mark.parametrize("reward", ["diameter", "local"])
+@pytest.mark.parametrize("setting", NET_LOSS_SETTINGS)
+def test_the_net_loss_penalty_charges_the_growth_of_missing_start_edges(reward, setting, rng):
+    """``penalty="net_losses"``: each round charges ``c`` times the growth of
+    ``max(0, E_start - E_now)`` (per agent: its own degree; per swarm: the swarm's edges),
+    recounted here from the true positions with numpy. A re-formed edge pays back, so the
+    charges of a run sum to what is missing at its end."""
+    kw = dict(n_agents=8, topology="dense", reward=reward, max_cycles=50, **setting)
+    plain, charged = engine(**kw), engine(**kw, loss_penalty=0.5, penalty="net_losses")
+    a, b = started(plain, 10, seed=3), started(charged, 10, seed=3)
+    per_agent = reward == "local"
+
+    def edges(pos):
+        adj = independent_edges(pos, 1.0)
+        return adj.sum(axis=2) if per_agent else adj.sum(axis=(1, 2)) // 2
+
+    start = edges(b.positions)
+    missing, total, refunds = np.zeros_like(start), np.zeros(start.shape), 0
+    for _ in range(25):
+        act = rng.uniform(-1, 1, (80, 2)).astype(np.float32)
+        ta, tb = plain.step(a, act), charged.step(b, act)
+        now = np.maximum(start - edges(b.positions), 0)
+        charge = (ta.rewards - tb.rewards) / 0.5
+        np.testing.assert_allclose(charge, now - missing, rtol=0, atol=1e-12)
+        refunds += int((now < missing).sum())
+        total += charge
+        missing = now
+    np.testing.assert_allclose(total, missing, rtol=0, atol=1e-9)
+    assert missing.sum() > 0 and refunds > 0  # losses happened, and some were paid back
+
+
+@pytest.mark.parametrize("reward", ["diameter", "local"])
+def test_the_disconnection_penalty_charges_every_disconnected_round(reward, rng):
+    """``penalty="disconnected"``: ``c`` for each round the true visibility graph is
+    disconnected (scipy's components here), charged to every agent of a per-agent reward."""
+    kw = dict(n_agents=8, topology="sparse", shield=False, max_step=0.4, reward=reward,
+              max_cycles=50)  # fmt: skip
+    plain, charged = engine(**kw), engine(**kw, loss_penalty=2.0, penalty="disconnected")
+    a, b = started(plain, 12, seed=5), started(charged, 12, seed=5)
+    rounds = 0
+    for _ in range(15):
+        act = rng.uniform(-1, 1, (96, 2)).astype(np.float32)
+        ta, tb = plain.step(a, act), charged.step(b, act)
+        cut = (~_connected(b.positions)).astype(float)
+        expected = np.broadcast_to(cut[:, None], ta.rewards.shape) if reward == "local" else cut
+        np.testing.assert_array_equal(tb.rewards, ta.rewards - 2.0 * expected)
+        rounds += int(cut.sum())
+    assert 0 < rounds < 12 * 15  # some rounds disconnected, not all
 
 
 def test_a_noisy_asynchronous_run_is_determined_by_its_seed():

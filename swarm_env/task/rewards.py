@@ -30,7 +30,15 @@ from swarm_env import checks
 from swarm_env.sim import metrics
 from swarm_env.task.component import Component, Context
 
-__all__ = ["REWARDS", "Diameter", "LocalSpread", "Reward", "TreeStretch", "register_reward"]
+__all__ = [
+    "PENALTIES",
+    "REWARDS",
+    "Diameter",
+    "LocalSpread",
+    "Reward",
+    "TreeStretch",
+    "register_reward",
+]
 
 
 class Reward(Component):
@@ -95,6 +103,13 @@ class LocalSpread(Reward):
         view = ctx.view  # each view sums in its own order (the bits of the all-pairs sum kept)
         return view.range_sums() / np.maximum(view.n_neighbors, 1) / ctx.visibility
 
+
+PENALTIES = ("losses", "net_losses", "disconnected")
+"""What ``loss_penalty`` charges (the ``penalty`` option), where edges can be lost: every edge
+lost in the round; the growth of the start's edges that are missing (a re-formed edge pays its
+loss back, so an edge flickering at the boundary costs nothing); every round the graph is
+disconnected. Per agent with a per-agent reward (its own edges; disconnection charges every
+agent), else per swarm."""
 
 REWARDS: dict[str, Reward] = {}
 """Rewards by name: the values of the ``reward`` option."""
