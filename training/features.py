@@ -32,7 +32,7 @@ import numpy as np
 # RangeChanges and NeighbourSet are built on first access (module __getattr__): they import torch.
 __all__ = [  # noqa: F822
     "EXTRACTORS", "NeighbourSet", "RangeChanges", "neighbour_set_features", "neighbour_set_inputs",
-    "neighbour_set_size", "range_change_features", "range_change_size",
+    "neighbour_set_size", "packed_neighbour_inputs", "range_change_features", "range_change_size",
 ]  # fmt: skip
 
 CLIP = 3.0
@@ -89,43 +89,76 @@ def neighbour_set_size(hidden: int, history: int, dim: int) -> int:
     return 2 * hidden + 2 + 2 * history + history * dim
 
 
-def neighbour_set_inputs(obs: np.ndarray, frame_size: int, history: int):
-    """``(rows, visible, own)`` of ``sorted`` observations ``(..., obs_dim)``: the per-slot rows
-    float32 ``(..., slots, 1 + history)``, which slots hold a neighbour ``(..., slots)`` bool,
-    and the agent's own inputs float32 ``(..., 2 + 2 history + history dim)``."""
+def _frames(obs, frame_size: int, history: int):
+    """``(ranges, actions, radius, farthest)`` of ``sorted`` observations ``(..., obs_dim)``:
+    the ranges ``(..., k + 1, slots)`` newest first, the requests, the step ``r`` of each older
+    frame ``(..., k)`` and ``d_max / V`` of each frame ``(..., k + 1)`` (as the largest slot,
+    not the first: any order of the rows)."""
     obs = np.asarray(obs, dtype=np.float64)
     lead = obs.shape[:-1]
     k, f = history, frame_size
     frames = obs[..., : (k + 1) * f].reshape(lead + (k + 1, f))
-    actions = obs[..., (k + 1) * f :]
-    ranges = frames[..., :-1]  # (..., k + 1, slots), newest first
-    newer, older = ranges[..., :-1, :], ranges[..., 1:, :]
-    # d_max / V of each frame as the largest slot (not the first: any order of the rows).
-    farthest = np.maximum(ranges.max(axis=-1, keepdims=True), 0.0)  # (..., k + 1, 1)
-    radius = np.maximum((1.0 - farthest[..., 1:, :]) / 2.0, MIN_RADIUS)
-    both = (newer >= 0.0) & (older >= 0.0)
-    changes = np.clip(np.where(both, (newer - older) / radius, 0.0), -CLIP, CLIP)
-    visible = ranges[..., 0, :] >= 0.0
-    rows = np.concatenate([ranges[..., 0, :, None], np.moveaxis(changes, -2, -1)], axis=-1)
+    ranges = np.ascontiguousarray(frames[..., :-1])  # the reductions below run along rows
+    farthest = np.maximum(ranges.max(axis=-1), 0.0)
+    radius = np.maximum((1.0 - farthest[..., 1:]) / 2.0, MIN_RADIUS)
+    return ranges, obs[..., (k + 1) * f :], radius, farthest
+
+
+def _own(ranges, actions, radius, farthest) -> np.ndarray:
+    """The agent's own inputs, float32 ``(..., 2 + 2 history + history dim)``."""
     counts = (ranges >= 0.0).sum(axis=-1)  # (..., k + 1)
-    mean = np.clip((_mean_range(frames[..., :-1, :]) - _mean_range(frames[..., 1:, :]))
-                   / radius[..., 0], -CLIP, CLIP)  # fmt: skip
+    valid = ranges >= 0.0
+    mean_range = np.where(valid, ranges, 0.0).sum(axis=-1) / np.maximum(counts, 1)
+    mean = np.clip((mean_range[..., :-1] - mean_range[..., 1:]) / radius, -CLIP, CLIP)
     own = np.concatenate([
-        farthest[..., 0, :], mean, (counts[..., :-1] - counts[..., 1:]) / 4.0,
+        farthest[..., :1], mean, (counts[..., :-1] - counts[..., 1:]) / 4.0,
         1.0 / (1.0 + counts[..., :1]), actions,
     ], axis=-1)  # fmt: skip
-    return rows.astype(np.float32), visible, own.astype(np.float32)
+    return own.astype(np.float32)
+
+
+def _changes(newer, older, radius) -> np.ndarray:
+    """Each slot's range change over the agent's step, 0 where either slot is padding, clipped."""
+    both = (newer >= 0.0) & (older >= 0.0)
+    return np.clip(np.where(both, (newer - older) / radius, 0.0), -CLIP, CLIP)
+
+
+def neighbour_set_inputs(obs: np.ndarray, frame_size: int, history: int):
+    """``(rows, visible, own)`` of ``sorted`` observations ``(..., obs_dim)``: the per-slot rows
+    float32 ``(..., slots, 1 + history)``, which slots hold a neighbour ``(..., slots)`` bool,
+    and the agent's own inputs float32 ``(..., 2 + 2 history + history dim)``. Every slot, the
+    padding too (``packed_neighbour_inputs`` gives the visible rows alone)."""
+    ranges, actions, radius, farthest = _frames(obs, frame_size, history)
+    changes = _changes(ranges[..., :-1, :], ranges[..., 1:, :], radius[..., None])
+    visible = ranges[..., 0, :] >= 0.0
+    rows = np.concatenate([ranges[..., 0, :, None], np.moveaxis(changes, -2, -1)], axis=-1)
+    return rows.astype(np.float32), visible, _own(ranges, actions, radius, farthest)
+
+
+def packed_neighbour_inputs(obs: np.ndarray, frame_size: int, history: int):
+    """``(rows, agent, counts, own)`` of ``sorted`` observations ``(agents, obs_dim)``: the rows
+    of the visible slots only, float32 ``(visible, 1 + history)``, agent by agent (each agent's
+    in slot order: ``neighbour_set_inputs``' rows at its visible slots, bit for bit), the agent
+    of each ``(visible,)``, each agent's count ``(agents,)`` and the agents' own inputs. At
+    N = 10 an agent sees two to four of its slots: the padding's rows are never computed."""
+    ranges, actions, radius, farthest = _frames(obs, frame_size, history)
+    agent, slot = np.nonzero(ranges[:, 0, :] >= 0.0)
+    seen = ranges[agent, :, slot]  # (visible, k + 1), newest first
+    changes = _changes(seen[:, :-1], seen[:, 1:], radius[agent])
+    rows = np.concatenate([seen[:, :1], changes], axis=-1).astype(np.float32)
+    counts = np.bincount(agent, minlength=len(ranges))
+    return rows, agent, counts, _own(ranges, actions, radius, farthest)
 
 
 def neighbour_set_features(obs, frame_size: int, history: int, phi) -> np.ndarray:
     """``NeighbourSet``'s features in numpy, float64 ``(..., size)``: ``phi`` is a function of
     rows ``(k, 1 + history)`` (the network, as ``training.model_policy`` runs its layers). Only
     the visible rows go through it (at N = 1000 most slots are padding), pooled per agent."""
-    rows, visible, own = neighbour_set_inputs(obs, frame_size, history)
-    lead, slots = visible.shape[:-1], visible.shape[-1]
-    visible = visible.reshape(-1, slots)
-    counts = visible.sum(axis=1)
-    hidden = np.asarray(phi(rows.reshape(-1, slots, rows.shape[-1])[visible]))
+    obs = np.asarray(obs)
+    lead = obs.shape[:-1]
+    rows, _, counts, own = packed_neighbour_inputs(obs.reshape(-1, obs.shape[-1]), frame_size,
+                                                   history)  # fmt: skip
+    hidden = np.asarray(phi(rows))
     width = hidden.shape[-1]
     mean, top = np.zeros((2, len(counts), width))  # an agent with no neighbour pools to zeros
     some = counts > 0
@@ -134,7 +167,7 @@ def neighbour_set_features(obs, frame_size: int, history: int, phi) -> np.ndarra
         mean[some] = np.add.reduceat(hidden, starts, axis=0) / counts[some, None]
         top[some] = np.maximum.reduceat(hidden, starts, axis=0)
     pooled = np.concatenate([mean, top], axis=-1).reshape(lead + (2 * width,))
-    return np.concatenate([pooled, own.astype(np.float64)], axis=-1)
+    return np.concatenate([pooled, own.reshape(lead + own.shape[-1:]).astype(np.float64)], -1)
 
 
 def _set_class():
@@ -169,24 +202,22 @@ def _set_class():
             sum (``index_add``) and a segment max (``segment_reduce``, about three times as
             fast as ``scatter_reduce``'s ``amax`` forward and backward here); an agent with no
             neighbour pools to zeros."""
-            rows, visible, own = neighbour_set_inputs(
-                observations.detach().cpu().numpy(), self.frame_size, self.history
+            obs = observations.detach().cpu().numpy()
+            lead = obs.shape[:-1]
+            rows, agent, counts, own = packed_neighbour_inputs(
+                obs.reshape(-1, obs.shape[-1]), self.frame_size, self.history
             )
             device = observations.device
-            lead, slots = visible.shape[:-1], visible.shape[-1]
-            flat = visible.reshape(-1, slots)
-            agent, slot = np.nonzero(flat)  # the visible rows, agent by agent
-            packed = torch.as_tensor(rows.reshape(-1, slots, rows.shape[-1])[agent, slot],
-                                     device=device)  # fmt: skip
-            hidden = self.phi(packed)
-            counts = torch.as_tensor(flat.sum(axis=1), device=device)
-            mean = hidden.new_zeros((len(flat), self.hidden)).index_add(
+            hidden = self.phi(torch.as_tensor(rows, device=device))
+            counts = torch.as_tensor(counts, device=device)
+            mean = hidden.new_zeros((len(counts), self.hidden)).index_add(
                 0, torch.as_tensor(agent, device=device), hidden
             ) / counts.clamp(min=1).unsqueeze(-1)
             top = torch.segment_reduce(hidden, "max", lengths=counts, unsafe=True)
             top = torch.where(counts.unsqueeze(-1) > 0, top, 0.0)
             pooled = torch.cat([mean, top], dim=-1).reshape(*lead, 2 * self.hidden)
-            return torch.cat([pooled, torch.as_tensor(own, device=device)], dim=-1)
+            own = torch.as_tensor(own, device=device).reshape(*lead, own.shape[-1])
+            return torch.cat([pooled, own], dim=-1)
 
         def masked_forward(self, observations):
             """The same features computed over every slot, padding masked out (the reference
