@@ -34,7 +34,7 @@ import numpy as np
 from swarm_env import checks
 from swarm_env.engine import Engine
 from swarm_env.options import EnvOptions
-from swarm_env.run.workers import effective_workers, map_chunks
+from swarm_env.run.workers import effective_workers, local_workers, map_chunks
 from swarm_env.sim.backend import choose_backend
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.sim.core import random_directions, validate_visibility
@@ -319,7 +319,7 @@ def run_topology_study(
     from swarm_env.memory import check_fits
 
     check_fits(
-        study_memory(config, effective_workers(checks.integer("workers", workers, 1), 1 << 62)),
+        study_memory(config, local_workers(checks.integer("workers", workers, 1))),
         f"the topology study (N = {config.n_agents}, {len(config.groups)} groups x "
         f"{config.runs} runs x {config.rounds} rounds)",
     )

@@ -46,7 +46,7 @@ from tqdm import tqdm
 
 from baselines.study import PAPER_SEED  # the paper's base seed, defined once
 from swarm_env import checks
-from swarm_env.run.workers import effective_workers, imap_chunks
+from swarm_env.run.workers import imap_chunks, local_workers
 from swarm_env.sim import kernels
 from swarm_env.sim.band import DEFAULT_BAND
 from swarm_env.sim.core import range_sq_threshold
@@ -327,9 +327,10 @@ def two_agent_memory(
     bytes per point as matplotlib draws them); each worker holds one chunk's buffers (about 200
     bytes per run) and its per-round arrays. ``runs`` only adds the task list (about 200 bytes
     per chunk): results are folded in as they come, so a billion runs fit in memory (and take
-    hours: about 9.5 s per million runs of 100 rounds on one core).
+    hours: about 9.5 s per million runs of 100 rounds on one core). On a cluster the workers'
+    memory is on its nodes (``local_workers``): one chunk's is counted.
     """
-    workers = effective_workers(workers, 1 << 62)
+    workers = max(1, local_workers(workers))
     per_round = 4 * 8 * (1 + 4 * workers) + 6 * (32 + 2 * 24) + 3 * 40 + 3 * 200
     chunks = math.ceil(runs / CHUNK_RUNS) * (1 + drift_points)
     worker = min(runs, CHUNK_RUNS) * 200 + 4 * 8 * rounds

@@ -145,7 +145,9 @@ def cmd_train_rllib(args) -> int:
                 rllib_train.find_rllib_checkpoint(args.resume), args.trust_checkpoint
             )
         if args.address:
-            rllib_train.check_address(args.address)
+            from swarm_env.run.cluster import check_address
+
+            check_address(args.address)
     except ValueError as err:
         raise UsageError(str(err)) from None
     out = out_dir(args)
@@ -212,8 +214,9 @@ def add_train(sub) -> None:
         help="resume from an unsigned or foreign checkpoint: trust it like a script you run",
     )  # fmt: skip
     p.add_argument(
-        "--address", metavar="HOST:PORT",
-        help="RLlib configs: join the running Ray cluster there (`ray start --head` prints it)",
+        "--address", metavar="HOST:PORT|auto",
+        help="RLlib configs: join the running Ray cluster there (`ray start --head` prints it; "
+        "auto: the one this machine joined)",
     )  # fmt: skip
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

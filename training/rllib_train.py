@@ -56,7 +56,6 @@ import hashlib
 import json
 import logging
 import os
-import socket
 import sys
 import time
 from pathlib import Path
@@ -69,6 +68,7 @@ from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 from ray.tune.registry import register_env
 
+from swarm_env.run.cluster import check_address
 from swarm_env.run.results import (
     OutputError,
     _culprit,
@@ -99,7 +99,6 @@ __all__ = [
     "MODULE_ID",
     "SwarmMultiAgentEnv",
     "build_config",
-    "check_address",
     "export_actor",
     "find_rllib_checkpoint",
     "numpy_actor",
@@ -209,21 +208,6 @@ def build_config(cfg: RllibConfig) -> PPOConfig:
         return config.training(**cfg.hyperparams)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"hyperparams: PPOConfig.training rejects them: {err}") from None
-
-
-def check_address(address: str, timeout: float = 5.0) -> None:
-    """ValueError unless ``address`` is ``HOST:PORT`` with something listening there."""
-    host, sep, port = address.rpartition(":")
-    if not sep or not host or not port.isdigit():
-        raise ValueError(f"--address {address!r}: expected HOST:PORT of a Ray head node")
-    try:
-        with socket.create_connection((host, int(port)), timeout=timeout):
-            pass
-    except OSError as err:
-        raise ValueError(
-            f"--address {address}: no Ray cluster reachable there ({err.strerror or err}); "
-            "start one with `ray start --head` and pass the address it prints"
-        ) from None
 
 
 def _start_ray(cfg: RllibConfig, address: str | None) -> None:

@@ -123,6 +123,10 @@ def run_dir(args, seed=None, **extra):
     _INTERRUPTED[0] = f"nothing of this run was written; {run.out} still holds {run.previous()}"
     with run:
         yield run
+        if hasattr(args, "address"):  # an experiment's manifest says where its chunks ran
+            from swarm_env.run.workers import where
+
+            run.extra["where"] = where()
     _INTERRUPTED[0] = f"its results had been written to {run.out}"
 
 
@@ -170,13 +174,21 @@ def table(header: Sequence[str], rows: Sequence[Sequence]) -> str:
 
 
 def run_options(p: argparse.ArgumentParser) -> None:
-    """Options every long-running experiment shares: ``--workers``, ``--out``, ``--no-progress``."""
+    """Options every long-running experiment shares: ``--workers``, ``--address``, ``--out``,
+    ``--no-progress``. ``main`` runs a command with ``--address`` on that Ray cluster
+    (``swarm_env.run.workers.on_cluster``)."""
     from swarm_env.run.workers import default_workers
 
     p.add_argument(
         "--workers", type=positive_int, default=default_workers(),
-        help="worker processes, capped to the chunks and the cores; results do not depend on "
-        "it [both cores]",
+        help="worker processes, capped to the chunks and the cores (with --address the "
+        "cluster's CPUs instead); results do not depend on it [both cores]",
+    )  # fmt: skip
+    p.add_argument(
+        "--address", metavar="HOST:PORT|auto", default=None,
+        help="run the chunks as tasks on the running Ray cluster there (`ray start --head` "
+        "prints it; auto: the one this machine joined), as many at a time as it has CPUs; "
+        "the same results as on this machine [this machine's worker processes]",
     )  # fmt: skip
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -427,13 +439,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     _INTERRUPTED[0] = "nothing was written"
+    from swarm_env.run.cluster import ClusterError
+    from swarm_env.run.workers import on_cluster
+
     try:
-        return args.func(args)
+        address = getattr(args, "address", None)
+        if address is not None:
+            from swarm_env.run.cluster import check_address
+
+            try:
+                check_address(address)
+            except ValueError as err:
+                raise UsageError(str(err)) from None
+        with on_cluster(address):
+            return args.func(args)
     except UsageError as err:
         print(f"swarm-env {args.command}: error: {err}", file=sys.stderr)
         return 2
     except OutputError as err:
         print(f"swarm-env {args.command}: error: {err}", file=sys.stderr)
+        return 1
+    except ClusterError as err:
+        print(f"swarm-env {args.command}: error: {err}; {_INTERRUPTED[0]}", file=sys.stderr)
         return 1
     except BrokenPipeError:  # e.g. piped into `head`: stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())

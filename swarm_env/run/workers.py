@@ -7,6 +7,11 @@ any number of workers. ``map_all_chunks`` gives the same list but hands every ch
 a worker is free (for chunks of very unequal cost, given costliest first), holding all results.
 Workers exit when the process that started them dies, even by ``kill -9``
 (``prctl(PR_SET_PDEATHSIG)`` on Linux, a parent-watching thread elsewhere).
+
+Inside ``on_cluster(address)`` (what ``--address`` does for a whole command) the same functions
+send the chunks to a Ray cluster instead (``swarm_env.run.cluster``): the same results in the same
+order, as many chunks at a time as the cluster has CPUs (``workers`` then does not apply), and
+``ClusterError`` naming a chunk that failed there. Outside it nothing imports Ray.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
+from contextlib import contextmanager
 
 from swarm_env import checks
 
@@ -26,12 +32,44 @@ __all__ = [
     "default_workers",
     "effective_workers",
     "imap_chunks",
+    "local_workers",
     "map_all_chunks",
     "map_chunks",
+    "on_cluster",
     "pool_context",
     "process_pool",
     "usable_cores",
+    "where",
 ]
+
+_CLUSTER: list = [None]
+"""The ``swarm_env.run.cluster.Cluster`` the maps send their chunks to, or None: this machine."""
+
+
+@contextmanager
+def on_cluster(address: str | None):
+    """Inside the block, the maps run their chunks as tasks on the Ray cluster at ``address``
+    (``HOST:PORT`` or ``auto``), joined when the first chunk is sent and left at the end; with
+    ``address`` None, nothing changes (and Ray is not imported)."""
+    if address is None:
+        yield
+        return
+    from swarm_env.run.cluster import Cluster
+
+    cluster = Cluster(address)
+    _CLUSTER[0] = cluster
+    try:
+        yield
+    finally:
+        _CLUSTER[0] = None
+        cluster.close()
+
+
+def where() -> str | dict:
+    """Where the chunks run, for a run's manifest: ``"local"``, or the cluster (its address, Ray's
+    version, its nodes and CPUs)."""
+    cluster = _CLUSTER[0]
+    return "local" if cluster is None else cluster.describe()
 
 
 def pool_context():
@@ -49,8 +87,20 @@ def usable_cores() -> int:
 
 
 def effective_workers(workers: int, tasks: int) -> int:
-    """``workers`` capped to the number of tasks and of usable cores (at least 1)."""
+    """``workers`` capped to the number of tasks and of usable cores (at least 1); on a cluster
+    (``on_cluster``), the cluster's CPUs capped to the number of tasks."""
+    cluster = _CLUSTER[0]
+    if cluster is not None:
+        return max(1, min(cluster.cpus(), int(tasks)))
     return max(1, min(int(workers), int(tasks), usable_cores()))
+
+
+def local_workers(workers: int) -> int:
+    """The worker processes a map starts on this machine, for the memory checks: ``workers``
+    capped to the usable cores, or none on a cluster (the chunks' memory is on its nodes)."""
+    if _CLUSTER[0] is not None:
+        return 0
+    return max(1, min(int(workers), usable_cores()))
 
 
 _PR_SET_PDEATHSIG = 1
@@ -106,6 +156,10 @@ def imap_chunks(
 
 
 def _imap(fn: Callable, chunks: Sequence, workers: int, progress) -> Iterator:
+    cluster = _CLUSTER[0]
+    if cluster is not None:
+        yield from cluster.imap(fn, chunks, 4 * workers, progress)
+        return
     if workers == 1:
         for chunk in chunks:
             result = fn(chunk)
@@ -149,6 +203,9 @@ def map_all_chunks(
     result is held until the last (the caller's memory, as a list of all results needs).
     """
     workers = effective_workers(checks.integer("workers", workers, 1), len(chunks))
+    cluster = _CLUSTER[0]
+    if cluster is not None:
+        return list(cluster.imap(fn, chunks, 2 * workers, progress, hold_all=True))
     if workers == 1:
         return list(_imap(fn, chunks, 1, progress))
     from concurrent.futures import as_completed
