@@ -189,6 +189,5 @@ class Cluster:
             what = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', fn)}"
             raise ClusterError(
                 f"chunk {index + 1} of {total} ({what}) failed on the cluster at {self.address} "
-                f"(retried up to {MAX_RETRIES} times if its worker died): {_reason(err)}; "
-                "nothing of this run was kept"
+                f"(retried up to {MAX_RETRIES} times if its worker died): {_reason(err)}"
             ) from None
