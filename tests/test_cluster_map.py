@@ -1,10 +1,9 @@
 """The cluster side of the worker layer without a cluster: ``--address`` is checked before any
-work, a run without it says it ran here, and ``Cluster.imap`` (on a stand-in for Ray that
-finishes tasks out of order) keeps the order, the bound, the progress and the one-line failure.
-The real cluster is tests/cluster's (the rllib venv)."""
+work, a run without it says in its manifest that it ran here, and ``Cluster.imap`` (on a
+stand-in for Ray that finishes tasks out of order) keeps the order, the bound, the progress and
+the one-line failure. The real cluster is tests/cluster's (the rllib venv)."""
 
 import json
-import sys
 
 import pytest
 
@@ -26,11 +25,11 @@ def test_auto_is_left_to_ray():
     check_address("auto")  # no error: Ray finds the cluster when the run connects
 
 
-def test_a_local_run_says_so_in_its_manifest_and_imports_no_ray(tmp_path):
+def test_a_local_run_says_so_in_its_manifest(tmp_path):
+    """(That it imports no Ray is checked in a fresh process, in tests/cluster.)"""
     args = ["topology", "--runs", "4", "--rounds", "3", "--groups", "sparse", "--no-progress"]
     assert main([*args, "--out", str(tmp_path)]) == 0
     assert json.loads((tmp_path / "manifest.json").read_text())["where"] == "local"
-    assert "ray" not in sys.modules
     with workers.on_cluster(None):  # no address: nothing changes
         assert workers.where() == "local" and workers.local_workers(1) == 1
 
