@@ -120,6 +120,30 @@ def test_the_packed_forward_equals_the_masked_one(seed):
         np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-4, atol=1e-5)
 
 
+def test_tied_neighbours_share_the_max_gradient_as_the_masked_forward():
+    # Two neighbours at the same range, with the same change, give equal rows: their maximum is
+    # tied in every feature, and the packed pooling shares its gradient evenly among the ties,
+    # as the masked forward's amax does (torch's segment_reduce gave each the whole of it).
+    obs = _random_set_observations(seed=3)
+    frame_size = SLOTS + 1
+    for k in range(2):  # slot 1 := slot 0 in both frames, for the agents that see both
+        lo = k * frame_size
+        both = (obs[:, lo] >= 0) & (obs[:, lo + 1] >= 0)
+        obs[both, lo + 1] = obs[both, lo]
+    obs = torch.as_tensor(obs, dtype=torch.float32)
+    extractor = _extractor(seed=3)
+    size = extractor.features_dim
+    weights = torch.as_tensor(np.random.default_rng(3).normal(size=(len(obs), size)),
+                              dtype=torch.float32)  # fmt: skip
+    grads = []
+    for forward in (extractor.forward, extractor.masked_forward):
+        extractor.zero_grad()
+        (forward(obs) * weights).sum().backward()
+        grads.append([p.grad.clone() for p in extractor.parameters()])
+    for a, b in zip(*grads, strict=True):
+        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-4, atol=1e-5)
+
+
 def test_the_set_inputs_by_hand():
     # Two neighbours at 0.6 and 0.3 V, before at 0.5 and 0.3: radius (1 - 0.5) / 2 = 0.25.
     new, old = [0.3, -1.0, 0.6, 2 / 5], [0.5, 0.3, -1.0, 2 / 5]

@@ -28,6 +28,7 @@ and fills in its keyword arguments from the environment options (``sorted`` obse
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 # RangeChanges and NeighbourSet are built on first access (module __getattr__): they import torch.
 __all__ = [  # noqa: F822
@@ -170,10 +171,98 @@ def neighbour_set_features(obs, frame_size: int, history: int, phi) -> np.ndarra
     return np.concatenate([pooled, own.reshape(lead + own.shape[-1:]).astype(np.float64)], -1)
 
 
+# The pooling of the training forward: one pass over the packed rows each way (torch's
+# segment_reduce and index_add read and write them several times, and were most of the
+# extractor's backward). float32, as the rows; the max's gradient is shared evenly among ties,
+# as torch's amax shares it.
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def _pool_forward(hidden, counts, out):
+    """``out[a] = [mean, max]`` of agent ``a``'s rows of ``hidden`` (the agents' rows one after
+    the other, ``counts[a]`` each), zeros for an agent with none."""
+    width = hidden.shape[1]
+    r = 0
+    for a in range(counts.shape[0]):
+        c = counts[a]
+        if c == 0:
+            for h in range(2 * width):
+                out[a, h] = 0.0
+            continue
+        for h in range(width):
+            out[a, h] = hidden[r, h]
+            out[a, width + h] = hidden[r, h]
+        for i in range(r + 1, r + c):
+            for h in range(width):
+                out[a, h] += hidden[i, h]
+                out[a, width + h] = max(out[a, width + h], hidden[i, h])
+        inv = np.float32(1.0) / np.float32(c)
+        for h in range(width):
+            out[a, h] *= inv
+        r += c
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def _pool_backward(hidden, counts, pooled, grad, grad_hidden):
+    """The gradient of ``_pool_forward``: each row gets its agent's mean gradient over the
+    count, plus the max gradient of each feature where it is the maximum (over the ties)."""
+    width = hidden.shape[1]
+    ties = np.empty(width, dtype=np.float32)
+    mean_g = np.empty(width, dtype=np.float32)
+    max_g = np.empty(width, dtype=np.float32)
+    r = 0
+    for a in range(counts.shape[0]):
+        c = counts[a]
+        if c == 0:
+            continue
+        ties[:] = 0.0
+        for i in range(r, r + c):
+            for h in range(width):
+                ties[h] += np.float32(hidden[i, h] == pooled[a, width + h])
+        inv = np.float32(1.0) / np.float32(c)
+        for h in range(width):
+            mean_g[h] = grad[a, h] * inv
+            max_g[h] = grad[a, width + h] / ties[h]
+        for i in range(r, r + c):
+            for h in range(width):
+                top = np.float32(hidden[i, h] == pooled[a, width + h])
+                grad_hidden[i, h] = mean_g[h] + top * max_g[h]
+        r += c
+
+
+def _pool_function():
+    import torch
+
+    class SegmentPool(torch.autograd.Function):
+        """``[mean, max]`` of each agent's consecutive rows (CPU float32), and its gradient."""
+
+        @staticmethod
+        def forward(ctx, hidden, counts):
+            rows = hidden.detach().numpy()
+            pooled = np.empty((len(counts), 2 * rows.shape[1]), dtype=np.float32)
+            _pool_forward(rows, counts, pooled)
+            ctx.save_for_backward(hidden)
+            ctx.counts, ctx.pooled = counts, pooled
+            return torch.from_numpy(pooled)
+
+        @staticmethod
+        def backward(ctx, grad):
+            (hidden,) = ctx.saved_tensors
+            rows = hidden.detach().numpy()
+            out = np.empty_like(rows)
+            grad = np.ascontiguousarray(grad.numpy(), dtype=np.float32)
+            _pool_backward(rows, ctx.counts, ctx.pooled, grad, out)
+            return torch.from_numpy(out), None
+
+    return SegmentPool
+
+
 def _set_class():
     import torch
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
     from torch import nn
+
+    pool = _pool_function()
 
     class NeighbourSet(BaseFeaturesExtractor):
         """SB3 features extractor: a shared network over each neighbour's range and its
@@ -198,25 +287,19 @@ def _set_class():
 
         def forward(self, observations):
             """Only the visible rows go through ``phi`` (an N = 10 sparse agent sees two to
-            four of its slots): packed agent by agent, then pooled per agent with a segment
-            sum (``index_add``) and a segment max (``segment_reduce``, about three times as
-            fast as ``scatter_reduce``'s ``amax`` forward and backward here); an agent with no
-            neighbour pools to zeros."""
-            obs = observations.detach().cpu().numpy()
+            four of its slots): packed agent by agent, then pooled per agent in one pass each
+            way (``_pool_forward``; training runs on the CPU); an agent with no neighbour
+            pools to zeros."""
+            if observations.device.type != "cpu":
+                raise ValueError("NeighbourSet trains on the CPU: give the model device='cpu'")
+            obs = observations.detach().numpy()
             lead = obs.shape[:-1]
-            rows, agent, counts, own = packed_neighbour_inputs(
+            rows, _, counts, own = packed_neighbour_inputs(
                 obs.reshape(-1, obs.shape[-1]), self.frame_size, self.history
             )
-            device = observations.device
-            hidden = self.phi(torch.as_tensor(rows, device=device))
-            counts = torch.as_tensor(counts, device=device)
-            mean = hidden.new_zeros((len(counts), self.hidden)).index_add(
-                0, torch.as_tensor(agent, device=device), hidden
-            ) / counts.clamp(min=1).unsqueeze(-1)
-            top = torch.segment_reduce(hidden, "max", lengths=counts, unsafe=True)
-            top = torch.where(counts.unsqueeze(-1) > 0, top, 0.0)
-            pooled = torch.cat([mean, top], dim=-1).reshape(*lead, 2 * self.hidden)
-            own = torch.as_tensor(own, device=device).reshape(*lead, own.shape[-1])
+            hidden = self.phi(torch.as_tensor(rows))
+            pooled = pool.apply(hidden.contiguous(), counts).reshape(*lead, 2 * self.hidden)
+            own = torch.as_tensor(own).reshape(*lead, own.shape[-1])
             return torch.cat([pooled, own], dim=-1)
 
         def masked_forward(self, observations):
