@@ -549,3 +549,71 @@ def test_the_shipped_unshielded_model_loads_with_its_options_and_counts_its_loss
     shielded = evaluate(policy, dataclasses.replace(config, dynamics=Dynamics()), progress=False,
                         compare_with=())  # fmt: skip
     assert shielded["groups"]["sparse"]["edges_lost"] == 0
+
+
+# -- init: a run that starts from another model's weights -----------------------------------------
+
+
+def test_init_starts_the_network_from_the_models_weights(trained, tmp_path):
+    """``init`` loads every weight of the named model (read without unpickling) into the new
+    network before the first step: equal to the saved ones, where a fresh network is not."""
+    import torch
+
+    from training.model_file import read_policy_weights
+    from training.train import _make_model, make_training_env
+
+    source, _ = trained
+    saved = read_policy_weights(source / "model.zip")
+    for init in (str(source), str(source / "model.zip")):
+        cfg = tiny(init=init, seed=5)
+        venv = make_training_env(cfg)
+        meta = {"env": env_options(cfg.env)}
+        model, fresh = _make_model(cfg, venv, meta, None, None), _make_model(
+            tiny(seed=5), venv, meta, None, None
+        )
+        state = model.policy.state_dict()
+        assert set(state) == set(saved)
+        for name, value in state.items():
+            assert torch.equal(value, torch.as_tensor(saved[name])), name
+        assert any(not torch.equal(state[k], v) for k, v in fresh.policy.state_dict().items())
+        venv.close()
+
+
+def test_init_from_another_network_is_refused_and_leaves_the_folder_free(trained, tmp_path):
+    source, _ = trained
+    out = tmp_path / "run"
+    wider = tiny(init=str(source), hyperparams={
+        "n_steps": 16, "batch_size": 384, "n_epochs": 2, "policy_kwargs": {"net_arch": [32, 32]},
+    })  # fmt: skip
+    with pytest.raises(ConfigError, match=r"network is not this config's \(weights that differ"):
+        train(wider, out, setting="tiny", progress=False)
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == []
+    with pytest.raises(ConfigError, match="init: no model at"):
+        train(tiny(init=str(tmp_path / "nothing")), out, setting="tiny", progress=False)
+    train(tiny(total_timesteps=800), out, setting="tiny", progress=False)  # the folder is free
+    assert (out / "model.zip").is_file()
+
+
+def test_init_refuses_a_pickle_that_would_run_code(trained, tmp_path):
+    """A model whose ``policy.pth`` pickles a call is refused by the restricted reader, and the
+    call never runs."""
+    source, _ = trained
+    marker = tmp_path / "ran"
+    bad = tmp_path / "bad.zip"
+    with zipfile.ZipFile(source / "model.zip") as src, zipfile.ZipFile(bad, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item.filename)
+            if item.filename == "policy.pth":
+                import pickle
+
+                class Boom:
+                    def __reduce__(self):
+                        import os
+
+                        return (os.system, (f"touch {marker}",))
+
+                data = pickle.dumps(Boom())
+            dst.writestr(item, data)
+    with pytest.raises(ConfigError, match="init: "):
+        train(tiny(init=str(bad)), tmp_path / "run", setting="tiny", progress=False)
+    assert not marker.exists()

@@ -103,6 +103,12 @@ class TrainConfig:
     """Topology group of the evaluations ("": the environment's ``topology``)."""
     eval_seed: int = field(default=PAPER_SEED, metadata={"min": 0, "max": MAX_SEED})
     """Base seed of the evaluations: its starts are drawn apart from the training swarms'."""
+    init: str = ""
+    """Start the networks from a trained model's weights instead of at random (a curriculum's
+    next stage): a shipped model's name (``any-n``), a ``model.zip`` or a training folder (its
+    ``model.zip``); "" starts fresh. Only the weights are read, without unpickling anything,
+    and every one must match this config's network by name and shape; the optimiser, the
+    step count and the seeds start anew."""
     tensorboard: bool = False
     """Log SB3's scalars and ours (``progress/*``, ``eval/*``: ``training.tracking``) to
     ``tensorboard/`` (tensorboard is in the ``train`` extra; without it, a note and no log)."""
@@ -121,7 +127,7 @@ _TYPES = {
     "total_timesteps": int, "seed": int, "policy": str, "hyperparams": dict,
     "torch_threads": int, "log_every": int, "checkpoint_every": int, "eval_every": int,
     "eval_runs": int, "eval_rounds": int, "eval_group": str, "eval_seed": int,
-    "tensorboard": bool, "wandb": bool,
+    "init": str, "tensorboard": bool, "wandb": bool,
 }  # fmt: skip
 
 

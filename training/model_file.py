@@ -64,6 +64,7 @@ __all__ = [
     "META_KEY",
     "check_meta",
     "read_actor",
+    "read_policy_weights",
     "read_bytes",
     "read_data",
     "read_meta",
@@ -509,13 +510,21 @@ def read_state_dict(blob: bytes, where: str = "policy.pth") -> dict[str, np.ndar
     return out
 
 
-def _state_dict(path: Path, blob: bytes) -> dict[str, np.ndarray]:
-    """The actor's weights of ``policy.pth`` as float64 arrays (``read_state_dict``: no torch)."""
+def read_policy_weights(path: str | Path, blob: bytes | None = None) -> dict[str, np.ndarray]:
+    """Every weight of a saved model's ``policy.pth`` (the file ``path``, or its bytes ``blob``,
+    read before), by name, in its stored dtype: no torch, nothing unpickled
+    (``read_state_dict``); ValueError for a file it cannot read so."""
+    path = Path(path)
+    member = _read_members(path, ("policy.pth",), blob)["policy.pth"]
     try:
-        state = read_state_dict(blob, f"{path}: policy.pth")
+        return read_state_dict(member, f"{path}: policy.pth")
     except ValueError as err:
         raise _unreadable(path, str(err).removeprefix(f"{path}: ")) from None
-    return {name: value.astype(np.float64) for name, value in state.items()}
+
+
+def _state_dict(path: Path) -> dict[str, np.ndarray]:
+    """The actor's weights of ``policy.pth`` as float64 arrays."""
+    return {name: value.astype(np.float64) for name, value in read_policy_weights(path).items()}
 
 
 def _activation(spec: Any, where: str):
@@ -708,7 +717,7 @@ def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
             f"options give ({obs_size},)"
         )
     spec = _actor_spec(data, meta, where)
-    state = _state_dict(path, _read_members(path, ("policy.pth",))["policy.pth"])
+    state = _state_dict(path)
     features, size = _features(spec, meta["env"], obs_size, state, where)
     act = spec["activation"]
     discrete = isinstance(action_space, spaces.Discrete)

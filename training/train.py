@@ -85,6 +85,7 @@ from training.model_file import (
     read_bytes,
     read_data,
     read_meta,
+    read_policy_weights,
 )
 from training.model_policy import ModelPolicy, describe_actor, load_model
 from training.run_logs import (
@@ -456,12 +457,63 @@ def _make_model(cfg: TrainConfig, venv, meta: dict, resumed: tuple | None, tenso
         model.set_random_seed(cfg.seed + model.num_timesteps)
         return model
     try:
-        return algorithm_class(cfg.algo)(
+        model = algorithm_class(cfg.algo)(
             cfg.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
             tensorboard_log=tensorboard, **_resolve_hyperparams(cfg, meta["env"]),
         )  # fmt: skip
     except (TypeError, ValueError, AssertionError, KeyError) as err:
         raise ConfigError(f"hyperparams: {cfg.algo.upper()} rejects them: {err}") from None
+    if cfg.init:
+        load_init(model, cfg.init, cfg.algo)
+    return model
+
+
+def init_path(spec: str) -> Path:
+    """The ``model.zip`` that ``init`` names: a shipped model's name, a zip or a training
+    folder (ConfigError if there is none)."""
+    from baselines.policies import shipped_models
+
+    shipped = shipped_models()
+    path = Path(shipped[spec] if spec in shipped else spec)
+    if path.is_dir():
+        path = path / "model.zip"
+    if not path.is_file():
+        names = ", ".join(shipped) or "none installed"
+        raise ConfigError(
+            f"init: no model at {spec!r} (a model.zip, a training folder, or a shipped model: "
+            f"{names})"
+        )
+    return path
+
+
+def load_init(model, spec: str, algo: str) -> Path:
+    """Set ``model``'s policy weights to those of the model ``init`` names (``init_path``):
+    read once, bounded, without unpickling (``training.model_file``); ConfigError unless it
+    was trained with ``algo`` and each of its weights matches one of ``model``'s by name and
+    shape, and the other way round."""
+    import torch
+
+    path = init_path(spec)
+    try:
+        blob = read_bytes(path)
+        saved_algo = read_meta(path, blob)["algo"]
+        weights = read_policy_weights(path, blob)
+    except ValueError as err:
+        raise ConfigError(f"init: {err}") from None
+    if saved_algo != algo:
+        raise ConfigError(f"init: {path} was trained with {saved_algo!r}, this config is {algo!r}")
+    own = model.policy.state_dict()
+    wrong = sorted(set(own) ^ set(weights))
+    wrong += [k for k in sorted(set(own) & set(weights)) if tuple(own[k].shape) !=
+              weights[k].shape]  # fmt: skip
+    if wrong:
+        shown = ", ".join(wrong[:4]) + (f" and {len(wrong) - 4} more" if len(wrong) > 4 else "")
+        raise ConfigError(
+            f"init: {path}'s network is not this config's (weights that differ in name or shape: "
+            f"{shown})"
+        )
+    model.policy.load_state_dict({k: torch.as_tensor(weights[k], dtype=own[k].dtype) for k in own})
+    return path
 
 
 def _summary(cfg, setting, model, venv, done, train_seconds, checkpoint, command, final) -> dict:
@@ -524,13 +576,19 @@ def train(
         check_out(out, None if resumed is None else resumed[0])
         key = _signing_key()
         _remove_partials(out)
+        fresh = resumed is None and not (out / signing.RUN_FILE).exists()
         run_id = run_identity(out)
         torch.set_num_threads(cfg.torch_threads)
         write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
-        with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wandb_run:
-            return _train(
-                cfg, out, setting, meta, resumed, (key, run_id), progress, command, wandb_run
-            )
+        try:
+            with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as run:
+                return _train(cfg, out, setting, meta, resumed, (key, run_id), progress,
+                              command, run)  # fmt: skip
+        except ConfigError:  # refused before any step (the model or init): the folder stays free
+            if fresh:
+                for name in (signing.RUN_FILE, "config.yaml"):
+                    (out / name).unlink(missing_ok=True)
+            raise
     except OSError as err:  # a full disk, a folder made read-only: one line, no traceback
         raise OutputError(
             f"cannot write {_culprit(err)} in {out}: {err.strerror or err}; what the run wrote "
