@@ -568,8 +568,9 @@ def test_init_starts_the_network_from_the_models_weights(trained, tmp_path):
         cfg = tiny(init=init, seed=5)
         venv = make_training_env(cfg)
         meta = {"env": env_options(cfg.env)}
-        model, fresh = _make_model(cfg, venv, meta, None, None), _make_model(
-            tiny(seed=5), venv, meta, None, None
+        model, fresh = (
+            _make_model(cfg, venv, meta, None, None),
+            _make_model(tiny(seed=5), venv, meta, None, None),
         )
         state = model.policy.state_dict()
         assert set(state) == set(saved)
