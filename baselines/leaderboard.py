@@ -101,9 +101,9 @@ at most 7000 per group (``GROUP_SEED_OFFSETS``), and this one is over 10^7 from 
 
 SIZES = (10, 20, 50, 100, 1000)
 GROUPS = ("sparse", "medium", "dense", "path", "geometric")
-RUNS = 40
-"""Runs per cell below ``LARGE_N`` agents (the default grid, every baseline and the shipped
-models, in about ten minutes on two cores; ``docs/leaderboard.md`` says what it costs)."""
+RUNS = 200
+"""Runs per cell below ``LARGE_N`` agents: enough that the intervals of the paired difference
+decide most cells (at 40 many straddled 0); ``docs/leaderboard.md`` says what the grid costs."""
 RUNS_LARGE = 2
 """Runs per cell from ``LARGE_N`` agents on: a run of 1000 agents costs 50 to 110 times one of
 100, and ``tumble`` and ``any-n`` some 300 CPU-seconds each over the five groups."""
