@@ -31,7 +31,8 @@ def _export(folder, seed=0, hidden=(8, 8), full_radius=False, options=OPTIONS):
     mean = (rng.normal(size=(2, sizes[-1])), rng.normal(size=2))
     log_std = (rng.normal(size=(2, sizes[-1])), rng.normal(size=2))
     meta = {"algo": "rllib_ppo", "env": env_options(options), "full_radius": full_radius}
-    numpy_policy.write(folder, body, mean, log_std, meta, log_std_clip=0.5)
+    heads = {"mean": mean, "log_std": log_std}
+    numpy_policy.write(folder, body, heads, meta, "gaussian", log_std_clip=0.5)
     return body, mean, log_std
 
 
@@ -56,6 +57,49 @@ def test_the_export_loads_through_load_policy_and_acts_as_its_arrays_say(tmp_pat
     std = np.exp(np.clip(latent @ log_std[0].T + log_std[1], -0.5, 0.5))
     sampled = np.clip(latent @ mean[0].T + mean[1] + std * noise, -1.0, 1.0)
     np.testing.assert_allclose(stochastic._act(x, np.random.default_rng(7)), sampled, atol=1e-12)
+
+
+def _tanh_normal_export(folder, seed=0, algo="benchmarl_mappo"):
+    """A ``tanh_normal`` export (BenchMARL's form) with random weights; returns its layers."""
+    rng = np.random.default_rng(seed)
+    env = swarm_env.parallel_env(**OPTIONS)
+    obs = env.observation_space(env.possible_agents[0]).shape[0]
+    body = [(rng.normal(size=(8, obs)), rng.normal(size=8)), "Tanh"]
+    loc = (rng.normal(size=(2, 8)), rng.normal(size=2))
+    scale = (rng.normal(size=(2, 8)), rng.normal(size=2))
+    meta = {"algo": algo, "env": env_options(OPTIONS)}
+    numpy_policy.write(folder, body, {"loc": loc, "scale": scale}, meta, "tanh_normal")
+    return body, loc, scale
+
+
+@pytest.mark.parametrize("algo", ["benchmarl_mappo", "benchmarl_masac"])
+def test_a_tanh_normal_export_acts_as_torchrls_tanh_normal(tmp_path, algo):
+    """The deterministic action is ``tanh(loc)``; a sample is ``tanh(loc + scale * noise)``
+    with the scale through TensorDict's ``biased_softplus_1.0`` (0 maps to 1, floor 0.01)."""
+    body, loc, scale = _tanh_normal_export(tmp_path, algo=algo)
+    assert json.loads((tmp_path / numpy_policy.JSON_NAME).read_text())["algo"] == algo
+    policy = load_policy(str(tmp_path))
+    x = np.random.default_rng(1).normal(size=(50, policy.obs_size))
+    latent = _forward(body, x)
+    centre = latent @ loc[0].T + loc[1]
+    np.testing.assert_allclose(policy._act(x, None), np.tanh(centre), rtol=0, atol=1e-12)
+    raw = latent @ scale[0].T + scale[1]
+    std = np.log1p(np.exp(raw + np.log(np.expm1(0.99)))) + 0.01
+    noise = np.random.default_rng(7).standard_normal(centre.shape)
+    stochastic = numpy_policy.load(tmp_path, deterministic=False)
+    np.testing.assert_allclose(
+        stochastic._act(x, np.random.default_rng(7)), np.tanh(centre + std * noise), atol=1e-12
+    )
+
+
+def test_the_scale_mapping_maps_zero_to_one_and_keeps_its_floor():
+    from training.model_policy import biased_softplus
+
+    np.testing.assert_allclose(biased_softplus(np.array([0.0])), [1.0], atol=1e-12)
+    assert biased_softplus(np.array([-50.0]))[0] == pytest.approx(0.01)
+    np.testing.assert_allclose(
+        biased_softplus(np.array([40.0])), [40.0 + 0.01 + np.log(np.expm1(0.99))]
+    )
 
 
 def test_in_the_environment_it_acts_on_the_environments_own_observation(tmp_path):
@@ -147,6 +191,8 @@ def test_an_array_claiming_more_than_its_member_holds_is_refused_before_allocati
         (lambda d: d.update(format="other"), "is not a swarm-env-numpy-actor"),
         (lambda d: d.update(version=2), "version 2"),
         (lambda d: d.update(algo="ppo"), "algo must be one of rllib_ppo"),
+        (lambda d: d.update(distribution="beta"), "distribution must be one of gaussian"),
+        (lambda d: d.update(distribution="tanh_normal"), "do not match its description"),
         (lambda d: d.update(body=["linear", "Softmax"]), "does not run"),
         (lambda d: d["env"].update(n_agents=1), "invalid"),
         (lambda d: d["env"].update(warp_drive=True), "unknown environment options"),

@@ -22,7 +22,8 @@ The actor network is numpy (linear layers and Tanh / ReLU / LeakyReLU / ELU / Si
 activations: SB3's MLP policies): evaluation needs no torch, the study's worker processes get
 plain arrays, and a batch of thousands of agents costs a few matrix products. The
 deterministic action is the Gaussian mean clipped to the action box (PPO, A2C), the squashed
-mean ``tanh(mu)`` (SAC, TD3), or the arg-max logit (discrete actions), as SB3's
+mean ``tanh(mu)`` (SAC, TD3, and TorchRL's ``TanhNormal`` actors exported by
+``training.numpy_policy``), or the arg-max logit (discrete actions), as SB3's
 ``predict(deterministic=True)``; ``deterministic=False`` samples as the trained policy did.
 """
 
@@ -94,6 +95,20 @@ def observation_size(options: dict[str, Any], n_agents: int, dim: int) -> int:
     else:
         frame = int(options.get("bins", 16)) + 2
     return frame * (history + 1) + history * dim
+
+
+SOFTPLUS_MIN = 0.01
+"""The floor of ``biased_softplus`` (TensorDict's ``biased_softplus_1.0``: ``min_val``)."""
+SCALE_LB = 1e-4
+"""The least scale TensorDict's ``NormalParamExtractor`` lets through (its ``scale_lb``)."""
+
+
+def biased_softplus(x: np.ndarray) -> np.ndarray:
+    """TensorDict's ``biased_softplus_1.0`` scale mapping, as ``NormalParamExtractor`` applies
+    it (BenchMARL's actors): ``softplus(x + c) + 0.01`` with ``c = log(expm1(0.99))``, so 0
+    maps to 1, floored at ``SCALE_LB``."""
+    shift = math.log(math.expm1(1.0 - SOFTPLUS_MIN))
+    return np.maximum(np.logaddexp(0.0, x + shift) + SOFTPLUS_MIN, SCALE_LB)
 
 
 def _gelu(x: np.ndarray) -> np.ndarray:
@@ -374,6 +389,10 @@ class ModelPolicy(Policy):
                 head = head + np.exp(log_std) * rng.standard_normal(head.shape)
             return np.clip(head, -1.0, 1.0)
         if not self.deterministic and actor["log_std"] is not None:
-            log_std = np.clip(_forward(actor["log_std"], latent), -20.0, 2.0)
-            head = head + np.exp(log_std) * rng.standard_normal(head.shape)
+            spread = _forward(actor["log_std"], latent)
+            if actor.get("std") == "biased_softplus":  # TorchRL's TanhNormal (numpy_policy)
+                std = biased_softplus(spread)
+            else:  # SB3's SAC: a log-std head, clipped as SB3 clips it
+                std = np.exp(np.clip(spread, -20.0, 2.0))
+            head = head + std * rng.standard_normal(head.shape)
         return np.tanh(head)

@@ -1,8 +1,9 @@
 """A trained actor exported as plain arrays: ``policy_numpy.npz`` beside ``policy_numpy.json``.
 
 The RLlib backend (``training.rllib_train``) writes its shared policy's actor in this form at
-the end of training, so ``swarm-env evaluate --policy DIR`` runs it with the numpy
-``ModelPolicy`` and nothing of Ray or torch: the study's worker processes get plain arrays.
+the end of training, and ``examples/benchmarl_recipe.py`` writes BenchMARL's shared actors, so
+``swarm-env evaluate --policy DIR`` runs them with the numpy ``ModelPolicy`` and nothing of Ray
+or torch: the study's worker processes get plain arrays.
 Reading unpickles nothing: the arrays come through ``numpy.load(allow_pickle=False)``, the
 description through ``json``; the npz's members are size-bounded from its zip directory before
 any is read (``training.model_file``'s bounds: 64 members, 64 MiB each, 256 MiB in all), the
@@ -12,15 +13,24 @@ The JSON (``format: swarm-env-numpy-actor``, ``version: 1``)::
 
     {"format": "swarm-env-numpy-actor", "version": 1, "algo": "rllib_ppo",
      "env": {...resolved environment options...}, "full_radius": false, "setting": "...",
-     "body": ["linear", "Tanh", "linear", "Tanh"], "log_std_clip": 20.0}
+     "body": ["linear", "Tanh", "linear", "Tanh"], "distribution": "gaussian",
+     "log_std_clip": 20.0}
 
 ``body`` lists the layers from the observation to the latent: ``"linear"`` (the next
 ``body_<k>_weight`` / ``body_<k>_bias`` arrays, ``k`` counting linear layers from 0) or an
-activation ``ModelPolicy`` runs. Then two linear heads read the latent: ``mean_weight`` /
-``mean_bias`` give the Gaussian's mean, ``log_std_weight`` / ``log_std_bias`` its log standard
-deviation, clipped to ``[-log_std_clip, log_std_clip]`` (RLlib's diagonal Gaussian with a
-state-dependent log-std). The deterministic action is the mean clipped to the action box, what
-RLlib's env runner sends the environment for ``Box(-1, 1)`` with exploration off.
+activation ``ModelPolicy`` runs. Then two linear heads read the latent, by ``distribution``
+(``DISTRIBUTIONS``; ``"gaussian"`` when absent):
+
+- ``"gaussian"`` (RLlib's diagonal Gaussian with a state-dependent log-std): ``mean_weight`` /
+  ``mean_bias`` give the mean, ``log_std_weight`` / ``log_std_bias`` the log standard
+  deviation, clipped to ``[-log_std_clip, log_std_clip]``. The deterministic action is the mean
+  clipped to the action box, what RLlib's env runner sends for ``Box(-1, 1)`` with exploration
+  off.
+- ``"tanh_normal"`` (TorchRL's ``TanhNormal`` on ``Box(-1, 1)``, BenchMARL's continuous actors):
+  ``loc_*`` give the Normal's location, ``scale_*`` its scale before TensorDict's
+  ``biased_softplus_1.0`` mapping (``training.model_policy.biased_softplus``). The sample is
+  ``tanh(loc + scale * noise)``; the deterministic action is ``tanh(loc)``, what TorchRL's
+  deterministic exploration gives.
 """
 
 from __future__ import annotations
@@ -45,14 +55,19 @@ from training.model_file import (
     check_meta,
 )
 
-__all__ = ["FORMAT", "JSON_NAME", "NPZ_NAME", "VERSION", "load", "read_numpy_actor", "write"]
+__all__ = [
+    "DISTRIBUTIONS", "FORMAT", "JSON_NAME", "NPZ_NAME", "VERSION", "load", "read_numpy_actor",
+    "write",
+]  # fmt: skip
 
 FORMAT = "swarm-env-numpy-actor"
 VERSION = 1
 NPZ_NAME = "policy_numpy.npz"
 JSON_NAME = "policy_numpy.json"
 MAX_JSON_BYTES = 2**20
-_ALGOS = ("rllib_ppo",)
+_ALGOS = ("rllib_ppo", "benchmarl_mappo", "benchmarl_ippo", "benchmarl_masac", "benchmarl_isac")
+DISTRIBUTIONS = {"gaussian": ("mean", "log_std"), "tanh_normal": ("loc", "scale")}
+"""The action distributions an export holds, each with the names of its two heads."""
 
 
 def export_paths(spec: str | Path) -> tuple[Path, Path]:
@@ -74,16 +89,24 @@ def export_paths(spec: str | Path) -> tuple[Path, Path]:
 def write(
     folder: str | Path,
     body: list,
-    mean: tuple[np.ndarray, np.ndarray],
-    log_std: tuple[np.ndarray, np.ndarray],
+    heads: dict[str, tuple[np.ndarray, np.ndarray]],
     meta: dict[str, Any],
-    log_std_clip: float,
+    distribution: str = "gaussian",
+    log_std_clip: float | None = None,
 ) -> Path:
     """Write ``folder/policy_numpy.npz`` and ``.json``; returns the npz's path.
 
-    ``body``: ``(W, b)`` pairs and activation names (``ModelPolicy``'s layer list); ``mean`` and
-    ``log_std``: the heads' ``(W, b)``; ``meta``: ``algo``, ``env`` (resolved options),
+    ``body``: ``(W, b)`` pairs and activation names (``ModelPolicy``'s layer list); ``heads``:
+    the ``(W, b)`` of the two heads ``DISTRIBUTIONS[distribution]`` names (``mean`` and
+    ``log_std``, or ``loc`` and ``scale``); ``log_std_clip``: the gaussian's clip (required
+    there, unused by ``tanh_normal``); ``meta``: ``algo``, ``env`` (resolved options),
     ``full_radius`` and ``setting``."""
+    if distribution not in DISTRIBUTIONS:
+        raise ValueError(f"distribution must be one of {', '.join(DISTRIBUTIONS)}")
+    if set(heads) != set(DISTRIBUTIONS[distribution]):
+        raise ValueError(f"a {distribution} export has the heads {DISTRIBUTIONS[distribution]}")
+    if (distribution == "gaussian") != (log_std_clip is not None):
+        raise ValueError("log_std_clip is the gaussian's, and it needs one")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     arrays: dict[str, np.ndarray] = {}
@@ -97,8 +120,8 @@ def write(
             k = sum(1 for name in layers if name == "linear")
             arrays[f"body_{k}_weight"], arrays[f"body_{k}_bias"] = layer
             layers.append("linear")
-    arrays["mean_weight"], arrays["mean_bias"] = mean
-    arrays["log_std_weight"], arrays["log_std_bias"] = log_std
+    for name, (w, b) in heads.items():
+        arrays[f"{name}_weight"], arrays[f"{name}_bias"] = w, b
     arrays = {k: np.asarray(v, dtype=np.float64) for k, v in arrays.items()}
     description = {
         "format": FORMAT,
@@ -108,8 +131,10 @@ def write(
         "full_radius": bool(meta.get("full_radius", False)),
         "setting": meta.get("setting", ""),
         "body": layers,
-        "log_std_clip": float(log_std_clip),
+        "distribution": distribution,
     }
+    if log_std_clip is not None:
+        description["log_std_clip"] = float(log_std_clip)
     npz = folder / NPZ_NAME
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
@@ -141,9 +166,13 @@ def _description(path: Path) -> dict[str, Any]:
         x == "linear" or (x in ACTIVATIONS and x != "LeakyReLU") for x in layers
     ):
         raise ValueError(f"{where}: body {layers!r} holds a layer ModelPolicy does not run")
-    clip = data.get("log_std_clip")
-    if isinstance(clip, bool) or not isinstance(clip, int | float) or not clip > 0:
-        raise ValueError(f"{where}: log_std_clip must be a positive number")
+    distribution = data.setdefault("distribution", "gaussian")
+    if distribution not in DISTRIBUTIONS:
+        raise ValueError(f"{where}: distribution must be one of {', '.join(DISTRIBUTIONS)}")
+    if distribution == "gaussian":
+        clip = data.get("log_std_clip")
+        if isinstance(clip, bool) or not isinstance(clip, int | float) or not clip > 0:
+            raise ValueError(f"{where}: log_std_clip must be a positive number")
     return data
 
 
@@ -209,7 +238,8 @@ def _arrays(path: Path, names: set[str]) -> dict[str, np.ndarray]:
 
 def read_numpy_actor(spec: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
     """``(actor, meta, obs_size)`` of an export: ``ModelPolicy``'s numpy actor (``kind``
-    ``"gaussian"`` with a state-dependent ``log_std``), the checked options and the observation
+    ``"gaussian"`` with a state-dependent ``log_std``, or ``"squashed"`` with TorchRL's scale
+    mapping for ``tanh_normal``), the checked options and the observation
     length. Unpickles nothing; ValueError for an export it cannot run exactly, and
     ``UnknownPolicyFormat`` for a path that is no such export."""
     npz, description = export_paths(spec)
@@ -230,8 +260,9 @@ def read_numpy_actor(spec: str | Path) -> tuple[dict[str, Any], dict[str, Any], 
         raise ValueError(f"{where}: the numpy Gaussian actor needs continuous actions")
     n_actions = int(np.prod(action_space.shape))
     n_linear = data["body"].count("linear")
+    centre, spread = DISTRIBUTIONS[data["distribution"]]
     names = {f"body_{k}_{p}" for k in range(n_linear) for p in ("weight", "bias")}
-    names |= {f"{h}_{p}" for h in ("mean", "log_std") for p in ("weight", "bias")}
+    names |= {f"{h}_{p}" for h in (centre, spread) for p in ("weight", "bias")}
     arrays = _arrays(npz, names)
 
     def linear(prefix: str) -> tuple[np.ndarray, np.ndarray]:
@@ -247,14 +278,24 @@ def read_numpy_actor(spec: str | Path) -> tuple[dict[str, Any], dict[str, Any], 
             k += 1
         else:
             body.append(layer)
-    actor = {
-        "kind": "gaussian",
-        "body": body,
-        "head": [linear("mean")],
-        "log_std": [linear("log_std")],
-        "log_std_clip": float(data["log_std_clip"]),
-        "features": None,
-    }
+    if data["distribution"] == "gaussian":
+        actor = {
+            "kind": "gaussian",
+            "body": body,
+            "head": [linear("mean")],
+            "log_std": [linear("log_std")],
+            "log_std_clip": float(data["log_std_clip"]),
+            "features": None,
+        }
+    else:  # tanh_normal: ModelPolicy's squashed actor with TorchRL's scale mapping
+        actor = {
+            "kind": "squashed",
+            "body": body,
+            "head": [linear("loc")],
+            "log_std": [linear("scale")],
+            "std": "biased_softplus",
+            "features": None,
+        }
     latent = _check_shapes(body, obs_size, where)
     for head in ("head", "log_std"):
         if _check_shapes(actor[head], latent, where) != n_actions:

@@ -268,7 +268,8 @@ def numpy_actor(module) -> tuple[list, tuple, tuple, float]:
 def export_actor(module, meta: dict, folder: Path) -> Path:
     """Write the shared module's actor to ``folder/policy_numpy.npz`` (``numpy_policy``)."""
     body, mean, log_std, clip = numpy_actor(module)
-    return numpy_policy.write(folder, body, mean, log_std, meta, clip)
+    heads = {"mean": mean, "log_std": log_std}
+    return numpy_policy.write(folder, body, heads, meta, "gaussian", log_std_clip=clip)
 
 
 # -- checkpoints --------------------------------------------------------------------------------
