@@ -1,8 +1,8 @@
 """swarm-env as a BenchMARL task: MAPPO, IPPO and MASAC trained, exported to numpy, evaluated.
 
     python examples/benchmarl_recipe.py [--algorithms mappo,ippo,masac] [--settings sparse-n10]
-        [--seeds 0,1] [--frames 200000] [--off-policy-frames 50000] [--eval-runs 100]
-        [--out runs/benchmarl]
+        [--seeds 0,1] [--frames 600000] [--off-policy-frames 150000]
+        [--on-policy-minibatch-iters 20] [--eval-runs 100] [--out runs/benchmarl]
 
 Needs the ``benchmarl`` extra in a venv of its own (``docs/recipes.md``: BenchMARL 1.5.2 needs
 torchrl < 0.12, the recipes extra pins 0.15). BenchMARL's documented way to add a task is a
@@ -30,6 +30,8 @@ held-out starts (``--eval-seed``), paired with ``random`` and ``centroid`` on th
 The table (``table.md``, ``table.json`` in ``--out``) has, per algorithm and setting, the
 median over seeds of the median final diameter, of the paired difference to random and of the
 gap closed, and the training agent-steps/s and wall time (imports and evaluation excluded).
+Each cell's best seed is copied to ``--out/best/<setting>-<algorithm>/`` for
+``swarm-env leaderboard --models``.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ import argparse
 import copy
 import dataclasses
 import json
+import shutil
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -242,15 +245,17 @@ class Args:
     settings: tuple[str, ...] = ("sparse-n10",)
     """Members of ``SwarmEnvTask`` by ``setting`` name: sparse-n10, mixed-n6, mixed-n16."""
     seeds: tuple[int, ...] = (0, 1)
-    frames: int = 200_000
+    frames: int = 600_000
     """Rounds of a swarm per on-policy run (BenchMARL's frames): ``frames * n_agents`` agent
     steps."""
-    off_policy_frames: int = 50_000
+    off_policy_frames: int = 150_000
     """The same for the off-policy algorithms (MASAC, ISAC: many more updates per frame)."""
     num_envs: int = 20
     """Swarms stepped together (on- and off-policy)."""
     on_policy_frames_per_batch: int = 4_000
-    on_policy_minibatch_iters: int = 8
+    on_policy_minibatch_iters: int = 20
+    """Minibatches per collected batch: 20 of 1,000 rounds over 4,000 is 5 epochs (SB3's PPO
+    settings take 5)."""
     on_policy_minibatch_size: int = 1_000
     off_policy_frames_per_batch: int = 1_000
     off_policy_optimizer_steps: int = 100
@@ -454,12 +459,31 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def keep_best(rows: list[dict], out: Path) -> list[Path]:
+    """Copy each algorithm x setting's best seed (largest paired difference to random on the
+    evaluation's starts) to ``out/best/<setting>-<algorithm>/``: a folder of exports that
+    ``swarm-env leaderboard --models`` reads, on starts of its own that no run here used."""
+    kept = []
+    for algorithm, setting in sorted({(r["algorithm"], r["setting"]) for r in rows}):
+        cell = [r for r in rows if (r["algorithm"], r["setting"]) == (algorithm, setting)]
+        best = max(cell, key=lambda r: r["median_difference"])
+        source = out / setting / algorithm / f"seed{best['seed']}"
+        target = out / "best" / f"{setting}-{algorithm}"
+        target.mkdir(parents=True, exist_ok=True)
+        for name in ("policy_numpy.npz", "policy_numpy.json"):
+            shutil.copyfile(source / name, target / name)
+        kept.append(target)
+    return kept
+
+
 def main(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     defaults = Args()
     for name in ("algorithms", "settings", "seeds"):
         parser.add_argument(f"--{name}", default=",".join(map(str, getattr(defaults, name))))
-    for name in ("frames", "off_policy_frames", "eval_runs", "eval_rounds", "num_envs"):
+    numbers = ("frames", "off_policy_frames", "on_policy_minibatch_iters", "eval_runs",
+               "eval_rounds", "num_envs")  # fmt: skip
+    for name in numbers:
         parser.add_argument(
             f"--{name.replace('_', '-')}", type=int, default=getattr(defaults, name)
         )
@@ -470,10 +494,9 @@ def main(argv=None) -> list[dict]:
         algorithms=tuple(parsed.algorithms.split(",")),
         settings=tuple(parsed.settings.split(",")),
         seeds=tuple(int(s) for s in parsed.seeds.split(",")),
-        frames=parsed.frames, off_policy_frames=parsed.off_policy_frames,
-        eval_runs=parsed.eval_runs, eval_rounds=parsed.eval_rounds,
-        num_envs=parsed.num_envs, out=parsed.out,
-    )  # fmt: skip
+        out=parsed.out,
+        **{name: getattr(parsed, name) for name in numbers},
+    )
     for setting in args.settings:
         task_of(setting)  # an unknown name fails before any training
     torch.set_num_threads(args.threads)
@@ -485,6 +508,7 @@ def main(argv=None) -> list[dict]:
                 args.out.mkdir(parents=True, exist_ok=True)
                 (args.out / "table.json").write_text(json.dumps(rows, indent=1) + "\n")
                 (args.out / "table.md").write_text(table(rows))
+    keep_best(rows, args.out)
     print(table(rows))
     return rows
 

@@ -168,3 +168,16 @@ def test_the_evaluation_pairs_the_export_with_random_and_centroid(recipe, traine
     full.update(agent_steps_per_s=1000.0, train_wall_s=2.0)
     line = recipe.table([full]).splitlines()[2]
     assert line.startswith(f"| {algorithm} | sparse-n10 | 1 | ")
+    # The best seed's export is copied where `swarm-env leaderboard --models` finds it.
+    out = tmp_path / "out"
+    rows = []
+    for seed, difference in ((0, -0.5), (1, 0.25)):
+        folder = out / "sparse-n10" / algorithm / f"seed{seed}"
+        recipe.export_actor(experiment, algorithm, f"seed {seed}", folder)  # told apart by it
+        rows.append({**full, "seed": seed, "median_difference": difference})
+    (kept,) = recipe.keep_best(rows, out)
+    assert kept == out / "best" / f"sparse-n10-{algorithm}"
+    assert numpy_policy.load(kept).meta["setting"] == "seed 1"
+    from baselines.leaderboard import discover_models
+
+    assert discover_models(out / "best") == [kept]
