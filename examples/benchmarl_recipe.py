@@ -26,7 +26,8 @@ critics read ``state`` and every agent's action. Every actor is BenchMARL's ``Ml
 agents (``share_policy_params``), a ``TanhNormal`` over ``Box(-1, 1)``. After training, the
 actor is exported with ``training.numpy_policy`` (``distribution: tanh_normal``), so
 ``swarm-env evaluate --policy DIR`` runs it in numpy, and evaluated so here: on ``--eval-runs``
-held-out starts (``--eval-seed``), paired with ``random`` and ``centroid`` on the same starts.
+starts that no training used (``Args.eval_seed``), paired with ``random`` and ``centroid`` on
+the same starts.
 The table (``table.md``, ``table.json`` in ``--out``) has, per algorithm and setting, the
 median over seeds of the median final diameter, of the paired difference to random and of the
 gap closed, and the training agent-steps/s and wall time (imports and evaluation excluded).
