@@ -123,7 +123,7 @@ def run_dir(args, seed=None, **extra):
     _INTERRUPTED[0] = f"nothing of this run was written; {run.out} still holds {run.previous()}"
     with run:
         yield run
-        if hasattr(args, "address"):  # an experiment's manifest says where its chunks ran
+        if hasattr(args, "cluster"):  # an experiment's manifest says where its chunks ran
             from swarm_env.run.workers import where
 
             run.extra["where"] = where()
@@ -185,7 +185,7 @@ def run_options(p: argparse.ArgumentParser) -> None:
         "cluster's CPUs instead); results do not depend on it [both cores]",
     )  # fmt: skip
     p.add_argument(
-        "--address", metavar="HOST:PORT|auto", default=None,
+        "--address", dest="cluster", metavar="HOST:PORT|auto", default=None,
         help="run the chunks as tasks on the running Ray cluster there (`ray start --head` "
         "prints it; auto: the one this machine joined), as many at a time as it has CPUs; "
         "the same results as on this machine [this machine's worker processes]",
@@ -443,7 +443,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     from swarm_env.run.workers import on_cluster
 
     try:
-        address = getattr(args, "address", None)
+        # The experiments' --address (run_options: "cluster"); train's own is RLlib's, its own.
+        address = getattr(args, "cluster", None)
         if address is not None:
             from swarm_env.run.cluster import check_address
 
