@@ -36,7 +36,6 @@ same key).
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import hmac
 import json
@@ -46,6 +45,8 @@ import secrets
 import stat
 import tempfile
 from pathlib import Path
+
+from swarm_env.run.results import write_private
 
 __all__ = [
     "KEY_ENV",
@@ -59,7 +60,6 @@ __all__ = [
     "sign",
     "signature_path",
     "verify",
-    "write_private",
 ]
 
 KEY_ENV = "SWARM_ENV_KEY_FILE"
@@ -162,24 +162,6 @@ def _digest(key: bytes, data: bytes, run_id: str, name: str, step: int) -> str:
     """HMAC-SHA256 of the file's SHA-256 with everything it is signed as."""
     message = "\n".join((SCHEME_V2, run_id, name, str(int(step)), hashlib.sha256(data).hexdigest()))
     return hmac.new(key, message.encode(), hashlib.sha256).hexdigest()
-
-
-def write_private(target: Path, data: bytes) -> Path:
-    """Write ``data`` to ``target`` atomically through a fresh temporary file beside it
-    (``mkstemp``: ``O_CREAT | O_EXCL``, so no planted name or link is ever opened or followed),
-    flushed to disk, then renamed over ``target`` (a link there is replaced, not followed)."""
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".partial")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return target
 
 
 def sign(

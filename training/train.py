@@ -74,6 +74,7 @@ from swarm_env.run.results import (
     prepare_out_dir,
     release_out_dir,
     write_json,
+    write_private,
     write_text,
 )
 from training import signing, tracking
@@ -191,11 +192,11 @@ def _atomic_save(model, path: Path, key: bytes | None, run_id: str) -> Path:
         signing.sign(data, key, path, run_id, model.num_timesteps)
     else:
         signing.signature_path(path).unlink(missing_ok=True)
-    signing.write_private(path, data)
+    write_private(path, data)
     return path
 
 
-# Hidden partial files a killed run left: ``signing.write_private``'s ``.NAME.XXXXXXXX.partial``,
+# Hidden partial files a killed run left: ``write_private``'s ``.NAME.XXXXXXXX.partial``,
 # and the fixed names earlier versions used (``.NAME.partial.zip``, ``.NAME.zip.sig.partial``).
 _PARTIALS = (".*.partial", ".*.partial.zip", ".*.sig.partial")
 

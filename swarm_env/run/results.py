@@ -74,6 +74,7 @@ __all__ = [
     "write_csv",
     "write_json",
     "write_png",
+    "write_private",
     "write_text",
 ]
 
@@ -82,7 +83,8 @@ MANIFEST_FORMAT = "swarm-env-run/1"
 STAGING_PREFIX = ".swarm-env-run-"
 LOCK_NAME = ".swarm-env.lock"
 _REPLACES = ".replaces.json"
-# What _atomic leaves behind if killed between mkstemp and os.replace: ".NAME.XXXXXXXX.tmp".
+# What _atomic leaves behind if killed between mkstemp and os.replace: ".NAME.XXXXXXXX.tmp"
+# (".NAME.XXXXXXXX.partial" for a private file: the training run that wrote it cleans those).
 _TEMP_FILE = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")
 _WRITE_TEST = ".write-test-"
 
@@ -100,12 +102,21 @@ def _umask() -> int:
     return mask
 
 
-def _atomic(path: Path, write, binary: bool = False) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+def _atomic(path: Path, write, binary: bool = False, private: bool = False) -> Path:
+    """``write(handle)`` into a fresh temporary file beside ``path`` (``mkstemp``: ``O_CREAT |
+    O_EXCL``, so no planted name or link is ever opened or followed), then renamed over ``path``
+    (a link there is replaced, not followed). ``private``: kept at mkstemp's 0600 and flushed
+    to disk before the rename."""
+    suffix = ".partial" if private else ".tmp"
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
     try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
+        if not private:
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
         with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="") as handle:
             write(handle)
+            if private:
+                handle.flush()
+                os.fsync(handle.fileno())
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -138,6 +149,12 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
 def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data``, atomically."""
     return _atomic(Path(path), lambda f: f.write(data), binary=True)
+
+
+def write_private(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` atomically, readable by this user alone (0600) and flushed to disk before
+    it takes the name: checkpoints and their signatures."""
+    return _atomic(Path(path), lambda f: f.write(data), binary=True, private=True)
 
 
 def write_png(path: str | os.PathLike, fig, dpi: int = 120) -> Path:
