@@ -16,7 +16,7 @@ from baselines.evaluate import evaluate  # noqa: E402
 from baselines.study import StudyConfig  # noqa: E402
 from swarm_env.envs.sb3 import MixedSizeVecEnv, SwarmVecEnv  # noqa: E402
 from training.config import ConfigError, TrainConfig, validate  # noqa: E402
-from training.features import NeighbourSet, neighbour_set_inputs  # noqa: E402
+from training.features import NeighbourSet, neighbour_set_inputs, ranked_inputs  # noqa: E402
 from training.model_policy import ModelPolicy, load_model, run_features  # noqa: E402
 from training.train import train  # noqa: E402
 
@@ -55,12 +55,12 @@ def _pad(obs, extra, frame_size=SLOTS + 1, history=1):
     return np.concatenate([*parts, obs[:, (history + 1) * frame_size :]], axis=1)
 
 
-def _extractor(frame_size=SLOTS + 1, seed=0):
+def _extractor(frame_size=SLOTS + 1, seed=0, ranked=0):
     from gymnasium import spaces
 
     torch.manual_seed(seed)
     space = spaces.Box(-1.0, 1.0, (2 * frame_size + 2,), np.float32)
-    return NeighbourSet(space, frame_size=frame_size, history=1, dim=2, hidden=16)
+    return NeighbourSet(space, frame_size=frame_size, history=1, dim=2, hidden=16, ranked=ranked)
 
 
 def _torch_features(extractor, obs):
@@ -99,12 +99,12 @@ def _random_set_observations(agents=300, frame_size=SLOTS + 1, seed=0):
     return obs
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_the_packed_forward_equals_the_masked_one(seed):
+@pytest.mark.parametrize(("seed", "ranked"), [(0, 0), (1, 0), (2, 0), (3, 3)])
+def test_the_packed_forward_equals_the_masked_one(seed, ranked):
     # phi runs on the visible rows only, pooled by segments: the features and their gradients
     # are those of the forward over every slot with the padding masked out.
     obs = torch.as_tensor(_random_set_observations(seed=seed), dtype=torch.float32)
-    extractor = _extractor(seed=seed)
+    extractor = _extractor(seed=seed, ranked=ranked)
     packed, masked = extractor(obs), extractor.masked_forward(obs)
     assert (packed[:10, :32] == 0).all()  # no neighbour: both pools are zeros
     np.testing.assert_allclose(packed.detach().numpy(), masked.detach().numpy(), rtol=0,
@@ -155,10 +155,40 @@ def test_the_set_inputs_by_hand():
     np.testing.assert_allclose(own, [0.6, mean_change, 0.0, 1 / 3, 1.0, 0.0], atol=1e-6)
 
 
-def test_numpy_set_features_equal_torchs():
+def test_the_ranked_rows_are_the_farthest_neighbours_in_rank_order():
+    # Sorted frames: now 0.6, 0.3 V (two slots of padding), before 0.5, 0.3, 0.2; radius 0.25.
+    new, old = [0.6, 0.3, -1.0, -1.0, 2 / 5], [0.5, 0.3, 0.2, -1.0, 3 / 5]
+    obs = np.array([*new, *old, 1.0, 0.0])
+    np.testing.assert_allclose(
+        ranked_inputs(obs, 5, 1, 3), [0.6, 0.4, 1.0, 0.3, 0.0, 1.0, 0.0, 0.0, 0.0], atol=1e-6
+    )
+    extractor = _extractor(frame_size=5, ranked=3)
+    base = _torch_features(extractor, obs[None])[0]
+    assert base.shape == (extractor.features_dim,) == (2 * 16 + 9 + 6,)
+    np.testing.assert_allclose(base[32:41], ranked_inputs(obs, 5, 1, 3), rtol=0, atol=1e-6)
+    # More padding slots change nothing; the ranked rows read the rank order, the pools do not.
+    wider = _extractor(frame_size=5 + 7, ranked=3)
+    wider.load_state_dict(extractor.state_dict())
+    np.testing.assert_array_equal(_torch_features(wider, _pad(obs[None], 7, 5))[0], base)
+    swapped = obs.copy()
+    swapped[[0, 1, 5, 6]] = swapped[[1, 0, 6, 5]]  # listed out of rank order, both frames
+    moved = _torch_features(extractor, swapped[None])[0]
+    np.testing.assert_allclose(moved[:32], base[:32], atol=1e-6)
+    assert np.abs(moved[32:41] - base[32:41]).max() > 0.1
+
+
+@pytest.mark.parametrize("ranked", [-1, 9, 2.0, True])
+def test_ranked_beyond_the_slots_is_refused(ranked):
+    with pytest.raises(ValueError, match=r"ranked must be an integer in \[0, 8\]"):
+        _extractor(ranked=ranked)
+
+
+@pytest.mark.parametrize("ranked", [0, 4])
+def test_numpy_set_features_equal_torchs(ranked):
     obs = _observations(seed=3)
-    extractor = _extractor(seed=3)
+    extractor = _extractor(seed=3, ranked=ranked)
     features = {"name": "NeighbourSet", "frame_size": SLOTS + 1, "history": 1, "dim": 2,
+                "ranked": ranked,
                 "phi": [(m.weight.detach().numpy().astype(np.float64),
                          m.bias.detach().numpy().astype(np.float64)) if hasattr(m, "weight")
                         else "Tanh" for m in extractor.phi]}  # fmt: skip
@@ -213,7 +243,7 @@ def _any_size_config(**changes):
         "hyperparams": {"n_steps": 8, "batch_size": 240, "n_epochs": 1,
                         "policy_kwargs": {"net_arch": [16],
                                           "features_extractor_class": "NeighbourSet",
-                                          "features_extractor_kwargs": {"hidden": 8}}},
+                                          "features_extractor_kwargs": {"hidden": 8, "ranked": 3}}},
     }  # fmt: skip
     fields.update(changes)
     return validate(TrainConfig(**fields))
@@ -230,7 +260,9 @@ def any_size_model(tmp_path_factory):
 def test_a_model_trained_across_sizes_runs_at_any_size_as_sb3_predicts(any_size_model):
     model = load_model(any_size_model / "model.zip")
     assert type(model.policy.features_extractor).__name__ == "NeighbourSet"
+    assert model.policy.features_extractor.ranked == 3  # the shipped any-n checks ranked 0
     policy = ModelPolicy.load(any_size_model / "model.zip")
+    assert policy.actor["features"]["ranked"] == 3
     assert policy.any_size and policy.meta["sizes"] == [6, 9]
     obs = _observations(sizes=(6, 9, 30), seed=5)  # 30: a size it never trained on
     np.testing.assert_allclose(
@@ -242,6 +274,28 @@ def test_a_model_trained_across_sizes_runs_at_any_size_as_sb3_predicts(any_size_
             policy, StudyConfig(n_agents=n, runs=2, rounds=5, groups=("sparse",)), progress=False
         )
         assert result["comparison"]["groups"]["sparse"]["policy_median"] > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("ranked", "message"),
+    [(9, r"ranked must be an integer in \[0, 8\]"), ("3", "ranked must be an integer"),
+     (2, "a layer takes 31 inputs where 28 arrive")],
+)  # fmt: skip
+def test_a_stored_ranked_that_does_not_fit_is_refused(any_size_model, tmp_path, ranked, message):
+    import json
+    import zipfile
+
+    with zipfile.ZipFile(any_size_model / "model.zip") as z:
+        contents = {name: z.read(name) for name in z.namelist()}
+    data = json.loads(contents["data"])
+    data["swarm_env"]["actor"]["features_extractor_kwargs"]["ranked"] = ranked
+    contents["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(tmp_path / "bad.zip", "w") as z:
+        for name, blob in contents.items():
+            z.writestr(name, blob)
+    with pytest.raises(ValueError, match=message):
+        ModelPolicy.load(tmp_path / "bad.zip")
 
 
 @pytest.mark.slow

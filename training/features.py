@@ -34,6 +34,7 @@ from numba import njit
 __all__ = [  # noqa: F822
     "EXTRACTORS", "NeighbourSet", "RangeChanges", "neighbour_set_features", "neighbour_set_inputs",
     "neighbour_set_size", "packed_neighbour_inputs", "range_change_features", "range_change_size",
+    "ranked_inputs",
 ]  # fmt: skip
 
 CLIP = 3.0
@@ -83,11 +84,18 @@ def range_change_features(obs: np.ndarray, frame_size: int, history: int) -> np.
 # (the count in neighbours, not over n - 1 as the frame holds it). Padding slots never enter,
 # so the features are the same for any order of the rows and any number of padding slots: one
 # model runs at every ``max_neighbors`` and every ``n_agents``.
+#
+# With ``ranked = K > 0`` the pools are followed by the rows of the K farthest neighbours in
+# rank order (the ``sorted`` frame's first K slots), each ``[r, dr(1), ..., dr(k), 1]``, zeros
+# for a slot that is padding: what the fixed-size MLP of ``RangeChanges`` sees of a small swarm,
+# in a size that does not grow with the swarm. The features then depend on the rank order of
+# the neighbours (the order a ``sorted`` observation always has), not on the padding.
 
 
-def neighbour_set_size(hidden: int, history: int, dim: int) -> int:
-    """Length of ``NeighbourSet``'s features: two pools of ``hidden``, then the agent's own."""
-    return 2 * hidden + 2 + 2 * history + history * dim
+def neighbour_set_size(hidden: int, history: int, dim: int, ranked: int = 0) -> int:
+    """Length of ``NeighbourSet``'s features: two pools of ``hidden``, the ``ranked`` rows of
+    ``2 + history`` each, then the agent's own."""
+    return 2 * hidden + ranked * (2 + history) + 2 + 2 * history + history * dim
 
 
 def _frames(obs, frame_size: int, history: int):
@@ -151,10 +159,24 @@ def packed_neighbour_inputs(obs: np.ndarray, frame_size: int, history: int):
     return rows, agent, counts, _own(ranges, actions, radius, farthest)
 
 
-def neighbour_set_features(obs, frame_size: int, history: int, phi) -> np.ndarray:
+def ranked_inputs(obs: np.ndarray, frame_size: int, history: int, ranked: int) -> np.ndarray:
+    """The rows of the ``ranked`` farthest neighbours of ``sorted`` observations ``(..., obs_dim)``
+    in rank order, float32 ``(..., ranked * (2 + history))``: each slot's ``[r / V, its changes
+    (as neighbour_set_inputs' rows), 1]``, zeros where the slot is padding."""
+    ranges, _, radius, _ = _frames(obs, frame_size, history)
+    top = ranges[..., :ranked]  # (..., k + 1, ranked): a sorted frame lists the farthest first
+    present = top[..., 0, :] >= 0.0
+    changes = _changes(top[..., :-1, :], top[..., 1:, :], radius[..., None])
+    rows = np.concatenate([np.where(present, top[..., 0, :], 0.0)[..., None],
+                           np.moveaxis(changes, -2, -1), present[..., None]], axis=-1)  # fmt: skip
+    return rows.reshape(rows.shape[:-2] + (-1,)).astype(np.float32)
+
+
+def neighbour_set_features(obs, frame_size: int, history: int, phi, ranked: int = 0) -> np.ndarray:
     """``NeighbourSet``'s features in numpy, float64 ``(..., size)``: ``phi`` is a function of
     rows ``(k, 1 + history)`` (the network, as ``training.model_policy`` runs its layers). Only
-    the visible rows go through it (at N = 1000 most slots are padding), pooled per agent."""
+    the visible rows go through it (at N = 1000 most slots are padding), pooled per agent; then
+    the ``ranked`` farthest neighbours' rows (``ranked_inputs``) and the agent's own inputs."""
     obs = np.asarray(obs)
     lead = obs.shape[:-1]
     rows, _, counts, own = packed_neighbour_inputs(obs.reshape(-1, obs.shape[-1]), frame_size,
@@ -168,7 +190,10 @@ def neighbour_set_features(obs, frame_size: int, history: int, phi) -> np.ndarra
         mean[some] = np.add.reduceat(hidden, starts, axis=0) / counts[some, None]
         top[some] = np.maximum.reduceat(hidden, starts, axis=0)
     pooled = np.concatenate([mean, top], axis=-1).reshape(lead + (2 * width,))
-    return np.concatenate([pooled, own.reshape(lead + own.shape[-1:]).astype(np.float64)], -1)
+    parts = [pooled]
+    if ranked:
+        parts.append(ranked_inputs(obs, frame_size, history, ranked).astype(np.float64))
+    return np.concatenate([*parts, own.reshape(lead + own.shape[-1:]).astype(np.float64)], -1)
 
 
 # The pooling of the training forward: one pass over the packed rows each way (torch's
@@ -266,21 +291,33 @@ def _set_class():
 
     class NeighbourSet(BaseFeaturesExtractor):
         """SB3 features extractor: a shared network over each neighbour's range and its
-        changes, mean- and max-pooled, then the agent's own inputs (``neighbour_set_inputs``).
-        The same features for any order of the neighbours and any number of padding slots."""
+        changes, mean- and max-pooled, then the ``ranked`` farthest neighbours' rows in rank
+        order (``ranked_inputs``; none by default) and the agent's own inputs
+        (``neighbour_set_inputs``). The same features for any number of padding slots, and
+        with ``ranked = 0`` for any order of the neighbours."""
 
         def __init__(self, observation_space, frame_size: int, history: int, dim: int,
-                     hidden: int = 32):  # fmt: skip
+                     hidden: int = 32, ranked: int = 0):  # fmt: skip
             if history < 1:
                 raise ValueError("NeighbourSet needs history >= 1 (the frames to compare)")
+            if (
+                isinstance(ranked, bool)
+                or not isinstance(ranked, int)
+                or not (0 <= ranked <= frame_size - 1)
+            ):
+                raise ValueError(
+                    f"NeighbourSet: ranked must be an integer in [0, {frame_size - 1}] (the "
+                    f"observation's slots), got {ranked!r}"
+                )
             expected = (frame_size * (history + 1) + history * dim,)
             if observation_space.shape != expected:
                 raise ValueError(
                     f"NeighbourSet(frame_size={frame_size}, history={history}, dim={dim}) "
                     f"expects observations of shape {expected}, got {observation_space.shape}"
                 )
-            super().__init__(observation_space, neighbour_set_size(hidden, history, dim))
+            super().__init__(observation_space, neighbour_set_size(hidden, history, dim, ranked))
             self.frame_size, self.history, self.dim, self.hidden = frame_size, history, dim, hidden
+            self.ranked = ranked
             self.phi = nn.Sequential(
                 nn.Linear(1 + history, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh()
             )
@@ -300,7 +337,14 @@ def _set_class():
             hidden = self.phi(torch.as_tensor(rows))
             pooled = pool.apply(hidden.contiguous(), counts).reshape(*lead, 2 * self.hidden)
             own = torch.as_tensor(own).reshape(*lead, own.shape[-1])
-            return torch.cat([pooled, own], dim=-1)
+            return torch.cat([pooled, *self._ranked(obs), own], dim=-1)
+
+        def _ranked(self, obs) -> list:
+            """``[]``, or the ``ranked`` farthest neighbours' rows (no parameters)."""
+            if not self.ranked:
+                return []
+            rows = ranked_inputs(obs, self.frame_size, self.history, self.ranked)
+            return [torch.as_tensor(rows)]
 
         def masked_forward(self, observations):
             """The same features computed over every slot, padding masked out (the reference
@@ -316,7 +360,8 @@ def _set_class():
             mean = torch.where(mask, hidden, 0.0).sum(dim=-2) / count
             top = torch.where(mask, hidden, -torch.inf).amax(dim=-2)
             top = torch.where(mask.any(dim=-2), top, 0.0)
-            return torch.cat([mean, top, own], dim=-1)
+            ranked = [r.to(device) for r in self._ranked(observations.detach().cpu().numpy())]
+            return torch.cat([mean, top, *ranked, own], dim=-1)
 
     NeighbourSet.__module__ = __name__
     NeighbourSet.__qualname__ = "NeighbourSet"

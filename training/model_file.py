@@ -658,13 +658,19 @@ def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str)
         if len(phi) != 2 or phi[0][0].shape[1] != 1 + expected["history"]:
             raise ValueError(f"{where}: NeighbourSet's phi is not two layers over 1 + history")
         expected["hidden"] = phi[-1][0].shape[0]
+        ranked = given.get("ranked", 0)  # a model from before ranked rows has none
+        if isinstance(ranked, bool) or not isinstance(ranked, int) or not 0 <= ranked <= slots:
+            raise ValueError(f"{where}: NeighbourSet's ranked must be an integer in [0, {slots}]")
+        expected["ranked"] = ranked
+        given = {"ranked": ranked, **given} if given else given
     if given and given != expected:
         raise ValueError(
             f"{where}: {name} arguments {given} do not fit the stored environment options "
             f"({expected})"
         )
     if name == "NeighbourSet":
-        size = neighbour_set_size(expected["hidden"], expected["history"], expected["dim"])
+        size = neighbour_set_size(expected["hidden"], expected["history"], expected["dim"],
+                                  expected["ranked"])  # fmt: skip
         return dict(expected, name=name, phi=_mlp(phi, "Tanh", last=True)), size
     return dict(expected, name=name), range_change_size(**expected)
 

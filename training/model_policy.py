@@ -206,7 +206,7 @@ def _features(extractor) -> dict[str, Any] | None:
 
 
 def _extractor_kwargs(extractor) -> dict[str, int]:
-    names = ("frame_size", "history", "dim", "hidden")
+    names = ("frame_size", "history", "dim", "hidden", "ranked")
     return {k: getattr(extractor, k) for k in names if hasattr(extractor, k)}
 
 
@@ -221,7 +221,8 @@ def run_features(features: dict[str, Any] | None, x: np.ndarray) -> np.ndarray:
         # float32, as torch runs it: the per-neighbour network is most of the actor's work.
         phi = [layer if isinstance(layer, str) else tuple(np.asarray(a, np.float32) for a in layer)
                for layer in features["phi"]]  # fmt: skip
-        return neighbour_set_features(x, frame_size, history, lambda r: _forward(phi, r))
+        return neighbour_set_features(x, frame_size, history, lambda r: _forward(phi, r),
+                                      features.get("ranked", 0))  # fmt: skip
     return range_change_features(x, frame_size, history).astype(np.float64)
 
 
