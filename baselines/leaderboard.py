@@ -104,9 +104,11 @@ GROUPS = ("sparse", "medium", "dense", "path", "geometric")
 RUNS = 200
 """Runs per cell below ``LARGE_N`` agents: enough that the intervals of the paired difference
 decide most cells (at 40 many straddled 0); ``docs/leaderboard.md`` says what the grid costs."""
-RUNS_LARGE = 2
+RUNS_LARGE = 8
 """Runs per cell from ``LARGE_N`` agents on: a run of 1000 agents costs 50 to 110 times one of
-100, and ``tumble`` and ``any-n`` some 300 CPU-seconds each over the five groups."""
+100, and ``tumble`` and ``any-n`` some 150 CPU-seconds a run each over the five groups. With 2
+runs a cell the paired difference there was a coin toss (every policy is within 0.01 V of
+``random`` on ``sparse``, ``medium`` and ``dense``); 8 let its interval say something."""
 LARGE_N = 1000
 ROUNDS = 1000
 REFERENCES = ("random", "centroid")

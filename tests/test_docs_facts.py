@@ -98,7 +98,9 @@ def test_the_leaderboard_headlines_are_its_committed_run():
     folder = RESULTS / "leaderboard"
     board = load(folder / "leaderboard.json")
     o = board["options"]
-    assert board["command"] == "swarm-env leaderboard --out baselines/results/leaderboard"
+    # --no-progress only silences the progress bar: the same grid, the same numbers.
+    command = board["command"].removesuffix(" --no-progress")
+    assert command == "swarm-env leaderboard --out baselines/results/leaderboard"
     assert (o["runs"], o["runs_large"], o["rounds"], o["seed"]) == (
         lb.RUNS, lb.RUNS_LARGE, lb.ROUNDS, lb.LEADERBOARD_SEED,
     )  # fmt: skip
