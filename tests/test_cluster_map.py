@@ -64,7 +64,7 @@ class _FakeRay:
         self.most = max(self.most, len(self.in_flight))
         return ref
 
-    def wait(self, refs, num_returns):
+    def wait(self, refs, num_returns, timeout=None):
         ref = refs[-1] if self.newest_first else refs[0]
         self.in_flight.remove(ref)
         return [ref], []

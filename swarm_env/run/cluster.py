@@ -25,13 +25,33 @@ Failures
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import socket
+import threading
 from collections.abc import Callable, Iterator, Sequence
 
 __all__ = ["MAX_RETRIES", "Cluster", "ClusterError", "check_address"]
 
 MAX_RETRIES = 3
 """How often Ray reruns a chunk whose worker died (a process killed, a node lost)."""
+
+WAIT_S = 0.25
+"""The longest a cluster map waits for a task before it looks whether Ctrl-C was pressed."""
+
+
+@contextlib.contextmanager
+def _sigint_to(flags: list):
+    """While inside, SIGINT appends to ``flags`` instead of raising (main thread only; elsewhere
+    nothing changes, as Python only lets the main thread set handlers)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: flags.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 class ClusterError(Exception):
@@ -154,27 +174,35 @@ class Cluster:
         self, fn: Callable, chunks: Sequence, window: int, progress=None, hold_all: bool = False
     ) -> Iterator:
         """``fn(c) for c in chunks`` as tasks, yielded in order; at most ``window`` tasks in
-        flight (``hold_all``: not counting the finished ones, all of which are then held)."""
+        flight (``hold_all``: not counting the finished ones, all of which are then held).
+
+        Ctrl-C is caught by a handler that only records it, checked after every wait of at most
+        ``WAIT_S``: a SIGINT that arrived inside Ray's wait did not always raise
+        ``KeyboardInterrupt`` there (on a loaded machine the run went on to its end)."""
         self.connect()
         ray = self._ray
         pending: dict = {}  # task ref -> chunk index
         results: dict[int, object] = {}
         submitted = 0
+        interrupted: list = []
         try:
-            for index in range(len(chunks)):
-                while index not in results:
-                    held = len(pending) + (0 if hold_all else len(results))
-                    while submitted < len(chunks) and held < window:
-                        pending[self._task.remote(fn, chunks[submitted])] = submitted
-                        submitted += 1
-                        held += 1
-                    ready, _ = ray.wait(list(pending), num_returns=1)
-                    for ref in ready:
-                        k = pending.pop(ref)
-                        results[k] = self._get(ref, k, len(chunks), fn)
-                        if progress:
-                            progress(1)
-                yield results.pop(index)
+            with _sigint_to(interrupted):
+                for index in range(len(chunks)):
+                    while index not in results:
+                        held = len(pending) + (0 if hold_all else len(results))
+                        while submitted < len(chunks) and held < window:
+                            pending[self._task.remote(fn, chunks[submitted])] = submitted
+                            submitted += 1
+                            held += 1
+                        ready, _ = ray.wait(list(pending), num_returns=1, timeout=WAIT_S)
+                        if interrupted:
+                            raise KeyboardInterrupt
+                        for ref in ready:
+                            k = pending.pop(ref)
+                            results[k] = self._get(ref, k, len(chunks), fn)
+                            if progress:
+                                progress(1)
+                    yield results.pop(index)
         finally:
             for ref in pending:
                 try:

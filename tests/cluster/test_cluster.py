@@ -206,18 +206,8 @@ def test_ctrl_c_cancels_the_tasks_and_writes_nothing(address, tmp_path):
         char = proc.stderr.read(1)
         assert char, f"the run ended before any progress: {seen}"
         seen += char
-    # Once, as Ctrl-C; again every 5 s while it runs. On a loaded machine (a CI run beside a
-    # training job) one run in four finished with status 0 after a single SIGINT: Ray's wait
-    # can take the signal without raising it (docs/cluster.md). The checks below hold either way.
-    for _ in range(3):
-        proc.send_signal(signal.SIGINT)
-        try:
-            _, err = proc.communicate(timeout=5)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    else:
-        _, err = proc.communicate(timeout=120)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "interrupted; nothing of this run was written" in err
     assert not (out / "manifest.json").exists() and not (out / "topology.json").exists()
