@@ -16,7 +16,9 @@ from baselines.evaluate import evaluate  # noqa: E402
 from baselines.study import StudyConfig  # noqa: E402
 from swarm_env.envs.sb3 import MixedSizeVecEnv, SwarmVecEnv  # noqa: E402
 from training.config import ConfigError, TrainConfig, validate  # noqa: E402
-from training.features import NeighbourSet, neighbour_set_inputs, ranked_inputs  # noqa: E402
+from training.features import (  # noqa: E402
+    NeighbourSet, neighbour_set_inputs, packed_neighbour_inputs, ranked_inputs, row_size,
+)  # fmt: skip
 from training.model_policy import ModelPolicy, load_model, run_features  # noqa: E402
 from training.train import train  # noqa: E402
 
@@ -55,12 +57,13 @@ def _pad(obs, extra, frame_size=SLOTS + 1, history=1):
     return np.concatenate([*parts, obs[:, (history + 1) * frame_size :]], axis=1)
 
 
-def _extractor(frame_size=SLOTS + 1, seed=0, ranked=0):
+def _extractor(frame_size=SLOTS + 1, seed=0, ranked=0, requests=False):
     from gymnasium import spaces
 
     torch.manual_seed(seed)
     space = spaces.Box(-1.0, 1.0, (2 * frame_size + 2,), np.float32)
-    return NeighbourSet(space, frame_size=frame_size, history=1, dim=2, hidden=16, ranked=ranked)
+    return NeighbourSet(space, frame_size=frame_size, history=1, dim=2, hidden=16, ranked=ranked,
+                        requests=requests)  # fmt: skip
 
 
 def _torch_features(extractor, obs):
@@ -68,16 +71,17 @@ def _torch_features(extractor, obs):
         return extractor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
 
 
-def test_the_set_features_ignore_the_order_of_the_neighbours_and_the_padding():
+@pytest.mark.parametrize("requests", [False, True])
+def test_the_set_features_ignore_the_order_of_the_neighbours_and_the_padding(requests):
     obs = _observations()
     assert (obs[:, :SLOTS] == -1).any() and (obs[:, :SLOTS] >= 0).sum(axis=1).max() > 3
-    extractor = _extractor()
+    extractor = _extractor(requests=requests)
     base = _torch_features(extractor, obs)
     for seed in range(5):
         perm = np.random.default_rng(seed).permutation(SLOTS)
         shuffled = _torch_features(extractor, _permute_slots(obs, perm))
         np.testing.assert_allclose(shuffled, base, rtol=0, atol=1e-6)
-    wider = _extractor(SLOTS + 1 + 13)
+    wider = _extractor(SLOTS + 1 + 13, requests=requests)
     wider.load_state_dict(extractor.state_dict())  # phi's weights do not depend on the slots
     np.testing.assert_allclose(_torch_features(wider, _pad(obs, 13)), base, rtol=0, atol=1e-6)
     # ... while the ranges themselves matter: a neighbour moved changes the features.
@@ -99,12 +103,15 @@ def _random_set_observations(agents=300, frame_size=SLOTS + 1, seed=0):
     return obs
 
 
-@pytest.mark.parametrize(("seed", "ranked"), [(0, 0), (1, 0), (2, 0), (3, 3)])
-def test_the_packed_forward_equals_the_masked_one(seed, ranked):
+@pytest.mark.parametrize(
+    ("seed", "ranked", "requests"), [(0, 0, False), (1, 0, False), (2, 0, False), (3, 3, False),
+                                     (4, 0, True), (5, 2, True)],
+)  # fmt: skip
+def test_the_packed_forward_equals_the_masked_one(seed, ranked, requests):
     # phi runs on the visible rows only, pooled by segments: the features and their gradients
     # are those of the forward over every slot with the padding masked out.
     obs = torch.as_tensor(_random_set_observations(seed=seed), dtype=torch.float32)
-    extractor = _extractor(seed=seed, ranked=ranked)
+    extractor = _extractor(seed=seed, ranked=ranked, requests=requests)
     packed, masked = extractor(obs), extractor.masked_forward(obs)
     assert (packed[:10, :32] == 0).all()  # no neighbour: both pools are zeros
     np.testing.assert_allclose(packed.detach().numpy(), masked.detach().numpy(), rtol=0,
@@ -155,6 +162,28 @@ def test_the_set_inputs_by_hand():
     np.testing.assert_allclose(own, [0.6, mean_change, 0.0, 1 / 3, 1.0, 0.0], atol=1e-6)
 
 
+def test_the_request_rows_by_hand():
+    # The observation above, after a request (0.6, -0.8): each row adds the request and each
+    # change times it. The packed rows are the visible slots' rows, in slot order.
+    new, old = [0.3, -1.0, 0.6, 2 / 5], [0.5, 0.3, -1.0, 2 / 5]
+    obs = np.array([*new, *old, 0.6, -0.8])
+    rows, visible, own = neighbour_set_inputs(obs, 4, 1, requests=True)
+    np.testing.assert_allclose(rows, [[0.3, -0.8, 0.6, -0.8, -0.48, 0.64],
+                                      [-1.0, 0.0, 0.6, -0.8, 0.0, 0.0],
+                                      [0.6, 0.0, 0.6, -0.8, 0.0, 0.0]], atol=1e-6)  # fmt: skip
+    np.testing.assert_array_equal(own, neighbour_set_inputs(obs, 4, 1)[2])
+    packed, agent, counts, _ = packed_neighbour_inputs(obs[None], 4, 1, requests=True)
+    np.testing.assert_array_equal(packed, rows[visible])
+    assert agent.tolist() == [0, 0] and counts.tolist() == [2]
+    assert _extractor(frame_size=4, requests=True).phi[0].in_features == row_size(1, 2, True) == 6
+
+
+@pytest.mark.parametrize("requests", [1, "yes", None])
+def test_requests_must_be_a_bool(requests):
+    with pytest.raises(ValueError, match="requests must be true or false"):
+        _extractor(requests=requests)
+
+
 def test_the_ranked_rows_are_the_farthest_neighbours_in_rank_order():
     # Sorted frames: now 0.6, 0.3 V (two slots of padding), before 0.5, 0.3, 0.2; radius 0.25.
     new, old = [0.6, 0.3, -1.0, -1.0, 2 / 5], [0.5, 0.3, 0.2, -1.0, 3 / 5]
@@ -183,12 +212,12 @@ def test_ranked_beyond_the_slots_is_refused(ranked):
         _extractor(ranked=ranked)
 
 
-@pytest.mark.parametrize("ranked", [0, 4])
-def test_numpy_set_features_equal_torchs(ranked):
+@pytest.mark.parametrize(("ranked", "requests"), [(0, False), (4, False), (0, True)])
+def test_numpy_set_features_equal_torchs(ranked, requests):
     obs = _observations(seed=3)
-    extractor = _extractor(seed=3, ranked=ranked)
+    extractor = _extractor(seed=3, ranked=ranked, requests=requests)
     features = {"name": "NeighbourSet", "frame_size": SLOTS + 1, "history": 1, "dim": 2,
-                "ranked": ranked,
+                "ranked": ranked, "requests": requests,
                 "phi": [(m.weight.detach().numpy().astype(np.float64),
                          m.bias.detach().numpy().astype(np.float64)) if hasattr(m, "weight")
                         else "Tanh" for m in extractor.phi]}  # fmt: skip
@@ -243,7 +272,8 @@ def _any_size_config(**changes):
         "hyperparams": {"n_steps": 8, "batch_size": 240, "n_epochs": 1,
                         "policy_kwargs": {"net_arch": [16],
                                           "features_extractor_class": "NeighbourSet",
-                                          "features_extractor_kwargs": {"hidden": 8, "ranked": 3}}},
+                                          "features_extractor_kwargs": {"hidden": 8, "ranked": 3,
+                                                                        "requests": True}}},
     }  # fmt: skip
     fields.update(changes)
     return validate(TrainConfig(**fields))
@@ -261,8 +291,9 @@ def test_a_model_trained_across_sizes_runs_at_any_size_as_sb3_predicts(any_size_
     model = load_model(any_size_model / "model.zip")
     assert type(model.policy.features_extractor).__name__ == "NeighbourSet"
     assert model.policy.features_extractor.ranked == 3  # the shipped any-n checks ranked 0
+    assert model.policy.features_extractor.requests is True
     policy = ModelPolicy.load(any_size_model / "model.zip")
-    assert policy.actor["features"]["ranked"] == 3
+    assert policy.actor["features"]["ranked"] == 3 and policy.actor["features"]["requests"]
     assert policy.any_size and policy.meta["sizes"] == [6, 9]
     obs = _observations(sizes=(6, 9, 30), seed=5)  # 30: a size it never trained on
     np.testing.assert_allclose(
@@ -278,18 +309,22 @@ def test_a_model_trained_across_sizes_runs_at_any_size_as_sb3_predicts(any_size_
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("ranked", "message"),
-    [(9, r"ranked must be an integer in \[0, 8\]"), ("3", "ranked must be an integer"),
-     (2, "a layer takes 31 inputs where 28 arrive")],
+    ("key", "value", "message"),
+    [("ranked", 9, r"ranked must be an integer in \[0, 8\]"),
+     ("ranked", "3", "ranked must be an integer"),
+     ("ranked", 2, "a layer takes 31 inputs where 28 arrive"),
+     ("requests", "true", "requests must be true or false"),
+     ("requests", False, "phi is not two layers over its 2 row inputs")],
 )  # fmt: skip
-def test_a_stored_ranked_that_does_not_fit_is_refused(any_size_model, tmp_path, ranked, message):
+def test_a_stored_set_option_that_does_not_fit_is_refused(any_size_model, tmp_path, key, value,
+                                                          message):  # fmt: skip
     import json
     import zipfile
 
     with zipfile.ZipFile(any_size_model / "model.zip") as z:
         contents = {name: z.read(name) for name in z.namelist()}
     data = json.loads(contents["data"])
-    data["swarm_env"]["actor"]["features_extractor_kwargs"]["ranked"] = ranked
+    data["swarm_env"]["actor"]["features_extractor_kwargs"][key] = value
     contents["data"] = json.dumps(data).encode()
     with zipfile.ZipFile(tmp_path / "bad.zip", "w") as z:
         for name, blob in contents.items():
@@ -337,7 +372,8 @@ def test_the_shipped_any_size_model_acts_as_sb3_at_sizes_it_never_trained_on():
     policy = ModelPolicy.load(path)
     assert policy.any_size and policy.options["max_neighbors"] == 24
     model = load_model(path)  # SB3's own load: a file this repository ships
-    venv = MixedSizeVecEnv([10, 50, 130], 2, **dict(OPTIONS, max_neighbors=24))
+    venv = MixedSizeVecEnv([10, 50, 130], 2, **dict(OPTIONS, max_neighbors=24,
+                                                    history=policy.options["history"]))
     venv.seed(1)
     obs = venv.reset()
     for _ in range(3):

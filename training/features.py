@@ -34,7 +34,7 @@ from numba import njit
 __all__ = [  # noqa: F822
     "EXTRACTORS", "NeighbourSet", "RangeChanges", "neighbour_set_features", "neighbour_set_inputs",
     "neighbour_set_size", "packed_neighbour_inputs", "range_change_features", "range_change_size",
-    "ranked_inputs",
+    "ranked_inputs", "row_size",
 ]  # fmt: skip
 
 CLIP = 3.0
@@ -132,21 +132,45 @@ def _changes(newer, older, radius) -> np.ndarray:
     return np.clip(np.where(both, (newer - older) / radius, 0.0), -CLIP, CLIP)
 
 
-def neighbour_set_inputs(obs: np.ndarray, frame_size: int, history: int):
+def row_size(history: int, dim: int, requests: bool = False) -> int:
+    """Length of one neighbour's row: its range and ``history`` changes, and with ``requests``
+    the agent's ``history`` requests and each change times its request (``dim`` numbers each)."""
+    return 1 + history + (2 * history * dim if requests else 0)
+
+
+def _with_requests(rows, changes, actions, history: int):
+    """``rows`` ``(..., 1 + k)`` followed by the requests ``(..., k dim)`` that moved the agent
+    between the frames of each change ``(..., k)``, and each change times its request: the
+    change of a range over a step is about ``-cos`` of the angle between the step and the
+    neighbour's bearing, so the products point, on average, away from the neighbour."""
+    requests = actions.reshape(actions.shape[:-1] + (history, -1))  # j-th newest first
+    products = changes[..., None] * requests
+    flat = requests.shape[:-2] + (-1,)
+    return np.concatenate([rows, requests.reshape(flat), products.reshape(flat)], axis=-1)
+
+
+def neighbour_set_inputs(obs: np.ndarray, frame_size: int, history: int, requests: bool = False):
     """``(rows, visible, own)`` of ``sorted`` observations ``(..., obs_dim)``: the per-slot rows
-    float32 ``(..., slots, 1 + history)``, which slots hold a neighbour ``(..., slots)`` bool,
+    float32 ``(..., slots, row_size)``, which slots hold a neighbour ``(..., slots)`` bool,
     and the agent's own inputs float32 ``(..., 2 + 2 history + history dim)``. Every slot, the
     padding too (``packed_neighbour_inputs`` gives the visible rows alone)."""
     ranges, actions, radius, farthest = _frames(obs, frame_size, history)
-    changes = _changes(ranges[..., :-1, :], ranges[..., 1:, :], radius[..., None])
+    changes = np.moveaxis(_changes(ranges[..., :-1, :], ranges[..., 1:, :], radius[..., None]),
+                          -2, -1)  # fmt: skip
     visible = ranges[..., 0, :] >= 0.0
-    rows = np.concatenate([ranges[..., 0, :, None], np.moveaxis(changes, -2, -1)], axis=-1)
+    rows = np.concatenate([ranges[..., 0, :, None], changes], axis=-1)
+    if requests:
+        slots = ranges.shape[-1]
+        per_slot = np.broadcast_to(actions[..., None, :], actions.shape[:-1] + (slots,)
+                                   + actions.shape[-1:])  # fmt: skip
+        rows = _with_requests(rows, changes, per_slot, history)
     return rows.astype(np.float32), visible, _own(ranges, actions, radius, farthest)
 
 
-def packed_neighbour_inputs(obs: np.ndarray, frame_size: int, history: int):
+def packed_neighbour_inputs(obs: np.ndarray, frame_size: int, history: int,
+                            requests: bool = False):  # fmt: skip
     """``(rows, agent, counts, own)`` of ``sorted`` observations ``(agents, obs_dim)``: the rows
-    of the visible slots only, float32 ``(visible, 1 + history)``, agent by agent (each agent's
+    of the visible slots only, float32 ``(visible, row_size)``, agent by agent (each agent's
     in slot order: ``neighbour_set_inputs``' rows at its visible slots, bit for bit), the agent
     of each ``(visible,)``, each agent's count ``(agents,)`` and the agents' own inputs. At
     N = 10 an agent sees two to four of its slots: the padding's rows are never computed."""
@@ -154,9 +178,11 @@ def packed_neighbour_inputs(obs: np.ndarray, frame_size: int, history: int):
     agent, slot = np.nonzero(ranges[:, 0, :] >= 0.0)
     seen = ranges[agent, :, slot]  # (visible, k + 1), newest first
     changes = _changes(seen[:, :-1], seen[:, 1:], radius[agent])
-    rows = np.concatenate([seen[:, :1], changes], axis=-1).astype(np.float32)
+    rows = np.concatenate([seen[:, :1], changes], axis=-1)
+    if requests:
+        rows = _with_requests(rows, changes, actions[agent], history)
     counts = np.bincount(agent, minlength=len(ranges))
-    return rows, agent, counts, _own(ranges, actions, radius, farthest)
+    return rows.astype(np.float32), agent, counts, _own(ranges, actions, radius, farthest)
 
 
 def ranked_inputs(obs: np.ndarray, frame_size: int, history: int, ranked: int) -> np.ndarray:
@@ -172,15 +198,16 @@ def ranked_inputs(obs: np.ndarray, frame_size: int, history: int, ranked: int) -
     return rows.reshape(rows.shape[:-2] + (-1,)).astype(np.float32)
 
 
-def neighbour_set_features(obs, frame_size: int, history: int, phi, ranked: int = 0) -> np.ndarray:
+def neighbour_set_features(obs, frame_size: int, history: int, phi, ranked: int = 0,
+                           requests: bool = False) -> np.ndarray:  # fmt: skip
     """``NeighbourSet``'s features in numpy, float64 ``(..., size)``: ``phi`` is a function of
-    rows ``(k, 1 + history)`` (the network, as ``training.model_policy`` runs its layers). Only
+    rows ``(k, row_size)`` (the network, as ``training.model_policy`` runs its layers). Only
     the visible rows go through it (at N = 1000 most slots are padding), pooled per agent; then
     the ``ranked`` farthest neighbours' rows (``ranked_inputs``) and the agent's own inputs."""
     obs = np.asarray(obs)
     lead = obs.shape[:-1]
     rows, _, counts, own = packed_neighbour_inputs(obs.reshape(-1, obs.shape[-1]), frame_size,
-                                                   history)  # fmt: skip
+                                                   history, requests)  # fmt: skip
     hidden = np.asarray(phi(rows))
     width = hidden.shape[-1]
     mean, top = np.zeros((2, len(counts), width))  # an agent with no neighbour pools to zeros
@@ -297,7 +324,7 @@ def _set_class():
         with ``ranked = 0`` for any order of the neighbours."""
 
         def __init__(self, observation_space, frame_size: int, history: int, dim: int,
-                     hidden: int = 32, ranked: int = 0):  # fmt: skip
+                     hidden: int = 32, ranked: int = 0, requests: bool = False):  # fmt: skip
             if history < 1:
                 raise ValueError("NeighbourSet needs history >= 1 (the frames to compare)")
             if (
@@ -315,11 +342,13 @@ def _set_class():
                     f"NeighbourSet(frame_size={frame_size}, history={history}, dim={dim}) "
                     f"expects observations of shape {expected}, got {observation_space.shape}"
                 )
+            if not isinstance(requests, bool):
+                raise ValueError(f"NeighbourSet: requests must be true or false, got {requests!r}")
             super().__init__(observation_space, neighbour_set_size(hidden, history, dim, ranked))
             self.frame_size, self.history, self.dim, self.hidden = frame_size, history, dim, hidden
-            self.ranked = ranked
+            self.ranked, self.requests = ranked, requests
             self.phi = nn.Sequential(
-                nn.Linear(1 + history, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh()
+                nn.Linear(row_size(history, dim, requests), hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh()
             )
 
         def forward(self, observations):
@@ -332,7 +361,7 @@ def _set_class():
             obs = observations.detach().numpy()
             lead = obs.shape[:-1]
             rows, _, counts, own = packed_neighbour_inputs(
-                obs.reshape(-1, obs.shape[-1]), self.frame_size, self.history
+                obs.reshape(-1, obs.shape[-1]), self.frame_size, self.history, self.requests
             )
             hidden = self.phi(torch.as_tensor(rows))
             pooled = pool.apply(hidden.contiguous(), counts).reshape(*lead, 2 * self.hidden)
@@ -350,7 +379,7 @@ def _set_class():
             """The same features computed over every slot, padding masked out (the reference
             the packed ``forward`` is tested against)."""
             rows, visible, own = neighbour_set_inputs(
-                observations.detach().cpu().numpy(), self.frame_size, self.history
+                observations.detach().cpu().numpy(), self.frame_size, self.history, self.requests
             )
             device = observations.device
             rows, own = torch.as_tensor(rows, device=device), torch.as_tensor(own, device=device)

@@ -642,7 +642,7 @@ def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str)
     name = spec["extractor"]
     if name == "FlattenExtractor":
         return None, obs_size
-    from training.features import neighbour_set_size, range_change_size
+    from training.features import neighbour_set_size, range_change_size, row_size
 
     slots = options.get("max_neighbors") or options["n_agents"] - 1
     expected = {"frame_size": slots + 1, "history": options.get("history", 0),
@@ -655,14 +655,19 @@ def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str)
         if prefix is None:
             raise ValueError(f"{where}: policy.pth has no NeighbourSet layers (phi)")
         phi = _chain(state, f"{prefix}phi.", where)
-        if len(phi) != 2 or phi[0][0].shape[1] != 1 + expected["history"]:
-            raise ValueError(f"{where}: NeighbourSet's phi is not two layers over 1 + history")
+        requests = given.get("requests", False)  # models from before these options have neither
+        if not isinstance(requests, bool):
+            raise ValueError(f"{where}: NeighbourSet's requests must be true or false")
+        width = row_size(expected["history"], expected["dim"], requests)
+        if len(phi) != 2 or phi[0][0].shape[1] != width:
+            raise ValueError(f"{where}: NeighbourSet's phi is not two layers over its {width} "
+                             "row inputs")  # fmt: skip
         expected["hidden"] = phi[-1][0].shape[0]
-        ranked = given.get("ranked", 0)  # a model from before ranked rows has none
+        ranked = given.get("ranked", 0)
         if isinstance(ranked, bool) or not isinstance(ranked, int) or not 0 <= ranked <= slots:
             raise ValueError(f"{where}: NeighbourSet's ranked must be an integer in [0, {slots}]")
-        expected["ranked"] = ranked
-        given = {"ranked": ranked, **given} if given else given
+        expected["ranked"], expected["requests"] = ranked, requests
+        given = {"ranked": ranked, "requests": requests, **given} if given else given
     if given and given != expected:
         raise ValueError(
             f"{where}: {name} arguments {given} do not fit the stored environment options "

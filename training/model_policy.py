@@ -206,7 +206,7 @@ def _features(extractor) -> dict[str, Any] | None:
 
 
 def _extractor_kwargs(extractor) -> dict[str, int]:
-    names = ("frame_size", "history", "dim", "hidden", "ranked")
+    names = ("frame_size", "history", "dim", "hidden", "ranked", "requests")
     return {k: getattr(extractor, k) for k in names if hasattr(extractor, k)}
 
 
@@ -222,7 +222,8 @@ def run_features(features: dict[str, Any] | None, x: np.ndarray) -> np.ndarray:
         phi = [layer if isinstance(layer, str) else tuple(np.asarray(a, np.float32) for a in layer)
                for layer in features["phi"]]  # fmt: skip
         return neighbour_set_features(x, frame_size, history, lambda r: _forward(phi, r),
-                                      features.get("ranked", 0))  # fmt: skip
+                                      features.get("ranked", 0),
+                                      features.get("requests", False))  # fmt: skip
     return range_change_features(x, frame_size, history).astype(np.float64)
 
 
