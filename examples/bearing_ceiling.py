@@ -222,8 +222,10 @@ def main(argv=None) -> int:
         lo, hi = r["difference_ci95"]
         glo, ghi = r["gap_closed_ci95"]
         reads = "positions" if r["privileged"] else "ranges"
-        print(f"| `{r['rule']}` | {reads} | {r['median']:.3f} | {r['median_difference']:+.3f} "
-              f"[{lo:+.3f}, {hi:+.3f}] | {r['gap_closed']:.0%} [{glo:.0%}, {ghi:.0%}] |")
+        print(
+            f"| `{r['rule']}` | {reads} | {r['median']:.3f} | {r['median_difference']:+.3f} "
+            f"[{lo:+.3f}, {hi:+.3f}] | {r['gap_closed']:.0%} [{glo:.0%}, {ghi:.0%}] |"
+        )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "bearing_ceiling.json").write_text(json.dumps({"options": vars(args), "rules": rows},

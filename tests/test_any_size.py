@@ -17,8 +17,12 @@ from baselines.study import StudyConfig  # noqa: E402
 from swarm_env.envs.sb3 import MixedSizeVecEnv, SwarmVecEnv  # noqa: E402
 from training.config import ConfigError, TrainConfig, validate  # noqa: E402
 from training.features import (  # noqa: E402
-    NeighbourSet, neighbour_set_inputs, packed_neighbour_inputs, ranked_inputs, row_size,
-)  # fmt: skip
+    NeighbourSet,
+    neighbour_set_inputs,
+    packed_neighbour_inputs,
+    ranked_inputs,
+    row_size,
+)
 from training.model_policy import ModelPolicy, load_model, run_features  # noqa: E402
 from training.train import train  # noqa: E402
 
@@ -372,8 +376,9 @@ def test_the_shipped_any_size_model_acts_as_sb3_at_sizes_it_never_trained_on():
     policy = ModelPolicy.load(path)
     assert policy.any_size and policy.options["max_neighbors"] == 24
     model = load_model(path)  # SB3's own load: a file this repository ships
-    venv = MixedSizeVecEnv([10, 50, 130], 2, **dict(OPTIONS, max_neighbors=24,
-                                                    history=policy.options["history"]))
+    venv = MixedSizeVecEnv(
+        [10, 50, 130], 2, **dict(OPTIONS, max_neighbors=24, history=policy.options["history"])
+    )
     venv.seed(1)
     obs = venv.reset()
     for _ in range(3):

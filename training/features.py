@@ -90,6 +90,11 @@ def range_change_features(obs: np.ndarray, frame_size: int, history: int) -> np.
 # for a slot that is padding: what the fixed-size MLP of ``RangeChanges`` sees of a small swarm,
 # in a size that does not grow with the swarm. The features then depend on the rank order of
 # the neighbours (the order a ``sorted`` observation always has), not on the padding.
+#
+# With ``requests`` every row is followed by the agent's last ``k`` requests and each change
+# times the request that made it, ``[..., a(1), ..., a(k), dr(1) a(1), ..., dr(k) a(k)]``: the
+# requests are directions in one body frame for the whole episode, so ``phi`` can place a
+# neighbour by the step that changed its range.
 
 
 def neighbour_set_size(hidden: int, history: int, dim: int, ranked: int = 0) -> int:
@@ -320,8 +325,9 @@ def _set_class():
         """SB3 features extractor: a shared network over each neighbour's range and its
         changes, mean- and max-pooled, then the ``ranked`` farthest neighbours' rows in rank
         order (``ranked_inputs``; none by default) and the agent's own inputs
-        (``neighbour_set_inputs``). The same features for any number of padding slots, and
-        with ``ranked = 0`` for any order of the neighbours."""
+        (``neighbour_set_inputs``). With ``requests`` each row also reads the agent's past
+        requests and each change times its request (``row_size``). The same features for any
+        number of padding slots, and with ``ranked = 0`` for any order of the neighbours."""
 
         def __init__(self, observation_space, frame_size: int, history: int, dim: int,
                      hidden: int = 32, ranked: int = 0, requests: bool = False):  # fmt: skip
@@ -348,8 +354,9 @@ def _set_class():
             self.frame_size, self.history, self.dim, self.hidden = frame_size, history, dim, hidden
             self.ranked, self.requests = ranked, requests
             self.phi = nn.Sequential(
-                nn.Linear(row_size(history, dim, requests), hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh()
-            )
+                nn.Linear(row_size(history, dim, requests), hidden), nn.Tanh(),
+                nn.Linear(hidden, hidden), nn.Tanh(),
+            )  # fmt: skip
 
         def forward(self, observations):
             """Only the visible rows go through ``phi`` (an N = 10 sparse agent sees two to
