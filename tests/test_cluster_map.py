@@ -156,3 +156,32 @@ def test_a_chunk_failing_on_the_cluster_ends_the_command_in_one_line(tmp_path, m
         "nothing of this run was written; " + f"{out} still holds no earlier run"
     )
     assert not (out / "manifest.json").exists() and not (out / "topology.json").exists()
+
+
+def test_ctrl_c_inside_a_wait_is_recorded_and_raised_after_it():
+    """Ray's wait could swallow a SIGINT: the map's handler records it, the map raises it."""
+    import os
+    import signal
+
+    cluster, fake = _cluster()
+    waits, handlers = [], []
+    plain_wait = fake.wait
+
+    def wait(refs, num_returns, timeout=None):
+        waits.append(1)
+        handlers.append(signal.getsignal(signal.SIGINT))
+        if len(waits) == 3:
+            os.kill(os.getpid(), signal.SIGINT)  # handled at once, on this (the main) thread
+        return plain_wait(refs, num_returns, timeout)
+
+    fake.wait = wait
+    fake.newest_first = False  # chunk k is ready after wait k + 1
+    before = signal.getsignal(signal.SIGINT)
+    results = cluster.imap(lambda x: x, list(range(20)), 6)
+    assert next(results) == 0
+    # Between two results the caller's own handler is back: its Ctrl-C raises where it works.
+    assert signal.getsignal(signal.SIGINT) is before and handlers[0] is not before
+    with pytest.raises(KeyboardInterrupt):
+        list(results)
+    assert len(waits) == 3  # raised after the wait it arrived in, not at the end of the run
+    assert fake.cancelled and signal.getsignal(signal.SIGINT) is before

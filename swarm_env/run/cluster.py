@@ -178,7 +178,9 @@ class Cluster:
 
         Ctrl-C is caught by a handler that only records it, checked after every wait of at most
         ``WAIT_S``: a SIGINT that arrived inside Ray's wait did not always raise
-        ``KeyboardInterrupt`` there (on a loaded machine the run went on to its end)."""
+        ``KeyboardInterrupt`` there (on a loaded machine the run went on to its end). The
+        handler is in place only while the map waits: while the caller works on a yielded
+        result, Ctrl-C raises there at once, as it would without a cluster."""
         self.connect()
         ray = self._ray
         pending: dict = {}  # task ref -> chunk index
@@ -186,23 +188,23 @@ class Cluster:
         submitted = 0
         interrupted: list = []
         try:
-            with _sigint_to(interrupted):
-                for index in range(len(chunks)):
-                    while index not in results:
+            for index in range(len(chunks)):
+                with _sigint_to(interrupted):  # not around the yield: the caller's own Ctrl-C
+                    while index not in results and not interrupted:
                         held = len(pending) + (0 if hold_all else len(results))
                         while submitted < len(chunks) and held < window:
                             pending[self._task.remote(fn, chunks[submitted])] = submitted
                             submitted += 1
                             held += 1
                         ready, _ = ray.wait(list(pending), num_returns=1, timeout=WAIT_S)
-                        if interrupted:
-                            raise KeyboardInterrupt
                         for ref in ready:
                             k = pending.pop(ref)
                             results[k] = self._get(ref, k, len(chunks), fn)
                             if progress:
                                 progress(1)
-                    yield results.pop(index)
+                if interrupted:
+                    raise KeyboardInterrupt
+                yield results.pop(index)
         finally:
             for ref in pending:
                 try:
