@@ -1,4 +1,4 @@
-"""swarm-env as a BenchMARL task: MAPPO, IPPO and MASAC trained, exported to numpy, evaluated.
+"""swarm-env as a BenchMARL task: MAPPO, IPPO, MASAC (and ISAC) trained, exported, evaluated.
 
     python examples/benchmarl_recipe.py [--algorithms mappo,ippo,masac] [--settings sparse-n10]
         [--seeds 0,1] [--frames 600000] [--off-policy-frames 150000]
