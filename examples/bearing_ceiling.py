@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.evaluate import evaluate
-from baselines.policies import Policy, Tumble
-from baselines.study import StudyConfig
+from baselines.evaluate import compare_policies
+from baselines.policies import Centroid, Policy, RandomDirection, Tumble
+from baselines.study import StudyConfig, run_topology_study
 from swarm_env.sim.core import random_directions
 
 
@@ -183,21 +183,23 @@ def rules(visibility: float, forget: float, dither_deg: float) -> list[Policy]:
 
 
 def compare(config: StudyConfig, forget: float = 0.3, dither_deg: float = 45.0) -> list[dict]:
-    """One row per rule: median, paired difference to random and gap closed, with intervals."""
+    """One row per rule: median, paired difference to random and gap closed, with intervals;
+    ``random`` and ``centroid`` run once, on the same starts as every rule."""
     group = config.groups[0]
-    out = []
-    for policy in rules(config.visibility, forget, dither_deg):
-        result = evaluate(policy, config, progress=False, compare_with=["centroid"])
-        cell = result["comparison"]["groups"][group]
-        gap = result["comparison"]["gap_closed"][group][policy.name]
-        out.append({
-            "rule": policy.name, "privileged": policy.privileged,
-            "median": cell["policy_median"], "random_median": cell["random_median"],
-            "median_difference": cell["median_difference"],
-            "difference_ci95": cell["ci95"],
-            "gap_closed": gap["fraction"], "gap_closed_ci95": gap["ci95"],
-        })  # fmt: skip
-    return out
+    policies = [RandomDirection(), Centroid(), *rules(config.visibility, forget, dither_deg)]
+    studies = {p.name: run_topology_study(config, progress=False, policy=p) for p in policies}
+    table = compare_policies(studies, config.groups)
+    cells, gaps = table["policies"][group], table["gap_closed"][group]
+    return [
+        {
+            "rule": p.name, "privileged": p.privileged, "median": cells[p.name]["median"],
+            "random_median": cells["random"]["median"],
+            "median_difference": cells[p.name]["median_difference"],
+            "difference_ci95": cells[p.name]["difference_ci95"],
+            "gap_closed": gaps[p.name]["fraction"], "gap_closed_ci95": gaps[p.name]["ci95"],
+        }
+        for p in policies[2:]
+    ]  # fmt: skip
 
 
 def main(argv=None) -> int:
