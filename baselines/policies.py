@@ -166,10 +166,15 @@ class Tumble(Policy):
         self.heading = random_directions(rng, batch, n, dim)
         self.last = None
 
+    def statistic(self, obs: np.ndarray) -> np.ndarray:
+        """What the agent keeps its heading for while it grows: the mean visible range. A
+        subclass may read another (a NaN never counts as growth)."""
+        return mean_visible_range(obs)
+
     def act(self, obs, rng, positions=None):
         if obs is None:
             raise ValueError("tumble needs the range observation")
-        stat = mean_visible_range(np.asarray(obs, dtype=np.float64))
+        stat = self.statistic(np.asarray(obs, dtype=np.float64))
         if self.last is not None:
             tumble = ~(stat > self.last)
             fresh = random_directions(rng, *self.shape)

@@ -106,14 +106,8 @@ class NearestTumble(Tumble):
 
     name = "tumble-nearest"
 
-    def act(self, obs, rng, positions=None):
-        stat = nearest_range(np.asarray(obs, dtype=np.float64))
-        if self.last is not None:
-            keep = stat > self.last  # False where either is NaN: a fresh heading
-            fresh = random_directions(rng, *self.shape)
-            self.heading = np.where(keep[..., None], self.heading, fresh)
-        self.last = stat
-        return self.heading.copy()
+    def statistic(self, obs):
+        return nearest_range(obs)
 
 
 class NearestBearing(Policy):
