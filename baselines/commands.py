@@ -37,6 +37,13 @@ from swarm_env.run.results import write_json
 from swarm_env.sim.dynamics import Dynamics
 
 
+def _baselines() -> str:
+    """The registered baselines for a help text: ``random, alpha[=A], ballistic, ...``."""
+    from baselines.policies import POLICIES
+
+    return ", ".join(f"{name}[=A]" if name == "alpha" else name for name in POLICIES)
+
+
 def _sizes(text: str) -> list[int]:
     try:
         sizes = [int(t) for t in comma_items(text, "integers like 10 or 10,20,50")]
@@ -334,9 +341,8 @@ def add_evaluate(sub) -> None:
     p.add_argument(
         "--policy",
         required=True,
-        help="a baseline (random, alpha[=A], ballistic, tumble, centroid, stay), a shipped "
-        "model by name (any-n, sparse-n10, sparse-n10-unshielded), or a trained model.zip or "
-        "RLlib run folder (policy_numpy.npz)",
+        help=f"a baseline ({_baselines()}), a shipped model by name (any-n, sparse-n10, "
+        "sparse-n10-unshielded), or a trained model.zip or RLlib run folder (policy_numpy.npz)",
     )
     p.add_argument(
         "--topology",
@@ -394,9 +400,9 @@ def add_leaderboard(sub) -> None:
     _dim_option(p)
     p.add_argument(
         "--policies", type=_names, default=None,
-        help="comma-separated subset: baselines (random, alpha[=A], ballistic, tumble, centroid, "
-        "stay), shipped models by folder name, or paths of other models; random and centroid "
-        "always run [every baseline and every model of --models]",
+        help=f"comma-separated subset: baselines ({_baselines()}), shipped models by folder "
+        "name, or paths of other models; random and centroid always run [every baseline and "
+        "every model of --models]",
     )  # fmt: skip
     p.add_argument(
         "--models", default=None,
@@ -537,9 +543,8 @@ def add_render(sub) -> None:
     p = sub.add_parser("render", help="a video of one episode of a policy (or two side by side)")
     p.add_argument(
         "--policy", required=True,
-        help="a baseline (random, alpha[=A], ballistic, tumble, centroid, stay), a shipped "
-        "model by name (any-n, sparse-n10, sparse-n10-unshielded), or a trained model.zip or "
-        "RLlib run folder (policy_numpy.npz)",
+        help=f"a baseline ({_baselines()}), a shipped model by name (any-n, sparse-n10, "
+        "sparse-n10-unshielded), or a trained model.zip or RLlib run folder (policy_numpy.npz)",
     )  # fmt: skip
     p.add_argument(
         "--side-by-side", metavar="POLICY2",

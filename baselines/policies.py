@@ -20,6 +20,9 @@ alpha      nothing      uniform random direction at ``alpha`` of the radius (the
 ballistic  nothing      a fixed heading, the body x axis, full radius (deterministic)
 tumble     ranges       run-and-tumble: keep the heading while the mean range to visible
                         neighbours grew since the last round, else draw a new random heading
+probe      ranges       probe and go: ``2 dim`` small steps along the body axes estimate the
+                        nearest neighbour's bearing from how its range changed, then one step
+                        of the full radius straight away from it
 centroid   positions    privileged, not range-only: straight away from the swarm's centroid
 stay       nothing      never move
 =========  ===========  ====================================================================
@@ -53,6 +56,8 @@ __all__ = [
     "run_env_episode",
     "shipped_models",
     "mean_visible_range",
+    "nearest_visible_range",
+    "Probe",
 ]
 
 
@@ -62,6 +67,14 @@ def mean_visible_range(obs: np.ndarray) -> np.ndarray:
     seen = ranges >= 0.0
     count = seen.sum(axis=-1)
     return np.where(seen, ranges, 0.0).sum(axis=-1) / np.maximum(count, 1)
+
+
+def nearest_visible_range(obs: np.ndarray) -> np.ndarray:
+    """Smallest range (units of V) to the visible neighbours from ``sorted`` observations (NaN:
+    none)."""
+    ranges = np.where(obs[..., :-1] >= 0.0, obs[..., :-1], np.inf)
+    smallest = ranges.min(axis=-1)
+    return np.where(np.isfinite(smallest), smallest, np.nan)
 
 
 def _every_slot(view, visibility: float) -> np.ndarray:
@@ -183,6 +196,79 @@ class Tumble(Policy):
         return self.heading.copy()
 
 
+class Probe(Policy):
+    """Probe and go, range-only: estimate the nearest neighbour's bearing, then step away.
+
+    Cycles of ``2 dim + 1`` rounds. In the first ``2 dim`` the agent probes: it asks for
+    ``eps`` (default 5%) of its certified radius along its body axes ``+e_1, ..., +e_dim,
+    -e_1, ..., -e_dim``, which brings it back to where it started. A step ``s u`` changes the
+    range of a neighbour at bearing ``b`` (a unit vector in the body frame) by about ``-s u.b``,
+    so each probe gives one equation ``(r_new - r_old) / s = -u.b`` for the nearest visible
+    range ``r``. The agent knows ``s``: it is ``eps`` times its radius ``(1 - d_max / V) / 2`` in
+    units of V, which the frame gives. In the last round of the cycle it solves the equations by
+    least squares and asks for the full radius straight away from the estimated bearing.
+
+    The neighbours probe in the same rounds, by steps as small, and that is the estimate's
+    noise. The probes barely move the swarm, so the equations of one cycle all describe one
+    configuration, and the margins that the large steps spend are left for the step that uses
+    the estimate. A probe with no visible neighbour before or after it gives no equation; where
+    the equations do not span the space (no neighbour, a locked agent whose step is 0), the
+    last round goes in a uniformly random direction instead. Range noise larger than the
+    probes' range changes (``eps`` times the radius) drowns the estimate.
+    """
+
+    name = "probe"
+    observes = True
+
+    def __init__(self, eps: float = 0.05):
+        if not 0.0 < float(eps) <= 1.0:
+            raise ValueError(f"eps must lie in (0, 1], got {eps!r}")
+        self.eps = float(eps)
+
+    def reset(self, batch, n, dim, rng):
+        super().reset(batch, n, dim, rng)
+        self.round = 0
+        self.normal = np.zeros((batch, n, dim, dim))  # sum of u u^T over the cycle's probes
+        self.moment = np.zeros((batch, n, dim))  # sum of the range change over the step, times u
+        self.probe = self.last = self.step = None
+
+    def act(self, obs, rng, positions=None):
+        if obs is None:
+            raise ValueError("probe needs the range observation")
+        obs = np.asarray(obs, dtype=np.float64)
+        nearest = nearest_visible_range(obs)
+        if self.probe is not None:  # the last round was a probe: its equation
+            moved = self.eps * self.step
+            change = (nearest - self.last) / np.where(moved > 0.0, moved, 1.0)
+            known = np.isfinite(change) & (moved > 0.0)
+            u = np.where(known[..., None], self.probe, 0.0)
+            self.normal += u[..., :, None] * u[..., None, :]
+            self.moment += np.where(known, change, 0.0)[..., None] * u
+        dim = self.shape[-1]
+        phase = self.round % (2 * dim + 1)
+        self.round += 1
+        self.last, self.step = nearest, np.maximum((1.0 - np.maximum(obs[..., 0], 0.0)) / 2.0, 0.0)
+        if phase < 2 * dim:
+            if phase == 0:
+                self.normal[:] = 0.0
+                self.moment[:] = 0.0
+            self.probe = np.zeros(self.shape)
+            self.probe[..., phase % dim] = 1.0 if phase < dim else -1.0
+            return self.eps * self.probe
+        self.probe = None
+        # change = -u.b for each probe u: b = -normal^-1 moment, and away from it is +.
+        solved = np.linalg.det(self.normal) > 1e-6
+        normal = np.where(solved[..., None, None], self.normal, np.eye(dim))
+        away = np.linalg.solve(normal, self.moment[..., None])[..., 0]
+        norm = np.sqrt((away * away).sum(axis=-1, keepdims=True))
+        solved &= norm[..., 0] > 0.0
+        away = away / np.where(norm > 0.0, norm, 1.0)
+        return np.where(solved[..., None], away, random_directions(rng, *self.shape))
+
+    def describe(self) -> str:
+        return self.name if self.eps == 0.05 else f"probe(eps={self.eps:g})"
+
+
 class Centroid(Policy):
     """Privileged (reads positions, not range-only): straight away from the swarm's centroid."""
 
@@ -221,7 +307,7 @@ def register_policy(cls: type[Policy]) -> type[Policy]:
     return checks.register(POLICIES, cls.name, cls, "policy")
 
 
-for _cls in (RandomDirection, Alpha, Ballistic, Tumble, Centroid, Stay):
+for _cls in (RandomDirection, Alpha, Ballistic, Tumble, Probe, Centroid, Stay):
     register_policy(_cls)
 
 

@@ -37,7 +37,14 @@ from pathlib import Path
 import numpy as np
 
 from baselines.evaluate import compare_policies
-from baselines.policies import Centroid, Policy, RandomDirection, Tumble
+from baselines.policies import (
+    Centroid,
+    Policy,
+    Probe,
+    RandomDirection,
+    Tumble,
+    nearest_visible_range,
+)  # fmt: skip
 from baselines.study import StudyConfig, run_topology_study
 from swarm_env.sim.core import random_directions
 
@@ -94,20 +101,13 @@ class AwayFromHops(_Privileged):
         return _unit(pos - centre)
 
 
-def nearest_range(obs: np.ndarray) -> np.ndarray:
-    """The smallest visible range of ``sorted`` frames ``(..., slots + 1)``; NaN for none."""
-    ranges = np.where(obs[..., :-1] >= 0.0, obs[..., :-1], np.inf)
-    smallest = ranges.min(axis=-1)
-    return np.where(np.isfinite(smallest), smallest, np.nan)
-
-
 class NearestTumble(Tumble):
     """Range-only run-and-tumble on the nearest range: keep the heading while it grew."""
 
     name = "tumble-nearest"
 
     def statistic(self, obs):
-        return nearest_range(obs)
+        return nearest_visible_range(obs)
 
 
 class NearestBearing(Policy):
@@ -146,7 +146,7 @@ class NearestBearing(Policy):
 
     def act(self, obs, rng, positions=None):
         obs = np.asarray(obs, dtype=np.float64)
-        nearest = nearest_range(obs)
+        nearest = nearest_visible_range(obs)
         step = np.maximum((1.0 - np.maximum(obs[..., 0], 0.0)) / 2.0, 0.0)
         if self.last is not None:
             change = nearest - self.last
@@ -172,7 +172,7 @@ def rules(visibility: float, forget: float, dither_deg: float) -> list[Policy]:
     """The rules this compares, privileged first."""
     return [
         AwayFromNearest(visibility), *(AwayFromHops(visibility, k) for k in (1, 2, 3, 4)),
-        Tumble(), NearestTumble(), NearestBearing(forget, np.deg2rad(dither_deg)),
+        Tumble(), NearestTumble(), NearestBearing(forget, np.deg2rad(dither_deg)), Probe(),
     ]  # fmt: skip
 
 

@@ -202,7 +202,7 @@ def test_models_are_found_by_their_files(models, tmp_path):
     names = [e.name for e in leaderboard_entries(None, MODELS_DIR)]
     shipped = [p.name for p in discover_models(MODELS_DIR)]
     assert names[: len(names) - len(shipped)] == [
-        "random", "alpha=0.5", "ballistic", "tumble", "centroid", "stay",
+        "random", "alpha=0.5", "ballistic", "tumble", "probe", "centroid", "stay",
     ]  # fmt: skip
     assert names[len(names) - len(shipped) :] == shipped and "sparse-n10" in shipped
 
