@@ -22,7 +22,9 @@ the study's runner), and prints each rule's median final diameter, its paired di
     agent's own steps and how the nearest range changed after each (a step ``s`` along ``u``
     changes the range of a still neighbour at bearing ``b`` by about ``-s u.b``), old steps
     weighed down by ``--forget`` each round, then a step away from it, turned by
-    ``+-`` ``--dither`` degrees in turn so that the steps keep spanning the plane.
+    ``+-`` ``--dither`` degrees in turn so that the steps keep spanning the plane;
+  - ``probe``: the baseline (``baselines.policies.Probe``) that measures the same equations with
+    small probes while the swarm stands nearly still, then steps away from the nearest.
 
 It writes ``bearing_ceiling.json`` (every rule's numbers and the options) to ``--out``.
 Measured numbers: ``docs/any-size.md``, "How far local rules go".
