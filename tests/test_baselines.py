@@ -43,8 +43,8 @@ def test_every_policy_is_safe_on_every_topology(name, config):
 @pytest.mark.parametrize(
     "name, fraction",
     [("random", 1.0), ("alpha", 0.5), ("ballistic", 1.0), ("tumble", 1.0), ("probe", 0.05),
-     ("stay", 0.0)],  # fmt: skip
-)
+     ("stay", 0.0)],
+)  # fmt: skip
 def test_range_only_policies_in_the_environment(name, fraction):
     # Each policy's own rule, seen through the PettingZoo env: its step is the stated fraction of
     # the certified radius, and a moving swarm spreads out (stay keeps its diameter exactly).

@@ -118,8 +118,10 @@ def test_the_leaderboard_headlines_are_its_committed_run():
     above = sum(c["difference_ci95"][0] > 0 for c in board["cells"] if c["policy"] == "any-n")
     readme, page = (" ".join(text.split()) for text in (README, page))  # wrapping aside
     for text in (readme, page):
-        assert (f"best range-only policy in {wins['probe']} of the {len(cells)} cells, `any-n` "
-                f"in {wins['any-n']}") in text
+        assert (
+            f"best range-only policy in {wins['probe']} of the {len(cells)} cells, `any-n` "
+            f"in {wins['any-n']}"
+        ) in text
         assert f"and `tumble` in {wins['tumble']}" in text
     assert f"beats `random` with the interval above 0 in {above}." in readme
     assert f"above 0 in {above} of {len(cells)} cells" in page
