@@ -201,7 +201,7 @@ class Probe(Policy):
 
     Cycles of ``2 dim + 1`` rounds. In the first ``2 dim`` the agent probes: it asks for
     ``eps`` (default 5%) of its certified radius along its body axes ``+e_1, ..., +e_dim,
-    -e_1, ..., -e_dim``, which brings it back to where it started. A step ``s u`` changes the
+    -e_1, ..., -e_dim``, which brings it nearly back to where it started. A step ``s u`` changes the
     range of a neighbour at bearing ``b`` (a unit vector in the body frame) by about ``-s u.b``,
     so each probe gives one equation ``(r_new - r_old) / s = -u.b`` for the nearest visible
     range ``r``. The agent knows ``s``: it is ``eps`` times its radius ``(1 - d_max / V) / 2`` in
