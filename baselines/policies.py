@@ -57,6 +57,7 @@ __all__ = [
     "shipped_models",
     "mean_visible_range",
     "nearest_visible_range",
+    "frame_radius",
     "Probe",
 ]
 
@@ -75,6 +76,12 @@ def nearest_visible_range(obs: np.ndarray) -> np.ndarray:
     ranges = np.where(obs[..., :-1] >= 0.0, obs[..., :-1], np.inf)
     smallest = ranges.min(axis=-1)
     return np.where(np.isfinite(smallest), smallest, np.nan)
+
+
+def frame_radius(obs: np.ndarray) -> np.ndarray:
+    """The certified radius ``(1 - d_max / V) / 2`` in units of V of ``sorted`` observations,
+    whose first slot is the farthest visible range (-1 padding: no neighbour, radius 1/2)."""
+    return np.maximum((1.0 - np.maximum(obs[..., 0], 0.0)) / 2.0, 0.0)
 
 
 def _every_slot(view, visibility: float) -> np.ndarray:
@@ -247,7 +254,7 @@ class Probe(Policy):
         dim = self.shape[-1]
         phase = self.round % (2 * dim + 1)
         self.round += 1
-        self.last, self.step = nearest, np.maximum((1.0 - np.maximum(obs[..., 0], 0.0)) / 2.0, 0.0)
+        self.last, self.step = nearest, frame_radius(obs)
         if phase < 2 * dim:
             if phase == 0:
                 self.normal[:] = 0.0

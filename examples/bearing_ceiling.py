@@ -45,6 +45,7 @@ from baselines.policies import (
     Probe,
     RandomDirection,
     Tumble,
+    frame_radius,
     nearest_visible_range,
 )  # fmt: skip
 from baselines.study import StudyConfig, run_topology_study
@@ -149,7 +150,7 @@ class NearestBearing(Policy):
     def act(self, obs, rng, positions=None):
         obs = np.asarray(obs, dtype=np.float64)
         nearest = nearest_visible_range(obs)
-        step = np.maximum((1.0 - np.maximum(obs[..., 0], 0.0)) / 2.0, 0.0)
+        step = frame_radius(obs)
         if self.last is not None:
             change = nearest - self.last
             seen = np.isfinite(change)
