@@ -259,21 +259,70 @@ class Probe(Policy):
             if phase == 0:
                 self.normal[:] = 0.0
                 self.moment[:] = 0.0
-            self.probe = np.zeros(self.shape)
-            self.probe[..., phase % dim] = 1.0 if phase < dim else -1.0
+            self.probe = np.broadcast_to(probe_axes(dim)[phase], self.shape)
             return self.eps * self.probe
         self.probe = None
-        # change = -u.b for each probe u: b = -normal^-1 moment, and away from it is +.
-        solved = np.linalg.det(self.normal) > 1e-6
-        normal = np.where(solved[..., None, None], self.normal, np.eye(dim))
-        away = np.linalg.solve(normal, self.moment[..., None])[..., 0]
-        norm = np.sqrt((away * away).sum(axis=-1, keepdims=True))
-        solved &= norm[..., 0] > 0.0
-        away = away / np.where(norm > 0.0, norm, 1.0)
+        away, solved = _away_from_bearing(self.normal, self.moment)
         return np.where(solved[..., None], away, random_directions(rng, *self.shape))
+
+    def window_requests(self, ranges, requests, radius):
+        """The next request as a function of an observation window alone (what a network with
+        ``history >= 2 dim`` sees), for imitation: ``(requests (M, dim), solved (M,))``.
+
+        ``ranges`` ``(M, k + 1, slots)`` are the frames newest first (-1 padding),
+        ``requests`` ``(M, k, dim)`` the agent's last requests newest first and ``radius``
+        ``(M, k)`` the certified radius of each older frame. The place in the cycle is read from
+        the last request: a short one (under half way from ``eps`` to a full step) is the probe
+        of the schedule nearest it in direction, and the next probe follows, or after the last
+        one the step away; after a long one comes the cycle's first probe. The step away is
+        solved as ``act`` solves it, from the last ``2 dim`` requests as they were made (each
+        its own length and direction), so a student whose probes are a little off is still
+        told where to go; ``solved`` is False where the equations do not span the space
+        (``act`` would go in a random direction). Run as a policy it takes ``act``'s steps."""
+        ranges, requests = np.asarray(ranges, np.float64), np.asarray(requests, np.float64)
+        m, k, dim = requests.shape
+        if k < 2 * dim:
+            raise ValueError(f"probe's window needs history >= {2 * dim}, got {k}")
+        axes = probe_axes(dim)
+        near = np.where(ranges >= 0.0, ranges, np.inf).min(axis=-1)
+        near = np.where(np.isfinite(near), near, np.nan)  # (M, k + 1)
+        made = requests[:, : 2 * dim]  # the last 2 dim requests, newest first
+        length = np.sqrt((made * made).sum(axis=-1))
+        moved = length * radius[:, : 2 * dim]
+        change = (near[:, : 2 * dim] - near[:, 1 : 2 * dim + 1]) / np.where(moved > 0, moved, 1.0)
+        known = np.isfinite(change) & (moved > 0.0)
+        u = np.where(known[..., None], made / np.where(length > 0, length, 1.0)[..., None], 0.0)
+        normal = np.einsum("mki,mkj->mij", u, u)
+        moment = (np.where(known, change, 0.0)[..., None] * u).sum(axis=1)
+        away, solved = _away_from_bearing(normal, moment)
+        short = (length[:, 0] > 0.0) & (length[:, 0] < (1.0 + self.eps) / 2.0)
+        last = np.where(short, (made[:, 0] @ axes.T).argmax(axis=-1), -1)
+        out = self.eps * axes[np.where(last + 1 < 2 * dim, last + 1, 0)]
+        go = last == 2 * dim - 1
+        out[go] = away[go]
+        return out, ~go | solved
 
     def describe(self) -> str:
         return self.name if self.eps == 0.05 else f"probe(eps={self.eps:g})"
+
+
+def probe_axes(dim: int) -> np.ndarray:
+    """The directions of ``Probe``'s probes in one cycle, in order: ``+e_1, ..., +e_dim, -e_1,
+    ..., -e_dim`` ``(2 dim, dim)``."""
+    return np.concatenate([np.eye(dim), -np.eye(dim)])
+
+
+def _away_from_bearing(normal, moment):
+    """``(unit vectors (..., dim), solved (...))`` away from the bearing ``b`` that probes' range
+    changes ``change = -u.b`` give by least squares: ``b = -normal^-1 moment``, with ``normal``
+    the sum of ``u u^T`` and ``moment`` of ``change u``; not solved where ``normal`` is singular."""
+    dim = normal.shape[-1]
+    solved = np.linalg.det(normal) > 1e-6
+    normal = np.where(solved[..., None, None], normal, np.eye(dim))
+    away = np.linalg.solve(normal, moment[..., None])[..., 0]
+    norm = np.sqrt((away * away).sum(axis=-1, keepdims=True))
+    solved &= norm[..., 0] > 0.0
+    return away / np.where(norm > 0.0, norm, 1.0), solved
 
 
 class Centroid(Policy):

@@ -94,7 +94,9 @@ def range_change_features(obs: np.ndarray, frame_size: int, history: int) -> np.
 # With ``requests`` every row is followed by the agent's last ``k`` requests and each change
 # times the request that made it, ``[..., a(1), ..., a(k), dr(1) a(1), ..., dr(k) a(k)]``: the
 # requests are directions in one body frame for the whole episode, so ``phi`` can place a
-# neighbour by the step that changed its range.
+# neighbour by the step that changed its range. With ``requests = "scale-free"`` the rows hold
+# the requests' directions, and each change over its request's length times its direction, of
+# order 1 however short the step (``_with_requests``).
 
 
 def neighbour_set_size(hidden: int, history: int, dim: int, ranked: int = 0) -> int:
@@ -137,24 +139,47 @@ def _changes(newer, older, radius) -> np.ndarray:
     return np.clip(np.where(both, (newer - older) / radius, 0.0), -CLIP, CLIP)
 
 
-def row_size(history: int, dim: int, requests: bool = False) -> int:
+def row_size(history: int, dim: int, requests: bool | str = False) -> int:
     """Length of one neighbour's row: its range and ``history`` changes, and with ``requests``
     the agent's ``history`` requests and each change times its request (``dim`` numbers each)."""
     return 1 + history + (2 * history * dim if requests else 0)
 
 
-def _with_requests(rows, changes, actions, history: int):
+def check_requests(requests, where: str = "NeighbourSet") -> None:
+    """Refuse a ``requests`` value other than ``False`` (no requests in the rows), ``True`` (the
+    requests and each change times its request) and ``"scale-free"`` (the requests and each
+    change over its request's length times the request's direction; ``_with_requests``)."""
+    if not (isinstance(requests, bool) or requests == "scale-free"):
+        raise ValueError(f"{where}: requests must be true, false or 'scale-free', got {requests!r}")
+
+
+def _with_requests(rows, changes, actions, history: int, requests: bool | str = True):
     """``rows`` ``(..., 1 + k)`` followed by the requests ``(..., k dim)`` that moved the agent
     between the frames of each change ``(..., k)``, and each change times its request: the
     change of a range over a step is about ``-cos`` of the angle between the step and the
-    neighbour's bearing, so the products point, on average, away from the neighbour."""
-    requests = actions.reshape(actions.shape[:-1] + (history, -1))  # j-th newest first
-    products = changes[..., None] * requests
-    flat = requests.shape[:-2] + (-1,)
-    return np.concatenate([rows, requests.reshape(flat), products.reshape(flat)], axis=-1)
+    neighbour's bearing, so the products point, on average, away from the neighbour.
+
+    With ``requests = "scale-free"`` the requests are replaced by their directions (0 for a
+    zero request) and each change, over its request's length and clipped, multiplies its
+    direction: about ``-cos`` times a unit vector however short the step, so that probes of a
+    few percent of the radius reach the network at the scale of a full step (with ``True`` their
+    products are of order the probe's length squared). The lengths are in the agent's own
+    inputs."""
+    steps = actions.reshape(actions.shape[:-1] + (history, -1))  # j-th newest first
+    if requests == "scale-free":
+        length = np.sqrt((steps * steps).sum(axis=-1))
+        safe = np.where(length > 0.0, length, 1.0)
+        ratio = np.clip(np.where(length > 0.0, changes / safe, 0.0), -CLIP, CLIP)
+        steps = steps / safe[..., None]  # the directions (0 for a zero request)
+        products = ratio[..., None] * steps
+    else:
+        products = changes[..., None] * steps
+    flat = steps.shape[:-2] + (-1,)
+    return np.concatenate([rows, steps.reshape(flat), products.reshape(flat)], axis=-1)
 
 
-def neighbour_set_inputs(obs: np.ndarray, frame_size: int, history: int, requests: bool = False):
+def neighbour_set_inputs(obs: np.ndarray, frame_size: int, history: int,
+                         requests: bool | str = False):  # fmt: skip
     """``(rows, visible, own)`` of ``sorted`` observations ``(..., obs_dim)``: the per-slot rows
     float32 ``(..., slots, row_size)``, which slots hold a neighbour ``(..., slots)`` bool,
     and the agent's own inputs float32 ``(..., 2 + 2 history + history dim)``. Every slot, the
@@ -168,12 +193,12 @@ def neighbour_set_inputs(obs: np.ndarray, frame_size: int, history: int, request
         slots = ranges.shape[-1]
         per_slot = np.broadcast_to(actions[..., None, :], actions.shape[:-1] + (slots,)
                                    + actions.shape[-1:])  # fmt: skip
-        rows = _with_requests(rows, changes, per_slot, history)
+        rows = _with_requests(rows, changes, per_slot, history, requests)
     return rows.astype(np.float32), visible, _own(ranges, actions, radius, farthest)
 
 
 def packed_neighbour_inputs(obs: np.ndarray, frame_size: int, history: int,
-                            requests: bool = False):  # fmt: skip
+                            requests: bool | str = False):  # fmt: skip
     """``(rows, agent, counts, own)`` of ``sorted`` observations ``(agents, obs_dim)``: the rows
     of the visible slots only, float32 ``(visible, row_size)``, agent by agent (each agent's
     in slot order: ``neighbour_set_inputs``' rows at its visible slots, bit for bit), the agent
@@ -185,7 +210,7 @@ def packed_neighbour_inputs(obs: np.ndarray, frame_size: int, history: int,
     changes = _changes(seen[:, :-1], seen[:, 1:], radius[agent])
     rows = np.concatenate([seen[:, :1], changes], axis=-1)
     if requests:
-        rows = _with_requests(rows, changes, actions[agent], history)
+        rows = _with_requests(rows, changes, actions[agent], history, requests)
     counts = np.bincount(agent, minlength=len(ranges))
     return rows.astype(np.float32), agent, counts, _own(ranges, actions, radius, farthest)
 
@@ -204,7 +229,7 @@ def ranked_inputs(obs: np.ndarray, frame_size: int, history: int, ranked: int) -
 
 
 def neighbour_set_features(obs, frame_size: int, history: int, phi, ranked: int = 0,
-                           requests: bool = False) -> np.ndarray:  # fmt: skip
+                           requests: bool | str = False) -> np.ndarray:  # fmt: skip
     """``NeighbourSet``'s features in numpy, float64 ``(..., size)``: ``phi`` is a function of
     rows ``(k, row_size)`` (the network, as ``training.model_policy`` runs its layers). Only
     the visible rows go through it (at N = 1000 most slots are padding), pooled per agent; then
@@ -330,7 +355,7 @@ def _set_class():
         number of padding slots, and with ``ranked = 0`` for any order of the neighbours."""
 
         def __init__(self, observation_space, frame_size: int, history: int, dim: int,
-                     hidden: int = 32, ranked: int = 0, requests: bool = False):  # fmt: skip
+                     hidden: int = 32, ranked: int = 0, requests: bool | str = False):  # fmt: skip
             if history < 1:
                 raise ValueError("NeighbourSet needs history >= 1 (the frames to compare)")
             if (
@@ -348,8 +373,7 @@ def _set_class():
                     f"NeighbourSet(frame_size={frame_size}, history={history}, dim={dim}) "
                     f"expects observations of shape {expected}, got {observation_space.shape}"
                 )
-            if not isinstance(requests, bool):
-                raise ValueError(f"NeighbourSet: requests must be true or false, got {requests!r}")
+            check_requests(requests)
             super().__init__(observation_space, neighbour_set_size(hidden, history, dim, ranked))
             self.frame_size, self.history, self.dim, self.hidden = frame_size, history, dim, hidden
             self.ranked, self.requests = ranked, requests

@@ -642,7 +642,7 @@ def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str)
     name = spec["extractor"]
     if name == "FlattenExtractor":
         return None, obs_size
-    from training.features import neighbour_set_size, range_change_size, row_size
+    from training.features import check_requests, neighbour_set_size, range_change_size, row_size
 
     slots = options.get("max_neighbors") or options["n_agents"] - 1
     expected = {"frame_size": slots + 1, "history": options.get("history", 0),
@@ -656,8 +656,7 @@ def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str)
             raise ValueError(f"{where}: policy.pth has no NeighbourSet layers (phi)")
         phi = _chain(state, f"{prefix}phi.", where)
         requests = given.get("requests", False)  # models from before these options have neither
-        if not isinstance(requests, bool):
-            raise ValueError(f"{where}: NeighbourSet's requests must be true or false")
+        check_requests(requests, f"{where}: NeighbourSet")
         width = row_size(expected["history"], expected["dim"], requests)
         if len(phi) != 2 or phi[0][0].shape[1] != width:
             raise ValueError(f"{where}: NeighbourSet's phi is not two layers over its {width} "
