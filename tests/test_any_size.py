@@ -109,7 +109,8 @@ def _random_set_observations(agents=300, frame_size=SLOTS + 1, seed=0):
 
 @pytest.mark.parametrize(
     ("seed", "ranked", "requests"), [(0, 0, False), (1, 0, False), (2, 0, False), (3, 3, False),
-                                     (4, 0, True), (5, 2, True)],
+                                     (4, 0, True), (5, 2, True), (6, 0, "scale-free"),
+                                     (7, 2, "scale-free")],
 )  # fmt: skip
 def test_the_packed_forward_equals_the_masked_one(seed, ranked, requests):
     # phi runs on the visible rows only, pooled by segments: the features and their gradients
@@ -182,9 +183,27 @@ def test_the_request_rows_by_hand():
     assert _extractor(frame_size=4, requests=True).phi[0].in_features == row_size(1, 2, True) == 6
 
 
-@pytest.mark.parametrize("requests", [1, "yes", None])
-def test_requests_must_be_a_bool(requests):
-    with pytest.raises(ValueError, match="requests must be true or false"):
+def test_the_scale_free_request_rows_by_hand():
+    # The same frames after a request half as long, (0.3, -0.4): the rows hold its direction
+    # and the change over its length (-0.8 / 0.5) times the direction. A tenth as long: the
+    # ratio -8 is clipped to -3. A zero request: zeros.
+    new, old = [0.3, -1.0, 0.6, 2 / 5], [0.5, 0.3, -1.0, 2 / 5]
+    for request, ratio in (([0.3, -0.4], -1.6), ([0.06, -0.08], -3.0)):
+        obs = np.array([*new, *old, *request])
+        rows, visible, own = neighbour_set_inputs(obs, 4, 1, requests="scale-free")
+        np.testing.assert_allclose(rows, [[0.3, -0.8, 0.6, -0.8, 0.6 * ratio, -0.8 * ratio],
+                                          [-1.0, 0.0, 0.6, -0.8, 0.0, 0.0],
+                                          [0.6, 0.0, 0.6, -0.8, 0.0, 0.0]], atol=1e-6)  # fmt: skip
+        np.testing.assert_array_equal(own, neighbour_set_inputs(obs, 4, 1)[2])  # raw requests
+        packed = packed_neighbour_inputs(obs[None], 4, 1, requests="scale-free")[0]
+        np.testing.assert_array_equal(packed, rows[visible])
+    rows = neighbour_set_inputs(np.array([*new, *old, 0.0, 0.0]), 4, 1, requests="scale-free")[0]
+    np.testing.assert_array_equal(rows[:, 2:], 0.0)
+
+
+@pytest.mark.parametrize("requests", [1, "yes", None, "Scale-free"])
+def test_requests_must_be_a_bool_or_scale_free(requests):
+    with pytest.raises(ValueError, match="requests must be true, false or 'scale-free'"):
         _extractor(requests=requests)
 
 
@@ -216,7 +235,8 @@ def test_ranked_beyond_the_slots_is_refused(ranked):
         _extractor(ranked=ranked)
 
 
-@pytest.mark.parametrize(("ranked", "requests"), [(0, False), (4, False), (0, True)])
+@pytest.mark.parametrize(("ranked", "requests"),
+                         [(0, False), (4, False), (0, True), (2, "scale-free")])  # fmt: skip
 def test_numpy_set_features_equal_torchs(ranked, requests):
     obs = _observations(seed=3)
     extractor = _extractor(seed=3, ranked=ranked, requests=requests)
@@ -317,7 +337,7 @@ def test_a_model_trained_across_sizes_runs_at_any_size_as_sb3_predicts(any_size_
     [("ranked", 9, r"ranked must be an integer in \[0, 8\]"),
      ("ranked", "3", "ranked must be an integer"),
      ("ranked", 2, "a layer takes 31 inputs where 28 arrive"),
-     ("requests", "true", "requests must be true or false"),
+     ("requests", "true", "requests must be true, false or 'scale-free'"),
      ("requests", False, "phi is not two layers over its 2 row inputs")],
 )  # fmt: skip
 def test_a_stored_set_option_that_does_not_fit_is_refused(any_size_model, tmp_path, key, value,

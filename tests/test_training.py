@@ -264,6 +264,7 @@ def test_cli_train_interrupt_message_starts_its_own_line(tmp_path, capsys, monke
         f"{CONFIGS}/ppo.yaml:sparse-n10",
         f"{CONFIGS}/ppo.yaml:sparse-n10-unshielded",
         f"{CONFIGS}/ppo.yaml:any-n",
+        f"{CONFIGS}/ppo.yaml:any-n-ppo",
         f"{CONFIGS}/sac.yaml:sparse-n10",
         f"{CONFIGS}/sac.yaml:tiny",
     ],

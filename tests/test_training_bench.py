@@ -14,7 +14,7 @@ def _fake_suite(seconds, report):
     rows = [
         {"component": "train", "setting": "sparse-n10", "agent_steps_per_s": 60_000.0,
          "steps": 1000, "seconds": seconds},
-        {"component": "train", "setting": "any-n", "agent_steps_per_s": 18_000.0,
+        {"component": "train", "setting": "any-n-ppo", "agent_steps_per_s": 18_000.0,
          "steps": 1000, "seconds": seconds},
     ]  # fmt: skip
     for row in rows:
@@ -27,8 +27,8 @@ def test_bench_training_prints_the_ratio_and_writes_the_rows(tmp_path, monkeypat
     out = tmp_path / "t.json"
     assert main(["bench", "--training", "--seconds", "0.5", "--json", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "any-n / sparse-n10: 0.30" in printed and "sparse-n10" in printed
-    assert [row["setting"] for row in json.loads(out.read_text())] == ["sparse-n10", "any-n"]
+    assert "any-n-ppo / sparse-n10: 0.30" in printed and "sparse-n10" in printed
+    assert [row["setting"] for row in json.loads(out.read_text())] == ["sparse-n10", "any-n-ppo"]
 
 
 def test_bench_training_without_the_suite_is_one_line_naming_the_extra(monkeypatch, capsys):
@@ -63,7 +63,7 @@ def test_the_training_suite_at_a_tiny_size_gives_a_row_per_setting():
             "hyperparams.n_epochs=1")  # fmt: skip
     rows = run_training_bench(seconds=0.01, report=seen.append, overrides=tiny)
     assert rows == seen and [row["setting"] for row in rows] == list(SETTINGS)
-    assert SETTINGS == ("sparse-n10", "any-n")
+    assert SETTINGS == ("sparse-n10", "any-n-ppo")
     for row in rows:
         assert set(row) == ROW_FIELDS and row["component"] == "train"
         assert row["steps"] > 0 and row["seconds"] > 0 and row["agent_steps_per_s"] > 0

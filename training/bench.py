@@ -1,7 +1,8 @@
 """PPO training throughput of the shipped settings (``swarm-env bench --training``).
 
 Each setting of ``training/configs/ppo.yaml`` in ``SETTINGS`` (``sparse-n10``: the MLP on range
-changes; ``any-n``: the ``NeighbourSet`` set network on swarms of 6 to 32) is built exactly as
+changes; ``any-n-ppo``: the ``NeighbourSet`` set network on swarms of 6 to 32, as PPO trains it;
+the shipped ``any-n`` is a wider one taught by imitation) is built exactly as
 ``swarm-env train`` builds it (``make_training_env``, the resolved hyperparameters, one torch
 thread), trained for one rollout as a warm-up (numba kernels, torch's first calls), then for
 whole rollouts (collection and the PPO update: what ``steps_per_s`` of ``progress.csv`` counts)
@@ -18,7 +19,7 @@ from collections.abc import Callable
 
 __all__ = ["SETTINGS", "bench_training", "run_training_bench"]
 
-SETTINGS = ("sparse-n10", "any-n")
+SETTINGS = ("sparse-n10", "any-n-ppo")
 
 
 def bench_training(setting: str, seconds: float, overrides: tuple = ()) -> dict:

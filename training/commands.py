@@ -101,6 +101,13 @@ def cmd_train(args) -> int:
         return 130
     finally:
         release_out_dir(out)  # the run is over: its lock file goes
+    if "imitation" in summary:
+        im = summary["imitation"]
+        print(
+            f"imitated {im['teacher']} (DAgger, {im['iteration'] + 1} iterations): "
+            f"{im['samples']:,} labels, {im['agreement']:.0%} of requests within 10% of the "
+            f"teacher's, in {im['wall_s']:.1f} s"
+        )
     print(
         f"trained {setting} ({summary['algo']}, {summary['vec_env']} vec env, "
         f"{summary['num_envs']} slots): {summary['trained_timesteps']:,} agent steps in "
@@ -115,8 +122,9 @@ def cmd_train(args) -> int:
             f"[{lo:+.3f}, {hi:+.3f}]"
         )
     written = [
-        name for name in ("model.zip", "config.yaml", "progress.csv", "evaluations.csv",
-                          "evaluation.json", "train.json", "learning_curve.png")
+        name for name in ("model.zip", "config.yaml", "imitation.csv", "progress.csv",
+                          "evaluations.csv", "evaluation.json", "train.json",
+                          "learning_curve.png")
         if (out / name).is_file()
     ]  # fmt: skip
     checkpoints = len(list((out / "checkpoints").glob("*.zip")))

@@ -77,8 +77,9 @@ class TrainConfig:
     vec_env: str = "native"
     """``native`` (``swarm_env.envs.sb3.SwarmVecEnv``) or ``supersuit`` (the generic PettingZoo
     path: ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1``, one copy per swarm)."""
-    total_timesteps: int = field(default=1_000_000, metadata={"min": 1, "max": MAX_TIMESTEPS})
-    """Agent steps to train for (SB3's ``num_timesteps`` counts every slot)."""
+    total_timesteps: int = field(default=1_000_000, metadata={"min": 0, "max": MAX_TIMESTEPS})
+    """Agent steps to train for (SB3's ``num_timesteps`` counts every slot); 0 only with
+    ``imitate`` (the imitated model as it is)."""
     seed: int = field(default=0, metadata={"min": 0, "max": MAX_SEED})
     """Seeds SB3 (torch, numpy, the action space) and the swarms: same seed, same run."""
     policy: str = "MlpPolicy"
@@ -109,6 +110,11 @@ class TrainConfig:
     ``model.zip``); "" starts fresh. Only the weights are read, without unpickling anything,
     and every one must match this config's network by name and shape; the optimiser, the
     step count and the seeds start anew."""
+    imitate: dict = field(default_factory=dict)
+    """Before any step of ``algo``, fit the actor to a range-only teacher by DAgger
+    (``training.imitation``): ``{teacher: probe, iterations: 4, rounds: 200, epochs: 4,
+    learning_rate: 1e-3, batch_size: 4096}``, missing keys at those values; ``{}``: none. A
+    resumed run does not imitate again."""
     tensorboard: bool = False
     """Log SB3's scalars and ours (``progress/*``, ``eval/*``: ``training.tracking``) to
     ``tensorboard/`` (tensorboard is in the ``train`` extra; without it, a note and no log)."""
@@ -127,7 +133,7 @@ _TYPES = {
     "total_timesteps": int, "seed": int, "policy": str, "hyperparams": dict,
     "torch_threads": int, "log_every": int, "checkpoint_every": int, "eval_every": int,
     "eval_runs": int, "eval_rounds": int, "eval_group": str, "eval_seed": int,
-    "init": str, "tensorboard": bool, "wandb": bool,
+    "init": str, "imitate": dict, "tensorboard": bool, "wandb": bool,
 }  # fmt: skip
 
 
@@ -231,6 +237,14 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                 f"hyperparams.{key}: not a parameter of {cfg.algo.upper()}; "
                 f"known: {', '.join(accepted)}"
             )
+    if cfg.imitate:
+        from training.imitation import check_imitate
+
+        obs_size = math.prod(probe.observation_space(probe.possible_agents[0]).shape)
+        slots = sum(b * n for b, n in slot_counts(cfg, len(probe.possible_agents)))
+        cfg.imitate = check_imitate(cfg, slots, obs_size)
+    elif cfg.total_timesteps == 0:
+        raise ConfigError("total_timesteps must be >= 1 (0 only with imitate), got 0")
     check_threads(cfg.torch_threads)
     check_size(cfg, probe, params)
     check_evaluation(cfg, env_options(cfg.env))

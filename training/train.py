@@ -613,6 +613,11 @@ def _train(cfg, out, setting, meta, resumed, signer, progress, command, wandb_ru
     meta["actor"] = describe_actor(model)
     setattr(model, META_KEY, meta)
     evaluator = Evaluator(cfg, meta)
+    imitation = None
+    if cfg.imitate and checkpoint is None:  # a resumed model has imitated already
+        from training.imitation import imitate
+
+        imitation = imitate(model, venv, cfg, out, progress)
     start = time.perf_counter()
     # The CSVs' clock: a resumed run goes on from the last row it kept.
     monitor = _monitor_callback(
@@ -654,6 +659,8 @@ def _train(cfg, out, setting, meta, resumed, signer, progress, command, wandb_ru
     evaluation = {k: v for k, v in final.items() if k not in ("per_run", "series")}
     write_json(out / "evaluation.json", evaluation)
     summary = _summary(cfg, setting, model, venv, done, train_seconds, checkpoint, command, final)
+    if imitation is not None:
+        summary["imitation"] = imitation
     write_json(out / "train.json", summary)
     from training.figures import plot_learning_curve
 

@@ -360,8 +360,8 @@ def _bench_training(args) -> int:
 
     rows = suite(seconds=args.seconds, report=report)
     rates = {row["setting"]: row["agent_steps_per_s"] for row in rows}
-    if rates.get("sparse-n10") and "any-n" in rates:
-        print(f"any-n / sparse-n10: {rates['any-n'] / rates['sparse-n10']:.2f}")
+    if rates.get("sparse-n10") and "any-n-ppo" in rates:
+        print(f"any-n-ppo / sparse-n10: {rates['any-n-ppo'] / rates['sparse-n10']:.2f}")
     return _write_rows(args.json, rows)
 
 
@@ -397,8 +397,8 @@ def add_bench(sub) -> None:
     p.add_argument(
         "--training",
         action="store_true",
-        help="instead: PPO training agent-steps/s of the shipped settings sparse-n10 and any-n "
-        "(--seconds each, after a warm-up; the train extra)",
+        help="instead: PPO training agent-steps/s of the shipped settings sparse-n10 (an MLP) "
+        "and any-n-ppo (the any-size network) (--seconds each, after a warm-up; the train extra)",
     )
     p.set_defaults(func=cmd_bench)
 

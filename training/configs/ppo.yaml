@@ -113,14 +113,49 @@ tiny:
   eval_runs: 20
 
 # The any-size policy (README, "Training", "One policy for every swarm size";
-# training/models/any-n): the sparse-n10 recipe read as a set. NeighbourSet maps each visible
+# training/models/any-n): the NeighbourSet network of any-n-ppo below, taught by DAgger to
+# do what the probe baseline does (training.imitation): four probes of 5% of the radius, then
+# a full step away from the nearest neighbour's bearing estimated from them. history 4 holds a
+# cycle of probes, and requests: scale-free gives each row its change over the probe's length
+# times the probe's direction. The teacher drives the swarms for one episode (200 rounds) and
+# labels every observation; then four times the actor is fitted to all the labels so far and
+# drives the swarms itself while the teacher labels what it sees. No PPO step follows
+# (total_timesteps 0): PPO's exploration noise is far larger than a probe.
+any-n:
+  algo: ppo
+  num_swarms: 16
+  sizes: [6, 10, 16, 24, 32]
+  total_timesteps: 0
+  seed: 1
+  full_radius: false
+  eval_group: sparse
+  env:
+    n_agents: 10
+    topology: mixed
+    max_cycles: 200
+    obs_mode: sorted
+    max_neighbors: 24
+    history: 4
+    reward: local
+  hyperparams:
+    n_steps: 32
+    batch_size: 4096
+    policy_kwargs:
+      net_arch: [64, 64]
+      features_extractor_class: NeighbourSet
+      features_extractor_kwargs: {hidden: 64, requests: scale-free}
+  imitate: {teacher: probe, iterations: 4, rounds: 200, epochs: 4}
+  eval_runs: 200
+
+# The any-size policy trained by PPO alone (the shipped any-n before imitation; docs/any-size.md):
+# the sparse-n10 recipe read as a set. NeighbourSet maps each visible
 # neighbour's range and its change to 32 numbers with one shared network, mean- and max-pools
 # them, and adds the agent's own inputs (none tied to the swarm's size), so the model runs at
 # every n_agents. It trains on swarms of 6 to 32 agents at once (16 swarms of each size, one
 # engine per size) from mixed starts; max_neighbors 24 is one slot count for all of them (the
 # farthest 24 kept, the rest of a small swarm's slots padding). env.n_agents and eval_group
 # set what the evaluations during training measure.
-any-n:
+any-n-ppo:
   algo: ppo
   num_swarms: 16
   sizes: [6, 10, 16, 24, 32]
