@@ -232,21 +232,18 @@ def neighbour_set_features(obs, frame_size: int, history: int, phi, ranked: int 
                            requests: bool | str = False) -> np.ndarray:  # fmt: skip
     """``NeighbourSet``'s features in numpy, float64 ``(..., size)``: ``phi`` is a function of
     rows ``(k, row_size)`` (the network, as ``training.model_policy`` runs its layers). Only
-    the visible rows go through it (at N = 1000 most slots are padding), pooled per agent; then
-    the ``ranked`` farthest neighbours' rows (``ranked_inputs``) and the agent's own inputs."""
+    the visible rows go through it (at N = 1000 most slots are padding), pooled per agent by
+    the training forward's kernel (``_pool_forward``: mean and max in float32, in one pass);
+    then the ``ranked`` farthest neighbours' rows (``ranked_inputs``) and the agent's own
+    inputs."""
     obs = np.asarray(obs)
     lead = obs.shape[:-1]
     rows, _, counts, own = packed_neighbour_inputs(obs.reshape(-1, obs.shape[-1]), frame_size,
                                                    history, requests)  # fmt: skip
-    hidden = np.asarray(phi(rows))
-    width = hidden.shape[-1]
-    mean, top = np.zeros((2, len(counts), width))  # an agent with no neighbour pools to zeros
-    some = counts > 0
-    if some.any():
-        starts = (np.cumsum(counts) - counts)[some]  # each agent's rows, one after the other
-        mean[some] = np.add.reduceat(hidden, starts, axis=0) / counts[some, None]
-        top[some] = np.maximum.reduceat(hidden, starts, axis=0)
-    pooled = np.concatenate([mean, top], axis=-1).reshape(lead + (2 * width,))
+    hidden = np.ascontiguousarray(phi(rows), dtype=np.float32)
+    pooled = np.empty((len(counts), 2 * hidden.shape[-1]), dtype=np.float32)
+    _pool_forward(hidden, counts, pooled)  # the training forward's pooling; none: zeros
+    pooled = pooled.astype(np.float64).reshape(lead + pooled.shape[-1:])
     parts = [pooled]
     if ranked:
         parts.append(ranked_inputs(obs, frame_size, history, ranked).astype(np.float64))
