@@ -21,7 +21,9 @@ def _rows(path: Path) -> list[dict]:
 def plot_learning_curve(run: str | Path, out: str | Path | None = None) -> Path:
     """``run/learning_curve.png`` (or ``out``): the mean final diameter of the training episodes
     and each evaluation's median (policy and ``random``) against agent steps, with the final
-    evaluation's ``tumble`` and ``centroid`` medians as reference lines."""
+    evaluation's ``tumble`` and ``centroid`` medians as reference lines; a run that imitated
+    (``imitation.csv``) gets a panel before it: by DAgger iteration, the share of the actor's
+    requests within 10% of the teacher's and their median error."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -31,7 +33,13 @@ def plot_learning_curve(run: str | Path, out: str | Path | None = None) -> Path:
     out = Path(out) if out else run / "learning_curve.png"
     progress = [r for r in _rows(run / "progress.csv") if r["final_diameter"]]
     evals = _rows(run / "evaluations.csv")
-    fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=120)
+    imitation = _rows(run / "imitation.csv")
+    if imitation:
+        fig, (left, ax) = plt.subplots(1, 2, figsize=(11.0, 4.2), dpi=120,
+                                       gridspec_kw={"width_ratios": [2, 3]})  # fmt: skip
+        _plot_imitation(left, imitation)
+    else:
+        fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=120)
     if progress:
         t = [int(r["timesteps"]) / 1e6 for r in progress]
         ax.plot(t, [float(r["final_diameter"]) for r in progress], color="0.7", lw=1,
@@ -64,3 +72,17 @@ def plot_learning_curve(run: str | Path, out: str | Path | None = None) -> Path:
         return write_png(out, fig)
     finally:
         plt.close(fig)
+
+
+def _plot_imitation(ax, rows: list[dict]) -> None:
+    it = [int(r["iteration"]) for r in rows]
+    ax.plot(it, [float(r["agreement"]) for r in rows], "o-", color="C0",
+            label="requests within 10% of the teacher's")  # fmt: skip
+    ax.plot(it, [float(r["median_error"]) for r in rows], "s--", color="C1",
+            label="median error / teacher's length")  # fmt: skip
+    ax.set_xlabel("DAgger iteration")
+    ax.set_ylim(0.0, 1.0)
+    ax.set_xticks(it)
+    ax.set_title("imitation")
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
