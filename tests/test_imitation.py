@@ -159,3 +159,57 @@ def test_a_dagger_run_writes_its_rows_and_repeats_under_its_seed(tmp_path):
     assert ModelPolicy.load(tmp_path / "a" / "model.zip").actor["features"]["requests"] == (
         "scale-free"
     )  # fmt: skip
+
+
+SHIPPED = "training/models/any-n/model.zip"
+
+
+@pytest.mark.slow
+def test_the_shipped_any_n_makes_its_teachers_requests_on_fresh_swarms():
+    # The shipped model, run in numpy on swarms of a size it trained on (10) and of one it never
+    # saw (50), against probe's labels of the states it reaches: most of its requests lie within
+    # 10% of the teacher's length of the teacher's (on its training swarms, after its last
+    # iteration, imitation.csv says 59%), and half within 10% at N = 50 too.
+    from swarm_env.envs.sb3.mixed import MixedSizeVecEnv
+    from training.model_policy import ModelPolicy
+
+    policy = ModelPolicy.load(SHIPPED)
+    options = {k: policy.options[k] for k in ("obs_mode", "max_neighbors", "history", "max_cycles")}
+    for n in (10, 50):
+        venv = MixedSizeVecEnv([n], 8, **options, topology="mixed")
+        venv.seed(5)
+        obs = venv.reset()
+        labeller = _Labeller(Probe(), {**policy.options, "n_agents": n})
+        errors = []
+        for _ in range(100):
+            target, weight = labeller(obs.astype(np.float64))
+            acted = policy._act(obs.astype(np.float64), None)
+            labelled = weight > 0
+            errors.append(np.linalg.norm(acted - target, axis=1)[labelled]
+                          * np.sqrt(weight[labelled]))  # fmt: skip
+            obs, *_ = venv.step(acted.astype(np.float32))
+        errors = np.concatenate(errors)
+        assert np.mean(errors <= 0.1) >= 0.5, (n, np.mean(errors <= 0.1))
+
+
+@pytest.mark.slow
+def test_the_shipped_any_n_closes_most_of_probes_gap_at_n10_sparse():
+    # 400 runs of N = 10 sparse on the seed of the shipped models' fresh-start checks (20260101;
+    # neither the leaderboard's held-out seed nor a training or tuning seed): the paired
+    # difference to random has its 95% interval above 0, and the share of the random-to-centroid
+    # gap closed has its 95% interval above 0.25 (the PPO-trained model's point estimate on the
+    # leaderboard) and its estimate within the teacher's interval.
+    from baselines.evaluate import compare_policies
+    from baselines.policies import Centroid, RandomDirection
+    from baselines.study import StudyConfig, run_topology_study
+    from training.model_policy import ModelPolicy
+
+    config = StudyConfig(n_agents=10, runs=400, rounds=1000, groups=("sparse",), seed=20260101)
+    policies = {"random": RandomDirection(), "centroid": Centroid(), "probe": Probe(),
+                "any-n": ModelPolicy.load(SHIPPED)}  # fmt: skip
+    studies = {k: run_topology_study(config, progress=False, policy=p) for k, p in policies.items()}
+    table = compare_policies(studies, ("sparse",))
+    assert table["policies"]["sparse"]["any-n"]["difference_ci95"][0] > 0
+    gap = table["gap_closed"]["sparse"]
+    assert gap["any-n"]["ci95"][0] > 0.25
+    assert gap["probe"]["ci95"][0] <= gap["any-n"]["fraction"] <= gap["probe"]["ci95"][1]

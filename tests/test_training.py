@@ -303,6 +303,7 @@ def test_the_shipped_model_was_trained_on_its_shipped_setting(setting):
     assert shipped["full_radius"] == cfg.full_radius
     assert (shipped["total_timesteps"], shipped["seed"]) == (cfg.total_timesteps, cfg.seed)
     assert shipped.get("sizes", []) == cfg.sizes
+    assert shipped.get("imitate", {}) == cfg.imitate
 
 
 @pytest.mark.slow

@@ -118,7 +118,7 @@ tiny:
 # a full step away from the nearest neighbour's bearing estimated from them. history 4 holds a
 # cycle of probes, and requests: scale-free gives each row its change over the probe's length
 # times the probe's direction. The teacher drives the swarms for one episode (200 rounds) and
-# labels every observation; then four times the actor is fitted to all the labels so far and
+# labels every observation; then eight times the actor is fitted to all the labels so far and
 # drives the swarms itself while the teacher labels what it sees. No PPO step follows
 # (total_timesteps 0): PPO's exploration noise is far larger than a probe.
 any-n:
@@ -144,7 +144,7 @@ any-n:
       net_arch: [64, 64]
       features_extractor_class: NeighbourSet
       features_extractor_kwargs: {hidden: 64, requests: scale-free}
-  imitate: {teacher: probe, iterations: 4, rounds: 200, epochs: 4}
+  imitate: {teacher: probe, iterations: 8, rounds: 200, epochs: 4}
   eval_runs: 200
 
 # The any-size policy trained by PPO alone (the shipped any-n before imitation; docs/any-size.md):
