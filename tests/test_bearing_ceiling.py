@@ -97,6 +97,8 @@ def test_smoke_the_script_writes_every_rule(tmp_path, capsys):
     # A smoke test: the rules' numbers are checked above, by hand.
     assert bc.main(["--runs", "4", "--rounds", "20", "--out", str(tmp_path)]) == 0
     rows = json.loads((tmp_path / "bearing_ceiling.json").read_text())["rules"]
-    assert [r["rule"] for r in rows] == ["away-nearest", "hops-1", "hops-2", "hops-3", "hops-4",
-                                         "tumble", "tumble-nearest", "nearest-bearing", "probe"]  # fmt: skip
+    assert [r["rule"] for r in rows] == [
+        "away-nearest", "hops-1", "hops-2", "hops-3", "hops-4", "tumble", "tumble-nearest",
+        "nearest-bearing", "probe",
+    ]  # fmt: skip
     assert "| `nearest-bearing` | ranges |" in capsys.readouterr().out

@@ -238,8 +238,6 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                 f"known: {', '.join(accepted)}"
             )
     if cfg.imitate:
-        from training.imitation import check_imitate
-
         obs_size = math.prod(probe.observation_space(probe.possible_agents[0]).shape)
         slots = sum(b * n for b, n in slot_counts(cfg, len(probe.possible_agents)))
         cfg.imitate = check_imitate(cfg, slots, obs_size)
@@ -442,6 +440,73 @@ def check_net_arch(arch: Any, key: str) -> None:
                 f"{key}{'.' + head if head else ''}: {widths} holds {weights:,} weights between "
                 f"its layers, more than {MAX_NET_PARAMETERS:,} (4 GiB); use smaller layers"
             )
+
+
+IMITATE_DEFAULTS = {
+    "teacher": "probe", "iterations": 4, "rounds": 200, "epochs": 4, "learning_rate": 1e-3,
+    "batch_size": 4096,
+}  # fmt: skip
+"""The keys of ``imitate`` and the values a missing one takes."""
+
+_IMITATE_RULES = {
+    "iterations": _integer(1, 100), "rounds": _integer(1, 100_000), "epochs": _integer(1, 1000),
+    "learning_rate": _number(0.0, 1.0, low_open=True), "batch_size": _integer(1),
+}  # fmt: skip
+
+
+TEACHERS = ("probe",)
+"""Names ``imitate.teacher`` accepts: baselines with ``window_requests``
+(``training.imitation``)."""
+
+
+def imitation_memory(spec: dict, slots: int, obs_size: int, dim: int) -> int:
+    """Bytes the labels of ``spec`` hold at most: ``iterations`` rollouts of ``rounds`` rounds of
+    ``slots`` agents, each an observation, a target and a weight in float32, twice over while
+    the newest rollout is joined to the others."""
+    return 2 * spec["iterations"] * spec["rounds"] * slots * (obs_size + dim + 1) * 4
+
+
+def check_imitate(cfg, slots: int, obs_size: int) -> dict[str, Any]:
+    """``cfg.imitate`` with its defaults filled in; ConfigError naming the key it refuses, what
+    the rest of the config must be for the teacher to label its observations, or that the
+    labels of ``slots`` training agents with observations of ``obs_size`` would not fit in
+    memory."""
+    given = cfg.imitate
+    unknown = sorted(set(given) - set(IMITATE_DEFAULTS))
+    if unknown:
+        raise ConfigError(
+            f"imitate.{unknown[0]}: unknown key; known: {', '.join(IMITATE_DEFAULTS)}"
+        )
+    spec = {**IMITATE_DEFAULTS, **given}
+    if spec["teacher"] not in TEACHERS:
+        raise ConfigError(
+            f"imitate.teacher must be one of {', '.join(TEACHERS)}, got {spec['teacher']!r}"
+        )
+    check_rules(spec, _IMITATE_RULES, "imitate.")
+    if cfg.algo not in ("ppo", "a2c"):
+        raise ConfigError(f"imitate: fits the Gaussian actor of ppo or a2c, not {cfg.algo!r}")
+    env = cfg.env
+    dim = env.get("dim", 2)
+    if env.get("obs_mode", "sorted") != "sorted" or env.get("history", 0) < 2 * dim:
+        raise ConfigError(
+            f"imitate: teacher {spec['teacher']!r} reads sorted observations with env.history "
+            f">= {2 * dim} (a cycle of its probes)"
+        )
+    if env.get("action_type", "vector") != "vector" or cfg.full_radius:
+        raise ConfigError(
+            "imitate: the teacher's probes are short requests; it needs env.action_type "
+            "'vector' and full_radius false"
+        )
+    from swarm_env.memory import check_fits
+
+    try:
+        check_fits(
+            imitation_memory(spec, slots, obs_size, dim),
+            f"imitate with iterations {spec['iterations']} and rounds {spec['rounds']}",
+        )
+    except ValueError as err:
+        raise ConfigError(f"imitate: {err}") from None
+    return spec
 
 
 def check_evaluation(cfg, options: dict) -> None:

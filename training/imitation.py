@@ -1,21 +1,23 @@
 """Imitation before reinforcement: DAgger from a range-only teacher into the actor.
 
-A config's ``imitate`` mapping (``training.config.TrainConfig.imitate``) trains the actor's mean
-to copy a teacher's requests before any reinforcement step::
+A config's ``imitate`` mapping (``training.config.TrainConfig.imitate``, checked and filled in
+by ``training.config.check_imitate``) trains the actor's mean to copy a teacher's requests
+before any reinforcement step::
 
     imitate: {teacher: probe, iterations: 4, rounds: 200, epochs: 4}
 
 The teacher is a baseline whose next request is a function of the observation window alone
-(``TEACHERS``; ``probe``: ``baselines.policies.Probe.window_requests``), so it can label any
-state the student reaches with what it would do there, from what the student sees. DAgger
-(Ross, Gordon and Bagnell, 2011): the teacher drives the training swarms for ``rounds`` rounds
-and labels every agent's observation; then, ``iterations`` times, the actor is fitted to every
-label gathered so far (``epochs`` passes of Adam, ``learning_rate``, batches of
-``batch_size``) and, but for the last time, drives the swarms itself for ``rounds`` rounds
-while the teacher labels the states it reaches. The loss is the squared error of the actor's
-mean, each sample weighted by one over its target's squared length (a probe of 5% of the radius
-counts as much as a full step); a label the teacher cannot give (a step of ``probe`` whose
-equations do not span the space: it would go at random) weighs 0.
+(``training.config.TEACHERS``; ``probe``: ``baselines.policies.Probe.window_requests``), so it
+can label any state the student reaches with what it would do there, from what the student
+sees. DAgger (Ross, Gordon and Bagnell, 2011): the teacher drives the training swarms for
+``rounds`` rounds and labels every agent's observation; then, ``iterations`` times, the actor
+is fitted to every label gathered so far (``epochs`` passes of Adam, ``learning_rate``,
+batches of ``batch_size``) and drives the swarms itself for ``rounds`` rounds while the
+teacher labels the states it reaches (after the last fit, only to measure). The loss is the
+squared error of the actor's mean, each sample weighted by one over its target's squared
+length (a probe of 5% of the radius counts as much as a full step); a label the teacher cannot
+give (a step of ``probe`` whose equations do not span the space: it would go at random)
+weighs 0.
 
 Every iteration writes a row of ``imitation.csv``: ``iteration``, ``samples`` (labels fitted),
 ``loss`` (the last epoch's mean), and on the swarms the actor then drives, ``agreement`` (the
@@ -33,79 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from training.config import ConfigError, _integer, _number, check_rules
-
-__all__ = [
-    "IMITATE_DEFAULTS", "IMITATION_FIELDS", "TEACHERS", "check_imitate", "imitate",
-    "imitation_memory",
-]  # fmt: skip
-
-IMITATE_DEFAULTS = {
-    "teacher": "probe", "iterations": 4, "rounds": 200, "epochs": 4, "learning_rate": 1e-3,
-    "batch_size": 4096,
-}  # fmt: skip
-"""The keys of ``imitate`` and the values a missing one takes."""
+__all__ = ["IMITATION_FIELDS", "imitate"]
 
 IMITATION_FIELDS = ("iteration", "samples", "loss", "agreement", "median_error", "wall_s")
-
-_RULES = {
-    "iterations": _integer(1, 100), "rounds": _integer(1, 100_000), "epochs": _integer(1, 1000),
-    "learning_rate": _number(0.0, 1.0, low_open=True), "batch_size": _integer(1),
-}  # fmt: skip
-
-
-TEACHERS = ("probe",)
-"""Names ``imitate.teacher`` accepts: baselines with ``window_requests``."""
-
-
-def imitation_memory(spec: dict, slots: int, obs_size: int, dim: int) -> int:
-    """Bytes the labels of ``spec`` hold at most: ``iterations`` rollouts of ``rounds`` rounds of
-    ``slots`` agents, each an observation, a target and a weight in float32, twice over while
-    the newest rollout is joined to the others."""
-    return 2 * spec["iterations"] * spec["rounds"] * slots * (obs_size + dim + 1) * 4
-
-
-def check_imitate(cfg, slots: int, obs_size: int) -> dict[str, Any]:
-    """``cfg.imitate`` with its defaults filled in; ConfigError naming the key it refuses, what
-    the rest of the config must be for the teacher to label its observations, or that the
-    labels of ``slots`` training agents with observations of ``obs_size`` would not fit in
-    memory."""
-    given = cfg.imitate
-    unknown = sorted(set(given) - set(IMITATE_DEFAULTS))
-    if unknown:
-        raise ConfigError(
-            f"imitate.{unknown[0]}: unknown key; known: {', '.join(IMITATE_DEFAULTS)}"
-        )
-    spec = {**IMITATE_DEFAULTS, **given}
-    if spec["teacher"] not in TEACHERS:
-        raise ConfigError(
-            f"imitate.teacher must be one of {', '.join(TEACHERS)}, got {spec['teacher']!r}"
-        )
-    check_rules(spec, _RULES, "imitate.")
-    if cfg.algo not in ("ppo", "a2c"):
-        raise ConfigError(f"imitate: fits the Gaussian actor of ppo or a2c, not {cfg.algo!r}")
-    env = cfg.env
-    dim = env.get("dim", 2)
-    if env.get("obs_mode", "sorted") != "sorted" or env.get("history", 0) < 2 * dim:
-        raise ConfigError(
-            f"imitate: teacher {spec['teacher']!r} reads sorted observations with env.history "
-            f">= {2 * dim} (a cycle of its probes)"
-        )
-    if env.get("action_type", "vector") != "vector" or cfg.full_radius:
-        raise ConfigError(
-            "imitate: the teacher's probes are short requests; it needs env.action_type "
-            "'vector' and full_radius false"
-        )
-    from swarm_env.memory import check_fits
-
-    try:
-        check_fits(
-            imitation_memory(spec, slots, obs_size, dim),
-            f"imitate with iterations {spec['iterations']} and rounds {spec['rounds']}",
-        )
-    except ValueError as err:
-        raise ConfigError(f"imitate: {err}") from None
-    return spec
 
 
 def _mean_action(model, obs):
@@ -125,16 +57,17 @@ class _Labeller:
     """The teacher's requests and their weights for a batch of observations."""
 
     def __init__(self, teacher, env: dict):
-        from training.features import _frames
-
-        self.teacher, self.frames = teacher, _frames
+        self.teacher = teacher
         self.slots = (env["max_neighbors"] or env["n_agents"] - 1) + 1
         self.history, self.dim = env["history"], env["dim"]
 
     def __call__(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ranges, actions, _, farthest = self.frames(obs, self.slots, self.history)
+        from baselines.policies import frame_radius
+        from training.features import _frames
+
+        ranges, actions, _, _ = _frames(obs, self.slots, self.history)
         requests = actions.reshape(len(obs), self.history, self.dim)
-        radius = np.maximum((1.0 - farthest[:, 1:]) / 2.0, 0.0)  # 0 for a locked agent
+        radius = frame_radius(ranges[:, 1:])  # of each older frame; 0 for a locked agent
         target, solved = self.teacher.window_requests(ranges, requests, radius)
         length2 = (target * target).sum(axis=-1)
         weight = np.where(solved & (length2 > 0.0), 1.0 / np.where(length2 > 0, length2, 1.0), 0)

@@ -13,6 +13,9 @@
 ``run.json``                the run's random id (made by its first ``train``), which every
                             signature of its zips carries
 ``config.yaml``             the resolved config (every field, defaults filled, overrides applied)
+``imitation.csv``           with ``imitate``: a row per DAgger iteration before the first step
+                            (``training.imitation``: the labels, the loss, the agreement with
+                            the teacher)
 ``progress.csv``            a row every ``log_every`` agent steps: ``timesteps``, ``wall_s``,
                             ``steps_per_s`` (agent steps per second of training, learning
                             included), ``env_steps_per_s`` (agent steps per second spent in the
