@@ -161,6 +161,21 @@ def test_a_dagger_run_writes_its_rows_and_repeats_under_its_seed(tmp_path):
     )  # fmt: skip
 
 
+def test_cli_train_with_imitate_says_what_it_did(tmp_path, capsys):
+    # A smoke test of the command's report (the numbers are checked above and below).
+    from swarm_env.run.cli import main
+
+    sets = ["imitate.iterations=1", "imitate.rounds=3", "imitate.epochs=1", "num_swarms=1",
+            "sizes=[6]", "eval_runs=2", "eval_rounds=5"]  # fmt: skip
+    args = ["train", "--config", "ppo", "--setting", "any-n", "--out", str(tmp_path / "run"),
+            "--no-progress"]  # fmt: skip
+    assert main(args + [x for s in sets for x in ("--set", s)]) == 0
+    out = capsys.readouterr().out
+    assert "imitated probe (DAgger, 1 iteration): 18 labels" in out
+    assert "trained any-n: no ppo step after the imitation (total_timesteps 0)" in out
+    assert "imitation.csv" in out.splitlines()[-1]
+
+
 SHIPPED = "training/models/any-n/model.zip"
 
 

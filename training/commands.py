@@ -104,16 +104,21 @@ def cmd_train(args) -> int:
     if "imitation" in summary:
         im = summary["imitation"]
         print(
-            f"imitated {im['teacher']} (DAgger, {im['iteration'] + 1} iterations): "
+            f"imitated {im['teacher']} (DAgger, {im['iteration'] + 1} "
+            f"iteration{'s' if im['iteration'] else ''}): "
             f"{im['samples']:,} labels, {im['agreement']:.0%} of requests within 10% of the "
             f"teacher's, in {im['wall_s']:.1f} s"
         )
-    print(
-        f"trained {setting} ({summary['algo']}, {summary['vec_env']} vec env, "
-        f"{summary['num_envs']} slots): {summary['trained_timesteps']:,} agent steps in "
-        f"{summary['train_seconds']:.1f} s ({summary['steps_per_s']:,.0f} steps/s; env "
-        f"{summary['env_steps_per_s']:,.0f} steps/s)"
-    )
+    if "imitation" in summary and not summary["trained_timesteps"]:
+        print(f"trained {setting}: no {summary['algo']} step after the imitation "
+              "(total_timesteps 0)")  # fmt: skip
+    else:
+        print(
+            f"trained {setting} ({summary['algo']}, {summary['vec_env']} vec env, "
+            f"{summary['num_envs']} slots): {summary['trained_timesteps']:,} agent steps in "
+            f"{summary['train_seconds']:.1f} s ({summary['steps_per_s']:,.0f} steps/s; env "
+            f"{summary['env_steps_per_s']:,.0f} steps/s)"
+        )
     for group, c in summary["final_evaluation"].items():
         lo, hi = c["ci95"]
         print(
