@@ -240,7 +240,7 @@ def test_an_oversized_config_is_refused_unread(tmp_path):
         ("hyperparams.policy_kwargs={net_arch: [64, x]}", "net_arch must be a list of layer"),
         ("hyperparams.policy_kwargs=5", "hyperparams.policy_kwargs must be a mapping, got 5"),
         ("torch_threads=100000", r"torch_threads must be an integer in \[1, "),
-        ("total_timesteps=1e308", r"total_timesteps must be an integer in \[1, 1,000,000,000,000"),
+        ("total_timesteps=1e308", r"total_timesteps must be an integer in \[0, 1,000,000,000,000"),
         ("seed=1e20", "seed must be an integer in"),
         ("eval_runs=1e12", "eval_runs / eval_rounds: .* would need about"),
         ("num_swarms=1e15", "num_swarms: .* would need about"),
