@@ -56,6 +56,8 @@ __all__ = [
     "run_env_episode",
     "shipped_models",
     "mean_visible_range",
+    "nearest_range",
+    "probe_axes",
     "nearest_visible_range",
     "frame_radius",
     "Probe",
@@ -73,8 +75,13 @@ def mean_visible_range(obs: np.ndarray) -> np.ndarray:
 def nearest_visible_range(obs: np.ndarray) -> np.ndarray:
     """Smallest range (units of V) to the visible neighbours from ``sorted`` observations (NaN:
     none)."""
-    ranges = np.where(obs[..., :-1] >= 0.0, obs[..., :-1], np.inf)
-    smallest = ranges.min(axis=-1)
+    return nearest_range(obs[..., :-1])
+
+
+def nearest_range(ranges: np.ndarray) -> np.ndarray:
+    """Smallest of ``ranges`` ``(..., slots)`` that is not padding (-1), NaN where all are: a
+    frame's ranges without its neighbour count (``nearest_visible_range``)."""
+    smallest = np.where(ranges >= 0.0, ranges, np.inf).min(axis=-1)
     return np.where(np.isfinite(smallest), smallest, np.nan)
 
 
@@ -284,8 +291,7 @@ class Probe(Policy):
         if k < 2 * dim:
             raise ValueError(f"probe's window needs history >= {2 * dim}, got {k}")
         axes = probe_axes(dim)
-        near = np.where(ranges >= 0.0, ranges, np.inf).min(axis=-1)
-        near = np.where(np.isfinite(near), near, np.nan)  # (M, k + 1)
+        near = nearest_range(ranges)  # (M, k + 1)
         made = requests[:, : 2 * dim]  # the last 2 dim requests, newest first
         length = np.sqrt((made * made).sum(axis=-1))
         moved = length * radius[:, : 2 * dim]

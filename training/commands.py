@@ -101,15 +101,15 @@ def cmd_train(args) -> int:
         return 130
     finally:
         release_out_dir(out)  # the run is over: its lock file goes
-    if "imitation" in summary:
-        im = summary["imitation"]
+    im = summary.get("imitation")
+    if im:
         print(
             f"imitated {im['teacher']} (DAgger, {im['iteration'] + 1} "
             f"iteration{'s' if im['iteration'] else ''}): "
             f"{im['samples']:,} labels, {im['agreement']:.0%} of requests within 10% of the "
             f"teacher's, in {im['wall_s']:.1f} s"
         )
-    if "imitation" in summary and not summary["trained_timesteps"]:
+    if im and not summary["trained_timesteps"]:
         print(f"trained {setting}: no {summary['algo']} step after the imitation "
               "(total_timesteps 0)")  # fmt: skip
     else:

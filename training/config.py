@@ -238,9 +238,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
                 f"known: {', '.join(accepted)}"
             )
     if cfg.imitate:
-        obs_size = math.prod(probe.observation_space(probe.possible_agents[0]).shape)
-        slots = sum(b * n for b, n in slot_counts(cfg, len(probe.possible_agents)))
-        cfg.imitate = check_imitate(cfg, slots, obs_size)
+        cfg.imitate = check_imitate(cfg, probe)
     elif cfg.total_timesteps == 0:
         raise ConfigError("total_timesteps must be >= 1 (0 only with imitate), got 0")
     check_threads(cfg.torch_threads)
@@ -454,9 +452,12 @@ _IMITATE_RULES = {
 }  # fmt: skip
 
 
-TEACHERS = ("probe",)
-"""Names ``imitate.teacher`` accepts: baselines with ``window_requests``
-(``training.imitation``)."""
+def teachers() -> list[str]:
+    """Names ``imitate.teacher`` accepts: the registered baselines with ``window_requests``
+    (their next request from an observation window alone; ``training.imitation``)."""
+    from baselines.policies import POLICIES
+
+    return [name for name, cls in POLICIES.items() if hasattr(cls, "window_requests")]
 
 
 def imitation_memory(spec: dict, slots: int, obs_size: int, dim: int) -> int:
@@ -466,10 +467,10 @@ def imitation_memory(spec: dict, slots: int, obs_size: int, dim: int) -> int:
     return 2 * spec["iterations"] * spec["rounds"] * slots * (obs_size + dim + 1) * 4
 
 
-def check_imitate(cfg, slots: int, obs_size: int) -> dict[str, Any]:
+def check_imitate(cfg, env) -> dict[str, Any]:
     """``cfg.imitate`` with its defaults filled in; ConfigError naming the key it refuses, what
     the rest of the config must be for the teacher to label its observations, or that the
-    labels of ``slots`` training agents with observations of ``obs_size`` would not fit in
+    labels of the training agents (``env``: the environment of ``cfg.env``) would not fit in
     memory."""
     given = cfg.imitate
     unknown = sorted(set(given) - set(IMITATE_DEFAULTS))
@@ -478,27 +479,28 @@ def check_imitate(cfg, slots: int, obs_size: int) -> dict[str, Any]:
             f"imitate.{unknown[0]}: unknown key; known: {', '.join(IMITATE_DEFAULTS)}"
         )
     spec = {**IMITATE_DEFAULTS, **given}
-    if spec["teacher"] not in TEACHERS:
+    if spec["teacher"] not in teachers():
         raise ConfigError(
-            f"imitate.teacher must be one of {', '.join(TEACHERS)}, got {spec['teacher']!r}"
+            f"imitate.teacher must be one of {', '.join(teachers())}, got {spec['teacher']!r}"
         )
     check_rules(spec, _IMITATE_RULES, "imitate.")
     if cfg.algo not in ("ppo", "a2c"):
         raise ConfigError(f"imitate: fits the Gaussian actor of ppo or a2c, not {cfg.algo!r}")
-    env = cfg.env
-    dim = env.get("dim", 2)
-    if env.get("obs_mode", "sorted") != "sorted" or env.get("history", 0) < 2 * dim:
+    options = env.options
+    dim = options.dim
+    if options.obs_mode != "sorted" or options.history < 2 * dim:
         raise ConfigError(
             f"imitate: teacher {spec['teacher']!r} reads sorted observations with env.history "
             f">= {2 * dim} (a cycle of its probes)"
         )
-    if env.get("action_type", "vector") != "vector" or cfg.full_radius:
+    if options.action_type != "vector" or cfg.full_radius:
         raise ConfigError(
             "imitate: the teacher's probes are short requests; it needs env.action_type "
             "'vector' and full_radius false"
         )
     from swarm_env.memory import check_fits
 
+    obs_size, _, slots = vec_env_sizes(cfg, env)
     try:
         check_fits(
             imitation_memory(spec, slots, obs_size, dim),
@@ -554,6 +556,14 @@ def slot_counts(cfg: TrainConfig, n_agents: int) -> list[tuple[int, int]]:
     return [(cfg.num_swarms, n) for n in (cfg.sizes or [n_agents])]
 
 
+def vec_env_sizes(cfg: TrainConfig, env) -> tuple[int, list[tuple[int, int]], int]:
+    """``(observation length, slot_counts, slots)`` of the training vector env of ``cfg``
+    (``env``: the environment of ``cfg.env``)."""
+    obs = math.prod(env.observation_space(env.possible_agents[0]).shape)
+    parts = slot_counts(cfg, len(env.possible_agents))
+    return obs, parts, sum(b * n for b, n in parts)
+
+
 def check_wandb_installed() -> None:
     """ConfigError naming the wandb extra when ``wandb: true`` but wandb does not import."""
     try:
@@ -576,11 +586,9 @@ def training_memory(cfg: TrainConfig, env, params) -> int:
     """
     import numpy as np
 
-    agent = env.possible_agents[0]
-    obs = int(np.prod(env.observation_space(agent).shape))
-    act = max(1, int(np.prod(env.action_space(agent).shape)))
-    parts, dim = slot_counts(cfg, len(env.possible_agents)), env.options.dim
-    slots = sum(b * n for b, n in parts)
+    obs, parts, slots = vec_env_sizes(cfg, env)
+    act = max(1, int(np.prod(env.action_space(env.possible_agents[0]).shape)))
+    dim = env.options.dim
 
     def setting(name: str, fallback: int) -> int:
         value = cfg.hyperparams.get(name, getattr(params.get(name), "default", fallback))

@@ -7,7 +7,7 @@ before any reinforcement step::
     imitate: {teacher: probe, iterations: 4, rounds: 200, epochs: 4}
 
 The teacher is a baseline whose next request is a function of the observation window alone
-(``training.config.TEACHERS``; ``probe``: ``baselines.policies.Probe.window_requests``), so it
+(``training.config.teachers``; ``probe``: ``baselines.policies.Probe.window_requests``), so it
 can label any state the student reaches with what it would do there, from what the student
 sees. DAgger (Ross, Gordon and Bagnell, 2011): the teacher drives the training swarms for
 ``rounds`` rounds and labels every agent's observation; then, ``iterations`` times, the actor
@@ -135,12 +135,11 @@ def imitate(model, venv, cfg, out: Path, progress: bool = True) -> dict[str, Any
     swarms ``venv``; writes ``out/imitation.csv`` and returns the last row with the seconds."""
     from tqdm.auto import tqdm
 
+    from baselines.policies import make_policy
     from training.model_file import env_options
     from training.run_logs import CsvLog
 
     spec = cfg.imitate
-    from baselines.policies import make_policy
-
     labeller = _Labeller(make_policy(spec["teacher"]), env_options(cfg.env))
     rng = np.random.default_rng(cfg.seed)
     start = time.perf_counter()
