@@ -3,7 +3,8 @@
 Read from the source's imports: every import counts, those inside functions too (they are arrows
 all the same, only later). The floors, lowest first (``FLOORS``):
 
-0. ``swarm_env.checks``, ``swarm_env.memory``, ``swarm_env.install``: helpers with no model in them
+0. ``swarm_env.checks``, ``swarm_env.memory``, ``swarm_env.install``, ``swarm_env.files``: helpers
+   with no model in them
 1. ``swarm_env.sim``: the model (shielded step, kernels, grid, band, dynamics, metrics, reference)
 2. ``swarm_env.task``: the episode's components (actions, observations, rewards, topologies)
 3. ``swarm_env.options``, ``swarm_env.engine``: the rules of an episode for ``B`` swarms
@@ -30,7 +31,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("swarm_env", "baselines", "training")
 FLOORS: tuple[tuple[str, ...], ...] = (
-    ("swarm_env.checks", "swarm_env.memory", "swarm_env.install"),
+    ("swarm_env.checks", "swarm_env.memory", "swarm_env.install", "swarm_env.files"),
     ("swarm_env.sim",),
     ("swarm_env.task",),
     ("swarm_env.options", "swarm_env.engine"),

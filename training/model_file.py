@@ -25,10 +25,14 @@ runs), else SB3's defaults (Tanh and 64-64 for PPO / A2C, ReLU and 256-256 for S
 400-300 for TD3). A model that needs anything else (another features extractor, gSDE, other
 layers) is a ValueError naming it, never a guess.
 
-Size bounds, checked from the zip's directory before any member is read (a zip bomb is refused
-before it is inflated): at most ``MAX_MEMBERS`` (64) members, each at most ``MAX_MEMBER_BYTES``
-(64 MiB) uncompressed, together at most ``MAX_TOTAL_BYTES`` (256 MiB); the same bounds apply to
-the members of ``policy.pth``. The shipped model is 244 KB.
+Size bounds (``swarm_env.files``): the file is read once, never through a link and never
+waiting on a FIFO, at most ``MAX_TOTAL_BYTES`` (256 MiB); its zip directory is checked before any
+member is read: at most ``MAX_MEMBERS`` (64) members, stored or deflate only (a bzip2 or LZMA
+member is refused: their decoders inflate without a bound), each at most ``MAX_MEMBER_BYTES``
+(64 MiB) uncompressed, together at most ``MAX_TOTAL_BYTES``. Members are then inflated 1 MiB at a
+time, every byte counted against those bounds, so a directory that lies about a size costs no
+more memory than one that tells the truth. The same holds for the members of ``policy.pth``
+and of an npz. The shipped model is 244 KB.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ import math
 import os
 import pickle
 import re
-import stat
+import struct
 import zipfile
 import zlib
 from dataclasses import dataclass
@@ -49,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env import checks
+from swarm_env import checks, files
 
 __all__ = [
     "ACTIVATIONS",
@@ -169,74 +173,43 @@ def _unreadable(path, err) -> ValueError:
     )
 
 
-def _check_sizes(archive: zipfile.ZipFile, where: str) -> None:
-    infos = archive.infolist()
-    if len(infos) > MAX_MEMBERS:
-        raise ValueError(
-            f"{where} has {len(infos)} members, more than a model file may hold ({MAX_MEMBERS})"
-        )
-    total = 0
-    for info in infos:
-        if info.file_size > MAX_MEMBER_BYTES:
-            raise ValueError(
-                f"{where}: member {info.filename!r} unpacks to {info.file_size:,} bytes, over the "
-                f"bound of {MAX_MEMBER_BYTES:,} bytes (64 MiB) per member of a model file; "
-                "refused before reading it"
-            )
-        total += info.file_size
-    if total > MAX_TOTAL_BYTES:
-        raise ValueError(
-            f"{where}: its members unpack to {total:,} bytes, over the bound of "
-            f"{MAX_TOTAL_BYTES:,} bytes (256 MiB) for a model file; refused before reading it"
-        )
+def limits() -> files.Limits:
+    """The bounds of a model file and of each zip inside it (``policy.pth``, an npz)."""
+    return files.Limits(MAX_MEMBERS, MAX_MEMBER_BYTES, MAX_TOTAL_BYTES)
 
 
 def read_bytes(path: str | Path) -> bytes:
-    """The whole file ``path`` (a model or checkpoint zip), read once, its size bounded first
-    (``MAX_TOTAL_BYTES``): ValueError when it is missing, not a plain file or too large. The
-    caller checks and loads these bytes, never the file again (it may have changed since)."""
-    path = Path(path)
+    """The whole file ``path`` (a model or checkpoint zip), read once under ``MAX_TOTAL_BYTES``
+    (``swarm_env.files.read_bytes``: never through a link, never waiting on a FIFO):
+    ValueError when it is missing, not a plain file or too large. The caller checks and loads
+    these bytes, never the file again (it may have changed since)."""
     try:
-        # O_NONBLOCK: a FIFO planted under a checkpoint's name opens at once (and is refused
-        # below) instead of blocking; it changes nothing for a plain file.
-        with os.fdopen(os.open(path, os.O_RDONLY | os.O_NONBLOCK), "rb") as f:
-            size = os.fstat(f.fileno()).st_size
-            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
-                raise ValueError(f"{path} is not a plain file")
-            if size > MAX_TOTAL_BYTES:
-                raise ValueError(
-                    f"{path} is {size:,} bytes, over the bound of {MAX_TOTAL_BYTES:,} bytes "
-                    "(256 MiB) for a model file; refused before reading it"
-                )
-            blob = f.read(MAX_TOTAL_BYTES + 1)
+        return files.read_bytes(path, MAX_TOTAL_BYTES, what="a model file")
     except OSError as err:
         raise ValueError(f"no model or checkpoint at {path} ({err.strerror or err})") from None
-    if len(blob) > MAX_TOTAL_BYTES:  # grew while read
-        raise ValueError(f"{path} is over the bound of 256 MiB for a model file")
-    return blob
+
+
+def open_zip(blob: bytes, where: str) -> files.ZipReader:
+    """The zip ``blob`` with its directory checked against ``limits()`` and its members read
+    with bounded output; ValueError naming ``where`` (a bomb is refused, not inflated)."""
+    try:
+        return files.ZipReader(blob, where, limits())
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, struct.error) as err:
+        raise _unreadable(where, err) from None
 
 
 def _read_members(
     path: Path, names: tuple[str, ...], blob: bytes | None = None
 ) -> dict[str, bytes]:
-    """The members ``names`` of the zip ``path`` (or of its bytes ``blob``, read before), every
-    size bound checked first."""
-    if blob is None and not path.is_file():
-        raise ValueError(f"no model or checkpoint at {path}")
-    out = {}
+    """The members ``names`` of the zip ``path`` (or of its bytes ``blob``, read before), the
+    directory and every byte inflated checked against the bounds."""
+    blob = read_bytes(path) if blob is None else blob
     try:
-        with zipfile.ZipFile(path if blob is None else io.BytesIO(blob)) as archive:
-            _check_sizes(archive, str(path))
-            for name in names:
-                with archive.open(name) as member:
-                    blob = member.read(MAX_MEMBER_BYTES + 1)
-                if len(blob) > MAX_MEMBER_BYTES:  # a directory that lies about the size
-                    raise ValueError(f"{path}: member {name!r} unpacks to more than 64 MiB")
-                out[name] = blob
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, KeyError, OSError, EOFError, zlib.error,
+        with open_zip(blob, str(path)) as archive:
+            return {name: archive.read(name) for name in names}
+    except (zipfile.BadZipFile, KeyError, OSError, EOFError, zlib.error,
             NotImplementedError, RuntimeError) as err:  # fmt: skip
         raise _unreadable(path, err) from None
-    return out
 
 
 def read_data(path: str | Path, blob: bytes | None = None) -> dict[str, Any]:
@@ -472,27 +445,25 @@ def read_state_dict(blob: bytes, where: str = "policy.pth") -> dict[str, np.ndar
     bounds (``MAX_MEMBER_BYTES`` each, ``MAX_TOTAL_BYTES`` in all), a tensor reaching past its
     storage, an entry that is not a named float tensor."""
     try:
-        inner = zipfile.ZipFile(io.BytesIO(blob))
-    except zipfile.BadZipFile:
+        inner = files.ZipReader(blob, where, limits())
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, struct.error):
         raise ValueError(f"{where} is not in torch's zip format") from None
     try:
         with inner:
-            _check_sizes(inner, where)
-            names = inner.namelist()
+            names = inner.names()
             pickles = [n for n in names if n.endswith("/data.pkl") and n.count("/") == 1]
             if len(pickles) != 1:
                 raise ValueError(f"{where} holds no single <root>/data.pkl (torch's zip format)")
             root = pickles[0][: -len("data.pkl")]
             order = "little"
-            if f"{root}byteorder" in names:
+            if f"{root}byteorder" in inner:
                 order = inner.read(f"{root}byteorder").decode("ascii", "replace").strip()
                 if order not in ("little", "big"):
                     raise ValueError(f"{where}: byteorder {order!r} is neither little nor big")
-            storage_names = set(names)
 
             def storages(key: str) -> bytes | None:
                 name = f"{root}data/{key}"
-                return inner.read(name) if name in storage_names else None
+                return inner.read(name) if name in inner else None
 
             unpickler = _StateDictUnpickler(inner.read(pickles[0]), storages, order)
             state = unpickler.load()
@@ -522,9 +493,10 @@ def read_policy_weights(path: str | Path, blob: bytes | None = None) -> dict[str
         raise _unreadable(path, str(err).removeprefix(f"{path}: ")) from None
 
 
-def _state_dict(path: Path) -> dict[str, np.ndarray]:
-    """The actor's weights of ``policy.pth`` as float64 arrays."""
-    return {name: value.astype(np.float64) for name, value in read_policy_weights(path).items()}
+def _state_dict(path: Path, blob: bytes) -> dict[str, np.ndarray]:
+    """The actor's weights of ``policy.pth`` (of the model bytes ``blob``) as float64 arrays."""
+    weights = read_policy_weights(path, blob)
+    return {name: value.astype(np.float64) for name, value in weights.items()}
 
 
 def _activation(spec: Any, where: str):
@@ -715,7 +687,8 @@ def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
 
     path = Path(path)
     where = str(path)
-    data = read_data(path)
+    blob = read_bytes(path)  # read once: the options and the weights come from the same bytes
+    data = read_data(path, blob)
     meta, env = check_meta(data.get(META_KEY), where)
     agent = env.possible_agents[0]
     obs_space, action_space = env.observation_space(agent), env.action_space(agent)
@@ -727,7 +700,7 @@ def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
             f"options give ({obs_size},)"
         )
     spec = _actor_spec(data, meta, where)
-    state = _state_dict(path)
+    state = _state_dict(path, blob)
     features, size = _features(spec, meta["env"], obs_size, state, where)
     act = spec["activation"]
     discrete = isinstance(action_space, spaces.Discrete)

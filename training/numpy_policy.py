@@ -4,10 +4,13 @@ The RLlib backend (``training.rllib_train``) writes its shared policy's actor in
 the end of training, and ``examples/benchmarl_recipe.py`` writes BenchMARL's shared actors, so
 ``swarm-env evaluate --policy DIR`` runs them with the numpy ``ModelPolicy`` and nothing of Ray
 or torch: the study's worker processes get plain arrays.
-Reading unpickles nothing: the arrays come through ``numpy.load(allow_pickle=False)``, the
-description through ``json``; the npz's members are size-bounded from its zip directory before
-any is read (``training.model_file``'s bounds: 64 members, 64 MiB each, 256 MiB in all), the
-JSON to 1 MiB, and the stored environment options are checked as the environment checks them.
+Reading unpickles nothing: the arrays are parsed from their npy headers and bytes, the
+description through ``json``. Both files are read once, never through a link and never waiting on
+a FIFO, the JSON under 1 MiB; the npz's members are bounded from its zip directory before any is
+read and inflated in chunks that count every byte (``training.model_file``'s bounds: 64 members,
+64 MiB each, 256 MiB in all; stored and deflate members only); each array's header must claim
+exactly the bytes that follow it; and the stored environment options are checked as the
+environment checks them.
 
 The JSON (``format: swarm-env-numpy-actor``, ``version: 1``)::
 
@@ -37,8 +40,8 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -46,13 +49,14 @@ import numpy as np
 
 from baselines.policies import UnknownPolicyFormat
 from swarm_env.run.results import write_bytes, write_text
+from swarm_env import files
 from training.model_file import (
     ACTIVATIONS,
-    MAX_TOTAL_BYTES,
     _check_shapes,
-    _check_sizes,
     _finite,
     check_meta,
+    open_zip,
+    read_bytes,
 )
 
 __all__ = [
@@ -147,13 +151,15 @@ def write(
 
 def _description(path: Path) -> dict[str, Any]:
     where = str(path)
-    if not path.is_file():
-        raise ValueError(f"{where} is missing (it describes the arrays of {NPZ_NAME})")
-    if path.stat().st_size > MAX_JSON_BYTES:
-        raise ValueError(f"{where} is over {MAX_JSON_BYTES:,} bytes; refused before reading it")
     try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
+        blob = files.read_bytes(path, MAX_JSON_BYTES, what="a numpy export's description")
+    except FileNotFoundError:
+        raise ValueError(f"{where} is missing (it describes the arrays of {NPZ_NAME})") from None
+    except OSError as err:
+        raise ValueError(f"{where} is not readable: {err.strerror or err}") from None
+    try:
+        data = json.loads(blob)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as err:
         raise ValueError(f"{where} is not readable JSON: {err}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ValueError(f"{where} is not a {FORMAT} description")
@@ -176,59 +182,31 @@ def _description(path: Path) -> dict[str, Any]:
     return data
 
 
-def _check_headers(path: Path, where: str) -> None:
-    """Refuse an array whose header claims more bytes than its member holds: numpy allocates
-    what the header says before it finds the data missing (``(2**43,)`` is 32 TiB)."""
-    fmt = np.lib.format
-    try:
-        with zipfile.ZipFile(path) as archive:
-            for info in archive.infolist():
-                with archive.open(info) as member:
-                    version = fmt.read_magic(member)
-                    read = {(1, 0): fmt.read_array_header_1_0, (2, 0): fmt.read_array_header_2_0}
-                    if version not in read:
-                        raise ValueError(f"{where}: array {info.filename!r} has npy {version}")
-                    shape, _, dtype = read[version](member)
-                    claimed = math.prod(shape) * dtype.itemsize
-                    if claimed > info.file_size:
-                        raise ValueError(
-                            f"{where}: array {info.filename!r} claims {claimed:,} bytes "
-                            f"(shape {shape}) but holds {info.file_size:,}"
-                        )
-    except (zipfile.BadZipFile, OSError, EOFError) as err:
-        raise ValueError(f"{where} is not a readable npz: {err}") from None
-    except ValueError as err:  # numpy's own refusal of a malformed header
-        raise ValueError(f"{where}: {' '.join(str(err).split())}") from None
-
-
 def _arrays(path: Path, names: set[str]) -> dict[str, np.ndarray]:
+    """The float arrays ``names`` of the npz ``path``, read once under the model file's bounds:
+    its members inflated with bounded output (``model_file.open_zip``), each array's header
+    checked against its bytes before any array is made (``swarm_env.files.npy_array``)."""
     where = str(path)
+    blob = read_bytes(path)
     try:
-        with zipfile.ZipFile(path) as archive:
-            _check_sizes(archive, where)
-    except (zipfile.BadZipFile, OSError) as err:
-        raise ValueError(f"{where} is not a readable npz: {err}") from None
-    if path.stat().st_size > MAX_TOTAL_BYTES:
-        raise ValueError(f"{where} is over {MAX_TOTAL_BYTES:,} bytes; refused before reading it")
-    _check_headers(path, where)
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            found = set(npz.files)
-            if found != names:
+        with open_zip(blob, where) as archive:
+            found = {name.removesuffix(".npy") for name in archive.names()}
+            if found != names or len(archive.names()) != len(names):
                 raise ValueError(
                     f"{where}: arrays {sorted(found)} do not match its description "
                     f"(expected {sorted(names)})"
                 )
             out = {}
             for name in sorted(names):
+                member = f"{name}.npy"
                 try:
-                    out[name] = npz[name]
-                except ValueError as err:  # an object array: numpy refuses to unpickle it
+                    out[name] = files.npy_array(archive.read(member), f"{where}: array {member!r}")
+                except files.PickledArray:
                     raise ValueError(
-                        f"{where}: array {name!r} cannot be read without unpickling it "
-                        f"({' '.join(str(err).split())}); a numpy export holds float arrays only"
+                        f"{where}: array {name!r} cannot be read without unpickling it (numpy's "
+                        "allow_pickle); a numpy export holds float arrays only"
                     ) from None
-    except (OSError, zipfile.BadZipFile, EOFError) as err:
+    except (zipfile.BadZipFile, KeyError, OSError, EOFError, zlib.error) as err:
         raise ValueError(f"{where} is not a readable npz: {err}") from None
     for name, value in out.items():
         if value.dtype.kind != "f":
