@@ -44,10 +44,12 @@ import os
 import secrets
 import stat
 import struct
+import sys
 import zipfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO, Any
 
 import numpy as np
 
@@ -104,8 +106,11 @@ def _kind_of(name, dir_fd: int | None) -> str:
 
 
 def _refuse_kind(where: str, kind: str, wanted: str = "a plain file") -> UnsafeFile:
-    why = "swarm-env never follows one" if kind == "a symbolic link" else "swarm-env refuses it"
-    return UnsafeFile(f"{where} is not {wanted}: it is {kind} ({why}); remove it or name another")
+    if kind == "a symbolic link":
+        return UnsafeFile(
+            f"{where} is a symbolic link, which swarm-env never follows; remove it or name another"
+        )
+    return UnsafeFile(f"{where} is not {wanted}: it is {kind}; remove it or name another")
 
 
 def open_file(path: str | os.PathLike, *, dir_fd: int | None = None, where: str = "") -> int:
@@ -129,8 +134,7 @@ def open_file(path: str | os.PathLike, *, dir_fd: int | None = None, where: str 
 def _too_large(where: str, size: int | str, limit: int, what: str) -> UnsafeFile:
     size = f"{size:,} bytes" if isinstance(size, int) else size
     return UnsafeFile(
-        f"{where} is {size}, over {limit:,} bytes, the bound for {what}; refused before "
-        "reading it"
+        f"{where} is {size}, over {limit:,} bytes, the bound for {what}; refused before reading it"
     )
 
 
@@ -178,13 +182,20 @@ class Folder:
     # opening
     @classmethod
     def open(
-        cls, path: str | os.PathLike, *, create: bool = False, dir_fd: int | None = None
+        cls,
+        path: str | os.PathLike,
+        *,
+        create: bool = False,
+        dir_fd: int | None = None,
+        where: Path | None = None,
     ) -> Folder:
         """The folder ``path``: its last name opened without following a link (the folders
         above it are the caller's choice); ``create`` makes it (and, without ``dir_fd``, the
-        folders above it) first. ``UnsafeFile`` when the name is a link, a file, a FIFO...;
-        ``FileNotFoundError`` when it is missing and not to be created."""
+        folders above it) first; ``where`` is its name in messages (``path`` by default).
+        ``UnsafeFile`` when the name is a link, a file, a FIFO...; ``FileNotFoundError`` when
+        it is missing and not to be created."""
         path = Path(path)
+        where = path if where is None else where
         if not (_NOFOLLOW and _DIRECTORY) or os.open not in os.supports_dir_fd:
             raise OSError("this system cannot open folders without following links")
         if create:
@@ -196,18 +207,14 @@ class Folder:
             fd = os.open(path, os.O_RDONLY | _DIRECTORY | _NOFOLLOW | _CLOEXEC, dir_fd=dir_fd)
         except OSError as err:
             if err.errno in (errno.ELOOP, errno.ENOTDIR, errno.EMLINK):
-                raise _refuse_kind(str(path), _kind_of(path, dir_fd), "a folder") from None
+                raise _refuse_kind(str(where), _kind_of(path, dir_fd), "a folder") from None
             raise
-        return cls(fd, path)
+        return cls(fd, where)
 
     def sub(self, name: str, *, create: bool = False) -> Folder:
         """The folder ``name`` inside this one, by the same rules (``create``: made if absent)."""
         _check_name(name)
-        return Folder.open(name, create=create, dir_fd=self.fd)._renamed(self.path / name)
-
-    def _renamed(self, path: Path) -> Folder:
-        self.path = path
-        return self
+        return Folder.open(name, create=create, dir_fd=self.fd, where=self.path / name)
 
     def close(self) -> None:
         if self.fd >= 0:
@@ -275,7 +282,7 @@ class Folder:
     def write(
         self,
         name: str,
-        data: bytes | str | Callable[[io.IOBase], object],
+        data: bytes | str | Callable[[IO[Any]], object],
         *,
         private: bool = False,
         text: bool | None = None,
@@ -300,7 +307,8 @@ class Folder:
             raise FileExistsError(errno.EEXIST, "no free temporary name", str(self.path / name))
         try:
             as_text = isinstance(data, str) if text is None else text
-            with os.fdopen(fd, "w", newline="") if as_text else os.fdopen(fd, "wb") as handle:
+            opened: IO[Any] = os.fdopen(fd, "w", newline="") if as_text else os.fdopen(fd, "wb")
+            with opened as handle:  # text or binary, as ``data`` is
                 if callable(data):
                     data(handle)
                 else:
@@ -364,10 +372,15 @@ class Folder:
         info = self.lstat(name)
         if info is None:
             return
-        if stat.S_ISDIR(info.st_mode):
-            shutil.rmtree(name, dir_fd=self.fd)
-        else:
+        if not stat.S_ISDIR(info.st_mode):
             self.unlink(name)
+        elif sys.version_info >= (3, 11):
+            shutil.rmtree(name, dir_fd=self.fd)
+        else:  # Python 3.10's rmtree takes no dir_fd: the same walk by descriptors
+            with self.sub(name) as inside:
+                for entry in inside.names():
+                    inside.remove(entry)
+            os.rmdir(name, dir_fd=self.fd)
 
     def fsync(self) -> None:
         """Flush the folder's entries (renames, removals) to disk, where the system allows."""
@@ -510,11 +523,13 @@ def npy_array(data: bytes, where: str) -> np.ndarray:
     readers = {(1, 0): fmt.read_array_header_1_0, (2, 0): fmt.read_array_header_2_0}
     try:
         version = fmt.read_magic(handle)
-        shape, fortran, dtype = readers[version](handle) if version in readers else (0, 0, 0)
+        header = readers[version](handle) if version in readers else None
     except (ValueError, EOFError) as err:
-        raise UnsafeFile(f"{where} has no readable npy header ({' '.join(str(err).split())})")
-    if version not in readers:
+        reason = " ".join(str(err).split())
+        raise UnsafeFile(f"{where} has no readable npy header ({reason})") from None
+    if header is None:
         raise UnsafeFile(f"{where} is npy version {version}, which is not read")
+    shape, fortran, dtype = header
     if dtype.hasobject:
         raise PickledArray(
             f"{where} holds Python objects, which cannot be read without unpickling them "

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from swarm_env import files
-from training import model_file, numpy_policy
+from training import numpy_policy
 from training.model_policy import ModelPolicy
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -218,9 +218,12 @@ def run_measured(*args, cwd) -> tuple[int, str, int, float]:
     seconds)."""
     start = time.monotonic()
     proc = subprocess.run(
-        [sys.executable, "-c", _MEASURED, *args], cwd=cwd, capture_output=True, text=True,
+        [sys.executable, "-c", _MEASURED, *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
         timeout=120,
-    )  # fmt: skip
+    )
     lines = proc.stderr.strip().splitlines()
     peak = int(lines[-1].removeprefix("PEAK_MB="))
     return proc.returncode, "\n".join(lines[:-1]).strip(), peak, time.monotonic() - start
@@ -240,12 +243,37 @@ def test_evaluate_and_leaderboard_refuse_a_bomb_under_300_mb(streams, tmp_path, 
     models = tmp_path / "models"
     model_bomb(models / "bomb", where, streams[method])
     out = tmp_path / "out"
-    result = run_measured("evaluate", "--policy", str(models / "bomb"), "--runs", "2",
-                          "--rounds", "5", "--out", str(out), "--no-progress", cwd=tmp_path)  # fmt: skip
+    result = run_measured(
+        "evaluate",
+        "--policy",
+        str(models / "bomb"),
+        "--runs",
+        "2",
+        "--rounds",
+        "5",
+        "--out",
+        str(out),
+        "--no-progress",
+        cwd=tmp_path,
+    )
     _one_line_under_the_peak(*result)
-    result = run_measured("leaderboard", "--models", str(models), "--n-agents", "10",
-                          "--groups", "sparse", "--runs", "2", "--rounds", "5", "--out",
-                          str(out), "--no-progress", cwd=tmp_path)  # fmt: skip
+    result = run_measured(
+        "leaderboard",
+        "--models",
+        str(models),
+        "--n-agents",
+        "10",
+        "--groups",
+        "sparse",
+        "--runs",
+        "2",
+        "--rounds",
+        "5",
+        "--out",
+        str(out),
+        "--no-progress",
+        cwd=tmp_path,
+    )
     _one_line_under_the_peak(*result)
     assert not out.exists() or not (out / "manifest.json").exists()
 
@@ -253,8 +281,19 @@ def test_evaluate_and_leaderboard_refuse_a_bomb_under_300_mb(streams, tmp_path, 
 @pytest.mark.slow
 def test_evaluate_refuses_an_npz_bomb_under_300_mb(streams, tmp_path):
     folder = npz_bomb(tmp_path / "export", streams["bzip2"])
-    result = run_measured("evaluate", "--policy", str(folder), "--runs", "2", "--rounds", "5",
-                          "--out", str(tmp_path / "out"), "--no-progress", cwd=tmp_path)  # fmt: skip
+    result = run_measured(
+        "evaluate",
+        "--policy",
+        str(folder),
+        "--runs",
+        "2",
+        "--rounds",
+        "5",
+        "--out",
+        str(tmp_path / "out"),
+        "--no-progress",
+        cwd=tmp_path,
+    )
     _one_line_under_the_peak(*result)
 
 
@@ -276,6 +315,15 @@ def test_resume_refuses_a_planted_bomb_checkpoint_under_300_mb(streams, tmp_path
     planted.write_bytes(zip_with(members(run / "model.zip"), "data", streams[method]))
     config = tmp_path / "tiny.yaml"
     config.write_text(yaml.safe_dump(tiny(total_timesteps=2000).to_dict()))
-    result = run_measured("train", "--config", str(config), "--resume", str(run), "--out",
-                          str(run), "--no-progress", cwd=tmp_path)  # fmt: skip
+    result = run_measured(
+        "train",
+        "--config",
+        str(config),
+        "--resume",
+        str(run),
+        "--out",
+        str(run),
+        "--no-progress",
+        cwd=tmp_path,
+    )
     _one_line_under_the_peak(*result)

@@ -41,7 +41,6 @@ import importlib
 import io
 import json
 import math
-import os
 import pickle
 import re
 import struct

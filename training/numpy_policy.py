@@ -48,8 +48,8 @@ from typing import Any
 import numpy as np
 
 from baselines.policies import UnknownPolicyFormat
-from swarm_env.run.results import write_bytes, write_text
 from swarm_env import files
+from swarm_env.run.results import write_bytes, write_text
 from training.model_file import (
     ACTIVATIONS,
     _check_shapes,

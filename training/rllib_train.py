@@ -48,14 +48,27 @@ writes to ``DIR``:
 module, the optimiser and the env runners' connector states) and trains on to ``iterations``;
 ``progress.csv`` and ``evaluations.csv`` are cut back to the checkpoint's steps first. Needs the
 ``rllib`` extra.
+
+Checkpoints never pass through a path of the run folder that a link could redirect. A save goes
+into a private temporary folder outside the run (Ray writes it), then is copied by descriptors
+into a fresh hidden folder of ``checkpoints/`` (opened once, never through a link) and renamed
+into place; an older folder of that name is removed by descriptors (``rmtree`` with ``dir_fd``).
+A resume copies the checkpoint into a private temporary folder the same way, reading every name
+without following a link or waiting on a FIFO and counting the bytes against
+``MAX_CHECKPOINT_BYTES`` (and ``MAX_CHECKPOINT_FILES``) before and while it copies: a checkpoint
+over the bound (a 1 GiB sparse file) is refused before anything is copied; the copy is what is
+checked and what RLlib restores.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
 import os
+import secrets
+import stat
 import sys
 import time
 from pathlib import Path
@@ -68,10 +81,12 @@ from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 from ray.tune.registry import register_env
 
+from swarm_env.files import Folder, UnsafeFile, describe
 from swarm_env.run.cluster import check_address
 from swarm_env.run.results import (
     OutputError,
     _culprit,
+    out_folder,
     prepare_out_dir,
     release_out_dir,
     write_json,
@@ -89,6 +104,7 @@ from training.run_logs import (
     check_out,
     check_same_training,
     cut_logs,
+    inside,
     run_identity,
     write_eval_rows,
     write_progress_row,
@@ -116,6 +132,13 @@ RESUME_MAY_CHANGE = (
 )  # fmt: skip
 """The config keys a resumed run may change (applied as recorded); ``--resume`` refuses a
 change to any other (what the module trains with)."""
+MAX_CHECKPOINT_BYTES = 256 * 2**20
+"""The most a checkpoint folder may weigh in all to be copied for a resume: one of the shipped
+``sparse-n10`` setting (a 64-64 MLP) weighs about 270 KB in 36 files and folders; the bound
+leaves room for modules of tens of millions of weights (with their optimiser state)."""
+MAX_CHECKPOINT_FILES = 10_000
+"""The most names (files and folders) a checkpoint folder may hold to be copied (36 in one of
+the shipped settings)."""
 
 
 def _training_config(resolved: dict) -> dict:
@@ -273,19 +296,97 @@ def _hashes(path: Path) -> dict[str, str]:
     return out
 
 
-def _save_checkpoint(algo, out: Path, state: dict, signer: tuple) -> Path:
+def _copy_tree(
+    source: Folder, target: Folder, where: Path, budget: list, private: bool = True
+) -> None:
+    """Copy everything in ``source`` into the empty ``target`` by descriptors: every name read
+    without following a link or waiting on a FIFO (``UnsafeFile`` for a link, a FIFO, a
+    device: no checkpoint holds one), every byte counted against ``budget`` (``[bytes,
+    names]`` left; ``UnsafeFile`` past it, before writing past it). ``where`` names ``source``
+    in messages; ``private``: files 0600 and folders 0700 (else the usual modes)."""
+    for name in source.names():
+        budget[1] -= 1
+        if budget[1] < 0:
+            raise UnsafeFile(
+                f"{where} holds more than {MAX_CHECKPOINT_FILES:,} files, more than a checkpoint "
+                "swarm-env writes; refused"
+            )
+        info = source.lstat(name)
+        if info is None:
+            continue
+        if stat.S_ISDIR(info.st_mode):
+            os.mkdir(name, 0o700 if private else 0o777, dir_fd=target.fd)
+            with source.sub(name) as inner, target.sub(name) as copy:
+                _copy_tree(inner, copy, where / name, budget, private)
+            continue
+        if not stat.S_ISREG(info.st_mode):
+            raise UnsafeFile(
+                f"{where / name} is {describe(info.st_mode)}, which no checkpoint swarm-env "
+                "writes holds; refused"
+            )
+        if info.st_size > budget[0]:
+            raise _over_bound(where)
+        with (
+            os.fdopen(source.open_file(name), "rb") as src,
+            os.fdopen(target.create(name, private=private), "wb") as dst,
+        ):
+            for block in iter(lambda: src.read(1 << 20), b""):
+                budget[0] -= len(block)
+                if budget[0] < 0:
+                    raise _over_bound(where)
+                dst.write(block)
+
+
+def _over_bound(where: Path) -> UnsafeFile:
+    return UnsafeFile(
+        f"{where}: the checkpoint holds more than {MAX_CHECKPOINT_BYTES:,} bytes, over the bound "
+        "for a checkpoint swarm-env writes; refused before copying it"
+    )
+
+
+def _tree_size(folder: Folder, where: Path, budget: list[int]) -> None:
+    """Count the names and the bytes ``folder`` holds (``lstat``, no link followed) against
+    ``budget`` (``[bytes, names]`` left); ``UnsafeFile`` past it: the check before the copy."""
+    for name in folder.names():
+        budget[1] -= 1
+        info = folder.lstat(name)
+        if budget[1] < 0:
+            raise UnsafeFile(
+                f"{where} holds more than {MAX_CHECKPOINT_FILES:,} files, more than a checkpoint "
+                "swarm-env writes; refused"
+            )
+        if info is None:
+            continue
+        if stat.S_ISDIR(info.st_mode):
+            with folder.sub(name) as inner:
+                _tree_size(inner, where / name, budget)
+        elif stat.S_ISREG(info.st_mode):
+            budget[0] -= info.st_size
+            if budget[0] < 0:
+                raise _over_bound(where)
+        else:
+            raise UnsafeFile(
+                f"{where / name} is {describe(info.st_mode)}, which no checkpoint swarm-env "
+                "writes holds; refused"
+            )
+
+
+def _save_checkpoint(algo, out: Path, state: dict, signer: tuple, run: Folder | None = None):
     """``algo.save_to_path`` into a private temporary folder outside the run (``mkdtemp``), the
     step counts beside it, every file's hash in a manifest signed from memory (``signer``:
     ``(key or None, run_id)``; as ``iter_<K>/swarm_env_manifest.json`` of this run at iteration
-    K); then copied into a fresh hidden folder beside ``checkpoints/iter_<K>`` (``mkdtemp``:
-    no planted name or link is written through) and renamed into place. So what is signed is
-    what RLlib wrote, never something put into the run folder meanwhile."""
+    K); then copied by descriptors into a fresh hidden folder of ``checkpoints/`` (opened once
+    from ``run``, ``out`` opened, never through a link; the hidden name made with ``mkdir``: no
+    planted name is written through) and renamed into place over an older one (removed by
+    descriptors first). So what is signed is what RLlib wrote, never something put into the run
+    folder meanwhile; the path of the checkpoint in ``out``."""
     import shutil
     import tempfile
 
     key, run_id = signer
-    final = out / "checkpoints" / f"iter_{state['iteration']:06d}"
-    final.parent.mkdir(parents=True, exist_ok=True)
+    name = f"iter_{state['iteration']:06d}"
+    own = run is None
+    run = Folder.open(out) if own else run
     private = Path(tempfile.mkdtemp(prefix="swarm-env-rllib-"))
     try:
         saved = private / "checkpoint"
@@ -294,37 +395,77 @@ def _save_checkpoint(algo, out: Path, state: dict, signer: tuple) -> Path:
         manifest = (json.dumps({"sha256": _hashes(saved)}, indent=1) + "\n").encode()
         (saved / MANIFEST).write_bytes(manifest)
         if key is not None:
-            name = f"{final.name}/{MANIFEST}"
-            signing.sign(manifest, key, saved / MANIFEST, run_id, state["iteration"], name=name)
-        tmp = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.", suffix=".partial"))
-        shutil.copytree(saved, tmp, dirs_exist_ok=True)
-        os.chmod(tmp, 0o777 & ~_umask())
+            signed = f"{name}/{MANIFEST}"
+            signing.sign(manifest, key, saved / MANIFEST, run_id, state["iteration"], name=signed)
+        with run.sub("checkpoints", create=True) as checkpoints:
+            for _ in range(100):
+                tmp = f".{name}.{secrets.token_hex(4)}.partial"
+                try:
+                    os.mkdir(tmp, 0o777, dir_fd=checkpoints.fd)
+                    break
+                except FileExistsError:
+                    continue
+            try:
+                with Folder.open(saved) as source, checkpoints.sub(tmp) as copy:
+                    budget = [float("inf"), float("inf")]  # our own save: no bound
+                    _copy_tree(source, copy, saved, budget, private=False)
+                checkpoints.remove(name)  # an older one (a link there: the link only)
+                os.replace(tmp, name, src_dir_fd=checkpoints.fd, dst_dir_fd=checkpoints.fd)
+            except BaseException:
+                with contextlib.suppress(OSError):
+                    checkpoints.remove(tmp)
+                raise
     finally:
         shutil.rmtree(private, ignore_errors=True)
-    if final.is_symlink() or final.is_file():
-        final.unlink()
-    elif final.exists():
-        shutil.rmtree(final)
-    os.replace(tmp, final)
-    return final
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+        if own:
+            run.close()
+    return out / "checkpoints" / name
 
 
 def find_rllib_checkpoint(spec: str | Path) -> Path:
     """The newest ``checkpoints/iter_<K>`` of a training folder (or ``spec`` itself when it is
-    one); ValueError when there is none."""
+    one); ValueError when there is none, and (one line) when the folder or ``checkpoints/`` is a
+    symbolic link or ``checkpoints/`` holds one at an ``iter_*`` name: none is followed."""
     path = Path(spec)
-    if (path / META_FILE).is_file():
+    if os.path.lexists(path / META_FILE):
         return path
-    found = sorted(p for p in (path / "checkpoints").glob("iter_*") if (p / META_FILE).is_file())
+    found = []
+    with contextlib.ExitStack() as stack:
+        try:
+            run = stack.enter_context(Folder.open(path))
+            checkpoints = stack.enter_context(run.sub("checkpoints"))
+        except FileNotFoundError:
+            checkpoints = None
+        for name in checkpoints.names() if checkpoints is not None else ():
+            if not name.startswith("iter_"):
+                continue
+            info = checkpoints.lstat(name)
+            if info is not None and stat.S_ISLNK(info.st_mode):
+                raise ValueError(
+                    f"{path / 'checkpoints' / name} is a symbolic link, which swarm-env never "
+                    "follows: no checkpoint swarm-env writes is one; remove it to resume"
+                )
+            if info is not None and not stat.S_ISDIR(info.st_mode):
+                raise ValueError(
+                    f"{path / 'checkpoints' / name} is {describe(info.st_mode)}, not a checkpoint "
+                    "folder; remove it to resume"
+                )
+            if info is not None:
+                with checkpoints.sub(name) as folder:
+                    if folder.lstat(META_FILE) is not None:
+                        found.append(name)
     if not found:
         raise ValueError(f"no RLlib checkpoint to resume from in {path / 'checkpoints'}")
-    return found[-1]
+    return path / "checkpoints" / sorted(found)[-1]
+
+
+def _open_checkpoint(checkpoint: Path) -> Folder:
+    """The checkpoint folder, opened without following a link at its own name nor, when it is
+    ``DIR/checkpoints/iter_<K>``, at ``checkpoints`` (UnsafeFile, a one-line ValueError)."""
+    if checkpoint.parent.name == "checkpoints":
+        with Folder.open(checkpoint.parent) as checkpoints:
+            return checkpoints.sub(checkpoint.name)
+    return Folder.open(checkpoint)
 
 
 def private_checkpoint(checkpoint: Path, trust: bool = False) -> tuple[Path, dict[str, Any]]:
@@ -333,7 +474,10 @@ def private_checkpoint(checkpoint: Path, trust: bool = False) -> tuple[Path, dic
     restored: its manifest signed by this user's ``swarm-env train`` as this checkpoint of its
     run folder's run at its iteration, and every file of the copy matching it (or ``trust``);
     ValueError otherwise. Restore from the copy: what was checked is what RLlib reads, whatever
-    happens to the run folder meanwhile."""
+    happens to the run folder meanwhile. The copy goes by descriptors (no link followed, no
+    FIFO waited on, no device read: each refused) under ``MAX_CHECKPOINT_BYTES`` and
+    ``MAX_CHECKPOINT_FILES``, counted from the sizes before anything is copied and from the
+    bytes while they are."""
     import shutil
     import tempfile
 
@@ -342,14 +486,16 @@ def private_checkpoint(checkpoint: Path, trust: bool = False) -> tuple[Path, dic
     copy = private / "checkpoint"
     try:
         try:
-            shutil.copytree(checkpoint, copy, symlinks=True)
-        except (OSError, shutil.Error) as err:
+            with _open_checkpoint(checkpoint) as source:
+                _tree_size(source, checkpoint, [MAX_CHECKPOINT_BYTES, MAX_CHECKPOINT_FILES])
+                os.mkdir(copy, 0o700)
+                with Folder.open(copy) as target:
+                    budget = [MAX_CHECKPOINT_BYTES, MAX_CHECKPOINT_FILES]
+                    _copy_tree(source, target, checkpoint, budget)
+        except UnsafeFile:
+            raise
+        except OSError as err:
             raise ValueError(f"{checkpoint} could not be read: {err}") from None
-        if any(p.is_symlink() for p in copy.rglob("*")):
-            raise ValueError(
-                f"{checkpoint} holds symbolic links, which no checkpoint swarm-env writes holds; "
-                "refused"
-            )
         state = _read_state(checkpoint, copy)
         if not trust:
             manifest = (copy / MANIFEST).read_bytes() if (copy / MANIFEST).is_file() else b""
@@ -466,10 +612,13 @@ def train_rllib(
         except ValueError as err:
             raise ConfigError(str(err)) from None
         try:
-            check_out(out, checkpoint)
+            run = out_folder(out)  # opened once, when locked: every name below goes through it
+            check_out(out, checkpoint, run)
             resumed = None if checkpoint is None else (checkpoint, saved, restore)
-            return _run(cfg, out, setting, config, meta, resolved, resumed, progress, command,
-                        address)  # fmt: skip
+            return _run(cfg, (out, run), setting, config, meta, resolved, resumed, progress,
+                        command, address)  # fmt: skip
+        except UnsafeFile as err:  # a link or a FIFO where the run writes: one line
+            raise ConfigError(str(err)) from None
         except OSError as err:  # a full disk, a folder made read-only: one line
             raise OutputError(
                 f"cannot write {_culprit(err)} in {out}: {err.strerror or err}; what the run "
@@ -493,26 +642,27 @@ def _check_saved(checkpoint: Path, saved: dict, meta: dict, cfg, fixed: dict) ->
     check_same_training(checkpoint, saved.get("config"), fixed, RESUME_MAY_CHANGE)
 
 
-def _run(cfg, out, setting, config, meta, resolved, resumed, progress, command, address):
-    """``train_rllib`` once ``out`` is locked and may take the run: ``resumed`` is
-    ``(checkpoint, its state, the checked private copy to restore)`` or None."""
-    import shutil
-
+def _run(cfg, where, setting, config, meta, resolved, resumed, progress, command, address):
+    """``train_rllib`` once ``out`` is locked and may take the run (``where``: ``(out, its
+    Folder)``): ``resumed`` is ``(checkpoint, its state, the checked private copy to restore)``
+    or None."""
     import torch
     import yaml
+
+    out, run = where
 
     try:
         key = signing.load_key(create=True)
     except (OSError, ValueError) as err:
         print(f"warning: checkpoints will not be signed ({err})", file=sys.stderr)
         key = None
-    run_id = run_identity(out)
-    for leftover in (out / "checkpoints").glob(".iter_*.partial"):  # of a killed save
-        if leftover.is_symlink() or leftover.is_file():
-            leftover.unlink()
-        elif leftover.is_dir():
-            shutil.rmtree(leftover, ignore_errors=True)
-    write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
+    run_id = run_identity(run)
+    if run.lstat("checkpoints") is not None:
+        with run.sub("checkpoints") as checkpoints:
+            for name in checkpoints.names():  # of a killed save: removed by descriptors
+                if name.startswith(".iter_") and name.endswith(".partial"):
+                    checkpoints.remove(name)
+    write_text(inside(run) / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
     torch.set_num_threads(cfg.torch_threads)
     state = {
         "iteration": 0,
@@ -523,22 +673,36 @@ def _run(cfg, out, setting, config, meta, resolved, resumed, progress, command, 
         "config": _training_config(resolved),
     }
     checkpoint, restore = None, None
+    board = None  # tensorboard/run_<k>, opened once (a link there refused)
     if resumed is not None:
         checkpoint, saved, restore = resumed
         state.update({k: saved[k] for k in ("iteration", "timesteps", "episodes")})
-        tracking.purge_tensorboard(out, state["timesteps"])  # before the logger opens its writer
-    with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wandb_run:
-        logger = tracking.trackers_logger(cfg.tensorboard, wandb_run, out, resumed is not None)
-        try:
-            done = _train(
-                cfg, out, config, meta, state, restore, (key, run_id), progress, address, logger
+        board = tracking.latest_tensorboard_run(run)
+        tracking.purge_tensorboard(board, state["timesteps"])  # before the logger opens its writer
+    if tracking.tensorboard_dir(cfg.tensorboard, out) is None:  # off, or not installed
+        if board is not None:
+            board.close()
+            board = None
+    elif board is None:
+        board = tracking.tensorboard_run(run, resumed is not None)
+    try:
+        with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wandb_run:
+            logger = tracking.trackers_logger(
+                board is not None, wandb_run, out, resumed is not None, board=board
             )
-        finally:
-            if logger is not None:
-                logger.close()
+            try:
+                done = _train(cfg, (out, run), config, meta, state, restore, (key, run_id),
+                              progress, address, logger)  # fmt: skip
+            finally:
+                if logger is not None:
+                    logger.close()
+    finally:
+        if board is not None:
+            board.close()
     trained, train_seconds, final = done
     write_json(
-        out / "evaluation.json", {k: v for k, v in final.items() if k not in ("per_run", "series")}
+        inside(run) / "evaluation.json",
+        {k: v for k, v in final.items() if k not in ("per_run", "series")},
     )
     summary = {
         "setting": setting,
@@ -558,24 +722,27 @@ def _run(cfg, out, setting, config, meta, resolved, resumed, progress, command, 
         "gap_closed": final["comparison"].get("gap_closed"),
         "versions": _versions(),
     }
-    write_json(out / "train.json", summary)
+    write_json(inside(run) / "train.json", summary)
     return summary
 
 
-def _train(cfg, out, config, meta, state, restore, signer, progress, address, logger):
+def _train(cfg, where, config, meta, state, restore, signer, progress, address, logger):
     """``train_rllib`` from Ray's start to the final evaluation: ``(agent steps trained,
-    seconds of training, the final evaluation)``. ``state`` (the checkpoint's counts, or zeros)
-    goes on; ``restore``: the checked private copy of the checkpoint to restore (or None);
-    ``signer``: ``(key, run_id)``; ``logger``: the trackers' (None: none)."""
+    seconds of training, the final evaluation)``. ``where``: ``(out, its Folder)``; ``state``
+    (the checkpoint's counts, or zeros) goes on; ``restore``: the checked private copy of the
+    checkpoint to restore (or None); ``signer``: ``(key, run_id)``; ``logger``: the trackers'
+    (None: none)."""
     from tqdm.auto import tqdm
 
     from baselines.evaluate import COMPARED
 
+    out, run = where
+    at = inside(run)
     resumed = restore is not None
-    wall = cut_logs(out, state["timesteps"])[0] if resumed else 0.0
+    wall = cut_logs(out, state["timesteps"], run)[0] if resumed else 0.0
     evaluator = Evaluator(cfg, meta)
-    log = CsvLog(out / "progress.csv", PROGRESS_FIELDS, append=resumed)
-    evals = CsvLog(out / "evaluations.csv", EVAL_FIELDS, append=resumed)
+    log = CsvLog(at / "progress.csv", PROGRESS_FIELDS, resumed, out / "progress.csv")
+    evals = CsvLog(at / "evaluations.csv", EVAL_FIELDS, resumed, out / "evaluations.csv")
 
     def finished() -> bool:
         return state["iteration"] >= cfg.iterations or bool(
@@ -619,22 +786,22 @@ def _train(cfg, out, config, meta, state, restore, signer, progress, address, lo
                 bar.update(1)
                 bar.set_postfix(steps=f"{state['timesteps']:,}", ret=row[5], diam=row[6])
                 if cfg.checkpoint_every and state["iteration"] % cfg.checkpoint_every == 0:
-                    _save_checkpoint(algo, out, state, signer)
+                    _save_checkpoint(algo, out, state, signer, run)
                     last_saved = state["iteration"]
                 # The last iteration's evaluation is the final one, below.
                 if next_eval is not None and state["timesteps"] >= next_eval and not finished():
-                    export_actor(algo.get_module(MODULE_ID), meta, out)
+                    export_actor(algo.get_module(MODULE_ID), meta, at)
                     evaluate_now()
                     next_eval = (state["timesteps"] // every + 1) * every
         except KeyboardInterrupt:
             bar.close()
-            _save_checkpoint(algo, out, state, signer)
+            _save_checkpoint(algo, out, state, signer, run)
             raise
         bar.close()
         train_seconds = time.perf_counter() - start
         if last_saved != state["iteration"]:  # the final state, unless just saved
-            _save_checkpoint(algo, out, state, signer)
-        export_actor(algo.get_module(MODULE_ID), meta, out)
+            _save_checkpoint(algo, out, state, signer, run)
+        export_actor(algo.get_module(MODULE_ID), meta, at)
     finally:
         if algo is not None:
             algo.stop()

@@ -9,6 +9,12 @@
                             difference and its 95% interval
 ==========================  ======================================================================
 
+Both are read back on ``--resume`` (``cut_logs``) without following a link and without waiting
+on a FIFO, line by line under ``MAX_LOG_BYTES``: a log that is a FIFO, a device or a folder, one
+over the bound, and one whose rows the ``csv`` module refuses (a field over 128 KiB, a NUL) are
+one-line ``ConfigError`` refusals; a symbolic link at a log's name is not followed: the log
+starts anew there (a note says so).
+
 Each row goes to the trackers too (``training.tracking``), at the row's step:
 ``progress/<column>`` for the progress columns after ``wall_s``, ``eval/<column>`` for the
 medians and the interval (``write_progress_row``, ``write_eval_rows``). Rows are appended and
@@ -19,20 +25,25 @@ first cuts both files back to its checkpoint's step (``cut_logs``).
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import os
+import stat
+import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
-from swarm_env.run.results import write_csv, write_json, write_text
+from swarm_env import files
+from swarm_env.files import Folder, UnsafeFile
+from swarm_env.run.results import LOCK_NAME, write_csv, write_json, write_text
 from training import signing, tracking
 from training.config import ConfigError
 
 __all__ = [
-    "EVAL_FIELDS", "PROGRESS_FIELDS", "CsvLog", "Evaluator", "changed_keys", "check_out",
-    "check_same_training",
-    "cut_log", "cut_logs", "run_identity", "write_eval_rows", "write_progress_row",
+    "EVAL_FIELDS", "MAX_LOG_BYTES", "PROGRESS_FIELDS", "Cut", "CsvLog", "Evaluator",
+    "changed_keys", "check_out", "check_same_training", "cut_log", "cut_logs", "inside",
+    "run_identity", "write_eval_rows", "write_progress_row",
 ]  # fmt: skip
 
 PROGRESS_FIELDS = (
@@ -45,23 +56,45 @@ EVAL_FIELDS = (
 )  # fmt: skip
 
 
-class CsvLog:
-    """Rows appended and flushed one at a time (a killed run keeps every row written)."""
+MAX_LOG_BYTES = 64 * 2**20
+"""The most a ``progress.csv`` or ``evaluations.csv`` read back on ``--resume`` may weigh: a
+shipped run logs about a hundred rows of under 100 bytes; a run logging every agent step for
+hundreds of millions of steps is past it (and refused in one line, not read)."""
+_LINE_BYTES = 2**20  # a line read at a time at most; a row of ours is under 200 bytes
 
-    def __init__(self, path: Path, fields: tuple[str, ...], append: bool):
+
+def inside(folder: Folder | str | Path) -> Path:
+    """The path to write into for ``folder``: a ``Folder``'s ``via`` (its descriptor, whatever
+    its name leads to now), or the path itself."""
+    return Path(folder.via) if isinstance(folder, Folder) else Path(folder)
+
+
+class CsvLog:
+    """Rows appended and flushed one at a time (a killed run keeps every row written).
+    ``where``: the name for messages when ``path`` is a ``Folder.via`` path."""
+
+    def __init__(self, path: Path, fields: tuple[str, ...], append: bool, where=None):
+        where = Path(where) if where is not None else Path(path)
         new = not (append and path.exists())
         if new:  # a fresh file by a temporary name, renamed into place: nothing planted is opened
             header = io.StringIO()
             csv.writer(header).writerow(fields)
             write_text(path, header.getvalue())
-        try:  # the file now at ``path``, never through a link planted there
-            fd = os.open(path, os.O_WRONLY | os.O_APPEND | getattr(os, "O_NOFOLLOW", 0))
-        except OSError:
-            if path.is_symlink():
+        flags = os.O_WRONLY | os.O_APPEND | getattr(os, "O_NOFOLLOW", 0)
+        flags |= getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+        try:  # the file now at ``path``, never through a link planted there, never a FIFO
+            fd = os.open(path, flags)
+        except OSError as err:
+            if os.path.islink(path):
                 raise ConfigError(
-                    f"{path} is a symbolic link, which swarm-env never writes through; remove it"
+                    f"{where} is a symbolic link, which swarm-env never writes through; remove it"
                 ) from None
+            if err.errno in (errno.ENXIO, errno.EISDIR):
+                raise ConfigError(f"{where} is not a plain file; remove it") from None
             raise
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise ConfigError(f"{where} is not a plain file; remove it")
         self.file = os.fdopen(fd, "a", newline="")
         self.writer = csv.writer(self.file)
 
@@ -151,45 +184,101 @@ def _row_steps(row: list[str], fields: tuple[str, ...]) -> int | None:
         return None
 
 
-def cut_log(path: Path, fields: tuple[str, ...], steps: int) -> list[list[str]]:
-    """Keep the rows of the CSV ``path`` logged at or before ``steps`` (rewritten atomically)."""
-    if not path.is_file():
-        return []
-    with path.open(newline="") as f:
-        rows = list(csv.reader(f))
-    if rows and rows[0] != list(fields):
-        raise ConfigError(
-            f"{path} does not have the columns `swarm-env train` writes; move it aside to "
-            f"resume into {path.parent}"
-        )
-    kept = [
-        r for r in rows[1:]
-        if (t := _row_steps(r, fields)) is not None and t <= steps
-    ]  # fmt: skip
-    write_csv(path, fields, kept)
-    return kept
+class Cut(NamedTuple):
+    """What ``cut_log`` kept: the number of rows, and the last of them (None: none)."""
+
+    rows: int
+    last: list[str] | None
 
 
-def cut_logs(out: Path, steps: int) -> tuple[float, int]:
+def cut_log(path: Path, fields: tuple[str, ...], steps: int, where=None) -> Cut:
+    """Keep the rows of the CSV ``path`` logged at or before ``steps`` (rewritten atomically,
+    streamed: read a line at a time, never through a link, never waiting on a FIFO, under
+    ``MAX_LOG_BYTES``); ConfigError, one line, for a log that is not a plain file, is too large
+    or is not a CSV (``where``: its name in messages, when ``path`` is a ``Folder.via`` path)."""
+    where = Path(where) if where is not None else Path(path)
+    hint = f"move it aside to resume into {where.parent}"
+    try:
+        fd = files.open_file(path, where=str(where))
+    except FileNotFoundError:
+        return Cut(0, None)
+    except UnsafeFile as err:
+        if os.path.islink(path):  # not followed: a fresh log replaces the link
+            print(
+                f"note: {where} is a symbolic link, which swarm-env never follows; the log starts "
+                "anew from the checkpoint's step",
+                file=sys.stderr,
+            )
+            write_csv(path, fields, [])
+            return Cut(0, None)
+        raise ConfigError(f"{err}; {hint}") from None
+    kept, last = 0, None
+    with os.fdopen(fd, "rb") as raw:
+        size = os.fstat(raw.fileno()).st_size
+        if size > MAX_LOG_BYTES:
+            raise ConfigError(
+                f"{where} is {size:,} bytes, over the bound of {MAX_LOG_BYTES:,} for a training "
+                f"log; {hint}"
+            )
+        text = io.TextIOWrapper(raw, encoding="utf-8", newline="")
+        read = 0
+
+        def lines():
+            nonlocal read
+            for line in iter(lambda: text.readline(_LINE_BYTES), ""):
+                read += len(line)
+                if read > MAX_LOG_BYTES:
+                    raise ConfigError(f"{where} grew past {MAX_LOG_BYTES:,} bytes as it was read")
+                yield line
+
+        def rows(reader):
+            nonlocal kept, last
+            for row in reader:
+                t = _row_steps(row, fields)
+                if t is not None and t <= steps:
+                    kept, last = kept + 1, row
+                    yield row
+
+        reader = csv.reader(lines())
+        try:
+            header = next(reader, None)
+            if header is not None and header != list(fields):
+                raise ConfigError(
+                    f"{where} does not have the columns `swarm-env train` writes; {hint}"
+                )
+            write_csv(path, fields, rows(reader))
+        except (csv.Error, UnicodeDecodeError) as err:
+            why = " ".join(str(err).split())
+            raise ConfigError(
+                f"{where} is not a log `swarm-env train` writes (line {reader.line_num}: {why}); "
+                f"{hint}"
+            ) from None
+    return Cut(kept, last)
+
+
+def cut_logs(out: Path, steps: int, folder: Folder | None = None) -> tuple[float, int]:
     """Cut ``progress.csv`` and ``evaluations.csv`` back to ``steps``; the ``wall_s`` and
-    ``episodes`` (swarm episodes) to continue from."""
-    progress = cut_log(out / "progress.csv", PROGRESS_FIELDS, steps)
-    evals = cut_log(out / "evaluations.csv", EVAL_FIELDS, steps)
-    walls = [float(rows[-1][1]) for rows in (progress, evals) if rows]
-    episodes = int(progress[-1][4]) if progress else 0
+    ``episodes`` (swarm episodes) to continue from. ``folder``: ``out`` opened (the logs read
+    and written through it)."""
+    at = inside(folder if folder is not None else out)
+    progress = cut_log(at / "progress.csv", PROGRESS_FIELDS, steps, out / "progress.csv")
+    evals = cut_log(at / "evaluations.csv", EVAL_FIELDS, steps, out / "evaluations.csv")
+    walls = [float(cut.last[1]) for cut in (progress, evals) if cut.last]
+    episodes = int(progress.last[4]) if progress.last else 0
     return max(walls, default=0.0), episodes
 
 
 # -- the run folder -----------------------------------------------------------------------------
 
 
-def run_identity(out: Path) -> str:
-    """The run id of ``out`` (``run.json``), made and written if it has none: what every
-    signature of the run's checkpoints carries (``training.signing``)."""
+def run_identity(out: Path | Folder) -> str:
+    """The run id of ``out`` (``run.json``; a ``Folder``: read and written through it), made and
+    written if it has none: what every signature of the run's checkpoints carries
+    (``training.signing``)."""
     run_id = signing.read_run_id(out)
     if run_id is None:
         run_id = signing.new_run_id()
-        write_json(out / signing.RUN_FILE, {"run_id": run_id})
+        write_json(inside(out) / signing.RUN_FILE, {"run_id": run_id})
     return run_id
 
 
@@ -217,19 +306,37 @@ def changed_keys(saved: Any, now: dict, prefix: str = "") -> list[str]:
     return out
 
 
-def check_out(out: Path, checkpoint: Path | None) -> None:
-    """ConfigError unless ``out`` may take this run: a fresh run an empty folder, a resumed one
-    its checkpoint's own run folder or an empty one (never two runs mixed in one folder)."""
-    for folder in ("checkpoints", "tensorboard", "wandb"):  # what a run writes into
-        if (out / folder).is_symlink():
+def check_out(out: Path, checkpoint: Path | None, folder: Folder | None = None) -> None:
+    """ConfigError unless ``out`` may take this run: a fresh run an empty folder (dot-names
+    count; the lock of this run aside), a resumed one its checkpoint's own run folder or an
+    empty one (never two runs mixed in one folder); and the folders a run writes into, where
+    they are, real folders (never a link). ``folder``: ``out`` as the run opened it."""
+    own = folder is None
+    if own:
+        try:
+            folder = Folder.open(out)
+        except FileNotFoundError:
+            return  # not there yet (train makes it)
+        except (OSError, UnsafeFile) as err:
+            raise ConfigError(str(err)) from None
+    try:
+        _check_out(out, checkpoint, folder)
+    finally:
+        if own:
+            folder.close()
+
+
+def _check_out(out: Path, checkpoint: Path | None, folder: Folder) -> None:
+    for name in ("checkpoints", "tensorboard", "wandb"):  # what a run writes into
+        kind = folder.kind(name)
+        if kind == "a symbolic link":
             raise ConfigError(
-                f"{out / folder} is a symbolic link, which swarm-env never writes through; "
+                f"{out / name} is a symbolic link, which swarm-env never writes through; "
                 "remove it (a run makes its own folder)"
             )
-    try:
-        entries = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
-    except OSError:
-        return  # not there yet (train makes it) or unreadable (the first write says so)
+        if kind not in (None, "a folder"):
+            raise ConfigError(f"{out / name} is {kind}, not a folder; remove it")
+    entries = [name for name in folder.names() if name != LOCK_NAME]
     if not entries:
         return
     shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
@@ -238,7 +345,11 @@ def check_out(out: Path, checkpoint: Path | None) -> None:
             f"--out {out} is not empty (it holds {shown}): a fresh run never mixes with another; "
             f"continue the run there with --resume {out}, or choose a new --out"
         )
-    if signing.run_folder(checkpoint).resolve() != out.resolve():
+    try:
+        same = os.path.samestat(os.stat(signing.run_folder(checkpoint)), os.fstat(folder.fd))
+    except OSError:
+        same = False
+    if not same:
         raise ConfigError(
             f"--out {out} is not empty (it holds {shown}) and is not the run folder of the "
             f"checkpoint {checkpoint}: resume into {signing.run_folder(checkpoint)} or into a "

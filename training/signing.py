@@ -46,6 +46,8 @@ import stat
 import tempfile
 from pathlib import Path
 
+from swarm_env import files
+from swarm_env.files import Folder, UnsafeFile
 from swarm_env.run.results import write_private
 
 __all__ = [
@@ -143,11 +145,16 @@ def run_folder(path: str | Path) -> Path:
     return path.parent.parent if path.parent.name == "checkpoints" else path.parent
 
 
-def read_run_id(folder: str | Path) -> str | None:
-    """The run id recorded in ``folder/run.json``; None when there is none (or it is malformed)."""
+def read_run_id(folder: str | Path | Folder) -> str | None:
+    """The run id recorded in ``folder/run.json`` (a ``Folder``: read through it); None when
+    there is none, or it is malformed, over ``MAX_SIDECAR_BYTES``, or not a plain file (a link
+    is not followed, a FIFO not waited on)."""
     try:
-        with open(Path(folder) / RUN_FILE, "rb") as f:
-            data = json.loads(f.read(MAX_SIDECAR_BYTES))
+        if isinstance(folder, Folder):
+            blob = folder.read_bytes(RUN_FILE, MAX_SIDECAR_BYTES, what="a run.json")
+        else:
+            blob = files.read_bytes(Path(folder) / RUN_FILE, MAX_SIDECAR_BYTES, what="a run.json")
+        data = json.loads(blob)
     except (OSError, ValueError):
         return None
     run_id = data.get("run_id") if isinstance(data, dict) else None
@@ -179,9 +186,9 @@ def sign(
 
 
 def _read_sidecar(sig: Path) -> str:
-    fd = os.open(sig, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
-    with os.fdopen(fd, "rb") as f:
-        return f.read(MAX_SIDECAR_BYTES).decode()
+    """The signature file ``sig`` (``swarm_env.files.read_bytes``: never through a link, never
+    waiting on a FIFO, at most ``MAX_SIDECAR_BYTES``: ``UnsafeFile`` otherwise)."""
+    return files.read_bytes(sig, MAX_SIDECAR_BYTES, what="a signature").decode()
 
 
 def verify(
@@ -211,6 +218,8 @@ def verify(
         )
     try:
         fields = _read_sidecar(sig).split()
+    except UnsafeFile as err:
+        raise UntrustedCheckpoint(f"cannot check {path}: {err}; {hint}") from None
     except (OSError, UnicodeDecodeError):
         raise UntrustedCheckpoint(
             f"{path} was not signed by this user's `swarm-env train` (no {sig.name}); {hint}"

@@ -12,9 +12,12 @@ Both trackers see the same scalars, the ones that pass through the model's SB3 l
   ``eval/<column>`` for those of ``evaluations.csv`` (``policy_median``, ``random_median``,
   ``median_difference``, ``ci95_low``, ``ci95_high``).
 
-``tensorboard: true`` lets SB3 write ``DIR/tensorboard/run_1/`` (a resumed run goes on in it,
-and what it had logged past the checkpoint is hidden first, as the CSVs are cut back to it:
-``purge_tensorboard``);
+``tensorboard: true`` writes ``DIR/tensorboard/run_1/`` (a resumed run goes on in it, and what
+it had logged past the checkpoint is hidden first, as the CSVs are cut back to it:
+``purge_tensorboard``). Both folders are made and opened by ``tensorboard_run`` as
+``swarm_env.files.Folder``s (a link at either name is refused, not followed), and SB3's writer is
+given a logger on the run folder's descriptor (``tensorboard_logger``: ``Folder.via``), so a
+folder swapped for a link while the run trains receives every event and the link nothing;
 ``wandb: true`` adds a W&B output to the same logger (``wandb_output``) and logs the resolved
 config with the run (``wandb_session``: ``start_wandb`` before training, ``finish_wandb`` after
 it, marked failed when training raised).
@@ -36,7 +39,9 @@ from typing import Any
 
 __all__ = [
     "WANDB_PROJECT", "finish_wandb", "log_scalars", "purge_tensorboard", "start_wandb",
-    "tensorboard_dir", "trackers_logger", "wandb_output", "wandb_session",
+    "latest_tensorboard_run", "tensorboard_dir", "tensorboard_logger", "tensorboard_run",
+    "trackers_logger",
+    "wandb_output", "wandb_session",
 ]  # fmt: skip
 
 WANDB_PROJECT = "swarm-env"
@@ -140,45 +145,87 @@ def wandb_session(enabled: bool, config: dict[str, Any], name: str, out: Path) -
     finish_wandb(run)
 
 
-def purge_tensorboard(out: Path, steps: int) -> None:
-    """Hide from TensorBoard what the latest run folder of ``out`` (``tensorboard/run_<k>``,
-    where a resumed run goes on) holds past agent step ``steps``, the checkpoint a run resumes
-    from: the scalars its CSVs no longer hold once cut back to it. A small event file of its
-    own holds a START marker at ``steps + 1`` (torch's ``SummaryWriter(purge_step=...)``), and
-    TensorBoard's reader drops every event read before it at or past that step. Call it before
-    the resumed run opens its writer, so that the marker's file sorts before the new events'.
-    Nothing to do without the folder, or without TensorBoard."""
-    from stable_baselines3.common.utils import get_latest_run_id
+def _latest_run(folder) -> int:
+    """The greatest ``k`` of the names ``run_<k>`` in the ``tensorboard`` Folder (any kind of
+    name counts, as SB3's ``get_latest_run_id`` counts them); 0 when there is none."""
+    numbers = [int(n[4:]) for n in folder.names() if n.startswith("run_") and n[4:].isdigit()]
+    return max(numbers, default=0)
 
-    folder = Path(out) / "tensorboard"
-    latest = get_latest_run_id(str(folder), "run") if folder.is_dir() else 0
-    if latest == 0:
+
+def tensorboard_run(run, resumed: bool):
+    """``tensorboard/run_<k>`` of the run folder ``run`` (a ``swarm_env.files.Folder``), made if
+    needed and opened as a Folder, never through a link (``UnsafeFile``, a one-line
+    ValueError): ``k`` as SB3 picks it for ``tb_log_name="run"``, the next free one for a fresh
+    run, the latest (1 when there is none) for a resumed one."""
+    with run.sub("tensorboard", create=True) as board:
+        latest = _latest_run(board)
+        number = max(latest, 1) if resumed else latest + 1
+        return board.sub(f"run_{number}", create=True)
+
+
+def latest_tensorboard_run(run):
+    """The latest ``tensorboard/run_<k>`` already in the run folder ``run`` (a Folder), opened
+    as a Folder (a link refused, ``UnsafeFile``); None when there is none: what a resumed run
+    purges (``purge_tensorboard``), whether or not it logs to TensorBoard itself."""
+    if run.lstat("tensorboard") is None:
+        return None
+    with run.sub("tensorboard") as board:  # a link or a file: refused, never followed
+        latest = _latest_run(board)
+        return board.sub(f"run_{latest}") if latest else None
+
+
+def tensorboard_logger(folder):
+    """An SB3 logger writing TensorBoard events (SB3's ``configure(..., ["tensorboard"])``, the
+    outputs SB3 gives itself at ``verbose=0``) into the Folder ``folder`` through its descriptor
+    (``Folder.via``); the folder is kept open with the logger."""
+    from stable_baselines3.common.logger import configure
+
+    logger = configure(folder.via, ["tensorboard"])
+    logger.swarm_env_folder = folder  # the descriptor the writer's path goes through
+    return logger
+
+
+def purge_tensorboard(folder, steps: int) -> None:
+    """Hide from TensorBoard what the run folder ``folder`` (``tensorboard/run_<k>`` opened by
+    ``tensorboard_run``, where a resumed run goes on; None: nothing to do) holds past agent step
+    ``steps``, the checkpoint a run resumes from: the scalars its CSVs no longer hold once cut
+    back to it. A small event file of its own holds a START marker at ``steps + 1`` (torch's
+    ``SummaryWriter(purge_step=...)``), and TensorBoard's reader drops every event read before
+    it at or past that step. Call it before the resumed run opens its writer, so that the
+    marker's file sorts before the new events'. Nothing to do in a folder without events, or
+    without TensorBoard."""
+    if folder is None or not folder.names():
         return
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
         return
-    SummaryWriter(log_dir=str(folder / f"run_{latest}"), purge_step=steps + 1).close()
+    SummaryWriter(log_dir=folder.via, purge_step=steps + 1).close()
 
 
-def trackers_logger(tensorboard: bool, wandb_run, out: Path, resumed: bool):
+def trackers_logger(tensorboard: bool, wandb_run, out: Path, resumed: bool, board=None):
     """An SB3 logger writing to the trackers of a run into ``out``, for a backend without an
     SB3 model of its own; None when there is no tracker (``tensorboard`` off or not installed,
-    no ``wandb_run``). TensorBoard's folder is ``out/tensorboard/run_<k>``, as SB3 picks it for
-    ``tb_log_name="run"``: the next free ``k`` for a fresh run, the latest (1 when there is none)
-    for a resumed one."""
+    no ``wandb_run``). TensorBoard's folder is ``board`` (``tensorboard_run`` of the run folder,
+    opened by the caller) or else ``out/tensorboard/run_<k>`` opened here the same way: the
+    next free ``k`` for a fresh run, the latest (1 when there is none) for a resumed one."""
     from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
-    from stable_baselines3.common.utils import get_latest_run_id
+
+    from swarm_env.files import Folder
 
     outputs = []
-    folder = tensorboard_dir(tensorboard, out)
-    if folder is not None:
-        latest = get_latest_run_id(folder, "run")
-        run = max(latest, 1) if resumed else latest + 1
-        outputs.append(TensorBoardOutputFormat(os.path.join(folder, f"run_{run}")))
+    if board is None and tensorboard_dir(tensorboard, out) is not None:
+        with Folder.open(out) as run:
+            board = tensorboard_run(run, resumed)
+    if board is not None:
+        outputs.append(TensorBoardOutputFormat(board.via))
     if wandb_run is not None:
         outputs.append(wandb_output(wandb_run))
-    return Logger(folder=None, output_formats=outputs) if outputs else None
+    if not outputs:
+        return None
+    logger = Logger(folder=None, output_formats=outputs)
+    logger.swarm_env_folder = board  # the descriptor the writer's path goes through
+    return logger
 
 
 def wandb_output(run):

@@ -40,7 +40,8 @@
 ``learning_curve.png``      training episodes' final diameter and the evaluations against steps
 ``tensorboard/``            with ``tensorboard: true``: SB3's scalars and the CSVs' columns
                             (``progress/*``, ``eval/*`` at their rows' steps) in ``run_1/``
-                            (``training.tracking``); ``tensorboard --logdir DIR/tensorboard``
+                            (``training.tracking``: both folders opened once, never through a
+                            link); ``tensorboard --logdir DIR/tensorboard``
 ``wandb/``                  with ``wandb: true``: the W&B run of the same scalars and the
                             config (unless ``WANDB_DIR`` is set; ``WANDB_MODE=offline``: on
                             disk only, ``wandb sync`` uploads it later)
@@ -59,11 +60,21 @@ atomically) and go on from there, ``wall_s`` and ``episodes`` continuing from th
 kept, so their step columns are those of an uninterrupted run. The swarms' states are not in a
 checkpoint: a resumed run starts fresh episodes, so it is not bit-identical to an uninterrupted
 one. A run from scratch is: same config and seed, same model (``tests/test_training.py``).
+
+The run folder is opened once, when it is locked (``swarm_env.run.results.out_folder``: its own
+name must not be a symbolic link), and so is ``checkpoints/`` (when it is there, or on the first
+checkpoint): every file, checkpoint and signature is written relative to those descriptors
+(``Folder.via`` paths), so a folder swapped for a link while the run trains receives nothing. A
+link, a FIFO or a device at any name the run reads (``run.json``, ``*.sig``, the CSVs,
+``checkpoints/*.zip``) is refused in one line or, where the run writes the name anew, replaced;
+nothing is ever waited on or followed.
 """
 
 from __future__ import annotations
 
+import fnmatch
 import platform
+import stat
 import sys
 import time
 from pathlib import Path
@@ -71,9 +82,11 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env.files import Folder, UnsafeFile, describe
 from swarm_env.run.results import (
     OutputError,
     _culprit,
+    out_folder,
     prepare_out_dir,
     release_out_dir,
     write_json,
@@ -101,6 +114,7 @@ from training.run_logs import (
     check_same_training,
     cut_log,
     cut_logs,
+    inside,
     run_identity,
     write_eval_rows,
     write_progress_row,
@@ -187,7 +201,6 @@ def _atomic_save(model, path: Path, key: bytes | None, run_id: str) -> Path:
     and a new checkpoint's signature is in place before the checkpoint."""
     import io
 
-    path.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
     model.save(buffer)
     data = buffer.getvalue()
@@ -204,14 +217,34 @@ def _atomic_save(model, path: Path, key: bytes | None, run_id: str) -> Path:
 _PARTIALS = (".*.partial", ".*.partial.zip", ".*.sig.partial")
 
 
-def _remove_partials(out: Path) -> None:
-    """Remove the hidden partial files a killed run left (a link among them: the link only)."""
-    for folder in (out, out / "checkpoints"):
-        if folder.is_dir() and not folder.is_symlink():
-            for pattern in _PARTIALS:
-                for leftover in folder.glob(pattern):
-                    if leftover.is_symlink() or leftover.is_file():
-                        leftover.unlink(missing_ok=True)
+def _remove_partials(run: Folder, checkpoints: Folder | None) -> None:
+    """Remove the hidden partial files a killed run left in the run folder and its checkpoints
+    (a link among them: the link only)."""
+    for folder in (run, checkpoints):
+        for name in folder.names() if folder is not None else ():
+            if any(fnmatch.fnmatchcase(name, pattern) for pattern in _PARTIALS):
+                if folder.kind(name) in ("a plain file", "a symbolic link"):
+                    folder.unlink(name)
+
+
+class _Checkpoints:
+    """The run's ``checkpoints/`` folder: opened once, when the run starts if it is there,
+    else made on the first checkpoint, never through a link (``UnsafeFile``); ``path(name)``
+    is where to write ``name`` in it, through its descriptor."""
+
+    def __init__(self, run: Folder):
+        self.run = run
+        there = run.lstat("checkpoints") is not None
+        self.folder = run.sub("checkpoints") if there else None
+
+    def path(self, name: str) -> Path:
+        if self.folder is None:
+            self.folder = self.run.sub("checkpoints", create=True)
+        return inside(self.folder) / name
+
+    def close(self) -> None:
+        if self.folder is not None:
+            self.folder.close()
 
 
 def _signing_key() -> bytes | None:
@@ -229,26 +262,47 @@ def _signing_key() -> bytes | None:
         return None
 
 
+def _not_a_checkpoint(where: Path, mode: int) -> ValueError:
+    kind = describe(mode)
+    why = "which swarm-env never follows" if kind == "a symbolic link" else "not a plain file"
+    return ValueError(
+        f"{where} is {kind}, {why}: no checkpoint swarm-env writes is one; remove it to resume"
+    )
+
+
 def find_checkpoint(spec: str | Path) -> Path:
     """A checkpoint zip; for a training folder, its newest ``checkpoints/*.zip``, or its
     ``model.zip`` when that has at least as many agent steps (or there is no checkpoint).
-    ValueError when there is neither."""
+    ValueError when there is neither, and (one line) when the folder, ``checkpoints/`` or a zip
+    in it is a symbolic link (dangling or not), a FIFO or a device: none is followed."""
     path = Path(spec)
     if path.is_dir():
-        found = sorted(
-            (p for p in (path / "checkpoints").glob("*.zip") if not p.name.startswith(".")),
-            key=lambda p: (_timesteps_of(p), p.stat().st_mtime),
-        )
-        final = path / "model.zip"
-        if final.is_file():
+        with Folder.open(path) as run:  # UnsafeFile (a ValueError) for a link
+            found: list[tuple[int, float, str]] = []
+            if run.lstat("checkpoints") is not None:
+                with run.sub("checkpoints") as checkpoints:
+                    for name in checkpoints.names():
+                        info = checkpoints.lstat(name)
+                        if name.startswith(".") or not name.endswith(".zip") or info is None:
+                            continue
+                        if not stat.S_ISREG(info.st_mode):
+                            raise _not_a_checkpoint(path / "checkpoints" / name, info.st_mode)
+                        found.append((_timesteps_of(Path(name)), info.st_mtime, name))
+            found.sort()
+            final = path / "model.zip"
+            info = run.lstat("model.zip")
+            if info is not None and not stat.S_ISREG(info.st_mode):
+                raise _not_a_checkpoint(final, info.st_mode)
+        newest = path / "checkpoints" / found[-1][2] if found else None
+        if info is not None:
             steps = read_data(final).get("num_timesteps")  # ValueError if unreadable
-            if not found or (isinstance(steps, int) and steps >= _timesteps_of(found[-1])):
+            if not found or (isinstance(steps, int) and steps >= found[-1][0]):
                 return final
-        if not found:
+        if newest is None:
             raise ValueError(
                 f"no checkpoint to resume from in {path / 'checkpoints'} and no {final}"
             )
-        return found[-1]
+        return newest
     if not path.is_file():
         raise ValueError(f"no checkpoint at {path}")
     return path
@@ -286,8 +340,8 @@ def _timesteps_of(path: Path) -> int:
 
 
 def _monitor_callback(
-    cfg, out: Path, evaluator, append: bool, progress: bool, start_wall: float, key, run_id,
-    episodes=0, wandb_run=None,
+    cfg, out: Path, run: Folder, checkpoints: _Checkpoints, evaluator, append: bool,
+    progress: bool, start_wall: float, key, run_id, episodes=0, wandb_run=None,
 ):  # fmt: skip
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm.auto import tqdm
@@ -308,8 +362,11 @@ def _monitor_callback(
             self.ended_returns: list[float] = []
             self.ended_diameters: list[float] = []
             self.episodes = episodes  # swarm episodes (a resumed run goes on)
-            self.progress = CsvLog(out / "progress.csv", PROGRESS_FIELDS, append)
-            self.evals = CsvLog(out / "evaluations.csv", EVAL_FIELDS, append)
+            at = inside(run)
+            self.progress = CsvLog(at / "progress.csv", PROGRESS_FIELDS, append,
+                                   out / "progress.csv")  # fmt: skip
+            self.evals = CsvLog(at / "evaluations.csv", EVAL_FIELDS, append,
+                                out / "evaluations.csv")  # fmt: skip
             t = self.num_timesteps
             self.next_log = (t // cfg.log_every + 1) * cfg.log_every
             every = cfg.checkpoint_every
@@ -361,7 +418,7 @@ def _monitor_callback(
             t = self.num_timesteps
             self.rollout_start, self.collecting = t, True
             if self.checkpoint_due:
-                _atomic_save(self.model, out / "checkpoints" / f"step_{t:010d}.zip", key, run_id)
+                _atomic_save(self.model, checkpoints.path(f"step_{t:010d}.zip"), key, run_id)
                 self.checkpoint_due = False
 
         def _on_rollout_end(self) -> None:
@@ -397,8 +454,9 @@ def _monitor_callback(
                 # An evaluation at this step ran before the last update (total_timesteps a
                 # multiple of eval_every): the final model's rows replace it, one row a step.
                 self.evals.close()
-                cut_log(out / "evaluations.csv", EVAL_FIELDS, t - 1)
-                self.evals = CsvLog(out / "evaluations.csv", EVAL_FIELDS, append=True)
+                at, shown = inside(run) / "evaluations.csv", out / "evaluations.csv"
+                cut_log(at, EVAL_FIELDS, t - 1, shown)
+                self.evals = CsvLog(at, EVAL_FIELDS, True, shown)
             write_eval_rows(self.evals, self.logger, t, start_wall, result)
             self.last_eval = t
             self.paused += time.perf_counter() - start
@@ -576,43 +634,77 @@ def train(
         prepare_out_dir(out)  # locked (again, under the CLI) until this run ends
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    checkpoints = None
     try:
-        check_out(out, None if resumed is None else resumed[0])
+        run = out_folder(out)  # opened once, when locked: every name below goes through it
+        check_out(out, None if resumed is None else resumed[0], run)
+        checkpoints = _Checkpoints(run)  # UnsafeFile (a ValueError) for a link
         key = _signing_key()
-        _remove_partials(out)
-        fresh = resumed is None and not (out / signing.RUN_FILE).exists()
-        run_id = run_identity(out)
+        _remove_partials(run, checkpoints.folder)
+        fresh = resumed is None and run.lstat(signing.RUN_FILE) is None
+        run_id = run_identity(run)
         torch.set_num_threads(cfg.torch_threads)
-        write_text(out / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
+        write_text(inside(run) / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
         try:
-            with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as run:
-                return _train(cfg, out, setting, meta, resumed, (key, run_id), progress,
-                              command, run)  # fmt: skip
+            with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wb:
+                return _train(cfg, (out, run, checkpoints), setting, meta, resumed,
+                              (key, run_id), progress, command, wb)  # fmt: skip
         except ConfigError:  # refused before any step (the model or init): the folder stays free
             if fresh:
                 for name in (signing.RUN_FILE, "config.yaml"):
-                    (out / name).unlink(missing_ok=True)
+                    run.unlink(name)
             raise
+    except UnsafeFile as err:  # a link or a FIFO where the run writes: one line
+        raise ConfigError(str(err)) from None
     except OSError as err:  # a full disk, a folder made read-only: one line, no traceback
         raise OutputError(
             f"cannot write {_culprit(err)} in {out}: {err.strerror or err}; what the run wrote "
             f"so far is there (resume with --resume {out})"
         ) from None
     finally:
+        if checkpoints is not None:
+            checkpoints.close()
         release_out_dir(out)
 
 
-def _train(cfg, out, setting, meta, resumed, signer, progress, command, wandb_run) -> dict:
-    """``train`` from the environment on, with the W&B run (or None) started."""
+def _train(cfg, where, setting, meta, resumed, signer, progress, command, wandb_run) -> dict:
+    """``train`` from the environment on, with the W&B run (or None) started; ``where``: the
+    run folder's path, its ``Folder`` and its ``_Checkpoints``."""
+    out, run, checkpoints = where
     key, run_id = signer
     checkpoint = None if resumed is None else resumed[0]
     venv = make_training_env(cfg)
     wall, episodes = 0.0, 0
-    model = _make_model(cfg, venv, meta, resumed, tracking.tensorboard_dir(cfg.tensorboard, out))
+    board_path = tracking.tensorboard_dir(cfg.tensorboard, out)  # SB3's tensorboard_log, as before
+    model = _make_model(cfg, venv, meta, resumed, board_path)
     done = model.num_timesteps
+    remaining = max(cfg.total_timesteps - done, 0)
+    # tensorboard/run_<k>, opened once (a link there refused): the one a resume purges, and the
+    # one SB3 writes into, through its descriptor
+    board = tracking.latest_tensorboard_run(run) if checkpoint is not None else None
+    if board_path is not None and remaining and board is None:
+        board = tracking.tensorboard_run(run, resumed=checkpoint is not None)
+    try:
+        logs = board if board_path is not None and remaining else None  # SB3's events go here
+        state = (checkpoint, model, venv, board, logs, done, remaining)
+        return _learn(cfg, where, setting, meta, state, (key, run_id), progress, command,
+                      wandb_run, (wall, episodes))  # fmt: skip
+    finally:
+        if board is not None:
+            board.close()
+
+
+def _learn(cfg, where, setting, meta, state, signer, progress, command, wandb_run, clock):
+    """``_train`` once the model is made and the TensorBoard folder (or None) is open."""
+    out, run, checkpoints = where
+    checkpoint, model, venv, board, logs, done, remaining = state
+    key, run_id = signer
+    wall, episodes = clock
     if checkpoint is not None:
-        wall, episodes = cut_logs(out, done)
-        tracking.purge_tensorboard(out, done)  # before learn() opens SB3's writer
+        wall, episodes = cut_logs(out, done, run)
+        tracking.purge_tensorboard(board, done)  # before learn() opens SB3's writer
+    if logs is not None:
+        model.set_logger(tracking.tensorboard_logger(logs))
     meta["actor"] = describe_actor(model)
     setattr(model, META_KEY, meta)
     evaluator = Evaluator(cfg, meta)
@@ -620,14 +712,13 @@ def _train(cfg, out, setting, meta, resumed, signer, progress, command, wandb_ru
     if cfg.imitate and checkpoint is None:  # a resumed model has imitated already
         from training.imitation import imitate
 
-        imitation = imitate(model, venv, cfg, out, progress)
+        imitation = imitate(model, venv, cfg, inside(run), progress)
     start = time.perf_counter()
     # The CSVs' clock: a resumed run goes on from the last row it kept.
     monitor = _monitor_callback(
-        cfg, out, evaluator, checkpoint is not None, progress, start - wall, key, run_id,
-        episodes, wandb_run,
+        cfg, out, run, checkpoints, evaluator, checkpoint is not None, progress, start - wall,
+        key, run_id, episodes, wandb_run,
     )  # fmt: skip
-    remaining = max(cfg.total_timesteps - done, 0)
     from baselines.evaluate import COMPARED
 
     train_seconds = None
@@ -642,44 +733,45 @@ def _train(cfg, out, setting, meta, resumed, signer, progress, command, wandb_ru
         if learned and model.num_timesteps > monitor.last[0]:  # the final row
             monitor.log_row()
         # The model before its final evaluation: an evaluation that fails leaves it saved.
-        _atomic_save(model, out / "model.zip", key, run_id)
+        _atomic_save(model, inside(run) / "model.zip", key, run_id)
         if learned:
             final = monitor.evaluate_now(COMPARED, final=True)
         else:  # nothing left to learn
             final = evaluator(ModelPolicy.from_model(model, meta, label="model"), COMPARED)
-            _final_rows_if_missing(out, done, start - wall, final)
+            _final_rows_if_missing(out, run, done, start - wall, final)
     except KeyboardInterrupt:
         monitor.close()  # ends the progress bar's line first
         if hasattr(monitor, "collecting"):
             model.num_timesteps = monitor.resume_point()  # the collected part is discarded
         steps = model.num_timesteps
-        _atomic_save(model, out / "checkpoints" / f"interrupted_{steps:010d}.zip", key, run_id)
+        _atomic_save(model, checkpoints.path(f"interrupted_{steps:010d}.zip"), key, run_id)
         raise
     finally:
         if remaining and hasattr(model, "_logger"):  # `learn` configured it: close its files
             model.logger.close()
     monitor.close()
     evaluation = {k: v for k, v in final.items() if k not in ("per_run", "series")}
-    write_json(out / "evaluation.json", evaluation)
+    write_json(inside(run) / "evaluation.json", evaluation)
     summary = _summary(cfg, setting, model, venv, done, train_seconds, checkpoint, command, final)
     if imitation is not None:
         summary["imitation"] = imitation
-    write_json(out / "train.json", summary)
+    write_json(inside(run) / "train.json", summary)
     from training.figures import plot_learning_curve
 
-    plot_learning_curve(out)
+    plot_learning_curve(out, inside(run) / "learning_curve.png")
     venv.close()
     return summary
 
 
-def _final_rows_if_missing(out: Path, steps: int, start_wall: float, final: dict) -> None:
+def _final_rows_if_missing(out: Path, run: Folder, steps: int, start_wall: float, final: dict):
     """The final evaluation's rows, for a resume with nothing left to learn whose
     ``evaluations.csv`` has none at ``steps`` (a run stopped between saving ``model.zip`` and
     writing them); nothing when they are there (a finished run evaluated again)."""
-    rows = cut_log(out / "evaluations.csv", EVAL_FIELDS, steps)
-    if rows and rows[-1][0] == str(steps):
+    at, shown = inside(run) / "evaluations.csv", out / "evaluations.csv"
+    cut = cut_log(at, EVAL_FIELDS, steps, shown)
+    if cut.last and cut.last[0] == str(steps):
         return
-    log = CsvLog(out / "evaluations.csv", EVAL_FIELDS, append=True)
+    log = CsvLog(at, EVAL_FIELDS, True, shown)
     try:
         write_eval_rows(log, None, steps, start_wall, final)
     finally:
