@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+from baselines.plot_defaults import matplotlib_defaults
 from baselines.study import PAPER_SEED, StudyConfig, run_topology_study, stats
 from swarm_env.sim.dynamics import SEQUENTIAL, Dynamics
 
@@ -101,6 +102,7 @@ def summary(result: dict) -> str:
     )
 
 
+@matplotlib_defaults()
 def plot(result: dict, path):
     """Final diameter and rounds to 95 % of it against the share of agents moving."""
     import matplotlib

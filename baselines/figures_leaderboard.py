@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from baselines.plot_defaults import matplotlib_defaults  # noqa: E402
 from swarm_env.run.results import write_png  # noqa: E402
 
 LINEAR_BELOW = 0.01
@@ -48,6 +49,7 @@ def _styles(policies: list[dict]) -> dict[str, dict]:
     return out
 
 
+@matplotlib_defaults()
 def plot_leaderboard(result: dict, path) -> Path:
     """A row per group: left the median paired difference to ``random`` with its 95%
     interval, right the gap closed with its interval; x is N (log scale), one line per policy,

@@ -14,6 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from baselines.plot_defaults import matplotlib_defaults  # noqa: E402
 from swarm_env.run.results import write_png  # noqa: E402
 
 COLORS = {
@@ -69,6 +70,7 @@ def _final_diameter_axes(ax, result: dict, title: str, log: bool = False) -> Non
     ax.grid(axis="y", which="both", alpha=0.3)
 
 
+@matplotlib_defaults()
 def plot_final_diameter(result: dict, path) -> Path:
     """Final normalised diameter per group: violins with box plots (medians, IQR, 5-95%)."""
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
@@ -78,6 +80,7 @@ def plot_final_diameter(result: dict, path) -> Path:
     return _save(fig, path)
 
 
+@matplotlib_defaults()
 def plot_final_diameter_sizes(results: list[dict], path) -> Path:
     """Final diameter per group, one panel per swarm size (the size sensitivity study); log
     scale, since paths at N = 50 reach tens of V while complete graphs stay at 1."""
@@ -87,6 +90,7 @@ def plot_final_diameter_sizes(results: list[dict], path) -> Path:
     return _save(fig, path)
 
 
+@matplotlib_defaults()
 def plot_density_scatter(result: dict, path) -> Path:
     """Initial edge density against final diameter and against tree stretch (random classes)."""
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4.2))
@@ -110,6 +114,7 @@ def plot_density_scatter(result: dict, path) -> Path:
     return _save(fig, path)
 
 
+@matplotlib_defaults()
 def plot_diameter_over_time(result: dict, path) -> Path:
     """Median normalised diameter over rounds per group, with IQR and 5-95% bands."""
     fig, ax = plt.subplots(figsize=(7, 4.2))

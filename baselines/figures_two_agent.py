@@ -17,6 +17,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from baselines.plot_defaults import matplotlib_defaults
 from swarm_env.run.results import write_png
 
 __all__ = ["plot_drift", "plot_hitting_times", "plot_occupancy"]
@@ -30,6 +31,7 @@ def _save(fig: Figure, path: str | os.PathLike) -> Path:
     return write_png(path, fig)
 
 
+@matplotlib_defaults()
 def plot_drift(result: Mapping[str, Any], path: str | os.PathLike) -> Path:
     """The drift lemma: Monte Carlo one-step gain ``E[D_1^2 - d^2]`` against ``(V - d)^2 / 2``.
 
@@ -67,6 +69,7 @@ def plot_drift(result: Mapping[str, Any], path: str | os.PathLike) -> Path:
     return _save(fig, path)
 
 
+@matplotlib_defaults()
 def plot_occupancy(result: Mapping[str, Any], path: str | os.PathLike) -> Path:
     """Occupancy ``P(D_t >= b)`` against cumulative entry ``P(tau <= t)`` over the rounds.
 
@@ -108,6 +111,7 @@ def plot_occupancy(result: Mapping[str, Any], path: str | os.PathLike) -> Path:
     return _save(fig, path)
 
 
+@matplotlib_defaults()
 def plot_hitting_times(
     result: Mapping[str, Any], path: str | os.PathLike, bellman_h0: float | None = None
 ) -> Path:

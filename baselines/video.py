@@ -11,8 +11,8 @@ depends on); the environment's picture itself is left untouched below the strip.
   until every episode has ended (at most ``rounds + 1``); an episode that ended early (an
   absorbing configuration) keeps its last picture, marked "ended".
 - ``write_video(path, frames, fps)``: ``.gif`` with Pillow; ``.mp4`` with an ffmpeg encoder,
-  imageio-ffmpeg's (``pip install imageio-ffmpeg``, the ``video`` extra) or the ``ffmpeg`` that
-  matplotlib's writer uses (``rcParams["animation.ffmpeg_path"]``, on ``PATH``). Written
+  imageio-ffmpeg's (``pip install imageio-ffmpeg``, the ``video`` extra), else an ``ffmpeg`` on
+  ``PATH`` (``mp4_encoder``; no rc file has a say, and no matplotlib is used). Written
   atomically: the file appears whole or not at all.
 
 Policies run through ``baselines.policies.act_in_env``, each with its own generator seeded with
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.policies import Policy, _check_env, act_in_env, load_policy
+from baselines.policies import Policy, _check_env, act_in_env, load_policy, names_a_path
 from swarm_env.sim.dynamics import IDEAL, Dynamics
 
 __all__ = [
@@ -71,22 +71,27 @@ def video_format(path: str | os.PathLike) -> str:
 
 
 def mp4_encoder() -> str | None:
-    """The ffmpeg executable an MP4 is encoded with, or None: imageio-ffmpeg's own binary if
-    that package is installed, else the ``ffmpeg`` matplotlib's writer would run, if found."""
+    """The ffmpeg executable an MP4 is encoded with, or None: imageio-ffmpeg's binary (the
+    ``video`` extra; ``imageio_ffmpeg.get_ffmpeg_exe()``, which honours ``IMAGEIO_FFMPEG_EXE``),
+    else an ``ffmpeg`` in a folder of ``PATH``. Chosen here and nowhere else: no rc file is read
+    (a ``matplotlibrc`` in the working folder, whose ``animation.ffmpeg_path`` matplotlib's
+    writer would run, has no say), and a relative entry of ``PATH`` (``.``, or an empty one,
+    both meaning the working folder) is skipped."""
     try:
         import imageio_ffmpeg
 
-        return imageio_ffmpeg.get_ffmpeg_exe()
+        exe = imageio_ffmpeg.get_ffmpeg_exe()
     except (ImportError, RuntimeError):
-        pass
-    from matplotlib import rcParams
-
-    return shutil.which(rcParams["animation.ffmpeg_path"])
+        exe = "ffmpeg"
+    if os.sep in exe:  # imageio-ffmpeg's own binary, or the user's IMAGEIO_FFMPEG_EXE
+        return exe
+    folders = os.environ.get("PATH", os.defpath).split(os.pathsep)
+    return shutil.which(exe, path=os.pathsep.join(d for d in folders if os.path.isabs(d)))
 
 
 def _label(spec: str, policy: Policy) -> str:
     """The name drawn on a panel: the baseline's name, or ``folder/model.zip`` for a file."""
-    if spec.endswith(".zip") or "/" in spec:
+    if names_a_path(spec):
         path = Path(spec)
         return f"{path.parent.name}/{path.name}" if path.parent.name else path.name
     return policy.describe()

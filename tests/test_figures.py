@@ -48,3 +48,43 @@ def test_the_factories_show_the_environments_arguments():
         assert list(params) == env_params and "n_agents" in params
     assert inspect.signature(swarm_env.parallel_env).return_annotation is RangeOnlyDispersion
     assert swarm_env.parallel_env(n_agents=8).options.n_agents == 8  # the call is unchanged
+
+
+def test_a_matplotlibrc_in_the_working_folder_changes_no_figure(tmp_path):
+    # issue 32, M4: matplotlib reads ./matplotlibrc when imported; every figure is drawn on its
+    # built-in defaults, so the file sets no colour, runs no LaTeX and imports no backend.
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "matplotlibrc").write_text(
+        "figure.facecolor: red\nsavefig.facecolor: red\naxes.facecolor: red\n"
+        "text.usetex: True\nbackend: module://evil_backend\n"
+    )
+    (tmp_path / "evil_backend.py").write_text("open('marker', 'w').write('imported')\n")
+    (tmp_path / "run").mkdir()
+    code = (
+        "import numpy as np; from PIL import Image; "
+        "from training.figures import plot_learning_curve; "
+        "print(*np.asarray(Image.open(plot_learning_curve('run')).convert('RGB'))[0, 0])"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("MATPLOTLIBRC", None)
+    done = subprocess.run([sys.executable, "-W", "ignore", "-c", code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["255", "255", "255"]  # white, matplotlib's default
+    assert not (tmp_path / "marker").exists()
+
+
+def test_matplotlib_defaults_restores_the_callers_settings():
+    import matplotlib
+
+    from baselines.plot_defaults import matplotlib_defaults
+
+    with matplotlib.rc_context({"figure.facecolor": "red", "lines.linewidth": 9.0}):
+        with matplotlib_defaults():
+            assert matplotlib.rcParams["figure.facecolor"] == "white"
+            assert matplotlib.rcParams["lines.linewidth"] == 1.5
+        assert matplotlib.rcParams["figure.facecolor"] == "red"
+        assert matplotlib.rcParams["lines.linewidth"] == 9.0

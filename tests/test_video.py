@@ -1,5 +1,10 @@
 """Episode videos (``baselines.video``, ``swarm-env render``): the env's frames, GIF/MP4, errors."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -10,6 +15,7 @@ from baselines.policies import act_in_env, make_policy
 from swarm_env.run.cli import main
 
 MODEL = "training/models/sparse-n10/model.zip"
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def reference_env(size, seed, **options):
@@ -73,8 +79,6 @@ def test_gif_has_every_frame_at_the_requested_size_and_rate(tmp_path):
 
 
 def test_mp4_when_an_encoder_is_installed(tmp_path):
-    import subprocess
-
     encoder = video.mp4_encoder()
     if encoder is None:
         pytest.skip("no ffmpeg encoder (pip install imageio-ffmpeg)")
@@ -182,3 +186,83 @@ def test_the_model_flags_reach_the_rendered_episodes(tmp_path, capsys):
     assert main(["render", "--policy", "random", "--noise-margin", "2", "--out",
                  str(tmp_path / "x.gif")]) == 2  # fmt: skip
     assert "noise_margin has no effect with range_noise=0" in capsys.readouterr().err
+
+
+EVIL_RC = """\
+animation.ffmpeg_path: ./evil
+animation.convert_path: ./evil
+animation.writer: ffmpeg_file
+backend: module://evil_backend
+savefig.directory: ./elsewhere
+"""
+
+
+def _plant_rc_folder(folder):
+    """A working folder as an attacker leaves it: a matplotlibrc that names programs of its own,
+    and each of them (and an ``ffmpeg``, for a PATH with ``.`` in it) writing a marker."""
+    (folder / "matplotlibrc").write_text(EVIL_RC)
+    for name in ("evil", "ffmpeg"):
+        (folder / name).write_text("#!/bin/sh\necho ran > marker\nexit 1\n")
+        os.chmod(folder / name, 0o755)
+    (folder / "evil_backend.py").write_text("open('marker', 'w').write('imported')\n")
+
+
+def _render_in(folder, *, imageio_ffmpeg: bool):
+    """``swarm-env render --out x.mp4`` run from ``folder`` in a fresh interpreter, with
+    imageio-ffmpeg importable or not, and the working folder (``.`` and an empty entry) on PATH."""
+    block = "" if imageio_ffmpeg else "sys.modules['imageio_ffmpeg'] = None; "
+    code = (
+        f"import sys; {block}from swarm_env.run.cli import main; "
+        "sys.exit(main(['render', '--policy', 'random', '--rounds', '2', '--size', '64', "
+        "'--out', 'x.mp4', '--no-progress']))"
+    )
+    empty = folder / "no-programs"
+    empty.mkdir(exist_ok=True)
+    path = os.pathsep.join([".", "", str(empty)])
+    if imageio_ffmpeg:
+        path = os.pathsep.join([".", "", os.environ.get("PATH", os.defpath)])
+    env = {**os.environ, "PATH": path, "PYTHONPATH": str(ROOT)}
+    env.pop("IMAGEIO_FFMPEG_EXE", None)
+    env.pop("MATPLOTLIBRC", None)
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=folder, env=env, capture_output=True, text=True,
+        timeout=300,
+    )  # fmt: skip
+
+
+def test_a_matplotlibrc_in_the_working_folder_runs_nothing_without_imageio_ffmpeg(tmp_path):
+    # issue 32, M4: `animation.ffmpeg_path: ./evil` ran ./evil where imageio-ffmpeg is absent.
+    _plant_rc_folder(tmp_path)
+    done = _render_in(tmp_path, imageio_ffmpeg=False)
+    assert not (tmp_path / "marker").exists(), done.stderr
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
+    assert "pip install imageio-ffmpeg" in done.stderr
+    assert not (tmp_path / "x.mp4").exists()
+
+
+def test_a_matplotlibrc_in_the_working_folder_runs_nothing_with_imageio_ffmpeg(tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    _plant_rc_folder(tmp_path)
+    done = _render_in(tmp_path, imageio_ffmpeg=True)
+    assert not (tmp_path / "marker").exists(), done.stderr
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "x.mp4").read_bytes()[4:8] == b"ftyp"
+
+
+def test_the_encoder_is_never_found_in_the_working_folder(tmp_path, monkeypatch):
+    import builtins
+
+    _plant_rc_folder(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    real_import = builtins.__import__
+
+    def no_imageio(name, *args, **kwargs):
+        if name == "imageio_ffmpeg":
+            raise ImportError(name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_imageio)
+    monkeypatch.setenv("PATH", f".::{tmp_path / 'nothing'}")
+    assert video.mp4_encoder() is None  # ./ffmpeg is there, on a relative PATH entry only
+    monkeypatch.setenv("PATH", str(tmp_path))  # a folder named by its absolute path: the user's
+    assert video.mp4_encoder() == str(tmp_path / "ffmpeg")

@@ -6,18 +6,37 @@ import csv
 import json
 from pathlib import Path
 
+from baselines.plot_defaults import matplotlib_defaults
 from swarm_env.run.results import write_png
 
 __all__ = ["plot_learning_curve"]
 
 
+_MAX_LOG_BYTES = 64 * 2**20  # training.run_logs.MAX_LOG_BYTES
+
+
 def _rows(path: Path) -> list[dict]:
-    if not path.is_file():
+    """The rows of the log ``path``; none when it is not a plain file (a link is not followed,
+    a FIFO not waited on: ``swarm_env.files``). ValueError (one line) for one over the bound or
+    that is not a CSV."""
+    import os
+    import stat
+
+    from swarm_env import files
+
+    try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):
+            return []
+        text = files.read_bytes(path, _MAX_LOG_BYTES, what="a training log").decode()
+    except FileNotFoundError:
         return []
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
+    try:
+        return list(csv.DictReader(text.splitlines()))
+    except csv.Error as err:
+        raise ValueError(f"{path} is not a CSV swarm-env writes: {err}") from None
 
 
+@matplotlib_defaults()
 def plot_learning_curve(run: str | Path, out: str | Path | None = None) -> Path:
     """``run/learning_curve.png`` (or ``out``): the mean final diameter of the training episodes
     and each evaluation's median (policy and ``random``) against agent steps, with the final
@@ -56,8 +75,11 @@ def plot_learning_curve(run: str | Path, out: str | Path | None = None) -> Path:
         )  # fmt: skip
         ax.axhline(float(evals[-1]["random_median"]), color="C3", ls="--", label="random")
     evaluation = run / "evaluation.json"
-    if evaluation.is_file():
-        table = json.loads(evaluation.read_text())["comparison"].get("policies", {})
+    if evaluation.is_file() and not evaluation.is_symlink():
+        from swarm_env import files
+
+        blob = files.read_bytes(evaluation, _MAX_LOG_BYTES, what="an evaluation")
+        table = json.loads(blob)["comparison"].get("policies", {})
         for group_rows in table.values():
             for name, color in (("tumble", "C2"), ("centroid", "C4")):
                 if name in group_rows:
