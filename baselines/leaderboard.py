@@ -37,7 +37,9 @@ cores. Results do not depend on the number of workers (each chunk draws from its
 
 from __future__ import annotations
 
+import os
 import platform
+import re
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -59,13 +61,14 @@ from baselines.policies import (
     load_policy,
     make_policy,
     model_folders,
+    names_a_path,
     shipped_models,
 )
 from baselines.study import (
     CHUNK_RUNS,
-    GROUP_SEED_OFFSETS,
     StudyConfig,
     collect_study,
+    group_seed_offset,
     simulate_chunk,
     study_chunks,
     study_memory,
@@ -97,7 +100,7 @@ LEADERBOARD_SEED = 31_415_927
 seeds its swarms with small integers (``seed + i`` for swarm ``i``: below 100 in the shipped
 configs), its periodic evaluations and ``evaluate``'s default use ``baselines.study.PAPER_SEED``
 (72010001), and the shipped model's fresh-start evaluations 20260101; a study offsets the seed by
-at most 7000 per group (``GROUP_SEED_OFFSETS``), and this one is over 10^7 from each."""
+at most 7000 per built-in group (``GROUP_SEED_OFFSETS``), and this one is over 10^7 from each."""
 
 SIZES = (10, 20, 50, 100, 1000)
 GROUPS = ("sparse", "medium", "dense", "path", "geometric")
@@ -191,6 +194,25 @@ def models_found(models_dir: str | Path | None = None) -> str:
     )
 
 
+MODEL_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}\Z")
+"""What a model's name (its folder's, or its file's stem) may be: letters, digits and ``. _ + -``,
+from a letter or a digit, at most 100 characters. The name is a row of ``LEADERBOARD.md`` (a
+Markdown table), of ``leaderboard.csv`` and a label of the figure, so a folder named
+``good | 9.999 | **best** |`` would rewrite the table's columns: such a name is refused when
+the model is loaded, before any work."""
+
+
+def check_model_name(name: str, where: str) -> str:
+    """``name`` if it is a valid model name (``MODEL_NAME``), else ValueError naming ``where``."""
+    if not MODEL_NAME.match(name):
+        raise ValueError(
+            f"{where}: a model's name {name!r} must be letters, digits and . _ + - (from a letter "
+            "or digit, at most 100 characters): it names the model's rows in LEADERBOARD.md, "
+            "leaderboard.csv and the figure; rename the folder"
+        )
+    return name
+
+
 def _shown(path: Path) -> str:
     """``path`` as the tables show it: relative to the current folder when inside it."""
     try:
@@ -233,16 +255,22 @@ def leaderboard_entries(
     for name in wanted:
         if name in models:
             path = models[name]
+            check_model_name(name, f"model folder {str(path)!r}")
             entries.append(Entry(name, _load_model(path), "model", _shown(path)))
-        elif name.endswith(".zip") or "/" in name:
+        elif names_a_path(name):
             path = Path(name)
             label = path.parent.name if path.name in MODEL_FILES else path.stem or path.name
+            check_model_name(label, f"--policies {name!r}")
             entries.append(Entry(label, load_policy(name), "model", name))
         else:
             if name.partition("=")[0] not in POLICIES:
                 known = ", ".join(list(POLICIES) + list(models))
+                here = f"; did you mean ./{name} (a file or folder here)?" if (
+                    os.path.lexists(name)
+                ) else ""  # fmt: skip
                 raise ValueError(
-                    f"unknown policy {name!r}; choose from {known}, or give a model's path"
+                    f"unknown policy {name!r}; choose from {known}, or give a model's path (with "
+                    f"a / or a .zip or .npz suffix){here}"
                 )
             policy = make_policy(name)  # ValueError for a bad parameter, such as alpha=2
             entries.append(Entry(policy.describe(), policy, "baseline"))
@@ -471,7 +499,7 @@ def run_leaderboard(
             "leaderboard": int(config.seed),
             "starts": "chunk c of a group draws from SeedSequence(seed + group_offsets[group], "
             f"spawn_key=(N, c)); chunks of {CHUNK_RUNS} runs",
-            "group_offsets": {g: GROUP_SEED_OFFSETS[g] for g in config.groups},
+            "group_offsets": {g: group_seed_offset(g) for g in config.groups},
             "bootstrap_seed": BOOTSTRAP_SEED,
             "bootstrap_resamples": BOOTSTRAP_RESAMPLES,
         },
@@ -583,7 +611,7 @@ def markdown(result: dict, command: str = "") -> str:
     lines = [
         "# Leaderboard",
         "",
-        f"`{command}`" if command else "",
+        _md_code(command) if command else "",
         "",
         f"Final diameter of the swarm (units of V) after {o['rounds']} rounds, {o['dim']}-D, the "
         f"idealised model; runs per cell: {runs}; seed {o['seed']} (held out: no training or "
@@ -608,12 +636,12 @@ def markdown(result: dict, command: str = "") -> str:
         for p in models:
             t = p.get("trained", {})
             dyn = t.get("dynamics") or {}
-            how = ", ".join(f"{k}={v!r}" for k, v in dyn.items())
+            how = _md_text(", ".join(f"{k}={v!r}" for k, v in dyn.items()))
             sizes = t.get("n_agents")
-            sizes = ", ".join(map(str, sizes)) if isinstance(sizes, list) else sizes
+            sizes = _md_text(", ".join(map(str, sizes)) if isinstance(sizes, list) else sizes)
             lines.append(
-                f"- `{p['name']}` (`{p.get('path', '')}`): trained at N = {sizes} on "
-                f"`{t.get('topology')}` starts"
+                f"- `{p['name']}` ({_md_code(p.get('path', ''))}): trained at N = {sizes} on "
+                f"{_md_code(t.get('topology'))} starts"
                 + (f" with {how}; here it runs in the idealised model, as every policy does."
                    if how else " in the idealised model.")
             )  # fmt: skip
@@ -654,7 +682,7 @@ def markdown(result: dict, command: str = "") -> str:
         lines += ["", "## n/a", ""]
         for name, sizes in skipped.items():
             first = next(iter(sizes.values()))
-            lines.append(f"- `{name}` at N = {', '.join(map(str, sizes))}: {first}")
+            lines.append(f"- `{name}` at N = {', '.join(map(str, sizes))}: {_md_text(first)}")
     lines += ["", "![leaderboard](leaderboard.png)", ""]
     cost = result.get("cell_seconds")
     if cost:
@@ -678,6 +706,31 @@ def markdown(result: dict, command: str = "") -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _one_line(text) -> str:
+    """``text`` on one line: newlines and other control characters become spaces."""
+    return "".join(" " if ord(c) < 32 or ord(c) == 127 else c for c in str(text))
+
+
+_MD_SPECIAL = re.compile(r"([\\`*\[\]<>|])")
+
+
+def _md_text(text) -> str:
+    """Free text from a model's files or the command line (a reason, a setting) as Markdown
+    shows it literally: on one line, with ``\\ ` * [ ] < > |`` escaped. The names of the tables
+    need none of this: they are checked when loaded (``MODEL_NAME``)."""
+    return _MD_SPECIAL.sub(r"\\\1", _one_line(text))
+
+
+def _md_code(text) -> str:
+    """``text`` as a Markdown code span, on one line, fenced by more backticks than it holds."""
+    text = _one_line(text)
+    runs = re.findall(r"`+", text)
+    if not runs:
+        return f"`{text}`"
+    fence = "`" * (max(map(len, runs)) + 1)
+    return f"{fence} {text} {fence}"
 
 
 def _md_table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:

@@ -52,6 +52,7 @@ __all__ = [
     "load_policy",
     "make_policy",
     "model_folders",
+    "names_a_path",
     "register_policy",
     "run_env_episode",
     "shipped_models",
@@ -401,6 +402,27 @@ SHIPPED_MODELS = "swarm_env.shipped_models"
 folder holding one folder per model (``training`` registers ``training/models``)."""
 MODEL_FILES = ("model.zip", "policy_numpy.npz")
 """What makes a folder a model's: one of these files in it."""
+MODEL_SUFFIXES = (".zip", ".npz")
+"""The suffixes that make a policy spec a path by themselves (``model.zip``,
+``policy_numpy.npz``)."""
+
+
+def names_a_path(spec: str) -> bool:
+    """Whether the policy spec ``spec`` is a model's path: one with a ``/`` (``./run``,
+    ``runs/ppo``) or a model file's suffix (``model.zip``, ``policy_numpy.npz``). Any other spec
+    is a name: a registered baseline (``random``, ``alpha=0.5``) or a shipped model (``any-n``),
+    never looked up in the working folder (a folder there named ``any-n`` does not replace the
+    shipped model)."""
+    import os
+
+    return "/" in spec or os.sep in spec or spec.endswith(MODEL_SUFFIXES)
+
+
+def _did_you_mean(spec: str) -> str:
+    """``; did you mean ./spec`` where the working folder holds a file or folder ``spec``."""
+    import os
+
+    return f"; did you mean ./{spec} (a file or folder here)?" if os.path.lexists(spec) else ""
 
 
 class UnknownPolicyFormat(ValueError):
@@ -409,15 +431,19 @@ class UnknownPolicyFormat(ValueError):
 
 
 def model_folders(folder) -> list:
-    """The folders directly under ``folder`` that hold a ``model.zip`` or ``policy_numpy.npz``,
-    in name order (none when ``folder`` does not exist)."""
+    """The folders directly under ``folder`` that hold a name ``model.zip`` or
+    ``policy_numpy.npz``, whatever it is, in name order (none when ``folder`` does not exist):
+    a FIFO or a link under a model's name is then refused as the model loads, not passed over."""
+    import os
     from pathlib import Path
 
     folder = Path(folder)
     if not folder.is_dir():
         return []
     return sorted(
-        p for p in folder.iterdir() if p.is_dir() and any((p / f).is_file() for f in MODEL_FILES)
+        p
+        for p in folder.iterdir()
+        if p.is_dir() and any(os.path.lexists(p / f) for f in MODEL_FILES)
     )
 
 
@@ -447,8 +473,9 @@ def _train_hint() -> str:
 
 def load_policy(spec: str | Policy) -> Policy:
     """A baseline by name (``make_policy``), a shipped model by name (``any-n``, ``sparse-n10``:
-    ``shipped_models``), a trained model from a path (``.zip`` or folder), or a ``Policy``
-    instance (returned as it is).
+    ``shipped_models``), a trained model from a path (``names_a_path``: one with a ``/`` or a
+    ``.zip`` / ``.npz`` suffix, a file or a folder), or a ``Policy`` instance (returned as it
+    is). A bare name is never a file of the working folder: ``./NAME`` is.
 
     A model goes to the loaders registered under the entry-point group ``POLICY_LOADERS``
     (``training`` registers ``ModelPolicy.load``, which unpickles nothing: weights and options
@@ -460,7 +487,7 @@ def load_policy(spec: str | Policy) -> Policy:
     if isinstance(spec, Policy) or not isinstance(spec, str):
         return make_policy(spec)
     label = None
-    if not (spec.endswith(".zip") or "/" in spec):
+    if not names_a_path(spec):  # a name: the registry's or a shipped model's, nothing else
         if spec.partition("=")[0] in POLICIES:
             return make_policy(spec)
         shipped = shipped_models()
@@ -468,7 +495,8 @@ def load_policy(spec: str | Policy) -> Policy:
             names = ", ".join(shipped) or "none installed"
             raise ValueError(
                 f"unknown policy {spec!r}; choose one of {', '.join(POLICIES)}, a shipped model "
-                f"({names}), or give a model's path"
+                f"({names}), or give a model's path (with a / or a .zip or .npz suffix)"
+                + _did_you_mean(spec)
             )
         label, spec = spec, str(shipped[spec])
     from importlib.metadata import entry_points

@@ -265,3 +265,51 @@ def test_a_model_that_runs_at_any_size_fills_every_cell():
     for n in (10, 12):
         assert cell(result, n, "path", "any-n")["status"] == "ok"
     assert cell(result, 12, "path", "sparse-n10")["status"] == "n/a"
+
+
+TABLE_BREAKERS = ["good | 9.999 | **best** |", "a`b", "<img src=x>", "two\nlines", "-x", ".hidden"]
+"""Model folder names that would rewrite LEADERBOARD.md's columns, open a code span or an HTML
+tag, break a line, or start like an option or a hidden file (issue 32): refused at load."""
+
+
+@pytest.mark.parametrize("name", TABLE_BREAKERS)
+def test_a_model_folder_whose_name_would_rewrite_the_table_is_refused(name, tmp_path, capsys):
+    folder = tmp_path / "models"
+    folder.mkdir()
+    (folder / name).symlink_to(MODEL)
+    with pytest.raises(ValueError, match="a model's name .* must be letters, digits and"):
+        leaderboard_entries(None, folder)
+    with pytest.raises(ValueError, match="must be letters"):  # a path given to --policies too
+        leaderboard_entries([str(folder / name / "model.zip")])
+    out = tmp_path / "o"
+    rc = main(["leaderboard", "--models", str(folder), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and "rename the folder" in err, err
+    assert not out.exists()
+
+
+def test_model_names_of_letters_digits_and_dot_dash_plus_underscore_are_taken(tmp_path):
+    folder = tmp_path / "models"
+    folder.mkdir()
+    for name in ("sparse-n10", "my_model.v2+ft"):
+        (folder / name).symlink_to(MODEL)
+    entries = leaderboard_entries(None, folder)
+    assert {"sparse-n10", "my_model.v2+ft"} <= {e.name for e in entries}
+
+
+def test_free_text_in_the_markdown_is_escaped_and_the_committed_board_is_unchanged():
+    from baselines.leaderboard import _md_code, _md_text, markdown
+
+    assert _md_text("a | b\n**c** <x> `d` [e]") == r"a \| b \*\*c\*\* \<x\> \`d\` \[e\]"
+    assert _md_code("plain") == "`plain`"
+    assert _md_code("x ``y`` z\nw") == "``` x ``y`` z w ```"
+    folder = MODELS_DIR.parents[1] / "baselines/results/leaderboard"
+    result = json.loads((folder / "leaderboard.json").read_text())
+    assert markdown(result, result["command"]) == (folder / "LEADERBOARD.md").read_text()
+    # A command line, a model's path and its recorded setting cannot break out of their spans.
+    model = next(p for p in result["policies"] if p["kind"] == "model")
+    model["path"] = "x`|\n# heading"
+    model["trained"]["topology"] = "sparse | **1** |"
+    text = markdown(result, "swarm-env leaderboard --out `x`\n| a | b |")
+    assert "\n# heading" not in text and "\n| a | b |" not in text
+    assert "`` x`| # heading ``" in text and "`sparse | **1** |` starts" in text

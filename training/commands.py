@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
 import sys
 
@@ -38,13 +39,17 @@ SB3's logger, which writes its trackers' files): checked before any work."""
 
 
 def _require(modules, what: str, extras: str) -> None:
-    """UsageError naming the top-level packages of ``modules`` that cannot be imported and the
-    extras that install them (in the form that fits this install: ``swarm_env.install``)."""
+    """UsageError naming the top-level packages of ``modules`` that are not installed and the
+    extras that install them (in the form that fits this install: ``swarm_env.install``).
+    Found, not imported: torch alone is 250 MB, and a checkpoint to resume is checked before
+    it is loaded."""
     missing = []
     for name in modules:
         try:
-            importlib.import_module(name)
-        except ImportError:
+            found = importlib.util.find_spec(name) is not None
+        except ImportError:  # a parent package that is missing
+            found = False
+        if not found:
             missing.append(name.split(".")[0])
     if missing:
         from swarm_env.install import extra_hint
@@ -62,6 +67,14 @@ def _config_file(args) -> str:
         raise UsageError(str(err)) from None
 
 
+def _say_config(args, path: str) -> None:
+    """The first line of a run's output, once its config is checked: which file it trains with
+    (the shipped config of that name, or the file given by its path)."""
+    from training.shipped import config_used
+
+    print(f"swarm-env train: {config_used(args.config, path)}", flush=True)
+
+
 def cmd_train(args) -> int:
 
     from training.rllib_config import RLLIB_ALGOS, config_algo
@@ -76,11 +89,14 @@ def cmd_train(args) -> int:
     from training.train import check_resumable, find_checkpoint, train
 
     try:
-        cfg, setting = load_config(config, args.setting, args.set or [])
-        if args.resume:  # readable and signed (or trusted), before any work
+        # The checkpoint first: readable and signed (or trusted) before any work, and before
+        # the config's check imports torch (a planted file costs no more than it must).
+        if args.resume:
             check_resumable(find_checkpoint(args.resume), args.trust_checkpoint)
+        cfg, setting = load_config(config, args.setting, args.set or [])
     except ValueError as err:
         raise UsageError(str(err)) from None
+    _say_config(args, config)
     out = out_dir(args)
     try:
         summary = train(
@@ -148,8 +164,9 @@ def cmd_train_rllib(args) -> int:
     _require(RLLIB_EXTRA, "RLlib training needs the rllib extra", "train,rllib")
     from training.rllib_config import load_rllib_config
 
+    config = _config_file(args)
     try:
-        cfg, setting = load_rllib_config(_config_file(args), args.setting, args.set or [])
+        cfg, setting = load_rllib_config(config, args.setting, args.set or [])
         from training import rllib_train
 
         rllib_train.check_hyperparams(cfg)
@@ -163,6 +180,7 @@ def cmd_train_rllib(args) -> int:
             check_address(args.address)
     except ValueError as err:
         raise UsageError(str(err)) from None
+    _say_config(args, config)
     out = out_dir(args)
     try:
         summary = rllib_train.train_rllib(
@@ -208,8 +226,9 @@ def add_train(sub) -> None:
     )
     p.add_argument(
         "--config", required=True,
-        help="a YAML config file, or the name of a shipped one: ppo, sac, rllib_ppo "
-        "(training/configs/ of the installed package)",
+        help="the name of a shipped config: ppo, sac, rllib_ppo (training/configs/ of the "
+        "installed package), or a YAML file's path (with a / or a .yaml/.yml suffix: "
+        "./my.yaml); a bare name is never a file of the working folder",
     )  # fmt: skip
     p.add_argument("--setting", help="setting of the config file (needed if it holds several)")
     p.add_argument(

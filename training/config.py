@@ -48,6 +48,9 @@ MAX_TIMESTEPS = 10**12
 steps per second, this project's throughput on one core."""
 MAX_INT = 2**63 - 1
 """The largest integer any other key takes (numpy's int64)."""
+MAX_INT_CHARS = 64
+"""The longest integer a config may write (digits, or ``0x``/``0b`` and their digits): every key
+takes at most ``MAX_INT``, 19 digits (64 in binary); a longer one is refused as it is read."""
 MAX_SEED = 2**32 - 1
 """The largest seed: what ``numpy.random.seed`` (SB3's ``set_random_seed``) accepts."""
 
@@ -217,6 +220,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             )
     elif cfg.env.get("topology", "sparse") not in ("complete", "path", "sparse", "medium", "dense"):
         raise ConfigError("eval_group: set it when env.topology is not a single named group")
+    _check_init(cfg.init)
     check_hyperparams(cfg.hyperparams, cfg.algo)  # policy_kwargs a mapping, from here on
     extractor = (cfg.hyperparams.get("policy_kwargs") or {}).get("features_extractor_class")
     if extractor is not None:
@@ -534,6 +538,25 @@ def check_evaluation(cfg, options: dict) -> None:
         raise ConfigError(f"eval_runs / eval_rounds: {err}") from None
 
 
+def _check_init(spec: str) -> None:
+    """``init``: "" or a model as ``--policy`` names one: a shipped model's name, or a path (a
+    ``/`` or a ``.zip`` suffix; ``baselines.policies.names_a_path``). A bare name is never a
+    folder of the working directory: ConfigError, saying ``did you mean ./NAME`` where there is
+    one."""
+    from baselines.policies import names_a_path, shipped_models
+
+    if not spec or names_a_path(spec):
+        return
+    shipped = shipped_models()
+    if spec in shipped:
+        return
+    here = f"; did you mean ./{spec} (a file or folder here)?" if os.path.lexists(spec) else ""
+    raise ConfigError(
+        f"init: {spec!r} is not a shipped model ({', '.join(shipped) or 'none installed'}); a "
+        f"trained model is given by its path (./{spec}, DIR/model.zip){here}"
+    )
+
+
 def _check_sizes(cfg: TrainConfig) -> None:
     """``sizes``: the native vector env, one observation size for all, each size valid."""
     if not cfg.sizes:
@@ -679,6 +702,21 @@ def _loader():
                     raise ConfigError(f"line {line}: key {key!r} appears twice in one mapping")
             return super().construct_mapping(node, deep=deep)
 
+        def construct_yaml_int(self, node):
+            # Python turns no text of over 4300 digits into an int (a ValueError of its own, a
+            # traceback); a config key takes at most 2**63 - 1, 19 digits. A longer integer is
+            # refused here, before it is converted (and it is never echoed whole).
+            text = str(node.value).replace("_", "").lstrip("+-")
+            if len(text) > MAX_INT_CHARS:
+                line = node.start_mark.line + 1
+                size = f"{len(text)} {'digits' if text.isdigit() else 'characters'}"
+                raise ConfigError(
+                    f"line {line}: an integer of {size}; no config key takes one beyond "
+                    f"{MAX_INT:,} ({len(str(MAX_INT))} digits)"
+                )
+            return super().construct_yaml_int(node)
+
+    Loader.add_constructor("tag:yaml.org,2002:int", Loader.construct_yaml_int)
     Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
     Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, Loader.construct_mapping)
     return Loader
