@@ -45,13 +45,21 @@ def _baselines() -> str:
 
 
 def _sizes(text: str) -> list[int]:
-    try:
-        sizes = [int(t) for t in comma_items(text, "integers like 10 or 10,20,50")]
-    except ValueError:
+    from swarm_env.run.cli import MAX_INT, int_at_least, shown_text
+
+    size = int_at_least(2, "distinct integers >= 2")  # MAX_INT at most, however many digits
+    items = comma_items(text, "integers like 10 or 10,20,50")  # none empty
+    if not all(t.lstrip("+-").replace("_", "").isdigit() for t in items):
         raise argparse.ArgumentTypeError(
-            f"expected integers like 10 or 10,20,50, got {text!r}"
+            f"expected integers like 10 or 10,20,50, got {shown_text(text)}"
+        )
+    try:
+        sizes = [size(t) for t in items]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected distinct integers >= 2 (at most {MAX_INT}), got {shown_text(text)}"
         ) from None
-    if not sizes or min(sizes) < 2 or len(set(sizes)) != len(sizes):
+    if len(set(sizes)) != len(sizes):
         raise argparse.ArgumentTypeError(f"expected distinct integers >= 2, got {text!r}")
     return sizes
 

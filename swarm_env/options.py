@@ -30,7 +30,14 @@ from swarm_env import checks
 from swarm_env.sim.backend import choose_backend
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.sim.core import uses_grid, validate_visibility
-from swarm_env.sim.dynamics import NOISE_MODELS, Dynamics
+from swarm_env.sim.dynamics import (
+    MAX_NOISE_MARGIN,
+    MAX_RANGE_NOISE,
+    NOISE_MODELS,
+    Dynamics,
+    check_noise_margin,
+    check_range_noise,
+)
 from swarm_env.task.actions import ACTIONS, ActionType
 from swarm_env.task.component import resolve
 from swarm_env.task.observations import OBSERVATIONS, Encoding
@@ -43,7 +50,15 @@ from swarm_env.task.topologies import (
     get_topology,
 )
 
-__all__ = ["LARGE_SWARM_SLOTS", "MIXED", "Components", "EnvOptions", "Option", "option"]
+__all__ = [
+    "LARGE_SWARM_SLOTS",
+    "MAX_LOSS_PENALTY",
+    "MIXED",
+    "Components",
+    "EnvOptions",
+    "Option",
+    "option",
+]
 
 MIXED = "mixed"
 """The ``topology`` that draws one of the possible named classes per episode."""
@@ -53,6 +68,20 @@ LARGE_SWARM_SLOTS = 64
 the default is every neighbour, ``n_agents - 1``): the ``sorted`` observation keeps the farthest
 64 ranges, so it is never thousands of numbers by default."""
 
+MAX_COUNT = 2**63 - 1
+"""The largest value of an integer option (``n_agents``, ``max_cycles``, ``bins``, ...): numpy's
+int64. Memory refuses far less (``check_memory``); this bound keeps a 5000-digit integer from the
+Python API a one-line ValueError like any other."""
+
+MAX_LOSS_PENALTY = 1000.0
+"""The largest ``loss_penalty``: the diameter reward moves by about 1 (units of V) a round at most,
+so 1000 per edge already outweighs it a thousandfold; more only drowns the diameter's signal in
+float32 rewards (and 1e308 overflows them to infinity)."""
+_LOSS_WHY = (
+    "the diameter reward changes by about 1 (units of V) a round at most, so a larger penalty "
+    "only drowns it (and overflows float32 rewards)"
+)
+
 MAX_PADDED_SLOTS = 1024
 """``max_neighbors`` may exceed ``n_agents - 1`` (the extra slots always padding) up to this many:
 swarms of several sizes then share one observation size (``swarm_env.envs.sb3.MixedSizeVecEnv``)."""
@@ -60,20 +89,22 @@ swarms of several sizes then share one observation size (``swarm_env.envs.sb3.Mi
 
 def _choice(name: str, value: Any, choices) -> Any:
     if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}; got {value!r}")
+        raise ValueError(
+            f"{name} must be one of {', '.join(map(repr, choices))}; got {checks.shown(value)}"
+        )
     return value
 
 
 def flag(name: str, value: Any) -> bool:
     """``value`` as a bool if it is one (numpy's included); ValueError naming ``name`` if not."""
     if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be True or False, got {value!r}")
+        raise ValueError(f"{name} must be True or False, got {checks.shown(value)}")
     return bool(value)
 
 
 def _dim(name: str, value: Any) -> int:
     if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value not in (2, 3):
-        raise ValueError(f"{name} must be 2 or 3 (an integer), got {value!r}")
+        raise ValueError(f"{name} must be 2 or 3 (an integer), got {checks.shown(value)}")
     return int(value)
 
 
@@ -100,7 +131,12 @@ class Option:
         if self.check is not None:
             return self.check(name, value)
         if self.low is not None:
-            return checks.integer(name, value, self.low)
+            value = checks.integer(name, value, self.low)
+            if value > MAX_COUNT:  # int64's largest: a count past it indexes nothing
+                raise ValueError(
+                    f"{name} must be at most 2**63 - 1 (numpy's int64), got {checks.shown(value)}"
+                )
+            return value
         if self.choices is not None:
             return _choice(name, value, tuple(self.choices))
         return value
@@ -228,9 +264,9 @@ class EnvOptions:
     )
     range_noise: float = option(
         Dynamics.range_noise,
-        "sigma, units of V: each agent measures each visible neighbour's range with this noise, "
-        "every round, independently",
-        check=checks.nonnegative,
+        f"sigma, units of V, in [0, {MAX_RANGE_NOISE:g}]: each agent measures each visible "
+        "neighbour's range with this noise, every round, independently",
+        check=check_range_noise,
     )
     noise_model: str = option(
         Dynamics.noise_model,
@@ -239,8 +275,9 @@ class EnvOptions:
     )
     noise_margin: float = option(
         Dynamics.noise_margin,
-        "kappa: the robust radius is (V - measured d_max - kappa sigma V) / 2",
-        check=checks.nonnegative,
+        f"kappa, in [0, {MAX_NOISE_MARGIN:g}] with kappa sigma < 1: the robust radius is "
+        "(V - measured d_max - kappa sigma V) / 2",
+        check=check_noise_margin,
     )
     activation: float | str = option(
         Dynamics.activation,
@@ -259,9 +296,9 @@ class EnvOptions:
     )
     loss_penalty: float = option(
         0.0,
-        "subtracted from the reward per visibility edge lost (only where edges can be lost; "
-        "what counts as a loss: penalty)",
-        check=checks.nonnegative,
+        f"subtracted from the reward per visibility edge lost, in [0, {MAX_LOSS_PENALTY:g}] "
+        "(only where edges can be lost; what counts as a loss: penalty)",
+        check=lambda name, value: checks.bounded(name, value, MAX_LOSS_PENALTY, _LOSS_WHY),
     )
     penalty: str = option(
         "losses",
@@ -318,7 +355,7 @@ class EnvOptions:
             )
         self.check_memory()
 
-    def _build(self, cls: type) -> Any:
+    def _build(self, cls: type[Encoding] | type[ActionType]) -> Encoding | ActionType:
         """A registered component class built from these options (``cls.from_options``)."""
         return cls.from_options(self)
 
@@ -435,7 +472,7 @@ class EnvOptions:
         if not isinstance(self.topology, (str, Topology)):
             raise ValueError(
                 f"topology must be one of {', '.join(TOPOLOGIES)}, '{MIXED}' or a Topology; "
-                f"got {self.topology!r}"
+                f"got {checks.shown(self.topology)}"
             )
         try:
             chosen = get_topology(self.topology)

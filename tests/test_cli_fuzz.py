@@ -1,7 +1,8 @@
 """Fuzz the command line: every numeric and choice flag of every subcommand, and every numeric and
-choice key of a ``train`` config, given NaN, infinities, zero, -1, 1e308, 10**30, an empty and an
-unknown value. Each case must end in a valid run (rc 0) or a one-line error (rc 2, no
-traceback), never a traceback, a crash or a hang.
+choice key of a ``train`` config, given NaN, infinities, zero, -1, 1e308, 10**30, huge integers
+(5000 digits, 10**400; in the config file and through ``--set``), an empty and an unknown value.
+Each case must end in a valid run (rc 0) or a one-line error (rc 2, no traceback), never a
+traceback, a crash or a hang.
 
 The cases run in two worker processes (one per core), each importing the project once and calling
 ``swarm_env.run.cli.main`` per case under its own time limit (``signal.alarm``). A case that is
@@ -29,7 +30,11 @@ from swarm_env.run.cli import build_parser
 
 pytestmark = pytest.mark.slow
 
-VALUES = ["nan", "inf", "-inf", "0", "-1", "1e308", str(10**30), "", "bogus"]
+HUGE = ["9" * 5000, str(10**400)]
+"""Integers past what any option takes: 5000 digits is past Python's own limit for reading one
+(4300: ``int()`` raises a ValueError of its own), 10**400 is past a float's range."""
+
+VALUES = ["nan", "inf", "-inf", "0", "-1", "1e308", str(10**30), *HUGE, "", "bogus"]
 """What every flag is given (``bogus``: the unknown value of a choice or a name)."""
 
 CASE_SECONDS = 6
@@ -61,7 +66,7 @@ CONFIG_KEYS = {
 """The keys of a ``train`` config that are fuzzed (every numeric one, and the choices), by the
 mapping they sit in."""
 
-YAML_VALUES = [".nan", ".inf", "-.inf", "0", "-1", "1e308", str(10**30), "''", "bogus"]
+YAML_VALUES = [".nan", ".inf", "-.inf", "0", "-1", "1e308", str(10**30), *HUGE, "''", "bogus"]
 
 
 def _base(command: str, out: str) -> list[str]:
@@ -139,6 +144,16 @@ def _config_cases(tmp_path) -> list[dict]:
                 out = str(tmp_path / f"train{len(cases)}")
                 argv = ["train", "--config", str(path), "--no-progress", "--out", out]
                 cases.append({"argv": argv, "out": out, "key": f"{mapping}.{key}={value}"})
+    base = tmp_path / "base.yaml"
+    base.write_text(TRAIN_CONFIG)
+    for mapping, keys in CONFIG_KEYS.items():  # the same keys through --set, huge integers
+        for key in keys:
+            for value in HUGE:
+                dotted = f"{mapping}.{key}" if mapping else key
+                out = str(tmp_path / f"train{len(cases)}")
+                argv = ["train", "--config", str(base), "--set", f"{dotted}={value}",
+                        "--no-progress", "--out", out]  # fmt: skip
+                cases.append({"argv": argv, "out": out, "key": f"--set {dotted}={value[:8]}"})
     return cases
 
 

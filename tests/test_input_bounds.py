@@ -293,3 +293,84 @@ def test_rllib_configs_take_the_same_bounds(override, message):
 
     with pytest.raises(ConfigError, match=message):
         load_rllib_config(f"{CONFIGS}/rllib_ppo.yaml", "tiny", [override])
+
+
+# -- issue 32: huge integers and the upper bounds of the physical options ------------------------
+
+HUGE = "9" * 5000  # past Python's limit for reading an integer from text (4300 digits)
+
+
+@pytest.mark.parametrize("text", [HUGE, str(10**400), "0b" + "1" * 70])
+def test_a_huge_integer_in_a_config_or_set_is_one_line(text, tmp_path, capsys):
+    # A traceback before: "ValueError: Exceeds the limit (4300 digits) for integer string
+    # conversion" from inside the YAML reader.
+    from training.config import ConfigError, load_config
+
+    config = tmp_path / "big.yaml"
+    config.write_text(f"algo: ppo\nseed: {text}\nenv: {{n_agents: 4}}\n")
+    with pytest.raises(ConfigError, match="line 2: an integer of .* no config key takes one"):
+        load_config(config)
+    with pytest.raises(ConfigError, match="--set seed: line 1: an integer of"):
+        load_config(f"{CONFIGS}/ppo.yaml", "tiny", [f"seed={text}"])
+    for argv in (["--config", str(config)], ["--config", "ppo", "--setting", "tiny",
+                                             "--set", f"env.n_agents={text}"]):  # fmt: skip
+        assert main(["train", *argv, "--out", str(tmp_path / "o")]) == 2
+        err = _error(capsys)
+        assert "an integer of" in err and len(err) < 300, err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("text", [HUGE, str(10**400), "-" + HUGE])
+def test_a_huge_integer_flag_is_one_short_line(text, tmp_path, capsys):
+    for argv in (["topology", "--runs", text], ["topology", "--n-agents", text],
+                 ["evaluate", "--policy", "random", "--seed", text]):  # fmt: skip
+        with pytest.raises(SystemExit) as exit:
+            main([*argv, "--out", str(tmp_path / "o")])
+        assert exit.value.code == 2
+        err = _error(capsys)
+        assert "characters)" in err and len(err) < 300, err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("options", "flags", "message"),
+    [
+        ({"range_noise": 1e308}, ["--range-noise", "1e308"], "range_noise must be at most 1 "
+         "(units of V), got 1e+308: noise larger than the visibility radius V makes every "
+         "measured range meaningless"),
+        ({"range_noise": 1.5}, ["--range-noise", "1.5"], "range_noise must be at most 1"),
+        ({"range_noise": 10**400}, None, "range_noise must be a finite number >= 0, got an "
+         "integer of"),
+        ({"range_noise": 0.1, "noise_margin": 1e308}, ["--range-noise", "0.1", "--noise-margin",
+         "1e308"], "noise_margin must be at most 10, got 1e+308: kappa counts standard "
+         "deviations"),
+        ({"range_noise": 0.2, "noise_margin": 5.0}, ["--range-noise", "0.2", "--noise-margin",
+         "5"], "noise_margin * range_noise must be below 1"),
+        ({"shield": False, "loss_penalty": 1e308}, None, "loss_penalty must be at most 1000, got "
+         "1e+308: the diameter reward changes by about 1"),
+        ({"n_agents": 10**5000}, None, "n_agents"),
+    ],
+)  # fmt: skip
+def test_physical_options_have_upper_bounds_that_say_why(options, flags, message, tmp_path,
+                                                         capsys):  # fmt: skip
+    import re
+
+    from swarm_env.sim.dynamics import Dynamics
+
+    with pytest.raises(ValueError, match=re.escape(message)):
+        EnvOptions(**options)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        swarm_env.parallel_env(**options)
+    if set(options) <= set(Dynamics.names()):  # the studies' own model, without an env
+        with pytest.raises(ValueError, match=re.escape(message)):
+            Dynamics(**options)
+    if flags:  # the CLI reads the same declaration: the same refusal, one line, status 2
+        assert main(["topology", *flags, "--out", str(tmp_path / "o")]) == 2
+        assert message.split(",")[0] in _error(capsys)
+        assert not (tmp_path / "o").exists()
+
+
+def test_the_bounds_themselves_are_accepted():
+    EnvOptions(range_noise=1.0)
+    EnvOptions(range_noise=0.05, noise_margin=10.0)
+    EnvOptions(shield=False, loss_penalty=1000.0)

@@ -65,18 +65,33 @@ MAX_INT = 2**63 - 1
 the memory estimates stay within float range."""
 
 
+def shown_text(text: str, most: int = 60) -> str:
+    """``repr(text)`` for an error message, a long one cut to its ends and its length (a
+    5000-digit integer is not echoed whole)."""
+    if len(text) <= most:
+        return repr(text)
+    return f"{text[: most // 2]!r}...{text[-8:]!r} ({len(text)} characters)"
+
+
 def int_at_least(low: int, what: str):
-    """An argparse type: an integer in [``low``, ``MAX_INT``]."""
+    """An argparse type: an integer in [``low``, ``MAX_INT``]. An integer of thousands of digits
+    (past Python's own limit for reading one, 4300) is refused like any other out of range."""
 
     def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            value = low - 1
+        digits = text.strip().lstrip("+-").replace("_", "")
+        if len(digits) > len(str(MAX_INT)) + 1 and digits.isdigit():  # past MAX_INT: unread
+            value = MAX_INT + 1 if not text.strip().startswith("-") else low - 1
+        else:
+            try:
+                value = int(text)
+            except ValueError:
+                value = low - 1
         if value > MAX_INT:
-            raise argparse.ArgumentTypeError(f"expected {what} <= 2**63 - 1, got {text!r}")
+            raise argparse.ArgumentTypeError(
+                f"expected {what} <= 2**63 - 1, got {shown_text(text)}"
+            )
         if value < low:
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected {what}, got {shown_text(text)}")
         return value
 
     return parse

@@ -67,6 +67,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from swarm_env import checks
+
 VISIBILITY_MIN = 1e-100
 VISIBILITY_MAX = 1e100
 COORDINATE_BOUND = 1e5
@@ -82,6 +84,14 @@ SETTLE_VISIBILITY = 2.0**-49
 """``settle_bound = SETTLE_COORDINATE * max_k |x_k| + SETTLE_VISIBILITY * V`` (world units)."""
 
 
+def _finite(value) -> bool:
+    """``math.isfinite(value)``, False for an integer past a float's range (10**400)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
 @dataclass(frozen=True)
 class ToleranceBand:
     """Safety margin and lock threshold, both in units of the visibility radius ``V``."""
@@ -92,8 +102,10 @@ class ToleranceBand:
     def __post_init__(self) -> None:
         for name in ("margin", "lock"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"ToleranceBand.{name} must be a finite number, got {value!r}")
+            if not isinstance(value, (int, float)) or not _finite(value):
+                raise ValueError(
+                    f"ToleranceBand.{name} must be a finite number, got {checks.shown(value)}"
+                )
             if not 0.0 <= value < 0.25:
                 raise ValueError(f"ToleranceBand.{name} must lie in [0, 0.25), got {value!r}")
 

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm_env import checks
 from swarm_env.sim import grid, kernels
 from swarm_env.sim.band import (
     COORDINATE_BOUND,
@@ -81,9 +82,12 @@ def validate_visibility(visibility: float) -> float:
             f"visibility must be a real number (int or float), got {visibility!r} "
             f"of type {type(visibility).__name__}"
         )
-    value = float(visibility)
+    try:
+        value = float(visibility)
+    except OverflowError:  # an integer past a float's range (10**400)
+        value = math.inf
     if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"visibility must be finite and > 0, got {visibility!r}")
+        raise ValueError(f"visibility must be finite and > 0, got {checks.shown(visibility)}")
     if not VISIBILITY_MIN <= value <= VISIBILITY_MAX:
         raise ValueError(
             f"visibility must lie in [{VISIBILITY_MIN:g}, {VISIBILITY_MAX:g}] (outside it "
@@ -442,7 +446,7 @@ class StepResult:
     absorbing: np.ndarray
 
     @classmethod
-    def empty(cls, positions: np.ndarray | None) -> StepResult:
+    def empty(cls, positions: np.ndarray) -> StepResult:
         """Unfilled outputs of a round of ``positions`` ``(batch, n, dim)``, written into it."""
         batch, n = positions.shape[:2]
         return cls(

@@ -8,14 +8,14 @@ the CLI) takes them, validated here once.
 ==================  ==========  ==================================================================
 option              default     meaning
 ==================  ==========  ==================================================================
-``range_noise``     ``0``       sigma, in units of V: each agent measures each visible
-                                neighbour's range itself, every round, independently (the two
-                                ends of an edge see different values)
+``range_noise``     ``0``       sigma, in units of V, at most 1: each agent measures each
+                                visible neighbour's range itself, every round, independently (the
+                                two ends of an edge see different values)
 ``noise_model``     gaussian    ``"gaussian"``: range + sigma V Z; ``"multiplicative"``: range
                                 (1 + sigma Z); ``"quantized"``: the range rounded to the nearest
                                 multiple of sigma V (halves up; no randomness)
-``noise_margin``    ``0``       kappa: the robust radius ``r = (V - d_max_measured - kappa sigma
-                                V) / 2``, clipped at 0
+``noise_margin``    ``0``       kappa, at most 10 (and kappa sigma < 1): the robust radius
+                                ``r = (V - d_max_measured - kappa sigma V) / 2``, clipped at 0
 ``activation``      ``1``       p in (0, 1]: each round each agent moves with probability p, the
                                 others stay; ``"sequential"``: one agent per round, drawn
                                 uniformly
@@ -74,12 +74,49 @@ import numpy as np
 from swarm_env import checks
 from swarm_env.sim import kernels
 
-__all__ = ["NOISE_MODELS", "SEQUENTIAL", "Dynamics", "loss_bound"]
+__all__ = [
+    "MAX_NOISE_MARGIN",
+    "MAX_RANGE_NOISE",
+    "NOISE_MODELS",
+    "SEQUENTIAL",
+    "Dynamics",
+    "check_noise_margin",
+    "check_range_noise",
+    "loss_bound",
+]
 
 NOISE_MODELS = ("gaussian", "multiplicative", "quantized")
 SEQUENTIAL = "sequential"
 """The ``activation`` that moves one agent per round, drawn uniformly."""
 DEFAULT_MAX_STEP = 0.5
+
+MAX_RANGE_NOISE = 1.0
+"""The largest ``range_noise`` (sigma, units of V). Noise of sigma V beyond the visibility radius
+itself leaves no information in a range: a reading, clipped to ``[0, V]``, is then mostly 0 or
+V whatever the distance (and ``quantized`` rounds every range to 0 or V), so every neighbour
+reads as at the edge of view or on top of the agent."""
+MAX_NOISE_MARGIN = 10.0
+"""The largest ``noise_margin`` (kappa, a count of the noise's standard deviations). At kappa = 10
+the margin's loss bound is already 1.5e-23 per edge and round (``loss_bound``); a larger kappa
+only shrinks every certified radius further. Besides, ``kappa sigma`` must stay below 1: a margin
+``kappa sigma V`` of the whole visibility radius leaves no agent a radius above 0."""
+
+_WHY = {
+    "range_noise": "noise larger than the visibility radius V makes every measured range "
+    "meaningless (a reading is clipped to [0, V] whatever the distance)",
+    "noise_margin": "kappa counts standard deviations of the noise, and at 10 the loss bound is "
+    "already 1.5e-23 per edge and round; a larger margin only shrinks every radius",
+}
+
+
+def check_range_noise(name: str, value: Any) -> float:
+    """``range_noise`` checked: a finite number in ``[0, MAX_RANGE_NOISE]`` (units of V)."""
+    return checks.bounded(name, value, MAX_RANGE_NOISE, _WHY["range_noise"], " (units of V)")
+
+
+def check_noise_margin(name: str, value: Any) -> float:
+    """``noise_margin`` checked: a finite number in ``[0, MAX_NOISE_MARGIN]``."""
+    return checks.bounded(name, value, MAX_NOISE_MARGIN, _WHY["noise_margin"])
 
 
 @dataclass(frozen=True)
@@ -101,13 +138,13 @@ class Dynamics:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: the checked values replace the given ones
-        set_(self, "range_noise", checks.nonnegative("range_noise", self.range_noise))
+        set_(self, "range_noise", check_range_noise("range_noise", self.range_noise))
         if self.noise_model not in NOISE_MODELS:
             raise ValueError(
                 f"noise_model must be one of {', '.join(map(repr, NOISE_MODELS))}; "
                 f"got {self.noise_model!r}"
             )
-        set_(self, "noise_margin", checks.nonnegative("noise_margin", self.noise_margin))
+        set_(self, "noise_margin", check_noise_margin("noise_margin", self.noise_margin))
         set_(self, "activation", _activation(self.activation))
         if not isinstance(self.shield, (bool, np.bool_)):
             raise ValueError(f"shield must be True or False, got {self.shield!r}")
@@ -122,6 +159,12 @@ class Dynamics:
                 raise ValueError(
                     "noise_margin has no effect with range_noise=0 (the margin is kappa sigma V)"
                 )
+        if self.noise_margin * self.range_noise >= 1.0:
+            raise ValueError(
+                f"noise_margin * range_noise must be below 1, got {self.noise_margin:g} * "
+                f"{self.range_noise:g}: the margin kappa sigma V would be the whole visibility "
+                "radius, so no agent's certified radius would ever be above 0 (none would move)"
+            )
         if self.shield:
             if self.max_step is not None:
                 raise ValueError(
@@ -137,8 +180,14 @@ class Dynamics:
             step = DEFAULT_MAX_STEP if self.max_step is None else self.max_step
             if isinstance(step, bool) or not isinstance(step, numbers.Real):
                 raise ValueError(f"max_step must be a real number in (0, 1], got {step!r}")
-            if not 0.0 < float(step) <= 1.0:
-                raise ValueError(f"max_step must lie in (0, 1] (units of V), got {step!r}")
+            try:
+                inside = 0.0 < float(step) <= 1.0
+            except OverflowError:  # an integer past a float's range
+                inside = False
+            if not inside:
+                raise ValueError(
+                    f"max_step must lie in (0, 1] (units of V), got {checks.shown(step)}"
+                )
             set_(self, "max_step", float(step))
 
     @classmethod
@@ -228,9 +277,14 @@ def _activation(value: Any) -> float | str:
         raise ValueError(
             f"activation must be a probability in (0, 1] or 'sequential', got {value!r}"
         )
-    p = float(value)
+    try:
+        p = float(value)
+    except OverflowError:  # an integer past a float's range
+        p = math.inf
     if not 0.0 < p <= 1.0:
-        raise ValueError(f"activation must lie in (0, 1] or be 'sequential', got {value!r}")
+        raise ValueError(
+            f"activation must lie in (0, 1] or be 'sequential', got {checks.shown(value)}"
+        )
     return p
 
 

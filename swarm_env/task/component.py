@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from swarm_env import checks
+
 __all__ = ["Component", "Context", "resolve"]
 
 
@@ -64,7 +66,7 @@ def resolve(option: str, value: Any, registry: dict, base: type, build=None) -> 
     raise ValueError(
         f"{option} must be one of {', '.join(map(repr, registry))} or an instance of "
         f"{base.__name__}; "
-        f"got {value!r}"
+        f"got {checks.shown(value)}"
     )
 
 
