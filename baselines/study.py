@@ -1,11 +1,13 @@
 """The topology study: many swarms per initial-topology group under a policy.
 
 Runs are simulated in fixed chunks of ``CHUNK_RUNS`` swarms. Chunk ``c`` of a group draws its
-initial configurations and its directions from ``SeedSequence(seed + GROUP_SEED_OFFSETS[group],
-spawn_key=(n_agents, c))``, so results are a deterministic function of the seed and the
-configuration, whatever the number of worker processes. A chunk keeps drawing directions for all
-its swarms every round but skips the arithmetic of swarms that are absorbing (frozen: their state
-cannot change), and stops once all of them are, which leaves the results unchanged.
+initial configurations and its directions from ``SeedSequence(seed + offset, spawn_key=(n_agents,
+c))``, with the group's ``group_seed_offset`` (the built-in groups' are ``GROUP_SEED_OFFSETS``; a
+registered topology's comes from the topology or its name), so results are a deterministic
+function of the seed and the configuration, whatever the number of worker processes. A chunk
+keeps drawing directions for all its swarms every round but skips the arithmetic of swarms that
+are absorbing (frozen: their state cannot change), and stops once all of them are, which leaves
+the results unchanged.
 
 ``StudyConfig.sampling`` chooses how the random-connected classes (and ``complete``) draw their
 starts: ``"disk"`` (the default) or ``"square"``, the paper's (``swarm_env.task.topologies``,
@@ -64,6 +66,31 @@ GROUP_SEED_OFFSETS = {
     "lattice": 6_000,
     "blob": 7_000,
 }
+"""The seed offsets of the built-in groups (what every committed result was drawn with). Any
+other group, such as a topology registered with ``register_topology``, takes its own
+(``group_seed_offset``)."""
+DERIVED_OFFSETS = (10_000, 1_000, 1_000_000)
+"""``(first, step, slots)`` of the offsets derived from a group's name: ``first + step * (crc32
+(name) mod slots)``, above every built-in offset and, like them, a multiple of 1000 apart (so
+seeds 1000 apart never share a group's streams)."""
+
+
+def group_seed_offset(group: str) -> int:
+    """What a study adds to its seed for ``group``: the topology's own ``seed_offset`` where it
+    sets one, else the built-in group's (``GROUP_SEED_OFFSETS``), else one derived from the name
+    (``DERIVED_OFFSETS``: a CRC-32, the same in every process, Python version and run, unlike
+    ``hash``). ValueError for an unknown group or a ``seed_offset`` that is not an integer >= 0."""
+    import zlib
+
+    own = getattr(get_topology(group), "seed_offset", None)
+    if own is not None:
+        return checks.integer(f"topology {group!r} seed_offset", own, 0)
+    if group in GROUP_SEED_OFFSETS:
+        return GROUP_SEED_OFFSETS[group]
+    first, step, slots = DERIVED_OFFSETS
+    return first + step * (zlib.crc32(group.encode("utf-8")) % slots)
+
+
 RECORD_EVERY = 10
 STAT_KEYS = ("median", "q25", "q75", "p05", "p95")
 _PERCENTILES = (50, 25, 75, 5, 95)
@@ -116,6 +143,14 @@ class StudyConfig:
             get_topology(group, self.sampling).check(self.n_agents)
         if len(set(self.groups)) != len(self.groups):
             raise ValueError(f"groups must not repeat, got {list(self.groups)}")
+        offsets: dict[int, str] = {}
+        for group in self.groups:
+            other = offsets.setdefault(group_seed_offset(group), group)
+            if other != group:
+                raise ValueError(
+                    f"groups {other!r} and {group!r} have the same seed offset, so they would "
+                    "draw the same random streams; give one of them its own seed_offset"
+                )
         if not isinstance(self.dynamics, Dynamics):
             raise ValueError(f"dynamics must be a Dynamics, got {self.dynamics!r}")
 
@@ -197,7 +232,7 @@ def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
     cfg = chunk.config
     n, dim, vis, band = cfg.n_agents, cfg.dim, cfg.visibility, cfg.band
     seq = np.random.SeedSequence(
-        cfg.seed + GROUP_SEED_OFFSETS[chunk.group], spawn_key=(n, chunk.index)
+        cfg.seed + group_seed_offset(chunk.group), spawn_key=(n, chunk.index)
     )
     init_seq, move_seq, swarm_seq = seq.spawn(3)
     size = chunk.size

@@ -207,3 +207,63 @@ def test_a_registered_algorithm_trains_and_its_model_evaluates(ext, tmp_path, si
     assert ext.CountingPPO.updates >= 1
     policy = ModelPolicy.load(tmp_path / "model.zip")
     assert policy.meta["algo"] == "counting_ppo"
+
+
+def test_the_built_in_groups_keep_their_seed_offsets():
+    from baselines.study import group_seed_offset
+
+    # What every committed result (swarm-env reproduce, the leaderboard) was drawn with.
+    table = {"complete": 0, "dense": 1_000, "medium": 2_000, "sparse": 3_000, "path": 4_000,
+             "geometric": 5_000, "lattice": 6_000, "blob": 7_000}  # fmt: skip
+    assert {g: group_seed_offset(g) for g in table} == table
+
+
+def test_a_registered_topology_is_a_group_of_the_studies_evaluate_and_the_leaderboard(ext):
+    # issue 32: the Ring of the example ended in KeyError: 'ring' (a table of built-in names).
+    import zlib
+
+    from baselines.evaluate import evaluate
+    from baselines.leaderboard import LeaderboardConfig, leaderboard_entries, run_leaderboard
+    from baselines.policies import make_policy
+    from baselines.study import StudyConfig, group_seed_offset, run_topology_study
+
+    offset = group_seed_offset("ring")
+    assert offset == 10_000 + 1_000 * (zlib.crc32(b"ring") % 1_000_000)  # stable, from its name
+    config = StudyConfig(n_agents=6, runs=4, rounds=20, groups=("ring", "sparse"))
+    study = run_topology_study(config, progress=False)
+    assert study["groups"]["ring"]["edges_lost"] == 0
+    again = run_topology_study(config, progress=False)  # the same seed, the same starts
+    assert study["per_run"]["ring"]["final_diameter"] == again["per_run"]["ring"]["final_diameter"]
+    result = evaluate(make_policy("tumble"), config, progress=False)
+    assert set(result["comparison"]["groups"]) == {"ring", "sparse"}
+    board = run_leaderboard(
+        leaderboard_entries(["tumble"]),
+        LeaderboardConfig(sizes=(6,), groups=("ring", "sparse"), runs=2, rounds=10),
+        workers=1, progress=False,
+    )  # fmt: skip
+    assert board["seeds"]["group_offsets"]["ring"] == offset
+    assert {c["group"] for c in board["cells"]} == {"ring", "sparse"}
+    env = swarm_env.parallel_env(n_agents=6, topology="ring", max_cycles=5)
+    _, infos = env.reset(seed=0)
+    assert infos["agent_0"]["connected"]
+
+
+def test_a_topology_may_choose_its_seed_offset_and_groups_never_share_one(ext):
+    from dataclasses import dataclass
+
+    from baselines.study import StudyConfig, group_seed_offset
+    from swarm_env.task.topologies import TOPOLOGIES, register_topology
+
+    @dataclass(frozen=True)
+    class Fixed(ext.Ring):
+        name: str = "ring-fixed"
+        seed_offset: int = 3_000  # sparse's
+
+    register_topology(Fixed())
+    try:
+        assert group_seed_offset("ring-fixed") == 3_000
+        StudyConfig(n_agents=6, groups=("ring-fixed", "path"))
+        with pytest.raises(ValueError, match="'sparse' and 'ring-fixed' have the same seed offset"):
+            StudyConfig(n_agents=6, groups=("sparse", "ring-fixed"))
+    finally:
+        TOPOLOGIES.pop("ring-fixed", None)

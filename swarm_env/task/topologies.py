@@ -58,6 +58,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -96,7 +97,9 @@ SAMPLINGS = ("disk", "square")
 def check_sampling(sampling: object) -> str:
     """``sampling`` if it is one of ``SAMPLINGS``, else a ValueError naming the choices."""
     if not isinstance(sampling, str) or sampling not in SAMPLINGS:
-        raise ValueError(f"sampling must be one of {', '.join(SAMPLINGS)}, got {sampling!r}")
+        raise ValueError(
+            f"sampling must be one of {', '.join(SAMPLINGS)}, got {checks.shown(sampling)}"
+        )
     return sampling
 
 
@@ -134,6 +137,12 @@ class Topology:
 
     name: str
     in_mixed = True
+    seed_offset: int | None = None
+    """What the studies add to their seed for this class's group (``baselines.study``,
+    ``group_seed_offset``): None (the default) takes the built-in groups' own offsets
+    (``complete`` 0, ``dense`` 1000, ..., ``blob`` 7000) or, for any other name, one derived
+    from the name (a CRC-32 of it), the same in every process and run. Set an integer >= 0 to
+    choose it."""
 
     def check(self, n_agents: int) -> None:
         """Raise ValueError if this class cannot produce ``n_agents`` agents."""
@@ -177,8 +186,12 @@ class Topology:
         return out
 
 
-class _Sampled:
-    """A class whose candidates are drawn by its ``sampling`` field (``SAMPLINGS``)."""
+class _Sampled(Topology):
+    """A class whose candidates are drawn by its ``sampling`` field (``SAMPLINGS``): a frozen
+    dataclass."""
+
+    sampling: str
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def __post_init__(self) -> None:
         check_sampling(self.sampling)
