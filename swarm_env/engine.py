@@ -254,7 +254,7 @@ class Engine:
 
     # -- state ----------------------------------------------------------------------------------
 
-    def bytes_per_swarm(self) -> int:
+    def bytes_per_swarm(self) -> float:
         """An estimate of the memory one swarm of the state and a round's temporaries take."""
         n, d = self.n_agents, self.dim
         frame, k = self.encoding.frame_size, self.options.history
@@ -466,7 +466,7 @@ class Engine:
         if self.dynamics.shield:
             np.copyto(out.radius, view.radius)  # the robust radius of the measured ranges
         else:
-            out.radius.fill(self.dynamics.max_step * vis)
+            out.radius.fill(self.dynamics.max_step * vis)  # type: ignore[operator]  # a float off the shield (Dynamics)
         out.radius[~active] = 0.0
         if movers is not None:
             out.radius[~movers] = 0.0
@@ -478,7 +478,7 @@ class Engine:
         np.copyto(out.farthest_next, view.farthest)
         out.absorbing[:] = self._stuck(view)
 
-    def _stuck(self, view: RangeView) -> np.ndarray:
+    def _stuck(self, view: RangeView | SparseView) -> np.ndarray:
         """``(B,)`` off the exact shield: nothing can move any more. Only quantized ranges with
         the shield on can get there (every measured radius 0, and the measurement is a function
         of the positions); random noise or no shield can always move an agent."""

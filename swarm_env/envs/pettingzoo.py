@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from gymnasium import logger
@@ -51,9 +51,12 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 from swarm_env import checks
 from swarm_env.engine import Engine, SwarmState, check_seed
 from swarm_env.options import EnvOptions, flag
-from swarm_env.sim.core import RangeView
+from swarm_env.sim.core import RangeView, SparseView
 from swarm_env.task.actions import action_values
 from swarm_env.task.rewards import REWARDS
+
+if TYPE_CHECKING:
+    from swarm_env.envs.rendering import SwarmWindow
 
 __all__ = ["ENV_ID", "REWARDS", "RangeOnlyDispersion", "env", "parallel_env", "raw_env"]
 
@@ -151,7 +154,7 @@ class RangeOnlyDispersion(ParallelEnv):
     declarations when the module is imported:
     """
 
-    metadata = {
+    metadata: dict[str, Any] = {
         "name": "range_only_dispersion_v0",
         "render_modes": list(RENDER_MODES),
         "render_fps": 15,
@@ -178,7 +181,7 @@ class RangeOnlyDispersion(ParallelEnv):
         self.observation_spaces = {a: self.engine.observation_space() for a in self.possible_agents}
         self.action_spaces = {a: self.engine.action_space() for a in self.possible_agents}
         self.state_space = self.engine.state_space()
-        self._window = None
+        self._window: SwarmWindow | None = None
         self.np_random, self.np_random_seed = seeding.np_random(None)
 
     @property
@@ -240,7 +243,7 @@ class RangeOnlyDispersion(ParallelEnv):
         self._require_reset()
         return self._state.frames[0].copy()
 
-    def range_view(self) -> RangeView:
+    def range_view(self) -> RangeView | SparseView:
         """The range view of the swarm now, a batch of one (``swarm_env.sim.core.RangeView``): what
         the agents sense (with range noise each visible range is the agent's own measurement,
         the one its observation holds).
@@ -418,8 +421,9 @@ def _declared_arguments() -> str:
     return "\n".join([EnvOptions.docs(), *render])
 
 
-RangeOnlyDispersion.__init__.__signature__ = _declared_signature()
-RangeOnlyDispersion.__doc__ = inspect.cleandoc(RangeOnlyDispersion.__doc__) + (
+_init: Any = RangeOnlyDispersion.__init__  # a function takes attributes; its type declares none
+_init.__signature__ = _declared_signature()
+RangeOnlyDispersion.__doc__ = inspect.cleandoc(RangeOnlyDispersion.__doc__ or "") + (
     "\n\n" + _declared_arguments() + "\n"
 )
 

@@ -16,11 +16,16 @@ What is drawn:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from swarm_env.sim.backend import choose_backend
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.sim.core import as_positions, validate_visibility
+
+if TYPE_CHECKING:
+    import pygame
 
 __all__ = ["SwarmWindow", "draw_swarm"]
 
@@ -119,13 +124,13 @@ class SwarmWindow:
     def __init__(self, caption: str = "swarm-env", fps: int = 15):
         self.caption = caption
         self.fps = fps
-        self._screen = None
-        self._clock = None
+        self._screen: pygame.Surface | None = None
+        self._clock: pygame.time.Clock | None = None
 
     def show(self, frame: np.ndarray) -> None:
         import pygame
 
-        if self._screen is None:
+        if self._screen is None or self._clock is None:  # both None until the first frame
             pygame.init()
             pygame.display.set_caption(self.caption)
             self._screen = pygame.display.set_mode((frame.shape[1], frame.shape[0]))

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -82,7 +83,25 @@ def _measure_reference(n: int, batch: int, seconds: float, seed: int) -> tuple:
     return steps * batch * n, elapsed
 
 
-def draw_actions(env, steps: int, rng: np.random.Generator) -> list[dict]:
+class _ParallelEnvLike(Protocol):
+    """What the timings use of a PettingZoo ``ParallelEnv`` (swarm-env's, or MPE's)."""
+
+    @property
+    def agents(self) -> list[str]: ...
+
+    @property
+    def possible_agents(self) -> list[str]: ...
+
+    def action_space(self, agent: str) -> Any: ...
+
+    def reset(self, seed: int | None = None) -> Any: ...
+
+    def step(self, actions: dict[str, Any]) -> Any: ...
+
+    def close(self) -> None: ...
+
+
+def draw_actions(env: _ParallelEnvLike, steps: int, rng: np.random.Generator) -> list[dict]:
     """``steps`` action dicts for every possible agent, drawn uniformly from the action space."""
     agents = env.possible_agents
     space = env.action_space(agents[0])
@@ -94,7 +113,7 @@ def draw_actions(env, steps: int, rng: np.random.Generator) -> list[dict]:
     return [dict(zip(agents, row, strict=True)) for row in table]
 
 
-def env_steps_per_second(make: Callable[[], object], steps: int, seed: int) -> float:
+def env_steps_per_second(make: Callable[[], _ParallelEnvLike], steps: int, seed: int) -> float:
     """Environment steps per second over ``steps`` steps of random actions."""
     env = make()
     env.reset(seed=seed)
@@ -231,7 +250,8 @@ def _measure_large(component: str, n: int, dim: int, seconds: float, seed: int) 
         return time.perf_counter() - t0
 
     one_step(0)  # compile (or load from numba's cache) outside the timed loop
-    times, total, lost_total = [], 0.0, 0
+    times: list[float] = []
+    total, lost_total = 0.0, 0
     while total < seconds or len(times) < 3:
         if len(times) % LARGE_RESTART == 0:
             pos[...] = start
@@ -300,7 +320,12 @@ def bench_large_env(component: str, n: int, swarms: int, seconds: float = 1.5) -
     env without Stable-Baselines3)."""
     from swarm_env.envs.pettingzoo import parallel_env
 
-    options = {"n_agents": n, "topology": "geometric", "obs_mode": "histogram", "max_cycles": 200}
+    options: dict[str, Any] = {
+        "n_agents": n,
+        "topology": "geometric",
+        "obs_mode": "histogram",
+        "max_cycles": 200,
+    }
     rng = np.random.default_rng(0)
     if component == "parallel_env":
         env = parallel_env(**options)

@@ -30,6 +30,7 @@ import signal
 import socket
 import threading
 from collections.abc import Callable, Iterator, Sequence
+from typing import Any
 
 __all__ = ["MAX_RETRIES", "Cluster", "ClusterError", "check_address"]
 
@@ -107,8 +108,9 @@ class Cluster:
 
     def __init__(self, address: str):
         self.address = address
-        self._ray = None
-        self._task = None
+        # Ray's module and the remote task once joined (Ray ships no types: what it gives is Any).
+        self._ray: Any = None
+        self._task: Any = None
         self._cpus = 1
         self._nodes = 0
 

@@ -85,6 +85,11 @@ class ViewBackend:
         or the ``(B, n)`` activation draws."""
         raise NotImplementedError
 
+    def free_round(self, view, positions, req, out: StepResult, agent_losses, diameter) -> None:
+        """The round off the exact shield (``DenseBackend.free_round``): only on all pairs,
+        which ``choose_backend`` picks for every swarm off the exact shield."""
+        raise NotImplementedError
+
     def start_stats(self, starts: np.ndarray, view) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(connected, edges, diameter)`` ``(k,)`` of ``k`` starts and their view: the graph is
         connected, its number of edges, and the normalised diameter."""

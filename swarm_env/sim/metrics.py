@@ -124,7 +124,7 @@ def spanning_tree(positions: np.ndarray, visibility: float) -> np.ndarray:
     lists = _lists(positions, visibility)
     if lists is not None:
         batch, n = lists.n_neighbors.shape
-        parent = np.empty((batch, n), dtype=np.int64)
+        parent: np.ndarray = np.empty((batch, n), dtype=np.int64)
         hops, queue = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
         for b in range(batch):
             kernels.graph.csr_bfs(lists.indptr, lists.neighbors, b, 0, hops, parent[b], queue)

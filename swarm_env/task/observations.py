@@ -25,9 +25,10 @@ for ``k`` rounds: copies of the first frame and zero requests.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from gymnasium import spaces
@@ -238,15 +239,24 @@ class Encoding(Component):
 
     name = "encoding"
 
+    if TYPE_CHECKING:  # read-only: this constructor's attributes, or a subclass's properties
+
+        @property
+        def low(self) -> np.ndarray: ...
+
+        @property
+        def high(self) -> np.ndarray: ...
+
     def __init__(self, low: np.ndarray, high: np.ndarray):
-        self.low = np.asarray(low, dtype=np.float32)
-        self.high = np.asarray(high, dtype=np.float32)
+        self.low = np.asarray(low, dtype=np.float32)  # type: ignore[misc]  # read-only, but to this constructor
+        self.high = np.asarray(high, dtype=np.float32)  # type: ignore[misc]  # read-only, but to this constructor
 
     @classmethod
     def from_options(cls, options: Any) -> Encoding:
         """The encoding of ``options`` (an ``EnvOptions``, or any object with the fields it
         reads) when ``obs_mode`` names this class: ``cls()`` unless a subclass reads options."""
-        return cls()
+        # A class registered by name takes no arguments, or overrides this method.
+        return cast("Callable[[], Encoding]", cls)()
 
     @property
     def frame_size(self) -> int:
@@ -427,7 +437,7 @@ class History:
         self.past_actions[sel] = 0.0
         return self.observations()
 
-    def push(self, frame: np.ndarray, requests: np.ndarray | None) -> np.ndarray:
+    def push(self, frame: np.ndarray, requests: np.ndarray) -> np.ndarray:
         """Record the body-frame requests ``(batch, n, dim)`` just made and the new frames;
         returns the observations ``(batch, n, size)``."""
         if not self.length:
@@ -510,6 +520,6 @@ class RangeEncoder:
         """Start the history of ``swarms`` (all if None) from ``frame``; see ``History.reset``."""
         return self.state.reset(frame, swarms)
 
-    def push(self, frame: np.ndarray, requests: np.ndarray | None) -> np.ndarray:
+    def push(self, frame: np.ndarray, requests: np.ndarray) -> np.ndarray:
         """Record the requests just made and the new frames; see ``History.push``."""
         return self.state.push(frame, requests)

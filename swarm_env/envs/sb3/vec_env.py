@@ -94,6 +94,8 @@ class SwarmVecEnv(VecEnv):
     ``"rgb_array"``, ``render_size``, ``render_disks``) are the PettingZoo environment's.
     """
 
+    metadata: dict[str, Any]  # VecEnv's holds render modes only; this one the frame rate too
+
     def __init__(self, num_swarms: int = 64, agent_infos: bool = False, **env_kwargs: Any):
         self.batch = SwarmBatch(num_swarms, **env_kwargs)
         self.agent_infos = bool(agent_infos)
@@ -108,7 +110,7 @@ class SwarmVecEnv(VecEnv):
         self.metadata["render_fps"] = 15
         self._returns = np.zeros(self.num_envs)
         self._start = time.perf_counter()
-        self._requests = None  # the checked requests of the last step_async
+        self._requests: np.ndarray | None = None  # the checked requests of the last step_async
         self._infos: list[dict] | None = None
 
     # -- the VecEnv API -------------------------------------------------------------------
