@@ -89,8 +89,11 @@ def _loopback(address: str) -> bool:
 
 
 def _run_chunk(fn: Callable, chunk):
-    """The task: one chunk (a module-level function, so workers import it by name)."""
-    return fn(chunk)
+    """The task: one chunk (a module-level function, so workers import it by name), with BLAS on
+    one thread as everywhere (``workers.run_chunk``)."""
+    from swarm_env.run.workers import run_chunk
+
+    return run_chunk(fn, chunk)
 
 
 def _reason(err: BaseException) -> str:

@@ -8,6 +8,11 @@ a worker is free (for chunks of very unequal cost, given costliest first), holdi
 Workers exit when the process that started them dies, even by ``kill -9``
 (``prctl(PR_SET_PDEATHSIG)`` on Linux, a parent-watching thread elsewhere).
 
+Every chunk runs with numpy's BLAS on one thread (``run_chunk``), here, in a worker or on a
+cluster: a network's forward pass is a matrix product, and BLAS sums it in another order on
+another number of threads, so a learned policy's results would otherwise depend on where the
+chunk ran (Ray's workers take one thread, this process as many as the cores).
+
 Inside ``on_cluster(address)`` (what ``--address`` does for a whole command) the same functions
 send the chunks to a Ray cluster instead (``swarm_env.run.cluster``): the same results in the same
 order, as many chunks at a time as the cluster has CPUs (``workers`` then does not apply), and
@@ -38,6 +43,7 @@ __all__ = [
     "on_cluster",
     "pool_context",
     "process_pool",
+    "run_chunk",
     "usable_cores",
     "where",
 ]
@@ -70,6 +76,15 @@ def where() -> str | dict:
     version, its nodes and CPUs)."""
     cluster = _CLUSTER[0]
     return "local" if cluster is None else cluster.describe()
+
+
+def run_chunk(fn: Callable, chunk):
+    """``fn(chunk)`` with numpy's BLAS on one thread (``threadpoolctl``), so that the result of
+    a chunk does not depend on the threads of the process it runs in."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return fn(chunk)
 
 
 def pool_context():
@@ -162,7 +177,7 @@ def _imap(fn: Callable, chunks: Sequence, workers: int, progress) -> Iterator:
         return
     if workers == 1:
         for chunk in chunks:
-            result = fn(chunk)
+            result = run_chunk(fn, chunk)
             if progress:
                 progress(1)
             yield result
@@ -174,7 +189,7 @@ def _imap(fn: Callable, chunks: Sequence, workers: int, progress) -> Iterator:
         submitted = 0
         for index in range(len(chunks)):
             while submitted < len(chunks) and submitted - index < window:
-                pending[submitted] = pool.submit(fn, chunks[submitted])
+                pending[submitted] = pool.submit(run_chunk, fn, chunks[submitted])
                 submitted += 1
             result = pending.pop(index).result()
             if progress:
@@ -213,7 +228,7 @@ def map_all_chunks(
     results: list = [None] * len(chunks)
     pool = process_pool(workers)
     try:
-        futures = {pool.submit(fn, chunk): k for k, chunk in enumerate(chunks)}
+        futures = {pool.submit(run_chunk, fn, chunk): k for k, chunk in enumerate(chunks)}
         for future in as_completed(futures):
             results[futures[future]] = future.result()
             if progress:
