@@ -26,6 +26,7 @@ Failures
 from __future__ import annotations
 
 import contextlib
+import functools
 import signal
 import socket
 import threading
@@ -89,11 +90,8 @@ def _loopback(address: str) -> bool:
 
 
 def _run_chunk(fn: Callable, chunk):
-    """The task: one chunk (a module-level function, so workers import it by name), with BLAS on
-    one thread as everywhere (``workers.run_chunk``)."""
-    from swarm_env.run.workers import run_chunk
-
-    return run_chunk(fn, chunk)
+    """The task: one chunk (a module-level function, so workers import it by name)."""
+    return fn(chunk)
 
 
 def _reason(err: BaseException) -> str:
@@ -221,6 +219,8 @@ class Cluster:
         try:
             return self._ray.get(ref)
         except self._ray.exceptions.RayError as err:
+            if isinstance(fn, functools.partial) and fn.args:  # partial(run_chunk, f): name f
+                fn = fn.args[0]
             what = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', fn)}"
             raise ClusterError(
                 f"chunk {index + 1} of {total} ({what}) failed on the cluster at {self.address} "

@@ -30,6 +30,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
+from functools import partial
 
 from swarm_env import checks
 
@@ -173,7 +174,7 @@ def imap_chunks(
 def _imap(fn: Callable, chunks: Sequence, workers: int, progress) -> Iterator:
     cluster = _CLUSTER[0]
     if cluster is not None:
-        yield from cluster.imap(fn, chunks, 4 * workers, progress)
+        yield from cluster.imap(partial(run_chunk, fn), chunks, 4 * workers, progress)
         return
     if workers == 1:
         for chunk in chunks:
@@ -220,7 +221,9 @@ def map_all_chunks(
     workers = effective_workers(checks.integer("workers", workers, 1), len(chunks))
     cluster = _CLUSTER[0]
     if cluster is not None:
-        return list(cluster.imap(fn, chunks, 2 * workers, progress, hold_all=True))
+        return list(
+            cluster.imap(partial(run_chunk, fn), chunks, 2 * workers, progress, hold_all=True)
+        )
     if workers == 1:
         return list(_imap(fn, chunks, 1, progress))
     from concurrent.futures import as_completed
