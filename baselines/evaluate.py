@@ -5,13 +5,13 @@ starts from the same initial configuration under every policy; only the moves di
 comparison takes, per group, the run-wise differences of final diameter (policy minus random),
 their median, and a percentile-bootstrap 95% interval of that median.
 
-A trained model (a policy with ``trained = True``, ``training.model_policy.ModelPolicy``) is also
-set beside ``ballistic``, ``tumble`` and ``centroid`` on the same runs (``compare_with``):
-``comparison["policies"]`` gives, per group and policy, the median final diameter with its
-bootstrap interval and the paired difference to ``random``; ``comparison["gap_closed"]`` the
-fraction of the random-to-centroid gap of medians that the policy closes,
-``(median(policy) - median(random)) / (median(centroid) - median(random))``, with a bootstrap
-interval that resamples the runs jointly (they are paired by their starts).
+A trained model (a policy with ``trained = True``, ``training.policy.model_policy.ModelPolicy``) is
+also set beside ``ballistic``, ``tumble`` and ``centroid`` on the same runs (``compare_with``):
+``comparison["policies"]`` gives, per group and policy, the median final diameter with its bootstrap
+interval and the paired difference to ``random``; ``comparison["gap_closed"]`` the fraction of the
+random-to-centroid gap of medians that the policy closes, ``(median(policy) - median(random)) /
+(median(centroid) - median(random))``, with a bootstrap interval that resamples the runs jointly
+(they are paired by their starts).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
     python examples/bench_vec_env.py [--swarms 64] [--timesteps 1000000] [--out runs/bench_vec]
 
 1. Alone: agent steps per second of ``SwarmVecEnv`` and of the PettingZoo env through SuperSuit
-   (``training.supersuit_env``), ``--swarms`` swarms of N = 10, random actions drawn in advance.
+   (``training.sb3.supersuit_env``), ``--swarms`` swarms of N = 10, random actions drawn in advance.
 2. Inside PPO: the ``sparse-n10`` setting of ``training/configs/ppo.yaml`` trained for
    ``--timesteps`` agent steps on each path, one after the other in this process; the numbers are
    the medians over the rows of each run's ``progress.csv`` (``steps_per_s``: training, learning
@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from swarm_env.envs.sb3 import make_vec_env
-from training.config import load_config
-from training.supersuit_env import supersuit_vec_env
-from training.train import train
+from training.sb3.config import load_config
+from training.sb3.supersuit_env import supersuit_vec_env
+from training.sb3.train import train
 
 OPTIONS = {"n_agents": 10, "topology": "sparse", "max_cycles": 200, "history": 2}
 

@@ -24,7 +24,7 @@ each with a YAML config; here:
 MAPPO's critic reads ``state`` (centralised), IPPO's each agent's own observation; MASAC's Q
 critics read ``state`` and every agent's action. Every actor is BenchMARL's ``Mlp`` shared by all
 agents (``share_policy_params``), a ``TanhNormal`` over ``Box(-1, 1)``. After training, the
-actor is exported with ``training.numpy_policy`` (``distribution: tanh_normal``), so
+actor is exported with ``training.policy.numpy_policy`` (``distribution: tanh_normal``), so
 ``swarm-env evaluate --policy DIR`` runs it in numpy, and evaluated so here: on ``--eval-runs``
 starts that no training used (``Args.eval_seed``), paired with ``random`` and ``centroid`` on
 the same starts.
@@ -59,7 +59,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from swarm_env.envs.batch import SwarmBatch
-from training.model_policy import unit_requests
+from training.policy.model_policy import unit_requests
 
 GROUP = "agent"
 """The one group of agents (``agent_0`` ... ``agent_<n-1>``, as TorchRL's PettingZoo wrapper
@@ -343,7 +343,7 @@ def numpy_actor(experiment) -> tuple[list, dict]:
     ``Mlp`` (TorchRL's ``MultiAgentMLP`` with shared parameters) as ``ModelPolicy`` layers, its
     last linear layer split as ``NormalParamExtractor`` splits the output (first half the
     location, second half the scale before its mapping)."""
-    from training.model_policy import _layers
+    from training.policy.model_policy import _layers
 
     policy = experiment.group_policies[GROUP]
     mlp = policy.module[0].module[0].mlp  # ProbabilisticActor > TensorDictSequential > Mlp
@@ -359,9 +359,9 @@ def numpy_actor(experiment) -> tuple[list, dict]:
 
 
 def export_actor(experiment, algorithm: str, setting: str, folder: Path) -> Path:
-    """Write the actor to ``folder/policy_numpy.npz`` (``training.numpy_policy``)."""
-    from training import numpy_policy
-    from training.model_file import env_options
+    """Write the actor to ``folder/policy_numpy.npz`` (``training.policy.numpy_policy``)."""
+    from training.policy import numpy_policy
+    from training.policy.model_file import env_options
 
     body, heads = numpy_actor(experiment)
     options = dict(experiment.task.config)
@@ -384,7 +384,7 @@ def evaluate_export(folder: Path, args: Args) -> dict:
     difference to random and the gap closed."""
     from baselines.evaluate import evaluate
     from baselines.study import StudyConfig
-    from training import numpy_policy
+    from training.policy import numpy_policy
 
     policy = numpy_policy.load(folder)
     opts = policy.options

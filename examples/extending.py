@@ -204,7 +204,7 @@ def register_all() -> None:
     if "circling" not in POLICIES:
         register_policy(Circling)
     try:
-        from training.model_file import ALGORITHMS, Algorithm, register_algorithm
+        from training.policy.model_file import ALGORITHMS, Algorithm, register_algorithm
     except ImportError:  # no train extra: no algorithm to add
         return
     if "counting_ppo" not in ALGORITHMS:

@@ -28,8 +28,8 @@ import numpy as np
 from baselines.evaluate import bootstrap_median_interval
 from baselines.policies import shipped_models
 from swarm_env.envs.sb3 import SwarmVecEnv
-from training.model_policy import load_model
-from training.train import full_radius_env
+from training.policy.model_policy import load_model
+from training.sb3.train import full_radius_env
 
 ENV = {"n_agents": 10, "topology": "sparse", "max_cycles": 200, "reward": "local"}
 EVAL_SEED = 20260101

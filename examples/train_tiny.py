@@ -23,9 +23,9 @@ import argparse
 
 from baselines.evaluate import evaluate
 from baselines.study import StudyConfig
-from training.config import load_config
-from training.model_policy import ModelPolicy
-from training.train import train
+from training.policy.model_policy import ModelPolicy
+from training.sb3.config import load_config
+from training.sb3.train import train
 
 
 def main() -> None:

@@ -15,7 +15,6 @@ import swarm_env  # noqa: E402
 from baselines.evaluate import evaluate  # noqa: E402
 from baselines.study import StudyConfig  # noqa: E402
 from swarm_env.envs.sb3 import MixedSizeVecEnv, SwarmVecEnv  # noqa: E402
-from training.config import ConfigError, TrainConfig, validate  # noqa: E402
 from training.features import (  # noqa: E402
     NeighbourSet,
     neighbour_set_inputs,
@@ -23,8 +22,9 @@ from training.features import (  # noqa: E402
     ranked_inputs,
     row_size,
 )
-from training.model_policy import ModelPolicy, load_model, run_features  # noqa: E402
-from training.train import train  # noqa: E402
+from training.policy.model_policy import ModelPolicy, load_model, run_features  # noqa: E402
+from training.sb3.config import ConfigError, TrainConfig, validate  # noqa: E402
+from training.sb3.train import train  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("signing_key")
 

@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 
 from swarm_env import files
-from training import numpy_policy
-from training.model_policy import ModelPolicy
+from training.policy import numpy_policy
+from training.policy.model_policy import ModelPolicy
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "training" / "models" / "sparse-n10" / "model.zip"
@@ -306,7 +306,7 @@ def test_resume_refuses_a_planted_bomb_checkpoint_under_300_mb(streams, tmp_path
     yaml = pytest.importorskip("yaml")
     from test_training_resume import tiny
 
-    from training.train import train
+    from training.sb3.train import train
 
     run = tmp_path / "run"
     train(tiny(total_timesteps=2000), run, progress=False)

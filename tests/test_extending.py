@@ -29,7 +29,7 @@ def ext():
     from swarm_env.task.observations import OBSERVATIONS
     from swarm_env.task.rewards import REWARDS
     from swarm_env.task.topologies import TOPOLOGIES
-    from training.model_file import ALGORITHMS
+    from training.policy.model_file import ALGORITHMS
 
     for registry, name in ((REWARDS, "mean_degree"), (REWARDS, "displacement"),
                            (OBSERVATIONS, "nearest"),
@@ -194,9 +194,9 @@ def test_an_experiment_added_as_a_subcommand_writes_one_run(ext, tmp_path, capsy
 @pytest.mark.slow
 def test_a_registered_algorithm_trains_and_its_model_evaluates(ext, tmp_path, signing_key):
     pytest.importorskip("stable_baselines3")
-    from training.config import load_config
-    from training.model_policy import ModelPolicy
-    from training.train import train
+    from training.policy.model_policy import ModelPolicy
+    from training.sb3.config import load_config
+    from training.sb3.train import train
 
     cfg, _ = load_config("training/configs/ppo.yaml", "tiny", [
         "algo=counting_ppo", "total_timesteps=640", "num_swarms=2", "checkpoint_every=0",

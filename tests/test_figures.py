@@ -65,7 +65,7 @@ def test_a_matplotlibrc_in_the_working_folder_changes_no_figure(tmp_path):
     (tmp_path / "run").mkdir()
     code = (
         "import numpy as np; from PIL import Image; "
-        "from training.figures import plot_learning_curve; "
+        "from training.sb3.figures import plot_learning_curve; "
         "print(*np.asarray(Image.open(plot_learning_curve('run')).convert('RGB'))[0, 0])"
     )
     env = {**os.environ, "PYTHONPATH": str(ROOT)}

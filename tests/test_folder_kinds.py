@@ -26,8 +26,8 @@ from test_training_resume import tiny  # noqa: E402
 
 from swarm_env.run.cli import main  # noqa: E402
 from swarm_env.run.results import MANIFEST, STAGING_PREFIX, read_run  # noqa: E402
-from training import signing  # noqa: E402
-from training.train import train  # noqa: E402
+from training.policy import signing  # noqa: E402
+from training.sb3.train import train  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("signing_key")
 
@@ -173,7 +173,7 @@ def _field_too_large(path: Path) -> None:
 
 
 def _log_too_large(path: Path) -> None:
-    from training.run_logs import MAX_LOG_BYTES
+    from training.sb3.run_logs import MAX_LOG_BYTES
 
     oversized(path, MAX_LOG_BYTES + 1)
 
@@ -364,7 +364,7 @@ def test_checkpoints_swapped_for_a_link_once_the_config_appears_receive_nothing(
     """Issue 32, M1: ``checkpoints/`` replaced by a link to the victim's other run once
     ``config.yaml`` appears. Every checkpoint and signature goes to the folder the run opened;
     the victim's run is untouched (its checkpoint not overwritten)."""
-    import training.train as pipeline
+    import training.sb3.train as pipeline
 
     other = victim.folder
     real = pipeline.make_training_env
@@ -386,7 +386,7 @@ def test_checkpoints_swapped_for_a_link_once_the_config_appears_receive_nothing(
 def test_a_checkpoints_link_planted_before_the_first_checkpoint_is_refused(
     tmp_path, victim, monkeypatch
 ):
-    import training.train as pipeline
+    import training.sb3.train as pipeline
 
     out = tmp_path / "fresh"
     real = pipeline.make_training_env
@@ -404,7 +404,7 @@ def test_a_checkpoints_link_planted_before_the_first_checkpoint_is_refused(
 def test_tensorboard_run_1_swapped_after_the_writer_opened_receives_nothing(
     run, victim, monkeypatch
 ):
-    from training import tracking
+    from training.sb3 import tracking
 
     real = tracking.tensorboard_logger
 

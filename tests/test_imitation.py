@@ -10,8 +10,8 @@ import pytest
 
 from baselines.policies import Probe, probe_axes
 from swarm_env.envs.sb3.vec_env import SwarmVecEnv
-from training.config import ConfigError, TrainConfig, validate
-from training.imitation import IMITATION_FIELDS, _Labeller
+from training.sb3.config import ConfigError, TrainConfig, validate
+from training.sb3.imitation import IMITATION_FIELDS, _Labeller
 
 OPTIONS = {"n_agents": 10, "topology": "sparse", "obs_mode": "sorted", "history": 4,
            "max_cycles": 200}  # fmt: skip
@@ -139,8 +139,8 @@ def test_a_dagger_run_writes_its_rows_and_repeats_under_its_seed(tmp_path):
     # model saved and evaluated as any other; the same config twice gives the same weights.
     import torch
 
-    from training.model_policy import ModelPolicy, load_model
-    from training.train import train
+    from training.policy.model_policy import ModelPolicy, load_model
+    from training.sb3.train import train
 
     for run in ("a", "b"):
         train(_config(), tmp_path / run, setting="imitate", progress=False)
@@ -186,7 +186,7 @@ def test_the_shipped_any_n_makes_its_teachers_requests_on_fresh_swarms():
     # 10% of the teacher's length of the teacher's (on its training swarms, after its last
     # iteration, imitation.csv says 59%), and half within 10% at N = 50 too.
     from swarm_env.envs.sb3.mixed import MixedSizeVecEnv
-    from training.model_policy import ModelPolicy
+    from training.policy.model_policy import ModelPolicy
 
     policy = ModelPolicy.load(SHIPPED)
     options = {k: policy.options[k] for k in ("obs_mode", "max_neighbors", "history", "max_cycles")}
@@ -217,7 +217,7 @@ def test_the_shipped_any_n_closes_most_of_probes_gap_at_n10_sparse():
     from baselines.evaluate import compare_policies
     from baselines.policies import Centroid, RandomDirection
     from baselines.study import StudyConfig, run_topology_study
-    from training.model_policy import ModelPolicy
+    from training.policy.model_policy import ModelPolicy
 
     config = StudyConfig(n_agents=10, runs=400, rounds=1000, groups=("sparse",), seed=20260101)
     policies = {"random": RandomDirection(), "centroid": Centroid(), "probe": Probe(),

@@ -136,7 +136,7 @@ def test_an_environment_past_memory_is_refused_before_allocating():
 
 pytest.importorskip("stable_baselines3")
 
-from training.config import (  # noqa: E402
+from training.sb3.config import (  # noqa: E402
     MAX_CONFIG_BYTES,
     ConfigError,
     _loader,
@@ -289,7 +289,7 @@ def test_cli_train_refuses_bad_hyperparameters_before_out_is_touched(tmp_path, c
     ],
 )
 def test_rllib_configs_take_the_same_bounds(override, message):
-    from training.rllib_config import load_rllib_config
+    from training.rllib.config import load_rllib_config
 
     with pytest.raises(ConfigError, match=message):
         load_rllib_config(f"{CONFIGS}/rllib_ppo.yaml", "tiny", [override])
@@ -304,7 +304,7 @@ HUGE = "9" * 5000  # past Python's limit for reading an integer from text (4300 
 def test_a_huge_integer_in_a_config_or_set_is_one_line(text, tmp_path, capsys):
     # A traceback before: "ValueError: Exceeds the limit (4300 digits) for integer string
     # conversion" from inside the YAML reader.
-    from training.config import ConfigError, load_config
+    from training.sb3.config import ConfigError, load_config
 
     config = tmp_path / "big.yaml"
     config.write_text(f"algo: ppo\nseed: {text}\nenv: {{n_agents: 4}}\n")

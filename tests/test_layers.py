@@ -172,7 +172,7 @@ def test_the_graph_is_read_from_the_source():
     assert "swarm_env.sim.core" in GRAPH["swarm_env.engine"]
     assert "swarm_env.engine" in GRAPH["swarm_env.envs.pettingzoo"]
     assert "swarm_env.envs.sb3" in GRAPH["swarm_env.run.bench"]  # inside a function
-    assert any(t.startswith("baselines") for t in GRAPH["training.train"])
+    assert any(t.startswith("baselines") for t in GRAPH["training.sb3.train"])
 
 
 def test_the_floors_rank_as_listed():
@@ -194,11 +194,11 @@ def test_a_planted_upward_arrow_or_cycle_is_caught():
         "swarm_env.sim.core": {"swarm_env.sim.band", "swarm_env.engine"},  # sim -> engine: up
         "swarm_env.task.rewards": {"swarm_env.sim.metrics"},  # down: fine
         "swarm_env.envs.batch": {"swarm_env"},  # an adapter importing the package root: up
-        "baselines.policies": {"swarm_env", "training.model_policy"},  # one fine, one up
+        "baselines.policies": {"swarm_env", "training.policy.model_policy"},  # one fine, one up
         "swarm_env.sim.band": set(),
     }
     assert upward_arrows(planted) == [
-        ("baselines.policies", "training.model_policy"),
+        ("baselines.policies", "training.policy.model_policy"),
         ("swarm_env.envs.batch", "swarm_env"),
         ("swarm_env.sim.core", "swarm_env.engine"),
     ]
@@ -231,7 +231,8 @@ def test_the_bench_suites_come_from_the_training_layer():
 def test_without_the_train_extra_train_is_a_one_line_error_and_a_model_evaluates(tmp_path):
     # A fresh interpreter in which torch, SB3 and yaml cannot be imported (as after
     # `pip install swarm-env` alone): `train` says what to install; `evaluate --policy
-    # model.zip` runs (its weights are read without torch: training.model_file.read_state_dict).
+    # model.zip` runs (its weights are read without torch:
+    # training.policy.model_file.read_state_dict).
     import subprocess
     import sys
 

@@ -226,7 +226,7 @@ def test_runs_per_cell_drop_at_large_sizes():
 
 @pytest.mark.slow
 def test_without_the_train_extra_the_shipped_models_still_run(tmp_path):
-    """The shipped models' weights are read without torch (training.model_file): without the
+    """The shipped models' weights are read without torch (training.policy.model_file): without the
     train extra the leaderboard runs them, and says on stderr which models it found where."""
     import json
     import subprocess

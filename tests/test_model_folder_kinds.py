@@ -12,7 +12,7 @@ import pytest
 from hangs import deadline
 
 from swarm_env.run.cli import main
-from training import numpy_policy
+from training.policy import numpy_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "training" / "models" / "sparse-n10"

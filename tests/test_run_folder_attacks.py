@@ -20,9 +20,9 @@ from test_training_resume import column, tiny  # noqa: E402
 
 from swarm_env.run import results  # noqa: E402
 from swarm_env.run.cli import main  # noqa: E402
-from training import signing  # noqa: E402
-from training.signing import UntrustedCheckpoint, signature_path  # noqa: E402
-from training.train import check_resumable, train  # noqa: E402
+from training.policy import signing  # noqa: E402
+from training.policy.signing import UntrustedCheckpoint, signature_path  # noqa: E402
+from training.sb3.train import check_resumable, train  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("signing_key")
 
@@ -92,8 +92,8 @@ def payload_zip(source, target, marker):
 
 @pytest.mark.slow
 def test_a_checkpoint_swapped_after_its_check_is_not_what_loads(finished, tmp_path, monkeypatch):
-    import training.train as pipeline
-    from training.model_policy import load_model
+    import training.sb3.train as pipeline
+    from training.policy.model_policy import load_model
 
     run = copy_run(finished, tmp_path)
     target = run / "checkpoints" / STEP
@@ -238,7 +238,7 @@ def test_links_planted_at_every_name_a_run_writes_change_nothing_outside(
 
 
 def test_a_log_link_planted_after_the_cut_is_refused(tmp_path, victim):
-    from training.run_logs import PROGRESS_FIELDS, CsvLog
+    from training.sb3.run_logs import PROGRESS_FIELDS, CsvLog
 
     before = victim.read_bytes()
     (tmp_path / "progress.csv").symlink_to(victim)
@@ -354,7 +354,7 @@ def test_one_evaluation_a_step_and_the_model_saved_before_the_final_one(tmp_path
     assert row == pytest.approx(next(iter(final.values()))["policy_median"], abs=1e-6)
     assert not (out / results.LOCK_NAME).exists()  # a finished folder keeps no lock file
     # An evaluation that fails leaves the trained model saved (and signed).
-    from training import run_logs
+    from training.sb3 import run_logs
 
     def fail(self, policy, compare_with=()):
         raise ValueError("evaluation failed")
@@ -390,7 +390,7 @@ def test_a_fifo_planted_as_the_newest_checkpoint_is_refused_not_waited_on(finish
     of hanging it)."""
     import signal
 
-    from training.model_file import read_bytes
+    from training.policy.model_file import read_bytes
 
     out = tmp_path / "run"
     shutil.copytree(finished, out)

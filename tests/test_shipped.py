@@ -109,12 +109,12 @@ def test_a_bare_name_that_is_only_a_file_here_asks_did_you_mean(tmp_path, monkey
 
 def test_train_says_first_which_config_file_it_used(tmp_path, monkeypatch, capsys):
     pytest.importorskip("stable_baselines3")
-    import training.train
+    import training.sb3.train
 
     def stop(*args, **kwargs):
         raise ValueError("stopped before training")
 
-    monkeypatch.setattr(training.train, "train", stop)
+    monkeypatch.setattr(training.sb3.train, "train", stop)
     monkeypatch.chdir(tmp_path)
     shipped = configs_folder() / "ppo.yaml"
     (tmp_path / "ppo").write_text(shipped.read_text())
@@ -152,7 +152,7 @@ def test_a_folder_named_like_a_shipped_model_or_a_baseline_here_is_not_used(
 
 def test_init_names_a_shipped_model_or_a_path_never_a_folder_here(tmp_path, monkeypatch):
     pytest.importorskip("stable_baselines3")
-    from training.config import ConfigError, load_config
+    from training.sb3.config import ConfigError, load_config
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "mine").mkdir()

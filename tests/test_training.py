@@ -16,10 +16,10 @@ from baselines.evaluate import evaluate  # noqa: E402
 from baselines.policies import load_policy, make_policy  # noqa: E402
 from baselines.study import StudyConfig, run_topology_study  # noqa: E402
 from swarm_env.run.cli import main  # noqa: E402
-from training.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
-from training.model_file import env_options  # noqa: E402
-from training.model_policy import ModelPolicy, load_model  # noqa: E402
-from training.train import train  # noqa: E402
+from training.policy.model_file import env_options  # noqa: E402
+from training.policy.model_policy import ModelPolicy, load_model  # noqa: E402
+from training.sb3.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
+from training.sb3.train import train  # noqa: E402
 
 CONFIGS = "training/configs"
 
@@ -274,8 +274,8 @@ def test_shipped_configs_build_their_env_and_algorithm(config):
     # hyperparameters (a broken key or value fails here), on the environment's own spaces.
     import dataclasses
 
-    from training.model_file import algorithm_class
-    from training.train import _resolve_hyperparams, make_training_env
+    from training.policy.model_file import algorithm_class
+    from training.sb3.train import _resolve_hyperparams, make_training_env
 
     path, setting = config.split(":")
     cfg, name = load_config(path, setting)
@@ -561,8 +561,8 @@ def test_init_starts_the_network_from_the_models_weights(trained, tmp_path):
     network before the first step: equal to the saved ones, where a fresh network is not."""
     import torch
 
-    from training.model_file import read_policy_weights
-    from training.train import _make_model, make_training_env
+    from training.policy.model_file import read_policy_weights
+    from training.sb3.train import _make_model, make_training_env
 
     source, _ = trained
     saved = read_policy_weights(source / "model.zip")

@@ -1,4 +1,4 @@
-"""The numpy export of a trained actor (``training.numpy_policy``): written, found by
+"""The numpy export of a trained actor (``training.policy.numpy_policy``): written, found by
 ``load_policy`` through its entry point, run exactly, and refused when it is not what it says.
 
 These need neither Ray nor torch: the export is written from plain arrays here. That the arrays
@@ -13,8 +13,8 @@ import pytest
 
 import swarm_env
 from baselines.policies import UnknownPolicyFormat, act_in_env, load_policy
-from training import numpy_policy
-from training.model_file import env_options
+from training.policy import numpy_policy
+from training.policy.model_file import env_options
 
 OPTIONS = {"n_agents": 6, "topology": "sparse", "max_cycles": 20, "history": 1}
 
@@ -93,7 +93,7 @@ def test_a_tanh_normal_export_acts_as_torchrls_tanh_normal(tmp_path, algo):
 
 
 def test_the_scale_mapping_maps_zero_to_one_and_keeps_its_floor():
-    from training.model_policy import biased_softplus
+    from training.policy.model_policy import biased_softplus
 
     np.testing.assert_allclose(biased_softplus(np.array([0.0])), [1.0], atol=1e-12)
     assert biased_softplus(np.array([-50.0]))[0] == pytest.approx(0.01)
@@ -215,7 +215,7 @@ def test_oversized_files_are_refused_before_reading(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="over 100 bytes"):
         numpy_policy.load(tmp_path)
     monkeypatch.undo()
-    import training.model_file as model_file
+    import training.policy.model_file as model_file
 
     monkeypatch.setattr(model_file, "MAX_MEMBER_BYTES", 64)
     with zipfile.ZipFile(tmp_path / numpy_policy.NPZ_NAME) as z:

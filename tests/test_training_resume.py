@@ -18,9 +18,9 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
 from swarm_env.run.cli import main  # noqa: E402
-from training.config import TrainConfig, load_config, validate  # noqa: E402
-from training.signing import UntrustedCheckpoint, key_path, signature_path  # noqa: E402
-from training.train import check_resumable, find_checkpoint, train  # noqa: E402
+from training.policy.signing import UntrustedCheckpoint, key_path, signature_path  # noqa: E402
+from training.sb3.config import TrainConfig, load_config, validate  # noqa: E402
+from training.sb3.train import check_resumable, find_checkpoint, train  # noqa: E402
 
 CONFIG = "training/configs/ppo.yaml"
 
@@ -144,7 +144,7 @@ def test_resume_cuts_the_logs_back_to_the_checkpoint_and_continues_them(finished
 
 @pytest.mark.slow
 def test_ctrl_c_mid_rollout_resumes_from_the_rollouts_start(finished, tmp_path, monkeypatch):
-    import training.train as pipeline
+    import training.sb3.train as pipeline
 
     build = pipeline.make_training_env
     calls = {"n": 0}

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from training.config import ConfigError
-from training.rllib_config import RllibConfig, config_algo, load_rllib_config
+from training.rllib.config import RllibConfig, config_algo, load_rllib_config
+from training.sb3.config import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 RLLIB_YAML = ROOT / "training" / "configs" / "rllib_ppo.yaml"
@@ -63,7 +63,7 @@ def test_wandb_without_the_package_is_an_error_naming_the_extra(monkeypatch):
 
 
 def test_defaults_are_a_valid_config():
-    from training.rllib_config import validate
+    from training.rllib.config import validate
 
     cfg = validate(RllibConfig())
     assert cfg.num_env_runners == 2 and cfg.iterations == 10

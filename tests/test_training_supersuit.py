@@ -9,7 +9,7 @@ pytest.importorskip("stable_baselines3")
 from stable_baselines3 import PPO  # noqa: E402
 
 from swarm_env.envs.sb3 import make_vec_env  # noqa: E402
-from training.supersuit_env import supersuit_vec_env  # noqa: E402
+from training.sb3.supersuit_env import supersuit_vec_env  # noqa: E402
 
 OPTIONS = {"n_agents": 6, "topology": "sparse", "max_cycles": 5, "history": 1}
 

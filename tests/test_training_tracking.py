@@ -1,5 +1,5 @@
 """Experiment tracking: ``tensorboard: true`` and ``wandb: true`` runs, read back with each
-tracker's own reader and checked against the run's CSVs (``training.tracking``)."""
+tracker's own reader and checked against the run's CSVs (``training.sb3.tracking``)."""
 
 import json
 import subprocess
@@ -20,8 +20,8 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
 from swarm_env.run.cli import main  # noqa: E402
-from training.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
-from training.train import PROGRESS_FIELDS, train  # noqa: E402
+from training.sb3.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
+from training.sb3.train import PROGRESS_FIELDS, train  # noqa: E402
 
 CONFIGS = "training/configs"
 pytestmark = pytest.mark.usefixtures("signing_key")
@@ -196,7 +196,7 @@ def test_wandb_offline_run_holds_the_config_and_the_tensorboard_scalars(tmp_path
 @pytest.mark.slow
 def test_wandb_run_files_go_in_the_training_folder_by_default(tmp_path, monkeypatch):
     pytest.importorskip("wandb", reason="the wandb extra: pip install -e '.[wandb]'")
-    from training.tracking import finish_wandb, start_wandb
+    from training.sb3.tracking import finish_wandb, start_wandb
 
     wandb_offline(monkeypatch, tmp_path / "home")
     run = start_wandb({"seed": 3}, "probe", tmp_path / "run")

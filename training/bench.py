@@ -26,10 +26,10 @@ def bench_training(setting: str, seconds: float, overrides: tuple = ()) -> dict:
     """One setting's row: agent steps per second of PPO training, whole rollouts timed."""
     import torch
 
-    from training.config import load_config
-    from training.model_file import algorithm_class, env_options
+    from training.policy.model_file import algorithm_class, env_options
+    from training.sb3.config import load_config
+    from training.sb3.train import _resolve_hyperparams, make_training_env
     from training.shipped import resolve_config
-    from training.train import _resolve_hyperparams, make_training_env
 
     cfg, _ = load_config(resolve_config("ppo"), setting, overrides)
     torch.set_num_threads(cfg.torch_threads)

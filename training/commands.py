@@ -77,7 +77,7 @@ def _say_config(args, path: str) -> None:
 
 def cmd_train(args) -> int:
 
-    from training.rllib_config import RLLIB_ALGOS, config_algo
+    from training.rllib.config import RLLIB_ALGOS, config_algo
 
     config = _config_file(args)
     if config_algo(config, args.setting, args.set or []) in RLLIB_ALGOS:
@@ -85,8 +85,8 @@ def cmd_train(args) -> int:
     if args.address:
         raise UsageError("--address joins a Ray cluster: it applies to RLlib configs only")
     _require(TRAIN_EXTRA, "training needs the train extra", "train")  # train imports them next
-    from training.config import load_config
-    from training.train import check_resumable, find_checkpoint, train
+    from training.sb3.config import load_config
+    from training.sb3.train import check_resumable, find_checkpoint, train
 
     try:
         # The checkpoint first: readable and signed (or trusted) before any work, and before
@@ -159,15 +159,15 @@ def cmd_train(args) -> int:
 
 
 def cmd_train_rllib(args) -> int:
-    """``swarm-env train`` for a config whose ``algo`` is RLlib's (``training.rllib_train``)."""
+    """``swarm-env train`` for a config whose ``algo`` is RLlib's (``training.rllib.train``)."""
 
     _require(RLLIB_EXTRA, "RLlib training needs the rllib extra", "train,rllib")
-    from training.rllib_config import load_rllib_config
+    from training.rllib.config import load_rllib_config
 
     config = _config_file(args)
     try:
         cfg, setting = load_rllib_config(config, args.setting, args.set or [])
-        from training import rllib_train
+        from training.rllib import train as rllib_train
 
         rllib_train.check_hyperparams(cfg)
         if args.resume:

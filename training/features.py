@@ -18,7 +18,7 @@ gets, per step back ``j = 1..k``:
 after the current frame, and followed by the past requests as they are. Everything is computed
 from the observation alone (range-only), with no parameters: ``range_change_features`` (numpy)
 is the one definition, used by the SB3 extractor ``RangeChanges`` in training and by
-``training.model_policy.ModelPolicy`` at evaluation.
+``training.policy.model_policy.ModelPolicy`` at evaluation.
 
 ``swarm-env train`` accepts ``hyperparams.policy_kwargs.features_extractor_class: RangeChanges``
 and fills in its keyword arguments from the environment options (``sorted`` observations with
@@ -231,7 +231,7 @@ def ranked_inputs(obs: np.ndarray, frame_size: int, history: int, ranked: int) -
 def neighbour_set_features(obs, frame_size: int, history: int, phi, ranked: int = 0,
                            requests: bool | str = False) -> np.ndarray:  # fmt: skip
     """``NeighbourSet``'s features in numpy, float64 ``(..., size)``: ``phi`` is a function of
-    rows ``(k, row_size)`` (the network, as ``training.model_policy`` runs its layers). Only
+    rows ``(k, row_size)`` (the network, as ``training.policy.model_policy`` runs its layers). Only
     the visible rows go through it (at N = 1000 most slots are padding), pooled per agent by
     the training forward's kernel (``_pool_forward``: mean and max in float32, in one pass);
     then the ``ranked`` farthest neighbours' rows (``ranked_inputs``) and the agent's own

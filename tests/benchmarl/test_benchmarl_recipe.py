@@ -17,8 +17,8 @@ import torch  # noqa: E402
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type  # noqa: E402
 
 import swarm_env  # noqa: E402
-from training import numpy_policy  # noqa: E402
-from training.model_policy import _forward, biased_softplus, unit_requests  # noqa: E402
+from training.policy import numpy_policy  # noqa: E402
+from training.policy.model_policy import _forward, biased_softplus, unit_requests  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings(
     "ignore::DeprecationWarning", "ignore::UserWarning", "ignore::FutureWarning"

@@ -39,7 +39,7 @@ def test_the_site_builds_with_warnings_as_errors(site):
     for page in DOCS.glob("*.md"):
         assert (html / page.with_suffix(".html").name).is_file(), page.name
     assert (html / "api" / "swarm_env.sim.core.html").is_file()
-    assert (html / "api" / "training.rllib_train.html").is_file()
+    assert (html / "api" / "training.rllib.train.html").is_file()
 
 
 def subcommands() -> dict:

@@ -15,8 +15,9 @@ import ray.rllib  # noqa: F401  (this folder needs the rllib venv: .ci/run runs 
 from hangs import deadline
 
 from swarm_env.files import Folder
-from training import rllib_train, signing
-from training.run_logs import run_identity
+from training.policy import signing
+from training.rllib import train as rllib_train
+from training.sb3.run_logs import run_identity
 
 pytestmark = pytest.mark.usefixtures("signing_key")
 

@@ -1,7 +1,7 @@
 """The RLlib backend's trackers and periodic evaluations: one ``tiny`` run with
 ``tensorboard: true``, ``wandb: true`` (offline) and ``eval_every``, its event file read back with
 TensorBoard's ``EventAccumulator`` and its ``.wandb`` log with W&B's own messages, each checked
-against the run's CSVs (``training.tracking``, ``training.run_logs``)."""
+against the run's CSVs (``training.sb3.tracking``, ``training.sb3.run_logs``)."""
 
 import json
 import shutil
@@ -21,8 +21,8 @@ from trackers import (
     wandb_series,
 )
 
-from training.rllib_train import RLLIB_SCALARS
-from training.run_logs import PROGRESS_FIELDS
+from training.rllib.train import RLLIB_SCALARS
+from training.sb3.run_logs import PROGRESS_FIELDS
 
 ROOT = Path(__file__).resolve().parents[2]
 YAML = str(ROOT / "training" / "configs" / "rllib_ppo.yaml")

@@ -17,8 +17,8 @@ import ray.rllib  # noqa: F401  (this folder needs the rllib venv: .ci/run runs 
 import torch
 from gymnasium import spaces
 
-from training import numpy_policy
-from training.train import PROGRESS_FIELDS
+from training.policy import numpy_policy
+from training.sb3.train import PROGRESS_FIELDS
 
 ROOT = Path(__file__).resolve().parents[2]
 YAML = str(ROOT / "training" / "configs" / "rllib_ppo.yaml")
@@ -111,7 +111,7 @@ def test_the_export_acts_as_rllibs_module(run):
     got = policy._act(x.astype(np.float64), None)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
     # and the log-std head, which sampling uses
-    from training.model_policy import _forward
+    from training.policy.model_policy import _forward
 
     latent = _forward(policy.actor["body"], x.astype(np.float64))
     np.testing.assert_allclose(
@@ -134,8 +134,8 @@ def test_the_export_runs_the_model_configs_it_accepts(tmp_path, model):
         DefaultPPOTorchRLModule,
     )
 
-    from training.model_file import env_options
-    from training.rllib_train import export_actor
+    from training.policy.model_file import env_options
+    from training.rllib.train import export_actor
 
     x = _observations()
     module = DefaultPPOTorchRLModule(
@@ -220,8 +220,8 @@ def test_a_checkpoint_renamed_or_of_another_run_is_refused(run, tmp_path):
     """A writer of the run folder renames a signed checkpoint to be the newest, or copies in one
     of another run: its manifest's signature names the run and the folder, so both are refused
     before Ray starts, and the logs stay as they were."""
-    from training import signing
-    from training.rllib_train import check_rllib_resumable, find_rllib_checkpoint
+    from training.policy import signing
+    from training.rllib.train import check_rllib_resumable, find_rllib_checkpoint
 
     renamed = tmp_path / "renamed"
     shutil.copytree(run, renamed)
@@ -245,7 +245,7 @@ def test_a_checkpoint_renamed_or_of_another_run_is_refused(run, tmp_path):
 def test_the_restored_copy_is_the_checked_one_whatever_the_folder_does(run, tmp_path):
     """``private_checkpoint`` checks a copy outside the run folder, and the resume restores that
     copy: a file changed in the folder after the check does not reach it."""
-    from training.rllib_train import MANIFEST, _hashes, private_checkpoint
+    from training.rllib.train import MANIFEST, _hashes, private_checkpoint
 
     out = tmp_path / "run"
     shutil.copytree(run, out)

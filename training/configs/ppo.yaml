@@ -114,7 +114,7 @@ tiny:
 
 # The any-size policy (README, "Training", "One policy for every swarm size";
 # training/models/any-n): the NeighbourSet network of any-n-ppo below, taught by DAgger to
-# do what the probe baseline does (training.imitation): four probes of 5% of the radius, then
+# do what the probe baseline does (training.sb3.imitation): four probes of 5% of the radius, then
 # a full step away from the nearest neighbour's bearing estimated from them. history 4 holds a
 # cycle of probes, and requests: scale-free gives each row its change over the probe's length
 # times the probe's direction. The teacher drives the swarms for one episode (200 rounds) and

@@ -2,7 +2,7 @@
 # Train one with:
 #   swarm-env train --config training/configs/rllib_ppo.yaml --setting NAME --out DIR
 # and join a running Ray cluster with --address HOST:PORT (docs/training-rllib.md). Needs the
-# rllib extra. Fields (training/rllib_config.py, RllibConfig):
+# rllib extra. Fields (training/rllib/config.py, RllibConfig):
 # - algo: rllib_ppo (what sends `swarm-env train` to RLlib instead of Stable-Baselines3)
 # - iterations: algo.train() calls in all (--resume trains on to it); total_timesteps (agent
 #   steps, 0: none) stops earlier when reached

@@ -679,7 +679,7 @@ def _finite(actor: dict, where: str) -> None:
 
 def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
     """``(actor, meta, obs_size)`` of a saved model: ``ModelPolicy``'s numpy actor (as
-    ``training.model_policy.extract_actor`` gives it from a live SB3 model), the checked
+    ``training.policy.model_policy.extract_actor`` gives it from a live SB3 model), the checked
     ``swarm_env`` block and the observation length. Unpickles nothing; ValueError for any file
     it cannot run exactly (see the module docstring)."""
     from gymnasium import spaces

@@ -25,13 +25,13 @@ writes to ``DIR``:
 ``checkpoints/iter_<K>``    ``algo.save_to_path`` every ``checkpoint_every`` iterations and at the
                             end (and on Ctrl-C), each with ``swarm_env.json`` (steps, options)
                             and ``swarm_env_manifest.json`` (every file's SHA-256), the manifest
-                            signed like the SB3 zips (``training.signing``): RLlib's checkpoints
-                            hold pickles, so ``--resume`` refuses an unsigned or changed one
-                            unless ``--trust-checkpoint``
-``policy_numpy.npz/.json``  the shared actor as numpy arrays (``training.numpy_policy``): what
-                            ``swarm-env evaluate --policy DIR`` runs, without Ray or torch;
+                            signed like the SB3 zips (``training.policy.signing``): RLlib's
+                            checkpoints hold pickles, so ``--resume`` refuses an unsigned or
+                            changed one unless ``--trust-checkpoint``
+``policy_numpy.npz/.json``  the shared actor as numpy arrays (``training.policy.numpy_policy``):
+                            what ``swarm-env evaluate --policy DIR`` runs, without Ray or torch;
                             written at each evaluation and at the end
-``evaluations.csv``         a row per evaluation against ``random`` (``training.run_logs``, the
+``evaluations.csv``         a row per evaluation against ``random`` (``training.sb3.run_logs``, the
                             SB3 path's columns): every ``eval_every`` agent steps, after the
                             first iteration that reaches a multiple, and the final one
 ``evaluation.json``         the final evaluation beside ``ballistic``, ``tumble``, ``centroid``
@@ -39,7 +39,7 @@ writes to ``DIR``:
 ``tensorboard/``            with ``tensorboard: true``: in ``run_1/`` (a resumed run goes on in
                             it), at each iteration's agent steps, the ``RLLIB_SCALARS`` of its
                             result and the CSVs' columns (``progress/*``, ``eval/*`` at their
-                            rows' steps; ``training.tracking``)
+                            rows' steps; ``training.sb3.tracking``)
 ``wandb/``                  with ``wandb: true``: the W&B run of the same scalars and the config
                             (unless ``WANDB_DIR`` is set)
 ==========================  ======================================================================
@@ -92,11 +92,12 @@ from swarm_env.run.results import (
     write_json,
     write_text,
 )
-from training import numpy_policy, signing, tracking
-from training.config import ConfigError
-from training.model_file import env_options
-from training.rllib_config import RllibConfig
-from training.run_logs import (
+from training.policy import numpy_policy, signing
+from training.policy.model_file import env_options
+from training.rllib.config import RllibConfig
+from training.sb3 import tracking
+from training.sb3.config import ConfigError
+from training.sb3.run_logs import (
     EVAL_FIELDS,
     PROGRESS_FIELDS,
     CsvLog,
@@ -162,7 +163,7 @@ class SwarmMultiAgentEnv(ParallelPettingZooEnv):
 
     def step(self, action_dict):
         if self.full_radius:
-            from training.model_policy import unit_requests
+            from training.policy.model_policy import unit_requests
 
             action_dict = {a: unit_requests(np.asarray(v)) for a, v in action_dict.items()}
         return super().step(action_dict)
@@ -254,7 +255,7 @@ def numpy_actor(module) -> tuple[list, tuple, tuple, float]:
     ``action_dist_inputs`` as ``[mean, log_std]``), and the head's log-std clip."""
     import torch.nn as nn
 
-    from training.model_policy import _layers
+    from training.policy.model_policy import _layers
 
     encoder = module.encoder  # actor_encoder (and critic_encoder), or one shared encoder
     actor = encoder.actor_encoder if hasattr(encoder, "actor_encoder") else encoder.encoder
@@ -579,7 +580,7 @@ def train_rllib(
     address: str | None = None,
     trust_checkpoint: bool = False,
 ) -> dict[str, Any]:
-    """Train ``cfg`` (validated: ``training.rllib_config.load_rllib_config``) into ``out``;
+    """Train ``cfg`` (validated: ``training.rllib.config.load_rllib_config``) into ``out``;
     returns the ``train.json`` summary. See the module docstring.
 
     ValueError before any work for an unreachable ``address``, a checkpoint that is missing,
@@ -843,6 +844,6 @@ def _tracked(result: dict) -> dict[str, float]:
 
 
 def _versions() -> dict[str, str]:
-    from training.train import versions
+    from training.sb3.train import versions
 
     return versions(ray=ray.__version__)

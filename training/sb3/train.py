@@ -14,7 +14,7 @@
                             signature of its zips carries
 ``config.yaml``             the resolved config (every field, defaults filled, overrides applied)
 ``imitation.csv``           with ``imitate``: a row per DAgger iteration before the first step
-                            (``training.imitation``: the labels, the loss, the agreement with
+                            (``training.sb3.imitation``: the labels, the loss, the agreement with
                             the teacher)
 ``progress.csv``            a row every ``log_every`` agent steps: ``timesteps``, ``wall_s``,
                             ``steps_per_s`` (agent steps per second of training, learning
@@ -34,13 +34,13 @@
                             start: the part collected since is discarded); each written
                             atomically, so a killed run leaves its last checkpoint whole
 ``*.zip.sig``               beside every zip: its HMAC-SHA256 under this user's key, over its
-                            bytes, the run id, its name and step (``training.signing``), which
-                            ``resume`` checks
+                            bytes, the run id, its name and step (``training.policy.signing``),
+                            which ``resume`` checks
 ``train.json``              wall time, steps, throughput, the command, the versions
 ``learning_curve.png``      training episodes' final diameter and the evaluations against steps
 ``tensorboard/``            with ``tensorboard: true``: SB3's scalars and the CSVs' columns
                             (``progress/*``, ``eval/*`` at their rows' steps) in ``run_1/``
-                            (``training.tracking``: both folders opened once, never through a
+                            (``training.sb3.tracking``: both folders opened once, never through a
                             link); ``tensorboard --logdir DIR/tensorboard``
 ``wandb/``                  with ``wandb: true``: the W&B run of the same scalars and the
                             config (unless ``WANDB_DIR`` is set; ``WANDB_MODE=offline``: on
@@ -93,9 +93,8 @@ from swarm_env.run.results import (
     write_private,
     write_text,
 )
-from training import signing, tracking
-from training.config import ConfigError, TrainConfig
-from training.model_file import (
+from training.policy import signing
+from training.policy.model_file import (
     META_KEY,
     algorithm_class,
     env_options,
@@ -104,8 +103,10 @@ from training.model_file import (
     read_meta,
     read_policy_weights,
 )
-from training.model_policy import ModelPolicy, describe_actor, load_model
-from training.run_logs import (
+from training.policy.model_policy import ModelPolicy, describe_actor, load_model
+from training.sb3 import tracking
+from training.sb3.config import ConfigError, TrainConfig
+from training.sb3.run_logs import (
     EVAL_FIELDS,
     PROGRESS_FIELDS,
     CsvLog,
@@ -140,7 +141,7 @@ def make_training_env(cfg: TrainConfig):
 
         venv = make_vec_env(cfg.num_swarms, **cfg.env)
     else:
-        from training.supersuit_env import supersuit_vec_env
+        from training.sb3.supersuit_env import supersuit_vec_env
 
         venv = supersuit_vec_env(cfg.env, cfg.num_swarms)
 
@@ -175,7 +176,7 @@ def full_radius_env(venv):
     """Actions scaled to unit length before the env (``full_radius``): directions only."""
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
-    from training.model_policy import unit_requests
+    from training.policy.model_policy import unit_requests
 
     class FullRadius(VecEnvWrapper):
         def reset(self):
@@ -312,7 +313,7 @@ def read_resumable(checkpoint: Path, trust: bool = False) -> tuple[bytes, dict[s
     """``(bytes, swarm_env block)`` of ``checkpoint`` once it may be resumed from: read into
     memory once (the caller loads the model from these bytes, never from the file again),
     readable without unpickling, and signed by this user's ``swarm-env train`` as this file of
-    its run folder's run at its step (``training.signing``), or ``trust``. ValueError (an
+    its run folder's run at its step (``training.policy.signing``), or ``trust``. ValueError (an
     ``UntrustedCheckpoint`` for the signature) otherwise."""
     checkpoint = Path(checkpoint)
     blob = read_bytes(checkpoint)
@@ -550,7 +551,7 @@ def init_path(spec: str) -> Path:
 
 def load_init(model, spec: str, algo: str) -> Path:
     """Set ``model``'s policy weights to those of the model ``init`` names (``init_path``):
-    read once, bounded, without unpickling (``training.model_file``); ConfigError unless it
+    read once, bounded, without unpickling (``training.policy.model_file``); ConfigError unless it
     was trained with ``algo`` and each of its weights matches one of ``model``'s by name and
     shape, and the other way round."""
     import torch
@@ -612,7 +613,7 @@ def train(
 ) -> dict[str, Any]:
     """Train ``cfg`` into ``out``; returns the ``train.json`` summary. See the module docstring.
 
-    ``cfg`` must be validated (``training.config.load_config`` or ``validate``). ValueError for
+    ``cfg`` must be validated (``training.sb3.config.load_config`` or ``validate``). ValueError for
     a missing or corrupt checkpoint, one not signed by this user's ``swarm-env train`` (unless
     ``trust_checkpoint``: resuming unpickles it), or one trained on other options than ``cfg``;
     ConfigError when ``cfg.wandb`` is on and the W&B run cannot start.
@@ -710,7 +711,7 @@ def _learn(cfg, where, setting, meta, state, signer, progress, command, wandb_ru
     evaluator = Evaluator(cfg, meta)
     imitation = None
     if cfg.imitate and checkpoint is None:  # a resumed model has imitated already
-        from training.imitation import imitate
+        from training.sb3.imitation import imitate
 
         imitation = imitate(model, venv, cfg, inside(run), progress)
     start = time.perf_counter()
@@ -756,7 +757,7 @@ def _learn(cfg, where, setting, meta, state, signer, progress, command, wandb_ru
     if imitation is not None:
         summary["imitation"] = imitation
     write_json(inside(run) / "train.json", summary)
-    from training.figures import plot_learning_curve
+    from training.sb3.figures import plot_learning_curve
 
     plot_learning_curve(out, inside(run) / "learning_curve.png")
     venv.close()

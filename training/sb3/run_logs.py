@@ -15,7 +15,7 @@ over the bound, and one whose rows the ``csv`` module refuses (a field over 128 
 one-line ``ConfigError`` refusals; a symbolic link at a log's name is not followed: the log
 starts anew there (a note says so).
 
-Each row goes to the trackers too (``training.tracking``), at the row's step:
+Each row goes to the trackers too (``training.sb3.tracking``), at the row's step:
 ``progress/<column>`` for the progress columns after ``wall_s``, ``eval/<column>`` for the
 medians and the interval (``write_progress_row``, ``write_eval_rows``). Rows are appended and
 flushed one at a time (``CsvLog``), so a killed run keeps every row it wrote; a resumed run
@@ -37,8 +37,9 @@ from typing import Any, NamedTuple
 from swarm_env import files
 from swarm_env.files import Folder, UnsafeFile
 from swarm_env.run.results import LOCK_NAME, write_csv, write_json, write_text
-from training import signing, tracking
-from training.config import ConfigError
+from training.policy import signing
+from training.sb3 import tracking
+from training.sb3.config import ConfigError
 
 __all__ = [
     "EVAL_FIELDS", "MAX_LOG_BYTES", "PROGRESS_FIELDS", "Cut", "CsvLog", "Evaluator",
@@ -274,7 +275,7 @@ def cut_logs(out: Path, steps: int, folder: Folder | None = None) -> tuple[float
 def run_identity(out: Path | Folder) -> str:
     """The run id of ``out`` (``run.json``; a ``Folder``: read and written through it), made and
     written if it has none: what every signature of the run's checkpoints carries
-    (``training.signing``)."""
+    (``training.policy.signing``)."""
     run_id = signing.read_run_id(out)
     if run_id is None:
         run_id = signing.new_run_id()

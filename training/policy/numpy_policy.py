@@ -1,16 +1,16 @@
 """A trained actor exported as plain arrays: ``policy_numpy.npz`` beside ``policy_numpy.json``.
 
-The RLlib backend (``training.rllib_train``) writes its shared policy's actor in this form at
+The RLlib backend (``training.rllib.train``) writes its shared policy's actor in this form at
 the end of training, and ``examples/benchmarl_recipe.py`` writes BenchMARL's shared actors, so
 ``swarm-env evaluate --policy DIR`` runs them with the numpy ``ModelPolicy`` and nothing of Ray
 or torch: the study's worker processes get plain arrays.
-Reading unpickles nothing: the arrays are parsed from their npy headers and bytes, the
-description through ``json``. Both files are read once, never through a link and never waiting on
-a FIFO, the JSON under 1 MiB; the npz's members are bounded from its zip directory before any is
-read and inflated in chunks that count every byte (``training.model_file``'s bounds: 64 members,
-64 MiB each, 256 MiB in all; stored and deflate members only); each array's header must claim
-exactly the bytes that follow it; and the stored environment options are checked as the
-environment checks them.
+Reading unpickles nothing: the arrays are parsed from their npy headers and bytes, the description
+through ``json``. Both files are read once, never through a link and never waiting on a FIFO, the
+JSON under 1 MiB; the npz's members are bounded from its zip directory before any is read and
+inflated in chunks that count every byte (``training.policy.model_file``'s bounds: 64 members, 64
+MiB each, 256 MiB in all; stored and deflate members only); each array's header must claim exactly
+the bytes that follow it; and the stored environment options are checked as the environment checks
+them.
 
 The JSON (``format: swarm-env-numpy-actor``, ``version: 1``)::
 
@@ -31,7 +31,7 @@ activation ``ModelPolicy`` runs. Then two linear heads read the latent, by ``dis
   off.
 - ``"tanh_normal"`` (TorchRL's ``TanhNormal`` on ``Box(-1, 1)``, BenchMARL's continuous actors):
   ``loc_*`` give the Normal's location, ``scale_*`` its scale before TensorDict's
-  ``biased_softplus_1.0`` mapping (``training.model_policy.biased_softplus``). The sample is
+  ``biased_softplus_1.0`` mapping (``training.policy.model_policy.biased_softplus``). The sample is
   ``tanh(loc + scale * noise)``; the deterministic action is ``tanh(loc)``, what TorchRL's
   deterministic exploration gives.
 """
@@ -50,7 +50,7 @@ import numpy as np
 from baselines.policies import UnknownPolicyFormat
 from swarm_env import files
 from swarm_env.run.results import write_bytes, write_text
-from training.model_file import (
+from training.policy.model_file import (
     ACTIVATIONS,
     _check_shapes,
     _finite,
@@ -286,7 +286,7 @@ def load(spec: str | Path, deterministic: bool = True):
     """The export at ``spec`` (a training folder holding ``policy_numpy.npz``, or the npz) as a
     ``ModelPolicy``: the loader registered under ``swarm_env.policy_loaders`` as ``numpy-npz``.
     ``UnknownPolicyFormat`` (so the next loader is tried) for any other path."""
-    from training.model_policy import ModelPolicy
+    from training.policy.model_policy import ModelPolicy
 
     actor, meta, size = read_numpy_actor(spec)
     return ModelPolicy(actor, meta, size, str(spec), deterministic)

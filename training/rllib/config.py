@@ -11,8 +11,8 @@ same YAML layout as the Stable-Baselines3 settings (``training/configs/rllib_ppo
 
 ``--set key=value`` overrides work as for SB3 (dotted keys reach into ``env``, ``hyperparams``
 and ``model``). Reading a config needs no Ray: the hyperparameter names are checked against
-``PPOConfig.training`` by ``training.rllib_train`` before Ray starts. Errors are
-``training.config.ConfigError`` naming the key.
+``PPOConfig.training`` by ``training.rllib.train`` before Ray starts. Errors are
+``training.sb3.config.ConfigError`` naming the key.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from baselines.study import PAPER_SEED
-from training.config import (
+from training.policy.model_file import env_options
+from training.sb3.config import (
     _COEF,
     MAX_INT,
     MAX_SEED,
@@ -41,7 +42,6 @@ from training.config import (
     parse_override,
     read_setting,
 )
-from training.model_file import env_options
 
 __all__ = ["RLLIB_ALGOS", "MODEL_KEYS", "RllibConfig", "config_algo", "load_rllib_config"]
 
@@ -107,7 +107,7 @@ class RllibConfig:
     """Base seed of the evaluation's starts."""
     tensorboard: bool = False
     """Log RLlib's learner and episode scalars and the CSVs' columns (``progress/*``,
-    ``eval/*``: ``training.tracking``) to ``tensorboard/run_<k>/``."""
+    ``eval/*``: ``training.sb3.tracking``) to ``tensorboard/run_<k>/``."""
     wandb: bool = False
     """Log the same scalars, and the resolved config, to a Weights & Biases run (the ``wandb``
     extra; ``WANDB_MODE=offline`` keeps it on disk, in ``wandb/`` unless ``WANDB_DIR`` is set)."""
@@ -136,7 +136,7 @@ _HYPERPARAM_RULES = {
     "minibatch_size": _integer(1),
     "num_epochs": _integer(1),
 }
-"""What the ``PPOConfig.training`` values a config may give accept (``training.config``'s rules:
+"""What the ``PPOConfig.training`` values a config may give accept (``training.sb3.config``'s rules:
 NaN and infinities refused, each in its range)."""
 
 
@@ -228,7 +228,7 @@ def validate(cfg: RllibConfig) -> RllibConfig:
 
 def config_algo(path: str | Path, setting: str | None, overrides=()) -> str | None:
     """The ``algo`` that ``setting`` of ``path`` (with ``--set`` overrides) names, or None when
-    the file cannot say (``training.config.load_config`` then reports why)."""
+    the file cannot say (``training.sb3.config.load_config`` then reports why)."""
     try:
         settings = _settings(Path(path))
         if setting is None and len(settings) == 1:

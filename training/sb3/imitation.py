@@ -1,13 +1,13 @@
 """Imitation before reinforcement: DAgger from a range-only teacher into the actor.
 
-A config's ``imitate`` mapping (``training.config.TrainConfig.imitate``, checked and filled in
-by ``training.config.check_imitate``) trains the actor's mean to copy a teacher's requests
+A config's ``imitate`` mapping (``training.sb3.config.TrainConfig.imitate``, checked and filled in
+by ``training.sb3.config.check_imitate``) trains the actor's mean to copy a teacher's requests
 before any reinforcement step::
 
     imitate: {teacher: probe, iterations: 4, rounds: 200, epochs: 4}
 
 The teacher is a baseline whose next request is a function of the observation window alone
-(``training.config.teachers``; ``probe``: ``baselines.policies.Probe.window_requests``), so it
+(``training.sb3.config.teachers``; ``probe``: ``baselines.policies.Probe.window_requests``), so it
 can label any state the student reaches with what it would do there, from what the student
 sees. DAgger (Ross, Gordon and Bagnell, 2011): the teacher drives the training swarms for
 ``rounds`` rounds and labels every agent's observation; then, ``iterations`` times, the actor
@@ -136,8 +136,8 @@ def imitate(model, venv, cfg, out: Path, progress: bool = True) -> dict[str, Any
     from tqdm.auto import tqdm
 
     from baselines.policies import make_policy
-    from training.model_file import env_options
-    from training.run_logs import CsvLog
+    from training.policy.model_file import env_options
+    from training.sb3.run_logs import CsvLog
 
     spec = cfg.imitate
     labeller = _Labeller(make_policy(spec["teacher"]), env_options(cfg.env))

@@ -4,13 +4,13 @@
 it was trained with (``swarm-env train`` stores them in the zip as the model attribute
 ``swarm_env``) and acts for a batch of swarms through the core's study runner, so
 ``swarm-env evaluate --policy DIR/model.zip`` compares it with the baselines on identical
-starts and seeds. Loading unpickles nothing (``training.model_file``): the weights come through
-``torch.load(weights_only=True)``, the options and the network's description from the zip's
+starts and seeds. Loading unpickles nothing (``training.policy.model_file``): the weights come
+through ``torch.load(weights_only=True)``, the options and the network's description from the zip's
 JSON, every member's size is bounded (64 MiB each, 256 MiB in all) before it is read, and the
 options are checked as the environment checks them. A zip that SB3's own ``load`` would run
 code from evaluates without running any of it. (``load_model``, SB3's ``load``, unpickles: only
 ``--resume`` uses it, on checkpoints signed by this user's ``swarm-env train``;
-``training.signing``.)
+``training.policy.signing``.)
 
 The runner hands the policy the agents' range view (``Policy.observe``); the policy encodes it
 with the model's own encoding, exactly as the environment it was trained in does (the same
@@ -23,7 +23,7 @@ activations: SB3's MLP policies): evaluation needs no torch, the study's worker 
 plain arrays, and a batch of thousands of agents costs a few matrix products. The
 deterministic action is the Gaussian mean clipped to the action box (PPO, A2C), the squashed
 mean ``tanh(mu)`` (SAC, TD3, and TorchRL's ``TanhNormal`` actors exported by
-``training.numpy_policy``), or the arg-max logit (discrete actions), as SB3's
+``training.policy.numpy_policy``), or the arg-max logit (discrete actions), as SB3's
 ``predict(deterministic=True)``; ``deterministic=False`` samples as the trained policy did.
 """
 
@@ -38,8 +38,8 @@ import numpy as np
 from baselines.policies import Policy
 from swarm_env.task.actions import ACTIONS
 from swarm_env.task.observations import RangeEncoder
-from training.model_file import ALGORITHMS, META_KEY, read_actor, read_meta
-from training.model_file import algorithm_class as _algorithm_class
+from training.policy.model_file import ALGORITHMS, META_KEY, read_actor, read_meta
+from training.policy.model_file import algorithm_class as _algorithm_class
 
 __all__ = [
     "ALGORITHMS", "META_KEY", "ModelPolicy", "describe_actor", "load_model", "read_model_meta",
@@ -192,7 +192,7 @@ def extract_actor(model) -> dict[str, Any]:
 
 
 def _features(extractor) -> dict[str, Any] | None:
-    """The features extractor as ``_act`` runs it (``training.model_file._features``' form):
+    """The features extractor as ``_act`` runs it (``training.policy.model_file._features``' form):
     None for SB3's Flatten."""
     name = type(extractor).__name__
     if name == "FlattenExtractor":
@@ -286,8 +286,8 @@ class ModelPolicy(Policy):
     @classmethod
     def load(cls, spec: str | Path, deterministic: bool = True) -> ModelPolicy:
         """Load a ``model.zip`` (or a training folder holding one) saved by ``swarm-env train``,
-        without unpickling anything (``training.model_file.read_actor``): ValueError for a file
-        that is missing, corrupt, over the size bounds (64 MiB a member, 256 MiB in all), holds
+        without unpickling anything (``training.policy.model_file.read_actor``): ValueError for a
+        file that is missing, corrupt, over the size bounds (64 MiB a member, 256 MiB in all), holds
         invalid options, or a network this numpy actor cannot run exactly."""
         actor, meta, size = read_actor(model_path(spec))
         return cls(actor, meta, size, str(spec), deterministic)

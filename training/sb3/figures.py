@@ -12,7 +12,7 @@ from swarm_env.run.results import write_png
 __all__ = ["plot_learning_curve"]
 
 
-_MAX_LOG_BYTES = 64 * 2**20  # training.run_logs.MAX_LOG_BYTES
+_MAX_LOG_BYTES = 64 * 2**20  # training.sb3.run_logs.MAX_LOG_BYTES
 
 
 def _rows(path: Path) -> list[dict]:

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.study import PAPER_SEED
-from training.model_file import env_options
+from training.policy.model_file import env_options
 
 __all__ = ["ConfigError", "TrainConfig", "env_options", "load_config", "parse_override"]
 
@@ -115,11 +115,11 @@ class TrainConfig:
     step count and the seeds start anew."""
     imitate: dict = field(default_factory=dict)
     """Before any step of ``algo``, fit the actor to a range-only teacher by DAgger
-    (``training.imitation``): ``{teacher: probe, iterations: 4, rounds: 200, epochs: 4,
+    (``training.sb3.imitation``): ``{teacher: probe, iterations: 4, rounds: 200, epochs: 4,
     learning_rate: 1e-3, batch_size: 4096}``, missing keys at those values; ``{}``: none. A
     resumed run does not imitate again."""
     tensorboard: bool = False
-    """Log SB3's scalars and ours (``progress/*``, ``eval/*``: ``training.tracking``) to
+    """Log SB3's scalars and ours (``progress/*``, ``eval/*``: ``training.sb3.tracking``) to
     ``tensorboard/`` (tensorboard is in the ``train`` extra; without it, a note and no log)."""
     wandb: bool = False
     """Log the same scalars, and the resolved config, to a Weights & Biases run (the ``wandb``
@@ -177,7 +177,7 @@ def _check_value(key: str, value: Any) -> Any:
 def validate(cfg: TrainConfig) -> TrainConfig:
     """Check every field, the environment options and the hyperparameter names, and that
     ``wandb`` imports when ``wandb`` is on; ConfigError."""
-    from training.model_file import ALGORITHMS, algorithm_class
+    from training.policy.model_file import ALGORITHMS, algorithm_class
 
     for key in _FIELDS:
         setattr(cfg, key, _check_value(key, getattr(cfg, key)))
@@ -458,7 +458,7 @@ _IMITATE_RULES = {
 
 def teachers() -> list[str]:
     """Names ``imitate.teacher`` accepts: the registered baselines with ``window_requests``
-    (their next request from an observation window alone; ``training.imitation``)."""
+    (their next request from an observation window alone; ``training.sb3.imitation``)."""
     from baselines.policies import POLICIES
 
     return [name for name, cls in POLICIES.items() if hasattr(cls, "window_requests")]
@@ -617,7 +617,7 @@ def training_memory(cfg: TrainConfig, env, params) -> int:
         value = cfg.hyperparams.get(name, getattr(params.get(name), "default", fallback))
         return int(value) if isinstance(value, int | float) else fallback
 
-    from training.model_file import ALGORITHMS
+    from training.policy.model_file import ALGORITHMS
 
     if ALGORITHMS[cfg.algo].on_policy:
         buffer = setting("n_steps", 2048) * slots * (obs + act + 6) * 4
@@ -772,7 +772,7 @@ def read_setting(
     """``(raw, setting name)``: the keys of ``setting`` in the config file ``path`` (optional if
     it holds one) with the ``--set`` overrides applied, dotted keys reaching into the fields
     named in ``mappings``; ConfigError for an unknown setting or a key not in ``fields``. The
-    one reader of every backend's config files (SB3 here, RLlib in ``training.rllib_config``)."""
+    one reader of every backend's config files (SB3 here, RLlib in ``training.rllib.config``)."""
     path = Path(path)
     settings = _settings(path)
     if setting is None:

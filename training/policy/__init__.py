@@ -1,0 +1,1 @@
+"""A trained policy: its model file read and signed, and run as a policy, mostly without torch."""
