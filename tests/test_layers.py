@@ -232,7 +232,7 @@ def test_without_the_train_extra_train_is_a_one_line_error_and_a_model_evaluates
     # A fresh interpreter in which torch, SB3 and yaml cannot be imported (as after
     # `pip install swarm-env` alone): `train` says what to install; `evaluate --policy
     # model.zip` runs (its weights are read without torch:
-    # training.policy.model_file.read_state_dict).
+    # training.policy.state_dict.read_state_dict).
     import subprocess
     import sys
 

@@ -561,7 +561,7 @@ def test_init_starts_the_network_from_the_models_weights(trained, tmp_path):
     network before the first step: equal to the saved ones, where a fresh network is not."""
     import torch
 
-    from training.policy.model_file import read_policy_weights
+    from training.policy.actor import read_policy_weights
     from training.sb3.train import _make_model, make_training_env
 
     source, _ = trained

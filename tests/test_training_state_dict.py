@@ -1,4 +1,4 @@
-"""The torch-free reader of ``policy.pth`` (``training.policy.model_file.read_state_dict``): the
+"""The torch-free reader of ``policy.pth`` (``training.policy.state_dict.read_state_dict``): the
 shipped models' weights equal torch's bit for bit, and crafted pickles are refused without running
 or importing anything they name."""
 
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from baselines.policies import shipped_models
-from training.policy.model_file import read_state_dict
+from training.policy.state_dict import read_state_dict
 
 torch = pytest.importorskip("torch")  # the train extra: the reference the reader is checked against
 
@@ -146,7 +146,7 @@ def test_a_reduce_of_anything_unlisted_is_refused(module, name):
 def test_a_refused_module_is_never_imported():
     # `this` prints the Zen of Python when imported: a fresh interpreter shows it stays out.
     code = (
-        "import sys, training.policy.model_file as m\n"
+        "import sys, training.policy.state_dict as m\n"
         f"blob = {_pth(_state({'w': _global('this', 's')}), {})!r}\n"
         "try:\n    m.read_state_dict(blob)\nexcept ValueError as e:\n    print('refused', e)\n"
         "print('this' in sys.modules)\n"

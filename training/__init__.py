@@ -1,12 +1,13 @@
 """Learning on the swarm: the Stable-Baselines3 and Ray RLlib pipelines and the policies they make.
 
-- ``training.policy``: what a trained policy is, mostly without torch: a saved model's options
-  and actor read without unpickling anything, member sizes bounded (``model_file``, what
-  ``ModelPolicy.load`` uses); ``ModelPolicy`` (``model_policy``), a saved model as a
-  ``baselines.policies.Policy`` (``swarm-env evaluate --policy DIR/model.zip``); a trained actor
-  as plain arrays (``numpy_policy``, ``policy_numpy.npz``, what an RLlib run exports); the
-  per-user HMAC signatures of checkpoints that ``--resume`` checks (``signing``: resuming
-  unpickles, a checkpoint is code as much as data).
+- ``training.policy``: what a trained policy is, mostly without torch: a saved model's zip and
+  options (``model_file``), its ``policy.pth`` (``state_dict``) and its actor (``actor``) read
+  without unpickling anything, member sizes bounded (what ``ModelPolicy.load`` uses);
+  ``ModelPolicy`` (``model_policy``), a saved model as a ``baselines.policies.Policy``
+  (``swarm-env evaluate --policy DIR/model.zip``); a trained actor as plain arrays
+  (``numpy_policy``, ``policy_numpy.npz``, what an RLlib run exports); the per-user HMAC
+  signatures of checkpoints that ``--resume`` checks (``signing``: resuming unpickles, a
+  checkpoint is code as much as data).
 - ``training.sb3``: the Stable-Baselines3 pipeline: ``TrainConfig`` and its YAML files and
   ``--set`` overrides (``config``), ``train(config, out)`` (``train``, what ``swarm-env train``
   runs), the CSVs and the evaluator (``run_logs``) and the trackers (``tracking``) that both

@@ -38,7 +38,8 @@ import numpy as np
 from baselines.policies import Policy
 from swarm_env.task.actions import ACTIONS
 from swarm_env.task.observations import RangeEncoder
-from training.policy.model_file import ALGORITHMS, META_KEY, read_actor, read_meta
+from training.policy.actor import read_actor
+from training.policy.model_file import ALGORITHMS, META_KEY, read_meta
 from training.policy.model_file import algorithm_class as _algorithm_class
 
 __all__ = [
@@ -192,7 +193,7 @@ def extract_actor(model) -> dict[str, Any]:
 
 
 def _features(extractor) -> dict[str, Any] | None:
-    """The features extractor as ``_act`` runs it (``training.policy.model_file._features``' form):
+    """The features extractor as ``_act`` runs it (``training.policy.actor._features``' form):
     None for SB3's Flatten."""
     name = type(extractor).__name__
     if name == "FlattenExtractor":
@@ -286,7 +287,7 @@ class ModelPolicy(Policy):
     @classmethod
     def load(cls, spec: str | Path, deterministic: bool = True) -> ModelPolicy:
         """Load a ``model.zip`` (or a training folder holding one) saved by ``swarm-env train``,
-        without unpickling anything (``training.policy.model_file.read_actor``): ValueError for a
+        without unpickling anything (``training.policy.actor.read_actor``): ValueError for a
         file that is missing, corrupt, over the size bounds (64 MiB a member, 256 MiB in all), holds
         invalid options, or a network this numpy actor cannot run exactly."""
         actor, meta, size = read_actor(model_path(spec))

@@ -50,14 +50,8 @@ import numpy as np
 from baselines.policies import UnknownPolicyFormat
 from swarm_env import files
 from swarm_env.run.results import write_bytes, write_text
-from training.policy.model_file import (
-    ACTIVATIONS,
-    _check_shapes,
-    _finite,
-    check_meta,
-    open_zip,
-    read_bytes,
-)
+from training.policy.actor import ACTIVATIONS, _check_shapes, _finite
+from training.policy.model_file import check_meta, open_zip, read_bytes
 
 __all__ = [
     "DISTRIBUTIONS", "FORMAT", "JSON_NAME", "NPZ_NAME", "VERSION", "load", "read_numpy_actor",

@@ -94,6 +94,7 @@ from swarm_env.run.results import (
     write_text,
 )
 from training.policy import signing
+from training.policy.actor import read_policy_weights
 from training.policy.model_file import (
     META_KEY,
     algorithm_class,
@@ -101,7 +102,6 @@ from training.policy.model_file import (
     read_bytes,
     read_data,
     read_meta,
-    read_policy_weights,
 )
 from training.policy.model_policy import ModelPolicy, describe_actor, load_model
 from training.sb3 import tracking
