@@ -13,7 +13,14 @@ all the same, only later). The floors, lowest first (``FLOORS``):
 6. ``swarm_env`` itself (``swarm_env/__init__.py``, the public names): nothing in the package
    imports from it, so it is the top of ``swarm_env``
 7. ``baselines``: the paper's experiments and reference policies
-8. ``training``: the SB3 and RLlib pipelines
+8. ``training``: the SB3 and RLlib pipelines, with floors of its own inside (``TRAINING_FLOORS``):
+
+   0. ``training.features``, ``training.shipped``: the networks' inputs; the shipped data
+   1. ``training.policy``: what a trained policy is (model files, their reading and signing)
+   2. ``training.sb3``: the Stable-Baselines3 pipeline (config, train, run logs, trackers)
+   3. ``training.rllib``: the RLlib pipeline, which reuses the SB3 pipeline's rules and logs
+   4. ``training.commands``, ``training.bench``: ``swarm-env train``, the training bench suite
+   5. ``training`` itself (``training/__init__.py``)
 
 Modules on one floor may import each other (the cycle test keeps that honest). A new module of
 ``swarm_env`` must be placed on a floor here, and the top of ``swarm_env`` holds at most eight
@@ -25,6 +32,7 @@ from __future__ import annotations
 import ast
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -41,23 +49,47 @@ FLOORS: tuple[tuple[str, ...], ...] = (
     ("baselines",),
     ("training",),
 )
+TRAINING_FLOORS: tuple[tuple[str, ...], ...] = (
+    ("training.features", "training.shipped"),
+    ("training.policy",),
+    ("training.sb3",),
+    ("training.rllib",),
+    ("training.commands", "training.bench"),
+    ("training",),
+)
 TOP_MODULES_AT_MOST = 8
 
 
-def floor_of(module: str, floors: Iterable[Iterable[str]] = FLOORS) -> int | None:
+def floor_of(
+    module: str, floors: Iterable[Iterable[str]] = FLOORS, roots: tuple[str, ...] = ("swarm_env",)
+) -> int | None:
     """The floor of ``module``: that of the longest listed name equal to it or a package above it
-    (``swarm_env`` names only the package root; its modules are listed one by one), else None."""
+    (a name in ``roots`` names only the package root; its modules are listed one by one), else
+    None."""
     best, best_len = None, -1
     for rank, names in enumerate(floors):
         for name in names:
-            inside = module.startswith(name + ".") and name != "swarm_env"
+            inside = module.startswith(name + ".") and name not in roots
             if (module == name or inside) and len(name) > best_len:
                 best, best_len = rank, len(name)
     return best
 
 
+def rank_of(module: str) -> tuple[int, int] | None:
+    """``(floor, inner floor)`` of ``module``: the inner floor is its ``TRAINING_FLOORS`` rank
+    inside ``training`` (``training`` names only its root there), 0 elsewhere; None when
+    either is unplaced."""
+    floor = floor_of(module)
+    if floor is None:
+        return None
+    if module != "training" and not module.startswith("training."):
+        return floor, 0
+    inner = floor_of(module, TRAINING_FLOORS, roots=("training",))
+    return None if inner is None else (floor, inner)
+
+
 def upward_arrows(
-    graph: Mapping[str, Iterable[str]], floor: Callable[[str], int | None] = floor_of
+    graph: Mapping[str, Iterable[str]], floor: Callable[[str], Any] = rank_of
 ) -> list[tuple[str, str]]:
     """Every import ``(importer, imported)`` of ``graph`` that runs up a floor."""
     return sorted(
@@ -142,12 +174,14 @@ GRAPH = {name: imports_of(name, path) for name, path in MODULES.items()}
 def test_every_module_has_a_floor():
     unplaced = sorted(name for name in MODULES if floor_of(name) is None)
     assert not unplaced, f"place these modules on a floor in FLOORS: {unplaced}"
+    inner = sorted(name for name in MODULES if rank_of(name) is None)
+    assert not inner, f"place these modules on a floor in TRAINING_FLOORS: {inner}"
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))
 def test_imports_point_down(name):
     upward = [target for _, target in upward_arrows({name: GRAPH[name]})]
-    assert not upward, f"{name} (floor {floor_of(name)}) imports a higher floor: {upward}"
+    assert not upward, f"{name} (floor {rank_of(name)}) imports a higher floor: {upward}"
 
 
 def test_nothing_in_swarm_env_imports_the_package_root():
@@ -173,6 +207,7 @@ def test_the_graph_is_read_from_the_source():
     assert "swarm_env.engine" in GRAPH["swarm_env.envs.pettingzoo"]
     assert "swarm_env.envs.sb3" in GRAPH["swarm_env.run.bench"]  # inside a function
     assert any(t.startswith("baselines") for t in GRAPH["training.sb3.train"])
+    assert "training.policy.model_file" in GRAPH["training.policy.actor"]
 
 
 def test_the_floors_rank_as_listed():
@@ -188,6 +223,18 @@ def test_the_floors_rank_as_listed():
     assert floor_of("swarm_env.newmodule") is None  # a new top-level module must be placed
 
 
+def test_the_floors_inside_training_rank_as_listed():
+    assert rank_of("swarm_env.engine") == (3, 0)
+    assert rank_of("training.features") == rank_of("training.shipped") == (8, 0)
+    assert rank_of("training.policy.state_dict") == rank_of("training.policy") == (8, 1)
+    assert rank_of("training.sb3.train") == (8, 2)
+    assert rank_of("training.rllib.train") == (8, 3)
+    assert rank_of("training.commands") == rank_of("training.bench") == (8, 4)
+    assert rank_of("training") == (8, 5)
+    assert rank_of("training.newmodule") is None  # a new top-level module must be placed
+    assert rank_of("training.sb3.newmodule") == (8, 2)  # inside a subpackage: its floor
+
+
 def test_a_planted_upward_arrow_or_cycle_is_caught():
     # The checks themselves, on a graph with one arrow up each way and one cycle.
     planted = {
@@ -196,11 +243,13 @@ def test_a_planted_upward_arrow_or_cycle_is_caught():
         "swarm_env.envs.batch": {"swarm_env"},  # an adapter importing the package root: up
         "baselines.policies": {"swarm_env", "training.policy.model_policy"},  # one fine, one up
         "swarm_env.sim.band": set(),
+        "training.policy.actor": {"training.features", "training.sb3.config"},  # policy -> sb3: up
     }
     assert upward_arrows(planted) == [
         ("baselines.policies", "training.policy.model_policy"),
         ("swarm_env.envs.batch", "swarm_env"),
         ("swarm_env.sim.core", "swarm_env.engine"),
+        ("training.policy.actor", "training.sb3.config"),
     ]
     assert cycles(planted) == []
     planted["swarm_env.sim.band"] = {"swarm_env.sim.core"}  # same floor, but a cycle
