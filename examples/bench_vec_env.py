@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm_env.envs.sb3 import make_vec_env
-from training.sb3.config import load_config
+from training.sb3.config_file import load_config
 from training.sb3.supersuit_env import supersuit_vec_env
 from training.sb3.train import train
 

@@ -24,7 +24,7 @@ import argparse
 from baselines.evaluate import evaluate
 from baselines.study import StudyConfig
 from training.policy.model_policy import ModelPolicy
-from training.sb3.config import load_config
+from training.sb3.config_file import load_config
 from training.sb3.train import train
 
 

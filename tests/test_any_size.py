@@ -23,7 +23,8 @@ from training.features import (  # noqa: E402
     row_size,
 )
 from training.policy.model_policy import ModelPolicy, load_model, run_features  # noqa: E402
-from training.sb3.config import ConfigError, TrainConfig, validate  # noqa: E402
+from training.sb3.config import TrainConfig, validate  # noqa: E402
+from training.sb3.rules import ConfigError  # noqa: E402
 from training.sb3.train import train  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("signing_key")

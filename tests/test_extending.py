@@ -195,7 +195,7 @@ def test_an_experiment_added_as_a_subcommand_writes_one_run(ext, tmp_path, capsy
 def test_a_registered_algorithm_trains_and_its_model_evaluates(ext, tmp_path, signing_key):
     pytest.importorskip("stable_baselines3")
     from training.policy.model_policy import ModelPolicy
-    from training.sb3.config import load_config
+    from training.sb3.config_file import load_config
     from training.sb3.train import train
 
     cfg, _ = load_config("training/configs/ppo.yaml", "tiny", [

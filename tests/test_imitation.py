@@ -10,8 +10,9 @@ import pytest
 
 from baselines.policies import Probe, probe_axes
 from swarm_env.envs.sb3.vec_env import SwarmVecEnv
-from training.sb3.config import ConfigError, TrainConfig, validate
+from training.sb3.config import TrainConfig, validate
 from training.sb3.imitation import IMITATION_FIELDS, _Labeller
+from training.sb3.rules import ConfigError
 
 OPTIONS = {"n_agents": 10, "topology": "sparse", "obs_mode": "sorted", "history": 4,
            "max_cycles": 200}  # fmt: skip

@@ -136,14 +136,14 @@ def test_an_environment_past_memory_is_refused_before_allocating():
 
 pytest.importorskip("stable_baselines3")
 
-from training.sb3.config import (  # noqa: E402
+from training.sb3.config_file import (  # noqa: E402
     MAX_CONFIG_BYTES,
-    ConfigError,
     _loader,
     load_config,
     parse_override,
     read_yaml,
 )
+from training.sb3.rules import ConfigError  # noqa: E402
 
 TINY = """\
 algo: ppo
@@ -304,7 +304,8 @@ HUGE = "9" * 5000  # past Python's limit for reading an integer from text (4300 
 def test_a_huge_integer_in_a_config_or_set_is_one_line(text, tmp_path, capsys):
     # A traceback before: "ValueError: Exceeds the limit (4300 digits) for integer string
     # conversion" from inside the YAML reader.
-    from training.sb3.config import ConfigError, load_config
+    from training.sb3.config_file import load_config
+    from training.sb3.rules import ConfigError
 
     config = tmp_path / "big.yaml"
     config.write_text(f"algo: ppo\nseed: {text}\nenv: {{n_agents: 4}}\n")

@@ -129,7 +129,7 @@ def test_cli_flags_take_help_defaults_and_choices_from_the_declaration():
 
 
 def test_config_env_keys_are_the_declared_options():
-    from training.sb3.config import env_options
+    from training.policy.model_file import env_options
 
     known = env_options({})
     assert list(known) == list(KEYWORDS)

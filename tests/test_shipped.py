@@ -152,7 +152,8 @@ def test_a_folder_named_like_a_shipped_model_or_a_baseline_here_is_not_used(
 
 def test_init_names_a_shipped_model_or_a_path_never_a_folder_here(tmp_path, monkeypatch):
     pytest.importorskip("stable_baselines3")
-    from training.sb3.config import ConfigError, load_config
+    from training.sb3.config_file import load_config
+    from training.sb3.rules import ConfigError
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "mine").mkdir()

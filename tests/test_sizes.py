@@ -51,7 +51,8 @@ def test_two_agent_memory_does_not_grow_with_runs():
 
 def test_train_config_refuses_too_many_swarms():
     pytest.importorskip("stable_baselines3")
-    from training.sb3.config import ConfigError, load_config
+    from training.sb3.config_file import load_config
+    from training.sb3.rules import ConfigError
 
     with pytest.raises(ConfigError, match=r"num_swarms: 100,000,000 swarms .* would need about"):
         load_config("training/configs/ppo.yaml", "sparse-n10", ["num_swarms=100000000"])

@@ -18,7 +18,9 @@ from baselines.study import StudyConfig, run_topology_study  # noqa: E402
 from swarm_env.run.cli import main  # noqa: E402
 from training.policy.model_file import env_options  # noqa: E402
 from training.policy.model_policy import ModelPolicy, load_model  # noqa: E402
-from training.sb3.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
+from training.sb3.config import TrainConfig, validate  # noqa: E402
+from training.sb3.config_file import load_config  # noqa: E402
+from training.sb3.rules import ConfigError  # noqa: E402
 from training.sb3.train import train  # noqa: E402
 
 CONFIGS = "training/configs"

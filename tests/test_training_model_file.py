@@ -22,9 +22,12 @@ from baselines.evaluate import evaluate  # noqa: E402
 from baselines.policies import load_policy  # noqa: E402
 from baselines.study import StudyConfig  # noqa: E402
 from swarm_env.run.cli import main  # noqa: E402
-from training.policy.model_file import MAX_MEMBER_BYTES  # noqa: E402
+from training.policy.model_file import (
+    MAX_MEMBER_BYTES,  # noqa: E402
+    env_options,  # noqa: E402
+)
 from training.policy.model_policy import ModelPolicy, extract_actor, load_model  # noqa: E402
-from training.sb3.config import TrainConfig, env_options, validate  # noqa: E402
+from training.sb3.config import TrainConfig, validate  # noqa: E402
 from training.sb3.train import train  # noqa: E402
 
 SHIPPED = "training/models/sparse-n10/model.zip"

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from training.rllib.config import RllibConfig, config_algo, load_rllib_config
-from training.sb3.config import ConfigError
+from training.sb3.rules import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 RLLIB_YAML = ROOT / "training" / "configs" / "rllib_ppo.yaml"

@@ -20,7 +20,9 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
 from swarm_env.run.cli import main  # noqa: E402
-from training.sb3.config import ConfigError, TrainConfig, load_config, validate  # noqa: E402
+from training.sb3.config import TrainConfig, validate  # noqa: E402
+from training.sb3.config_file import load_config  # noqa: E402
+from training.sb3.rules import ConfigError  # noqa: E402
 from training.sb3.train import PROGRESS_FIELDS, train  # noqa: E402
 
 CONFIGS = "training/configs"

@@ -8,10 +8,12 @@
   (``numpy_policy``, ``policy_numpy.npz``, what an RLlib run exports); the per-user HMAC
   signatures of checkpoints that ``--resume`` checks (``signing``: resuming unpickles, a
   checkpoint is code as much as data).
-- ``training.sb3``: the Stable-Baselines3 pipeline: ``TrainConfig`` and its YAML files and
-  ``--set`` overrides (``config``), ``train(config, out)`` (``train``, what ``swarm-env train``
-  runs), the CSVs and the evaluator (``run_logs``) and the trackers (``tracking``) that both
-  backends write, figures, DAgger (``imitation``) and the generic SuperSuit path.
+- ``training.sb3``: the Stable-Baselines3 pipeline: ``TrainConfig`` (``config``), the rules its
+  values are checked by (``rules``, the RLlib config's too), its YAML files and ``--set``
+  overrides (``config_file``), the memory a run needs (``sizing``), ``train(config, out)``
+  (``train``, what ``swarm-env train`` runs), the CSVs and the evaluator (``run_logs``) and the
+  trackers (``tracking``) that both backends write, figures, DAgger (``imitation``) and the
+  generic SuperSuit path.
 - ``training.rllib``: the Ray RLlib backend of ``swarm-env train`` (``algo: rllib_ppo``; the
   ``rllib`` extra), PPO with one module shared by all agents (``config``, ``train``).
 - At the top: ``commands`` (``swarm-env train``), ``bench`` (``swarm-env bench --training``),

@@ -27,7 +27,7 @@ def bench_training(setting: str, seconds: float, overrides: tuple = ()) -> dict:
     import torch
 
     from training.policy.model_file import algorithm_class, env_options
-    from training.sb3.config import load_config
+    from training.sb3.config_file import load_config
     from training.sb3.train import _resolve_hyperparams, make_training_env
     from training.shipped import resolve_config
 

@@ -12,7 +12,7 @@ same YAML layout as the Stable-Baselines3 settings (``training/configs/rllib_ppo
 ``--set key=value`` overrides work as for SB3 (dotted keys reach into ``env``, ``hyperparams``
 and ``model``). Reading a config needs no Ray: the hyperparameter names are checked against
 ``PPOConfig.training`` by ``training.rllib.train`` before Ray starts. Errors are
-``training.sb3.config.ConfigError`` naming the key.
+``training.sb3.rules.ConfigError`` naming the key.
 """
 
 from __future__ import annotations
@@ -24,24 +24,20 @@ from typing import Any
 
 from baselines.study import PAPER_SEED
 from training.policy.model_file import env_options
-from training.sb3.config import (
+from training.sb3.config import MAX_INT, MAX_SEED, MAX_TIMESTEPS
+from training.sb3.config_file import _settings, parse_override, read_setting
+from training.sb3.rules import (
     _COEF,
-    MAX_INT,
-    MAX_SEED,
-    MAX_TIMESTEPS,
     ConfigError,
     _integer,
     _number,
     _optional,
-    _settings,
-    check_evaluation,
     check_net_arch,
     check_rules,
     check_threads,
     check_wandb_installed,
-    parse_override,
-    read_setting,
 )
+from training.sb3.sizing import check_evaluation
 
 __all__ = ["RLLIB_ALGOS", "MODEL_KEYS", "RllibConfig", "config_algo", "load_rllib_config"]
 
@@ -136,7 +132,7 @@ _HYPERPARAM_RULES = {
     "minibatch_size": _integer(1),
     "num_epochs": _integer(1),
 }
-"""What the ``PPOConfig.training`` values a config may give accept (``training.sb3.config``'s rules:
+"""What the ``PPOConfig.training`` values a config may give accept (``training.sb3.rules``:
 NaN and infinities refused, each in its range)."""
 
 
@@ -228,7 +224,7 @@ def validate(cfg: RllibConfig) -> RllibConfig:
 
 def config_algo(path: str | Path, setting: str | None, overrides=()) -> str | None:
     """The ``algo`` that ``setting`` of ``path`` (with ``--set`` overrides) names, or None when
-    the file cannot say (``training.sb3.config.load_config`` then reports why)."""
+    the file cannot say (``training.sb3.config_file.load_config`` then reports why)."""
     try:
         settings = _settings(Path(path))
         if setting is None and len(settings) == 1:

@@ -96,7 +96,7 @@ from training.policy import numpy_policy, signing
 from training.policy.model_file import env_options
 from training.rllib.config import RllibConfig
 from training.sb3 import tracking
-from training.sb3.config import ConfigError
+from training.sb3.rules import ConfigError
 from training.sb3.run_logs import (
     EVAL_FIELDS,
     PROGRESS_FIELDS,

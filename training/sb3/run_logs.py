@@ -39,7 +39,7 @@ from swarm_env.files import Folder, UnsafeFile
 from swarm_env.run.results import LOCK_NAME, write_csv, write_json, write_text
 from training.policy import signing
 from training.sb3 import tracking
-from training.sb3.config import ConfigError
+from training.sb3.rules import ConfigError
 
 __all__ = [
     "EVAL_FIELDS", "MAX_LOG_BYTES", "PROGRESS_FIELDS", "Cut", "CsvLog", "Evaluator",

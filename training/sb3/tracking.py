@@ -127,11 +127,11 @@ def finish_wandb(run, exit_code: int = 0) -> None:
 def wandb_session(enabled: bool, config: dict[str, Any], name: str, out: Path) -> Iterator:
     """The W&B run of a training run (``start_wandb``), or None when not ``enabled``; finished
     on leaving, with exit code 1 when the body raised (Ctrl-C included), so its files are
-    complete either way. A ``training.sb3.config.ConfigError`` when it cannot start."""
+    complete either way. A ``training.sb3.rules.ConfigError`` when it cannot start."""
     if not enabled:
         yield None
         return
-    from training.sb3.config import ConfigError
+    from training.sb3.rules import ConfigError
 
     try:
         run = start_wandb(config, name, out)

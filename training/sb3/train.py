@@ -105,7 +105,8 @@ from training.policy.model_file import (
 )
 from training.policy.model_policy import ModelPolicy, describe_actor, load_model
 from training.sb3 import tracking
-from training.sb3.config import ConfigError, TrainConfig
+from training.sb3.config import TrainConfig
+from training.sb3.rules import ConfigError
 from training.sb3.run_logs import (
     EVAL_FIELDS,
     PROGRESS_FIELDS,
@@ -613,11 +614,10 @@ def train(
 ) -> dict[str, Any]:
     """Train ``cfg`` into ``out``; returns the ``train.json`` summary. See the module docstring.
 
-    ``cfg`` must be validated (``training.sb3.config.load_config`` or ``validate``). ValueError for
-    a missing or corrupt checkpoint, one not signed by this user's ``swarm-env train`` (unless
-    ``trust_checkpoint``: resuming unpickles it), or one trained on other options than ``cfg``;
-    ConfigError when ``cfg.wandb`` is on and the W&B run cannot start.
-    """
+    ``cfg`` must be validated (``training.sb3.config_file.load_config`` or ``validate``).
+    ValueError for a missing or corrupt checkpoint, one not signed by this user's ``swarm-env
+    train`` (unless ``trust_checkpoint``: resuming unpickles it), or one trained on other options
+    than ``cfg``; ConfigError when ``cfg.wandb`` is on and the W&B run cannot start."""
     import torch
     import yaml
 
