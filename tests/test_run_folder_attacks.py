@@ -22,7 +22,8 @@ from swarm_env.run import results  # noqa: E402
 from swarm_env.run.cli import main  # noqa: E402
 from training.policy import signing  # noqa: E402
 from training.policy.signing import UntrustedCheckpoint, signature_path  # noqa: E402
-from training.sb3.train import check_resumable, train  # noqa: E402
+from training.sb3.checkpoints import check_resumable  # noqa: E402
+from training.sb3.train import train  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("signing_key")
 

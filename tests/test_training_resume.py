@@ -19,9 +19,10 @@ pytest.importorskip("yaml")
 
 from swarm_env.run.cli import main  # noqa: E402
 from training.policy.signing import UntrustedCheckpoint, key_path, signature_path  # noqa: E402
+from training.sb3.checkpoints import check_resumable, find_checkpoint  # noqa: E402
 from training.sb3.config import TrainConfig, validate  # noqa: E402
 from training.sb3.config_file import load_config  # noqa: E402
-from training.sb3.train import check_resumable, find_checkpoint, train  # noqa: E402
+from training.sb3.train import train  # noqa: E402
 
 CONFIG = "training/configs/ppo.yaml"
 

@@ -11,7 +11,8 @@
 - ``training.sb3``: the Stable-Baselines3 pipeline: ``TrainConfig`` (``config``), the rules its
   values are checked by (``rules``, the RLlib config's too), its YAML files and ``--set``
   overrides (``config_file``), the memory a run needs (``sizing``), ``train(config, out)``
-  (``train``, what ``swarm-env train`` runs), the CSVs and the evaluator (``run_logs``) and the
+  (``train``, what ``swarm-env train`` runs) with its checkpoints (``checkpoints``) and its
+  callback (``monitor``), the CSVs and the evaluator (``run_logs``) and the
   trackers (``tracking``) that both backends write, figures, DAgger (``imitation``) and the
   generic SuperSuit path.
 - ``training.rllib``: the Ray RLlib backend of ``swarm-env train`` (``algo: rllib_ppo``; the

@@ -85,8 +85,9 @@ def cmd_train(args) -> int:
     if args.address:
         raise UsageError("--address joins a Ray cluster: it applies to RLlib configs only")
     _require(TRAIN_EXTRA, "training needs the train extra", "train")  # train imports them next
+    from training.sb3.checkpoints import check_resumable, find_checkpoint
     from training.sb3.config_file import load_config
-    from training.sb3.train import check_resumable, find_checkpoint, train
+    from training.sb3.train import train
 
     try:
         # The checkpoint first: readable and signed (or trusted) before any work, and before

@@ -72,17 +72,14 @@ nothing is ever waited on or followed.
 
 from __future__ import annotations
 
-import fnmatch
 import platform
-import stat
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from swarm_env.files import Folder, UnsafeFile, describe
+from swarm_env.files import Folder, UnsafeFile
 from swarm_env.run.results import (
     OutputError,
     _culprit,
@@ -90,26 +87,30 @@ from swarm_env.run.results import (
     prepare_out_dir,
     release_out_dir,
     write_json,
-    write_private,
     write_text,
 )
 from training.policy import signing
-from training.policy.actor import read_policy_weights
 from training.policy.model_file import (
     META_KEY,
     algorithm_class,
     env_options,
-    read_bytes,
-    read_data,
-    read_meta,
 )
 from training.policy.model_policy import ModelPolicy, describe_actor, load_model
 from training.sb3 import tracking
+from training.sb3.checkpoints import (
+    Checkpoints,
+    atomic_save,
+    find_checkpoint,
+    load_init,
+    read_resumable,
+    remove_partials,
+    signing_key,
+)
 from training.sb3.config import TrainConfig
+from training.sb3.monitor import monitor_callback
 from training.sb3.rules import ConfigError
 from training.sb3.run_logs import (
     EVAL_FIELDS,
-    PROGRESS_FIELDS,
     CsvLog,
     Evaluator,
     check_out,
@@ -119,12 +120,9 @@ from training.sb3.run_logs import (
     inside,
     run_identity,
     write_eval_rows,
-    write_progress_row,
 )
 
-__all__ = [
-    "check_resumable", "find_checkpoint", "make_training_env", "read_resumable", "train",
-]  # fmt: skip
+__all__ = ["make_training_env", "train"]
 
 # -- the environment ----------------------------------------------------------------------------
 
@@ -192,290 +190,6 @@ def full_radius_env(venv):
     return FullRadius(venv)
 
 
-# -- files --------------------------------------------------------------------------------------
-
-
-def _atomic_save(model, path: Path, key: bytes | None, run_id: str) -> Path:
-    """``model.save`` into memory, its signature (``key``: of those bytes, as this run's file
-    ``path.name`` at the model's step) written, then the bytes written to a fresh temporary
-    file beside ``path`` (``mkstemp``: no planted name or link is opened or followed) and
-    renamed over it: never a half-written zip, never a signature of bytes read back from disk,
-    and a new checkpoint's signature is in place before the checkpoint."""
-    import io
-
-    buffer = io.BytesIO()
-    model.save(buffer)
-    data = buffer.getvalue()
-    if key is not None:
-        signing.sign(data, key, path, run_id, model.num_timesteps)
-    else:
-        signing.signature_path(path).unlink(missing_ok=True)
-    write_private(path, data)
-    return path
-
-
-# Hidden partial files a killed run left: ``write_private``'s ``.NAME.XXXXXXXX.partial``,
-# and the fixed names earlier versions used (``.NAME.partial.zip``, ``.NAME.zip.sig.partial``).
-_PARTIALS = (".*.partial", ".*.partial.zip", ".*.sig.partial")
-
-
-def _remove_partials(run: Folder, checkpoints: Folder | None) -> None:
-    """Remove the hidden partial files a killed run left in the run folder and its checkpoints
-    (a link among them: the link only)."""
-    for folder in (run, checkpoints):
-        for name in folder.names() if folder is not None else ():
-            if any(fnmatch.fnmatchcase(name, pattern) for pattern in _PARTIALS):
-                if folder.kind(name) in ("a plain file", "a symbolic link"):
-                    folder.unlink(name)
-
-
-class _Checkpoints:
-    """The run's ``checkpoints/`` folder: opened once, when the run starts if it is there,
-    else made on the first checkpoint, never through a link (``UnsafeFile``); ``path(name)``
-    is where to write ``name`` in it, through its descriptor."""
-
-    def __init__(self, run: Folder):
-        self.run = run
-        there = run.lstat("checkpoints") is not None
-        self.folder = run.sub("checkpoints") if there else None
-
-    def path(self, name: str) -> Path:
-        if self.folder is None:
-            self.folder = self.run.sub("checkpoints", create=True)
-        return inside(self.folder) / name
-
-    def close(self) -> None:
-        if self.folder is not None:
-            self.folder.close()
-
-
-def _signing_key() -> bytes | None:
-    """This user's signing key (made on first use); None, with a warning, if it cannot be."""
-    try:
-        return signing.load_key(create=True)
-    except ValueError as err:
-        raise ConfigError(str(err)) from None
-    except OSError as err:
-        print(
-            f"warning: checkpoints will not be signed ({signing.key_path()}: "
-            f"{err.strerror or err}); resuming from them will need --trust-checkpoint",
-            file=sys.stderr,
-        )
-        return None
-
-
-def _not_a_checkpoint(where: Path, mode: int) -> ValueError:
-    kind = describe(mode)
-    why = "which swarm-env never follows" if kind == "a symbolic link" else "not a plain file"
-    return ValueError(
-        f"{where} is {kind}, {why}: no checkpoint swarm-env writes is one; remove it to resume"
-    )
-
-
-def find_checkpoint(spec: str | Path) -> Path:
-    """A checkpoint zip; for a training folder, its newest ``checkpoints/*.zip``, or its
-    ``model.zip`` when that has at least as many agent steps (or there is no checkpoint).
-    ValueError when there is neither, and (one line) when the folder, ``checkpoints/`` or a zip
-    in it is a symbolic link (dangling or not), a FIFO or a device: none is followed."""
-    path = Path(spec)
-    if path.is_dir():
-        with Folder.open(path) as run:  # UnsafeFile (a ValueError) for a link
-            found: list[tuple[int, float, str]] = []
-            if run.lstat("checkpoints") is not None:
-                with run.sub("checkpoints") as checkpoints:
-                    for name in checkpoints.names():
-                        info = checkpoints.lstat(name)
-                        if name.startswith(".") or not name.endswith(".zip") or info is None:
-                            continue
-                        if not stat.S_ISREG(info.st_mode):
-                            raise _not_a_checkpoint(path / "checkpoints" / name, info.st_mode)
-                        found.append((_timesteps_of(Path(name)), info.st_mtime, name))
-            found.sort()
-            final = path / "model.zip"
-            info = run.lstat("model.zip")
-            if info is not None and not stat.S_ISREG(info.st_mode):
-                raise _not_a_checkpoint(final, info.st_mode)
-        newest = path / "checkpoints" / found[-1][2] if found else None
-        if info is not None:
-            steps = read_data(final).get("num_timesteps")  # ValueError if unreadable
-            if not found or (isinstance(steps, int) and steps >= found[-1][0]):
-                return final
-        if newest is None:
-            raise ValueError(
-                f"no checkpoint to resume from in {path / 'checkpoints'} and no {final}"
-            )
-        return newest
-    if not path.is_file():
-        raise ValueError(f"no checkpoint at {path}")
-    return path
-
-
-def read_resumable(checkpoint: Path, trust: bool = False) -> tuple[bytes, dict[str, Any]]:
-    """``(bytes, swarm_env block)`` of ``checkpoint`` once it may be resumed from: read into
-    memory once (the caller loads the model from these bytes, never from the file again),
-    readable without unpickling, and signed by this user's ``swarm-env train`` as this file of
-    its run folder's run at its step (``training.policy.signing``), or ``trust``. ValueError (an
-    ``UntrustedCheckpoint`` for the signature) otherwise."""
-    checkpoint = Path(checkpoint)
-    blob = read_bytes(checkpoint)
-    data = read_data(checkpoint, blob)
-    meta = read_meta(checkpoint, blob)
-    if not trust:
-        steps = data.get("num_timesteps")
-        if isinstance(steps, bool) or not isinstance(steps, int):
-            raise ValueError(f"{checkpoint} holds no step count (num_timesteps)")
-        signing.verify(blob, checkpoint, steps)
-    return blob, meta
-
-
-def check_resumable(checkpoint: Path, trust: bool = False) -> dict[str, Any]:
-    """The ``swarm_env`` block of ``checkpoint`` once it may be resumed (``read_resumable``)."""
-    return read_resumable(checkpoint, trust)[1]
-
-
-def _timesteps_of(path: Path) -> int:
-    digits = "".join(c for c in path.stem.rsplit("_", 1)[-1] if c.isdigit())
-    return int(digits) if digits else -1
-
-
-# -- the callback -------------------------------------------------------------------------------
-
-
-def _monitor_callback(
-    cfg, out: Path, run: Folder, checkpoints: _Checkpoints, evaluator, append: bool,
-    progress: bool, start_wall: float, key, run_id, episodes=0, wandb_run=None,
-):  # fmt: skip
-    from stable_baselines3.common.callbacks import BaseCallback
-    from tqdm.auto import tqdm
-
-    class TrainingMonitor(BaseCallback):
-        """Progress CSV, checkpoints, evaluations and the progress bar, by agent steps."""
-
-        def _on_training_start(self) -> None:
-            if wandb_run is not None:  # SB3 configures the logger in `learn`; W&B joins it
-                self.logger.output_formats.append(tracking.wandb_output(wandb_run))
-            env = self.training_env
-            self.n_slots = env.num_envs
-            n = evaluator.meta["env"]["n_agents"]
-            # One swarm episode ends where a swarm's first slot does (all its slots end together).
-            starts = getattr(env, "swarm_starts", None)
-            self.swarm_starts = np.arange(self.n_slots) % n == 0 if starts is None else starts
-            self.returns = np.zeros(self.n_slots)
-            self.ended_returns: list[float] = []
-            self.ended_diameters: list[float] = []
-            self.episodes = episodes  # swarm episodes (a resumed run goes on)
-            at = inside(run)
-            self.progress = CsvLog(at / "progress.csv", PROGRESS_FIELDS, append,
-                                   out / "progress.csv")  # fmt: skip
-            self.evals = CsvLog(at / "evaluations.csv", EVAL_FIELDS, append,
-                                out / "evaluations.csv")  # fmt: skip
-            t = self.num_timesteps
-            self.next_log = (t // cfg.log_every + 1) * cfg.log_every
-            every = cfg.checkpoint_every
-            self.next_ckpt = (t // every + 1) * every if every else None
-            self.checkpoint_due = False
-            self.rollout_start, self.collecting = t, False
-            every = cfg.eval_every
-            self.next_eval = (t // every + 1) * every if every else None
-            self.last_eval = None  # the step of the latest evaluation
-            self.last = (t, time.perf_counter(), self._env_seconds())
-            self.paused = 0.0  # seconds spent evaluating since the last row
-            self.bar = tqdm(
-                total=cfg.total_timesteps, initial=t, unit="step", unit_scale=True,
-                desc=f"train {cfg.algo}", disable=not progress, smoothing=0.05,
-            )  # fmt: skip
-
-        def _env_seconds(self) -> float:
-            return getattr(self.training_env, "env_seconds", 0.0)
-
-        def _on_step(self) -> bool:
-            rewards = np.asarray(self.locals["rewards"], dtype=np.float64).reshape(-1)
-            dones = np.asarray(self.locals["dones"], dtype=bool).reshape(-1)
-            self.returns += rewards
-            if dones.any():
-                infos = self.locals["infos"]
-                for i in np.flatnonzero(dones):
-                    self.ended_returns.append(self.returns[i])
-                    if "diameter" in infos[i]:
-                        self.ended_diameters.append(infos[i]["diameter"])
-                self.returns[dones] = 0.0
-                self.episodes += int(dones[self.swarm_starts].sum())
-            t = self.num_timesteps
-            self.bar.update(self.n_slots)
-            if t >= self.next_log:
-                self.log_row()
-                self.next_log = (t // cfg.log_every + 1) * cfg.log_every
-            if self.next_eval is not None and t >= self.next_eval:
-                self.evaluate_now()
-                self.next_eval = (t // cfg.eval_every + 1) * cfg.eval_every
-            if self.next_ckpt is not None and t >= self.next_ckpt:
-                self.checkpoint_due = True  # saved at the start of the next rollout
-                self.next_ckpt = (t // cfg.checkpoint_every + 1) * cfg.checkpoint_every
-            return True
-
-        def _on_rollout_start(self) -> None:
-            # A checkpoint is taken between rollouts (after the update): a run resumed from it
-            # collects the same rollouts, at the same steps, as one that was never stopped; and
-            # every CSV row up to its step is already written.
-            t = self.num_timesteps
-            self.rollout_start, self.collecting = t, True
-            if self.checkpoint_due:
-                _atomic_save(self.model, checkpoints.path(f"step_{t:010d}.zip"), key, run_id)
-                self.checkpoint_due = False
-
-        def _on_rollout_end(self) -> None:
-            self.collecting = False
-
-        def resume_point(self) -> int:
-            """The step an interrupted run resumes from: the current rollout's start while it
-            is being collected (the weights change only between rollouts), else now."""
-            return self.rollout_start if self.collecting else self.num_timesteps
-
-        def log_row(self) -> None:
-            t, now, env_s = self.num_timesteps, time.perf_counter(), self._env_seconds()
-            t0, then, env_s0 = self.last
-            steps = t - t0
-            busy = max(now - then - self.paused, 1e-9)
-            mean = lambda xs: float(np.mean(xs)) if xs else ""  # noqa: E731
-            row = [
-                t, round(now - start_wall, 3), round(steps / busy, 1),
-                round(steps / max(env_s - env_s0, 1e-9), 1), self.episodes,
-                mean(self.ended_returns), mean(self.ended_diameters),
-            ]  # fmt: skip
-            write_progress_row(self.progress, self.logger, row)  # and to the trackers
-            self.ended_returns, self.ended_diameters = [], []
-            self.last, self.paused = (t, now, env_s), 0.0
-            self.bar.set_postfix_str(f"{steps / busy:,.0f} steps/s")
-
-        def evaluate_now(self, compare_with=(), final: bool = False) -> dict:
-            start = time.perf_counter()
-            policy = ModelPolicy.from_model(self.model, evaluator.meta, label="model")
-            result = evaluator(policy, compare_with)
-            t = self.num_timesteps
-            if final and self.last_eval == t:
-                # An evaluation at this step ran before the last update (total_timesteps a
-                # multiple of eval_every): the final model's rows replace it, one row a step.
-                self.evals.close()
-                at, shown = inside(run) / "evaluations.csv", out / "evaluations.csv"
-                cut_log(at, EVAL_FIELDS, t - 1, shown)
-                self.evals = CsvLog(at, EVAL_FIELDS, True, shown)
-            write_eval_rows(self.evals, self.logger, t, start_wall, result)
-            self.last_eval = t
-            self.paused += time.perf_counter() - start
-            return result
-
-        def _on_training_end(self) -> None:
-            self.bar.close()
-
-        def close(self) -> None:
-            """Close the bar (ending its line) and the CSVs; safe to call more than once."""
-            for name in ("bar", "progress", "evals"):
-                if hasattr(self, name):
-                    getattr(self, name).close()
-
-    return TrainingMonitor()
-
-
 # -- the pipeline -------------------------------------------------------------------------------
 
 
@@ -530,54 +244,6 @@ def _make_model(cfg: TrainConfig, venv, meta: dict, resumed: tuple | None, tenso
     if cfg.init:
         load_init(model, cfg.init, cfg.algo)
     return model
-
-
-def init_path(spec: str) -> Path:
-    """The ``model.zip`` that ``init`` names: a shipped model's name, a zip or a training
-    folder (ConfigError if there is none)."""
-    from baselines.policies import shipped_models
-
-    shipped = shipped_models()
-    path = Path(shipped[spec] if spec in shipped else spec)
-    if path.is_dir():
-        path = path / "model.zip"
-    if not path.is_file():
-        names = ", ".join(shipped) or "none installed"
-        raise ConfigError(
-            f"init: no model at {spec!r} (a model.zip, a training folder, or a shipped model: "
-            f"{names})"
-        )
-    return path
-
-
-def load_init(model, spec: str, algo: str) -> Path:
-    """Set ``model``'s policy weights to those of the model ``init`` names (``init_path``):
-    read once, bounded, without unpickling (``training.policy.model_file``); ConfigError unless it
-    was trained with ``algo`` and each of its weights matches one of ``model``'s by name and
-    shape, and the other way round."""
-    import torch
-
-    path = init_path(spec)
-    try:
-        blob = read_bytes(path)
-        saved_algo = read_meta(path, blob)["algo"]
-        weights = read_policy_weights(path, blob)
-    except ValueError as err:
-        raise ConfigError(f"init: {err}") from None
-    if saved_algo != algo:
-        raise ConfigError(f"init: {path} was trained with {saved_algo!r}, this config is {algo!r}")
-    own = model.policy.state_dict()
-    wrong = sorted(set(own) ^ set(weights))
-    wrong += [k for k in sorted(set(own) & set(weights)) if tuple(own[k].shape) !=
-              weights[k].shape]  # fmt: skip
-    if wrong:
-        shown = ", ".join(wrong[:4]) + (f" and {len(wrong) - 4} more" if len(wrong) > 4 else "")
-        raise ConfigError(
-            f"init: {path}'s network is not this config's (weights that differ in name or shape: "
-            f"{shown})"
-        )
-    model.policy.load_state_dict({k: torch.as_tensor(weights[k], dtype=own[k].dtype) for k in own})
-    return path
 
 
 def _summary(cfg, setting, model, venv, done, train_seconds, checkpoint, command, final) -> dict:
@@ -639,9 +305,9 @@ def train(
     try:
         run = out_folder(out)  # opened once, when locked: every name below goes through it
         check_out(out, None if resumed is None else resumed[0], run)
-        checkpoints = _Checkpoints(run)  # UnsafeFile (a ValueError) for a link
-        key = _signing_key()
-        _remove_partials(run, checkpoints.folder)
+        checkpoints = Checkpoints(run)  # UnsafeFile (a ValueError) for a link
+        key = signing_key()
+        remove_partials(run, checkpoints.folder)
         fresh = resumed is None and run.lstat(signing.RUN_FILE) is None
         run_id = run_identity(run)
         torch.set_num_threads(cfg.torch_threads)
@@ -670,7 +336,7 @@ def train(
 
 def _train(cfg, where, setting, meta, resumed, signer, progress, command, wandb_run) -> dict:
     """``train`` from the environment on, with the W&B run (or None) started; ``where``: the
-    run folder's path, its ``Folder`` and its ``_Checkpoints``."""
+    run folder's path, its ``Folder`` and its ``Checkpoints``."""
     out, run, checkpoints = where
     key, run_id = signer
     checkpoint = None if resumed is None else resumed[0]
@@ -716,7 +382,7 @@ def _learn(cfg, where, setting, meta, state, signer, progress, command, wandb_ru
         imitation = imitate(model, venv, cfg, inside(run), progress)
     start = time.perf_counter()
     # The CSVs' clock: a resumed run goes on from the last row it kept.
-    monitor = _monitor_callback(
+    monitor = monitor_callback(
         cfg, out, run, checkpoints, evaluator, checkpoint is not None, progress, start - wall,
         key, run_id, episodes, wandb_run,
     )  # fmt: skip
@@ -734,7 +400,7 @@ def _learn(cfg, where, setting, meta, state, signer, progress, command, wandb_ru
         if learned and model.num_timesteps > monitor.last[0]:  # the final row
             monitor.log_row()
         # The model before its final evaluation: an evaluation that fails leaves it saved.
-        _atomic_save(model, inside(run) / "model.zip", key, run_id)
+        atomic_save(model, inside(run) / "model.zip", key, run_id)
         if learned:
             final = monitor.evaluate_now(COMPARED, final=True)
         else:  # nothing left to learn
@@ -745,7 +411,7 @@ def _learn(cfg, where, setting, meta, state, signer, progress, command, wandb_ru
         if hasattr(monitor, "collecting"):
             model.num_timesteps = monitor.resume_point()  # the collected part is discarded
         steps = model.num_timesteps
-        _atomic_save(model, checkpoints.path(f"interrupted_{steps:010d}.zip"), key, run_id)
+        atomic_save(model, checkpoints.path(f"interrupted_{steps:010d}.zip"), key, run_id)
         raise
     finally:
         if remaining and hasattr(model, "_logger"):  # `learn` configured it: close its files
