@@ -23,7 +23,8 @@ from swarm_env.run.cli import main  # noqa: E402
 from training.sb3.config import TrainConfig, validate  # noqa: E402
 from training.sb3.config_file import load_config  # noqa: E402
 from training.sb3.rules import ConfigError  # noqa: E402
-from training.sb3.train import PROGRESS_FIELDS, train  # noqa: E402
+from training.sb3.run_logs import PROGRESS_FIELDS  # noqa: E402
+from training.sb3.train import train  # noqa: E402
 
 CONFIGS = "training/configs"
 pytestmark = pytest.mark.usefixtures("signing_key")

@@ -16,7 +16,8 @@
   trackers (``tracking``) that both backends write, figures, DAgger (``imitation``) and the
   generic SuperSuit path.
 - ``training.rllib``: the Ray RLlib backend of ``swarm-env train`` (``algo: rllib_ppo``; the
-  ``rllib`` extra), PPO with one module shared by all agents (``config``, ``train``).
+  ``rllib`` extra), PPO with one module shared by all agents: ``config``, ``algorithm`` (the
+  env, the PPO config, the numpy export), ``checkpoints`` (signed, copied for a resume), ``train``.
 - At the top: ``commands`` (``swarm-env train``), ``bench`` (``swarm-env bench --training``),
   ``shipped`` (the shipped models and configs, package data) and ``features`` (the networks'
   inputs; it stays at ``training.features`` because saved model zips pickle its extractor

@@ -168,12 +168,13 @@ def cmd_train_rllib(args) -> int:
     config = _config_file(args)
     try:
         cfg, setting = load_rllib_config(config, args.setting, args.set or [])
+        from training.rllib import algorithm, checkpoints
         from training.rllib import train as rllib_train
 
-        rllib_train.check_hyperparams(cfg)
+        algorithm.check_hyperparams(cfg)
         if args.resume:
-            rllib_train.check_rllib_resumable(
-                rllib_train.find_rllib_checkpoint(args.resume), args.trust_checkpoint
+            checkpoints.check_rllib_resumable(
+                checkpoints.find_rllib_checkpoint(args.resume), args.trust_checkpoint
             )
         if args.address:
             from swarm_env.run.cluster import check_address

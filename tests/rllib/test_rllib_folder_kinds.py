@@ -16,7 +16,8 @@ from hangs import deadline
 
 from swarm_env.files import Folder
 from training.policy import signing
-from training.rllib import train as rllib_train
+from training.rllib import checkpoints as rllib_checkpoints
+from training.rllib.checkpoints import check_rllib_resumable, find_rllib_checkpoint
 from training.sb3.run_logs import run_identity
 
 pytestmark = pytest.mark.usefixtures("signing_key")
@@ -101,9 +102,9 @@ def within_seconds(call, seconds=20):
 
 
 def test_a_signed_save_is_copied_checked_and_restorable(out):
-    path = rllib_train._save_checkpoint(Algo(), out, state(), signer(out))
+    path = rllib_checkpoints.save_checkpoint(Algo(), out, state(), signer(out))
     assert path == out / "checkpoints" / "iter_000001" and path.is_dir()
-    copy, saved = rllib_train.private_checkpoint(path)
+    copy, saved = rllib_checkpoints.private_checkpoint(path)
     try:
         assert saved["iteration"] == 1 and (copy / "learner_group" / "state.pkl").is_file()
         assert not copy.is_relative_to(out)
@@ -117,7 +118,7 @@ def test_a_save_replaces_a_planted_checkpoint_name_and_never_follows_it(out, vic
     (out / "checkpoints").mkdir()
     before = snapshot(victim)
     plant(out / "checkpoints" / "iter_000001", kind, victim)
-    within_seconds(lambda: rllib_train._save_checkpoint(Algo(), out, state(), signer(out)))
+    within_seconds(lambda: rllib_checkpoints.save_checkpoint(Algo(), out, state(), signer(out)))
     assert snapshot(victim) == before  # an old checkpoint's removal never reaches a link's target
     assert (out / "checkpoints" / "iter_000001").is_dir()
     assert not (out / "checkpoints" / "iter_000001").is_symlink()
@@ -134,7 +135,7 @@ def test_checkpoints_swapped_for_a_link_during_a_save_receive_nothing(out, victi
 
     with pytest.raises(ValueError, match="checkpoints is") as caught:
         within_seconds(
-            lambda: rllib_train._save_checkpoint(Algo(then=swap), out, state(), signer(out))
+            lambda: rllib_checkpoints.save_checkpoint(Algo(then=swap), out, state(), signer(out))
         )
     assert len(str(caught.value).splitlines()) == 1
     assert snapshot(victim) == before
@@ -142,11 +143,11 @@ def test_checkpoints_swapped_for_a_link_during_a_save_receive_nothing(out, victi
 
 @pytest.mark.parametrize("kind", KINDS)
 def test_a_link_or_fifo_inside_a_checkpoint_is_refused_before_it_is_read(out, victim, kind):
-    path = rllib_train._save_checkpoint(Algo(), out, state(), signer(out))
+    path = rllib_checkpoints.save_checkpoint(Algo(), out, state(), signer(out))
     before = snapshot(victim)
     plant(path / "learner_group" / "extra.pkl", kind, victim)
     with pytest.raises(ValueError) as caught:
-        within_seconds(lambda: rllib_train.private_checkpoint(path))
+        within_seconds(lambda: rllib_checkpoints.private_checkpoint(path))
     assert len(str(caught.value).splitlines()) == 1 and "extra.pkl" in str(caught.value)
     assert snapshot(victim) == before
 
@@ -154,14 +155,12 @@ def test_a_link_or_fifo_inside_a_checkpoint_is_refused_before_it_is_read(out, vi
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("name", ["checkpoints", "checkpoints/iter_000009"])
 def test_a_planted_checkpoint_folder_is_refused_in_one_line(out, victim, kind, name):
-    rllib_train._save_checkpoint(Algo(), out, state(), signer(out))
+    rllib_checkpoints.save_checkpoint(Algo(), out, state(), signer(out))
     if name == "checkpoints":
         shutil.rmtree(out / "checkpoints")
     plant(out / name, kind, victim)
     with pytest.raises(ValueError) as caught:
-        within_seconds(
-            lambda: rllib_train.check_rllib_resumable(rllib_train.find_rllib_checkpoint(out))
-        )
+        within_seconds(lambda: check_rllib_resumable(find_rllib_checkpoint(out)))
     assert len(str(caught.value).splitlines()) == 1
 
 
@@ -169,7 +168,7 @@ def test_a_checkpoint_over_the_bound_is_refused_before_it_is_copied(out, monkeyp
     """Issue 32, M3: a 1 GiB sparse file (no cost to the attacker) put 1.1 GiB into the
     victim's temporary folder before the refusal. It is refused from its size, before any copy;
     and a file that grows past the bound as it is copied stops the copy at the bound."""
-    path = rllib_train._save_checkpoint(Algo(), out, state(), signer(out))
+    path = rllib_checkpoints.save_checkpoint(Algo(), out, state(), signer(out))
     with open(path / "learner_group" / "huge.bin", "wb") as f:
         f.truncate(2**30)
     copied = []
@@ -181,15 +180,15 @@ def test_a_checkpoint_over_the_bound_is_refused_before_it_is_copied(out, monkeyp
 
     monkeypatch.setattr(shutil, "rmtree", measure_then_remove)
     with pytest.raises(ValueError, match="over the bound") as caught:
-        within_seconds(lambda: rllib_train.private_checkpoint(path))
+        within_seconds(lambda: rllib_checkpoints.private_checkpoint(path))
     assert len(str(caught.value).splitlines()) == 1
     assert copied == [0]  # refused from the sizes: nothing was copied
     # The bound is counted while copying too (a file grown after the sizes were read).
     (path / "learner_group" / "huge.bin").unlink()
     (path / "learner_group" / "big.bin").write_bytes(b"x" * (3 << 20))
-    monkeypatch.setattr(rllib_train, "_tree_size", lambda *args: None)
-    monkeypatch.setattr(rllib_train, "MAX_CHECKPOINT_BYTES", 2 << 20)
+    monkeypatch.setattr(rllib_checkpoints, "_tree_size", lambda *args: None)
+    monkeypatch.setattr(rllib_checkpoints, "MAX_CHECKPOINT_BYTES", 2 << 20)
     copied.clear()
     with pytest.raises(ValueError, match="over the bound"):
-        rllib_train.private_checkpoint(path)
+        rllib_checkpoints.private_checkpoint(path)
     assert copied and copied[0] <= 2 << 20

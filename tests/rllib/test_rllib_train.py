@@ -18,7 +18,7 @@ import torch
 from gymnasium import spaces
 
 from training.policy import numpy_policy
-from training.sb3.train import PROGRESS_FIELDS
+from training.sb3.run_logs import PROGRESS_FIELDS
 
 ROOT = Path(__file__).resolve().parents[2]
 YAML = str(ROOT / "training" / "configs" / "rllib_ppo.yaml")
@@ -135,7 +135,7 @@ def test_the_export_runs_the_model_configs_it_accepts(tmp_path, model):
     )
 
     from training.policy.model_file import env_options
-    from training.rllib.train import export_actor
+    from training.rllib.algorithm import export_actor
 
     x = _observations()
     module = DefaultPPOTorchRLModule(
@@ -221,7 +221,7 @@ def test_a_checkpoint_renamed_or_of_another_run_is_refused(run, tmp_path):
     of another run: its manifest's signature names the run and the folder, so both are refused
     before Ray starts, and the logs stay as they were."""
     from training.policy import signing
-    from training.rllib.train import check_rllib_resumable, find_rllib_checkpoint
+    from training.rllib.checkpoints import check_rllib_resumable, find_rllib_checkpoint
 
     renamed = tmp_path / "renamed"
     shutil.copytree(run, renamed)
@@ -245,7 +245,7 @@ def test_a_checkpoint_renamed_or_of_another_run_is_refused(run, tmp_path):
 def test_the_restored_copy_is_the_checked_one_whatever_the_folder_does(run, tmp_path):
     """``private_checkpoint`` checks a copy outside the run folder, and the resume restores that
     copy: a file changed in the folder after the check does not reach it."""
-    from training.rllib.train import MANIFEST, _hashes, private_checkpoint
+    from training.rllib.checkpoints import MANIFEST, _hashes, private_checkpoint
 
     out = tmp_path / "run"
     shutil.copytree(run, out)
