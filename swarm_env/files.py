@@ -113,22 +113,27 @@ def _refuse_kind(where: str, kind: str, wanted: str = "a plain file") -> UnsafeF
     return UnsafeFile(f"{where} is not {wanted}: it is {kind}; remove it or name another")
 
 
-def open_file(path: str | os.PathLike, *, dir_fd: int | None = None, where: str = "") -> int:
-    """A read-only descriptor of the regular file ``path`` (relative to ``dir_fd`` if given),
-    never through a link and never waiting on a FIFO. ``UnsafeFile`` for a link, a FIFO, a
-    folder or a device; ``FileNotFoundError`` (an ``OSError``) when nothing is there."""
-    where = where or str(path)
+def _open_regular(path, flags: int, where: str, dir_fd: int | None, mode: int = 0o666) -> int:
+    """``os.open(path, flags)`` (flags holding ``O_NOFOLLOW | O_NONBLOCK``), refused unless what
+    opened is a regular file (``UnsafeFile`` naming what it is); other OSErrors pass through."""
     try:
-        fd = os.open(path, _READ, dir_fd=dir_fd)
+        fd = os.open(path, flags, mode, dir_fd=dir_fd)
     except OSError as err:
         if err.errno in (errno.ELOOP, errno.EMLINK, errno.ENXIO, errno.EISDIR):
             raise _refuse_kind(where, _kind_of(path, dir_fd)) from None
         raise
-    mode = os.fstat(fd).st_mode
-    if not stat.S_ISREG(mode):
+    kind = os.fstat(fd).st_mode
+    if not stat.S_ISREG(kind):
         os.close(fd)
-        raise _refuse_kind(where, describe(mode))
+        raise _refuse_kind(where, describe(kind))
     return fd
+
+
+def open_file(path: str | os.PathLike, *, dir_fd: int | None = None, where: str = "") -> int:
+    """A read-only descriptor of the regular file ``path`` (relative to ``dir_fd`` if given),
+    never through a link and never waiting on a FIFO. ``UnsafeFile`` for a link, a FIFO, a
+    folder or a device; ``FileNotFoundError`` (an ``OSError``) when nothing is there."""
+    return _open_regular(path, _READ, where or str(path), dir_fd)
 
 
 def _too_large(where: str, size: int | str, limit: int, what: str) -> UnsafeFile:
@@ -293,18 +298,7 @@ class Folder:
         ``text``, default binary). ``private``: mode 0600 and flushed to disk before the rename.
         The path written, for messages."""
         _check_name(name)
-        suffix = ".partial" if private else ".tmp"
-        flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC
-        mode = 0o600 if private else 0o666
-        for _ in range(100):
-            tmp = f".{name}.{secrets.token_hex(4)}{suffix}"
-            try:
-                fd = os.open(tmp, flags, mode, dir_fd=self.fd)
-                break
-            except FileExistsError:
-                continue
-        else:  # pragma: no cover - a hundred random names all taken
-            raise FileExistsError(errno.EEXIST, "no free temporary name", str(self.path / name))
+        fd, tmp = self.fresh(name, ".partial" if private else ".tmp", private=private)
         try:
             as_text = isinstance(data, str) if text is None else text
             opened: IO[Any] = os.fdopen(fd, "w", newline="") if as_text else os.fdopen(fd, "wb")
@@ -323,6 +317,19 @@ class Folder:
             raise
         return self.path / name
 
+    def fresh(self, name: str, suffix: str, *, private: bool = False) -> tuple[int, str]:
+        """A new hidden file ``.NAME.XXXXXXXX<suffix>`` here (``create``: nothing planted is
+        opened) and its name: where an atomic write goes before it takes ``name``."""
+        for _ in range(100):
+            tmp = f".{name}.{secrets.token_hex(4)}{suffix}"
+            try:
+                return self.create(tmp, private=private), tmp
+            except FileExistsError:
+                continue
+        raise FileExistsError(  # pragma: no cover - a hundred random names all taken
+            errno.EEXIST, "no free temporary name", str(self.path / name)
+        )
+
     def create(self, name: str, *, private: bool = False) -> int:
         """A descriptor of the new file ``name`` (``O_CREAT | O_EXCL | O_NOFOLLOW``: fails with
         ``FileExistsError`` if anything, a link included, is there)."""
@@ -335,18 +342,7 @@ class Folder:
         through a link, never a FIFO (``UnsafeFile``)."""
         _check_name(name)
         flags = os.O_WRONLY | os.O_APPEND | os.O_CREAT | _NOFOLLOW | _NONBLOCK | _CLOEXEC
-        where = str(self.path / name)
-        try:
-            fd = os.open(name, flags, 0o666, dir_fd=self.fd)
-        except OSError as err:
-            if err.errno in (errno.ELOOP, errno.EMLINK, errno.ENXIO, errno.EISDIR):
-                raise _refuse_kind(where, _kind_of(name, self.fd)) from None
-            raise
-        mode = os.fstat(fd).st_mode
-        if not stat.S_ISREG(mode):
-            os.close(fd)
-            raise _refuse_kind(where, describe(mode))
-        return fd
+        return _open_regular(name, flags, str(self.path / name), self.fd)
 
     def unlink(self, name: str, *, missing_ok: bool = True) -> None:
         """Remove the file or link ``name`` (never what a link leads to)."""

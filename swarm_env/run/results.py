@@ -153,18 +153,6 @@ def _inside(folder: Folder, name: str) -> str:
     return os.path.join(folder.via, name)
 
 
-def _fresh_file(folder: Folder, name: str, suffix: str, private: bool) -> tuple[int, str]:
-    """A new hidden file ``.NAME.XXXXXXXX<suffix>`` in ``folder`` (``O_CREAT | O_EXCL |
-    O_NOFOLLOW``: nothing planted is opened) and its name."""
-    for _ in range(100):
-        tmp = f".{name}.{secrets.token_hex(4)}{suffix}"
-        try:
-            return folder.create(tmp, private=private), tmp
-        except FileExistsError:
-            continue
-    raise FileExistsError(17, "no free temporary name", str(folder.path / name))  # pragma: no cover
-
-
 def _atomic(path: Path, write, binary: bool = False, private: bool = False) -> Path:
     """``write(handle)`` into a fresh temporary file beside ``path`` (``O_CREAT | O_EXCL |
     O_NOFOLLOW`` in the folder opened once, ``_folder_of``: no planted name or link is ever
@@ -173,7 +161,7 @@ def _atomic(path: Path, write, binary: bool = False, private: bool = False) -> P
     path = Path(path)
     suffix = ".partial" if private else ".tmp"
     with _folder_of(path) as folder:
-        fd, tmp = _fresh_file(folder, path.name, suffix, private)
+        fd, tmp = folder.fresh(path.name, suffix, private=private)
         try:
             with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="") as handle:
                 write(handle)
@@ -281,7 +269,7 @@ def _open_out(out: Path) -> Folder:
     except OSError as err:
         raise ValueError(f"cannot write to output folder {str(out)!r}: {_why(err)}") from None
     try:
-        fd, name = _fresh_file(folder, _WRITE_TEST.strip("."), "", private=True)
+        fd, name = folder.fresh(_WRITE_TEST.strip("."), "", private=True)
         os.close(fd)
         os.unlink(name, dir_fd=folder.fd)
     except OSError as err:
