@@ -46,18 +46,35 @@ def share_moving(activation, n_agents: int) -> float:
 
 
 def run_activation_study(
-    n_agents: int = 10, runs: int = 200, rounds: int = 5000, groups=DEFAULT_GROUPS,
-    seed: int = PAPER_SEED, activations=ACTIVATIONS, workers: int = 1, progress: bool = True,
-) -> dict:  # fmt: skip
+    n_agents: int = 10,
+    runs: int = 200,
+    rounds: int = 5000,
+    groups=DEFAULT_GROUPS,
+    seed: int = PAPER_SEED,
+    activations=ACTIVATIONS,
+    workers: int = 1,
+    progress: bool = True,
+) -> dict:
     """The study for each of ``activations``; the ``activation.json`` contract."""
     start = time.perf_counter()
-    out = {"n_agents": n_agents, "runs": runs, "rounds": rounds, "seed": seed,
-           "fraction": FRACTION, "activations": []}  # fmt: skip
+    out = {
+        "n_agents": n_agents,
+        "runs": runs,
+        "rounds": rounds,
+        "seed": seed,
+        "fraction": FRACTION,
+        "activations": [],
+    }
     for activation in activations:
         config = StudyConfig(
-            n_agents=n_agents, runs=runs, rounds=rounds, groups=tuple(groups), seed=seed,
-            dynamics=Dynamics(activation=activation), record_every=1,
-        )  # fmt: skip
+            n_agents=n_agents,
+            runs=runs,
+            rounds=rounds,
+            groups=tuple(groups),
+            seed=seed,
+            dynamics=Dynamics(activation=activation),
+            record_every=1,
+        )
         result = run_topology_study(config, workers=workers, progress=progress, run_series=True)
         share = share_moving(activation, n_agents)
         entry = {"activation": activation, "share_moving": share, "groups": {}}
@@ -87,14 +104,30 @@ def summary(result: dict) -> str:
     for entry in result["activations"]:
         for group, g in entry["groups"].items():
             d, r, a = g["final_diameter"], g["rounds_to_95"], g["activations_to_95"]
-            rows.append([
-                entry["activation"], group, f"{d['median']:.3f}",
-                f"[{d['q25']:.3f}, {d['q75']:.3f}]", f"{r['median']:g}",
-                f"[{r['q25']:g}, {r['q75']:g}]", f"{a['median']:.3g}",
-                f"{g['absorbed_runs']}/{result['runs']}", g["edges_lost"],
-            ])  # fmt: skip
-    head = ["activation", "group", "diam/V", "IQR", "rounds to 95%", "IQR", "moves/agent",
-            "absorbed", "lost"]  # fmt: skip
+            rows.append(
+                [
+                    entry["activation"],
+                    group,
+                    f"{d['median']:.3f}",
+                    f"[{d['q25']:.3f}, {d['q75']:.3f}]",
+                    f"{r['median']:g}",
+                    f"[{r['q25']:g}, {r['q75']:g}]",
+                    f"{a['median']:.3g}",
+                    f"{g['absorbed_runs']}/{result['runs']}",
+                    g["edges_lost"],
+                ]
+            )
+    head = [
+        "activation",
+        "group",
+        "diam/V",
+        "IQR",
+        "rounds to 95%",
+        "IQR",
+        "moves/agent",
+        "absorbed",
+        "lost",
+    ]
     return (
         f"activation study: N = {result['n_agents']}, {result['runs']} runs, "
         f"{result['rounds']} rounds, seed {result['seed']}, {result['seconds']:.1f} s\n"
@@ -122,18 +155,40 @@ def plot(result: dict, path):
         color = COLORS.get(group, "grey")
         for ax, key in ((left, "final_diameter"), (right, "rounds_to_95")):
             med = np.array([r[key]["median"] for r in rows])
-            spread = np.array([med - [r[key]["q25"] for r in rows],
-                               [r[key]["q75"] for r in rows] - med])  # fmt: skip
-            ax.errorbar(share[line], med[line], yerr=spread[:, line], marker="o", capsize=3,
-                        color=color, label=group)  # fmt: skip
+            spread = np.array(
+                [med - [r[key]["q25"] for r in rows], [r[key]["q75"] for r in rows] - med]
+            )
+            ax.errorbar(
+                share[line],
+                med[line],
+                yerr=spread[:, line],
+                marker="o",
+                capsize=3,
+                color=color,
+                label=group,
+            )
             if (~line).any():
-                ax.errorbar(share[~line], med[~line], yerr=spread[:, ~line], marker="s",
-                            mfc="none", ls="none", capsize=3, color=color,
-                            label=f"{group}, sequential")  # fmt: skip
+                ax.errorbar(
+                    share[~line],
+                    med[~line],
+                    yerr=spread[:, ~line],
+                    marker="s",
+                    mfc="none",
+                    ls="none",
+                    capsize=3,
+                    color=color,
+                    label=f"{group}, sequential",
+                )
         if 1.0 in acts:  # the synchronous time, stretched by 1 / p
             base = rows[acts.index(1.0)]["rounds_to_95"]["median"]
-            right.plot(share[line], base / share[line], ls=":", color=color, alpha=0.7,
-                       label=f"{group}: synchronous x 1/p")  # fmt: skip
+            right.plot(
+                share[line],
+                base / share[line],
+                ls=":",
+                color=color,
+                alpha=0.7,
+                label=f"{group}: synchronous x 1/p",
+            )
     for ax in (left, right):
         ax.set_xscale("log")
         ax.set_xlabel("share of agents moving per round (p; sequential: 1/N)")

@@ -80,12 +80,18 @@ def cmd_topology(args) -> int:
     try:
         configs = [
             StudyConfig(
-                n_agents=n, runs=args.runs, rounds=args.rounds, groups=args.groups,
-                seed=args.seed, dim=args.dim, band=band_from_args(args), sampling=args.sampling,
+                n_agents=n,
+                runs=args.runs,
+                rounds=args.rounds,
+                groups=args.groups,
+                seed=args.seed,
+                dim=args.dim,
+                band=band_from_args(args),
+                sampling=args.sampling,
                 dynamics=dynamics_from_args(args),
             )
             for n in args.n_agents
-        ]  # fmt: skip
+        ]
     except ValueError as err:
         raise UsageError(str(err)) from None
     from baselines.study import study_memory
@@ -118,9 +124,13 @@ def cmd_two_agent(args) -> int:
     )
     with run_dir(args, seed=args.seed) as run:
         result = run_two_agent(
-            runs=args.runs, rounds=args.rounds, target=args.target, seed=args.seed,
-            workers=args.workers, progress=not args.no_progress,
-        )  # fmt: skip
+            runs=args.runs,
+            rounds=args.rounds,
+            target=args.target,
+            seed=args.seed,
+            workers=args.workers,
+            progress=not args.no_progress,
+        )
         write_json(run.path / "two_agent.json", result)
         f2.plot_drift(result, run.path / "drift.png")
         f2.plot_occupancy(result, run.path / "two_agent_occupancy.png")
@@ -140,9 +150,11 @@ def cmd_bellman(args) -> int:
     with run_dir(args, scheme=args.scheme) as run:
         try:
             result = solve_bellman(
-                cells=args.cells, quadrature=args.quadrature, target=args.target,
+                cells=args.cells,
+                quadrature=args.quadrature,
+                target=args.target,
                 scheme=args.scheme,
-            )  # fmt: skip
+            )
         except ValueError as err:  # a grid too coarse to solve (found by the solve)
             raise UsageError(str(err)) from None
         write_json(run.path / "bellman.json", result)
@@ -171,10 +183,15 @@ def cmd_evaluate(args) -> int:
     try:
         policy = load_policy(args.policy)
         config = StudyConfig(
-            n_agents=args.n_agents, runs=args.runs, rounds=args.rounds, groups=args.topology,
-            seed=args.seed, band=band_from_args(args), sampling=args.sampling,
+            n_agents=args.n_agents,
+            runs=args.runs,
+            rounds=args.rounds,
+            groups=args.topology,
+            seed=args.seed,
+            band=band_from_args(args),
+            sampling=args.sampling,
             dynamics=dynamics_from_args(args),
-        )  # fmt: skip
+        )
         if hasattr(policy, "check_setting"):  # a trained model: its setting must fit
             policy.check_setting(config.n_agents, config.dim)
     except ValueError as err:
@@ -219,9 +236,14 @@ def cmd_leaderboard(args) -> int:
 
     try:
         config = LeaderboardConfig(
-            sizes=args.n_agents, groups=args.groups, runs=args.runs, runs_large=args.runs_large,
-            rounds=args.rounds, seed=args.seed, dim=args.dim,
-        )  # fmt: skip
+            sizes=args.n_agents,
+            groups=args.groups,
+            runs=args.runs,
+            runs_large=args.runs_large,
+            rounds=args.rounds,
+            seed=args.seed,
+            dim=args.dim,
+        )
         if args.models is not None and not os.path.isdir(args.models):
             raise ValueError(f"--models {args.models!r} is not a folder")
         entries = leaderboard_entries(args.policies, args.models)
@@ -266,16 +288,21 @@ def cmd_reproduce(args) -> int:
 
 def _sampling_option(p) -> None:
     p.add_argument(
-        "--sampling", choices=EnvOptions.declaration("sampling").choices,
-        default=EnvOptions.default("sampling"), help=option_help("sampling"),
-    )  # fmt: skip
+        "--sampling",
+        choices=EnvOptions.declaration("sampling").choices,
+        default=EnvOptions.default("sampling"),
+        help=option_help("sampling"),
+    )
 
 
 def _dim_option(p) -> None:
     p.add_argument(
-        "--dim", type=int, choices=EnvOptions.declaration("dim").choices,
-        default=EnvOptions.default("dim"), help=option_help("dim"),
-    )  # fmt: skip
+        "--dim",
+        type=int,
+        choices=EnvOptions.declaration("dim").choices,
+        default=EnvOptions.default("dim"),
+        help=option_help("dim"),
+    )
 
 
 def _study_size_options(p) -> None:
@@ -293,15 +320,19 @@ def add_topology(sub) -> None:
 
     p = sub.add_parser("topology", help="the topology study")
     p.add_argument(
-        "--n-agents", type=_sizes, default=[10],
+        "--n-agents",
+        type=_sizes,
+        default=[10],
         help="agents per swarm, or several (10,20,50) for the size study; the first writes "
         "topology.json, the others topology_nN.json [10]",
-    )  # fmt: skip
+    )
     _study_size_options(p)
     p.add_argument(
-        "--groups", type=parse_groups, default=list(GROUPS),
+        "--groups",
+        type=parse_groups,
+        default=list(GROUPS),
         help=f"comma-separated groups [{','.join(GROUPS)}]",
-    )  # fmt: skip
+    )
     _dim_option(p)
     _sampling_option(p)
     band_options(p)
@@ -332,11 +363,13 @@ def add_bellman(sub) -> None:
     p.add_argument("--quadrature", type=positive_int, default=256, help="points Q per angle [256]")
     p.add_argument("--target", type=_target, default=0.97, help="target b in (0, 1) [0.97]")
     p.add_argument(
-        "--scheme", choices=SCHEMES, default=SCHEMES[0],
+        "--scheme",
+        choices=SCHEMES,
+        default=SCHEMES[0],
         help="linear: interpolated rows, exact start row (the more accurate); cells: the "
         "paper's protocol, piecewise-constant rows and the start row on the tensor grid "
         f"[{SCHEMES[0]}]",
-    )  # fmt: skip
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=cmd_bellman)
 
@@ -384,39 +417,52 @@ def add_leaderboard(sub) -> None:
         "leaderboard", help="every baseline and shipped model on a grid of sizes and starts"
     )
     p.add_argument(
-        "--n-agents", type=_sizes, default=list(SIZES),
+        "--n-agents",
+        type=_sizes,
+        default=list(SIZES),
         help=f"comma-separated swarm sizes [{sizes}]",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--groups", type=parse_groups, default=list(GROUPS),
+        "--groups",
+        type=parse_groups,
+        default=list(GROUPS),
         help=f"comma-separated topology groups [{','.join(GROUPS)}]",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--runs", type=positive_int, default=RUNS,
+        "--runs",
+        type=positive_int,
+        default=RUNS,
         help=f"runs per cell below N = {LARGE_N} [{RUNS}]",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--runs-large", type=positive_int, default=RUNS_LARGE,
+        "--runs-large",
+        type=positive_int,
+        default=RUNS_LARGE,
         help=f"runs per cell from N = {LARGE_N} on, where a run costs 50 to 110 times one at "
         f"N = 100 [{RUNS_LARGE}]",
-    )  # fmt: skip
+    )
     p.add_argument("--rounds", type=positive_int, default=ROUNDS, help=f"rounds per run [{ROUNDS}]")
     p.add_argument(
-        "--seed", type=seed_int, default=LEADERBOARD_SEED,
+        "--seed",
+        type=seed_int,
+        default=LEADERBOARD_SEED,
         help=f"base seed of the starts, held out from training and tuning [{LEADERBOARD_SEED}]",
-    )  # fmt: skip
+    )
     _dim_option(p)
     p.add_argument(
-        "--policies", type=_names, default=None,
+        "--policies",
+        type=_names,
+        default=None,
         help=f"comma-separated subset: baselines ({_baselines()}), shipped models by folder "
         "name, or paths of other models; random and centroid always run [every baseline and "
         "every model of --models]",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--models", default=None,
+        "--models",
+        default=None,
         help="the folder of shipped models: each subfolder holding a model.zip or "
         "policy_numpy.npz is one [the installed package's shipped models, training/models]",
-    )  # fmt: skip
+    )
     run_options(p)
     p.set_defaults(func=cmd_leaderboard)
 
@@ -457,9 +503,13 @@ def cmd_activation(args) -> int:
             StudyConfig(n_agents=args.n_agents, groups=(group,))  # a clear error before work
         # What run_activation_study runs per activation (one at a time): every round recorded.
         config = StudyConfig(
-            n_agents=args.n_agents, runs=args.runs, rounds=args.rounds,
-            groups=tuple(args.groups), seed=args.seed, record_every=1,
-        )  # fmt: skip
+            n_agents=args.n_agents,
+            runs=args.runs,
+            rounds=args.rounds,
+            groups=tuple(args.groups),
+            seed=args.seed,
+            record_every=1,
+        )
     except ValueError as err:
         raise UsageError(str(err)) from None
     check_memory(
@@ -468,10 +518,15 @@ def cmd_activation(args) -> int:
     )
     with run_dir(args, seed=args.seed) as run:
         result = run_activation_study(
-            n_agents=args.n_agents, runs=args.runs, rounds=args.rounds, groups=args.groups,
-            seed=args.seed, activations=args.activation, workers=args.workers,
+            n_agents=args.n_agents,
+            runs=args.runs,
+            rounds=args.rounds,
+            groups=args.groups,
+            seed=args.seed,
+            activations=args.activation,
+            workers=args.workers,
             progress=not args.no_progress,
-        )  # fmt: skip
+        )
         write_json(run.path / "activation.json", result)
         plot(result, run.path / "activation.png")
     print(summary(result))
@@ -486,16 +541,20 @@ def add_activation(sub) -> None:
 
     p = sub.add_parser("activation", help="the random rule under asynchronous activation")
     p.add_argument(
-        "--activation", type=_activations, default=list(ACTIVATIONS),
+        "--activation",
+        type=_activations,
+        default=list(ACTIVATIONS),
         help="comma-separated probabilities in (0, 1] and/or 'sequential' "
         f"[{','.join(map(str, ACTIVATIONS))}]",
-    )  # fmt: skip
+    )
     p.add_argument("--n-agents", type=positive_int, default=10, help="agents per swarm [10]")
     _study_size_options(p)
     p.add_argument(
-        "--groups", type=parse_groups, default=list(DEFAULT_GROUPS),
+        "--groups",
+        type=parse_groups,
+        default=list(DEFAULT_GROUPS),
         help=f"comma-separated groups of {','.join(GROUPS)} [{','.join(DEFAULT_GROUPS)}]",
-    )  # fmt: skip
+    )
     run_options(p)
     p.set_defaults(func=cmd_activation)
 
@@ -521,10 +580,15 @@ def cmd_render(args) -> int:
             raise ValueError(video.MP4_HELP)
         out = prepare_out_file(args.out)
         episodes = video.start_episodes(
-            specs, n_agents=args.n_agents, topology=args.topology, seed=args.seed,
-            rounds=args.rounds, size=args.size, disks=not args.no_disks,
+            specs,
+            n_agents=args.n_agents,
+            topology=args.topology,
+            seed=args.seed,
+            rounds=args.rounds,
+            size=args.size,
+            disks=not args.no_disks,
             dynamics=dynamics_from_args(args),
-        )  # fmt: skip
+        )
     except ValueError as err:
         raise UsageError(str(err)) from None
     from tqdm import tqdm
@@ -550,31 +614,38 @@ def add_render(sub) -> None:
 
     p = sub.add_parser("render", help="a video of one episode of a policy (or two side by side)")
     p.add_argument(
-        "--policy", required=True,
+        "--policy",
+        required=True,
         help=f"a baseline ({_baselines()}), a shipped model by name (any-n, sparse-n10, "
         "sparse-n10-unshielded), or a trained model.zip or RLlib run folder (policy_numpy.npz)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--side-by-side", metavar="POLICY2",
+        "--side-by-side",
+        metavar="POLICY2",
         help="a second policy beside the first, from the same start (same seed)",
-    )  # fmt: skip
+    )
     p.add_argument("--topology", default="sparse", help="the start's topology class [sparse]")
     p.add_argument("--n-agents", type=positive_int, default=10, help="agents [10]")
     p.add_argument("--seed", type=seed_int, default=0, help="the episode's seed [0]")
     p.add_argument(
-        "--rounds", type=int_at_least(1, "a positive integer"), default=100,
+        "--rounds",
+        type=int_at_least(1, "a positive integer"),
+        default=100,
         help=f"rounds, at most {MAX_ROUNDS} (the video has one frame more) [100]",
-    )  # fmt: skip
+    )
     p.add_argument("--fps", type=_fps, default=12.0, help="frames per second, 1 to 60 [12]")
     p.add_argument(
-        "--size", type=int, default=256,
+        "--size",
+        type=int,
+        default=256,
         help=f"side of one panel in pixels, {SIZES[0]} to {SIZES[1]} [256]",
-    )  # fmt: skip
+    )
     p.add_argument("--no-disks", action="store_true", help="do not draw the certified disks")
     dynamics_options(p)
     p.add_argument(
-        "--out", required=True,
+        "--out",
+        required=True,
         help="the video: .gif (Pillow) or .mp4 (needs ffmpeg: pip install imageio-ffmpeg)",
-    )  # fmt: skip
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_render)

@@ -40,12 +40,17 @@ def _styles(policies: list[dict]) -> dict[str, dict]:
             color, marker = colors[k % len(colors)], MARKERS[k % len(MARKERS)]
             k += 1
         out[name] = {
-            "color": color, "marker": marker, "ls": "--" if p["privileged"] else "-",
-            "ms": 5, "capsize": 2, "lw": 1.3,
+            "color": color,
+            "marker": marker,
+            "ls": "--" if p["privileged"] else "-",
+            "ms": 5,
+            "capsize": 2,
+            "lw": 1.3,
             "mfc": "white" if p["kind"] == "model" else color,
-            "label": name + (" (privileged)" if p["privileged"] else "")
+            "label": name
+            + (" (privileged)" if p["privileged"] else "")
             + (" (model)" if p["kind"] == "model" else ""),
-        }  # fmt: skip
+        }
     return out
 
 
@@ -108,11 +113,14 @@ def plot_leaderboard(result: dict, path) -> Path:
     for ax in axes.flat:  # every policy once, also one that runs in no cell of the first panel
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             labels.setdefault(label, handle)
-    fig.legend(labels.values(), labels.keys(), loc="lower center", ncol=3, fontsize=8,
-               frameon=False)  # fmt: skip
+    fig.legend(
+        labels.values(), labels.keys(), loc="lower center", ncol=3, fontsize=8, frameon=False
+    )
     o = result["options"]
-    fig.suptitle(f"Leaderboard: final diameter against random, {o['rounds']} rounds, seed "
-                 f"{o['seed']}", fontsize=11)  # fmt: skip
+    fig.suptitle(
+        f"Leaderboard: final diameter against random, {o['rounds']} rounds, seed {o['seed']}",
+        fontsize=11,
+    )
     rows = -(-len(labels) // 3)
     fig.tight_layout(rect=(0, (0.25 * rows + 0.2) / fig.get_figheight(), 1, 1))
     try:

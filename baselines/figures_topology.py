@@ -108,8 +108,13 @@ def plot_density_scatter(result: dict, path) -> Path:
         if present:
             ax.legend()
         else:
-            ax.text(0.5, 0.5, "no random-connected group in this run", ha="center",
-                    transform=ax.transAxes)  # fmt: skip
+            ax.text(
+                0.5,
+                0.5,
+                "no random-connected group in this run",
+                ha="center",
+                transform=ax.transAxes,
+            )
     fig.suptitle(f"Random-connected starts, N = {result['n_agents']}")
     return _save(fig, path)
 

@@ -153,8 +153,12 @@ class Entry:
         return None
 
     def describe(self) -> dict:
-        out = {"name": self.name, "kind": self.kind, "privileged": self.privileged,
-               "policy": self.policy.describe()}  # fmt: skip
+        out = {
+            "name": self.name,
+            "kind": self.kind,
+            "privileged": self.privileged,
+            "policy": self.policy.describe(),
+        }
         if self.path is not None:
             out["path"] = self.path
         options = getattr(self.policy, "options", None)
@@ -265,9 +269,11 @@ def leaderboard_entries(
         else:
             if name.partition("=")[0] not in POLICIES:
                 known = ", ".join(list(POLICIES) + list(models))
-                here = f"; did you mean ./{name} (a file or folder here)?" if (
-                    os.path.lexists(name)
-                ) else ""  # fmt: skip
+                here = (
+                    f"; did you mean ./{name} (a file or folder here)?"
+                    if (os.path.lexists(name))
+                    else ""
+                )
                 raise ValueError(
                     f"unknown policy {name!r}; choose from {known}, or give a model's path (with "
                     f"a / or a .zip or .npz suffix){here}"
@@ -301,11 +307,15 @@ class LeaderboardConfig:
         # StudyConfig checks everything else (groups at each size, counts, the seed, dim).
         studies = tuple(
             StudyConfig(
-                n_agents=n, runs=self.runs_at(n), rounds=self.rounds, groups=tuple(self.groups),
-                seed=self.seed, dim=self.dim,
+                n_agents=n,
+                runs=self.runs_at(n),
+                rounds=self.rounds,
+                groups=tuple(self.groups),
+                seed=self.seed,
+                dim=self.dim,
             )
             for n in self.sizes
-        )  # fmt: skip
+        )
         object.__setattr__(self, "studies", studies)
 
     def runs_at(self, n_agents: int) -> int:
@@ -448,8 +458,13 @@ def run_leaderboard(
             }
             row = []
             for e in entries:
-                cell = {"n_agents": n, "group": group, "policy": e.name,
-                        "runs": config.runs_at(n), "rounds": config.rounds}  # fmt: skip
+                cell = {
+                    "n_agents": n,
+                    "group": group,
+                    "policy": e.name,
+                    "runs": config.runs_at(n),
+                    "rounds": config.rounds,
+                }
                 if e.name in final:
                     study = studies[(n, e.name)]
                     runs = study["per_run"][group]
@@ -459,8 +474,11 @@ def run_leaderboard(
                 else:
                     cell.update(status="n/a", reason=skipped[(n, e.name)])
                 row.append((e, cell))
-            ranked = [(c["median_difference"], e.name) for e, c in row
-                      if c["status"] == "ok" and not e.privileged]  # fmt: skip
+            ranked = [
+                (c["median_difference"], e.name)
+                for e, c in row
+                if c["status"] == "ok" and not e.privileged
+            ]
             top = max(d for d, _ in ranked)
             best[str(n)][group] = [name for d, name in ranked if d == top]
             for e, cell in row:
@@ -516,11 +534,30 @@ def run_leaderboard(
 # the files
 
 CSV_FIELDS = (
-    "n_agents", "group", "policy", "kind", "privileged", "status", "runs", "rounds", "median",
-    "median_lo", "median_hi", "median_difference", "difference_lo", "difference_hi",
-    "fraction_better", "gap_closed", "gap_closed_lo", "gap_closed_hi", "absorbed_runs",
-    "edges_lost", "best", "seconds", "reason",
-)  # fmt: skip
+    "n_agents",
+    "group",
+    "policy",
+    "kind",
+    "privileged",
+    "status",
+    "runs",
+    "rounds",
+    "median",
+    "median_lo",
+    "median_hi",
+    "median_difference",
+    "difference_lo",
+    "difference_hi",
+    "fraction_better",
+    "gap_closed",
+    "gap_closed_lo",
+    "gap_closed_hi",
+    "absorbed_runs",
+    "edges_lost",
+    "best",
+    "seconds",
+    "reason",
+)
 
 
 def csv_rows(result: dict) -> list[list]:
@@ -540,15 +577,33 @@ def csv_rows(result: dict) -> list[list]:
             value = c[key] if i is None else c[key][i]
             return "" if value is None else value
 
-        rows.append([
-            c["n_agents"], c["group"], c["policy"], kinds[c["policy"]]["kind"],
-            kinds[c["policy"]]["privileged"], c["status"], c["runs"], c["rounds"],
-            get("median"), get("median_ci95", 0), get("median_ci95", 1),
-            get("median_difference"), get("difference_ci95", 0), get("difference_ci95", 1),
-            get("fraction_better"), get("gap_closed"), get("gap_closed_ci95", 0),
-            get("gap_closed_ci95", 1), get("absorbed_runs"), get("edges_lost"), c["best"],
-            seconds, c.get("reason", ""),
-        ])  # fmt: skip
+        rows.append(
+            [
+                c["n_agents"],
+                c["group"],
+                c["policy"],
+                kinds[c["policy"]]["kind"],
+                kinds[c["policy"]]["privileged"],
+                c["status"],
+                c["runs"],
+                c["rounds"],
+                get("median"),
+                get("median_ci95", 0),
+                get("median_ci95", 1),
+                get("median_difference"),
+                get("difference_ci95", 0),
+                get("difference_ci95", 1),
+                get("fraction_better"),
+                get("gap_closed"),
+                get("gap_closed_ci95", 0),
+                get("gap_closed_ci95", 1),
+                get("absorbed_runs"),
+                get("edges_lost"),
+                c["best"],
+                seconds,
+                c.get("reason", ""),
+            ]
+        )
     return rows
 
 
@@ -642,17 +697,27 @@ def markdown(result: dict, command: str = "") -> str:
             lines.append(
                 f"- `{p['name']}` ({_md_code(p.get('path', ''))}): trained at N = {sizes} on "
                 f"{_md_code(t.get('topology'))} starts"
-                + (f" with {how}; here it runs in the idealised model, as every policy does."
-                   if how else " in the idealised model.")
-            )  # fmt: skip
+                + (
+                    f" with {how}; here it runs in the idealised model, as every policy does."
+                    if how
+                    else " in the idealised model."
+                )
+            )
     for n in o["n_agents"]:
         lines += ["", f"## N = {n} ({o['runs_per_size'][str(n)]} runs per cell)", ""]
-        absent = [p for p in o["policies"]
-                  if all(cells[(n, g)][p]["status"] != "ok" for g in o["groups"])]  # fmt: skip
+        absent = [
+            p for p in o["policies"] if all(cells[(n, g)][p]["status"] != "ok" for g in o["groups"])
+        ]
         if absent:
             lines += ["n/a at this size: " + ", ".join(f"`{p}`" for p in absent) + ".", ""]
-        head = ["group", "policy", "median [95% CI]", "paired difference to random [95% CI]",
-                "gap closed [95% CI]", "absorbed"]  # fmt: skip
+        head = [
+            "group",
+            "policy",
+            "median [95% CI]",
+            "paired difference to random [95% CI]",
+            "gap closed [95% CI]",
+            "absorbed",
+        ]
         rows = []
         for g in o["groups"]:
             for name in o["policies"]:
@@ -665,10 +730,13 @@ def markdown(result: dict, command: str = "") -> str:
                     continue
                 lo, hi = c["median_ci95"]
                 row = [
-                    g, label, f"{c['median']:.3f} [{lo:.3f}, {hi:.3f}]",
-                    "" if name == "random" else _diff(c), _gap(c),
+                    g,
+                    label,
+                    f"{c['median']:.3f} [{lo:.3f}, {hi:.3f}]",
+                    "" if name == "random" else _diff(c),
+                    _gap(c),
                     f"{c['absorbed_runs']}/{c['runs']}",
-                ]  # fmt: skip
+                ]
                 if c["best"]:
                     row[1:4] = [f"**{v}**" if v else v for v in row[1:4]]
                 rows.append(row)
@@ -696,8 +764,10 @@ def markdown(result: dict, command: str = "") -> str:
         head = ["policy", *(f"N = {n}" for n in o["n_agents"]), "all"]
         rows = []
         for name in o["policies"]:
-            per = [[cost[str(n)][g][name] for g in o["groups"] if name in cost[str(n)][g]]
-                   for n in o["n_agents"]]  # fmt: skip
+            per = [
+                [cost[str(n)][g][name] for g in o["groups"] if name in cost[str(n)][g]]
+                for n in o["n_agents"]
+            ]
             shown = [f"{sum(t):.0f}" if t else "n/a" for t in per]
             rows.append([name, *shown, f"{sum(map(sum, per)):.0f}"])
         lines += _md_table(head, rows) + [""]

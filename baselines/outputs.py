@@ -14,14 +14,33 @@ def topology_summary(result: dict) -> str:
     rows = []
     for name, g in result["groups"].items():
         d, s = g["final_diameter"], g["tree_stretch"]
-        rows.append([
-            name, g["runs"], f"{d['median']:.3f}", f"[{d['q25']:.3f}, {d['q75']:.3f}]",
-            f"{s['median']:.3f}", g["edges_lost"], g["connectivity_lost_runs"], g["edges_gained"],
-            f"{g['boundary_edges']['median']:g}", g["reverted_moves"],
-        ] + ([f"{g['losses_per_million_edge_rounds']:.3g}"] if beyond else []))  # fmt: skip
+        rows.append(
+            [
+                name,
+                g["runs"],
+                f"{d['median']:.3f}",
+                f"[{d['q25']:.3f}, {d['q75']:.3f}]",
+                f"{s['median']:.3f}",
+                g["edges_lost"],
+                g["connectivity_lost_runs"],
+                g["edges_gained"],
+                f"{g['boundary_edges']['median']:g}",
+                g["reverted_moves"],
+            ]
+            + ([f"{g['losses_per_million_edge_rounds']:.3g}"] if beyond else [])
+        )
     head = [
-        "group", "runs", "diam/V", "IQR", "stretch", "lost", "disconn", "gained", "bnd", "reverted",
-    ] + (["lost/1e6 edge-rounds"] if beyond else [])  # fmt: skip
+        "group",
+        "runs",
+        "diam/V",
+        "IQR",
+        "stretch",
+        "lost",
+        "disconn",
+        "gained",
+        "bnd",
+        "reverted",
+    ] + (["lost/1e6 edge-rounds"] if beyond else [])
     model = ""
     if beyond:
         model = ", " + ", ".join(f"{k}={v!r}" for k, v in result["dynamics"].items())
@@ -121,10 +140,15 @@ def evaluate_summary(result: dict) -> str:
     rows = []
     for g, c in result["comparison"]["groups"].items():
         lo, hi = c["ci95"]
-        rows.append([
-            g, f"{c['policy_median']:.3f}", f"{c['random_median']:.3f}",
-            f"{c['median_difference']:+.3f}", f"[{lo:+.3f}, {hi:+.3f}]",
-        ])  # fmt: skip
+        rows.append(
+            [
+                g,
+                f"{c['policy_median']:.3f}",
+                f"{c['random_median']:.3f}",
+                f"{c['median_difference']:+.3f}",
+                f"[{lo:+.3f}, {hi:+.3f}]",
+            ]
+        )
     head = ["group", result["policy"], "random", "paired diff", "95% CI"]
     text = "final diameter / V (medians; paired median difference vs random)\n" + table(head, rows)
     beside = result["comparison"].get("policies")
@@ -139,10 +163,15 @@ def evaluate_summary(result: dict) -> str:
                     dlo, dhi = row["difference_ci95"]
                     diff = f"{row['median_difference']:+.3f} [{dlo:+.3f}, {dhi:+.3f}]"
                 gap = gaps.get(name, {}).get("fraction")
-                rows.append([
-                    g, name, f"{row['median']:.3f} [{lo:.3f}, {hi:.3f}]", diff,
-                    "" if gap is None else f"{gap:.0%}",
-                ])  # fmt: skip
+                rows.append(
+                    [
+                        g,
+                        name,
+                        f"{row['median']:.3f} [{lo:.3f}, {hi:.3f}]",
+                        diff,
+                        "" if gap is None else f"{gap:.0%}",
+                    ]
+                )
         head = ["group", "policy", "median [95% CI]", "diff to random [95% CI]", "gap closed"]
         text += "\n\nbeside the baselines (same runs)\n" + table(head, rows)
     return text

@@ -105,9 +105,13 @@ def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool =
 
     # Two agents and the Bellman equation.
     two = run_two_agent(
-        runs=size.two_agent_runs, rounds=size.two_agent_rounds, target=0.97, seed=PAPER_SEED,
-        workers=workers, progress=progress,
-    )  # fmt: skip
+        runs=size.two_agent_runs,
+        rounds=size.two_agent_rounds,
+        target=0.97,
+        seed=PAPER_SEED,
+        workers=workers,
+        progress=progress,
+    )
     keep(write_json(out / "two_agent.json", two))
     bellman = [solve_bellman(cells=m, quadrature=q, target=0.97) for m, q in size.bellman_sizes]
     cells = [
@@ -235,24 +239,44 @@ def _two_agent_rows(two, bellman) -> list[tuple]:
     """The two-agent and Bellman table's rows: quantity, this run, uncertainty, the paper."""
     ht = two["hitting_time"]
     rows = [
-        ("E[D_1] (V = 1, D_0 = 0)", _fmt(two["mean_d1"]), f"± {_fmt(two.get('mean_d1_se'), 5)}",
-         "2/pi = 0.6366"),
+        (
+            "E[D_1] (V = 1, D_0 = 0)",
+            _fmt(two["mean_d1"]),
+            f"± {_fmt(two.get('mean_d1_se'), 5)}",
+            "2/pi = 0.6366",
+        ),
         ("E[D_1^2]", _fmt(two["mean_d1_sq"]), f"± {_fmt(two.get('mean_d1_sq_se'), 5)}", "1/2"),
-        ("mean hitting time of D >= 0.97", _fmt(ht["mean"], 3), f"± {_fmt(ht['se'], 4)}",
-         "9.51 ± 0.009"),
-        ("hitting time median [5%, 95%]",
-         f"{ht['median']} [{ht['quantiles']['0.05']}, {ht['quantiles']['0.95']}]", "", "-"),
+        (
+            "mean hitting time of D >= 0.97",
+            _fmt(ht["mean"], 3),
+            f"± {_fmt(ht['se'], 4)}",
+            "9.51 ± 0.009",
+        ),
+        (
+            "hitting time median [5%, 95%]",
+            f"{ht['median']} [{ht['quantiles']['0.05']}, {ht['quantiles']['0.95']}]",
+            "",
+            "-",
+        ),
         ("not entered by round 100", _fmt(two["not_entered_fraction"], 6), "", "-"),
         ("first round with mean D_t > 0.97", _fmt(two["mean_exceeds_round"]), "", "-"),
-        ("  occupancy / entered at that round",
-         f"{_fmt(two['occupancy_at_mean_exceeds_round'], 3)} / "
-         f"{_fmt(two['entered_at_mean_exceeds_round'], 3)}", "", "-"),
-    ]  # fmt: skip
+        (
+            "  occupancy / entered at that round",
+            f"{_fmt(two['occupancy_at_mean_exceeds_round'], 3)} / "
+            f"{_fmt(two['entered_at_mean_exceeds_round'], 3)}",
+            "",
+            "-",
+        ),
+    ]
     for b in bellman:
-        rows.append((
-            f"Bellman h_b(0), (M, Q) = ({b['cells']}, {b['quadrature']})", _fmt(b["h0"]),
-            f"residual {b['residual']:.1e}", "about 9.50, residual < 5e-14",
-        ))  # fmt: skip
+        rows.append(
+            (
+                f"Bellman h_b(0), (M, Q) = ({b['cells']}, {b['quadrature']})",
+                _fmt(b["h0"]),
+                f"residual {b['residual']:.1e}",
+                "about 9.50, residual < 5e-14",
+            )
+        )
     worst_drift = max(
         abs(d["mc_gain"] - d["theory_gain"]) / d["se"] if d.get("se") else 0.0 for d in two["drift"]
     )
@@ -295,18 +319,22 @@ def _topology_lines(studies) -> list[str]:
         f"| no edge or connectivity loss | {lost} edges lost, {disc} disconnected runs |",
         f"| complete graphs stay at diameter V | largest final diameter {complete_max:.12f} V |",
         "| paths expand over many visibility ranges | median final path diameter "
-        + ", ".join(f"{s['groups']['path']['final_diameter']['median']:.2f} V (N = {n})"
-                    for n, s in studies.items()) + " |",
+        + ", ".join(
+            f"{s['groups']['path']['final_diameter']['median']:.2f} V (N = {n})"
+            for n, s in studies.items()
+        )
+        + " |",
         "| median final diameter ordered by initial topology alike at every size | "
         + ("same order at every size: " if same else "orders differ: ")
-        + "; ".join(f"N = {n}: {' < '.join(o)}" for n, o in orders.items()) + " |",
+        + "; ".join(f"N = {n}: {' < '.join(o)}" for n, o in orders.items())
+        + " |",
         "",
         "![final diameter](final_diameter.png)",
         "![density](density_vs_final.png)",
         "![sizes](final_diameter_sizes.png)",
         "![over time](diameter_over_time.png)",
         "",
-    ]  # fmt: skip
+    ]
     return lines
 
 

@@ -220,11 +220,16 @@ def study_engine(config: StudyConfig) -> Engine:
     topology, the group with the most neighbours, only sizes the memory estimate)."""
     return Engine(
         EnvOptions(
-            n_agents=config.n_agents, dim=config.dim, visibility=config.visibility,
-            topology=_densest_group(config), compass=True, band_margin=config.band.margin,
-            band_lock=config.band.lock, **config.dynamics.options(),
+            n_agents=config.n_agents,
+            dim=config.dim,
+            visibility=config.visibility,
+            topology=_densest_group(config),
+            compass=True,
+            band_margin=config.band.margin,
+            band_lock=config.band.lock,
+            **config.dynamics.options(),
         )
-    )  # fmt: skip
+    )
 
 
 def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
@@ -336,9 +341,12 @@ def study_memory(config: StudyConfig, workers: int = 1, studies: int = 1) -> int
 
 
 def run_topology_study(
-    config: StudyConfig, workers: int = 1, progress: bool = True, policy=None,
+    config: StudyConfig,
+    workers: int = 1,
+    progress: bool = True,
+    policy=None,
     run_series: bool = False,
-) -> dict:  # fmt: skip
+) -> dict:
     """Run the study; returns the ``topology.json`` contract plus ``per_run`` and ``series``.
 
     ``policy``: None for the paper's random rule, or an object with the
@@ -362,18 +370,24 @@ def run_topology_study(
     workers = effective_workers(checks.integer("workers", workers, 1), len(chunks))
     start = time.perf_counter()
     with tqdm(
-        total=len(chunks), desc=f"topology N={config.n_agents}", unit="chunk",
+        total=len(chunks),
+        desc=f"topology N={config.n_agents}",
+        unit="chunk",
         disable=not progress,
-    ) as bar:  # fmt: skip
+    ) as bar:
         results = map_chunks(simulate_chunk, chunks, workers, bar.update)
     seconds = time.perf_counter() - start
     return collect_study(config, chunks, results, seconds, workers, run_series)
 
 
 def collect_study(
-    config: StudyConfig, chunks: list[_Chunk], results: list[dict], seconds: float,
-    workers: int = 1, run_series: bool = False,
-) -> dict:  # fmt: skip
+    config: StudyConfig,
+    chunks: list[_Chunk],
+    results: list[dict],
+    seconds: float,
+    workers: int = 1,
+    run_series: bool = False,
+) -> dict:
     """The result of ``run_topology_study`` from its chunks' results (``study_chunks``, in
     order), for a caller that simulates the chunks of several studies together."""
     groups, per_run, series, kept = {}, {}, {}, {}

@@ -362,9 +362,14 @@ def _fold(tasks: list, workers: int, rounds: int, n_grid: int, progress: bool) -
     """Run the tasks and fold each chunk in as it comes, in task order: memory does not grow
     with the number of runs, and the sums are the same for any number of workers."""
     sums = _Sums(
-        np.zeros(rounds), np.zeros(rounds), np.zeros(rounds, dtype=np.int64),
-        np.zeros(rounds, dtype=np.int64), 0.0, 0, [[0.0, 0.0, 0] for _ in range(n_grid)],
-    )  # fmt: skip
+        np.zeros(rounds),
+        np.zeros(rounds),
+        np.zeros(rounds, dtype=np.int64),
+        np.zeros(rounds, dtype=np.int64),
+        0.0,
+        0,
+        [[0.0, 0.0, 0] for _ in range(n_grid)],
+    )
     with tqdm(total=len(tasks), desc="two-agent", unit="chunk", disable=not progress) as bar:
         results = imap_chunks(_run_task, tasks, workers, bar.update)
         for task, result in zip(tasks, results, strict=True):
@@ -389,9 +394,14 @@ def _drift_rows(grid, drift_sums) -> list[dict]:
     for d, (total, total_sq, count) in zip(grid, drift_sums, strict=True):
         gain, se = _mean_se(total, total_sq, count)
         rows.append(
-            {"d": d, "mc_gain": gain, "theory_gain": (VISIBILITY - d) ** 2 / 2.0, "se": se,
-             "samples": count}
-        )  # fmt: skip
+            {
+                "d": d,
+                "mc_gain": gain,
+                "theory_gain": (VISIBILITY - d) ** 2 / 2.0,
+                "se": se,
+                "samples": count,
+            }
+        )
     return rows
 
 

@@ -145,10 +145,15 @@ def start_episodes(
     episodes = []
     for spec, policy in zip(specs, policies, strict=True):
         env = swarm_env.parallel_env(
-            n_agents=n_agents, topology=topology, max_cycles=rounds, compass=compass,
-            render_mode="rgb_array", render_size=size, render_disks=disks,
+            n_agents=n_agents,
+            topology=topology,
+            max_cycles=rounds,
+            compass=compass,
+            render_mode="rgb_array",
+            render_size=size,
+            render_disks=disks,
             **dynamics.options(),
-        )  # fmt: skip
+        )
         _check_env(policy, env)
         rng = np.random.default_rng(seed)
         observations, infos = env.reset(seed=seed)
@@ -270,10 +275,29 @@ def _write_mp4(path: Path, frames: Iterable[np.ndarray], fps: float, encoder: st
     h, w = first.shape[:2]
     even = (h + h % 2, w + w % 2)  # H.264 in yuv420p needs even sides: pad with white
     command = [
-        encoder, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
-        "-s", f"{even[1]}x{even[0]}", "-r", f"{fps:g}", "-i", "-", "-an",
-        "-vcodec", "libx264", "-pix_fmt", "yuv420p", "-f", "mp4", str(path),
-    ]  # fmt: skip
+        encoder,
+        "-y",
+        "-loglevel",
+        "error",
+        "-f",
+        "rawvideo",
+        "-pix_fmt",
+        "rgb24",
+        "-s",
+        f"{even[1]}x{even[0]}",
+        "-r",
+        f"{fps:g}",
+        "-i",
+        "-",
+        "-an",
+        "-vcodec",
+        "libx264",
+        "-pix_fmt",
+        "yuv420p",
+        "-f",
+        "mp4",
+        str(path),
+    ]
     count = 0
     with subprocess.Popen(command, stdin=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
         try:

@@ -47,7 +47,7 @@ from baselines.policies import (
     Tumble,
     frame_radius,
     nearest_visible_range,
-)  # fmt: skip
+)
 from baselines.study import StudyConfig, run_topology_study
 from swarm_env.sim.core import random_directions
 
@@ -143,8 +143,13 @@ class NearestBearing(Policy):
         trace = a[..., 0, 0] + a[..., 1, 1]
         solved = det > 1e-3 * trace * trace + 1e-300
         safe = np.where(solved, det, 1.0)
-        b = np.stack([a[..., 1, 1] * m[..., 0] - a[..., 0, 1] * m[..., 1],
-                      a[..., 0, 0] * m[..., 1] - a[..., 1, 0] * m[..., 0]], axis=-1)  # fmt: skip
+        b = np.stack(
+            [
+                a[..., 1, 1] * m[..., 0] - a[..., 0, 1] * m[..., 1],
+                a[..., 0, 0] * m[..., 1] - a[..., 1, 0] * m[..., 0],
+            ],
+            axis=-1,
+        )
         return b / safe[..., None], solved
 
     def act(self, obs, rng, positions=None):
@@ -163,8 +168,9 @@ class NearestBearing(Policy):
         away = _unit(-b)
         self.turn = -self.turn
         c, s = np.cos(self.turn * self.dither), np.sin(self.turn * self.dither)
-        turned = np.stack([c * away[..., 0] - s * away[..., 1],
-                           s * away[..., 0] + c * away[..., 1]], axis=-1)  # fmt: skip
+        turned = np.stack(
+            [c * away[..., 0] - s * away[..., 1], s * away[..., 0] + c * away[..., 1]], axis=-1
+        )
         use = solved & (np.abs(away).sum(axis=-1) > 0)
         heading = np.where(use[..., None], turned, random_directions(rng, *self.shape))
         self.heading, self.step, self.last = heading, step, nearest
@@ -174,9 +180,13 @@ class NearestBearing(Policy):
 def rules(visibility: float, forget: float, dither_deg: float) -> list[Policy]:
     """The rules this compares, privileged first."""
     return [
-        AwayFromNearest(visibility), *(AwayFromHops(visibility, k) for k in (1, 2, 3, 4)),
-        Tumble(), NearestTumble(), NearestBearing(forget, np.deg2rad(dither_deg)), Probe(),
-    ]  # fmt: skip
+        AwayFromNearest(visibility),
+        *(AwayFromHops(visibility, k) for k in (1, 2, 3, 4)),
+        Tumble(),
+        NearestTumble(),
+        NearestBearing(forget, np.deg2rad(dither_deg)),
+        Probe(),
+    ]
 
 
 def compare(config: StudyConfig, forget: float = 0.3, dither_deg: float = 45.0) -> list[dict]:
@@ -189,14 +199,17 @@ def compare(config: StudyConfig, forget: float = 0.3, dither_deg: float = 45.0) 
     cells, gaps = table["policies"][group], table["gap_closed"][group]
     return [
         {
-            "rule": p.name, "privileged": p.privileged, "median": cells[p.name]["median"],
+            "rule": p.name,
+            "privileged": p.privileged,
+            "median": cells[p.name]["median"],
             "random_median": cells["random"]["median"],
             "median_difference": cells[p.name]["median_difference"],
             "difference_ci95": cells[p.name]["difference_ci95"],
-            "gap_closed": gaps[p.name]["fraction"], "gap_closed_ci95": gaps[p.name]["ci95"],
+            "gap_closed": gaps[p.name]["fraction"],
+            "gap_closed_ci95": gaps[p.name]["ci95"],
         }
         for p in policies[2:]
-    ]  # fmt: skip
+    ]
 
 
 def main(argv=None) -> int:
@@ -210,11 +223,18 @@ def main(argv=None) -> int:
     parser.add_argument("--dither", type=float, default=45.0, help="degrees")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
-    config = StudyConfig(n_agents=args.n_agents, runs=args.runs, rounds=args.rounds,
-                         groups=(args.group,), seed=args.seed)  # fmt: skip
+    config = StudyConfig(
+        n_agents=args.n_agents,
+        runs=args.runs,
+        rounds=args.rounds,
+        groups=(args.group,),
+        seed=args.seed,
+    )
     rows = compare(config, args.forget, args.dither)
-    print(f"N = {args.n_agents} {args.group}, {args.runs} runs of {args.rounds} rounds, seed "
-          f"{args.seed}; random's median {rows[0]['random_median']:.3f}")  # fmt: skip
+    print(
+        f"N = {args.n_agents} {args.group}, {args.runs} runs of {args.rounds} rounds, seed "
+        f"{args.seed}; random's median {rows[0]['random_median']:.3f}"
+    )
     print("| rule | reads | median | paired difference to random | gap closed |")
     print("|---|---|---|---|---|")
     for r in rows:
@@ -227,8 +247,9 @@ def main(argv=None) -> int:
         )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "bearing_ceiling.json").write_text(json.dumps({"options": vars(args), "rules": rows},
-                                                         indent=2))  # fmt: skip
+    (out / "bearing_ceiling.json").write_text(
+        json.dumps({"options": vars(args), "rules": rows}, indent=2)
+    )
     print(f"wrote {out / 'bearing_ceiling.json'}")
     return 0
 

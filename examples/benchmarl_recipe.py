@@ -390,9 +390,12 @@ def evaluate_export(folder: Path, args: Args) -> dict:
     opts = policy.options
     group = opts["topology"] if opts["topology"] != "mixed" else "sparse"
     config = StudyConfig(
-        n_agents=int(opts["n_agents"]), runs=args.eval_runs, rounds=args.eval_rounds,
-        groups=(group,), seed=args.eval_seed,
-    )  # fmt: skip
+        n_agents=int(opts["n_agents"]),
+        runs=args.eval_runs,
+        rounds=args.eval_rounds,
+        groups=(group,),
+        seed=args.eval_seed,
+    )
     result = evaluate(policy, config, workers=1, progress=False, compare_with=("centroid",))
     comparison = result["comparison"]
     row = comparison["policies"][group][policy.describe()]
@@ -482,8 +485,14 @@ def main(argv=None) -> list[dict]:
     defaults = Args()
     for name in ("algorithms", "settings", "seeds"):
         parser.add_argument(f"--{name}", default=",".join(map(str, getattr(defaults, name))))
-    numbers = ("frames", "off_policy_frames", "on_policy_minibatch_iters", "eval_runs",
-               "eval_rounds", "num_envs")  # fmt: skip
+    numbers = (
+        "frames",
+        "off_policy_frames",
+        "on_policy_minibatch_iters",
+        "eval_runs",
+        "eval_rounds",
+        "num_envs",
+    )
     for name in numbers:
         parser.add_argument(
             f"--{name.replace('_', '-')}", type=int, default=getattr(defaults, name)

@@ -236,9 +236,13 @@ def vec_env_returns(num_swarms: int = 4, rounds: int = 10) -> np.ndarray:
 def main() -> None:
     register_all()
     env = swarm_env.parallel_env(
-        n_agents=8, topology="ring", obs_mode="nearest", action_type="throttle",
-        reward="mean_degree", max_cycles=20,
-    )  # fmt: skip
+        n_agents=8,
+        topology="ring",
+        obs_mode="nearest",
+        action_type="throttle",
+        reward="mean_degree",
+        max_cycles=20,
+    )
     obs, infos = env.reset(seed=0)
     total = 0.0
     while env.agents:
@@ -259,8 +263,10 @@ def main() -> None:
     if returns is not None:
         print(f"vector env, mean displacement after 10 rounds: {returns.mean():.3f} V")
     spread = spread_by_size("circling", (6, 12), runs=10, rounds=100, seed=0)
-    print("circling, median final diameter: " + ", ".join(
-        f"N = {n}: {d:.3f} V" for n, d in spread["median"].items()))  # fmt: skip
+    print(
+        "circling, median final diameter: "
+        + ", ".join(f"N = {n}: {d:.3f} V" for n, d in spread["median"].items())
+    )
 
 
 if __name__ == "__main__":

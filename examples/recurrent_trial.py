@@ -41,10 +41,19 @@ def train_recurrent(steps: int, seed: int = 1, num_swarms: int = 64):
 
     venv = full_radius_env(SwarmVecEnv(num_swarms, **ENV, history=0))
     model = RecurrentPPO(
-        "MlpLstmPolicy", venv, n_steps=32, batch_size=4096, n_epochs=5, learning_rate=3e-4,
-        gamma=0.99, gae_lambda=0.95, seed=seed, device="cpu", verbose=0,
+        "MlpLstmPolicy",
+        venv,
+        n_steps=32,
+        batch_size=4096,
+        n_epochs=5,
+        learning_rate=3e-4,
+        gamma=0.99,
+        gae_lambda=0.95,
+        seed=seed,
+        device="cpu",
+        verbose=0,
         policy_kwargs={"lstm_hidden_size": 64, "net_arch": [64]},
-    )  # fmt: skip
+    )
     model.learn(total_timesteps=steps, callback=_Progress(steps))
     return model
 
@@ -95,8 +104,11 @@ def final_diameters(act, history: int, runs: int) -> tuple[np.ndarray, np.ndarra
 def paired(policy: np.ndarray, random: np.ndarray) -> dict:
     diff = policy - random
     lo, hi = bootstrap_median_interval(diff)
-    return {"median": float(np.median(policy)), "median_difference": float(np.median(diff)),
-            "ci95": [lo, hi]}  # fmt: skip
+    return {
+        "median": float(np.median(policy)),
+        "median_difference": float(np.median(diff)),
+        "ci95": [lo, hi],
+    }
 
 
 def main(argv=None) -> dict:
@@ -132,11 +144,14 @@ def main(argv=None) -> dict:
     if not (np.array_equal(starts, starts_rec) and np.array_equal(starts, starts_ship)):
         raise AssertionError("the policies did not start from the same configurations")
     result = {
-        "steps": model.num_timesteps, "swarms": args.swarms, "runs": args.runs,
+        "steps": model.num_timesteps,
+        "swarms": args.swarms,
+        "runs": args.runs,
         "train_seconds": round(train_s, 1),
         "random": {"median": float(np.median(rand))},
-        "recurrent_ppo": paired(rec, rand), "sparse-n10": paired(ship, rand),
-    }  # fmt: skip
+        "recurrent_ppo": paired(rec, rand),
+        "sparse-n10": paired(ship, rand),
+    }
     args.out.mkdir(parents=True, exist_ok=True)
     model.save(args.out / "recurrent_ppo.zip")
     (args.out / "recurrent_trial.json").write_text(json.dumps(result, indent=1) + "\n")

@@ -92,8 +92,13 @@ def plot(studies: dict[int, dict], path: Path) -> None:
         color = COLORS.get(group, {"geometric": "#1f78b4", "lattice": "#ff7f00"}.get(group, "grey"))
         ax.errorbar(sizes, med, yerr=spread, marker="o", capsize=3, color=color, label=group)
         if group != "path":
-            ax.plot(sizes, med[0] * np.sqrt(sizes / sizes[0]), ls=":", color=color,
-                    label=f"{group}: c sqrt(N)")  # fmt: skip
+            ax.plot(
+                sizes,
+                med[0] * np.sqrt(sizes / sizes[0]),
+                ls=":",
+                color=color,
+                label=f"{group}: c sqrt(N)",
+            )
     ax.plot(
         sizes, sizes - 1.0, ls="--", color="black", alpha=0.6, label="(N - 1) V: a path's bound"
     )

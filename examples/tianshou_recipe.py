@@ -56,10 +56,15 @@ class Args:
 
     env: dict = field(
         default_factory=lambda: {
-            "n_agents": 6, "topology": "sparse", "max_cycles": 20, "history": 1,
-            "action_type": "discrete", "n_directions": 8, "reward": "local",
+            "n_agents": 6,
+            "topology": "sparse",
+            "max_cycles": 20,
+            "history": 1,
+            "action_type": "discrete",
+            "n_directions": 8,
+            "reward": "local",
         }
-    )  # fmt: skip
+    )
     """Options of ``swarm_env.env`` (``action_type`` must stay ``"discrete"``)."""
     epochs: int = 2
     epoch_steps: int = 1200
@@ -132,9 +137,11 @@ def train(args: Args, progress: bool = True) -> Result:
     training_envs.seed(args.seed)
     test_envs.seed(args.seed + 1000)
     training_collector = Collector[CollectStats](
-        algorithm, training_envs, VectorReplayBuffer(args.buffer_size, args.train_envs),
+        algorithm,
+        training_envs,
+        VectorReplayBuffer(args.buffer_size, args.train_envs),
         exploration_noise=True,
-    )  # fmt: skip
+    )
     test_collector = Collector[CollectStats](algorithm, test_envs)
     # One whole episode per training swarm first: the trainer starts new episodes when it
     # starts, and a partial one would stay in the buffer as a trajectory without an end.

@@ -56,10 +56,13 @@ class Args:
 
     env: dict = field(
         default_factory=lambda: {
-            "n_agents": 6, "topology": "sparse", "max_cycles": 20, "history": 1,
+            "n_agents": 6,
+            "topology": "sparse",
+            "max_cycles": 20,
+            "history": 1,
             "reward": "local",
         }
-    )  # fmt: skip
+    )
     """Options of ``swarm_env.parallel_env``."""
     iterations: int = 10
     """Collect-and-update rounds."""
@@ -101,12 +104,17 @@ def make_actor_critic(env, args: Args) -> tuple[ProbabilisticActor, TensorDictMo
     action_spec = env.full_action_spec_unbatched[GROUP, "action"]
     actor_net = torch.nn.Sequential(
         MultiAgentMLP(
-            n_agent_inputs=n_obs, n_agent_outputs=2 * action_spec.shape[-1], n_agents=n_agents,
-            centralised=False, share_params=True, depth=2, num_cells=args.hidden,
+            n_agent_inputs=n_obs,
+            n_agent_outputs=2 * action_spec.shape[-1],
+            n_agents=n_agents,
+            centralised=False,
+            share_params=True,
+            depth=2,
+            num_cells=args.hidden,
             activation_class=torch.nn.Tanh,
         ),
         NormalParamExtractor(),  # the last dimension split into a mean and a positive scale
-    )  # fmt: skip
+    )
     actor = ProbabilisticActor(
         TensorDictModule(
             actor_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc"), (GROUP, "scale")]
@@ -119,9 +127,15 @@ def make_actor_critic(env, args: Args) -> tuple[ProbabilisticActor, TensorDictMo
         return_log_prob=True,
     )
     critic_net = MultiAgentMLP(
-        n_agent_inputs=n_obs, n_agent_outputs=1, n_agents=n_agents, centralised=True,
-        share_params=True, depth=2, num_cells=args.hidden, activation_class=torch.nn.Tanh,
-    )  # fmt: skip
+        n_agent_inputs=n_obs,
+        n_agent_outputs=1,
+        n_agents=n_agents,
+        centralised=True,
+        share_params=True,
+        depth=2,
+        num_cells=args.hidden,
+        activation_class=torch.nn.Tanh,
+    )
     critic = TensorDictModule(
         critic_net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")]
     )
@@ -146,33 +160,41 @@ def train(args: Args, log=print) -> Result:
     env = make_env(args)
     actor, critic = make_actor_critic(env, args)
     collector = Collector(
-        env, actor, frames_per_batch=args.frames_per_batch,
+        env,
+        actor,
+        frames_per_batch=args.frames_per_batch,
         total_frames=args.frames_per_batch * args.iterations,
         auto_register_policy_transforms=False,  # the actor keeps no state: no InitTracker
-    )  # fmt: skip
+    )
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(args.frames_per_batch),
         sampler=SamplerWithoutReplacement(),
         batch_size=args.minibatch_size,
     )
     loss_module = ClipPPOLoss(
-        actor_network=actor, critic_network=critic, clip_epsilon=args.clip_epsilon,
+        actor_network=actor,
+        critic_network=critic,
+        clip_epsilon=args.clip_epsilon,
         entropy_coeff=args.entropy_coeff,
         normalize_advantage=False,  # not across the agent dimension
-    )  # fmt: skip
+    )
     loss_module.set_keys(
-        reward=(GROUP, "reward"), action=(GROUP, "action"), value=(GROUP, "state_value"),
-        done=(GROUP, "done"), terminated=(GROUP, "terminated"),
-    )  # fmt: skip
+        reward=(GROUP, "reward"),
+        action=(GROUP, "action"),
+        value=(GROUP, "state_value"),
+        done=(GROUP, "done"),
+        terminated=(GROUP, "terminated"),
+    )
     loss_module.make_value_estimator(ValueEstimators.GAE, gamma=args.gamma, lmbda=args.lmbda)
     optimiser = torch.optim.Adam(loss_module.parameters(), args.lr)
     result = Result(actor=actor, critic=critic)
     for i, batch in enumerate(collector):
         with torch.no_grad():
             loss_module.value_estimator(
-                batch, params=loss_module.critic_network_params,
+                batch,
+                params=loss_module.critic_network_params,
                 target_params=loss_module.target_critic_network_params,
-            )  # fmt: skip
+            )
         buffer.extend(batch.reshape(-1))
         losses = []
         for _ in range(args.epochs):

@@ -150,9 +150,14 @@ class SwarmState:
         ``options``, ``state``) before each use."""
         if self._context is None:
             self._context = Context(
-                self.positions, self.view, self.diameter, options.visibility, options, _ALL,
+                self.positions,
+                self.view,
+                self.diameter,
+                options.visibility,
+                options,
+                _ALL,
                 self.reward_state,
-            )  # fmt: skip
+            )
         return self._context
 
     @property
@@ -205,16 +210,22 @@ class Engine:
         # The components, resolved once by the options (a name or an instance each).
         c = o.components
         self.topologies, self.encoding, self.action, self.reward = (
-            list(c.topologies), c.encoding, c.action, c.reward,
-        )  # fmt: skip
+            list(c.topologies),
+            c.encoding,
+            c.action,
+            c.reward,
+        )
         # The built-in types decode to finite requests whose squared norms are finite; another
         # registered type's requests are checked (and shortened) by the engine.
         self._checked_types = type(self.action) in (VectorAction, AngleAction, DiscreteAction)
         self.action_shape = self.action.space().shape or ()
         self.dynamics = o.dynamics
         self.loss_penalty = o.loss_penalty
-        self._charge = {"losses": self._losses, "net_losses": self._net_losses,
-                        "disconnected": self._disconnected}[o.penalty]  # fmt: skip
+        self._charge = {
+            "losses": self._losses,
+            "net_losses": self._net_losses,
+            "disconnected": self._disconnected,
+        }[o.penalty]
         # How the pairs are held and stepped, chosen once (sim.backend): large swarms (from
         # core.GRID_MIN_AGENTS) on the grid index with neighbour lists (SparseView), memory
         # linear in n; the others, and every swarm off the exact shield, on all pairs.
@@ -342,8 +353,11 @@ class Engine:
         observations of the whole batch ``(B, n, obs_size)``.
         """
         idx = _indices(swarms, state.num_swarms)
-        given = {int(b): self.check_positions(p)[0] for b, p in (positions or {}).items()
-                 if p is not None}  # fmt: skip
+        given = {
+            int(b): self.check_positions(p)[0]
+            for b, p in (positions or {}).items()
+            if p is not None
+        }
         n, d, vis = self.n_agents, self.dim, self.visibility
         starts = np.empty((idx.size, n, d))
         # Each swarm draws from its own generator, in this order: its class ("mixed"), its start
@@ -471,8 +485,7 @@ class Engine:
         if movers is not None:
             out.radius[~movers] = 0.0
         np.copyto(out.farthest, view.farthest)
-        self.backend.free_round(view, state.positions, req, out, state.agent_losses,
-                                state.diameter)  # fmt: skip
+        self.backend.free_round(view, state.positions, req, out, state.agent_losses, state.diameter)
         np.copyto(state.degrees, view.n_neighbors)  # exact: before the noise
         self.dynamics.measure(view, state.rngs, vis, self.band)
         np.copyto(out.farthest_next, view.farthest)
@@ -555,8 +568,12 @@ class Engine:
         # Everything that may have changed since the last round, the options included
         # (``max_cycles`` replaces them): the context is reused, not rebuilt.
         ctx.positions, ctx.view, ctx.diameter, ctx.options, ctx.state = (
-            state.positions, view, state.diameter, self.options, state.reward_state,
-        )  # fmt: skip
+            state.positions,
+            view,
+            state.diameter,
+            self.options,
+            state.reward_state,
+        )
         # A copy: a measure may be one of the state's arrays (the diameter), updated in place.
         measure = np.array(self.reward.measure(ctx))
         rewards = measure - state.measure
@@ -639,10 +656,13 @@ class Engine:
         return [
             dict(shared, certified_radius=r, farthest_range=f, n_neighbors=k, locked=lk)
             for r, f, k, lk in zip(
-                radius.tolist(), far.tolist(), view.n_neighbors[swarm].tolist(), locked,
+                radius.tolist(),
+                far.tolist(),
+                view.n_neighbors[swarm].tolist(),
+                locked,
                 strict=True,
             )
-        ]  # fmt: skip
+        ]
 
     def global_state(self, state: SwarmState, swarm: int | None = None) -> np.ndarray:
         """Positions relative to each centroid in units of V, float32 ``(B, n * dim)``, or one

@@ -429,10 +429,12 @@ class EnvOptions:
     def signature(cls) -> list[inspect.Parameter]:
         """The options as keyword-only parameters with their defaults and types."""
         return [
-            inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default,
-                              annotation=f.type)
-            for f in dataclasses.fields(cls) if f.init
-        ]  # fmt: skip
+            inspect.Parameter(
+                f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default, annotation=f.type
+            )
+            for f in dataclasses.fields(cls)
+            if f.init
+        ]
 
     @classmethod
     def docs(cls) -> str:

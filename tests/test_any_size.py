@@ -67,8 +67,9 @@ def _extractor(frame_size=SLOTS + 1, seed=0, ranked=0, requests=False):
 
     torch.manual_seed(seed)
     space = spaces.Box(-1.0, 1.0, (2 * frame_size + 2,), np.float32)
-    return NeighbourSet(space, frame_size=frame_size, history=1, dim=2, hidden=16, ranked=ranked,
-                        requests=requests)  # fmt: skip
+    return NeighbourSet(
+        space, frame_size=frame_size, history=1, dim=2, hidden=16, ranked=ranked, requests=requests
+    )
 
 
 def _torch_features(extractor, obs):
@@ -109,10 +110,18 @@ def _random_set_observations(agents=300, frame_size=SLOTS + 1, seed=0):
 
 
 @pytest.mark.parametrize(
-    ("seed", "ranked", "requests"), [(0, 0, False), (1, 0, False), (2, 0, False), (3, 3, False),
-                                     (4, 0, True), (5, 2, True), (6, 0, "scale-free"),
-                                     (7, 2, "scale-free")],
-)  # fmt: skip
+    ("seed", "ranked", "requests"),
+    [
+        (0, 0, False),
+        (1, 0, False),
+        (2, 0, False),
+        (3, 3, False),
+        (4, 0, True),
+        (5, 2, True),
+        (6, 0, "scale-free"),
+        (7, 2, "scale-free"),
+    ],
+)
 def test_the_packed_forward_equals_the_masked_one(seed, ranked, requests):
     # phi runs on the visible rows only, pooled by segments: the features and their gradients
     # are those of the forward over every slot with the padding masked out.
@@ -120,10 +129,10 @@ def test_the_packed_forward_equals_the_masked_one(seed, ranked, requests):
     extractor = _extractor(seed=seed, ranked=ranked, requests=requests)
     packed, masked = extractor(obs), extractor.masked_forward(obs)
     assert (packed[:10, :32] == 0).all()  # no neighbour: both pools are zeros
-    np.testing.assert_allclose(packed.detach().numpy(), masked.detach().numpy(), rtol=0,
-                               atol=1e-6)  # fmt: skip
-    weights = torch.as_tensor(np.random.default_rng(seed).normal(size=packed.shape),
-                              dtype=torch.float32)  # fmt: skip
+    np.testing.assert_allclose(packed.detach().numpy(), masked.detach().numpy(), rtol=0, atol=1e-6)
+    weights = torch.as_tensor(
+        np.random.default_rng(seed).normal(size=packed.shape), dtype=torch.float32
+    )
     grads = []
     for out in (packed, masked):
         extractor.zero_grad()
@@ -146,8 +155,9 @@ def test_tied_neighbours_share_the_max_gradient_as_the_masked_forward():
     obs = torch.as_tensor(obs, dtype=torch.float32)
     extractor = _extractor(seed=3)
     size = extractor.features_dim
-    weights = torch.as_tensor(np.random.default_rng(3).normal(size=(len(obs), size)),
-                              dtype=torch.float32)  # fmt: skip
+    weights = torch.as_tensor(
+        np.random.default_rng(3).normal(size=(len(obs), size)), dtype=torch.float32
+    )
     grads = []
     for forward in (extractor.forward, extractor.masked_forward):
         extractor.zero_grad()
@@ -174,9 +184,15 @@ def test_the_request_rows_by_hand():
     new, old = [0.3, -1.0, 0.6, 2 / 5], [0.5, 0.3, -1.0, 2 / 5]
     obs = np.array([*new, *old, 0.6, -0.8])
     rows, visible, own = neighbour_set_inputs(obs, 4, 1, requests=True)
-    np.testing.assert_allclose(rows, [[0.3, -0.8, 0.6, -0.8, -0.48, 0.64],
-                                      [-1.0, 0.0, 0.6, -0.8, 0.0, 0.0],
-                                      [0.6, 0.0, 0.6, -0.8, 0.0, 0.0]], atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        rows,
+        [
+            [0.3, -0.8, 0.6, -0.8, -0.48, 0.64],
+            [-1.0, 0.0, 0.6, -0.8, 0.0, 0.0],
+            [0.6, 0.0, 0.6, -0.8, 0.0, 0.0],
+        ],
+        atol=1e-6,
+    )
     np.testing.assert_array_equal(own, neighbour_set_inputs(obs, 4, 1)[2])
     packed, agent, counts, _ = packed_neighbour_inputs(obs[None], 4, 1, requests=True)
     np.testing.assert_array_equal(packed, rows[visible])
@@ -192,9 +208,15 @@ def test_the_scale_free_request_rows_by_hand():
     for request, ratio in (([0.3, -0.4], -1.6), ([0.06, -0.08], -3.0)):
         obs = np.array([*new, *old, *request])
         rows, visible, own = neighbour_set_inputs(obs, 4, 1, requests="scale-free")
-        np.testing.assert_allclose(rows, [[0.3, -0.8, 0.6, -0.8, 0.6 * ratio, -0.8 * ratio],
-                                          [-1.0, 0.0, 0.6, -0.8, 0.0, 0.0],
-                                          [0.6, 0.0, 0.6, -0.8, 0.0, 0.0]], atol=1e-6)  # fmt: skip
+        np.testing.assert_allclose(
+            rows,
+            [
+                [0.3, -0.8, 0.6, -0.8, 0.6 * ratio, -0.8 * ratio],
+                [-1.0, 0.0, 0.6, -0.8, 0.0, 0.0],
+                [0.6, 0.0, 0.6, -0.8, 0.0, 0.0],
+            ],
+            atol=1e-6,
+        )
         np.testing.assert_array_equal(own, neighbour_set_inputs(obs, 4, 1)[2])  # raw requests
         packed = packed_neighbour_inputs(obs[None], 4, 1, requests="scale-free")[0]
         np.testing.assert_array_equal(packed, rows[visible])
@@ -236,16 +258,29 @@ def test_ranked_beyond_the_slots_is_refused(ranked):
         _extractor(ranked=ranked)
 
 
-@pytest.mark.parametrize(("ranked", "requests"),
-                         [(0, False), (4, False), (0, True), (2, "scale-free")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("ranked", "requests"), [(0, False), (4, False), (0, True), (2, "scale-free")]
+)
 def test_numpy_set_features_equal_torchs(ranked, requests):
     obs = _observations(seed=3)
     extractor = _extractor(seed=3, ranked=ranked, requests=requests)
-    features = {"name": "NeighbourSet", "frame_size": SLOTS + 1, "history": 1, "dim": 2,
-                "ranked": ranked, "requests": requests,
-                "phi": [(m.weight.detach().numpy().astype(np.float64),
-                         m.bias.detach().numpy().astype(np.float64)) if hasattr(m, "weight")
-                        else "Tanh" for m in extractor.phi]}  # fmt: skip
+    features = {
+        "name": "NeighbourSet",
+        "frame_size": SLOTS + 1,
+        "history": 1,
+        "dim": 2,
+        "ranked": ranked,
+        "requests": requests,
+        "phi": [
+            (
+                m.weight.detach().numpy().astype(np.float64),
+                m.bias.detach().numpy().astype(np.float64),
+            )
+            if hasattr(m, "weight")
+            else "Tanh"
+            for m in extractor.phi
+        ],
+    }
     np.testing.assert_allclose(
         run_features(features, obs), _torch_features(extractor, obs), rtol=0, atol=1e-6
     )
@@ -269,8 +304,9 @@ def test_the_mixed_vec_env_is_each_sizes_own_vec_env_side_by_side():
         for k in range(3):
             np.testing.assert_array_equal(got[k], np.concatenate([w[k] for w in want]))
         returns = [(i["episode"]["r"], i["episode"]["l"]) for i in got[3] if "episode" in i]
-        assert returns == [(i["episode"]["r"], i["episode"]["l"]) for w in want for i in w[3]
-                           if "episode" in i]  # fmt: skip
+        assert returns == [
+            (i["episode"]["r"], i["episode"]["l"]) for w in want for i in w[3] if "episode" in i
+        ]
         ended += int(got[2][mixed.swarm_starts].sum())
     assert ended == 2 * 5  # every swarm ended its episode twice
     assert mixed.swarm_starts.sum() == 5
@@ -290,16 +326,28 @@ def test_the_mixed_vec_env_refuses_what_it_cannot_batch():
 
 def _any_size_config(**changes):
     fields = {
-        "algo": "ppo", "num_swarms": 4, "sizes": [6, 9], "total_timesteps": 3000, "seed": 0,
-        "full_radius": True, "eval_group": "sparse", "eval_runs": 4, "checkpoint_every": 0,
+        "algo": "ppo",
+        "num_swarms": 4,
+        "sizes": [6, 9],
+        "total_timesteps": 3000,
+        "seed": 0,
+        "full_radius": True,
+        "eval_group": "sparse",
+        "eval_runs": 4,
+        "checkpoint_every": 0,
         "log_every": 600,
         "env": {"n_agents": 6, **OPTIONS},
-        "hyperparams": {"n_steps": 8, "batch_size": 240, "n_epochs": 1,
-                        "policy_kwargs": {"net_arch": [16],
-                                          "features_extractor_class": "NeighbourSet",
-                                          "features_extractor_kwargs": {"hidden": 8, "ranked": 3,
-                                                                        "requests": True}}},
-    }  # fmt: skip
+        "hyperparams": {
+            "n_steps": 8,
+            "batch_size": 240,
+            "n_epochs": 1,
+            "policy_kwargs": {
+                "net_arch": [16],
+                "features_extractor_class": "NeighbourSet",
+                "features_extractor_kwargs": {"hidden": 8, "ranked": 3, "requests": True},
+            },
+        },
+    }
     fields.update(changes)
     return validate(TrainConfig(**fields))
 
@@ -322,9 +370,10 @@ def test_a_model_trained_across_sizes_runs_at_any_size_as_sb3_predicts(any_size_
     assert policy.any_size and policy.meta["sizes"] == [6, 9]
     obs = _observations(sizes=(6, 9, 30), seed=5)  # 30: a size it never trained on
     np.testing.assert_allclose(
-        policy._act(obs, None), model.predict(obs.astype(np.float32), deterministic=True)[0],
+        policy._act(obs, None),
+        model.predict(obs.astype(np.float32), deterministic=True)[0],
         atol=1e-5,
-    )  # fmt: skip
+    )
     for n in (20, 200):  # evaluated at sizes it never saw, on the study's runner
         result = evaluate(
             policy, StudyConfig(n_agents=n, runs=2, rounds=5, groups=("sparse",)), progress=False
@@ -335,14 +384,17 @@ def test_a_model_trained_across_sizes_runs_at_any_size_as_sb3_predicts(any_size_
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("key", "value", "message"),
-    [("ranked", 9, r"ranked must be an integer in \[0, 8\]"),
-     ("ranked", "3", "ranked must be an integer"),
-     ("ranked", 2, "a layer takes 31 inputs where 28 arrive"),
-     ("requests", "true", "requests must be true, false or 'scale-free'"),
-     ("requests", False, "phi is not two layers over its 2 row inputs")],
-)  # fmt: skip
-def test_a_stored_set_option_that_does_not_fit_is_refused(any_size_model, tmp_path, key, value,
-                                                          message):  # fmt: skip
+    [
+        ("ranked", 9, r"ranked must be an integer in \[0, 8\]"),
+        ("ranked", "3", "ranked must be an integer"),
+        ("ranked", 2, "a layer takes 31 inputs where 28 arrive"),
+        ("requests", "true", "requests must be true, false or 'scale-free'"),
+        ("requests", False, "phi is not two layers over its 2 row inputs"),
+    ],
+)
+def test_a_stored_set_option_that_does_not_fit_is_refused(
+    any_size_model, tmp_path, key, value, message
+):
     import json
     import zipfile
 
@@ -375,10 +427,12 @@ def test_training_across_sizes_counts_swarm_episodes(any_size_model):
         ({"sizes": [6, 1]}, "sizes must be a list of distinct integers >= 2"),
         ({"sizes": [6, 9], "vec_env": "supersuit"}, "sizes: swarms of several sizes need"),
         ({"env": {"n_agents": 6, "topology": "mixed"}}, "sizes: set env.max_neighbors"),
-        ({"sizes": [6, 3], "env": {"n_agents": 6, **OPTIONS, "topology": "sparse"}},
-         r"sizes: n_agents=3: .*'sparse' needs n_agents >= 6"),
+        (
+            {"sizes": [6, 3], "env": {"n_agents": 6, **OPTIONS, "topology": "sparse"}},
+            r"sizes: n_agents=3: .*'sparse' needs n_agents >= 6",
+        ),
     ],
-)  # fmt: skip
+)
 def test_bad_sizes_name_the_key(changes, message):
     with pytest.raises(ConfigError, match=message):
         _any_size_config(**changes)
@@ -405,9 +459,10 @@ def test_the_shipped_any_size_model_acts_as_sb3_at_sizes_it_never_trained_on():
     for _ in range(3):
         obs, *_ = venv.step(model.predict(obs, deterministic=True)[0])
     np.testing.assert_allclose(
-        policy._act(obs.astype(np.float64), None), model.predict(obs, deterministic=True)[0],
+        policy._act(obs.astype(np.float64), None),
+        model.predict(obs, deterministic=True)[0],
         atol=1e-5,
-    )  # fmt: skip
+    )
     for n in (10, 50, 1000):
         policy.check_setting(n, 2)
     with pytest.raises(ValueError, match="trained in dim 2"):

@@ -46,8 +46,9 @@ def run_round(backend, pos, req, observe):
     out = core.StepResult.empty(np.empty_like(pos))
     diameter = np.zeros(pos.shape[0])
     active = np.ones(pos.shape[0], dtype=bool)
-    held = backend.shielded_round(view, pos, req, active, kernels.shield.EVERYONE, observe, out,
-                                  diameter)  # fmt: skip
+    held = backend.shielded_round(
+        view, pos, req, active, kernels.shield.EVERYONE, observe, out, diameter
+    )
     return out, held, diameter
 
 
@@ -58,8 +59,16 @@ def test_the_backends_shielded_rounds_agree_bit_for_bit(observe):
     n, dim = pos.shape[1:]
     dense = run_round(DenseBackend(n, dim, 1.0, DEFAULT_BAND), pos, req, observe)
     grid = run_round(GridBackend(n, dim, 1.0, DEFAULT_BAND), pos, req, observe)
-    for field in ("positions", "radius", "farthest", "farthest_next", "edges_lost",
-                  "edges_gained", "reverted", "absorbing"):  # fmt: skip
+    for field in (
+        "positions",
+        "radius",
+        "farthest",
+        "farthest_next",
+        "edges_lost",
+        "edges_gained",
+        "reverted",
+        "absorbing",
+    ):
         assert np.array_equal(getattr(dense[0], field), getattr(grid[0], field)), field
     for field in ("n_neighbors", "farthest", "radius"):
         assert np.array_equal(getattr(dense[1], field), getattr(grid[1], field)), field

@@ -42,9 +42,15 @@ def test_every_policy_is_safe_on_every_topology(name, config):
 
 @pytest.mark.parametrize(
     "name, fraction",
-    [("random", 1.0), ("alpha", 0.5), ("ballistic", 1.0), ("tumble", 1.0), ("probe", 0.05),
-     ("stay", 0.0)],
-)  # fmt: skip
+    [
+        ("random", 1.0),
+        ("alpha", 0.5),
+        ("ballistic", 1.0),
+        ("tumble", 1.0),
+        ("probe", 0.05),
+        ("stay", 0.0),
+    ],
+)
 def test_range_only_policies_in_the_environment(name, fraction):
     # Each policy's own rule, seen through the PettingZoo env: its step is the stated fraction of
     # the certified radius, and a moving swarm spreads out (stay keeps its diameter exactly).
@@ -175,11 +181,28 @@ def test_bootstrap_interval_covers_a_known_median():
 
 
 def test_cli_evaluate_writes_contract(tmp_path, capsys):
-    rc = main([
-        "evaluate", "--policy", "tumble", "--topology", "dense,path", "--n-agents", "6",
-        "--runs", "10", "--rounds", "100", "--seed", "2", "--out", str(tmp_path),
-        "--no-progress", "--workers", "1",
-    ])  # fmt: skip
+    rc = main(
+        [
+            "evaluate",
+            "--policy",
+            "tumble",
+            "--topology",
+            "dense,path",
+            "--n-agents",
+            "6",
+            "--runs",
+            "10",
+            "--rounds",
+            "100",
+            "--seed",
+            "2",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+            "--workers",
+            "1",
+        ]
+    )
     assert rc == 0
     data = json.loads((tmp_path / "evaluate.json").read_text())
     assert data["policy"] == "tumble" and set(data["groups"]) == {"dense", "path"}
@@ -242,10 +265,20 @@ def test_cli_bellman_and_two_agent_small(tmp_path, capsys):
     assert main(["bellman", "--cells", "100", "--quadrature", "64", "--out", str(tmp_path)]) == 0
     bell = json.loads((tmp_path / "bellman.json").read_text())
     assert set(bell) >= {"cells", "quadrature", "target", "h0", "residual", "seconds"}
-    rc = main([
-        "two-agent", "--runs", "20000", "--rounds", "60", "--out", str(tmp_path), "--no-progress",
-        "--workers", "1",
-    ])  # fmt: skip
+    rc = main(
+        [
+            "two-agent",
+            "--runs",
+            "20000",
+            "--rounds",
+            "60",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+            "--workers",
+            "1",
+        ]
+    )
     assert rc == 0
     two = json.loads((tmp_path / "two_agent.json").read_text())
     assert two["runs"] == 20000 and two["rounds"] == 60
@@ -260,17 +293,29 @@ def test_reproduce_quick_writes_everything(tmp_path, capsys):
     assert main(["reproduce", "--quick", "--out", str(tmp_path), "--no-progress"]) == 0
     # The terminal summary covers every part of the report, not only the two-agent half.
     printed = capsys.readouterr().out
-    for part in ("two agents, 100,000 runs", "Bellman h_b(0): ", "(M, Q) = (400, 256)",
-                 "topology study, 1000 rounds", "0 edges lost, 0 disconnected runs"):  # fmt: skip
+    for part in (
+        "two agents, 100,000 runs",
+        "Bellman h_b(0): ",
+        "(M, Q) = (400, 256)",
+        "topology study, 1000 rounds",
+        "0 edges lost, 0 disconnected runs",
+    ):
         assert part in printed, part
     table = [line.split() for line in printed.splitlines() if line.strip()[:3] in ("10 ", "20 ")]
     assert [row[0] for row in table] == ["10", "20"] and "  50  " in printed
     assert set(read_run(tmp_path)["files"]) == {p.name for p in tmp_path.iterdir()} - RUN_OWN
     for name in (
-        "two_agent.json", "bellman.json", "topology.json", "topology_n20.json",
-        "topology_n50.json", "topology_runs.csv", "REPORT.md", "bellman_sizes_cells.json",
-        "topology_square.json", "topology_square_runs.csv",
-    ):  # fmt: skip
+        "two_agent.json",
+        "bellman.json",
+        "topology.json",
+        "topology_n20.json",
+        "topology_n50.json",
+        "topology_runs.csv",
+        "REPORT.md",
+        "bellman_sizes_cells.json",
+        "topology_square.json",
+        "topology_square_runs.csv",
+    ):
         assert (tmp_path / name).stat().st_size > 0, name
     pngs = sorted(tmp_path.glob("*.png"))
     assert len(pngs) == 7 and all(p.read_bytes()[:8] == PNG for p in pngs)

@@ -26,8 +26,9 @@ def test_away_nearest_steps_straight_away_from_the_nearest_visible_neighbour():
     pos = np.array([[[0.0, 0.0], [10.0, 0.0], [0.0, 30.0], [200.0, 0.0]]])
     policy = bc.AwayFromNearest(V)
     policy.reset(1, 4, 2, np.random.default_rng(0))
-    np.testing.assert_allclose(policy.act(None, None, positions=pos)[0],
-                               [[-1, 0], [1, 0], [0, 1], [0, 0]], atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        policy.act(None, None, positions=pos)[0], [[-1, 0], [1, 0], [0, 1], [0, 0]], atol=1e-12
+    )
 
 
 def test_hops_steps_away_from_the_centroid_of_the_agents_within_k_hops():
@@ -35,15 +36,19 @@ def test_hops_steps_away_from_the_centroid_of_the_agents_within_k_hops():
     one, two = bc.AwayFromHops(V, 1), bc.AwayFromHops(V, 2)
     assert (one.name, two.name) == ("hops-1", "hops-2")
     # One hop: 0 sees {0, 1} (centroid 20), 1 sees all three (its own place: no direction).
-    np.testing.assert_allclose(one.act(None, None, positions=pos)[0],
-                               [[-1, 0], [0, 0], [1, 0]], atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        one.act(None, None, positions=pos)[0], [[-1, 0], [0, 0], [1, 0]], atol=1e-12
+    )
     # Enough hops to reach every agent of a connected swarm: centroid's rule.
     rng = np.random.default_rng(3)
     pos = np.cumsum(rng.uniform(-20, 20, (4, 7, 2)), axis=1)  # steps under V: connected chains
     centroid = Centroid()
     centroid.reset(4, 7, 2, rng)
-    np.testing.assert_allclose(bc.AwayFromHops(V, 6).act(None, None, positions=pos),
-                               centroid.act(None, None, positions=pos), atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        bc.AwayFromHops(V, 6).act(None, None, positions=pos),
+        centroid.act(None, None, positions=pos),
+        atol=1e-12,
+    )
 
 
 def _frames(pos: np.ndarray) -> np.ndarray:
@@ -98,7 +103,14 @@ def test_smoke_the_script_writes_every_rule(tmp_path, capsys):
     assert bc.main(["--runs", "4", "--rounds", "20", "--out", str(tmp_path)]) == 0
     rows = json.loads((tmp_path / "bearing_ceiling.json").read_text())["rules"]
     assert [r["rule"] for r in rows] == [
-        "away-nearest", "hops-1", "hops-2", "hops-3", "hops-4", "tumble", "tumble-nearest",
-        "nearest-bearing", "probe",
-    ]  # fmt: skip
+        "away-nearest",
+        "hops-1",
+        "hops-2",
+        "hops-3",
+        "hops-4",
+        "tumble",
+        "tumble-nearest",
+        "nearest-bearing",
+        "probe",
+    ]
     assert "| `nearest-bearing` | ranges |" in capsys.readouterr().out

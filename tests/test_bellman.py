@@ -267,8 +267,19 @@ def test_cells_that_cannot_fit_are_refused_before_any_work():
 def test_cli_scheme(tmp_path, capsys):
     from swarm_env.run.cli import main
 
-    rc = main(["bellman", "--cells", "60", "--quadrature", "32", "--scheme", "cells",
-               "--out", str(tmp_path / "c")])  # fmt: skip
+    rc = main(
+        [
+            "bellman",
+            "--cells",
+            "60",
+            "--quadrature",
+            "32",
+            "--scheme",
+            "cells",
+            "--out",
+            str(tmp_path / "c"),
+        ]
+    )
     assert rc == 0
     written = json.loads((tmp_path / "c" / "bellman.json").read_text())
     assert written["scheme"] == "cells"

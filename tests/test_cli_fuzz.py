@@ -55,14 +55,52 @@ TRAIN_CONFIG = textwrap.dedent(
 )
 
 CONFIG_KEYS = {
-    "": ["num_swarms", "total_timesteps", "seed", "torch_threads", "log_every",
-         "checkpoint_every", "eval_every", "eval_runs", "eval_rounds", "eval_seed",
-         "algo", "vec_env", "eval_group", "full_radius", "sizes", "tensorboard"],
-    "hyperparams": ["learning_rate", "gamma", "gae_lambda", "clip_range", "ent_coef", "vf_coef",
-                    "max_grad_norm", "n_steps", "batch_size", "n_epochs", "policy_kwargs"],
-    "env": ["n_agents", "bins", "history", "max_cycles", "max_neighbors", "visibility",
-            "range_noise", "n_directions", "topology", "obs_mode", "action_type", "reward"],
-}  # fmt: skip
+    "": [
+        "num_swarms",
+        "total_timesteps",
+        "seed",
+        "torch_threads",
+        "log_every",
+        "checkpoint_every",
+        "eval_every",
+        "eval_runs",
+        "eval_rounds",
+        "eval_seed",
+        "algo",
+        "vec_env",
+        "eval_group",
+        "full_radius",
+        "sizes",
+        "tensorboard",
+    ],
+    "hyperparams": [
+        "learning_rate",
+        "gamma",
+        "gae_lambda",
+        "clip_range",
+        "ent_coef",
+        "vf_coef",
+        "max_grad_norm",
+        "n_steps",
+        "batch_size",
+        "n_epochs",
+        "policy_kwargs",
+    ],
+    "env": [
+        "n_agents",
+        "bins",
+        "history",
+        "max_cycles",
+        "max_neighbors",
+        "visibility",
+        "range_noise",
+        "n_directions",
+        "topology",
+        "obs_mode",
+        "action_type",
+        "reward",
+    ],
+}
 """The keys of a ``train`` config that are fuzzed (every numeric one, and the choices), by the
 mapping they sit in."""
 
@@ -78,15 +116,40 @@ def _base(command: str, out: str) -> list[str]:
         "two-agent": ["--runs", "20", "--rounds", "5", *run],
         "bellman": ["--cells", "20", "--quadrature", "16", "--out", out],
         "evaluate": ["--policy", "random", "--topology", "path", "--n-agents", "6", *small, *run],
-        "leaderboard": ["--n-agents", "6", "--groups", "path", "--runs", "2", "--runs-large", "2",
-                        "--rounds", "2", "--policies", "random", "--models", out + "-models",
-                        *run],
+        "leaderboard": [
+            "--n-agents",
+            "6",
+            "--groups",
+            "path",
+            "--runs",
+            "2",
+            "--runs-large",
+            "2",
+            "--rounds",
+            "2",
+            "--policies",
+            "random",
+            "--models",
+            out + "-models",
+            *run,
+        ],
         "activation": ["--n-agents", "6", "--groups", "path", "--activation", "1", *small, *run],
         "reproduce": ["--quick", *run],
-        "render": ["--policy", "random", "--topology", "path", "--n-agents", "6", "--rounds", "2",
-                   "--no-progress", "--out", out + ".gif"],
+        "render": [
+            "--policy",
+            "random",
+            "--topology",
+            "path",
+            "--n-agents",
+            "6",
+            "--rounds",
+            "2",
+            "--no-progress",
+            "--out",
+            out + ".gif",
+        ],
         "bench": ["--seconds", "0.01"],
-    }.get(command, ["--out", out])  # fmt: skip
+    }.get(command, ["--out", out])
 
 
 def _fuzzed_flags(parser: argparse.ArgumentParser) -> list[str]:
@@ -151,8 +214,16 @@ def _config_cases(tmp_path) -> list[dict]:
             for value in HUGE:
                 dotted = f"{mapping}.{key}" if mapping else key
                 out = str(tmp_path / f"train{len(cases)}")
-                argv = ["train", "--config", str(base), "--set", f"{dotted}={value}",
-                        "--no-progress", "--out", out]  # fmt: skip
+                argv = [
+                    "train",
+                    "--config",
+                    str(base),
+                    "--set",
+                    f"{dotted}={value}",
+                    "--no-progress",
+                    "--out",
+                    out,
+                ]
                 cases.append({"argv": argv, "out": out, "key": f"--set {dotted}={value[:8]}"})
     return cases
 
@@ -228,8 +299,11 @@ def _run_batches(cases: list[dict], folder, batch_seconds: float) -> tuple[list[
             with open(given) as stdin, open(got, "w") as stdout, open(log, "w") as stderr:
                 proc = subprocess.Popen(
                     [sys.executable, "-c", WORKER, str(CASE_SECONDS)],
-                    stdin=stdin, stdout=stdout, stderr=stderr, env=env,
-                )  # fmt: skip
+                    stdin=stdin,
+                    stdout=stdout,
+                    stderr=stderr,
+                    env=env,
+                )
                 try:
                     proc.wait(timeout=batch_seconds)
                 except subprocess.TimeoutExpired:

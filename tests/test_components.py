@@ -17,8 +17,15 @@ from swarm_env.task.topologies import TOPOLOGIES, Complete
 
 
 def test_names_resolve_to_the_registered_components():
-    c = EnvOptions(n_agents=6, obs_mode="histogram", bins=5, action_type="discrete",
-                   n_directions=4, reward="local", topology="complete").components  # fmt: skip
+    c = EnvOptions(
+        n_agents=6,
+        obs_mode="histogram",
+        bins=5,
+        action_type="discrete",
+        n_directions=4,
+        reward="local",
+        topology="complete",
+    ).components
     assert c.encoding == RangeHistogram(5) and c.encoding.frame_size == 7
     assert c.action == DiscreteAction(2, 4)
     assert c.reward is REWARDS["local"]
@@ -39,8 +46,13 @@ def test_instances_are_kept_in_the_fields_and_used_as_they_are():
 
 
 def test_options_with_instances_round_trip_compare_and_pickle():
-    o = EnvOptions(n_agents=6, obs_mode=RangeHistogram(4), action_type=DiscreteAction(2, 6),
-                   reward=TreeStretch(), topology=Complete(radius=0.15))  # fmt: skip
+    o = EnvOptions(
+        n_agents=6,
+        obs_mode=RangeHistogram(4),
+        action_type=DiscreteAction(2, 6),
+        reward=TreeStretch(),
+        topology=Complete(radius=0.15),
+    )
     assert EnvOptions.from_kwargs(**o.as_dict()) == o
     copy = pickle.loads(pickle.dumps(o))  # what a worker process receives
     assert copy == o and copy.components.encoding == o.components.encoding

@@ -110,8 +110,11 @@ def test_an_included_example_runs(name, tmp_path):
     script = ROOT / "examples" / name
     proc = subprocess.run(
         [sys.executable, str(script), *EXAMPLE_ARGS[name]],
-        cwd=tmp_path, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
 
 

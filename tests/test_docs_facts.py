@@ -102,19 +102,26 @@ def test_the_leaderboard_headlines_are_its_committed_run():
     command = board["command"].removesuffix(" --no-progress")
     assert command == "swarm-env leaderboard --out baselines/results/leaderboard"
     assert (o["runs"], o["runs_large"], o["rounds"], o["seed"]) == (
-        lb.RUNS, lb.RUNS_LARGE, lb.ROUNDS, lb.LEADERBOARD_SEED,
-    )  # fmt: skip
+        lb.RUNS,
+        lb.RUNS_LARGE,
+        lb.ROUNDS,
+        lb.LEADERBOARD_SEED,
+    )
     assert o["n_agents"] == list(lb.SIZES) and o["groups"] == list(lb.GROUPS)
     shipped = [p.name for p in lb.discover_models(lb.MODELS_DIR)]
     assert [p["name"] for p in board["policies"] if p["kind"] == "model"] == shipped
     page = (ROOT / "docs" / "leaderboard.md").read_text()
     head, rows = lb.best_table(board)
-    table = "\n".join(["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-                      + ["| " + " | ".join(r) + " |" for r in rows])  # fmt: skip
+    table = "\n".join(
+        ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        + ["| " + " | ".join(r) + " |" for r in rows]
+    )
     assert table in page and table in (folder / "LEADERBOARD.md").read_text()
     cells = [n for n in board["best"] for g in board["best"][n]]
-    wins = {name: sum(name in board["best"][n][g] for n in board["best"] for g in board["best"][n])
-            for name in ("probe", "any-n", "tumble")}  # fmt: skip
+    wins = {
+        name: sum(name in board["best"][n][g] for n in board["best"] for g in board["best"][n])
+        for name in ("probe", "any-n", "tumble")
+    }
     above = sum(c["difference_ci95"][0] > 0 for c in board["cells"] if c["policy"] == "any-n")
     readme, page = (" ".join(text.split()) for text in (README, page))  # wrapping aside
     for text in (readme, page):

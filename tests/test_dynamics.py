@@ -67,8 +67,20 @@ def test_bad_options_are_one_line_errors_naming_the_option(options, message):
 def test_the_cli_refuses_a_meaningless_option(tmp_path, capsys):
     from swarm_env.run.cli import main
 
-    code = main(["topology", "--runs", "2", "--rounds", "2", "--noise-margin", "1",
-                 "--out", str(tmp_path / "x"), "--no-progress"])  # fmt: skip
+    code = main(
+        [
+            "topology",
+            "--runs",
+            "2",
+            "--rounds",
+            "2",
+            "--noise-margin",
+            "1",
+            "--out",
+            str(tmp_path / "x"),
+            "--no-progress",
+        ]
+    )
     assert code == 2
     assert "noise_margin has no effect with range_noise=0" in capsys.readouterr().err
 
@@ -92,10 +104,23 @@ def test_a_mask_of_every_agent_is_the_synchronous_kernel_bit_for_bit(dim, rng):
     for moving in (kernels.shield.EVERYONE, np.ones((30, 8), dtype=bool)):
         out = core.StepResult.empty(np.empty_like(pos))
         kernels.shield.shielded_step(
-            pos, req, np.ones(30, dtype=bool), moving, vis, core.range_sq_threshold(vis), 1e-10,
-            vis * (1 - 1e-9), out.positions, out.radius, out.farthest, out.farthest_next,
-            out.edges_lost, out.edges_gained, out.reverted, out.absorbing,
-        )  # fmt: skip
+            pos,
+            req,
+            np.ones(30, dtype=bool),
+            moving,
+            vis,
+            core.range_sq_threshold(vis),
+            1e-10,
+            vis * (1 - 1e-9),
+            out.positions,
+            out.radius,
+            out.farthest,
+            out.farthest_next,
+            out.edges_lost,
+            out.edges_gained,
+            out.reverted,
+            out.absorbing,
+        )
         outs.append(out)
     for name in ("positions", "radius", "farthest", "farthest_next", "edges_gained", "absorbing"):
         assert np.array_equal(getattr(outs[0], name), getattr(outs[1], name)), name
@@ -139,8 +164,9 @@ def test_each_agent_moves_with_probability_p(p):
 
 
 def test_sequential_activation_draws_the_agent_uniformly():
-    eng = engine(n_agents=5, topology="complete", compass=True, activation="sequential",
-                 max_cycles=10_000)  # fmt: skip
+    eng = engine(
+        n_agents=5, topology="complete", compass=True, activation="sequential", max_cycles=10_000
+    )
     state = started(eng, 200, seed=2)
     counts = np.zeros(5)
     for _ in range(20):
@@ -267,8 +293,14 @@ def test_losses_occur_without_a_margin_and_fall_as_it_grows():
 
 
 def test_quantized_ranges_with_half_a_step_of_margin_lose_no_edge(rng):
-    eng = engine(n_agents=10, topology="sparse", compass=True, range_noise=0.05,
-                 noise_model="quantized", noise_margin=0.6)  # fmt: skip
+    eng = engine(
+        n_agents=10,
+        topology="sparse",
+        compass=True,
+        range_noise=0.05,
+        noise_model="quantized",
+        noise_margin=0.6,
+    )
     state = started(eng, 50, seed=9)
     for t in range(300):
         req = away_from_farthest(state.positions, 1.0) if t % 2 else rng.uniform(-1, 1, (50, 10, 2))
@@ -380,8 +412,9 @@ def test_the_net_loss_penalty_charges_the_growth_of_missing_start_edges(reward, 
 def test_the_disconnection_penalty_charges_every_disconnected_round(reward, rng):
     """``penalty="disconnected"``: ``c`` for each round the true visibility graph is
     disconnected (scipy's components here), charged to every agent of a per-agent reward."""
-    kw = dict(n_agents=8, topology="sparse", shield=False, max_step=0.4, reward=reward,
-              max_cycles=50)  # fmt: skip
+    kw = dict(
+        n_agents=8, topology="sparse", shield=False, max_step=0.4, reward=reward, max_cycles=50
+    )
     plain, charged = engine(**kw), engine(**kw, loss_penalty=2.0, penalty="disconnected")
     a, b = started(plain, 12, seed=5), started(charged, 12, seed=5)
     rounds = 0
@@ -427,8 +460,9 @@ def test_a_study_with_noise_reports_its_losses_and_model():
     assert g["edges_lost"] > 0 and g["edge_rounds"] > 20 * 200
     assert g["losses_per_million_edge_rounds"] == 1e6 * g["edges_lost"] / g["edge_rounds"]
     assert first["per_run"] == again["per_run"]  # the seed decides, not the workers
-    ideal = run_topology_study(StudyConfig(n_agents=8, runs=20, rounds=200, groups=("sparse",),
-                                           seed=3), progress=False)  # fmt: skip
+    ideal = run_topology_study(
+        StudyConfig(n_agents=8, runs=20, rounds=200, groups=("sparse",), seed=3), progress=False
+    )
     assert "dynamics" not in ideal and "edge_rounds" not in ideal["groups"]["sparse"]
     assert ideal["groups"]["sparse"]["edges_lost"] == 0
 
@@ -449,11 +483,20 @@ def test_the_activation_study_at_p_1_is_the_synchronous_study_and_slower_at_smal
     from baselines.activation import run_activation_study
     from baselines.study import StudyConfig, run_topology_study
 
-    result = run_activation_study(n_agents=8, runs=30, rounds=400, groups=("complete",), seed=4,
-                                  activations=(1.0, 0.2, "sequential"), progress=False)  # fmt: skip
+    result = run_activation_study(
+        n_agents=8,
+        runs=30,
+        rounds=400,
+        groups=("complete",),
+        seed=4,
+        activations=(1.0, 0.2, "sequential"),
+        progress=False,
+    )
     sync, slow, seq = (e["groups"]["complete"] for e in result["activations"])
-    plain = run_topology_study(StudyConfig(n_agents=8, runs=30, rounds=400, groups=("complete",),
-                                           seed=4, record_every=1), progress=False)  # fmt: skip
+    plain = run_topology_study(
+        StudyConfig(n_agents=8, runs=30, rounds=400, groups=("complete",), seed=4, record_every=1),
+        progress=False,
+    )
     assert sync["final_diameter"] == plain["groups"]["complete"]["final_diameter"]
     assert slow["rounds_to_95"]["median"] > 2 * sync["rounds_to_95"]["median"]
     assert seq["rounds_to_95"]["median"] > 2 * sync["rounds_to_95"]["median"]
@@ -470,8 +513,25 @@ def test_the_activation_command_writes_its_json_and_figure(tmp_path):
     from swarm_env.run.cli import main
 
     out = tmp_path / "act"
-    assert main(["activation", "--activation", "1,0.5", "--runs", "5", "--rounds", "50",
-                 "--groups", "complete", "--out", str(out), "--no-progress"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "activation",
+                "--activation",
+                "1,0.5",
+                "--runs",
+                "5",
+                "--rounds",
+                "50",
+                "--groups",
+                "complete",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     data = json.loads((out / "activation.json").read_text())
     assert [e["activation"] for e in data["activations"]] == [1.0, 0.5]
     assert (out / "activation.png").stat().st_size > 10_000
@@ -497,11 +557,23 @@ def test_evaluate_says_when_a_model_runs_in_another_model_than_it_trained_in(tmp
     pytest.importorskip("torch")
     from swarm_env.run.cli import main
 
-    args = ["evaluate", "--policy", "training/models/sparse-n10/model.zip", "--topology",
-            "sparse", "--runs", "3", "--rounds", "5", "--no-progress"]  # fmt: skip
+    args = [
+        "evaluate",
+        "--policy",
+        "training/models/sparse-n10/model.zip",
+        "--topology",
+        "sparse",
+        "--runs",
+        "3",
+        "--rounds",
+        "5",
+        "--no-progress",
+    ]
     assert main([*args, "--range-noise", "0.02", "--out", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
-    assert "was trained in the idealised model; this evaluation runs it in the model with " \
-        "range_noise=0.02" in out  # fmt: skip
+    assert (
+        "was trained in the idealised model; this evaluation runs it in the model with "
+        "range_noise=0.02" in out
+    )
     assert main([*args, "--out", str(tmp_path / "b")]) == 0
     assert "note:" not in capsys.readouterr().out

@@ -22,8 +22,15 @@ def engine(**options) -> Engine:
 @pytest.mark.parametrize("band", [ToleranceBand(), ToleranceBand(0.0, 0.0)])
 def test_the_observed_round_is_the_core_step_and_range_view_bit_for_bit(dim, band, rng):
     vis = 1.7
-    eng = engine(n_agents=9, dim=dim, visibility=vis, topology="complete", compass=True,
-                 band_margin=band.margin, band_lock=band.lock)  # fmt: skip
+    eng = engine(
+        n_agents=9,
+        dim=dim,
+        visibility=vis,
+        topology="complete",
+        compass=True,
+        band_margin=band.margin,
+        band_lock=band.lock,
+    )
     pos = random_tree_configuration(rng, 40, 9, dim, vis, reach=0.999)
     state = eng.new_state(40)
     eng.reset(state, None, dict(enumerate(pos)))
@@ -85,10 +92,12 @@ def test_edges_and_components_agree_with_the_graph(rng):
 
 @pytest.mark.parametrize(
     "options, what",
-    [({"n_agents": 100_000, "topology": "complete", "max_neighbors": 99_999}, "n_agents=100000"),
-     ({"n_agents": 100_000, "range_noise": 0.01}, "n_agents=100000"),  # all pairs off the shield
-     ({"n_agents": 10, "history": 10**7}, "history=10000000")],
-)  # fmt: skip
+    [
+        ({"n_agents": 100_000, "topology": "complete", "max_neighbors": 99_999}, "n_agents=100000"),
+        ({"n_agents": 100_000, "range_noise": 0.01}, "n_agents=100000"),  # all pairs off the shield
+        ({"n_agents": 10, "history": 10**7}, "history=10000000"),
+    ],
+)
 def test_a_state_too_large_for_memory_is_refused_before_allocating(options, what):
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
     with pytest.raises(ValueError, match=rf"{what}.*would need about .* GiB.*available"):
@@ -116,11 +125,13 @@ def test_options_are_strict_about_types():
 
 @pytest.mark.parametrize(
     "action_type, action, message",
-    [("vector", np.array([True, False]), "agent 'agent_1' must be a real array"),
-     ("vector", np.array([1 + 1j, 0]), "agent 'agent_1' must be a real array"),
-     ("discrete", True, "agent 'agent_1' must be an integer"),
-     ("discrete", np.bool_(True), "agent 'agent_1' must be an integer")],
-)  # fmt: skip
+    [
+        ("vector", np.array([True, False]), "agent 'agent_1' must be a real array"),
+        ("vector", np.array([1 + 1j, 0]), "agent 'agent_1' must be a real array"),
+        ("discrete", True, "agent 'agent_1' must be an integer"),
+        ("discrete", np.bool_(True), "agent 'agent_1' must be an integer"),
+    ],
+)
 def test_bool_and_complex_actions_are_refused(action_type, action, message):
     env = swarm_env.parallel_env(n_agents=4, topology="complete", action_type=action_type)
     env.reset(seed=0)
@@ -130,8 +141,9 @@ def test_bool_and_complex_actions_are_refused(action_type, action, message):
     with pytest.raises(ValueError, match=message):
         env.step(actions)
     with pytest.raises(ValueError, match="bool|complex"):
-        env.engine.action.decode(np.array([[True, False]] * 4) if action_type == "vector"
-                                 else np.array([True] * 4))  # fmt: skip
+        env.engine.action.decode(
+            np.array([[True, False]] * 4) if action_type == "vector" else np.array([True] * 4)
+        )
 
 
 def test_an_episode_is_truncated_where_the_coordinate_bound_ends():
@@ -246,5 +258,7 @@ def test_to_world_compiled_is_numpy_bit_for_bit(rng):
     assert np.array_equal(to_world(frames, body), np.einsum("...ij,...j->...i", frames, body))
     # Strided inputs (made contiguous) and broadcasting (numpy's own path) give it too.
     assert np.array_equal(to_world(frames[:, ::2], body[:, ::2]), expect[:, ::2])
-    assert np.array_equal(to_world(frames[:1], body), frames[:1, ..., :, 0] * body[..., 0, None]
-                          + frames[:1, ..., :, 1] * body[..., 1, None])  # fmt: skip
+    assert np.array_equal(
+        to_world(frames[:1], body),
+        frames[:1, ..., :, 0] * body[..., 0, None] + frames[:1, ..., :, 1] * body[..., 1, None],
+    )

@@ -114,9 +114,14 @@ def test_swarm_eval_callback_picks_the_best_model_by_the_per_swarm_mean(tmp_path
 
     eval_venv = SwarmVecEnv(3, **OPTIONS)
     callback = SwarmEvalCallback(
-        eval_venv, n_eval_episodes=3, eval_freq=1, seed=9, verbose=0,
-        best_model_save_path=str(tmp_path / "best"), log_path=str(tmp_path / "eval"),
-    )  # fmt: skip
+        eval_venv,
+        n_eval_episodes=3,
+        eval_freq=1,
+        seed=9,
+        verbose=0,
+        best_model_save_path=str(tmp_path / "best"),
+        log_path=str(tmp_path / "eval"),
+    )
     callback.init_callback(model)
     means = []
     try:

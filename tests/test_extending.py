@@ -31,10 +31,15 @@ def ext():
     from swarm_env.task.topologies import TOPOLOGIES
     from training.policy.model_file import ALGORITHMS
 
-    for registry, name in ((REWARDS, "mean_degree"), (REWARDS, "displacement"),
-                           (OBSERVATIONS, "nearest"),
-                           (ACTIONS, "throttle"), (TOPOLOGIES, "ring"), (POLICIES, "circling"),
-                           (ALGORITHMS, "counting_ppo")):  # fmt: skip
+    for registry, name in (
+        (REWARDS, "mean_degree"),
+        (REWARDS, "displacement"),
+        (OBSERVATIONS, "nearest"),
+        (ACTIONS, "throttle"),
+        (TOPOLOGIES, "ring"),
+        (POLICIES, "circling"),
+        (ALGORITHMS, "counting_ppo"),
+    ):
         registry.pop(name, None)
 
 
@@ -119,13 +124,21 @@ def test_components_given_as_instances_equal_their_names(ext):
     from swarm_env.task.topologies import TOPOLOGIES
 
     named = swarm_env.parallel_env(
-        n_agents=7, topology="medium", obs_mode="histogram", bins=5, action_type="discrete",
-        n_directions=6, reward="tree_stretch",
-    )  # fmt: skip
+        n_agents=7,
+        topology="medium",
+        obs_mode="histogram",
+        bins=5,
+        action_type="discrete",
+        n_directions=6,
+        reward="tree_stretch",
+    )
     given = swarm_env.parallel_env(
-        n_agents=7, topology=TOPOLOGIES["medium"], obs_mode=RangeHistogram(5),
-        action_type=DiscreteAction(2, 6), reward=TreeStretch(),
-    )  # fmt: skip
+        n_agents=7,
+        topology=TOPOLOGIES["medium"],
+        obs_mode=RangeHistogram(5),
+        action_type=DiscreteAction(2, 6),
+        reward=TreeStretch(),
+    )
     a, _ = named.reset(seed=4)
     b, _ = given.reset(seed=4)
     rng = np.random.default_rng(1)
@@ -170,8 +183,9 @@ def test_a_registered_policy_runs_in_the_studies(ext):
     first, second = policy.act(None, None), policy.act(None, None)
     np.testing.assert_allclose(np.linalg.norm(first, axis=-1), 1.0)
     assert not np.allclose(first, second)  # it turns
-    result = evaluate(policy, StudyConfig(n_agents=6, runs=20, rounds=100, groups=("sparse",)),
-                      progress=False)  # fmt: skip
+    result = evaluate(
+        policy, StudyConfig(n_agents=6, runs=20, rounds=100, groups=("sparse",)), progress=False
+    )
     assert result["policy"] == "circling" and result["groups"]["sparse"]["edges_lost"] == 0
 
 
@@ -181,8 +195,9 @@ def test_an_experiment_added_as_a_subcommand_writes_one_run(ext, tmp_path, capsy
 
     parser = cli._Parser(prog="swarm-env")
     ext.add_spread(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["spread", "--sizes", "6,8", "--runs", "4", "--rounds", "30",
-                              "--out", str(tmp_path)])  # fmt: skip
+    args = parser.parse_args(
+        ["spread", "--sizes", "6,8", "--runs", "4", "--rounds", "30", "--out", str(tmp_path)]
+    )
     args.argv = ["spread", "--sizes", "6,8"]
     assert args.func(args) == 0
     result = json.loads((tmp_path / "spread.json").read_text())
@@ -198,10 +213,19 @@ def test_a_registered_algorithm_trains_and_its_model_evaluates(ext, tmp_path, si
     from training.sb3.config_file import load_config
     from training.sb3.train import train
 
-    cfg, _ = load_config("training/configs/ppo.yaml", "tiny", [
-        "algo=counting_ppo", "total_timesteps=640", "num_swarms=2", "checkpoint_every=0",
-        "eval_runs=4", "env.n_agents=6", "hyperparams.batch_size=64",
-    ])  # fmt: skip
+    cfg, _ = load_config(
+        "training/configs/ppo.yaml",
+        "tiny",
+        [
+            "algo=counting_ppo",
+            "total_timesteps=640",
+            "num_swarms=2",
+            "checkpoint_every=0",
+            "eval_runs=4",
+            "env.n_agents=6",
+            "hyperparams.batch_size=64",
+        ],
+    )
     ext.CountingPPO.updates = 0
     train(cfg, tmp_path, setting="tiny", progress=False)
     assert ext.CountingPPO.updates >= 1
@@ -213,8 +237,16 @@ def test_the_built_in_groups_keep_their_seed_offsets():
     from baselines.study import group_seed_offset
 
     # What every committed result (swarm-env reproduce, the leaderboard) was drawn with.
-    table = {"complete": 0, "dense": 1_000, "medium": 2_000, "sparse": 3_000, "path": 4_000,
-             "geometric": 5_000, "lattice": 6_000, "blob": 7_000}  # fmt: skip
+    table = {
+        "complete": 0,
+        "dense": 1_000,
+        "medium": 2_000,
+        "sparse": 3_000,
+        "path": 4_000,
+        "geometric": 5_000,
+        "lattice": 6_000,
+        "blob": 7_000,
+    }
     assert {g: group_seed_offset(g) for g in table} == table
 
 
@@ -239,8 +271,9 @@ def test_a_registered_topology_is_a_group_of_the_studies_evaluate_and_the_leader
     board = run_leaderboard(
         leaderboard_entries(["tumble"]),
         LeaderboardConfig(sizes=(6,), groups=("ring", "sparse"), runs=2, rounds=10),
-        workers=1, progress=False,
-    )  # fmt: skip
+        workers=1,
+        progress=False,
+    )
     assert board["seeds"]["group_offsets"]["ring"] == offset
     assert {c["group"] for c in board["cells"]} == {"ring", "sparse"}
     env = swarm_env.parallel_env(n_agents=6, topology="ring", max_cycles=5)

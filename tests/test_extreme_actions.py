@@ -35,8 +35,23 @@ from swarm_env.task.actions import (
 BIG = np.finfo(np.float64).max  # 1.7976931348623157e308
 TINY = 5e-324  # the smallest subnormal
 
-SPECIAL = [BIG, -BIG, 1.7e308, -1.7e308, 1e308, 1.3e154, -1.4e154, 1e200, TINY, -TINY,
-           2.2e-308, 1.0, -1.0, 0.0, -0.0]  # fmt: skip
+SPECIAL = [
+    BIG,
+    -BIG,
+    1.7e308,
+    -1.7e308,
+    1e308,
+    1.3e154,
+    -1.4e154,
+    1e200,
+    TINY,
+    -TINY,
+    2.2e-308,
+    1.0,
+    -1.0,
+    0.0,
+    -0.0,
+]
 """Values at the edges of float64: the largest, squares that just overflow, subnormals."""
 
 extreme = st.one_of(
@@ -179,10 +194,16 @@ def test_the_history_records_a_huge_request_projected():
 
 
 def _outs(batch, n, dim):
-    return (np.empty((batch, n, dim)), np.empty((batch, n)), np.empty((batch, n)),
-            np.zeros((batch, n)), np.empty(batch, dtype=np.int64),
-            np.empty(batch, dtype=np.int64), np.empty(batch, dtype=np.int64),
-            np.empty(batch, dtype=bool))  # fmt: skip
+    return (
+        np.empty((batch, n, dim)),
+        np.empty((batch, n)),
+        np.empty((batch, n)),
+        np.zeros((batch, n)),
+        np.empty(batch, dtype=np.int64),
+        np.empty(batch, dtype=np.int64),
+        np.empty(batch, dtype=np.int64),
+        np.empty(batch, dtype=bool),
+    )
 
 
 @pytest.mark.parametrize("n", [12, 200])  # the all-pairs kernel, then the grid
@@ -195,8 +216,16 @@ def test_the_shielded_kernels_keep_an_agent_with_a_request_that_is_not_finite(n,
     req[0, 2, 0] = -np.inf
     req[0, 3] = [BIG] * dim  # finite: projected
     vis_sq = core.range_sq_threshold(1.0)
-    args = (pos, req, np.ones(1, dtype=bool), kernels.shield.EVERYONE, 1.0, vis_sq,
-            DEFAULT_BAND.margin, DEFAULT_BAND.boundary_range(1.0))  # fmt: skip
+    args = (
+        pos,
+        req,
+        np.ones(1, dtype=bool),
+        kernels.shield.EVERYONE,
+        1.0,
+        vis_sq,
+        DEFAULT_BAND.margin,
+        DEFAULT_BAND.boundary_range(1.0),
+    )
     for kernel in (kernels.shield.shielded_step, grid.shielded_step):
         outs = _outs(1, n, dim)
         if kernel is grid.shielded_step:
@@ -224,8 +253,9 @@ def test_the_unshielded_kernel_keeps_an_agent_with_a_request_that_is_not_finite(
     lost, gained = np.empty(1, dtype=np.int64), np.empty(1, dtype=np.int64)
     by_agent = np.empty((1, 8), dtype=np.int64)
     radius = np.full((1, 8), 0.3)
-    kernels.shield.free_step(pos, req, radius, core.range_sq_threshold(1.0), new, lost, gained,
-                       by_agent)  # fmt: skip
+    kernels.shield.free_step(
+        pos, req, radius, core.range_sq_threshold(1.0), new, lost, gained, by_agent
+    )
     assert np.isfinite(new).all()
     assert np.array_equal(new[0, :2], pos[0, :2])
     assert np.linalg.norm(new[0, 2] - pos[0, 2]) == pytest.approx(0.3, rel=1e-12)
@@ -245,8 +275,9 @@ def test_the_rotation_kernel_rotates_an_overflowing_row_at_a_quarter(rng):
     body = np.array([[BIG, BIG], [BIG, -BIG], [0.25, 0.5]])
     out = np.empty((3, 2))
     kernels.geometry.rotate_2d(frames, body, out)
-    quarter = frames[:, :, 0] * (body[:, 0, None] * 0.25) + frames[:, :, 1] * (body[:, 1, None]
-                                                                             * 0.25)  # fmt: skip
+    quarter = frames[:, :, 0] * (body[:, 0, None] * 0.25) + frames[:, :, 1] * (
+        body[:, 1, None] * 0.25
+    )
     with np.errstate(over="ignore"):
         plain = frames[:, :, 0] * body[:, 0, None] + frames[:, :, 1] * body[:, 1, None]
     assert np.isfinite(out).all()
@@ -369,9 +400,20 @@ def test_discrete_actions_in_every_frame():
 
 # -- every adapter ---------------------------------------------------------------------------
 
-ROWS_2D = np.array([[1.7e308, 1.7e308], [-BIG, BIG], [BIG, TINY], [TINY, -TINY], [0.0, -0.0],
-                    [1.3e154, 1.3e154], [-1e200, 3.0], [0.6, 0.8], [BIG, -BIG],
-                    [2.0, 0.0]])  # fmt: skip
+ROWS_2D = np.array(
+    [
+        [1.7e308, 1.7e308],
+        [-BIG, BIG],
+        [BIG, TINY],
+        [TINY, -TINY],
+        [0.0, -0.0],
+        [1.3e154, 1.3e154],
+        [-1e200, 3.0],
+        [0.6, 0.8],
+        [BIG, -BIG],
+        [2.0, 0.0],
+    ]
+)
 
 
 def test_parallel_env_projects_huge_actions():
@@ -409,8 +451,9 @@ def test_vector_envs_project_huge_actions():
     obs, rewards, dones, infos = venv.step(ROWS_2D)
     assert np.isfinite(obs).all() and np.isfinite(venv.batch.positions).all()
     assert (venv.batch.edges_lost == 0).all()
-    mixed = MixedSizeVecEnv([4, 6], num_swarms=1, topology="complete", obs_mode="sorted",
-                            max_neighbors=5)  # fmt: skip
+    mixed = MixedSizeVecEnv(
+        [4, 6], num_swarms=1, topology="complete", obs_mode="sorted", max_neighbors=5
+    )
     mixed.reset()
     obs, *_ = mixed.step(ROWS_2D)
     assert np.isfinite(obs).all()
@@ -435,8 +478,9 @@ def snapshot(state) -> dict:
 def assert_unchanged(state, snap) -> None:
     now = snapshot(state)
     for key in ("positions", "cycle", "edges", "diameter", "observations"):
-        assert np.array_equal(bits(now[key].astype(np.float64)),
-                              bits(snap[key].astype(np.float64))), key  # fmt: skip
+        assert np.array_equal(
+            bits(now[key].astype(np.float64)), bits(snap[key].astype(np.float64))
+        ), key
     assert now["rngs"] == snap["rngs"]
 
 
@@ -501,15 +545,18 @@ def test_the_vector_env_names_the_shape_it_expects():
     snap = snapshot(venv.batch.swarms)
     with pytest.raises(ValueError) as err:
         venv.step(np.zeros((7, 2)))
-    assert str(err.value) == ("actions must have shape (8, 2), one row per agent of 2 swarm(s) "
-                              "of 4 agents; got shape (7, 2)")  # fmt: skip
+    assert str(err.value) == (
+        "actions must have shape (8, 2), one row per agent of 2 swarm(s) "
+        "of 4 agents; got shape (7, 2)"
+    )
     assert_unchanged(venv.batch.swarms, snap)
     discrete = SwarmVecEnv(1, n_agents=4, topology="complete", action_type="discrete")
     discrete.reset()
     with pytest.raises(ValueError, match=r"actions must have shape \(4,\), one row per agent"):
         discrete.step(np.zeros(3, dtype=np.int64))
-    mixed = MixedSizeVecEnv([3, 4], num_swarms=1, topology="complete", obs_mode="sorted",
-                            max_neighbors=3)  # fmt: skip
+    mixed = MixedSizeVecEnv(
+        [3, 4], num_swarms=1, topology="complete", obs_mode="sorted", max_neighbors=3
+    )
     mixed.reset()
     snaps = [snapshot(p.batch.swarms) for p in mixed.parts]
     with pytest.raises(ValueError, match=r"actions must have shape \(7, 2\)"):
@@ -543,8 +590,11 @@ def test_a_registered_action_type_that_decodes_to_nan_is_refused():
         batch = SwarmBatch(1, n_agents=8, topology="sparse", action_type="broken-for-test")
         batch.reset_swarms()
         snap = snapshot(batch.swarms)
-        with pytest.raises(ValueError, match=r"'broken-for-test' decoded the action of slot 2 "
-                                             r"\(swarm 0, agent_2\) to \[nan nan\]"):  # fmt: skip
+        with pytest.raises(
+            ValueError,
+            match=r"'broken-for-test' decoded the action of slot 2 "
+            r"\(swarm 0, agent_2\) to \[nan nan\]",
+        ):
             batch.step(np.zeros((8, 2)))
         assert_unchanged(batch.swarms, snap)
         Broken.poison = False

@@ -70,8 +70,14 @@ def test_a_matplotlibrc_in_the_working_folder_changes_no_figure(tmp_path):
     )
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("MATPLOTLIBRC", None)
-    done = subprocess.run([sys.executable, "-W", "ignore", "-c", code], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-W", "ignore", "-c", code],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["255", "255", "255"]  # white, matplotlib's default
     assert not (tmp_path / "marker").exists()

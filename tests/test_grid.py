@@ -18,8 +18,16 @@ from swarm_env.sim import core, grid, kernels
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 
 ZERO_BAND = ToleranceBand(margin=0.0, lock=0.0)
-FIELDS = ("positions", "radius", "farthest", "farthest_next", "edges_lost", "edges_gained",
-          "reverted", "absorbing")  # fmt: skip
+FIELDS = (
+    "positions",
+    "radius",
+    "farthest",
+    "farthest_next",
+    "edges_lost",
+    "edges_gained",
+    "reverted",
+    "absorbing",
+)
 
 
 def bits(a: np.ndarray) -> np.ndarray:
@@ -34,17 +42,29 @@ def both_steps(pos, req, visibility=1.0, band=DEFAULT_BAND, active=None, moving=
     batch, n = pos.shape[:2]
     active = np.ones(batch, dtype=bool) if active is None else active
     moving = kernels.shield.EVERYONE if moving is None else moving
-    args = (pos, req, active, moving, visibility, core.range_sq_threshold(visibility),
-            band.margin, band.boundary_range(visibility))  # fmt: skip
+    args = (
+        pos,
+        req,
+        active,
+        moving,
+        visibility,
+        core.range_sq_threshold(visibility),
+        band.margin,
+        band.boundary_range(visibility),
+    )
     outs = []
     for _ in range(2):
-        outs.append({
-            "positions": np.empty_like(pos),
-            **{k: np.empty((batch, n)) for k in ("radius", "farthest", "farthest_next")},
-            **{k: np.empty(batch, dtype=np.int64) for k in ("edges_lost", "edges_gained",
-                                                             "reverted")},
-            "absorbing": np.empty(batch, dtype=bool),
-        })  # fmt: skip
+        outs.append(
+            {
+                "positions": np.empty_like(pos),
+                **{k: np.empty((batch, n)) for k in ("radius", "farthest", "farthest_next")},
+                **{
+                    k: np.empty(batch, dtype=np.int64)
+                    for k in ("edges_lost", "edges_gained", "reverted")
+                },
+                "absorbing": np.empty(batch, dtype=bool),
+            }
+        )
         # farthest of an inactive swarm is read from farthest_next: the same input for both
         outs[-1]["farthest_next"][:] = 0.25
     kernels.shield.shielded_step(*args, *(outs[0][k] for k in FIELDS))
@@ -333,8 +353,13 @@ print(json.dumps({"maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxr
 def test_memory_stays_linear_at_a_hundred_thousand_agents(dim):
     """A fresh process steps N = 10^5 agents and takes their sparse view with a peak RSS under
     1 GiB (an n x n float64 array alone would be 80 GB)."""
-    run = subprocess.run([sys.executable, "-c", MEMORY_SCRIPT, "100000", str(dim)],
-                         capture_output=True, text=True, timeout=600, check=True)  # fmt: skip
+    run = subprocess.run(
+        [sys.executable, "-c", MEMORY_SCRIPT, "100000", str(dim)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=True,
+    )
     got = json.loads(run.stdout.strip().splitlines()[-1])
     assert got["pairs"] > 5 * 100_000
     assert got["maxrss_kib"] < 1024 * 1024
@@ -353,8 +378,9 @@ def test_bench_large_rows(tmp_path, monkeypatch, capsys):
     rows = json.loads(target.read_text())
     envs = [r for r in rows if r["component"] in ("parallel_env", "vec_env")]
     assert [(r["component"], r["n_agents"], r["batch"]) for r in envs] == [
-        ("parallel_env", 150, 1), ("vec_env", 150, 2),
-    ]  # fmt: skip
+        ("parallel_env", 150, 1),
+        ("vec_env", 150, 2),
+    ]
     assert all(r["agent_steps_per_s"] == pytest.approx(r["env_steps_per_s"] * 150) for r in envs)
     assert all(r["agent_steps_per_s"] > 0 for r in envs)
     rows = [r for r in rows if r not in envs]

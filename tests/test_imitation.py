@@ -14,8 +14,13 @@ from training.sb3.config import TrainConfig, validate
 from training.sb3.imitation import IMITATION_FIELDS, _Labeller
 from training.sb3.rules import ConfigError
 
-OPTIONS = {"n_agents": 10, "topology": "sparse", "obs_mode": "sorted", "history": 4,
-           "max_cycles": 200}  # fmt: skip
+OPTIONS = {
+    "n_agents": 10,
+    "topology": "sparse",
+    "obs_mode": "sorted",
+    "history": 4,
+    "max_cycles": 200,
+}
 
 
 def test_the_window_teacher_takes_the_steps_probe_takes_on_a_live_swarm():
@@ -55,8 +60,11 @@ def _window(requests, positions_of_neighbour):
         radii.append((1.0 - r) / 2.0)
         pos = pos + np.asarray(request) * radii[-1]
     ranges.append(np.linalg.norm(positions_of_neighbour - pos))
-    return (np.array(ranges[::-1])[None, :, None], np.array(requests[::-1], float)[None],
-            np.array(radii[::-1])[None])  # fmt: skip
+    return (
+        np.array(ranges[::-1])[None, :, None],
+        np.array(requests[::-1], float)[None],
+        np.array(radii[::-1])[None],
+    )
 
 
 def test_a_student_whose_probes_are_a_little_off_is_still_told_where_to_go():
@@ -89,41 +97,66 @@ def test_a_window_shorter_than_a_cycle_is_refused():
 
 def _config(**changes):
     fields = {
-        "algo": "ppo", "num_swarms": 4, "sizes": [6, 9], "total_timesteps": 0, "seed": 0,
-        "eval_group": "sparse", "eval_runs": 4, "checkpoint_every": 0,
-        "env": {"n_agents": 6, "topology": "mixed", "obs_mode": "sorted", "max_neighbors": 8,
-                "history": 4, "max_cycles": 30},
-        "hyperparams": {"n_steps": 8, "batch_size": 240, "n_epochs": 1,
-                        "policy_kwargs": {"net_arch": [16],
-                                          "features_extractor_class": "NeighbourSet",
-                                          "features_extractor_kwargs": {
-                                              "hidden": 8, "requests": "scale-free"}}},
+        "algo": "ppo",
+        "num_swarms": 4,
+        "sizes": [6, 9],
+        "total_timesteps": 0,
+        "seed": 0,
+        "eval_group": "sparse",
+        "eval_runs": 4,
+        "checkpoint_every": 0,
+        "env": {
+            "n_agents": 6,
+            "topology": "mixed",
+            "obs_mode": "sorted",
+            "max_neighbors": 8,
+            "history": 4,
+            "max_cycles": 30,
+        },
+        "hyperparams": {
+            "n_steps": 8,
+            "batch_size": 240,
+            "n_epochs": 1,
+            "policy_kwargs": {
+                "net_arch": [16],
+                "features_extractor_class": "NeighbourSet",
+                "features_extractor_kwargs": {"hidden": 8, "requests": "scale-free"},
+            },
+        },
         "imitate": {"iterations": 2, "rounds": 12, "epochs": 2, "batch_size": 256},
-    }  # fmt: skip
+    }
     fields.update(changes)
     return validate(TrainConfig(**fields))
 
 
 def test_imitate_fills_in_its_defaults():
     assert _config(imitate={"rounds": 7}).imitate == {
-        "teacher": "probe", "iterations": 4, "rounds": 7, "epochs": 4, "learning_rate": 1e-3,
+        "teacher": "probe",
+        "iterations": 4,
+        "rounds": 7,
+        "epochs": 4,
+        "learning_rate": 1e-3,
         "batch_size": 4096,
-    }  # fmt: skip
+    }
 
 
 @pytest.mark.parametrize(
     ("changes", "message"),
-    [({"imitate": {"teacher": "tumble"}}, "imitate.teacher must be one of probe"),
-     ({"imitate": {"epochs": 0}}, r"imitate.epochs must be an integer in \[1, 1,000\]"),
-     ({"imitate": {"teachers": "probe"}}, "imitate.teachers: unknown key"),
-     ({"imitate": {"learning_rate": -1}}, "imitate.learning_rate must be a finite number"),
-     ({"imitate": {"rounds": True}}, "imitate.rounds must be an integer"),
-     ({"sizes": [], "env": {"n_agents": 6, "history": 3}}, "env.history >= 4"),
-     ({"full_radius": True}, "full_radius false"),
-     ({"imitate": {}}, r"total_timesteps must be >= 1 \(0 only with imitate\)"),
-     ({"imitate": {"iterations": 100, "rounds": 100_000}},
-      "imitate: imitate with iterations 100 and rounds 100000 would need about")],
-)  # fmt: skip
+    [
+        ({"imitate": {"teacher": "tumble"}}, "imitate.teacher must be one of probe"),
+        ({"imitate": {"epochs": 0}}, r"imitate.epochs must be an integer in \[1, 1,000\]"),
+        ({"imitate": {"teachers": "probe"}}, "imitate.teachers: unknown key"),
+        ({"imitate": {"learning_rate": -1}}, "imitate.learning_rate must be a finite number"),
+        ({"imitate": {"rounds": True}}, "imitate.rounds must be an integer"),
+        ({"sizes": [], "env": {"n_agents": 6, "history": 3}}, "env.history >= 4"),
+        ({"full_radius": True}, "full_radius false"),
+        ({"imitate": {}}, r"total_timesteps must be >= 1 \(0 only with imitate\)"),
+        (
+            {"imitate": {"iterations": 100, "rounds": 100_000}},
+            "imitate: imitate with iterations 100 and rounds 100000 would need about",
+        ),
+    ],
+)
 def test_a_bad_imitate_is_refused_by_name(changes, message):
     with pytest.raises(ConfigError, match=message):
         _config(**changes)
@@ -152,24 +185,40 @@ def test_a_dagger_run_writes_its_rows_and_repeats_under_its_seed(tmp_path):
     assert samples == [12 * slots, 2 * 12 * slots]  # the teacher's rollout, then the student's
     summary = json.loads((tmp_path / "a" / "train.json").read_text())
     assert summary["imitation"]["teacher"] == "probe" and summary["timesteps"] == 0
-    assert "sparse" in json.loads((tmp_path / "a" / "evaluation.json").read_text())["comparison"][
-        "groups"
-    ]  # fmt: skip
+    assert (
+        "sparse"
+        in json.loads((tmp_path / "a" / "evaluation.json").read_text())["comparison"]["groups"]
+    )
     first, second = (load_model(tmp_path / run / "model.zip").policy.state_dict() for run in "ab")
     assert all(torch.equal(first[k], second[k]) for k in first)
     assert ModelPolicy.load(tmp_path / "a" / "model.zip").actor["features"]["requests"] == (
         "scale-free"
-    )  # fmt: skip
+    )
 
 
 def test_cli_train_with_imitate_says_what_it_did(tmp_path, capsys):
     # A smoke test of the command's report (the numbers are checked above and below).
     from swarm_env.run.cli import main
 
-    sets = ["imitate.iterations=1", "imitate.rounds=3", "imitate.epochs=1", "num_swarms=1",
-            "sizes=[6]", "eval_runs=2", "eval_rounds=5"]  # fmt: skip
-    args = ["train", "--config", "ppo", "--setting", "any-n", "--out", str(tmp_path / "run"),
-            "--no-progress"]  # fmt: skip
+    sets = [
+        "imitate.iterations=1",
+        "imitate.rounds=3",
+        "imitate.epochs=1",
+        "num_swarms=1",
+        "sizes=[6]",
+        "eval_runs=2",
+        "eval_rounds=5",
+    ]
+    args = [
+        "train",
+        "--config",
+        "ppo",
+        "--setting",
+        "any-n",
+        "--out",
+        str(tmp_path / "run"),
+        "--no-progress",
+    ]
     assert main(args + [x for s in sets for x in ("--set", s)]) == 0
     out = capsys.readouterr().out
     assert "imitated probe (DAgger, 1 iteration): 18 labels" in out
@@ -201,8 +250,9 @@ def test_the_shipped_any_n_makes_its_teachers_requests_on_fresh_swarms():
             target, weight = labeller(obs.astype(np.float64))
             acted = policy._act(obs.astype(np.float64), None)
             labelled = weight > 0
-            errors.append(np.linalg.norm(acted - target, axis=1)[labelled]
-                          * np.sqrt(weight[labelled]))  # fmt: skip
+            errors.append(
+                np.linalg.norm(acted - target, axis=1)[labelled] * np.sqrt(weight[labelled])
+            )
             obs, *_ = venv.step(acted.astype(np.float32))
         errors = np.concatenate(errors)
         assert np.mean(errors <= 0.1) >= 0.5, (n, np.mean(errors <= 0.1))
@@ -221,8 +271,12 @@ def test_the_shipped_any_n_closes_most_of_probes_gap_at_n10_sparse():
     from training.policy.model_policy import ModelPolicy
 
     config = StudyConfig(n_agents=10, runs=400, rounds=1000, groups=("sparse",), seed=20260101)
-    policies = {"random": RandomDirection(), "centroid": Centroid(), "probe": Probe(),
-                "any-n": ModelPolicy.load(SHIPPED)}  # fmt: skip
+    policies = {
+        "random": RandomDirection(),
+        "centroid": Centroid(),
+        "probe": Probe(),
+        "any-n": ModelPolicy.load(SHIPPED),
+    }
     studies = {k: run_topology_study(config, progress=False, policy=p) for k, p in policies.items()}
     table = compare_policies(studies, ("sparse",))
     assert table["policies"]["sparse"]["any-n"]["difference_ci95"][0] > 0

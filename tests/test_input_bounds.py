@@ -171,8 +171,13 @@ def test_yaml_numbers_read_as_a_person_means_them(tmp_path):
         3e-4,
     )
     assert read_yaml_text(tmp_path, "a: 10\nb: 1_000\nc: 4.8e2\nd: 1E6\ne: -.5\nf: x1e3") == {
-        "a": 10, "b": 1000, "c": 480.0, "d": 1e6, "e": -0.5, "f": "x1e3",
-    }  # fmt: skip
+        "a": 10,
+        "b": 1000,
+        "c": 480.0,
+        "d": 1e6,
+        "e": -0.5,
+        "f": "x1e3",
+    }
 
 
 def read_yaml_text(folder, text: str):
@@ -313,8 +318,10 @@ def test_a_huge_integer_in_a_config_or_set_is_one_line(text, tmp_path, capsys):
         load_config(config)
     with pytest.raises(ConfigError, match="--set seed: line 1: an integer of"):
         load_config(f"{CONFIGS}/ppo.yaml", "tiny", [f"seed={text}"])
-    for argv in (["--config", str(config)], ["--config", "ppo", "--setting", "tiny",
-                                             "--set", f"env.n_agents={text}"]):  # fmt: skip
+    for argv in (
+        ["--config", str(config)],
+        ["--config", "ppo", "--setting", "tiny", "--set", f"env.n_agents={text}"],
+    ):
         assert main(["train", *argv, "--out", str(tmp_path / "o")]) == 2
         err = _error(capsys)
         assert "an integer of" in err and len(err) < 300, err
@@ -323,8 +330,11 @@ def test_a_huge_integer_in_a_config_or_set_is_one_line(text, tmp_path, capsys):
 
 @pytest.mark.parametrize("text", [HUGE, str(10**400), "-" + HUGE])
 def test_a_huge_integer_flag_is_one_short_line(text, tmp_path, capsys):
-    for argv in (["topology", "--runs", text], ["topology", "--n-agents", text],
-                 ["evaluate", "--policy", "random", "--seed", text]):  # fmt: skip
+    for argv in (
+        ["topology", "--runs", text],
+        ["topology", "--n-agents", text],
+        ["evaluate", "--policy", "random", "--seed", text],
+    ):
         with pytest.raises(SystemExit) as exit:
             main([*argv, "--out", str(tmp_path / "o")])
         assert exit.value.code == 2
@@ -336,24 +346,38 @@ def test_a_huge_integer_flag_is_one_short_line(text, tmp_path, capsys):
 @pytest.mark.parametrize(
     ("options", "flags", "message"),
     [
-        ({"range_noise": 1e308}, ["--range-noise", "1e308"], "range_noise must be at most 1 "
-         "(units of V), got 1e+308: noise larger than the visibility radius V makes every "
-         "measured range meaningless"),
+        (
+            {"range_noise": 1e308},
+            ["--range-noise", "1e308"],
+            "range_noise must be at most 1 "
+            "(units of V), got 1e+308: noise larger than the visibility radius V makes every "
+            "measured range meaningless",
+        ),
         ({"range_noise": 1.5}, ["--range-noise", "1.5"], "range_noise must be at most 1"),
-        ({"range_noise": 10**400}, None, "range_noise must be a finite number >= 0, got an "
-         "integer of"),
-        ({"range_noise": 0.1, "noise_margin": 1e308}, ["--range-noise", "0.1", "--noise-margin",
-         "1e308"], "noise_margin must be at most 10, got 1e+308: kappa counts standard "
-         "deviations"),
-        ({"range_noise": 0.2, "noise_margin": 5.0}, ["--range-noise", "0.2", "--noise-margin",
-         "5"], "noise_margin * range_noise must be below 1"),
-        ({"shield": False, "loss_penalty": 1e308}, None, "loss_penalty must be at most 1000, got "
-         "1e+308: the diameter reward changes by about 1"),
+        (
+            {"range_noise": 10**400},
+            None,
+            "range_noise must be a finite number >= 0, got an integer of",
+        ),
+        (
+            {"range_noise": 0.1, "noise_margin": 1e308},
+            ["--range-noise", "0.1", "--noise-margin", "1e308"],
+            "noise_margin must be at most 10, got 1e+308: kappa counts standard deviations",
+        ),
+        (
+            {"range_noise": 0.2, "noise_margin": 5.0},
+            ["--range-noise", "0.2", "--noise-margin", "5"],
+            "noise_margin * range_noise must be below 1",
+        ),
+        (
+            {"shield": False, "loss_penalty": 1e308},
+            None,
+            "loss_penalty must be at most 1000, got 1e+308: the diameter reward changes by about 1",
+        ),
         ({"n_agents": 10**5000}, None, "n_agents"),
     ],
-)  # fmt: skip
-def test_physical_options_have_upper_bounds_that_say_why(options, flags, message, tmp_path,
-                                                         capsys):  # fmt: skip
+)
+def test_physical_options_have_upper_bounds_that_say_why(options, flags, message, tmp_path, capsys):
     import re
 
     from swarm_env.sim.dynamics import Dynamics

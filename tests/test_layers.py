@@ -261,12 +261,17 @@ def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():
 
     found = {ep.name: ep.value.split(":")[0] for ep in entry_points(group="swarm_env.commands")}
     assert found == {
-        "topology": "baselines.commands", "two-agent": "baselines.commands",
-        "bellman": "baselines.commands", "evaluate": "baselines.commands",
-        "leaderboard": "baselines.commands", "reproduce": "baselines.commands",
-        "activation": "baselines.commands", "render": "baselines.commands",
-        "train": "training.commands", "bench": "swarm_env.run.cli",
-    }  # fmt: skip
+        "topology": "baselines.commands",
+        "two-agent": "baselines.commands",
+        "bellman": "baselines.commands",
+        "evaluate": "baselines.commands",
+        "leaderboard": "baselines.commands",
+        "reproduce": "baselines.commands",
+        "activation": "baselines.commands",
+        "render": "baselines.commands",
+        "train": "training.commands",
+        "bench": "swarm_env.run.cli",
+    }
 
 
 def test_the_bench_suites_come_from_the_training_layer():

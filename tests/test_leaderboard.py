@@ -64,8 +64,9 @@ def test_the_cells_are_evaluates_numbers_on_the_same_starts(board):
     paired differences to random and the gap closed, equal to the last bit."""
     assert board["options"]["policies"] == ["random", "centroid", "tumble", "sparse-n10"]
     model = load_policy(str(MODEL))
-    config = StudyConfig(n_agents=10, runs=RUNS, rounds=ROUNDS, groups=GROUPS,
-                         seed=LEADERBOARD_SEED)  # fmt: skip
+    config = StudyConfig(
+        n_agents=10, runs=RUNS, rounds=ROUNDS, groups=GROUPS, seed=LEADERBOARD_SEED
+    )
     result = evaluate(model, config, workers=1, progress=False)
     comparison = result["comparison"]
     for g in GROUPS:
@@ -91,8 +92,12 @@ def test_the_cells_are_evaluates_numbers_on_the_same_starts(board):
         assert cell(board, 10, g, "centroid")["gap_closed"] == 1.0
         assert cell(board, 10, g, "random")["gap_closed"] == 0.0
     # A different seed gives other starts, so other numbers (the test above can fail).
-    other = evaluate(model, StudyConfig(n_agents=10, runs=RUNS, rounds=ROUNDS, groups=GROUPS,
-                                        seed=PAPER_SEED), workers=1, progress=False)  # fmt: skip
+    other = evaluate(
+        model,
+        StudyConfig(n_agents=10, runs=RUNS, rounds=ROUNDS, groups=GROUPS, seed=PAPER_SEED),
+        workers=1,
+        progress=False,
+    )
     assert (
         other["comparison"]["groups"]["sparse"]["policy_median"]
         != cell(board, 10, "sparse", "sparse-n10")["median"]
@@ -122,16 +127,36 @@ def test_a_model_that_cannot_run_a_size_gets_na_there(board):
 def test_the_command_writes_every_file_with_na_cells(models, tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
     out = tmp_path / "board"
-    rc = main([
-        "leaderboard", "--n-agents", "10,12", "--groups", "sparse,path", "--runs", "6",
-        "--rounds", "30", "--policies", "tumble,sparse-n10", "--models", str(models),
-        "--workers", "1", "--no-progress", "--out", str(out),
-    ])  # fmt: skip
+    rc = main(
+        [
+            "leaderboard",
+            "--n-agents",
+            "10,12",
+            "--groups",
+            "sparse,path",
+            "--runs",
+            "6",
+            "--rounds",
+            "30",
+            "--policies",
+            "tumble,sparse-n10",
+            "--models",
+            str(models),
+            "--workers",
+            "1",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     manifest = read_run(out)
     assert set(manifest["files"]) == {
-        "leaderboard.json", "leaderboard.csv", "LEADERBOARD.md", "leaderboard.png",
-    }  # fmt: skip
+        "leaderboard.json",
+        "leaderboard.csv",
+        "LEADERBOARD.md",
+        "leaderboard.png",
+    }
     data = json.loads((out / "leaderboard.json").read_text())
     assert data["options"]["seed"] == LEADERBOARD_SEED
     assert data["options"]["runs_per_size"] == {"10": 6, "12": 6}
@@ -202,8 +227,14 @@ def test_models_are_found_by_their_files(models, tmp_path):
     names = [e.name for e in leaderboard_entries(None, MODELS_DIR)]
     shipped = [p.name for p in discover_models(MODELS_DIR)]
     assert names[: len(names) - len(shipped)] == [
-        "random", "alpha=0.5", "ballistic", "tumble", "probe", "centroid", "stay",
-    ]  # fmt: skip
+        "random",
+        "alpha=0.5",
+        "ballistic",
+        "tumble",
+        "probe",
+        "centroid",
+        "stay",
+    ]
     assert names[len(names) - len(shipped) :] == shipped and "sparse-n10" in shipped
 
 
@@ -239,12 +270,23 @@ def test_without_the_train_extra_the_shipped_models_still_run(tmp_path):
         "from swarm_env.run.cli import main\n"
         "sys.exit(main(sys.argv[1:]))\n"
     )
-    base = ["leaderboard", "--n-agents", "10", "--groups", "path", "--runs", "2", "--rounds", "3",
-            "--no-progress"]  # fmt: skip
+    base = [
+        "leaderboard",
+        "--n-agents",
+        "10",
+        "--groups",
+        "path",
+        "--runs",
+        "2",
+        "--rounds",
+        "3",
+        "--no-progress",
+    ]
     proc = subprocess.run(
         [sys.executable, "-c", code, *base, "--out", str(tmp_path / "a")],
-        capture_output=True, text=True,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "3 models shipped with the installed package" in proc.stderr
     result = json.loads((tmp_path / "a" / "leaderboard.json").read_text())

@@ -10,8 +10,14 @@ from swarm_env.sim.band import ToleranceBand
 from swarm_env.task.large_starts import Geometric, Lattice
 from swarm_env.task.topologies import get_topology
 
-METRICS = ("normalized_diameter", "edge_count", "edge_density", "n_components",
-           "hop_diameter", "boundary_edges")  # fmt: skip
+METRICS = (
+    "normalized_diameter",
+    "edge_count",
+    "edge_density",
+    "n_components",
+    "hop_diameter",
+    "boundary_edges",
+)
 
 
 def dense_and_grid(monkeypatch, name, pos, vis, *args):
@@ -42,8 +48,10 @@ def test_every_metric_is_the_same_on_both_paths(monkeypatch, name, dim, rng):
     for pos, vis in configurations(rng, dim):
         dense, grid = dense_and_grid(monkeypatch, name, pos, vis)
         assert np.array_equal(np.asarray(dense).view(np.uint8), np.asarray(grid).view(np.uint8)), (
-            name, dense, grid,
-        )  # fmt: skip
+            name,
+            dense,
+            grid,
+        )
 
 
 @pytest.mark.parametrize("dim", [2, 3])

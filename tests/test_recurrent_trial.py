@@ -14,8 +14,12 @@ pytest.importorskip("sb3_contrib")
 @pytest.mark.slow
 def test_the_recurrent_trial_runs_and_compares_on_the_same_starts(tmp_path):
     args = ["--steps", "1280", "--swarms", "4", "--runs", "3", "--out", str(tmp_path)]
-    done = subprocess.run([sys.executable, "examples/recurrent_trial.py", *args],
-                          capture_output=True, text=True, timeout=600)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "examples/recurrent_trial.py", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "recurrent_trial.json").read_text())
     assert result["steps"] == 1280 and result["runs"] == 3

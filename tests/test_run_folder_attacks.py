@@ -197,15 +197,27 @@ def test_links_planted_at_every_name_a_run_writes_change_nothing_outside(
     run writes: each is replaced or refused, never written through."""
     before = victim.read_bytes()
     run = copy_run(finished, tmp_path)
-    for name in ("checkpoints/step_0000004608.zip", "checkpoints/step_0000004608.zip.sig",
-                 "model.zip", "model.zip.sig"):  # fmt: skip
+    for name in (
+        "checkpoints/step_0000004608.zip",
+        "checkpoints/step_0000004608.zip.sig",
+        "model.zip",
+        "model.zip.sig",
+    ):
         (run / name).unlink()
     names = [
-        "checkpoints/.step_0000004608.partial.zip", "checkpoints/.step_0000004608.zip.sig.partial",
-        ".model.partial.zip", ".model.zip.sig.partial", "checkpoints/step_0000004608.zip",
-        "checkpoints/step_0000004608.zip.sig", "model.zip", "model.zip.sig", "train.json",
-        "evaluation.json", "config.yaml", "learning_curve.png",
-    ]  # fmt: skip
+        "checkpoints/.step_0000004608.partial.zip",
+        "checkpoints/.step_0000004608.zip.sig.partial",
+        ".model.partial.zip",
+        ".model.zip.sig.partial",
+        "checkpoints/step_0000004608.zip",
+        "checkpoints/step_0000004608.zip.sig",
+        "model.zip",
+        "model.zip.sig",
+        "train.json",
+        "evaluation.json",
+        "config.yaml",
+        "learning_curve.png",
+    ]
     for name in names:
         (run / name).unlink(missing_ok=True)
         (run / name).symlink_to(victim)
@@ -291,8 +303,9 @@ def test_a_signed_checkpoint_of_another_run_or_renamed_is_refused(
 
 
 @pytest.mark.slow
-def test_an_sb3_failure_after_a_valid_signature_is_one_line(finished, tmp_path, signing_key,
-                                                            capsys):  # fmt: skip
+def test_an_sb3_failure_after_a_valid_signature_is_one_line(
+    finished, tmp_path, signing_key, capsys
+):
     run = copy_run(finished, tmp_path)
     target = run / "checkpoints" / STEP
     with zipfile.ZipFile(target) as z:

@@ -25,9 +25,19 @@ SMALL = ["--runs", "10", "--rounds", "50", "--groups", "complete,path", "--no-pr
 
 def topology(out, seed, sizes="6,8", workers="1"):
     return main(
-        ["topology", "--n-agents", sizes, "--seed", str(seed), "--out", str(out), *SMALL,
-         "--workers", workers]
-    )  # fmt: skip
+        [
+            "topology",
+            "--n-agents",
+            sizes,
+            "--seed",
+            str(seed),
+            "--out",
+            str(out),
+            *SMALL,
+            "--workers",
+            workers,
+        ]
+    )
 
 
 def visible(out: Path) -> set[str]:
@@ -128,9 +138,12 @@ def test_manifest_names_cannot_reach_outside_the_folder(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     forged = {
-        "format": "swarm-env-run/1", "run_id": "x", "command": "", "seed": None,
+        "format": "swarm-env-run/1",
+        "run_id": "x",
+        "command": "",
+        "seed": None,
         "files": {"../victim.txt": {}, str(victim): {}, ".swarm-env.lock": {}},
-    }  # fmt: skip
+    }
     (out / MANIFEST).write_text(json.dumps(forged))
     assert main(["bellman", "--cells", "40", "--quadrature", "16", "--out", str(out)]) == 0
     assert victim.read_text() == "keep"
@@ -222,11 +235,16 @@ def test_an_empty_out_is_refused(tmp_path, monkeypatch, capsys):
 @pytest.mark.slow
 def test_two_runs_into_one_folder_at_once_are_refused(tmp_path, capsys):
     holder = subprocess.Popen(
-        [sys.executable, "-c",
-         "import sys; from swarm_env.run.results import RunDir\n"
-         f"r = RunDir({str(tmp_path)!r}).open(); print('locked', flush=True); sys.stdin.read()"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            "import sys; from swarm_env.run.results import RunDir\n"
+            f"r = RunDir({str(tmp_path)!r}).open(); print('locked', flush=True); sys.stdin.read()",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
         rc = main(["bellman", "--cells", "40", "--quadrature", "16", "--out", str(tmp_path)])
@@ -252,9 +270,13 @@ def _default_sigint() -> None:
 
 def start(args, **kwargs):
     return subprocess.Popen(
-        CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        preexec_fn=_default_sigint, **kwargs,
-    )  # fmt: skip
+        CLI + args,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=_default_sigint,
+        **kwargs,
+    )
 
 
 def wait_for_line(proc, prefix: str) -> None:
@@ -266,8 +288,19 @@ def wait_for_line(proc, prefix: str) -> None:
 
 # The second run's N = 120 path study takes far longer than the kill (it runs for many
 # seconds); the staging folder left behind proves the kill landed before the commit.
-LONG_SECOND_SIZE = ["--n-agents", "6,120", "--runs", "50", "--rounds", "3000", "--groups", "path",
-                    "--no-progress", "--workers", "1"]  # fmt: skip
+LONG_SECOND_SIZE = [
+    "--n-agents",
+    "6,120",
+    "--runs",
+    "50",
+    "--rounds",
+    "3000",
+    "--groups",
+    "path",
+    "--no-progress",
+    "--workers",
+    "1",
+]
 
 
 @pytest.mark.slow
@@ -342,8 +375,22 @@ def _alive(pid: int) -> bool:
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_pool_workers_exit_when_the_parent_is_killed(tmp_path):
-    args = ["topology", "--n-agents", "40", "--runs", "400", "--rounds", "5000", "--groups", "path",
-            "--workers", "2", "--no-progress", "--out", str(tmp_path / "out")]  # fmt: skip
+    args = [
+        "topology",
+        "--n-agents",
+        "40",
+        "--runs",
+        "400",
+        "--rounds",
+        "5000",
+        "--groups",
+        "path",
+        "--workers",
+        "2",
+        "--no-progress",
+        "--out",
+        str(tmp_path / "out"),
+    ]
     proc = subprocess.Popen(CLI + args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     workers: list[int] = []
     try:

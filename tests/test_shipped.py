@@ -48,8 +48,11 @@ def test_configs_are_found_by_name_and_paths_pass_through(tmp_path):
     mine.write_text("algo: ppo\n")
     assert resolve_config(str(mine)) == str(mine)
     assert resolve_config("missing/ppo.yaml") == "missing/ppo.yaml"  # the loader says it is missing
-    with pytest.raises(ValueError, match=r"--config 'nope' is neither a file nor a shipped config"
-                       r".*\(ppo, rllib_ppo, sac\)"):  # fmt: skip
+    with pytest.raises(
+        ValueError,
+        match=r"--config 'nope' is neither a file nor a shipped config"
+        r".*\(ppo, rllib_ppo, sac\)",
+    ):
         resolve_config("nope")
 
 

@@ -65,10 +65,24 @@ def test_workers_are_capped_to_chunks_and_cores(tmp_path, monkeypatch):
     monkeypatch.setattr(workers, "usable_cores", lambda: 2)
     assert workers.effective_workers(100, 10) == 2
     assert workers.effective_workers(100, 1) == 1
-    rc = main([
-        "topology", "--n-agents", "6", "--runs", "10", "--rounds", "20", "--groups", "complete",
-        "--workers", "100", "--no-progress", "--out", str(tmp_path),
-    ])  # fmt: skip
+    rc = main(
+        [
+            "topology",
+            "--n-agents",
+            "6",
+            "--runs",
+            "10",
+            "--rounds",
+            "20",
+            "--groups",
+            "complete",
+            "--workers",
+            "100",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert rc == 0
     assert json.loads((tmp_path / "topology.json").read_text())["workers"] == 1  # one chunk
 
@@ -158,8 +172,14 @@ def test_bench_json_folder_refused_before_measuring(tmp_path, capsys):
 
 
 def test_bench_json_unwritable_at_the_end_is_one_line(tmp_path, monkeypatch, capsys):
-    row = {"component": "core", "n_agents": 10, "batch": 1, "workers": 1,
-           "agent_steps_per_s": 1.0, "env_steps_per_s": 0.1}  # fmt: skip
+    row = {
+        "component": "core",
+        "n_agents": 10,
+        "batch": 1,
+        "workers": 1,
+        "agent_steps_per_s": 1.0,
+        "env_steps_per_s": 0.1,
+    }
 
     def fake_bench(workers, seconds, report):
         report(row)

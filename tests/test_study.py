@@ -21,9 +21,14 @@ from swarm_env.task.topologies import get_topology, initial_positions
 
 STAT = {"median", "q25", "q75", "p05", "p95"}
 GROUP_KEYS = {
-    "runs", "final_diameter", "tree_stretch", "edges_lost", "connectivity_lost_runs",
-    "edges_gained", "boundary_edges",
-}  # fmt: skip
+    "runs",
+    "final_diameter",
+    "tree_stretch",
+    "edges_lost",
+    "connectivity_lost_runs",
+    "edges_gained",
+    "boundary_edges",
+}
 
 
 @pytest.fixture(scope="module")
@@ -94,8 +99,13 @@ def _first_chunk_starts(cfg: StudyConfig, group: str) -> np.ndarray:
     seq = np.random.SeedSequence(cfg.seed + GROUP_SEED_OFFSETS[group], spawn_key=(cfg.n_agents, 0))
     init_seq, _ = seq.spawn(2)
     topo = get_topology(group, cfg.sampling)
-    return topo.sample(np.random.default_rng(init_seq), min(cfg.runs, CHUNK_RUNS), cfg.n_agents,
-                       cfg.dim, cfg.visibility)  # fmt: skip
+    return topo.sample(
+        np.random.default_rng(init_seq),
+        min(cfg.runs, CHUNK_RUNS),
+        cfg.n_agents,
+        cfg.dim,
+        cfg.visibility,
+    )
 
 
 @pytest.mark.slow
@@ -103,8 +113,15 @@ def test_square_sampling_reaches_the_starts(small_study):
     """A square study starts from the square classes' draws (on the same seed streams as the
     disk study, so the starts differ only by the sampling) and records its sampling."""
     disk_cfg, disk = small_study
-    cfg = StudyConfig(n_agents=8, runs=60, rounds=400, seed=11, visibility=50.0,
-                      groups=("dense", "sparse", "path"), sampling="square")  # fmt: skip
+    cfg = StudyConfig(
+        n_agents=8,
+        runs=60,
+        rounds=400,
+        seed=11,
+        visibility=50.0,
+        groups=("dense", "sparse", "path"),
+        sampling="square",
+    )
     square = run_topology_study(cfg, workers=1, progress=False)
     assert disk["sampling"] == "disk" and square["sampling"] == "square"
     for group in cfg.groups:
@@ -123,10 +140,26 @@ def test_square_sampling_reaches_the_starts(small_study):
 
 @pytest.mark.slow
 def test_cli_topology_writes_contract(tmp_path, capsys):
-    rc = main([
-        "topology", "--n-agents", "6", "--runs", "10", "--rounds", "50", "--groups",
-        "complete,path", "--seed", "3", "--out", str(tmp_path), "--no-progress", "--workers", "1",
-    ])  # fmt: skip
+    rc = main(
+        [
+            "topology",
+            "--n-agents",
+            "6",
+            "--runs",
+            "10",
+            "--rounds",
+            "50",
+            "--groups",
+            "complete,path",
+            "--seed",
+            "3",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+            "--workers",
+            "1",
+        ]
+    )
     assert rc == 0
     data = json.loads((tmp_path / "topology.json").read_text())
     assert data["n_agents"] == 6 and data["runs"] == 10 and data["rounds"] == 50
@@ -152,21 +185,37 @@ def test_cli_sampling_reaches_the_study(command, tmp_path, capsys):
     """``--sampling square`` on both commands: the study's starts are the square ones (the
     per-run initial densities of a direct square study), and the JSON and the manifest say so."""
     args = [
-        command, "--n-agents", "8", "--runs", "6", "--rounds", "30", "--seed", "5",
-        "--sampling", "square", "--out", str(tmp_path), "--no-progress", "--workers", "1",
-    ]  # fmt: skip
+        command,
+        "--n-agents",
+        "8",
+        "--runs",
+        "6",
+        "--rounds",
+        "30",
+        "--seed",
+        "5",
+        "--sampling",
+        "square",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+        "--workers",
+        "1",
+    ]
     if command == "topology":
         args += ["--groups", "dense,sparse"]
     else:
-        args += ["--policy", "stay", "--topology", "dense,sparse"]  # fmt: skip
+        args += ["--policy", "stay", "--topology", "dense,sparse"]
     assert main(args) == 0
     data = json.loads((tmp_path / f"{command}.json").read_text())
     assert data["sampling"] == "square"
     assert json.loads((tmp_path / "manifest.json").read_text())["sampling"] == "square"
     direct = run_topology_study(
-        StudyConfig(n_agents=8, runs=6, rounds=30, seed=5, groups=("dense", "sparse"),
-                    sampling="square"), progress=False,
-    )  # fmt: skip
+        StudyConfig(
+            n_agents=8, runs=6, rounds=30, seed=5, groups=("dense", "sparse"), sampling="square"
+        ),
+        progress=False,
+    )
     with open(tmp_path / f"{command}_runs.csv") as handle:
         rows = list(csv.DictReader(handle))
     for group in ("dense", "sparse"):
@@ -231,8 +280,9 @@ def test_zero_band_needs_the_exact_check_and_it_holds():
     exact check reverts those moves and no edge is lost."""
     from swarm_env.sim.band import ToleranceBand
 
-    cfg = StudyConfig(runs=50, rounds=2000, groups=["dense", "path"], seed=1,
-                      band=ToleranceBand(0.0, 0.0))  # fmt: skip
+    cfg = StudyConfig(
+        runs=50, rounds=2000, groups=["dense", "path"], seed=1, band=ToleranceBand(0.0, 0.0)
+    )
     result = run_topology_study(cfg, workers=1, progress=False)
     reverted = sum(g["reverted_moves"] for g in result["groups"].values())
     assert reverted > 0

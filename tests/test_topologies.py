@@ -69,15 +69,17 @@ def test_determinism_under_a_seed(name):
 # Drawn with rng 2024 (3 swarms of 10 in 2-D, V = 1) by the code before the sampling option
 # existed: swarm 2's agent 9 and swarm 0's agent 0.
 _DISK_BEFORE = {
-    "complete": ([0.06845712875339004, -0.024055917158116846],
-                 [0.06745359364944212, 0.1076470498786646]),
-    "sparse": ([-1.307215891807052, 0.027872577816702205],
-               [-0.4562764679986175, -0.6939111747578378]),
-    "medium": ([0.9102996901678785, -0.31988040302747156],
-               [0.382100511334972, 0.6097820824210329]),
-    "dense": ([0.24178462114241464, 0.2306262535501987],
-              [0.2667333136508319, -0.437312046838363]),
-}  # fmt: skip
+    "complete": (
+        [0.06845712875339004, -0.024055917158116846],
+        [0.06745359364944212, 0.1076470498786646],
+    ),
+    "sparse": (
+        [-1.307215891807052, 0.027872577816702205],
+        [-0.4562764679986175, -0.6939111747578378],
+    ),
+    "medium": ([0.9102996901678785, -0.31988040302747156], [0.382100511334972, 0.6097820824210329]),
+    "dense": ([0.24178462114241464, 0.2306262535501987], [0.2667333136508319, -0.437312046838363]),
+}
 
 
 @pytest.mark.parametrize("name", list(_DISK_BEFORE))
@@ -93,8 +95,10 @@ def test_disk_sampling_is_the_default_unchanged(name):
     np.testing.assert_allclose(pos[2, 9], last, rtol=0, atol=1e-12)
     np.testing.assert_allclose(pos[0, 0], first, rtol=0, atol=1e-12)
     explicit = dataclasses.replace(topo, sampling="disk")
-    assert np.array_equal(explicit.sample(np.random.default_rng(5), 4, 10, 3, 2.0),
-                          topo.sample(np.random.default_rng(5), 4, 10, 3, 2.0))  # fmt: skip
+    assert np.array_equal(
+        explicit.sample(np.random.default_rng(5), 4, 10, 3, 2.0),
+        topo.sample(np.random.default_rng(5), 4, 10, 3, 2.0),
+    )
 
 
 @pytest.mark.parametrize(
@@ -127,8 +131,10 @@ def test_square_candidates_are_uniform_in_the_square(dim):
     every candidate is accepted: ``complete`` (all pairs visible) and a random-connected class
     whose square has a diagonal below V and whose window is [0, 1]."""
     half = 0.3
-    for topo in (Complete(radius=half, sampling="square"),
-                 RandomConnected("all", half, (0.0, 1.0), sampling="square")):  # fmt: skip
+    for topo in (
+        Complete(radius=half, sampling="square"),
+        RandomConnected("all", half, (0.0, 1.0), sampling="square"),
+    ):
         pos = topo.sample(np.random.default_rng(99), 4000, 10, dim, 2.0) / 2.0  # units of V
         k = pos.shape[0] * pos.shape[1]
         flat = pos.reshape(k, dim)
@@ -211,10 +217,15 @@ def test_rejection_sampling_gives_up_with_rate(rng):
 
 @pytest.mark.parametrize(
     "name, sampling, n, dim",
-    [(name, s, n, dim) for name in ("complete", "path", "sparse", "medium", "dense")
-     for s in SAMPLINGS for n, dim in [(10, 2), (50, 2), (12, 3)]
-     if s == "disk" or dim == 2] + [("geometric", "disk", 10, 2)],
-)  # fmt: skip
+    [
+        (name, s, n, dim)
+        for name in ("complete", "path", "sparse", "medium", "dense")
+        for s in SAMPLINGS
+        for n, dim in [(10, 2), (50, 2), (12, 3)]
+        if s == "disk" or dim == 2
+    ]
+    + [("geometric", "disk", 10, 2)],
+)
 def test_sample_each_is_sample_per_generator(name, sampling, n, dim):
     # One start per generator, drawn together (the engine's resets) or one by one: the same
     # bits, and every generator left in the same state (square sampling in 2-D only: in 3-D
@@ -228,9 +239,11 @@ def test_sample_each_is_sample_per_generator(name, sampling, n, dim):
         probe = [copy.deepcopy(g) for g in together]
         size = topology._block_size(1, 0)
         first = topology._first_accepted(
-            np.stack([_candidates(g, (size, n), dim, topology.radius * 1.3, sampling)
-                      for g in probe]), 1.3,
-        )  # fmt: skip
+            np.stack(
+                [_candidates(g, (size, n), dim, topology.radius * 1.3, sampling) for g in probe]
+            ),
+            1.3,
+        )
         assert (first < 0).any() and (first > 0).any()
     got = topology.sample_each(together, n, dim, 1.3)
     expect = np.stack([topology.sample(g, 1, n, dim, 1.3)[0] for g in alone])

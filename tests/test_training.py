@@ -33,12 +33,21 @@ pytestmark = pytest.mark.usefixtures("signing_key")
 def tiny(**changes) -> TrainConfig:
     """A config that trains in about a second: 8 swarms of 6, short episodes, a small net."""
     fields = {
-        "algo": "ppo", "num_swarms": 8, "total_timesteps": 6000, "seed": 0,
+        "algo": "ppo",
+        "num_swarms": 8,
+        "total_timesteps": 6000,
+        "seed": 0,
         "env": {"n_agents": 6, "topology": "sparse", "max_cycles": 20, "history": 1},
-        "hyperparams": {"n_steps": 16, "batch_size": 384, "n_epochs": 2,
-                        "policy_kwargs": {"net_arch": [16, 16]}},
-        "log_every": 1000, "checkpoint_every": 2000, "eval_runs": 10,
-    }  # fmt: skip
+        "hyperparams": {
+            "n_steps": 16,
+            "batch_size": 384,
+            "n_epochs": 2,
+            "policy_kwargs": {"net_arch": [16, 16]},
+        },
+        "log_every": 1000,
+        "checkpoint_every": 2000,
+        "eval_runs": 10,
+    }
     fields.update(changes)
     return validate(TrainConfig(**fields))
 
@@ -62,34 +71,56 @@ def test_ppo_learns_to_move_apart_and_beats_stay(tmp_path):
     its whole certified radius (``stay`` earns nothing; the best return reaches V)."""
     cfg = validate(
         TrainConfig(
-            num_swarms=16, total_timesteps=20_000, seed=0,
+            num_swarms=16,
+            total_timesteps=20_000,
+            seed=0,
             env={"n_agents": 2, "topology": "complete", "max_cycles": 8},
-            hyperparams={"n_steps": 32, "batch_size": 256, "n_epochs": 4, "learning_rate": 1e-3,
-                         "policy_kwargs": {"net_arch": [16]}},
-            checkpoint_every=0, eval_runs=20,
+            hyperparams={
+                "n_steps": 32,
+                "batch_size": 256,
+                "n_epochs": 4,
+                "learning_rate": 1e-3,
+                "policy_kwargs": {"net_arch": [16]},
+            },
+            checkpoint_every=0,
+            eval_runs=20,
         )
-    )  # fmt: skip
+    )
     train(cfg, tmp_path, progress=False)
     study = StudyConfig(n_agents=2, runs=100, rounds=8, groups=("complete",), seed=5)
     learned, stay = (
-        np.median(run_topology_study(study, progress=False, policy=p)["per_run"]["complete"][
-            "final_diameter"])
+        np.median(
+            run_topology_study(study, progress=False, policy=p)["per_run"]["complete"][
+                "final_diameter"
+            ]
+        )
         for p in (ModelPolicy.load(tmp_path / "model.zip"), make_policy("stay"))
-    )  # fmt: skip
+    )
     assert stay < 0.25 and learned > 0.95
 
 
 @pytest.mark.slow
 def test_train_writes_every_file(trained):
     out, summary = trained
-    for name in ("model.zip", "config.yaml", "progress.csv", "evaluations.csv", "train.json",
-                 "evaluation.json"):  # fmt: skip
+    for name in (
+        "model.zip",
+        "config.yaml",
+        "progress.csv",
+        "evaluations.csv",
+        "train.json",
+        "evaluation.json",
+    ):
         assert (out / name).is_file(), name
     rows = read_csv(out / "progress.csv")
     assert list(rows[0]) == [
-        "timesteps", "wall_s", "steps_per_s", "env_steps_per_s", "episodes", "episode_return",
+        "timesteps",
+        "wall_s",
+        "steps_per_s",
+        "env_steps_per_s",
+        "episodes",
+        "episode_return",
         "final_diameter",
-    ]  # fmt: skip
+    ]
     assert int(rows[-1]["timesteps"]) == summary["timesteps"] >= 6000
     assert any(r["final_diameter"] for r in rows) and float(rows[0]["steps_per_s"]) > 0
     checkpoints = sorted(p.name for p in (out / "checkpoints").glob("*.zip"))
@@ -99,7 +130,12 @@ def test_train_writes_every_file(trained):
     assert evals[-1]["group"] == "sparse" and evals[-1]["runs"] == "10"
     evaluation = json.loads((out / "evaluation.json").read_text())
     assert set(evaluation["comparison"]["policies"]["sparse"]) == {
-        "random", "model", "ballistic", "tumble", "centroid"}  # fmt: skip
+        "random",
+        "model",
+        "ballistic",
+        "tumble",
+        "centroid",
+    }
     assert "model" in evaluation["comparison"]["gap_closed"]["sparse"]
     import yaml
 
@@ -130,10 +166,20 @@ def test_model_policy_acts_as_model_predict_and_reencodes_like_the_env(trained):
 @pytest.mark.slow
 def test_histogram_model_observes_as_the_env(tmp_path):
     cfg = tiny(
-        total_timesteps=800, checkpoint_every=0, eval_runs=2,
-        env={"n_agents": 6, "max_cycles": 10, "obs_mode": "histogram", "bins": 7, "history": 2,
-             "action_type": "discrete", "n_directions": 5, "compass": True},
-    )  # fmt: skip
+        total_timesteps=800,
+        checkpoint_every=0,
+        eval_runs=2,
+        env={
+            "n_agents": 6,
+            "max_cycles": 10,
+            "obs_mode": "histogram",
+            "bins": 7,
+            "history": 2,
+            "action_type": "discrete",
+            "n_directions": 5,
+            "compass": True,
+        },
+    )
     train(cfg, tmp_path, progress=False)
     policy = ModelPolicy.load(tmp_path)  # a training folder works too
     assert not policy.body_frame  # compass: world frame
@@ -146,18 +192,35 @@ def test_histogram_model_observes_as_the_env(tmp_path):
         np.testing.assert_array_equal(
             policy.observation[0], np.stack([obs[a] for a in env.possible_agents])
         )
-        actions = {a: int(np.argmax(np.all(np.isclose(env.engine.action.table, r), 1)))
-                   for a, r in zip(env.possible_agents, requests, strict=True)}  # fmt: skip
+        actions = {
+            a: int(np.argmax(np.all(np.isclose(env.engine.action.table, r), 1)))
+            for a, r in zip(env.possible_agents, requests, strict=True)
+        }
         obs, *_ = env.step(actions)
 
 
 def test_cli_evaluate_a_trained_model_beside_the_baselines(trained, tmp_path, capsys):
     out, _ = trained
-    code = main([
-        "evaluate", "--policy", str(out / "model.zip"), "--topology", "sparse", "--n-agents", "6",
-        "--runs", "20", "--rounds", "20", "--workers", "2", "--no-progress", "--out",
-        str(tmp_path),
-    ])  # fmt: skip
+    code = main(
+        [
+            "evaluate",
+            "--policy",
+            str(out / "model.zip"),
+            "--topology",
+            "sparse",
+            "--n-agents",
+            "6",
+            "--runs",
+            "20",
+            "--rounds",
+            "20",
+            "--workers",
+            "2",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     data = json.loads((tmp_path / "evaluate.json").read_text())
     rows = data["comparison"]["policies"]["sparse"]
@@ -189,10 +252,18 @@ def test_a_model_under_other_observations_gets_a_clear_error(trained):
 
 def test_cli_evaluate_under_other_observations_is_a_one_line_error(trained, tmp_path, capsys):
     out, _ = trained
-    code = main([
-        "evaluate", "--policy", str(out / "model.zip"), "--n-agents", "10", "--out",
-        str(tmp_path / "o"), "--no-progress",
-    ])  # fmt: skip
+    code = main(
+        [
+            "evaluate",
+            "--policy",
+            str(out / "model.zip"),
+            "--n-agents",
+            "10",
+            "--out",
+            str(tmp_path / "o"),
+            "--no-progress",
+        ]
+    )
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert "expects observations of shape" in err and len(err.splitlines()) == 1
@@ -216,18 +287,41 @@ def test_seeded_training_is_repeatable(tmp_path, trained):
 
 @pytest.mark.slow
 def test_cli_train_smoke_run(tmp_path, capsys):
-    code = main([
-        "train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny",
-        "--set", "total_timesteps=1000", "--set", "env.n_agents=6", "--set", "eval_runs=4",
-        "--set", "hyperparams.n_steps=16", "--set", "hyperparams.batch_size=384",
-        "--no-progress", "--out", str(tmp_path),
-    ])  # fmt: skip
+    code = main(
+        [
+            "train",
+            "--config",
+            f"{CONFIGS}/ppo.yaml",
+            "--setting",
+            "tiny",
+            "--set",
+            "total_timesteps=1000",
+            "--set",
+            "env.n_agents=6",
+            "--set",
+            "eval_runs=4",
+            "--set",
+            "hyperparams.n_steps=16",
+            "--set",
+            "hyperparams.batch_size=384",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 0
     text = capsys.readouterr().out
     assert "trained tiny (ppo, native vec env, 48 slots)" in text
     wrote = next(line for line in text.splitlines() if line.startswith("wrote "))
-    for name in ("model.zip", "config.yaml", "progress.csv", "evaluations.csv", "evaluation.json",
-                 "train.json", "learning_curve.png"):  # fmt: skip
+    for name in (
+        "model.zip",
+        "config.yaml",
+        "progress.csv",
+        "evaluations.csv",
+        "evaluation.json",
+        "train.json",
+        "learning_curve.png",
+    ):
         assert name in wrote and (tmp_path / name).is_file(), name
     summary = json.loads((tmp_path / "train.json").read_text())
     assert summary["command"].startswith("swarm-env train --config training/configs/ppo.yaml")
@@ -247,11 +341,23 @@ def test_cli_train_interrupt_message_starts_its_own_line(tmp_path, capsys, monke
         return original(self)
 
     monkeypatch.setattr(PPO, "train", interrupting)
-    code = main([
-        "train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny",
-        "--set", "env.n_agents=6", "--set", "hyperparams.n_steps=16",
-        "--set", "hyperparams.batch_size=384", "--out", str(tmp_path),
-    ])  # fmt: skip
+    code = main(
+        [
+            "train",
+            "--config",
+            f"{CONFIGS}/ppo.yaml",
+            "--setting",
+            "tiny",
+            "--set",
+            "env.n_agents=6",
+            "--set",
+            "hyperparams.n_steps=16",
+            "--set",
+            "hyperparams.batch_size=384",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert code == 130
     err = capsys.readouterr().err
     assert "train ppo:" in err  # the bar was drawn, and ended before the message
@@ -310,8 +416,11 @@ def test_the_shipped_model_was_trained_on_its_shipped_setting(setting):
 
 @pytest.mark.slow
 def test_sac_trains_briefly(tmp_path):
-    cfg, _ = load_config(f"{CONFIGS}/sac.yaml", "tiny", ["total_timesteps=600",
-                         "hyperparams.learning_starts=200", "eval_runs=2"])  # fmt: skip
+    cfg, _ = load_config(
+        f"{CONFIGS}/sac.yaml",
+        "tiny",
+        ["total_timesteps=600", "hyperparams.learning_starts=200", "eval_runs=2"],
+    )
     summary = train(cfg, tmp_path, progress=False)
     assert summary["algo"] == "sac" and (tmp_path / "model.zip").is_file()
     policy = ModelPolicy.load(tmp_path / "model.zip")
@@ -359,16 +468,34 @@ def test_bad_config_files_and_settings(tmp_path, capsys):
     single.write_text("algo: sac\nenv: {action_type: discrete}\n")
     with pytest.raises(ConfigError, match="needs continuous actions"):
         load_config(single)
-    code = main(["train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny", "--set",
-                 "env.max_cycles=0", "--out", str(tmp_path / "x")])  # fmt: skip
+    code = main(
+        [
+            "train",
+            "--config",
+            f"{CONFIGS}/ppo.yaml",
+            "--setting",
+            "tiny",
+            "--set",
+            "env.max_cycles=0",
+            "--out",
+            str(tmp_path / "x"),
+        ]
+    )
     assert code == 2
     err = capsys.readouterr().err
     assert "max_cycles must be an integer >= 1" in err and "Traceback" not in err
 
 
 def test_resume_from_missing_or_corrupt_checkpoint_says_so(tmp_path, capsys):
-    base = ["train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny", "--out",
-            str(tmp_path / "out")]  # fmt: skip
+    base = [
+        "train",
+        "--config",
+        f"{CONFIGS}/ppo.yaml",
+        "--setting",
+        "tiny",
+        "--out",
+        str(tmp_path / "out"),
+    ]
     assert main(base + ["--resume", str(tmp_path / "nothing.zip")]) == 2
     assert "no checkpoint at" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
@@ -426,11 +553,16 @@ def test_range_change_features_model_round_trip(tmp_path):
     from training.features import range_change_features
 
     cfg = tiny(
-        total_timesteps=800, checkpoint_every=0, eval_runs=2,
-        hyperparams={"n_steps": 16, "batch_size": 384, "n_epochs": 1,
-                     "policy_kwargs": {"net_arch": [16],
-                                       "features_extractor_class": "RangeChanges"}},
-    )  # fmt: skip
+        total_timesteps=800,
+        checkpoint_every=0,
+        eval_runs=2,
+        hyperparams={
+            "n_steps": 16,
+            "batch_size": 384,
+            "n_epochs": 1,
+            "policy_kwargs": {"net_arch": [16], "features_extractor_class": "RangeChanges"},
+        },
+    )
     train(cfg, tmp_path, progress=False)
     model = load_model(tmp_path / "model.zip")
     assert type(model.policy.features_extractor).__name__ == "RangeChanges"
@@ -442,27 +574,31 @@ def test_range_change_features_model_round_trip(tmp_path):
     for _ in range(4):
         obs, *_ = venv.step(model.predict(obs, deterministic=True)[0])
     np.testing.assert_allclose(
-        policy._act(obs.astype(np.float64), None), model.predict(obs, deterministic=True)[0],
+        policy._act(obs.astype(np.float64), None),
+        model.predict(obs, deterministic=True)[0],
         atol=1e-5,
-    )  # fmt: skip
+    )
     # Hand-checked: agent 0's first slot grew by 0.1 V while its radius was 0.25 V.
     frame_old = np.array([0.5, 0.2, -1.0, -1.0, -1.0, 0.4])
     frame_new = np.array([0.6, 0.2, 0.3, -1.0, -1.0, 0.6])
     feats = range_change_features(np.concatenate([frame_new, frame_old, [1.0, 0.0]]), 6, 1)
     np.testing.assert_allclose(
-        feats, np.r_[frame_new, 0.4, 0.0, 0.0, 0.0, 0.0, (1.1 / 3 - 0.35) / 0.25, 0.2, 1.0, 0.0],
+        feats,
+        np.r_[frame_new, 0.4, 0.0, 0.0, 0.0, 0.0, (1.1 / 3 - 0.35) / 0.25, 0.2, 1.0, 0.0],
         rtol=1e-6,
-    )  # fmt: skip
+    )
 
 
 @pytest.mark.parametrize(
     ("overrides", "message"),
     [
         (["hyperparams.policy_kwargs.features_extractor_class=Conv"], "must be one of Range"),
-        (["env.history=0", "hyperparams.policy_kwargs.features_extractor_class=RangeChanges"],
-         "needs env.obs_mode 'sorted' and env.history >= 1"),
+        (
+            ["env.history=0", "hyperparams.policy_kwargs.features_extractor_class=RangeChanges"],
+            "needs env.obs_mode 'sorted' and env.history >= 1",
+        ),
     ],
-)  # fmt: skip
+)
 def test_bad_features_extractor_names_the_key(overrides, message):
     with pytest.raises(ConfigError, match=message):
         load_config(f"{CONFIGS}/ppo.yaml", "tiny", overrides)
@@ -495,8 +631,10 @@ def test_example_train_tiny_runs(tmp_path):
 
     done = subprocess.run(
         [sys.executable, "examples/train_tiny.py", "--timesteps", "2000", "--out", str(tmp_path)],
-        capture_output=True, text=True, check=True,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert "tiny PPO" in done.stdout and "centroid" in done.stdout
     assert (tmp_path / "model.zip").is_file()
 
@@ -511,9 +649,11 @@ def test_the_shipped_model_loads_with_its_options():
         "dim": 2,
     }
     result = evaluate(
-        policy, StudyConfig(n_agents=10, runs=10, rounds=20, groups=("sparse",)), progress=False,
+        policy,
+        StudyConfig(n_agents=10, runs=10, rounds=20, groups=("sparse",)),
+        progress=False,
         compare_with=(),
-    )  # fmt: skip
+    )
     assert result["groups"]["sparse"]["edges_lost"] == 0
     with pytest.raises(ValueError, match=r"expects observations of shape \(22,\)"):
         policy.check_setting(20, 2)
@@ -539,8 +679,9 @@ def test_the_shipped_unshielded_model_loads_with_its_options_and_counts_its_loss
     }
     dynamics = Dynamics.from_options(opts)
     assert not dynamics.shield and dynamics.max_step == 0.5
-    config = StudyConfig(n_agents=10, runs=6, rounds=20, groups=("sparse",), seed=20260101,
-                         dynamics=dynamics)  # fmt: skip
+    config = StudyConfig(
+        n_agents=10, runs=6, rounds=20, groups=("sparse",), seed=20260101, dynamics=dynamics
+    )
     result = evaluate(policy, config, progress=False, compare_with=())
     group, runs = result["groups"]["sparse"], result["per_run"]["sparse"]
     assert group["runs"] == 6 and "edge_rounds" in group
@@ -550,8 +691,9 @@ def test_the_shipped_unshielded_model_loads_with_its_options_and_counts_its_loss
     )
     assert 0 <= group["connectivity_lost_runs"] <= 6
     # The same policy under the shield (its requests capped at the certified radius) loses none.
-    shielded = evaluate(policy, dataclasses.replace(config, dynamics=Dynamics()), progress=False,
-                        compare_with=())  # fmt: skip
+    shielded = evaluate(
+        policy, dataclasses.replace(config, dynamics=Dynamics()), progress=False, compare_with=()
+    )
     assert shielded["groups"]["sparse"]["edges_lost"] == 0
 
 
@@ -587,9 +729,15 @@ def test_init_starts_the_network_from_the_models_weights(trained, tmp_path):
 def test_init_from_another_network_is_refused_and_leaves_the_folder_free(trained, tmp_path):
     source, _ = trained
     out = tmp_path / "run"
-    wider = tiny(init=str(source), hyperparams={
-        "n_steps": 16, "batch_size": 384, "n_epochs": 2, "policy_kwargs": {"net_arch": [32, 32]},
-    })  # fmt: skip
+    wider = tiny(
+        init=str(source),
+        hyperparams={
+            "n_steps": 16,
+            "batch_size": 384,
+            "n_epochs": 2,
+            "policy_kwargs": {"net_arch": [32, 32]},
+        },
+    )
     with pytest.raises(ConfigError, match=r"network is not this config's \(weights that differ"):
         train(wider, out, setting="tiny", progress=False)
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == []

@@ -12,11 +12,21 @@ ROW_FIELDS = {"component", "setting", "agent_steps_per_s", "steps", "seconds"}
 
 def _fake_suite(seconds, report):
     rows = [
-        {"component": "train", "setting": "sparse-n10", "agent_steps_per_s": 60_000.0,
-         "steps": 1000, "seconds": seconds},
-        {"component": "train", "setting": "any-n-ppo", "agent_steps_per_s": 18_000.0,
-         "steps": 1000, "seconds": seconds},
-    ]  # fmt: skip
+        {
+            "component": "train",
+            "setting": "sparse-n10",
+            "agent_steps_per_s": 60_000.0,
+            "steps": 1000,
+            "seconds": seconds,
+        },
+        {
+            "component": "train",
+            "setting": "any-n-ppo",
+            "agent_steps_per_s": 18_000.0,
+            "steps": 1000,
+            "seconds": seconds,
+        },
+    ]
     for row in rows:
         report(row)
     return rows
@@ -59,8 +69,12 @@ def test_the_training_suite_at_a_tiny_size_gives_a_row_per_setting():
     from training.bench import SETTINGS, run_training_bench
 
     seen = []
-    tiny = ("num_swarms=1", "hyperparams.n_steps=8", "hyperparams.batch_size=16",
-            "hyperparams.n_epochs=1")  # fmt: skip
+    tiny = (
+        "num_swarms=1",
+        "hyperparams.n_steps=8",
+        "hyperparams.batch_size=16",
+        "hyperparams.n_epochs=1",
+    )
     rows = run_training_bench(seconds=0.01, report=seen.append, overrides=tiny)
     assert rows == seen and [row["setting"] for row in rows] == list(SETTINGS)
     assert SETTINGS == ("sparse-n10", "any-n-ppo")

@@ -43,12 +43,21 @@ def model_zip(tmp_path_factory):
     """A tiny model trained by the pipeline, RangeChanges features (its extractor is a class,
     so SB3 pickles policy_kwargs)."""
     out = tmp_path_factory.mktemp("run")
-    cfg = validate(TrainConfig(
-        num_swarms=4, total_timesteps=800, env=dict(ENV), checkpoint_every=0, eval_runs=2,
-        hyperparams={"n_steps": 16, "batch_size": 96, "n_epochs": 1,
-                     "policy_kwargs": {"net_arch": [16, 16],
-                                       "features_extractor_class": "RangeChanges"}},
-    ))  # fmt: skip
+    cfg = validate(
+        TrainConfig(
+            num_swarms=4,
+            total_timesteps=800,
+            env=dict(ENV),
+            checkpoint_every=0,
+            eval_runs=2,
+            hyperparams={
+                "n_steps": 16,
+                "batch_size": 96,
+                "n_epochs": 1,
+                "policy_kwargs": {"net_arch": [16, 16], "features_extractor_class": "RangeChanges"},
+            },
+        )
+    )
     train(cfg, out, progress=False)
     return out / "model.zip"
 
@@ -122,11 +131,26 @@ def test_a_crafted_model_evaluates_without_running_its_code(model_zip, tmp_path)
     assert not marker.exists()
     clean = ModelPolicy.load(model_zip)
     assert same_actor(policy.actor, clean.actor) and policy.meta == clean.meta
-    code = main([
-        "evaluate", "--policy", str(crafted), "--topology", "sparse", "--n-agents", "6",
-        "--runs", "8", "--rounds", "10", "--workers", "1", "--no-progress",
-        "--out", str(tmp_path / "eval"),
-    ])  # fmt: skip
+    code = main(
+        [
+            "evaluate",
+            "--policy",
+            str(crafted),
+            "--topology",
+            "sparse",
+            "--n-agents",
+            "6",
+            "--runs",
+            "8",
+            "--rounds",
+            "10",
+            "--workers",
+            "1",
+            "--no-progress",
+            "--out",
+            str(tmp_path / "eval"),
+        ]
+    )
     assert code == 0 and not marker.exists()
     rows = json.loads((tmp_path / "eval" / "evaluate.json").read_text())["comparison"]
     direct = evaluate(
@@ -211,8 +235,13 @@ def sb3_model(tmp_path, algo, options, policy_kwargs):
     if algo == "ppo":
         extra["batch_size"] = 48
     model = cls("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=3, device="cpu", **extra)
-    model.swarm_env = {"algo": algo, "env": env_options(options), "full_radius": False,
-                       "setting": "", "format": 1}  # fmt: skip
+    model.swarm_env = {
+        "algo": algo,
+        "env": env_options(options),
+        "full_radius": False,
+        "setting": "",
+        "format": 1,
+    }
     path = tmp_path / f"{algo}.zip"
     model.save(path)
     return path
@@ -257,17 +286,25 @@ def test_actor_from_the_readable_policy_kwargs_equals_sb3s(tmp_path, algo, optio
         (lambda d: d["swarm_env"]["env"].update(n_agents=1), "stored environment options are inv"),
         (lambda d: d["swarm_env"]["env"].update(colour=1), "unknown environment options"),
         (lambda d: d["swarm_env"].update(algo="dqn"), "algo must be one of"),
-        (lambda d: d["swarm_env"]["actor"].update(activation_fn="<class 'os.system'>"),
-         "activation \"<class 'os.system'>\" is not one ModelPolicy runs"),
-        (lambda d: d["swarm_env"]["actor"].update(features_extractor="NatureCNN"),
-         "cannot run the features extractor 'NatureCNN'"),
-        (lambda d: d["swarm_env"]["actor"].update(net_arch=[16, 8]),
-         r"layers are \[16, 16\] wide, its stored net_arch says \[16, 8\]"),
-        (lambda d: d["swarm_env"]["env"].update(n_agents=7),
-         r"observes shape \(14,\), its stored environment options give \(16,\)"),
+        (
+            lambda d: d["swarm_env"]["actor"].update(activation_fn="<class 'os.system'>"),
+            "activation \"<class 'os.system'>\" is not one ModelPolicy runs",
+        ),
+        (
+            lambda d: d["swarm_env"]["actor"].update(features_extractor="NatureCNN"),
+            "cannot run the features extractor 'NatureCNN'",
+        ),
+        (
+            lambda d: d["swarm_env"]["actor"].update(net_arch=[16, 8]),
+            r"layers are \[16, 16\] wide, its stored net_arch says \[16, 8\]",
+        ),
+        (
+            lambda d: d["swarm_env"]["env"].update(n_agents=7),
+            r"observes shape \(14,\), its stored environment options give \(16,\)",
+        ),
         (lambda d: d.update(use_sde=True), "does not run gSDE"),
     ],
-)  # fmt: skip
+)
 def test_stored_options_and_network_are_checked(model_zip, tmp_path, change, message):
     bad = with_data(model_zip, tmp_path / "bad.zip", change)
     with pytest.raises(ValueError, match=message):
@@ -311,9 +348,24 @@ def test_a_pickle_in_the_weights_is_refused_in_one_line_of_ours(model_zip, tmp_p
     message = str(err.value)
     assert len(message.splitlines()) == 1 and "weights_only" not in message, message
     assert "exec" in message and "refused without importing it" in message, message
-    code = main(["evaluate", "--policy", str(tmp_path / "pickled.zip"), "--topology", "sparse",
-                 "--n-agents", "6", "--runs", "2", "--rounds", "2", "--no-progress",
-                 "--out", str(tmp_path / "eval")])  # fmt: skip
+    code = main(
+        [
+            "evaluate",
+            "--policy",
+            str(tmp_path / "pickled.zip"),
+            "--topology",
+            "sparse",
+            "--n-agents",
+            "6",
+            "--runs",
+            "2",
+            "--rounds",
+            "2",
+            "--no-progress",
+            "--out",
+            str(tmp_path / "eval"),
+        ]
+    )
     err_text = capsys.readouterr().err.strip()
     assert code == 2 and len(err_text.splitlines()) == 1 and "weights_only" not in err_text
     assert not marker.exists()

@@ -112,8 +112,9 @@ def test_in_the_environment_it_acts_on_the_environments_own_observation(tmp_path
     for _ in range(3):
         actions = act_in_env(policy, env, observations, rng)
         for agent, action in actions.items():
-            raw = np.clip(_forward(body, observations[agent].astype(np.float64)) @ mean[0].T
-                          + mean[1], -1, 1)  # fmt: skip
+            raw = np.clip(
+                _forward(body, observations[agent].astype(np.float64)) @ mean[0].T + mean[1], -1, 1
+            )
             want = raw / np.linalg.norm(raw)  # full_radius: unit length
             np.testing.assert_allclose(action, want, atol=1e-5)
         observations, *_ = env.step(actions)

@@ -34,12 +34,22 @@ pytestmark = pytest.mark.usefixtures("signing_key")
 def tiny(**changes) -> TrainConfig:
     """48 slots, 768 agent steps a rollout; a row every 1000 steps, a checkpoint every 2000."""
     fields = {
-        "algo": "ppo", "num_swarms": 8, "total_timesteps": 6000, "seed": 0,
+        "algo": "ppo",
+        "num_swarms": 8,
+        "total_timesteps": 6000,
+        "seed": 0,
         "env": {"n_agents": 6, "topology": "sparse", "max_cycles": 20, "history": 1},
-        "hyperparams": {"n_steps": 16, "batch_size": 384, "n_epochs": 1,
-                        "policy_kwargs": {"net_arch": [16]}},
-        "log_every": 1000, "checkpoint_every": 2000, "eval_every": 2000, "eval_runs": 4,
-    }  # fmt: skip
+        "hyperparams": {
+            "n_steps": 16,
+            "batch_size": 384,
+            "n_epochs": 1,
+            "policy_kwargs": {"net_arch": [16]},
+        },
+        "log_every": 1000,
+        "checkpoint_every": 2000,
+        "eval_every": 2000,
+        "eval_runs": 4,
+    }
     fields.update(changes)
     return validate(TrainConfig(**fields))
 
@@ -68,9 +78,7 @@ def finished(tmp_path_factory):
 
 def test_every_zip_is_signed_with_a_private_key(finished, signing_key):
     zips = sorted(finished.glob("checkpoints/*.zip")) + [finished / "model.zip"]
-    assert [p.name for p in zips] == [
-        "step_0000002304.zip", "step_0000004608.zip", "model.zip"
-    ]  # fmt: skip
+    assert [p.name for p in zips] == ["step_0000002304.zip", "step_0000004608.zip", "model.zip"]
     for path in zips:
         assert signature_path(path).read_text().startswith("swarm-env-sig/2 run=")
         check_resumable(path)  # no error
@@ -92,24 +100,54 @@ def test_resume_refuses_an_unsigned_or_changed_checkpoint(finished, tmp_path, ca
     with zipfile.ZipFile(changed, "w") as z:
         for name, blob in contents.items():
             z.writestr(name, blob)
-    for path, message in [(unsigned, "was not signed by this user's `swarm-env train`"),
-                          (changed, "does not match its signature")]:  # fmt: skip
+    for path, message in [
+        (unsigned, "was not signed by this user's `swarm-env train`"),
+        (changed, "does not match its signature"),
+    ]:
         with pytest.raises(UntrustedCheckpoint, match=message):
             train(tiny(), tmp_path / "api", resume=path, progress=False)
         out = tmp_path / f"out_{path.parent.name}"
-        code = main(["train", "--config", CONFIG, "--setting", "tiny", "--resume", str(path),
-                     "--no-progress", "--out", str(out)])  # fmt: skip
+        code = main(
+            [
+                "train",
+                "--config",
+                CONFIG,
+                "--setting",
+                "tiny",
+                "--resume",
+                str(path),
+                "--no-progress",
+                "--out",
+                str(out),
+            ]
+        )
         err = capsys.readouterr().err.strip()
         assert code == 2 and len(err.splitlines()) == 1, err
         assert message in err and "--trust-checkpoint" in err and "code as much as data" in err
         assert not out.exists()  # refused before any work
     # The shipped model was not signed by this user: it needs --trust-checkpoint too.
-    code = main(["train", "--config", CONFIG, "--setting", "sparse-n10", "--resume",
-                 "training/models/sparse-n10", "--out", str(tmp_path / "shipped")])  # fmt: skip
+    code = main(
+        [
+            "train",
+            "--config",
+            CONFIG,
+            "--setting",
+            "sparse-n10",
+            "--resume",
+            "training/models/sparse-n10",
+            "--out",
+            str(tmp_path / "shipped"),
+        ]
+    )
     assert code == 2 and "--trust-checkpoint" in capsys.readouterr().err
     # Trusted explicitly, it resumes (and the copy it writes is signed).
-    summary = train(tiny(total_timesteps=3000), tmp_path / "trusted", resume=unsigned,
-                    trust_checkpoint=True, progress=False)  # fmt: skip
+    summary = train(
+        tiny(total_timesteps=3000),
+        tmp_path / "trusted",
+        resume=unsigned,
+        trust_checkpoint=True,
+        progress=False,
+    )
     assert summary["resumed_from"] == str(unsigned) and summary["timesteps"] >= 3000
     check_resumable(tmp_path / "trusted" / "model.zip")
 
@@ -138,8 +176,9 @@ def test_resume_cuts_the_logs_back_to_the_checkpoint_and_continues_them(finished
         assert non_decreasing(column(run / name, "wall_s", float)), name
     assert column(finished / "evaluations.csv", "timesteps") == [2016, 4032, 6000, 6144]
     episodes = column(run / "progress.csv", "episodes")
-    assert non_decreasing(episodes) and episodes[1] == column(finished / "progress.csv",
-                                                              "episodes")[1]  # fmt: skip
+    assert (
+        non_decreasing(episodes) and episodes[1] == column(finished / "progress.csv", "episodes")[1]
+    )
     # The rows up to the checkpoint are kept as they were.
     assert read_csv(run / "progress.csv")[:2] == read_csv(finished / "progress.csv")[:2]
 
@@ -187,8 +226,20 @@ def test_resume_a_folder_with_no_checkpoint_from_its_model_zip(tmp_path, capsys)
     train(cfg, out, progress=False)
     (out / "checkpoints").mkdir()
     assert find_checkpoint(out) == out / "model.zip"
-    code = main(["train", "--config", str(config), "--resume", str(out),
-                 "--set", "total_timesteps=3000", "--no-progress", "--out", str(out)])  # fmt: skip
+    code = main(
+        [
+            "train",
+            "--config",
+            str(config),
+            "--resume",
+            str(out),
+            "--set",
+            "total_timesteps=3000",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+    )
     captured = capsys.readouterr()
     assert code == 0, captured.err
     summary = json.loads((out / "train.json").read_text())
@@ -205,18 +256,50 @@ def test_resume_a_folder_with_no_checkpoint_from_its_model_zip(tmp_path, capsys)
 # -- killed runs (subprocesses) -----------------------------------------------------------------
 
 KILL_RUN = [
-    "--set", "total_timesteps=12000", "--set", "num_swarms=8", "--set", "env.n_agents=6",
-    "--set", "env.max_cycles=20", "--set", "full_radius=false", "--set", "log_every=1000",
-    "--set", "checkpoint_every=2000", "--set", "eval_every=4000", "--set", "eval_runs=4",
-    "--set", "hyperparams.n_steps=16", "--set", "hyperparams.batch_size=384",
-    "--set", "hyperparams.n_epochs=1", "--set", "hyperparams.policy_kwargs.net_arch=[16]",
-]  # fmt: skip
+    "--set",
+    "total_timesteps=12000",
+    "--set",
+    "num_swarms=8",
+    "--set",
+    "env.n_agents=6",
+    "--set",
+    "env.max_cycles=20",
+    "--set",
+    "full_radius=false",
+    "--set",
+    "log_every=1000",
+    "--set",
+    "checkpoint_every=2000",
+    "--set",
+    "eval_every=4000",
+    "--set",
+    "eval_runs=4",
+    "--set",
+    "hyperparams.n_steps=16",
+    "--set",
+    "hyperparams.batch_size=384",
+    "--set",
+    "hyperparams.n_epochs=1",
+    "--set",
+    "hyperparams.policy_kwargs.net_arch=[16]",
+]
 
 
 def start_train(out, resume: bool):
-    command = [sys.executable, "-c", "from swarm_env.run.cli import main; raise SystemExit(main())",
-               "train", "--config", CONFIG, "--setting", "tiny", *KILL_RUN, "--no-progress",
-               "--out", str(out)] + (["--resume", str(out)] if resume else [])  # fmt: skip
+    command = [
+        sys.executable,
+        "-c",
+        "from swarm_env.run.cli import main; raise SystemExit(main())",
+        "train",
+        "--config",
+        CONFIG,
+        "--setting",
+        "tiny",
+        *KILL_RUN,
+        "--no-progress",
+        "--out",
+        str(out),
+    ] + (["--resume", str(out)] if resume else [])
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 

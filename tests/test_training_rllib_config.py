@@ -94,8 +94,17 @@ def test_without_the_rllib_extra_rllib_training_is_a_one_line_error(tmp_path):
 
 @pytest.mark.slow
 def test_address_is_refused_for_an_sb3_config(tmp_path):
-    args = ["train", "--config", str(PPO_YAML), "--setting", "tiny", "--address", "h:1",
-            "--out", str(tmp_path)]  # fmt: skip
+    args = [
+        "train",
+        "--config",
+        str(PPO_YAML),
+        "--setting",
+        "tiny",
+        "--address",
+        "h:1",
+        "--out",
+        str(tmp_path),
+    ]
     proc = _cli(args)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().splitlines() == [

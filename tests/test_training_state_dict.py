@@ -133,9 +133,15 @@ def test_a_global_of_os_system_is_refused_without_running_it(tmp_path):
 
 @pytest.mark.parametrize(
     "module,name",
-    [("builtins", "eval"), ("torch._utils", "_rebuild_parameter"), ("torch", "load"),
-     ("numpy", "frombuffer"), ("torch", "LongStorage"), ("collections", "defaultdict")],
-)  # fmt: skip
+    [
+        ("builtins", "eval"),
+        ("torch._utils", "_rebuild_parameter"),
+        ("torch", "load"),
+        ("numpy", "frombuffer"),
+        ("torch", "LongStorage"),
+        ("collections", "defaultdict"),
+    ],
+)
 def test_a_reduce_of_anything_unlisted_is_refused(module, name):
     call = _global(module, name) + b"(" + _str("1+1") + b"tR"
     with pytest.raises(ValueError, match=f"refers to {module}.{name}"):
@@ -170,7 +176,7 @@ def test_a_refused_module_is_never_imported():
         (_tensor(key="../0"), {"0": FOUR}, "is not a storage reference"),
         (_tensor(size=(4,), stride=(1, 1)), {"0": FOUR}, "shape and stride do not match"),
     ],
-)  # fmt: skip
+)
 def test_storages_and_tensors_out_of_bounds_are_refused(tensor, storages, match):
     with pytest.raises(ValueError, match=match):
         read_state_dict(_pth(_state({"w": tensor}), storages))

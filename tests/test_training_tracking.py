@@ -33,9 +33,16 @@ pytestmark = pytest.mark.usefixtures("signing_key")
 # rounds end together at every 960 agent steps.
 ROLLOUT, EPISODE = 768, 960
 SB3_SCALARS = {
-    "time/fps", "rollout/ep_rew_mean", "rollout/ep_len_mean", "train/loss", "train/value_loss",
-    "train/policy_gradient_loss", "train/entropy_loss", "train/approx_kl", "train/learning_rate",
-}  # fmt: skip
+    "time/fps",
+    "rollout/ep_rew_mean",
+    "rollout/ep_len_mean",
+    "train/loss",
+    "train/value_loss",
+    "train/policy_gradient_loss",
+    "train/entropy_loss",
+    "train/approx_kl",
+    "train/learning_rate",
+}
 EVAL_COLUMNS = ("policy_median", "random_median", "median_difference", "ci95_low", "ci95_high")
 OURS = {f"progress/{c}" for c in PROGRESS_FIELDS[2:]} | {f"eval/{c}" for c in EVAL_COLUMNS}
 
@@ -44,12 +51,22 @@ def tiny(**changes) -> TrainConfig:
     """Four rollouts (3072 agent steps), a progress row every 1000 steps, an evaluation at the
     first rollout step past 2000 and a final one."""
     fields = {
-        "algo": "ppo", "num_swarms": 8, "total_timesteps": 3000, "seed": 0,
+        "algo": "ppo",
+        "num_swarms": 8,
+        "total_timesteps": 3000,
+        "seed": 0,
         "env": {"n_agents": 6, "topology": "sparse", "max_cycles": 20, "history": 1},
-        "hyperparams": {"n_steps": 16, "batch_size": 384, "n_epochs": 2,
-                        "policy_kwargs": {"net_arch": [16, 16]}},
-        "log_every": 1000, "checkpoint_every": 0, "eval_every": 2000, "eval_runs": 4,
-    }  # fmt: skip
+        "hyperparams": {
+            "n_steps": 16,
+            "batch_size": 384,
+            "n_epochs": 2,
+            "policy_kwargs": {"net_arch": [16, 16]},
+        },
+        "log_every": 1000,
+        "checkpoint_every": 0,
+        "eval_every": 2000,
+        "eval_runs": 4,
+    }
     fields.update(changes)
     return validate(TrainConfig(**fields))
 
@@ -100,8 +117,13 @@ def test_a_resumed_run_goes_on_in_its_tensorboard_folder_without_what_it_cut(tmp
     (out / "checkpoints" / "step_0000003072.zip").unlink(missing_ok=True)
     (out / "model.zip").unlink()
     first = read_csv(out / "progress.csv")
-    train(tiny(tensorboard=True, checkpoint_every=1500), out, setting="tiny", progress=False,
-          resume=out)  # fmt: skip
+    train(
+        tiny(tensorboard=True, checkpoint_every=1500),
+        out,
+        setting="tiny",
+        progress=False,
+        resume=out,
+    )
     assert not (out / "tensorboard" / "run_2").exists()
     series = tensorboard_scalars(out / "tensorboard" / "run_1", files=3)  # old, marker, new
     assert [s for s, _ in series["time/fps"]] == [ROLLOUT * k for k in range(1, 5)]
@@ -125,11 +147,27 @@ def test_tensorboard_not_installed_is_a_one_line_note_and_the_run_trains(tmp_pat
         "sys.exit(main(sys.argv[1:]))\n"
     )
     args = [
-        "train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny", "--no-progress",
-        "--set", "total_timesteps=800", "--set", "env.n_agents=6", "--set", "eval_runs=2",
-        "--set", "hyperparams.n_steps=16", "--set", "hyperparams.batch_size=384",
-        "--set", "tensorboard=true", "--out", str(tmp_path),
-    ]  # fmt: skip
+        "train",
+        "--config",
+        f"{CONFIGS}/ppo.yaml",
+        "--setting",
+        "tiny",
+        "--no-progress",
+        "--set",
+        "total_timesteps=800",
+        "--set",
+        "env.n_agents=6",
+        "--set",
+        "eval_runs=2",
+        "--set",
+        "hyperparams.n_steps=16",
+        "--set",
+        "hyperparams.batch_size=384",
+        "--set",
+        "tensorboard=true",
+        "--out",
+        str(tmp_path),
+    ]
     proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     notes = [line for line in proc.stderr.splitlines() if "tensorboard" in line]
@@ -147,8 +185,19 @@ def test_wandb_without_the_package_is_a_one_line_error_naming_the_extra(
     monkeypatch.setitem(sys.modules, "wandb", None)  # `import wandb` fails as if not installed
     with pytest.raises(ConfigError, match=r"wandb extra.*\.\[wandb\]"):
         load_config(f"{CONFIGS}/ppo.yaml", "tiny", ["wandb=true"])
-    code = main(["train", "--config", f"{CONFIGS}/ppo.yaml", "--setting", "tiny",
-                 "--set", "wandb=true", "--out", str(tmp_path / "run")])  # fmt: skip
+    code = main(
+        [
+            "train",
+            "--config",
+            f"{CONFIGS}/ppo.yaml",
+            "--setting",
+            "tiny",
+            "--set",
+            "wandb=true",
+            "--out",
+            str(tmp_path / "run"),
+        ]
+    )
     assert code == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and "wandb extra" in lines[0]

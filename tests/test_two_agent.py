@@ -270,8 +270,23 @@ def test_hitting_time_figure_marks_bellman(result, tmp_path):
 def test_cli_one_run_has_no_standard_errors(tmp_path, capsys):
     from swarm_env.run.cli import main
 
-    assert main(["two-agent", "--runs", "1", "--rounds", "5", "--out", str(tmp_path),
-                 "--no-progress", "--workers", "1"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "two-agent",
+                "--runs",
+                "1",
+                "--rounds",
+                "5",
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
     out = json.loads((tmp_path / "two_agent.json").read_text())
     assert out["runs"] == 1 and out["mean_d1_se"] is None and out["hitting_time"]["se"] is None
     text = capsys.readouterr().out
@@ -282,8 +297,25 @@ def test_cli_one_run_has_no_standard_errors(tmp_path, capsys):
 def test_cli_target_no_run_reaches_is_reported_honestly(tmp_path, capsys):
     from swarm_env.run.cli import main
 
-    assert main(["two-agent", "--runs", "100", "--rounds", "1", "--target", "0.999999",
-                 "--out", str(tmp_path), "--no-progress", "--workers", "1"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "two-agent",
+                "--runs",
+                "100",
+                "--rounds",
+                "1",
+                "--target",
+                "0.999999",
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
     out = json.loads((tmp_path / "two_agent.json").read_text())
     assert out["entered_runs"] == 0 and out["hitting_time"]["mean"] is None
     text = capsys.readouterr().out

@@ -17,19 +17,53 @@ from swarm_env.envs.sb3 import make_vec_env  # noqa: E402
 
 OPTION_SETS = [
     {"n_agents": 6, "max_cycles": 12, "history": 2},
-    {"n_agents": 6, "max_cycles": 9, "obs_mode": "histogram", "bins": 5, "reward": "local",
-     "action_type": "angle"},
-    {"n_agents": 5, "max_cycles": 7, "dim": 3, "topology": "dense", "action_type": "discrete",
-     "n_directions": 6, "reward": "tree_stretch", "history": 1},
-    {"n_agents": 7, "max_cycles": 10, "topology": "mixed", "compass": True, "max_neighbors": 3,
-     "visibility": 2.5},
+    {
+        "n_agents": 6,
+        "max_cycles": 9,
+        "obs_mode": "histogram",
+        "bins": 5,
+        "reward": "local",
+        "action_type": "angle",
+    },
+    {
+        "n_agents": 5,
+        "max_cycles": 7,
+        "dim": 3,
+        "topology": "dense",
+        "action_type": "discrete",
+        "n_directions": 6,
+        "reward": "tree_stretch",
+        "history": 1,
+    },
+    {
+        "n_agents": 7,
+        "max_cycles": 10,
+        "topology": "mixed",
+        "compass": True,
+        "max_neighbors": 3,
+        "visibility": 2.5,
+    },
     # Beyond the idealised model: the round's draws come from each swarm's own generator.
-    {"n_agents": 6, "max_cycles": 8, "range_noise": 0.05, "noise_margin": 1.0,
-     "activation": 0.6, "reward": "local", "loss_penalty": 0.5, "obs_mode": "histogram",
-     "sampling": "square"},
-    {"n_agents": 6, "max_cycles": 8, "shield": False, "max_step": 0.3, "activation": "sequential",
-     "loss_penalty": 1.0},
-]  # fmt: skip
+    {
+        "n_agents": 6,
+        "max_cycles": 8,
+        "range_noise": 0.05,
+        "noise_margin": 1.0,
+        "activation": 0.6,
+        "reward": "local",
+        "loss_penalty": 0.5,
+        "obs_mode": "histogram",
+        "sampling": "square",
+    },
+    {
+        "n_agents": 6,
+        "max_cycles": 8,
+        "shield": False,
+        "max_step": 0.3,
+        "activation": "sequential",
+        "loss_penalty": 1.0,
+    },
+]
 
 
 def random_actions(venv, rng, steps):

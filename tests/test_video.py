@@ -20,9 +20,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def reference_env(size, seed, **options):
     env = swarm_env.parallel_env(
-        n_agents=10, topology="sparse", max_cycles=5, render_mode="rgb_array", render_size=size,
+        n_agents=10,
+        topology="sparse",
+        max_cycles=5,
+        render_mode="rgb_array",
+        render_size=size,
         **options,
-    )  # fmt: skip
+    )
     env.reset(seed=seed)
     return env
 
@@ -91,8 +95,9 @@ def test_mp4_when_an_encoder_is_installed(tmp_path):
     assert height % 2 == 1  # odd sides are padded with white to even ones (H.264 needs them)
     decoded = subprocess.run(
         [encoder, "-v", "error", "-i", str(out), "-f", "rawvideo", "-pix_fmt", "rgb24", "-"],
-        capture_output=True, check=True,
-    ).stdout  # fmt: skip
+        capture_output=True,
+        check=True,
+    ).stdout
     back = np.frombuffer(decoded, np.uint8).reshape(4, height + 1, 66, 3)
     # Lossy, but the same pictures in order: each within 3 levels on average of its frame
     # (about 1.7 here; a neighbouring frame differs by 4.7 or more, a blank one by 16).
@@ -111,9 +116,23 @@ def run_cli(capsys, *args):
 def test_the_command_writes_a_side_by_side_gif_of_a_trained_model(tmp_path, capsys):
     out = tmp_path / "v" / "sbs.gif"
     code, io = run_cli(
-        capsys, "--policy", "random", "--side-by-side", MODEL, "--rounds", "3", "--size", "64",
-        "--fps", "5", "--seed", "2", "--out", str(out), "--no-progress",
-    )  # fmt: skip
+        capsys,
+        "--policy",
+        "random",
+        "--side-by-side",
+        MODEL,
+        "--rounds",
+        "3",
+        "--size",
+        "64",
+        "--fps",
+        "5",
+        "--seed",
+        "2",
+        "--out",
+        str(out),
+        "--no-progress",
+    )
     assert code == 0, io.err
     assert "4 frames" in io.out and "sparse-n10/model.zip" in io.out
     with Image.open(out) as im:
@@ -180,11 +199,35 @@ def test_the_model_flags_reach_the_rendered_episodes(tmp_path, capsys):
     episodes = video.start_episodes(["random"], rounds=5, dynamics=Dynamics(shield=False))
     assert episodes[0].env.options.dynamics == Dynamics(shield=False)
     out = tmp_path / "noisy.gif"
-    args = ["render", "--policy", "random", "--rounds", "4", "--range-noise", "0.05",
-            "--noise-margin", "2", "--out", str(out), "--no-progress"]  # fmt: skip
+    args = [
+        "render",
+        "--policy",
+        "random",
+        "--rounds",
+        "4",
+        "--range-noise",
+        "0.05",
+        "--noise-margin",
+        "2",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     assert main(args) == 0 and Image.open(out).n_frames == 5
-    assert main(["render", "--policy", "random", "--noise-margin", "2", "--out",
-                 str(tmp_path / "x.gif")]) == 2  # fmt: skip
+    assert (
+        main(
+            [
+                "render",
+                "--policy",
+                "random",
+                "--noise-margin",
+                "2",
+                "--out",
+                str(tmp_path / "x.gif"),
+            ]
+        )
+        == 2
+    )
     assert "noise_margin has no effect with range_noise=0" in capsys.readouterr().err
 
 
@@ -225,9 +268,13 @@ def _render_in(folder, *, imageio_ffmpeg: bool):
     env.pop("IMAGEIO_FFMPEG_EXE", None)
     env.pop("MATPLOTLIBRC", None)
     return subprocess.run(
-        [sys.executable, "-c", code], cwd=folder, env=env, capture_output=True, text=True,
+        [sys.executable, "-c", code],
+        cwd=folder,
+        env=env,
+        capture_output=True,
+        text=True,
         timeout=300,
-    )  # fmt: skip
+    )
 
 
 def test_a_matplotlibrc_in_the_working_folder_runs_nothing_without_imageio_ffmpeg(tmp_path):

@@ -84,8 +84,9 @@ def wandb_history_rows(records) -> list[dict]:
     """The ``run.log`` rows of a W&B run's records, each ``{key: value}`` with ``_step``."""
     return [
         {(i.key or "/".join(i.nested_key)): json.loads(i.value_json) for i in r.history.item}
-        for r in records if r.WhichOneof("record_type") == "history"
-    ]  # fmt: skip
+        for r in records
+        if r.WhichOneof("record_type") == "history"
+    ]
 
 
 def wandb_series(records) -> dict[str, list[tuple[int, float]]]:

@@ -36,9 +36,13 @@ def bench_training(setting: str, seconds: float, overrides: tuple = ()) -> dict:
     venv = make_training_env(cfg)
     try:
         model = algorithm_class(cfg.algo)(
-            cfg.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
+            cfg.policy,
+            venv,
+            seed=cfg.seed,
+            device="cpu",
+            verbose=0,
             **_resolve_hyperparams(cfg, env_options(cfg.env)),
-        )  # fmt: skip
+        )
         rollout = model.n_steps * venv.num_envs
         model.learn(total_timesteps=rollout)  # warm-up
         steps, start = 0, time.perf_counter()
@@ -50,9 +54,12 @@ def bench_training(setting: str, seconds: float, overrides: tuple = ()) -> dict:
     finally:
         venv.close()
     return {
-        "component": "train", "setting": setting, "agent_steps_per_s": steps / elapsed,
-        "steps": steps, "seconds": elapsed,
-    }  # fmt: skip
+        "component": "train",
+        "setting": setting,
+        "agent_steps_per_s": steps / elapsed,
+        "steps": steps,
+        "seconds": elapsed,
+    }
 
 
 def run_training_bench(

@@ -101,9 +101,14 @@ def cmd_train(args) -> int:
     out = out_dir(args)
     try:
         summary = train(
-            cfg, out, setting, resume=args.resume, progress=not args.no_progress,
-            command=_train_command(args), trust_checkpoint=args.trust_checkpoint,
-        )  # fmt: skip
+            cfg,
+            out,
+            setting,
+            resume=args.resume,
+            progress=not args.no_progress,
+            command=_train_command(args),
+            trust_checkpoint=args.trust_checkpoint,
+        )
     except (ValueError, OutputError) as err:  # ConfigError, a refused checkpoint, a full disk
         raise UsageError(str(err)) from None
     except BrokenPipeError:  # e.g. piped into `head`: stop quietly
@@ -127,8 +132,9 @@ def cmd_train(args) -> int:
             f"teacher's, in {im['wall_s']:.1f} s"
         )
     if im and not summary["trained_timesteps"]:
-        print(f"trained {setting}: no {summary['algo']} step after the imitation "
-              "(total_timesteps 0)")  # fmt: skip
+        print(
+            f"trained {setting}: no {summary['algo']} step after the imitation (total_timesteps 0)"
+        )
     else:
         print(
             f"trained {setting} ({summary['algo']}, {summary['vec_env']} vec env, "
@@ -144,11 +150,19 @@ def cmd_train(args) -> int:
             f"[{lo:+.3f}, {hi:+.3f}]"
         )
     written = [
-        name for name in ("model.zip", "config.yaml", "imitation.csv", "progress.csv",
-                          "evaluations.csv", "evaluation.json", "train.json",
-                          "learning_curve.png")
+        name
+        for name in (
+            "model.zip",
+            "config.yaml",
+            "imitation.csv",
+            "progress.csv",
+            "evaluations.csv",
+            "evaluation.json",
+            "train.json",
+            "learning_curve.png",
+        )
         if (out / name).is_file()
-    ]  # fmt: skip
+    ]
     checkpoints = len(list((out / "checkpoints").glob("*.zip")))
     if checkpoints:
         written.append(f"checkpoints/ ({checkpoints} zips)")
@@ -186,10 +200,15 @@ def cmd_train_rllib(args) -> int:
     out = out_dir(args)
     try:
         summary = rllib_train.train_rllib(
-            cfg, out, setting, resume=args.resume, progress=not args.no_progress,
-            command=_train_command(args), address=args.address,
+            cfg,
+            out,
+            setting,
+            resume=args.resume,
+            progress=not args.no_progress,
+            command=_train_command(args),
+            address=args.address,
             trust_checkpoint=args.trust_checkpoint,
-        )  # fmt: skip
+        )
     except (ValueError, OutputError) as err:
         raise UsageError(str(err)) from None
     except KeyboardInterrupt:
@@ -214,8 +233,14 @@ def cmd_train_rllib(args) -> int:
             f"[{lo:+.3f}, {hi:+.3f}]"
         )
     checkpoints = len(list((out / "checkpoints").glob("iter_*")))
-    written = ["policy_numpy.npz", "progress.csv", "evaluations.csv", "evaluation.json",
-               "train.json", f"checkpoints/ ({checkpoints})"]  # fmt: skip
+    written = [
+        "policy_numpy.npz",
+        "progress.csv",
+        "evaluations.csv",
+        "evaluation.json",
+        "train.json",
+        f"checkpoints/ ({checkpoints})",
+    ]
     written += [f"{t}/" for t in ("tensorboard", "wandb") if (out / t).is_dir()]
     print(f"wrote {out}: {', '.join(written)}")
     return 0
@@ -227,31 +252,37 @@ def add_train(sub) -> None:
         "train", help="train a direction policy with Stable-Baselines3 (or Ray RLlib)"
     )
     p.add_argument(
-        "--config", required=True,
+        "--config",
+        required=True,
         help="the name of a shipped config: ppo, sac, rllib_ppo (training/configs/ of the "
         "installed package), or a YAML file's path (with a / or a .yaml/.yml suffix: "
         "./my.yaml); a bare name is never a file of the working folder",
-    )  # fmt: skip
+    )
     p.add_argument("--setting", help="setting of the config file (needed if it holds several)")
     p.add_argument(
-        "--set", action="append", metavar="KEY=VALUE",
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
         help="override a config key, dotted into env and hyperparams (env.history=2); repeatable",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--resume", metavar="DIR|ZIP",
+        "--resume",
+        metavar="DIR|ZIP",
         help="continue from a checkpoint zip, or a training folder (its newest checkpoint, or its "
         "model.zip when that is further); a checkpoint is code as much as data (resuming "
         "unpickles it), so only checkpoints this user's `swarm-env train` signed are accepted",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--trust-checkpoint", action="store_true",
+        "--trust-checkpoint",
+        action="store_true",
         help="resume from an unsigned or foreign checkpoint: trust it like a script you run",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--address", metavar="HOST:PORT|auto",
+        "--address",
+        metavar="HOST:PORT|auto",
         help="RLlib configs: join the running Ray cluster there (`ray start --head` prints it; "
         "auto: the one this machine joined)",
-    )  # fmt: skip
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)

@@ -32,10 +32,18 @@ from numba import njit
 
 # RangeChanges and NeighbourSet are built on first access (module __getattr__): they import torch.
 __all__ = [  # noqa: F822
-    "EXTRACTORS", "NeighbourSet", "RangeChanges", "neighbour_set_features", "neighbour_set_inputs",
-    "neighbour_set_size", "packed_neighbour_inputs", "range_change_features", "range_change_size",
-    "ranked_inputs", "row_size",
-]  # fmt: skip
+    "EXTRACTORS",
+    "NeighbourSet",
+    "RangeChanges",
+    "neighbour_set_features",
+    "neighbour_set_inputs",
+    "neighbour_set_size",
+    "packed_neighbour_inputs",
+    "range_change_features",
+    "range_change_size",
+    "ranked_inputs",
+    "row_size",
+]
 
 CLIP = 3.0
 MIN_RADIUS = 1e-3
@@ -126,10 +134,16 @@ def _own(ranges, actions, radius, farthest) -> np.ndarray:
     valid = ranges >= 0.0
     mean_range = np.where(valid, ranges, 0.0).sum(axis=-1) / np.maximum(counts, 1)
     mean = np.clip((mean_range[..., :-1] - mean_range[..., 1:]) / radius, -CLIP, CLIP)
-    own = np.concatenate([
-        farthest[..., :1], mean, (counts[..., :-1] - counts[..., 1:]) / 4.0,
-        1.0 / (1.0 + counts[..., :1]), actions,
-    ], axis=-1)  # fmt: skip
+    own = np.concatenate(
+        [
+            farthest[..., :1],
+            mean,
+            (counts[..., :-1] - counts[..., 1:]) / 4.0,
+            1.0 / (1.0 + counts[..., :1]),
+            actions,
+        ],
+        axis=-1,
+    )
     return own.astype(np.float32)
 
 
@@ -178,27 +192,31 @@ def _with_requests(rows, changes, actions, history: int, requests: bool | str = 
     return np.concatenate([rows, steps.reshape(flat), products.reshape(flat)], axis=-1)
 
 
-def neighbour_set_inputs(obs: np.ndarray, frame_size: int, history: int,
-                         requests: bool | str = False):  # fmt: skip
+def neighbour_set_inputs(
+    obs: np.ndarray, frame_size: int, history: int, requests: bool | str = False
+):
     """``(rows, visible, own)`` of ``sorted`` observations ``(..., obs_dim)``: the per-slot rows
     float32 ``(..., slots, row_size)``, which slots hold a neighbour ``(..., slots)`` bool,
     and the agent's own inputs float32 ``(..., 2 + 2 history + history dim)``. Every slot, the
     padding too (``packed_neighbour_inputs`` gives the visible rows alone)."""
     ranges, actions, radius, farthest = _frames(obs, frame_size, history)
-    changes = np.moveaxis(_changes(ranges[..., :-1, :], ranges[..., 1:, :], radius[..., None]),
-                          -2, -1)  # fmt: skip
+    changes = np.moveaxis(
+        _changes(ranges[..., :-1, :], ranges[..., 1:, :], radius[..., None]), -2, -1
+    )
     visible = ranges[..., 0, :] >= 0.0
     rows = np.concatenate([ranges[..., 0, :, None], changes], axis=-1)
     if requests:
         slots = ranges.shape[-1]
-        per_slot = np.broadcast_to(actions[..., None, :], actions.shape[:-1] + (slots,)
-                                   + actions.shape[-1:])  # fmt: skip
+        per_slot = np.broadcast_to(
+            actions[..., None, :], actions.shape[:-1] + (slots,) + actions.shape[-1:]
+        )
         rows = _with_requests(rows, changes, per_slot, history, requests)
     return rows.astype(np.float32), visible, _own(ranges, actions, radius, farthest)
 
 
-def packed_neighbour_inputs(obs: np.ndarray, frame_size: int, history: int,
-                            requests: bool | str = False):  # fmt: skip
+def packed_neighbour_inputs(
+    obs: np.ndarray, frame_size: int, history: int, requests: bool | str = False
+):
     """``(rows, agent, counts, own)`` of ``sorted`` observations ``(agents, obs_dim)``: the rows
     of the visible slots only, float32 ``(visible, row_size)``, agent by agent (each agent's
     in slot order: ``neighbour_set_inputs``' rows at its visible slots, bit for bit), the agent
@@ -223,13 +241,20 @@ def ranked_inputs(obs: np.ndarray, frame_size: int, history: int, ranked: int) -
     top = ranges[..., :ranked]  # (..., k + 1, ranked): a sorted frame lists the farthest first
     present = top[..., 0, :] >= 0.0
     changes = _changes(top[..., :-1, :], top[..., 1:, :], radius[..., None])
-    rows = np.concatenate([np.where(present, top[..., 0, :], 0.0)[..., None],
-                           np.moveaxis(changes, -2, -1), present[..., None]], axis=-1)  # fmt: skip
+    rows = np.concatenate(
+        [
+            np.where(present, top[..., 0, :], 0.0)[..., None],
+            np.moveaxis(changes, -2, -1),
+            present[..., None],
+        ],
+        axis=-1,
+    )
     return rows.reshape(rows.shape[:-2] + (-1,)).astype(np.float32)
 
 
-def neighbour_set_features(obs, frame_size: int, history: int, phi, ranked: int = 0,
-                           requests: bool | str = False) -> np.ndarray:  # fmt: skip
+def neighbour_set_features(
+    obs, frame_size: int, history: int, phi, ranked: int = 0, requests: bool | str = False
+) -> np.ndarray:
     """``NeighbourSet``'s features in numpy, float64 ``(..., size)``: ``phi`` is a function of
     rows ``(k, row_size)`` (the network, as ``training.policy.model_policy`` runs its layers). Only
     the visible rows go through it (at N = 1000 most slots are padding), pooled per agent by
@@ -238,8 +263,9 @@ def neighbour_set_features(obs, frame_size: int, history: int, phi, ranked: int 
     inputs."""
     obs = np.asarray(obs)
     lead = obs.shape[:-1]
-    rows, _, counts, own = packed_neighbour_inputs(obs.reshape(-1, obs.shape[-1]), frame_size,
-                                                   history, requests)  # fmt: skip
+    rows, _, counts, own = packed_neighbour_inputs(
+        obs.reshape(-1, obs.shape[-1]), frame_size, history, requests
+    )
     hidden = np.ascontiguousarray(phi(rows), dtype=np.float32)
     pooled = np.empty((len(counts), 2 * hidden.shape[-1]), dtype=np.float32)
     _pool_forward(hidden, counts, pooled)  # the training forward's pooling; none: zeros
@@ -351,8 +377,16 @@ def _set_class():
         requests and each change times its request (``row_size``). The same features for any
         number of padding slots, and with ``ranked = 0`` for any order of the neighbours."""
 
-        def __init__(self, observation_space, frame_size: int, history: int, dim: int,
-                     hidden: int = 32, ranked: int = 0, requests: bool | str = False):  # fmt: skip
+        def __init__(
+            self,
+            observation_space,
+            frame_size: int,
+            history: int,
+            dim: int,
+            hidden: int = 32,
+            ranked: int = 0,
+            requests: bool | str = False,
+        ):
             if history < 1:
                 raise ValueError("NeighbourSet needs history >= 1 (the frames to compare)")
             if (
@@ -375,9 +409,11 @@ def _set_class():
             self.frame_size, self.history, self.dim, self.hidden = frame_size, history, dim, hidden
             self.ranked, self.requests = ranked, requests
             self.phi = nn.Sequential(
-                nn.Linear(row_size(history, dim, requests), hidden), nn.Tanh(),
-                nn.Linear(hidden, hidden), nn.Tanh(),
-            )  # fmt: skip
+                nn.Linear(row_size(history, dim, requests), hidden),
+                nn.Tanh(),
+                nn.Linear(hidden, hidden),
+                nn.Tanh(),
+            )
 
         def forward(self, observations):
             """Only the visible rows go through ``phi`` (an N = 10 sparse agent sees two to

@@ -57,9 +57,23 @@ def _measure_core(n: int, batch: int, seconds: float, seed: int, start_at: float
         nonlocal pos, new_pos
         req = random_directions(rng, batch, n, 2)
         kernels.shield.shielded_step(
-            pos, req, active, kernels.shield.EVERYONE, 1.0, vis_sq, DEFAULT_BAND.margin, b_range,
-            new_pos, radius, far, far_next, lost, gained, reverted, absorbing,
-        )  # fmt: skip
+            pos,
+            req,
+            active,
+            kernels.shield.EVERYONE,
+            1.0,
+            vis_sq,
+            DEFAULT_BAND.margin,
+            b_range,
+            new_pos,
+            radius,
+            far,
+            far_next,
+            lost,
+            gained,
+            reverted,
+            absorbing,
+        )
         pos, new_pos = new_pos, pos
         if absorbing.any():
             pos[absorbing] = initial_positions(topology, rng, int(absorbing.sum()), n)
@@ -236,8 +250,14 @@ def _measure_large(component: str, n: int, dim: int, seconds: float, seed: int) 
     lost, gained, reverted = (np.empty(1, dtype=np.int64) for _ in range(3))
     absorbing = np.zeros(1, dtype=bool)
     active = np.ones(1, dtype=bool)
-    args = (active, kernels.shield.EVERYONE, 1.0, range_sq_threshold(1.0), DEFAULT_BAND.margin,
-            DEFAULT_BAND.boundary_range(1.0))  # fmt: skip
+    args = (
+        active,
+        kernels.shield.EVERYONE,
+        1.0,
+        range_sq_threshold(1.0),
+        DEFAULT_BAND.margin,
+        DEFAULT_BAND.boundary_range(1.0),
+    )
     outs = (new_pos, radius, far, far_next, lost, gained, reverted, absorbing)
     on_grid = component == "grid"
 
@@ -370,8 +390,9 @@ def run_large_env_bench(
     rows = []
     for n, swarms in LARGE_ENV_SETTINGS:
         for component in ("parallel_env", "vec_env"):
-            row = bench_large_env(component, n, 1 if component == "parallel_env" else swarms,
-                                  seconds)  # fmt: skip
+            row = bench_large_env(
+                component, n, 1 if component == "parallel_env" else swarms, seconds
+            )
             if row is not None:
                 rows.append(row)
                 if report:

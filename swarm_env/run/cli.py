@@ -195,16 +195,21 @@ def run_options(p: argparse.ArgumentParser) -> None:
     from swarm_env.run.workers import default_workers
 
     p.add_argument(
-        "--workers", type=positive_int, default=default_workers(),
+        "--workers",
+        type=positive_int,
+        default=default_workers(),
         help="worker processes, capped to the chunks and the cores (with --address the "
         "cluster's CPUs instead); results do not depend on it [both cores]",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--address", dest="cluster", metavar="HOST:PORT|auto", default=None,
+        "--address",
+        dest="cluster",
+        metavar="HOST:PORT|auto",
+        default=None,
         help="run the chunks as tasks on the running Ray cluster there (`ray start --head` "
         "prints it; auto: the one this machine joined), as many at a time as it has CPUs; "
         "the same results as on this machine [this machine's worker processes]",
-    )  # fmt: skip
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -254,28 +259,41 @@ def dynamics_options(p: argparse.ArgumentParser) -> None:
     default = EnvOptions.default
     g = p.add_argument_group("model", "beyond the idealised model (lengths in units of V)")
     g.add_argument(
-        "--range-noise", type=float, default=default("range_noise"),
+        "--range-noise",
+        type=float,
+        default=default("range_noise"),
         help=option_help("range_noise"),
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--noise-model", choices=EnvOptions.declaration("noise_model").choices,
-        default=default("noise_model"), help=option_help("noise_model"),
-    )  # fmt: skip
+        "--noise-model",
+        choices=EnvOptions.declaration("noise_model").choices,
+        default=default("noise_model"),
+        help=option_help("noise_model"),
+    )
     g.add_argument(
-        "--noise-margin", type=float, default=default("noise_margin"),
+        "--noise-margin",
+        type=float,
+        default=default("noise_margin"),
         help=option_help("noise_margin"),
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--activation", type=_activation, default=default("activation"),
+        "--activation",
+        type=_activation,
+        default=default("activation"),
         help=option_help("activation"),
-    )  # fmt: skip
+    )
     g.add_argument(
-        "--no-shield", dest="shield", action="store_false", help=option_help("shield"),
-    )  # fmt: skip
+        "--no-shield",
+        dest="shield",
+        action="store_false",
+        help=option_help("shield"),
+    )
     g.add_argument(
-        "--max-step", type=float, default=default("max_step"),
+        "--max-step",
+        type=float,
+        default=default("max_step"),
         help=option_help("max_step", "0.5"),
-    )  # fmt: skip
+    )
 
 
 def dynamics_from_args(args):
@@ -323,11 +341,15 @@ def cmd_bench(args) -> int:
     if args.training:
         return _bench_training(args)
     if args.large:
-        print(f"{'component':>10}  dim  n_agents  degree  ms/step  best ms/step"
-              "  agent-steps/s  lost  peak RSS MiB")  # fmt: skip
+        print(
+            f"{'component':>10}  dim  n_agents  degree  ms/step  best ms/step"
+            "  agent-steps/s  lost  peak RSS MiB"
+        )
         rows = run_large_bench(seconds=args.seconds, report=_report_large)
-        print(f"\n{'component':>12}  n_agents  swarms  agent-steps/s  env-steps/s  "
-              "(geometric starts, histogram observations)")  # fmt: skip
+        print(
+            f"\n{'component':>12}  n_agents  swarms  agent-steps/s  env-steps/s  "
+            "(geometric starts, histogram observations)"
+        )
         rows += run_large_env_bench(seconds=args.seconds, report=_report_large_env)
         return _write_rows(args.json, rows)
     if bench_workers(args.workers) < args.workers:
@@ -422,9 +444,17 @@ def add_bench(sub) -> None:
 
 COMMAND_GROUP = "swarm_env.commands"
 ORDER = (
-    "topology", "two-agent", "bellman", "evaluate", "leaderboard", "activation", "reproduce",
-    "render", "train", "bench",
-)  # fmt: skip
+    "topology",
+    "two-agent",
+    "bellman",
+    "evaluate",
+    "leaderboard",
+    "activation",
+    "reproduce",
+    "render",
+    "train",
+    "bench",
+)
 """The order of the subcommands in ``--help``; others follow in name order."""
 
 

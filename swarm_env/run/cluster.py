@@ -138,9 +138,12 @@ class Cluster:
             local["_node_ip_address"] = resolve_ip_for_localhost("127.0.0.1")
         try:
             ray.init(
-                address=self.address, logging_level=logging.ERROR, log_to_driver=False,
-                configure_logging=False, **local,
-            )  # fmt: skip
+                address=self.address,
+                logging_level=logging.ERROR,
+                log_to_driver=False,
+                configure_logging=False,
+                **local,
+            )
         except (ConnectionError, RuntimeError, ValueError) as err:
             raise ClusterError(
                 f"--address {self.address}: cannot join the cluster ({err})"
@@ -163,9 +166,11 @@ class Cluster:
         if self._ray is None:
             return {"ray": self.address}
         return {
-            "ray": self.address, "ray_version": self._ray.__version__, "nodes": self._nodes,
+            "ray": self.address,
+            "ray_version": self._ray.__version__,
+            "nodes": self._nodes,
             "cpus": self._cpus,
-        }  # fmt: skip
+        }
 
     def close(self) -> None:
         """Leave the cluster (the driver's tasks end with it)."""

@@ -153,9 +153,11 @@ def _exit_with_parent(parent: int) -> None:
 def process_pool(workers: int) -> ProcessPoolExecutor:
     """A process pool whose workers exit when this process dies (even by ``kill -9``)."""
     return ProcessPoolExecutor(
-        max_workers=workers, mp_context=pool_context(), initializer=_exit_with_parent,
+        max_workers=workers,
+        mp_context=pool_context(),
+        initializer=_exit_with_parent,
         initargs=(os.getpid(),),
-    )  # fmt: skip
+    )
 
 
 def imap_chunks(

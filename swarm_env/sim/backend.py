@@ -130,21 +130,34 @@ class DenseBackend(ViewBackend):
 
     def shielded_round(self, view, positions, req, active, moving, observe, out, diameter):
         outs = (
-            out.positions, out.radius, out.farthest, out.farthest_next, out.edges_lost,
-            out.edges_gained, out.reverted, out.absorbing,
-        )  # fmt: skip
+            out.positions,
+            out.radius,
+            out.farthest,
+            out.farthest_next,
+            out.edges_lost,
+            out.edges_gained,
+            out.reverted,
+            out.absorbing,
+        )
         if observe:  # the view and the diameter in the round's own pass over the pairs
             kernels.shield.observed_shielded_step(
-                positions, req, moving, *self._shield_args, *outs, view.ranges, view.visible,
-                view.n_neighbors, view.radius, diameter,
-            )  # fmt: skip
+                positions,
+                req,
+                moving,
+                *self._shield_args,
+                *outs,
+                view.ranges,
+                view.visible,
+                view.n_neighbors,
+                view.radius,
+                diameter,
+            )
             np.copyto(view.farthest, out.farthest_next)
             if self.visibility != 1.0:  # dividing by 1.0 is exact: skip it
                 diameter /= self.visibility
         else:
             out.farthest_next[:] = view.farthest  # kept for the inactive swarms
-            kernels.shield.shielded_step(positions, req, active, moving, *self._shield_args,
-                                         *outs)  # fmt: skip
+            kernels.shield.shielded_step(positions, req, active, moving, *self._shield_args, *outs)
         return view
 
     def free_round(self, view, positions, req, out: StepResult, agent_losses, diameter) -> None:
@@ -153,14 +166,28 @@ class DenseBackend(ViewBackend):
         ``agent_losses``); then ``view`` and ``diameter`` are measured anew at the new
         positions, exactly (range noise is the caller's to add)."""
         kernels.shield.free_step(
-            positions, req, out.radius, self.vis_sq, out.positions, out.edges_lost,
-            out.edges_gained, agent_losses,
-        )  # fmt: skip
+            positions,
+            req,
+            out.radius,
+            self.vis_sq,
+            out.positions,
+            out.edges_lost,
+            out.edges_gained,
+            agent_losses,
+        )
         out.reverted.fill(0)
         kernels.shield.range_view(
-            out.positions, self.vis_sq, self.visibility, self.band.margin, self.boundary_range,
-            view.ranges, view.visible, view.n_neighbors, view.farthest, view.radius,
-        )  # fmt: skip
+            out.positions,
+            self.vis_sq,
+            self.visibility,
+            self.band.margin,
+            self.boundary_range,
+            view.ranges,
+            view.visible,
+            view.n_neighbors,
+            view.farthest,
+            view.radius,
+        )
         np.divide(view.ranges.max(axis=(1, 2)), self.visibility, out=diameter)
 
     def start_stats(self, starts, view):
@@ -201,10 +228,21 @@ class GridBackend(ViewBackend):
     def shielded_round(self, view, positions, req, active, moving, observe, out, diameter):
         out.farthest_next[:] = view.farthest  # kept for the inactive swarms
         grid.shielded_step(
-            positions, req, active, moving, *self._shield_args, grid.REACH, out.positions,
-            out.radius, out.farthest, out.farthest_next, out.edges_lost, out.edges_gained,
-            out.reverted, out.absorbing,
-        )  # fmt: skip
+            positions,
+            req,
+            active,
+            moving,
+            *self._shield_args,
+            grid.REACH,
+            out.positions,
+            out.radius,
+            out.farthest,
+            out.farthest_next,
+            out.edges_lost,
+            out.edges_gained,
+            out.reverted,
+            out.absorbing,
+        )
         if not observe:
             return view
         # The lists and the diameter in their own passes (the lists' length is not known before).

@@ -136,8 +136,9 @@ def check_coordinates(positions: np.ndarray, visibility: float, name: str = "pos
     environment can run it at reset and after every step.
     """
     vis = validate_visibility(visibility)
-    _check_bound(np.asarray(positions, dtype=np.float64), COORDINATE_BOUND * vis,
-                 _bound_text(vis), name)  # fmt: skip
+    _check_bound(
+        np.asarray(positions, dtype=np.float64), COORDINATE_BOUND * vis, _bound_text(vis), name
+    )
 
 
 def range_sq_threshold(visibility: float) -> float:
@@ -376,8 +377,17 @@ def sparse_range_view(
     n_neighbors = np.empty((batch, n), dtype=np.int64)
     farthest = np.empty((batch, n))
     radius = np.empty((batch, n))
-    grid.view_counts(pos, vis_sq, vis, band.margin, band.boundary_range(vis), grid.REACH,
-                      n_neighbors, farthest, radius)  # fmt: skip
+    grid.view_counts(
+        pos,
+        vis_sq,
+        vis,
+        band.margin,
+        band.boundary_range(vis),
+        grid.REACH,
+        n_neighbors,
+        farthest,
+        radius,
+    )
     ends = np.cumsum(n_neighbors.ravel())
     indptr = np.empty((batch, n + 1), dtype=np.int64)
     indptr[:, 1:] = ends.reshape(batch, n)
@@ -511,10 +521,26 @@ def step(
     req = check_requests(requests, pos.shape)
     batch, n, dim = pos.shape
     out = StepResult.empty(np.empty_like(pos))
-    args = (pos, req, np.ones(batch, dtype=np.bool_), kernels.shield.EVERYONE, vis,
-            range_sq_threshold(vis), band.margin, band.boundary_range(vis))  # fmt: skip
-    outs = (out.positions, out.radius, out.farthest, out.farthest_next, out.edges_lost,
-            out.edges_gained, out.reverted, out.absorbing)  # fmt: skip
+    args = (
+        pos,
+        req,
+        np.ones(batch, dtype=np.bool_),
+        kernels.shield.EVERYONE,
+        vis,
+        range_sq_threshold(vis),
+        band.margin,
+        band.boundary_range(vis),
+    )
+    outs = (
+        out.positions,
+        out.radius,
+        out.farthest,
+        out.farthest_next,
+        out.edges_lost,
+        out.edges_gained,
+        out.reverted,
+        out.absorbing,
+    )
     if uses_grid(n, dim):
         grid.shielded_step(*args, grid.REACH, *outs)
     else:

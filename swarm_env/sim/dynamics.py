@@ -264,10 +264,18 @@ class Dynamics:
             for row, rng in zip(noise, rngs, strict=True):
                 rng.standard_normal(out=row)
         kernels.shield.measure_ranges(
-            view.ranges, view.visible, noise, NOISE_MODELS.index(self.noise_model),
-            self.range_noise, visibility, band.margin, self.sensor_margin * visibility,
-            band.boundary_range(visibility), view.farthest, view.radius,
-        )  # fmt: skip
+            view.ranges,
+            view.visible,
+            noise,
+            NOISE_MODELS.index(self.noise_model),
+            self.range_noise,
+            visibility,
+            band.margin,
+            self.sensor_margin * visibility,
+            band.boundary_range(visibility),
+            view.farthest,
+            view.radius,
+        )
 
 
 def _activation(value: Any) -> float | str:

@@ -343,9 +343,24 @@ def _mark_lost(info, cc, order, start, sc, scell, offsets, now, vis_sq, cuts, sp
 
 @njit(cache=True, nogil=True)
 def shielded_step(
-    pos, req, active, moving, visibility, vis_sq, margin, boundary_range, reach,
-    new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
-):  # fmt: skip
+    pos,
+    req,
+    active,
+    moving,
+    visibility,
+    vis_sq,
+    margin,
+    boundary_range,
+    reach,
+    new_pos,
+    radius,
+    farthest,
+    farthest_next,
+    lost,
+    gained,
+    reverted,
+    absorbing_next,
+):
     """``kernels.shield.shielded_step`` (same arguments, and ``reach``: the stencil's cells each
     way),
     on cell lists: the same bits in every output, in time and memory linear in ``n`` at a bounded
@@ -444,9 +459,7 @@ def shielded_step(
 
 
 @njit(cache=True, nogil=True)
-def view_counts(
-    pos, vis_sq, visibility, margin, boundary_range, reach, n_neighbors, far, radius
-):  # fmt: skip
+def view_counts(pos, vis_sq, visibility, margin, boundary_range, reach, n_neighbors, far, radius):
     """The sparse range view's first pass: ``n_neighbors``, ``far`` (``d_max``) and ``radius``
     ``(B, n)``, equal bit for bit to ``kernels.shield.range_view``'s."""
     batch, n, dim = pos.shape

@@ -215,13 +215,15 @@ def _sorted_lists(view, visibility, denom, out):
 
 
 def _histogram_all_pairs(view, visibility, denom, out):
-    _histogram_frames(view.ranges, view.visible, view.n_neighbors, view.farthest, visibility,
-                      denom, out)  # fmt: skip
+    _histogram_frames(
+        view.ranges, view.visible, view.n_neighbors, view.farthest, visibility, denom, out
+    )
 
 
 def _histogram_lists(view, visibility, denom, out):
-    _histogram_frames_csr(view.indptr, view.ranges, view.n_neighbors, view.farthest, visibility,
-                          denom, out)  # fmt: skip
+    _histogram_frames_csr(
+        view.indptr, view.ranges, view.n_neighbors, view.farthest, visibility, denom, out
+    )
 
 
 class Encoding(Component):
@@ -364,8 +366,13 @@ def make_encoding(mode: str | Encoding, n_agents: int, **options) -> Encoding:
     (``max_neighbors``, default ``n_agents - 1``; ``bins``, default 16; any others)."""
     fields = {"n_agents": n_agents, "max_neighbors": n_agents - 1, "bins": 16}
     fields.update({k: v for k, v in options.items() if v is not None})
-    return resolve("obs_mode", mode, OBSERVATIONS, Encoding,
-                   lambda cls: cls.from_options(SimpleNamespace(**fields)))  # fmt: skip
+    return resolve(
+        "obs_mode",
+        mode,
+        OBSERVATIONS,
+        Encoding,
+        lambda cls: cls.from_options(SimpleNamespace(**fields)),
+    )
 
 
 def encode_frames(

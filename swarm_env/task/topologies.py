@@ -349,9 +349,11 @@ class RandomConnected(_Sampled, Topology):
         for lo in range(0, len(rngs), step):
             group = rngs[lo : lo + step]
             cand = np.stack(
-                [_candidates(g, (size, n_agents), dim, self.radius * vis, self.sampling)
-                 for g in group]
-            )  # fmt: skip
+                [
+                    _candidates(g, (size, n_agents), dim, self.radius * vis, self.sampling)
+                    for g in group
+                ]
+            )
             first = self._first_accepted(cand, vis)
             for k, g in enumerate(group):
                 if first[k] >= 0:

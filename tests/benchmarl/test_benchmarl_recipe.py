@@ -105,11 +105,20 @@ def test_every_task_gives_benchmarl_unbatched_group_specs_and_the_state(recipe):
 
 
 TINY = {
-    "num_envs": 2, "on_policy_frames_per_batch": 40, "on_policy_minibatch_iters": 1,
-    "on_policy_minibatch_size": 20, "off_policy_frames_per_batch": 40,
-    "off_policy_optimizer_steps": 2, "off_policy_batch_size": 16, "off_policy_memory": 200,
-    "frames": 40, "off_policy_frames": 40, "hidden": (8, 8), "eval_runs": 4, "eval_rounds": 20,
-}  # fmt: skip
+    "num_envs": 2,
+    "on_policy_frames_per_batch": 40,
+    "on_policy_minibatch_iters": 1,
+    "on_policy_minibatch_size": 20,
+    "off_policy_frames_per_batch": 40,
+    "off_policy_optimizer_steps": 2,
+    "off_policy_batch_size": 16,
+    "off_policy_memory": 200,
+    "frames": 40,
+    "off_policy_frames": 40,
+    "hidden": (8, 8),
+    "eval_runs": 4,
+    "eval_rounds": 20,
+}
 
 
 @pytest.fixture(scope="module", params=["mappo", "masac"])

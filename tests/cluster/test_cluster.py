@@ -43,17 +43,34 @@ def address():
     temp = tempfile.mkdtemp(prefix="swc", dir="/tmp")  # short: Ray's socket paths must fit
     port = _free_port()
     args = [
-        str(ray), "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port),
-        "--num-cpus", "2", "--include-dashboard=false", "--disable-usage-stats",
-        "--temp-dir", temp, "--ray-client-server-port", str(_free_port()),
-        "--dashboard-port", str(_free_port()), "--dashboard-agent-listen-port",
+        str(ray),
+        "start",
+        "--head",
+        "--node-ip-address",
+        "127.0.0.1",
+        "--port",
+        str(port),
+        "--num-cpus",
+        "2",
+        "--include-dashboard=false",
+        "--disable-usage-stats",
+        "--temp-dir",
+        temp,
+        "--ray-client-server-port",
         str(_free_port()),
-    ]  # fmt: skip
+        "--dashboard-port",
+        str(_free_port()),
+        "--dashboard-agent-listen-port",
+        str(_free_port()),
+    ]
     # A session of its own: every process of this cluster is in the process group it leads.
     head = subprocess.Popen(
-        args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        args,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
         start_new_session=True,
-    )  # fmt: skip
+    )
     output = head.communicate(timeout=120)[0]
     try:
         assert head.returncode == 0, output
@@ -149,7 +166,7 @@ def _same_run(local: Path, cluster: Path, address: str) -> None:
             "random,centroid,sparse-n10",
             "--no-progress",
         ),
-    ],  # fmt: skip
+    ],
     ids=["topology", "evaluate", "leaderboard"],
 )
 def test_a_run_on_the_cluster_equals_the_local_run_file_for_file(address, tmp_path, command):
@@ -185,8 +202,9 @@ def test_a_refused_size_sends_nothing_to_the_cluster(address, tmp_path):
 
 
 def test_an_address_with_nothing_there_is_a_one_line_error(tmp_path):
-    proc = _swarm_env(*TOPOLOGY, "--address", f"127.0.0.1:{_free_port()}", "--out",
-                      str(tmp_path / "o"))  # fmt: skip
+    proc = _swarm_env(
+        *TOPOLOGY, "--address", f"127.0.0.1:{_free_port()}", "--out", str(tmp_path / "o")
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "no Ray cluster reachable" in lines[0]
@@ -196,10 +214,25 @@ def test_an_address_with_nothing_there_is_a_one_line_error(tmp_path):
 def test_ctrl_c_cancels_the_tasks_and_writes_nothing(address, tmp_path):
     out = tmp_path / "o"
     proc = subprocess.Popen(
-        [sys.executable, "-c", MAIN, "topology", "--runs", "2000", "--rounds", "3000",
-         "--address", address, "--out", str(out)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            MAIN,
+            "topology",
+            "--runs",
+            "2000",
+            "--rounds",
+            "3000",
+            "--address",
+            address,
+            "--out",
+            str(out),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     # Interrupt once the bar counts a finished chunk: the run's tasks are on the cluster then.
     seen = ""
     while not re.search(r"\b[1-9][0-9]*/[0-9]+ \[", seen):

@@ -25,9 +25,20 @@ def site(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
     """One fresh build (its own doctree cache, so every page is read and every warning seen)."""
     out = tmp_path_factory.mktemp("site")
     command = [
-        sys.executable, "-m", "sphinx", "-W", "--keep-going", "-n", "-q", "-b", "html",
-        "-d", str(out / "doctrees"), str(DOCS), str(out / "html"),
-    ]  # fmt: skip
+        sys.executable,
+        "-m",
+        "sphinx",
+        "-W",
+        "--keep-going",
+        "-n",
+        "-q",
+        "-b",
+        "html",
+        "-d",
+        str(out / "doctrees"),
+        str(DOCS),
+        str(out / "html"),
+    ]
     return subprocess.run(command, capture_output=True, text=True), out / "html"
 
 

@@ -16,8 +16,15 @@ pytest.importorskip("tianshou", reason="the recipes extra: pip install -e '.[rec
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "tianshou_recipe.py"
 N, ROUNDS = 6, 5
-ENV = {"n_agents": N, "topology": "sparse", "max_cycles": ROUNDS, "history": 1,
-       "action_type": "discrete", "n_directions": 8, "reward": "local"}  # fmt: skip
+ENV = {
+    "n_agents": N,
+    "topology": "sparse",
+    "max_cycles": ROUNDS,
+    "history": 1,
+    "action_type": "discrete",
+    "n_directions": 8,
+    "reward": "local",
+}
 TURNS = N * ROUNDS  # an episode's agent turns
 
 
@@ -35,9 +42,16 @@ def tiny(recipe):
     """Two training swarms, 60 turns after a first collection of 32, 6 gradient steps per 30
     turns collected, one greedy test episode."""
     args = recipe.Args(
-        env=ENV, epochs=1, epoch_steps=60, collect_steps=30, updates_per_step=0.2,
-        batch_size=16, hidden=16, target_update=5, test_episodes=1,
-    )  # fmt: skip
+        env=ENV,
+        epochs=1,
+        epoch_steps=60,
+        collect_steps=30,
+        updates_per_step=0.2,
+        batch_size=16,
+        hidden=16,
+        target_update=5,
+        test_episodes=1,
+    )
 
     def initial():  # the Q-network `train` starts from: the same seeds, the same draws
         np.random.seed(args.seed)

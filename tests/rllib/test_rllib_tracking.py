@@ -41,12 +41,33 @@ def run(signing_key, tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         wandb_offline(mp, home)  # the subprocess inherits the environment
         proc = subprocess.run(
-            [sys.executable, "-c", MAIN, "train", "--config", YAML, "--setting", "tiny",
-             "--set", "iterations=3", "--set", "eval_every=2000", "--set", "eval_runs=4",
-             "--set", "tensorboard=true", "--set", "wandb=true", "--no-progress",
-             "--out", str(out)],
-            capture_output=True, text=True, cwd=ROOT,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-c",
+                MAIN,
+                "train",
+                "--config",
+                YAML,
+                "--setting",
+                "tiny",
+                "--set",
+                "iterations=3",
+                "--set",
+                "eval_every=2000",
+                "--set",
+                "eval_runs=4",
+                "--set",
+                "tensorboard=true",
+                "--set",
+                "wandb=true",
+                "--no-progress",
+                "--out",
+                str(out),
+            ],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
     assert proc.returncode == 0, proc.stderr
     assert "tensorboard/, wandb/" in proc.stdout
     return out
@@ -104,11 +125,33 @@ def test_a_resumed_run_goes_on_in_its_tensorboard_folder_without_what_it_cut(run
     shutil.rmtree(out / "checkpoints" / "iter_000003")
     before = read_csv(out / "progress.csv")
     proc = subprocess.run(
-        [sys.executable, "-c", MAIN, "train", "--config", YAML, "--setting", "tiny",
-         "--set", "iterations=4", "--set", "eval_every=2000", "--set", "eval_runs=4",
-         "--set", "tensorboard=true", "--resume", str(out), "--no-progress", "--out", str(out)],
-        capture_output=True, text=True, cwd=ROOT,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            MAIN,
+            "train",
+            "--config",
+            YAML,
+            "--setting",
+            "tiny",
+            "--set",
+            "iterations=4",
+            "--set",
+            "eval_every=2000",
+            "--set",
+            "eval_runs=4",
+            "--set",
+            "tensorboard=true",
+            "--resume",
+            str(out),
+            "--no-progress",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert proc.returncode == 0, proc.stderr
     progress, evals = read_csv(out / "progress.csv"), read_csv(out / "evaluations.csv")
     steps = [ITERATION * k for k in (1, 2, 3, 4)]

@@ -42,8 +42,9 @@ def _rows(path):
 def run(signing_key, tmp_path_factory):
     """The ``tiny`` setting: 2 iterations, 2 env runners, 6 agents, 200 env steps a batch."""
     out = tmp_path_factory.mktemp("rllib") / "run"
-    proc = _swarm_env("train", "--config", YAML, "--setting", "tiny", "--no-progress",
-                      "--out", str(out))  # fmt: skip
+    proc = _swarm_env(
+        "train", "--config", YAML, "--setting", "tiny", "--no-progress", "--out", str(out)
+    )
     assert proc.returncode == 0, proc.stderr
     assert "trained tiny (rllib_ppo, 2 env runners): 2 iterations, 2,400 agent steps" in proc.stdout
     return out
@@ -124,10 +125,14 @@ def test_the_export_acts_as_rllibs_module(run):
     [
         {"fcnet_hiddens": [8, 8], "fcnet_activation": "relu", "head_fcnet_hiddens": [5]},
         {"fcnet_hiddens": [7], "fcnet_activation": "silu", "vf_share_layers": True},
-        {"fcnet_hiddens": [6, 6], "fcnet_activation": "elu", "head_fcnet_activation": "tanh",
-         "head_fcnet_hiddens": [4, 3]},
+        {
+            "fcnet_hiddens": [6, 6],
+            "fcnet_activation": "elu",
+            "head_fcnet_activation": "tanh",
+            "head_fcnet_hiddens": [4, 3],
+        },
     ],
-)  # fmt: skip
+)
 def test_the_export_runs_the_model_configs_it_accepts(tmp_path, model):
     # A module built directly (no Ray cluster), its weights scaled up so the clip is reached.
     from ray.rllib.algorithms.ppo.torch.default_ppo_torch_rl_module import (
@@ -157,9 +162,22 @@ def test_the_export_runs_the_model_configs_it_accepts(tmp_path, model):
 
 
 def test_evaluate_runs_the_study_on_the_run_folder(run, tmp_path):
-    proc = _swarm_env("evaluate", "--policy", str(run), "--n-agents", "6", "--rounds", "20",
-                      "--topology", "sparse", "--runs", "10", "--no-progress",
-                      "--out", str(tmp_path))  # fmt: skip
+    proc = _swarm_env(
+        "evaluate",
+        "--policy",
+        str(run),
+        "--n-agents",
+        "6",
+        "--rounds",
+        "20",
+        "--topology",
+        "sparse",
+        "--runs",
+        "10",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+    )
     assert proc.returncode == 0, proc.stderr
     result = json.loads((tmp_path / "evaluate.json").read_text())
     trained = json.loads((run / "evaluation.json").read_text())
@@ -174,8 +192,20 @@ def test_resume_continues_to_the_new_target(run, tmp_path):
     out = tmp_path / "run"
     shutil.copytree(run, out)
     before = _rows(out / "progress.csv")
-    proc = _swarm_env("train", "--config", YAML, "--setting", "tiny", "--set", "iterations=3",
-                      "--resume", str(out), "--no-progress", "--out", str(out))  # fmt: skip
+    proc = _swarm_env(
+        "train",
+        "--config",
+        YAML,
+        "--setting",
+        "tiny",
+        "--set",
+        "iterations=3",
+        "--resume",
+        str(out),
+        "--no-progress",
+        "--out",
+        str(out),
+    )
     assert proc.returncode == 0, proc.stderr
     assert "3 iterations, 1,200 agent steps" in proc.stdout  # one more iteration trained
     rows = _rows(out / "progress.csv")
@@ -190,8 +220,19 @@ def test_a_changed_checkpoint_is_refused_before_any_work(run, tmp_path):
     shutil.copytree(run, out)
     with open(out / "checkpoints" / "iter_000002" / "algorithm_state.pkl", "ab") as f:
         f.write(b"\x00")
-    args = ("train", "--config", YAML, "--setting", "tiny", "--set", "iterations=3",
-            "--resume", str(out), "--out", str(out))  # fmt: skip
+    args = (
+        "train",
+        "--config",
+        YAML,
+        "--setting",
+        "tiny",
+        "--set",
+        "iterations=3",
+        "--resume",
+        str(out),
+        "--out",
+        str(out),
+    )
     proc = _swarm_env(*args)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
@@ -208,8 +249,17 @@ def test_an_unreachable_address_is_a_one_line_error(tmp_path):
     with socket.socket() as s:  # a port nothing listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = _swarm_env("train", "--config", YAML, "--setting", "tiny", "--address",
-                      f"127.0.0.1:{port}", "--out", str(tmp_path / "o"))  # fmt: skip
+    proc = _swarm_env(
+        "train",
+        "--config",
+        YAML,
+        "--setting",
+        "tiny",
+        "--address",
+        f"127.0.0.1:{port}",
+        "--out",
+        str(tmp_path / "o"),
+    )
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and f"--address 127.0.0.1:{port}: no Ray cluster reachable" in lines[0]
@@ -235,8 +285,20 @@ def test_a_checkpoint_renamed_or_of_another_run_is_refused(run, tmp_path):
     with pytest.raises(signing.UntrustedCheckpoint, match="of another run"):
         check_rllib_resumable(find_rllib_checkpoint(other))
     before = (renamed / "progress.csv").read_bytes()
-    proc = _swarm_env("train", "--config", YAML, "--setting", "tiny", "--set", "iterations=3",
-                      "--resume", str(renamed), "--no-progress", "--out", str(renamed))  # fmt: skip
+    proc = _swarm_env(
+        "train",
+        "--config",
+        YAML,
+        "--setting",
+        "tiny",
+        "--set",
+        "iterations=3",
+        "--resume",
+        str(renamed),
+        "--no-progress",
+        "--out",
+        str(renamed),
+    )
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "renamed since" in lines[0], proc.stderr
     assert (renamed / "progress.csv").read_bytes() == before
@@ -265,15 +327,29 @@ def test_a_fresh_run_into_a_used_folder_is_refused_before_ray_starts(run, tmp_pa
     out = tmp_path / "run"
     shutil.copytree(run, out)
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    proc = _swarm_env("train", "--config", YAML, "--setting", "tiny", "--no-progress",
-                      "--out", str(out))  # fmt: skip
+    proc = _swarm_env(
+        "train", "--config", YAML, "--setting", "tiny", "--no-progress", "--out", str(out)
+    )
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1 and "is not empty" in lines[0], proc.stderr
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
     # ...nor may a resume change what the module trains with.
-    proc = _swarm_env("train", "--config", YAML, "--setting", "tiny", "--set", "iterations=3",
-                      "--set", "hyperparams.lr=0.01", "--resume", str(out), "--no-progress",
-                      "--out", str(out))  # fmt: skip
+    proc = _swarm_env(
+        "train",
+        "--config",
+        YAML,
+        "--setting",
+        "tiny",
+        "--set",
+        "iterations=3",
+        "--set",
+        "hyperparams.lr=0.01",
+        "--resume",
+        str(out),
+        "--no-progress",
+        "--out",
+        str(out),
+    )
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2 and len(lines) == 1, proc.stderr
     assert "other values of hyperparams.lr" in lines[0], lines[0]

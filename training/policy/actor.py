@@ -49,11 +49,23 @@ _EXTRACTORS = {
 # policy_kwargs that leave the deterministic and the sampled actor as this loader runs it
 # (initialisation, optimiser, critics); use_sde / squash_output are accepted only when false.
 _HARMLESS_KWARGS = {
-    "net_arch", "activation_fn", "features_extractor_class", "features_extractor_kwargs",
-    "ortho_init", "log_std_init", "optimizer_class", "optimizer_kwargs", "n_critics",
-    "share_features_extractor", "normalize_images", "full_std", "use_expln", "clip_mean",
-    "use_sde", "squash_output",
-}  # fmt: skip
+    "net_arch",
+    "activation_fn",
+    "features_extractor_class",
+    "features_extractor_kwargs",
+    "ortho_init",
+    "log_std_init",
+    "optimizer_class",
+    "optimizer_kwargs",
+    "n_critics",
+    "share_features_extractor",
+    "normalize_images",
+    "full_std",
+    "use_expln",
+    "clip_mean",
+    "use_sde",
+    "squash_output",
+}
 
 
 def read_policy_weights(path: str | Path, blob: bytes | None = None) -> dict[str, np.ndarray]:
@@ -108,8 +120,9 @@ def _actor_spec(data: dict, meta: dict, where: str) -> dict[str, Any]:
     readable = {k: v for k, v in kwargs.items() if not k.startswith(":")}
     other = sorted(set(readable) - _HARMLESS_KWARGS)
     if other:
-        raise ValueError(f"{where}: policy_kwargs {other} change the actor in ways ModelPolicy "
-                         "does not run")  # fmt: skip
+        raise ValueError(
+            f"{where}: policy_kwargs {other} change the actor in ways ModelPolicy does not run"
+        )
     if data.get("use_sde") is True or readable.get("use_sde") is True:
         raise ValueError(f"{where}: ModelPolicy does not run gSDE actors (use_sde)")
     if readable.get("squash_output") is True:
@@ -133,8 +146,12 @@ def _actor_spec(data: dict, meta: dict, where: str) -> dict[str, Any]:
     extractor_kwargs = pick("features_extractor_kwargs", {}) or {}
     if not isinstance(extractor_kwargs, dict):
         raise ValueError(f"{where}: features_extractor_kwargs is not a mapping")
-    return {"activation": activation, "arch": arch, "extractor": _EXTRACTORS[extractor],
-            "extractor_kwargs": extractor_kwargs}  # fmt: skip
+    return {
+        "activation": activation,
+        "arch": arch,
+        "extractor": _EXTRACTORS[extractor],
+        "extractor_kwargs": extractor_kwargs,
+    }
 
 
 def _linear(state: dict, name: str, where: str) -> tuple[np.ndarray, np.ndarray]:
@@ -192,8 +209,11 @@ def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str)
     from training.features import check_requests, neighbour_set_size, range_change_size, row_size
 
     slots = options.get("max_neighbors") or options["n_agents"] - 1
-    expected = {"frame_size": slots + 1, "history": options.get("history", 0),
-                "dim": options.get("dim", 2)}  # fmt: skip
+    expected = {
+        "frame_size": slots + 1,
+        "history": options.get("history", 0),
+        "dim": options.get("dim", 2),
+    }
     if options.get("obs_mode", "sorted") != "sorted" or expected["history"] < 1:
         raise ValueError(f"{where}: {name} needs sorted observations with history >= 1")
     given = dict(spec["extractor_kwargs"])
@@ -206,8 +226,9 @@ def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str)
         check_requests(requests, f"{where}: NeighbourSet")
         width = row_size(expected["history"], expected["dim"], requests)
         if len(phi) != 2 or phi[0][0].shape[1] != width:
-            raise ValueError(f"{where}: NeighbourSet's phi is not two layers over its {width} "
-                             "row inputs")  # fmt: skip
+            raise ValueError(
+                f"{where}: NeighbourSet's phi is not two layers over its {width} row inputs"
+            )
         expected["hidden"] = phi[-1][0].shape[0]
         ranked = given.get("ranked", 0)
         if isinstance(ranked, bool) or not isinstance(ranked, int) or not 0 <= ranked <= slots:
@@ -220,8 +241,9 @@ def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str)
             f"({expected})"
         )
     if name == "NeighbourSet":
-        size = neighbour_set_size(expected["hidden"], expected["history"], expected["dim"],
-                                  expected["ranked"])  # fmt: skip
+        size = neighbour_set_size(
+            expected["hidden"], expected["history"], expected["dim"], expected["ranked"]
+        )
         return dict(expected, name=name, phi=_mlp(phi, "Tanh", last=True)), size
     return dict(expected, name=name), range_change_size(**expected)
 
@@ -242,8 +264,13 @@ def _extractor_key(key: str, features: dict | None) -> bool:
 
 def _finite(actor: dict, where: str) -> None:
     phi = (actor.get("features") or {}).get("phi", [])
-    arrays = [a for layer in actor["body"] + actor["head"] + phi if isinstance(layer, tuple)
-              for a in layer if isinstance(a, np.ndarray)]  # fmt: skip
+    arrays = [
+        a
+        for layer in actor["body"] + actor["head"] + phi
+        if isinstance(layer, tuple)
+        for a in layer
+        if isinstance(a, np.ndarray)
+    ]
     log_std = actor.get("log_std")
     if isinstance(log_std, np.ndarray):
         arrays.append(log_std)
@@ -295,8 +322,13 @@ def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
             log_std = state.get("log_std")
             if log_std is None or log_std.shape != (n_actions,):
                 raise ValueError(f"{where}: policy.pth has no log_std of shape ({n_actions},)")
-            actor = {"kind": "gaussian", "body": body, "head": head, "log_std": log_std,
-                     "features": features}  # fmt: skip
+            actor = {
+                "kind": "gaussian",
+                "body": body,
+                "head": head,
+                "log_std": log_std,
+                "features": features,
+            }
     else:
         if kind == "sac":
             body_linear = _chain(state, "actor.latent_pi.", where)
@@ -315,8 +347,13 @@ def read_actor(path: str | Path) -> tuple[dict[str, Any], dict[str, Any], int]:
         extra = sorted(k for k in state if k.startswith("actor.") and k not in expected)
         if extra:
             raise ValueError(f"{where}: policy.pth has layers ModelPolicy does not run: {extra}")
-        actor = {"kind": "squashed", "body": body, "head": head, "log_std": log_std,
-                 "features": features}  # fmt: skip
+        actor = {
+            "kind": "squashed",
+            "body": body,
+            "head": head,
+            "log_std": log_std,
+            "features": features,
+        }
     if arch != spec["arch"]:
         raise ValueError(
             f"{where}: the actor's layers are {arch} wide, its stored net_arch says {spec['arch']}"

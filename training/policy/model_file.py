@@ -165,8 +165,15 @@ def _read_members(
     try:
         with open_zip(blob, str(path)) as archive:
             return {name: archive.read(name) for name in names}
-    except (zipfile.BadZipFile, KeyError, OSError, EOFError, zlib.error,
-            NotImplementedError, RuntimeError) as err:  # fmt: skip
+    except (
+        zipfile.BadZipFile,
+        KeyError,
+        OSError,
+        EOFError,
+        zlib.error,
+        NotImplementedError,
+        RuntimeError,
+    ) as err:
         raise _unreadable(path, err) from None
 
 

@@ -43,8 +43,13 @@ from training.policy.model_file import ALGORITHMS, META_KEY, read_meta
 from training.policy.model_file import algorithm_class as _algorithm_class
 
 __all__ = [
-    "ALGORITHMS", "META_KEY", "ModelPolicy", "describe_actor", "load_model", "read_model_meta",
-]  # fmt: skip
+    "ALGORITHMS",
+    "META_KEY",
+    "ModelPolicy",
+    "describe_actor",
+    "load_model",
+    "read_model_meta",
+]
 
 
 def model_path(spec: str | Path) -> Path:
@@ -188,8 +193,13 @@ def extract_actor(model) -> dict[str, Any]:
     if discrete:
         return {"kind": "categorical", "body": body, "head": head, "features": features}
     log_std = policy.log_std.detach().cpu().numpy().astype(np.float64)
-    return {"kind": "gaussian", "body": body, "head": head, "log_std": log_std,
-            "features": features}  # fmt: skip
+    return {
+        "kind": "gaussian",
+        "body": body,
+        "head": head,
+        "log_std": log_std,
+        "features": features,
+    }
 
 
 def _features(extractor) -> dict[str, Any] | None:
@@ -220,11 +230,18 @@ def run_features(features: dict[str, Any] | None, x: np.ndarray) -> np.ndarray:
     frame_size, history = features["frame_size"], features["history"]
     if features["name"] == "NeighbourSet":
         # float32, as torch runs it: the per-neighbour network is most of the actor's work.
-        phi = [layer if isinstance(layer, str) else tuple(np.asarray(a, np.float32) for a in layer)
-               for layer in features["phi"]]  # fmt: skip
-        return neighbour_set_features(x, frame_size, history, lambda r: _forward(phi, r),
-                                      features.get("ranked", 0),
-                                      features.get("requests", False))  # fmt: skip
+        phi = [
+            layer if isinstance(layer, str) else tuple(np.asarray(a, np.float32) for a in layer)
+            for layer in features["phi"]
+        ]
+        return neighbour_set_features(
+            x,
+            frame_size,
+            history,
+            lambda r: _forward(phi, r),
+            features.get("ranked", 0),
+            features.get("requests", False),
+        )
     return range_change_features(x, frame_size, history).astype(np.float64)
 
 
@@ -248,8 +265,12 @@ def describe_actor(model) -> dict[str, Any]:
         extractor = getattr(policy, "pi_features_extractor", policy.features_extractor)
     name = type(extractor).__name__
     kwargs = _extractor_kwargs(extractor) if name in ("RangeChanges", "NeighbourSet") else {}
-    return {"activation_fn": activation.__name__, "net_arch": sizes, "features_extractor": name,
-            "features_extractor_kwargs": kwargs}  # fmt: skip
+    return {
+        "activation_fn": activation.__name__,
+        "net_arch": sizes,
+        "features_extractor": name,
+        "features_extractor_kwargs": kwargs,
+    }
 
 
 def unit_requests(actions: np.ndarray) -> np.ndarray:
@@ -342,9 +363,15 @@ class ModelPolicy(Policy):
         super().reset(batch, n, dim, rng)
         opts = self.options
         self.encoder = RangeEncoder(
-            opts.get("obs_mode", "sorted"), n, dim, 1.0, opts.get("max_neighbors") or n - 1,
-            int(opts.get("bins", 16)), int(opts.get("history", 0)), batch=batch,
-        )  # fmt: skip
+            opts.get("obs_mode", "sorted"),
+            n,
+            dim,
+            1.0,
+            opts.get("max_neighbors") or n - 1,
+            int(opts.get("bins", 16)),
+            int(opts.get("history", 0)),
+            batch=batch,
+        )
         self.action = ACTIONS[self.action_type](dim, int(opts.get("n_directions", 8)))
         self._last = None
 

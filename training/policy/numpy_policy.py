@@ -54,9 +54,15 @@ from training.policy.actor import ACTIVATIONS, _check_shapes, _finite
 from training.policy.model_file import check_meta, open_zip, read_bytes
 
 __all__ = [
-    "DISTRIBUTIONS", "FORMAT", "JSON_NAME", "NPZ_NAME", "VERSION", "load", "read_numpy_actor",
+    "DISTRIBUTIONS",
+    "FORMAT",
+    "JSON_NAME",
+    "NPZ_NAME",
+    "VERSION",
+    "load",
+    "read_numpy_actor",
     "write",
-]  # fmt: skip
+]
 
 FORMAT = "swarm-env-numpy-actor"
 VERSION = 1

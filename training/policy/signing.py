@@ -192,9 +192,13 @@ def _read_sidecar(sig: Path) -> str:
 
 
 def verify(
-    data: bytes, path: str | Path, step: int, run_id: str | None = None, name: str | None = None,
+    data: bytes,
+    path: str | Path,
+    step: int,
+    run_id: str | None = None,
+    name: str | None = None,
     sidecar: str | Path | None = None,
-) -> None:  # fmt: skip
+) -> None:
     """UntrustedCheckpoint unless ``data`` (the bytes read from ``path``, once, by the caller,
     who then uses those same bytes) carries a valid signature of this user's key as the file
     ``name`` (default ``path.name``) of its run folder's run (``run_id``, default:

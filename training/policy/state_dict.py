@@ -116,9 +116,11 @@ def _rebuild_tensor(storage, offset, size, stride, requires_grad, hooks, metadat
             f"of {storage.size} elements"
         )
     view = np.lib.stride_tricks.as_strided(
-        storage[offset:], shape=size, strides=[s * storage.itemsize for s in stride],
+        storage[offset:],
+        shape=size,
+        strides=[s * storage.itemsize for s in stride],
         writeable=False,
-    )  # fmt: skip
+    )
     return _Tensor(view.astype(storage.dtype.newbyteorder("="), copy=True))
 
 
@@ -159,10 +161,16 @@ class _StateDictUnpickler(pickle.Unpickler):
 
     def persistent_load(self, pid):
         ok = (
-            isinstance(pid, tuple) and len(pid) == 5 and pid[0] == "storage"
-            and isinstance(pid[1], _Storage) and isinstance(pid[2], str) and pid[2].isdigit()
-            and isinstance(pid[4], int) and not isinstance(pid[4], bool) and pid[4] >= 0
-        )  # fmt: skip
+            isinstance(pid, tuple)
+            and len(pid) == 5
+            and pid[0] == "storage"
+            and isinstance(pid[1], _Storage)
+            and isinstance(pid[2], str)
+            and pid[2].isdigit()
+            and isinstance(pid[4], int)
+            and not isinstance(pid[4], bool)
+            and pid[4] >= 0
+        )
         if not ok:
             raise pickle.UnpicklingError(f"policy.pth: {pid!r} is not a storage reference")
         _, kind, key, _, numel = pid
@@ -215,9 +223,21 @@ def read_state_dict(blob: bytes, where: str = "policy.pth") -> dict[str, np.ndar
 
             unpickler = _StateDictUnpickler(inner.read(pickles[0]), storages, order)
             state = unpickler.load()
-    except (pickle.UnpicklingError, zipfile.BadZipFile, EOFError, zlib.error, KeyError,
-            TypeError, AttributeError, IndexError, OverflowError, RecursionError,
-            UnicodeDecodeError, NotImplementedError, MemoryError) as err:  # fmt: skip
+    except (
+        pickle.UnpicklingError,
+        zipfile.BadZipFile,
+        EOFError,
+        zlib.error,
+        KeyError,
+        TypeError,
+        AttributeError,
+        IndexError,
+        OverflowError,
+        RecursionError,
+        UnicodeDecodeError,
+        NotImplementedError,
+        MemoryError,
+    ) as err:
         raise ValueError(f"{where}: {type(err).__name__}: {err}") from None
     if not isinstance(state, dict):
         raise ValueError(f"{where} does not hold a state dict")

@@ -25,9 +25,15 @@ from training.rllib.config import RllibConfig
 from training.sb3.rules import ConfigError
 
 __all__ = [
-    "ENV_NAME", "MODULE_ID", "SwarmMultiAgentEnv", "build_config", "check_hyperparams",
-    "export_actor", "numpy_actor", "start_ray",
-]  # fmt: skip
+    "ENV_NAME",
+    "MODULE_ID",
+    "SwarmMultiAgentEnv",
+    "build_config",
+    "check_hyperparams",
+    "export_actor",
+    "numpy_actor",
+    "start_ray",
+]
 
 ENV_NAME = "swarm_env"
 MODULE_ID = "shared"

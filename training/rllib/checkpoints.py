@@ -22,9 +22,13 @@ from swarm_env.files import Folder, UnsafeFile, describe
 from training.policy import signing
 
 __all__ = [
-    "MANIFEST", "META_FILE", "check_rllib_resumable", "find_rllib_checkpoint",
-    "private_checkpoint", "save_checkpoint",
-]  # fmt: skip
+    "MANIFEST",
+    "META_FILE",
+    "check_rllib_resumable",
+    "find_rllib_checkpoint",
+    "private_checkpoint",
+    "save_checkpoint",
+]
 
 META_FILE = "swarm_env.json"
 MANIFEST = "swarm_env_manifest.json"
@@ -255,11 +259,13 @@ def private_checkpoint(checkpoint: Path, trust: bool = False) -> tuple[Path, dic
         if not trust:
             manifest = (copy / MANIFEST).read_bytes() if (copy / MANIFEST).is_file() else b""
             signing.verify(
-                manifest, checkpoint / MANIFEST, state["iteration"],
+                manifest,
+                checkpoint / MANIFEST,
+                state["iteration"],
                 run_id=signing.read_run_id(checkpoint.parent.parent),
                 name=f"{checkpoint.name}/{MANIFEST}",
                 sidecar=signing.signature_path(copy / MANIFEST),
-            )  # fmt: skip  # UntrustedCheckpoint (a ValueError) names --trust-checkpoint
+            )  # UntrustedCheckpoint (a ValueError) names --trust-checkpoint
             recorded = json.loads(manifest).get("sha256")
             if recorded != _hashes(copy):
                 raise signing.UntrustedCheckpoint(

@@ -144,8 +144,12 @@ def _check(key: str, value: Any) -> Any:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{key} must be an integer, got {value!r}")
         low = _FIELDS[key].metadata.get("min")
-        high = {"seed": MAX_SEED, "eval_seed": MAX_SEED, "total_timesteps": MAX_TIMESTEPS,
-                "iterations": MAX_ITERATIONS}.get(key, MAX_INT)  # fmt: skip
+        high = {
+            "seed": MAX_SEED,
+            "eval_seed": MAX_SEED,
+            "total_timesteps": MAX_TIMESTEPS,
+            "iterations": MAX_ITERATIONS,
+        }.get(key, MAX_INT)
         if value > high:
             raise ConfigError(f"{key} must be an integer <= {high:,}, got {given!r}")
         if low is not None and value < low:

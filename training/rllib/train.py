@@ -116,10 +116,19 @@ from training.sb3.run_logs import (
 __all__ = ["RLLIB_SCALARS", "train_rllib"]
 
 RESUME_MAY_CHANGE = (
-    "iterations", "total_timesteps", "checkpoint_every", "eval_every", "eval_runs",
-    "eval_rounds", "eval_group", "eval_seed", "tensorboard", "wandb", "torch_threads",
+    "iterations",
+    "total_timesteps",
+    "checkpoint_every",
+    "eval_every",
+    "eval_runs",
+    "eval_rounds",
+    "eval_group",
+    "eval_seed",
+    "tensorboard",
+    "wandb",
+    "torch_threads",
     "num_env_runners",
-)  # fmt: skip
+)
 """The config keys a resumed run may change (applied as recorded); ``--resume`` refuses a
 change to any other (what the module trains with)."""
 
@@ -206,8 +215,18 @@ def train_rllib(
             run = out_folder(out)  # opened once, when locked: every name below goes through it
             check_out(out, checkpoint, run)
             resumed = None if checkpoint is None else (checkpoint, saved, restore)
-            return _run(cfg, (out, run), setting, config, meta, resolved, resumed, progress,
-                        command, address)  # fmt: skip
+            return _run(
+                cfg,
+                (out, run),
+                setting,
+                config,
+                meta,
+                resolved,
+                resumed,
+                progress,
+                command,
+                address,
+            )
         except UnsafeFile as err:  # a link or a FIFO where the run writes: one line
             raise ConfigError(str(err)) from None
         except OSError as err:  # a full disk, a folder made read-only: one line
@@ -282,8 +301,18 @@ def _run(cfg, where, setting, config, meta, resolved, resumed, progress, command
                 board is not None, wandb_run, out, resumed is not None, board=board
             )
             try:
-                done = _train(cfg, (out, run), config, meta, state, restore, (key, run_id),
-                              progress, address, logger)  # fmt: skip
+                done = _train(
+                    cfg,
+                    (out, run),
+                    config,
+                    meta,
+                    state,
+                    restore,
+                    (key, run_id),
+                    progress,
+                    address,
+                    logger,
+                )
             finally:
                 if logger is not None:
                     logger.close()

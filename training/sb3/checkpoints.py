@@ -31,9 +31,16 @@ from training.sb3.run_logs import (
 )
 
 __all__ = [
-    "Checkpoints", "atomic_save", "check_resumable", "find_checkpoint", "init_path", "load_init",
-    "read_resumable", "remove_partials", "signing_key",
-]  # fmt: skip
+    "Checkpoints",
+    "atomic_save",
+    "check_resumable",
+    "find_checkpoint",
+    "init_path",
+    "load_init",
+    "read_resumable",
+    "remove_partials",
+    "signing_key",
+]
 
 
 def atomic_save(model, path: Path, key: bytes | None, run_id: str) -> Path:
@@ -215,8 +222,7 @@ def load_init(model, spec: str, algo: str) -> Path:
         raise ConfigError(f"init: {path} was trained with {saved_algo!r}, this config is {algo!r}")
     own = model.policy.state_dict()
     wrong = sorted(set(own) ^ set(weights))
-    wrong += [k for k in sorted(set(own) & set(weights)) if tuple(own[k].shape) !=
-              weights[k].shape]  # fmt: skip
+    wrong += [k for k in sorted(set(own) & set(weights)) if tuple(own[k].shape) != weights[k].shape]
     if wrong:
         shown = ", ".join(wrong[:4]) + (f" and {len(wrong) - 4} more" if len(wrong) > 4 else "")
         raise ConfigError(

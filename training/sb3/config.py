@@ -120,13 +120,29 @@ class TrainConfig:
 
 _FIELDS = {f.name: f for f in dataclasses.fields(TrainConfig)}
 _TYPES = {
-    "algo": str, "env": dict, "full_radius": bool, "num_swarms": int, "sizes": list,
+    "algo": str,
+    "env": dict,
+    "full_radius": bool,
+    "num_swarms": int,
+    "sizes": list,
     "vec_env": str,
-    "total_timesteps": int, "seed": int, "policy": str, "hyperparams": dict,
-    "torch_threads": int, "log_every": int, "checkpoint_every": int, "eval_every": int,
-    "eval_runs": int, "eval_rounds": int, "eval_group": str, "eval_seed": int,
-    "init": str, "imitate": dict, "tensorboard": bool, "wandb": bool,
-}  # fmt: skip
+    "total_timesteps": int,
+    "seed": int,
+    "policy": str,
+    "hyperparams": dict,
+    "torch_threads": int,
+    "log_every": int,
+    "checkpoint_every": int,
+    "eval_every": int,
+    "eval_runs": int,
+    "eval_rounds": int,
+    "eval_group": str,
+    "eval_seed": int,
+    "init": str,
+    "imitate": dict,
+    "tensorboard": bool,
+    "wandb": bool,
+}
 
 
 def _check_value(key: str, value: Any) -> Any:
@@ -243,15 +259,22 @@ def validate(cfg: TrainConfig) -> TrainConfig:
 
 
 IMITATE_DEFAULTS = {
-    "teacher": "probe", "iterations": 4, "rounds": 200, "epochs": 4, "learning_rate": 1e-3,
+    "teacher": "probe",
+    "iterations": 4,
+    "rounds": 200,
+    "epochs": 4,
+    "learning_rate": 1e-3,
     "batch_size": 4096,
-}  # fmt: skip
+}
 """The keys of ``imitate`` and the values a missing one takes."""
 
 _IMITATE_RULES = {
-    "iterations": _integer(1, 100), "rounds": _integer(1, 100_000), "epochs": _integer(1, 1000),
-    "learning_rate": _number(0.0, 1.0, low_open=True), "batch_size": _integer(1),
-}  # fmt: skip
+    "iterations": _integer(1, 100),
+    "rounds": _integer(1, 100_000),
+    "epochs": _integer(1, 1000),
+    "learning_rate": _number(0.0, 1.0, low_open=True),
+    "batch_size": _integer(1),
+}
 
 
 def teachers() -> list[str]:

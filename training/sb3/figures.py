@@ -54,25 +54,38 @@ def plot_learning_curve(run: str | Path, out: str | Path | None = None) -> Path:
     evals = _rows(run / "evaluations.csv")
     imitation = _rows(run / "imitation.csv")
     if imitation:
-        fig, (left, ax) = plt.subplots(1, 2, figsize=(11.0, 4.2), dpi=120,
-                                       gridspec_kw={"width_ratios": [2, 3]})  # fmt: skip
+        fig, (left, ax) = plt.subplots(
+            1, 2, figsize=(11.0, 4.2), dpi=120, gridspec_kw={"width_ratios": [2, 3]}
+        )
         _plot_imitation(left, imitation)
     else:
         fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=120)
     if progress:
         t = [int(r["timesteps"]) / 1e6 for r in progress]
-        ax.plot(t, [float(r["final_diameter"]) for r in progress], color="0.7", lw=1,
-                label="training episodes (mean)")  # fmt: skip
+        ax.plot(
+            t,
+            [float(r["final_diameter"]) for r in progress],
+            color="0.7",
+            lw=1,
+            label="training episodes (mean)",
+        )
     if evals:
         t = [int(r["timesteps"]) / 1e6 for r in evals]
-        ax.plot(t, [float(r["policy_median"]) for r in evals], "o-", color="C0",
-                label="learned, evaluation median")  # fmt: skip
+        ax.plot(
+            t,
+            [float(r["policy_median"]) for r in evals],
+            "o-",
+            color="C0",
+            label="learned, evaluation median",
+        )
         ax.fill_between(
             t,
             [float(r["random_median"]) + float(r["ci95_low"]) for r in evals],
             [float(r["random_median"]) + float(r["ci95_high"]) for r in evals],
-            color="C0", alpha=0.15, label="random + paired difference, 95% CI",
-        )  # fmt: skip
+            color="C0",
+            alpha=0.15,
+            label="random + paired difference, 95% CI",
+        )
         ax.axhline(float(evals[-1]["random_median"]), color="C3", ls="--", label="random")
     evaluation = run / "evaluation.json"
     if evaluation.is_file() and not evaluation.is_symlink():
@@ -98,10 +111,20 @@ def plot_learning_curve(run: str | Path, out: str | Path | None = None) -> Path:
 
 def _plot_imitation(ax, rows: list[dict]) -> None:
     it = [int(r["iteration"]) for r in rows]
-    ax.plot(it, [float(r["agreement"]) for r in rows], "o-", color="C0",
-            label="requests within 10% of the teacher's")  # fmt: skip
-    ax.plot(it, [float(r["median_error"]) for r in rows], "s--", color="C1",
-            label="median error / teacher's length")  # fmt: skip
+    ax.plot(
+        it,
+        [float(r["agreement"]) for r in rows],
+        "o-",
+        color="C0",
+        label="requests within 10% of the teacher's",
+    )
+    ax.plot(
+        it,
+        [float(r["median_error"]) for r in rows],
+        "s--",
+        color="C1",
+        label="median error / teacher's length",
+    )
     ax.set_xlabel("DAgger iteration")
     ax.set_ylim(0.0, 1.0)
     ax.set_xticks(it)

@@ -144,8 +144,12 @@ def imitate(model, venv, cfg, out: Path, progress: bool = True) -> dict[str, Any
     rng = np.random.default_rng(cfg.seed)
     start = time.perf_counter()
     log = CsvLog(out / "imitation.csv", IMITATION_FIELDS, append=False)
-    bar = tqdm(total=spec["iterations"], unit="iteration", desc=f"imitate {spec['teacher']}",
-               disable=not progress)  # fmt: skip
+    bar = tqdm(
+        total=spec["iterations"],
+        unit="iteration",
+        desc=f"imitate {spec['teacher']}",
+        disable=not progress,
+    )
     try:
         data, _ = _rollout(venv, labeller, spec["rounds"], None, rng)
         for iteration in range(spec["iterations"]):
@@ -153,12 +157,16 @@ def imitate(model, venv, cfg, out: Path, progress: bool = True) -> dict[str, Any
             fresh, acted = _rollout(venv, labeller, spec["rounds"], model, rng)
             agreement, error = _agreement(acted, fresh[1], fresh[2])
             row = {
-                "iteration": iteration, "samples": len(data[0]), "loss": loss,
-                "agreement": agreement, "median_error": error,
+                "iteration": iteration,
+                "samples": len(data[0]),
+                "loss": loss,
+                "agreement": agreement,
+                "median_error": error,
                 "wall_s": time.perf_counter() - start,
-            }  # fmt: skip
-            log.write([f"{row[k]:.6g}" if isinstance(row[k], float) else row[k]
-                       for k in IMITATION_FIELDS])  # fmt: skip
+            }
+            log.write(
+                [f"{row[k]:.6g}" if isinstance(row[k], float) else row[k] for k in IMITATION_FIELDS]
+            )
             bar.set_postfix(loss=f"{loss:.4f}", agreement=f"{agreement:.2f}")
             bar.update()
             if iteration < spec["iterations"] - 1:  # the last one's states only measure

@@ -31,9 +31,19 @@ __all__ = ["monitor_callback"]
 
 
 def monitor_callback(
-    cfg, out: Path, run: Folder, checkpoints: Checkpoints, evaluator, append: bool,
-    progress: bool, start_wall: float, key, run_id, episodes=0, wandb_run=None,
-):  # fmt: skip
+    cfg,
+    out: Path,
+    run: Folder,
+    checkpoints: Checkpoints,
+    evaluator,
+    append: bool,
+    progress: bool,
+    start_wall: float,
+    key,
+    run_id,
+    episodes=0,
+    wandb_run=None,
+):
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm.auto import tqdm
 
@@ -54,10 +64,12 @@ def monitor_callback(
             self.ended_diameters: list[float] = []
             self.episodes = episodes  # swarm episodes (a resumed run goes on)
             at = inside(run)
-            self.progress = CsvLog(at / "progress.csv", PROGRESS_FIELDS, append,
-                                   out / "progress.csv")  # fmt: skip
-            self.evals = CsvLog(at / "evaluations.csv", EVAL_FIELDS, append,
-                                out / "evaluations.csv")  # fmt: skip
+            self.progress = CsvLog(
+                at / "progress.csv", PROGRESS_FIELDS, append, out / "progress.csv"
+            )
+            self.evals = CsvLog(
+                at / "evaluations.csv", EVAL_FIELDS, append, out / "evaluations.csv"
+            )
             t = self.num_timesteps
             self.next_log = (t // cfg.log_every + 1) * cfg.log_every
             every = cfg.checkpoint_every
@@ -70,9 +82,14 @@ def monitor_callback(
             self.last = (t, time.perf_counter(), self._env_seconds())
             self.paused = 0.0  # seconds spent evaluating since the last row
             self.bar = tqdm(
-                total=cfg.total_timesteps, initial=t, unit="step", unit_scale=True,
-                desc=f"train {cfg.algo}", disable=not progress, smoothing=0.05,
-            )  # fmt: skip
+                total=cfg.total_timesteps,
+                initial=t,
+                unit="step",
+                unit_scale=True,
+                desc=f"train {cfg.algo}",
+                disable=not progress,
+                smoothing=0.05,
+            )
 
         def _env_seconds(self) -> float:
             return getattr(self.training_env, "env_seconds", 0.0)
@@ -127,10 +144,14 @@ def monitor_callback(
             busy = max(now - then - self.paused, 1e-9)
             mean = lambda xs: float(np.mean(xs)) if xs else ""  # noqa: E731
             row = [
-                t, round(now - start_wall, 3), round(steps / busy, 1),
-                round(steps / max(env_s - env_s0, 1e-9), 1), self.episodes,
-                mean(self.ended_returns), mean(self.ended_diameters),
-            ]  # fmt: skip
+                t,
+                round(now - start_wall, 3),
+                round(steps / busy, 1),
+                round(steps / max(env_s - env_s0, 1e-9), 1),
+                self.episodes,
+                mean(self.ended_returns),
+                mean(self.ended_diameters),
+            ]
             write_progress_row(self.progress, self.logger, row)  # and to the trackers
             self.ended_returns, self.ended_diameters = [], []
             self.last, self.paused = (t, now, env_s), 0.0

@@ -42,19 +42,44 @@ from training.sb3 import tracking
 from training.sb3.rules import ConfigError
 
 __all__ = [
-    "EVAL_FIELDS", "MAX_LOG_BYTES", "PROGRESS_FIELDS", "Cut", "CsvLog", "Evaluator",
-    "changed_keys", "check_out", "check_same_training", "cut_log", "cut_logs", "inside",
-    "run_identity", "write_eval_rows", "write_progress_row",
-]  # fmt: skip
+    "EVAL_FIELDS",
+    "MAX_LOG_BYTES",
+    "PROGRESS_FIELDS",
+    "Cut",
+    "CsvLog",
+    "Evaluator",
+    "changed_keys",
+    "check_out",
+    "check_same_training",
+    "cut_log",
+    "cut_logs",
+    "inside",
+    "run_identity",
+    "write_eval_rows",
+    "write_progress_row",
+]
 
 PROGRESS_FIELDS = (
-    "timesteps", "wall_s", "steps_per_s", "env_steps_per_s", "episodes", "episode_return",
+    "timesteps",
+    "wall_s",
+    "steps_per_s",
+    "env_steps_per_s",
+    "episodes",
+    "episode_return",
     "final_diameter",
-)  # fmt: skip
+)
 EVAL_FIELDS = (
-    "timesteps", "wall_s", "group", "runs", "rounds", "policy_median", "random_median",
-    "median_difference", "ci95_low", "ci95_high",
-)  # fmt: skip
+    "timesteps",
+    "wall_s",
+    "group",
+    "runs",
+    "rounds",
+    "policy_median",
+    "random_median",
+    "median_difference",
+    "ci95_low",
+    "ci95_high",
+)
 
 
 MAX_LOG_BYTES = 64 * 2**20
@@ -119,16 +144,31 @@ def write_eval_rows(log: CsvLog, logger, timesteps: int, start_wall: float, resu
     """Append the ``evaluations.csv`` rows of an evaluation (``Evaluator``'s result, one row per
     group) and log each group's medians and interval as ``eval/<column>`` at ``timesteps``."""
     for group, c in result["comparison"]["groups"].items():
-        log.write([
-            timesteps, round(time.perf_counter() - start_wall, 3), group, result["runs"],
-            result["rounds"], c["policy_median"], c["random_median"], c["median_difference"],
-            c["ci95"][0], c["ci95"][1],
-        ])  # fmt: skip
-        tracking.log_scalars(logger, {
-            "eval/policy_median": c["policy_median"], "eval/random_median": c["random_median"],
-            "eval/median_difference": c["median_difference"],
-            "eval/ci95_low": c["ci95"][0], "eval/ci95_high": c["ci95"][1],
-        }, timesteps)  # fmt: skip
+        log.write(
+            [
+                timesteps,
+                round(time.perf_counter() - start_wall, 3),
+                group,
+                result["runs"],
+                result["rounds"],
+                c["policy_median"],
+                c["random_median"],
+                c["median_difference"],
+                c["ci95"][0],
+                c["ci95"][1],
+            ]
+        )
+        tracking.log_scalars(
+            logger,
+            {
+                "eval/policy_median": c["policy_median"],
+                "eval/random_median": c["random_median"],
+                "eval/median_difference": c["median_difference"],
+                "eval/ci95_low": c["ci95"][0],
+                "eval/ci95_high": c["ci95"][1],
+            },
+            timesteps,
+        )
 
 
 class Evaluator:
@@ -167,9 +207,13 @@ class Evaluator:
                 self.config, workers=1, progress=False, policy=RandomDirection()
             )
         return evaluate(
-            policy, self.config, workers=1, progress=False, baseline_result=self._random,
+            policy,
+            self.config,
+            workers=1,
+            progress=False,
+            baseline_result=self._random,
             compare_with=compare_with,
-        )  # fmt: skip
+        )
 
 
 def _row_steps(row: list[str], fields: tuple[str, ...]) -> int | None:

@@ -84,11 +84,14 @@ def check_evaluation(cfg, options: dict) -> None:
 
     try:
         study = StudyConfig(
-            n_agents=options["n_agents"], runs=cfg.eval_runs,
+            n_agents=options["n_agents"],
+            runs=cfg.eval_runs,
             rounds=cfg.eval_rounds or options["max_cycles"],
-            groups=(cfg.eval_group or options["topology"],), seed=cfg.eval_seed,
-            dim=options["dim"], dynamics=Dynamics.from_options(options),
-        )  # fmt: skip
+            groups=(cfg.eval_group or options["topology"],),
+            seed=cfg.eval_seed,
+            dim=options["dim"],
+            dynamics=Dynamics.from_options(options),
+        )
         check_fits(
             study_memory(study, 1, studies=2),
             f"the evaluations with eval_runs {cfg.eval_runs} and eval_rounds {study.rounds}",

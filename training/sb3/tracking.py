@@ -38,11 +38,19 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
-    "WANDB_PROJECT", "finish_wandb", "log_scalars", "purge_tensorboard", "start_wandb",
-    "latest_tensorboard_run", "tensorboard_dir", "tensorboard_logger", "tensorboard_run",
+    "WANDB_PROJECT",
+    "finish_wandb",
+    "log_scalars",
+    "purge_tensorboard",
+    "start_wandb",
+    "latest_tensorboard_run",
+    "tensorboard_dir",
+    "tensorboard_logger",
+    "tensorboard_run",
     "trackers_logger",
-    "wandb_output", "wandb_session",
-]  # fmt: skip
+    "wandb_output",
+    "wandb_session",
+]
 
 WANDB_PROJECT = "swarm-env"
 """The W&B project of a run when ``WANDB_PROJECT`` is not set."""
@@ -79,8 +87,10 @@ def log_scalars(logger, values: dict[str, Any], step: int) -> None:
     if logger is None or not kept:
         return
     pending = (
-        dict(logger.name_to_value), dict(logger.name_to_count), dict(logger.name_to_excluded)
-    )  # fmt: skip
+        dict(logger.name_to_value),
+        dict(logger.name_to_count),
+        dict(logger.name_to_excluded),
+    )
     for table in (logger.name_to_value, logger.name_to_count, logger.name_to_excluded):
         table.clear()
     for key, value in kept.items():
@@ -239,10 +249,12 @@ def wandb_output(run):
 
         def write(self, key_values, key_excluded, step=0) -> None:
             scalars = {
-                key: value for key, value in key_values.items()
-                if isinstance(value, Real) and not isinstance(value, bool)
+                key: value
+                for key, value in key_values.items()
+                if isinstance(value, Real)
+                and not isinstance(value, bool)
                 and not {"tensorboard", "wandb"} & set(key_excluded.get(key) or ())
-            }  # fmt: skip
+            }
             if scalars:
                 run.log(scalars, step=int(step))
 

@@ -194,9 +194,18 @@ def full_radius_env(venv):
 
 
 RESUME_MAY_CHANGE = (
-    "total_timesteps", "checkpoint_every", "log_every", "eval_every", "eval_runs", "eval_rounds",
-    "eval_group", "eval_seed", "tensorboard", "wandb", "torch_threads",
-)  # fmt: skip
+    "total_timesteps",
+    "checkpoint_every",
+    "log_every",
+    "eval_every",
+    "eval_runs",
+    "eval_rounds",
+    "eval_group",
+    "eval_seed",
+    "tensorboard",
+    "wandb",
+    "torch_threads",
+)
 """The config keys a resumed run may change (they are applied as they are recorded); every
 other key is what the model trains with, so ``--resume`` refuses a change to it."""
 
@@ -236,9 +245,14 @@ def _make_model(cfg: TrainConfig, venv, meta: dict, resumed: tuple | None, tenso
         return model
     try:
         model = algorithm_class(cfg.algo)(
-            cfg.policy, venv, seed=cfg.seed, device="cpu", verbose=0,
-            tensorboard_log=tensorboard, **_resolve_hyperparams(cfg, meta["env"]),
-        )  # fmt: skip
+            cfg.policy,
+            venv,
+            seed=cfg.seed,
+            device="cpu",
+            verbose=0,
+            tensorboard_log=tensorboard,
+            **_resolve_hyperparams(cfg, meta["env"]),
+        )
     except (TypeError, ValueError, AssertionError, KeyError) as err:
         raise ConfigError(f"hyperparams: {cfg.algo.upper()} rejects them: {err}") from None
     if cfg.init:
@@ -290,10 +304,14 @@ def train(
     out = Path(out)
     resolved = {"setting": setting, **cfg.to_dict()}
     meta = {
-        "algo": cfg.algo, "env": env_options(cfg.env), "full_radius": cfg.full_radius,
-        "setting": setting, "format": 2, **({"sizes": cfg.sizes} if cfg.sizes else {}),
+        "algo": cfg.algo,
+        "env": env_options(cfg.env),
+        "full_radius": cfg.full_radius,
+        "setting": setting,
+        "format": 2,
+        **({"sizes": cfg.sizes} if cfg.sizes else {}),
         "config": _training_config(resolved),
-    }  # fmt: skip
+    }
     resumed = None
     if resume is not None:
         resumed = _resume_point(resume, meta, trust_checkpoint, meta["config"])
@@ -314,8 +332,17 @@ def train(
         write_text(inside(run) / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
         try:
             with tracking.wandb_session(cfg.wandb, resolved, setting or out.name, out) as wb:
-                return _train(cfg, (out, run, checkpoints), setting, meta, resumed,
-                              (key, run_id), progress, command, wb)  # fmt: skip
+                return _train(
+                    cfg,
+                    (out, run, checkpoints),
+                    setting,
+                    meta,
+                    resumed,
+                    (key, run_id),
+                    progress,
+                    command,
+                    wb,
+                )
         except ConfigError:  # refused before any step (the model or init): the folder stays free
             if fresh:
                 for name in (signing.RUN_FILE, "config.yaml"):
@@ -354,8 +381,18 @@ def _train(cfg, where, setting, meta, resumed, signer, progress, command, wandb_
     try:
         logs = board if board_path is not None and remaining else None  # SB3's events go here
         state = (checkpoint, model, venv, board, logs, done, remaining)
-        return _learn(cfg, where, setting, meta, state, (key, run_id), progress, command,
-                      wandb_run, (wall, episodes))  # fmt: skip
+        return _learn(
+            cfg,
+            where,
+            setting,
+            meta,
+            state,
+            (key, run_id),
+            progress,
+            command,
+            wandb_run,
+            (wall, episodes),
+        )
     finally:
         if board is not None:
             board.close()
@@ -383,18 +420,30 @@ def _learn(cfg, where, setting, meta, state, signer, progress, command, wandb_ru
     start = time.perf_counter()
     # The CSVs' clock: a resumed run goes on from the last row it kept.
     monitor = monitor_callback(
-        cfg, out, run, checkpoints, evaluator, checkpoint is not None, progress, start - wall,
-        key, run_id, episodes, wandb_run,
-    )  # fmt: skip
+        cfg,
+        out,
+        run,
+        checkpoints,
+        evaluator,
+        checkpoint is not None,
+        progress,
+        start - wall,
+        key,
+        run_id,
+        episodes,
+        wandb_run,
+    )
     from baselines.evaluate import COMPARED
 
     train_seconds = None
     try:
         if remaining:
             model.learn(
-                total_timesteps=remaining, callback=monitor, reset_num_timesteps=checkpoint is None,
+                total_timesteps=remaining,
+                callback=monitor,
+                reset_num_timesteps=checkpoint is None,
                 tb_log_name="run",
-            )  # fmt: skip
+            )
         train_seconds = time.perf_counter() - start
         learned = hasattr(monitor, "progress")
         if learned and model.num_timesteps > monitor.last[0]:  # the final row
@@ -458,8 +507,10 @@ def _resolve_hyperparams(cfg: TrainConfig, env: dict) -> dict[str, Any]:
         kwargs["features_extractor_class"] = getattr(features, name)
         kwargs["features_extractor_kwargs"] = {  # the network's own (NeighbourSet's hidden) kept
             **(kwargs.get("features_extractor_kwargs") or {}),
-            "frame_size": slots + 1, "history": env["history"], "dim": env["dim"],
-        }  # fmt: skip
+            "frame_size": slots + 1,
+            "history": env["history"],
+            "dim": env["dim"],
+        }
         hyper["policy_kwargs"] = kwargs
     return hyper
 

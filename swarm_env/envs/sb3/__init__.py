@@ -8,5 +8,9 @@ from swarm_env.envs.sb3.mixed import MixedSizeVecEnv
 from swarm_env.envs.sb3.vec_env import SwarmVecEnv, make_vec_env
 
 __all__ = [
-    "MixedSizeVecEnv", "SwarmEvalCallback", "SwarmVecEnv", "evaluate_swarms", "make_vec_env",
-]  # fmt: skip
+    "MixedSizeVecEnv",
+    "SwarmEvalCallback",
+    "SwarmVecEnv",
+    "evaluate_swarms",
+    "make_vec_env",
+]

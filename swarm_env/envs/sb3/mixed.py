@@ -125,15 +125,17 @@ class MixedSizeVecEnv(VecEnv):
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
         return [
-            v for part, slots in self._split(indices)
+            v
+            for part, slots in self._split(indices)
             for v in part.env_method(method_name, *method_args, indices=slots, **method_kwargs)
-        ]  # fmt: skip
+        ]
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
         return [
-            v for part, slots in self._split(indices)
+            v
+            for part, slots in self._split(indices)
             for v in part.env_is_wrapped(wrapper_class, slots)
-        ]  # fmt: skip
+        ]
 
     @property
     def swarm_starts(self) -> np.ndarray:

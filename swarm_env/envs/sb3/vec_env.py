@@ -182,10 +182,12 @@ class SwarmVecEnv(VecEnv):
                 for k in range(n):
                     # A new dict (the kept empty one stays empty): the ended slot's infos.
                     infos[first + k] = {
-                        **infos[first + k], **swarm, "terminal_observation": terminal[k],
+                        **infos[first + k],
+                        **swarm,
+                        "terminal_observation": terminal[k],
                         "TimeLimit.truncated": cut,
                         "episode": {"r": returns[k], "l": length, "t": elapsed},
-                    }  # fmt: skip
+                    }
                 self._returns[first : first + n] = 0.0
             obs = batch.reset_swarms(ended).reshape(self.num_envs, -1)
             self.reset_infos = self._reset_infos(ended)

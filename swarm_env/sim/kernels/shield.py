@@ -160,10 +160,29 @@ def _halve(req, b, m, cuts, r, old, now):
 
 @njit(cache=True, nogil=True)
 def _step(
-    pos, req, active, moving, visibility, vis_sq, margin, boundary_range,
-    new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
-    write_view, ranges, visible, n_neighbors, view_radius, diameter,
-):  # fmt: skip
+    pos,
+    req,
+    active,
+    moving,
+    visibility,
+    vis_sq,
+    margin,
+    boundary_range,
+    new_pos,
+    radius,
+    farthest,
+    farthest_next,
+    lost,
+    gained,
+    reverted,
+    absorbing_next,
+    write_view,
+    ranges,
+    visible,
+    n_neighbors,
+    view_radius,
+    diameter,
+):
     """``shielded_step``; with ``write_view`` (every swarm active) also the range view of the
     new positions and each swarm's diameter, as ``observed_shielded_step`` documents. One body
     for both: the shield is written once. ``moving`` ``(B, n)``, or ``(0, n)`` for all: the
@@ -345,29 +364,83 @@ def shielded_step(
     """
     n = pos.shape[1]
     _step(
-        pos, req, active, moving, visibility, vis_sq, margin, boundary_range,
-        new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
-        False, np.empty((0, n, n)), np.empty((0, n, n), dtype=np.bool_),
-        np.empty((0, n), dtype=np.int64), np.empty((0, n)), np.empty(0),
-    )  # fmt: skip
+        pos,
+        req,
+        active,
+        moving,
+        visibility,
+        vis_sq,
+        margin,
+        boundary_range,
+        new_pos,
+        radius,
+        farthest,
+        farthest_next,
+        lost,
+        gained,
+        reverted,
+        absorbing_next,
+        False,
+        np.empty((0, n, n)),
+        np.empty((0, n, n), dtype=np.bool_),
+        np.empty((0, n), dtype=np.int64),
+        np.empty((0, n)),
+        np.empty(0),
+    )
 
 
 @njit(cache=True, nogil=True)
 def observed_shielded_step(
-    pos, req, moving, visibility, vis_sq, margin, boundary_range,
-    new_pos, radius, farthest, farthest_next, lost, gained, reverted, absorbing_next,
-    ranges, visible, n_neighbors, view_radius, diameter,
-):  # fmt: skip
+    pos,
+    req,
+    moving,
+    visibility,
+    vis_sq,
+    margin,
+    boundary_range,
+    new_pos,
+    radius,
+    farthest,
+    farthest_next,
+    lost,
+    gained,
+    reverted,
+    absorbing_next,
+    ranges,
+    visible,
+    n_neighbors,
+    view_radius,
+    diameter,
+):
     """``shielded_step`` of every swarm, and in the same pass what the agents then sense: the
     range view of the new positions (``ranges``, ``visible``, ``n_neighbors``; ``farthest_next``
     is its ``d_max`` and ``view_radius`` its certified radius), equal bit for bit to
     ``range_view`` of the new positions, and ``diameter[b]``, the range of swarm ``b``'s farthest
     pair (``sqrt`` of the largest squared range, which is the largest range)."""
     _step(
-        pos, req, np.ones(pos.shape[0], dtype=np.bool_), moving, visibility, vis_sq, margin,
-        boundary_range, new_pos, radius, farthest, farthest_next, lost, gained, reverted,
-        absorbing_next, True, ranges, visible, n_neighbors, view_radius, diameter,
-    )  # fmt: skip
+        pos,
+        req,
+        np.ones(pos.shape[0], dtype=np.bool_),
+        moving,
+        visibility,
+        vis_sq,
+        margin,
+        boundary_range,
+        new_pos,
+        radius,
+        farthest,
+        farthest_next,
+        lost,
+        gained,
+        reverted,
+        absorbing_next,
+        True,
+        ranges,
+        visible,
+        n_neighbors,
+        view_radius,
+        diameter,
+    )
 
 
 @njit(cache=True, nogil=True)
@@ -412,9 +485,18 @@ def free_step(pos, req, radius, vis_sq, new_pos, lost, gained, lost_by_agent):
 
 @njit(cache=True, nogil=True)
 def measure_ranges(
-    ranges, visible, noise, model, sigma, visibility, margin, sensor_margin, boundary_range,
-    far, radius,
-):  # fmt: skip
+    ranges,
+    visible,
+    noise,
+    model,
+    sigma,
+    visibility,
+    margin,
+    sensor_margin,
+    boundary_range,
+    far,
+    radius,
+):
     """In place: each visible ``ranges[b, i, j]`` (agent ``i``'s range of ``j``) becomes what
     ``i`` measures, with standard normals ``noise[b, i, j]``: model 0 ``d + sigma V z``, 1
     ``d (1 + sigma z)``, 2 ``d`` rounded to the nearest multiple of ``sigma V`` (halves up);
