@@ -29,7 +29,7 @@ from baselines.evaluate import bootstrap_median_interval
 from baselines.policies import shipped_models
 from swarm_env.envs.sb3 import SwarmVecEnv
 from training.policy.model_policy import load_model
-from training.sb3.train import full_radius_env
+from training.sb3.envs import full_radius_env
 
 ENV = {"n_agents": 10, "topology": "sparse", "max_cycles": 200, "reward": "local"}
 EVAL_SEED = 20260101

@@ -15,8 +15,8 @@ import swarm_env  # noqa: E402
 from baselines.evaluate import evaluate  # noqa: E402
 from baselines.study import StudyConfig  # noqa: E402
 from swarm_env.envs.sb3 import MixedSizeVecEnv, SwarmVecEnv  # noqa: E402
-from training.features import (  # noqa: E402
-    NeighbourSet,
+from training.features import NeighbourSet  # noqa: E402
+from training.inputs import (  # noqa: E402
     neighbour_set_inputs,
     packed_neighbour_inputs,
     ranked_inputs,

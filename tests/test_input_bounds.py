@@ -138,12 +138,12 @@ pytest.importorskip("stable_baselines3")
 
 from training.sb3.config_file import (  # noqa: E402
     MAX_CONFIG_BYTES,
-    _loader,
     load_config,
     parse_override,
     read_yaml,
 )
 from training.sb3.rules import ConfigError  # noqa: E402
+from training.sb3.yaml_loader import ConfigLoader  # noqa: E402
 
 TINY = """\
 algo: ppo
@@ -193,7 +193,7 @@ def test_every_float_spelling_reads_back_as_the_number(value):
     import yaml
 
     for text in (repr(value), f"{value:.17e}", f"{value:.16E}".replace("E+", "E")):
-        assert yaml.load(f"x: {text}", Loader=_loader()) == {"x": value}
+        assert yaml.load(f"x: {text}", Loader=ConfigLoader) == {"x": value}
 
 
 @pytest.mark.parametrize(

@@ -15,7 +15,8 @@ all the same, only later). The floors, lowest first (``FLOORS``):
 7. ``baselines``: the paper's experiments and reference policies
 8. ``training``: the SB3 and RLlib pipelines, with floors of its own inside (``TRAINING_FLOORS``):
 
-   0. ``training.features``, ``training.shipped``: the networks' inputs; the shipped data
+   0. ``training.inputs``, ``training.features``, ``training.shipped``: what the networks read
+      (numpy) and their extractors (torch); the shipped data
    1. ``training.policy``: what a trained policy is (model files, their reading and signing)
    2. ``training.sb3``: the Stable-Baselines3 pipeline (config, train, run logs, trackers)
    3. ``training.rllib``: the RLlib pipeline, which reuses the SB3 pipeline's rules and logs
@@ -50,7 +51,7 @@ FLOORS: tuple[tuple[str, ...], ...] = (
     ("training",),
 )
 TRAINING_FLOORS: tuple[tuple[str, ...], ...] = (
-    ("training.features", "training.shipped"),
+    ("training.inputs", "training.features", "training.shipped"),
     ("training.policy",),
     ("training.sb3",),
     ("training.rllib",),

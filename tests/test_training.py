@@ -383,7 +383,8 @@ def test_shipped_configs_build_their_env_and_algorithm(config):
     import dataclasses
 
     from training.policy.model_file import algorithm_class
-    from training.sb3.train import _resolve_hyperparams, make_training_env
+    from training.sb3.envs import make_training_env
+    from training.sb3.train import _resolve_hyperparams
 
     path, setting = config.split(":")
     cfg, name = load_config(path, setting)
@@ -550,7 +551,7 @@ def test_interrupted_run_keeps_its_last_checkpoint_usable(tmp_path, monkeypatch)
 
 @pytest.mark.slow
 def test_range_change_features_model_round_trip(tmp_path):
-    from training.features import range_change_features
+    from training.inputs import range_change_features
 
     cfg = tiny(
         total_timesteps=800,
@@ -706,7 +707,8 @@ def test_init_starts_the_network_from_the_models_weights(trained, tmp_path):
     import torch
 
     from training.policy.actor import read_policy_weights
-    from training.sb3.train import _make_model, make_training_env
+    from training.sb3.envs import make_training_env
+    from training.sb3.train import _make_model
 
     source, _ = trained
     saved = read_policy_weights(source / "model.zip")

@@ -28,7 +28,8 @@ def bench_training(setting: str, seconds: float, overrides: tuple = ()) -> dict:
 
     from training.policy.model_file import algorithm_class, env_options
     from training.sb3.config_file import load_config
-    from training.sb3.train import _resolve_hyperparams, make_training_env
+    from training.sb3.envs import make_training_env
+    from training.sb3.train import _resolve_hyperparams
     from training.shipped import resolve_config
 
     cfg, _ = load_config(resolve_config("ppo"), setting, overrides)

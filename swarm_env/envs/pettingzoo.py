@@ -373,7 +373,24 @@ raw_env = RangeOnlyDispersion
 
 
 def parallel_env(**kwargs: Any) -> RangeOnlyDispersion:
-    """The environment with the Parallel API; see ``RangeOnlyDispersion`` for the arguments."""
+    """The environment with PettingZoo's Parallel API: every agent acts at once each round.
+
+    Args:
+        **kwargs: the options of an episode (``EnvOptions``: ``n_agents``, ``topology``,
+            ``obs_mode``, ``reward``, ``max_cycles``, the noise and asynchrony options, ...) and
+            the render options (``render_mode``, ``render_size``, ``render_disks``); the
+            signature lists every one with its default, and ``RangeOnlyDispersion`` says what
+            each means.
+
+    Returns:
+        A ``RangeOnlyDispersion``: ``reset(seed=...)``, ``step(actions)``, ``state()``,
+        ``render()`` and the PettingZoo spaces.
+
+    Raises:
+        ValueError: an option out of its range, of the wrong type, or an unknown registered
+            name; the message names the option and what it accepts.
+        TypeError: a keyword that is not an option.
+    """
     return RangeOnlyDispersion(**kwargs)
 
 
@@ -394,7 +411,20 @@ class _CheckedAEC(parallel_to_aec_wrapper):
 
 
 def env(**kwargs: Any) -> OrderEnforcingWrapper:
-    """The environment with the AEC API (PettingZoo's ``parallel_to_aec``, order enforced)."""
+    """The environment with PettingZoo's AEC API (``parallel_to_aec``, the order enforced): the
+    agents act one at a time, and a round runs when the last has acted.
+
+    Args:
+        **kwargs: the options of ``parallel_env``.
+
+    Returns:
+        The AEC environment; each action is checked at its own agent's turn.
+
+    Raises:
+        ValueError: a bad option (as ``parallel_env``); at ``step``, a bad action, naming the
+            agent (nothing is queued; the agent may act again).
+        TypeError: a keyword that is not an option.
+    """
     return OrderEnforcingWrapper(_CheckedAEC(RangeOnlyDispersion(**kwargs)))
 
 

@@ -206,7 +206,7 @@ def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str)
     name = spec["extractor"]
     if name == "FlattenExtractor":
         return None, obs_size
-    from training.features import check_requests, neighbour_set_size, range_change_size, row_size
+    from training.inputs import check_requests, neighbour_set_size, range_change_size, row_size
 
     slots = options.get("max_neighbors") or options["n_agents"] - 1
     expected = {

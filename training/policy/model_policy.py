@@ -225,7 +225,7 @@ def run_features(features: dict[str, Any] | None, x: np.ndarray) -> np.ndarray:
     """What the actor's body reads, from observations ``x`` ``(rows, obs_dim)``, float64."""
     if features is None:
         return x
-    from training.features import neighbour_set_features, range_change_features
+    from training.inputs import neighbour_set_features, range_change_features
 
     frame_size, history = features["frame_size"], features["history"]
     if features["name"] == "NeighbourSet":

@@ -229,7 +229,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     check_hyperparams(cfg.hyperparams, cfg.algo)  # policy_kwargs a mapping, from here on
     extractor = (cfg.hyperparams.get("policy_kwargs") or {}).get("features_extractor_class")
     if extractor is not None:
-        from training.features import EXTRACTORS
+        from training.inputs import EXTRACTORS
 
         key = "hyperparams.policy_kwargs.features_extractor_class"
         if extractor not in EXTRACTORS:

@@ -19,32 +19,33 @@ key.
 
 from __future__ import annotations
 
-import functools
-import re
 from pathlib import Path
 from typing import Any
 
-from training.sb3.config import _FIELDS, _TYPES, MAX_INT, TrainConfig, validate
+from training.sb3.config import _FIELDS, _TYPES, TrainConfig, validate
 from training.sb3.rules import ConfigError
 
 __all__ = ["load_config", "parse_override", "read_setting", "read_yaml"]
 
 MAX_CONFIG_BYTES = 1 << 20
 """The largest config file read (1 MiB; ours are a few KiB): a larger one is refused unread."""
-MAX_INT_CHARS = 64
-"""The longest integer a config may write (digits, or ``0x``/``0b`` and their digits): every key
-takes at most ``MAX_INT``, 19 digits (64 in binary); a longer one is refused as it is read."""
+
+
+def _one_line(err: Exception) -> str:
+    return " ".join(str(err).split())
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:
     """``"a.b=value"`` -> ``(["a", "b"], value)``, the value read as YAML."""
     import yaml
 
+    from training.sb3.yaml_loader import ConfigLoader
+
     key, sep, raw = text.partition("=")
     if not sep or not key.strip():
         raise ConfigError(f"--set expects key=value, got {text!r}")
     try:
-        value = yaml.load(raw, Loader=_loader())  # a SafeLoader: builds plain data only
+        value = yaml.load(raw, Loader=ConfigLoader)  # a SafeLoader: builds plain data only
     except ConfigError as err:
         raise ConfigError(f"--set {key}: {err}") from None
     except yaml.YAMLError as err:
@@ -57,71 +58,12 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     return key.strip().split("."), value
 
 
-_FLOAT = re.compile(
-    r"^[-+]?(?:[0-9][0-9_]*\.[0-9_]*(?:[eE][-+]?[0-9]+)?|\.[0-9][0-9_]*(?:[eE][-+]?[0-9]+)?"
-    r"|[0-9][0-9_]*[eE][-+]?[0-9]+)$"
-)
-"""A float as YAML 1.2 and a person read it: ``3e-4``, ``4.8e2``, ``1E6`` as well as YAML 1.1's
-``3.0e-4`` (which alone PyYAML's resolver takes for a number; ``3e-4`` would be a string)."""
-
-
-def _one_line(err: Exception) -> str:
-    return " ".join(str(err).split())
-
-
-@functools.cache
-def _loader():
-    """A ``yaml.SafeLoader`` (plain data only, nothing constructed or run) that reads ``3e-4``
-    as a float and refuses a mapping that repeats a key, and aliases (a config needs none; an
-    alias bomb expands into copies when the config is copied)."""
-    import yaml
-
-    class Loader(yaml.SafeLoader):
-        def compose_node(self, parent, index):
-            if self.check_event(yaml.AliasEvent):
-                mark = self.peek_event().start_mark
-                raise ConfigError(f"line {mark.line + 1}: YAML aliases (*name) are not accepted")
-            return super().compose_node(parent, index)
-
-        def construct_mapping(self, node, deep=False):
-            self.flatten_mapping(node)
-            seen = set()
-            for key_node, _ in node.value:
-                key = self.construct_object(key_node, deep=True)
-                try:
-                    repeated = key in seen
-                    seen.add(key)
-                except TypeError:  # an unhashable key: the constructor's own error follows
-                    break
-                if repeated:
-                    line = key_node.start_mark.line + 1
-                    raise ConfigError(f"line {line}: key {key!r} appears twice in one mapping")
-            return super().construct_mapping(node, deep=deep)
-
-        def construct_yaml_int(self, node):
-            # Python turns no text of over 4300 digits into an int (a ValueError of its own, a
-            # traceback); a config key takes at most 2**63 - 1, 19 digits. A longer integer is
-            # refused here, before it is converted (and it is never echoed whole).
-            text = str(node.value).replace("_", "").lstrip("+-")
-            if len(text) > MAX_INT_CHARS:
-                line = node.start_mark.line + 1
-                size = f"{len(text)} {'digits' if text.isdigit() else 'characters'}"
-                raise ConfigError(
-                    f"line {line}: an integer of {size}; no config key takes one beyond "
-                    f"{MAX_INT:,} ({len(str(MAX_INT))} digits)"
-                )
-            return super().construct_yaml_int(node)
-
-    Loader.add_constructor("tag:yaml.org,2002:int", Loader.construct_yaml_int)
-    Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
-    Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, Loader.construct_mapping)
-    return Loader
-
-
 def read_yaml(path: Path) -> Any:
     """The YAML file ``path`` as data (``_loader``); ConfigError naming the file if it is
     missing, larger than ``MAX_CONFIG_BYTES``, not UTF-8 text or not valid YAML."""
     import yaml
+
+    from training.sb3.yaml_loader import ConfigLoader
 
     if not path.is_file():
         what = "is not a regular file" if path.exists() else "does not exist"
@@ -141,7 +83,7 @@ def read_yaml(path: Path) -> Any:
     except UnicodeDecodeError:
         raise ConfigError(f"config file {path} is not UTF-8 text") from None
     try:
-        return yaml.load(text, Loader=_loader())
+        return yaml.load(text, Loader=ConfigLoader)
     except ConfigError as err:
         raise ConfigError(f"config file {path}: {err}") from None
     except yaml.YAMLError as err:

@@ -63,7 +63,7 @@ class _Labeller:
 
     def __call__(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         from baselines.policies import frame_radius
-        from training.features import _frames
+        from training.inputs import _frames
 
         ranges, actions, _, _ = _frames(obs, self.slots, self.history)
         requests = actions.reshape(len(obs), self.history, self.dim)

@@ -125,7 +125,7 @@ def _train_freq(value: Any) -> str | None:  # SAC, TD3: n, or [n, "step" | "epis
 
 _COEF = 1e6
 """The largest coefficient or clip a config may give: far above any useful one, far below where
-torch's float32 overflows (``clip_range: 1e308`` ended in an overflow after training started)."""
+torch's float32 overflows (``clip_range: 1e308`` would overflow once training started)."""
 
 _HYPERPARAM_RULES = {
     "learning_rate": _number(0.0, 1.0, low_open=True),

@@ -25,14 +25,46 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from stable_baselines3.common.vec_env import VecEnvWrapper
 
 __all__ = ["supersuit_vec_env"]
+
+
+class SuperSuitFixes(VecEnvWrapper):
+    """Seeding and ``TimeLimit.truncated`` for SuperSuit's SB3 vector env."""
+
+    def __init__(self, inner):
+        self._seed: int | None = None
+        super().__init__(inner)
+
+    def get_attr(self, attr_name: str, indices=None) -> list:
+        if attr_name == "render_mode":  # SuperSuit's wrapper answers with a nested list
+            return [self.venv.render_mode] * self.venv.num_envs
+        return super().get_attr(attr_name, indices)
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        self._seed = seed
+        return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+    def reset(self):
+        # The gymnasium ConcatVecEnv under SuperSuit's SB3 wrapper seeds copy i with seed + i.
+        obs, self.reset_infos = self.venv.venv.reset(seed=self._seed)
+        self._seed = None
+        return obs
+
+    def step_wait(self):
+        obs, rewards, terminated, truncated, infos = self.venv.venv.step_wait()
+        terminated = np.asarray(terminated, dtype=bool)
+        truncated = np.asarray(truncated, dtype=bool)
+        dones = terminated | truncated
+        for i in np.flatnonzero(dones):
+            infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        return obs, rewards, dones, infos
 
 
 def supersuit_vec_env(options: dict[str, Any], copies: int, fix_gaps: bool = True):
     """``copies`` PettingZoo environments as one SB3 vector env of ``copies * n_agents`` slots."""
     import supersuit as ss
-    from stable_baselines3.common.vec_env import VecEnvWrapper
 
     import swarm_env
 
@@ -40,36 +72,5 @@ def supersuit_vec_env(options: dict[str, Any], copies: int, fix_gaps: bool = Tru
     venv = ss.concat_vec_envs_v1(venv, copies, num_cpus=0, base_class="stable_baselines3")
     if not fix_gaps:
         return venv
-
-    class SuperSuitFixes(VecEnvWrapper):
-        """Seeding and ``TimeLimit.truncated`` for SuperSuit's SB3 vector env."""
-
-        def __init__(self, inner):
-            self._seed: int | None = None
-            super().__init__(inner)
-
-        def get_attr(self, attr_name: str, indices=None) -> list:
-            if attr_name == "render_mode":  # SuperSuit's wrapper answers with a nested list
-                return [self.venv.render_mode] * self.venv.num_envs
-            return super().get_attr(attr_name, indices)
-
-        def seed(self, seed: int | None = None) -> list[int | None]:
-            self._seed = seed
-            return [None if seed is None else seed + i for i in range(self.num_envs)]
-
-        def reset(self):
-            # The gymnasium ConcatVecEnv under SuperSuit's SB3 wrapper seeds copy i with seed + i.
-            obs, self.reset_infos = self.venv.venv.reset(seed=self._seed)
-            self._seed = None
-            return obs
-
-        def step_wait(self):
-            obs, rewards, terminated, truncated, infos = self.venv.venv.step_wait()
-            terminated = np.asarray(terminated, dtype=bool)
-            truncated = np.asarray(truncated, dtype=bool)
-            dones = terminated | truncated
-            for i in np.flatnonzero(dones):
-                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            return obs, rewards, dones, infos
 
     return SuperSuitFixes(venv)

@@ -18,7 +18,7 @@ it had logged past the checkpoint is hidden first, as the CSVs are cut back to i
 ``swarm_env.files.Folder``s (a link at either name is refused, not followed), and SB3's writer is
 given a logger on the run folder's descriptor (``tensorboard_logger``: ``Folder.via``), so a
 folder swapped for a link while the run trains receives every event and the link nothing;
-``wandb: true`` adds a W&B output to the same logger (``wandb_output``) and logs the resolved
+``wandb: true`` adds a W&B output to the same logger (``WandbOutput``) and logs the resolved
 config with the run (``wandb_session``: ``start_wandb`` before training, ``finish_wandb`` after
 it, marked failed when training raised).
 
@@ -37,6 +37,8 @@ from numbers import Real
 from pathlib import Path
 from typing import Any
 
+from stable_baselines3.common.logger import KVWriter
+
 __all__ = [
     "WANDB_PROJECT",
     "finish_wandb",
@@ -48,7 +50,7 @@ __all__ = [
     "tensorboard_logger",
     "tensorboard_run",
     "trackers_logger",
-    "wandb_output",
+    "WandbOutput",
     "wandb_session",
 ]
 
@@ -230,7 +232,7 @@ def trackers_logger(tensorboard: bool, wandb_run, out: Path, resumed: bool, boar
     if board is not None:
         outputs.append(TensorBoardOutputFormat(board.via))
     if wandb_run is not None:
-        outputs.append(wandb_output(wandb_run))
+        outputs.append(WandbOutput(wandb_run))
     if not outputs:
         return None
     logger = Logger(folder=None, output_formats=outputs)
@@ -238,27 +240,24 @@ def trackers_logger(tensorboard: bool, wandb_run, out: Path, resumed: bool, boar
     return logger
 
 
-def wandb_output(run):
-    """An SB3 logger output (``KVWriter``) that logs each dump to the W&B ``run`` at the dump's
-    step: the numbers the TensorBoard output writes as scalars (none excluded from
-    ``tensorboard``), so both trackers hold the same series."""
-    from stable_baselines3.common.logger import KVWriter
+class WandbOutput(KVWriter):
+    """An SB3 logger output that logs each dump to the W&B ``run`` at the dump's step
+    (``run.log(values, step=step)``): the numbers the TensorBoard output writes as scalars (none
+    excluded from ``tensorboard``), so both trackers hold the same series."""
 
-    class WandbOutput(KVWriter):
-        """Numeric values of each dump, to ``run.log(values, step=step)``."""
+    def __init__(self, run):
+        self.run = run
 
-        def write(self, key_values, key_excluded, step=0) -> None:
-            scalars = {
-                key: value
-                for key, value in key_values.items()
-                if isinstance(value, Real)
-                and not isinstance(value, bool)
-                and not {"tensorboard", "wandb"} & set(key_excluded.get(key) or ())
-            }
-            if scalars:
-                run.log(scalars, step=int(step))
+    def write(self, key_values, key_excluded, step=0) -> None:
+        scalars = {
+            key: value
+            for key, value in key_values.items()
+            if isinstance(value, Real)
+            and not isinstance(value, bool)
+            and not {"tensorboard", "wandb"} & set(key_excluded.get(key) or ())
+        }
+        if scalars:
+            self.run.log(scalars, step=int(step))
 
-        def close(self) -> None:
-            """Nothing to close: ``train`` finishes the run."""
-
-    return WandbOutput()
+    def close(self) -> None:
+        """Nothing to close: ``train`` finishes the run."""

@@ -107,7 +107,8 @@ from training.sb3.checkpoints import (
     signing_key,
 )
 from training.sb3.config import TrainConfig
-from training.sb3.monitor import monitor_callback
+from training.sb3.envs import make_training_env
+from training.sb3.monitor import TrainingMonitor
 from training.sb3.rules import ConfigError
 from training.sb3.run_logs import (
     EVAL_FIELDS,
@@ -122,73 +123,7 @@ from training.sb3.run_logs import (
     write_eval_rows,
 )
 
-__all__ = ["make_training_env", "train"]
-
-# -- the environment ----------------------------------------------------------------------------
-
-
-def make_training_env(cfg: TrainConfig):
-    """The vector env of ``cfg`` (``native`` or ``supersuit``) in a timer that keeps env time."""
-    from stable_baselines3.common.vec_env import VecEnvWrapper
-
-    if cfg.sizes:
-        from swarm_env.envs.sb3 import MixedSizeVecEnv
-
-        venv = MixedSizeVecEnv(cfg.sizes, cfg.num_swarms, **cfg.env)
-    elif cfg.vec_env == "native":
-        from swarm_env.envs.sb3 import make_vec_env
-
-        venv = make_vec_env(cfg.num_swarms, **cfg.env)
-    else:
-        from training.sb3.supersuit_env import supersuit_vec_env
-
-        venv = supersuit_vec_env(cfg.env, cfg.num_swarms)
-
-    if cfg.full_radius:
-        venv = full_radius_env(venv)
-
-    class EnvTimer(VecEnvWrapper):
-        """Adds up the seconds spent inside the vector env's ``step`` (``env_seconds``)."""
-
-        def __init__(self, inner):
-            super().__init__(inner)
-            self.env_seconds = 0.0
-
-        def reset(self):
-            return self.venv.reset()
-
-        def step_async(self, actions):
-            start = time.perf_counter()
-            self.venv.step_async(actions)
-            self.env_seconds += time.perf_counter() - start
-
-        def step_wait(self):
-            start = time.perf_counter()
-            out = self.venv.step_wait()
-            self.env_seconds += time.perf_counter() - start
-            return out
-
-    return EnvTimer(venv)
-
-
-def full_radius_env(venv):
-    """Actions scaled to unit length before the env (``full_radius``): directions only."""
-    from stable_baselines3.common.vec_env import VecEnvWrapper
-
-    from training.policy.model_policy import unit_requests
-
-    class FullRadius(VecEnvWrapper):
-        def reset(self):
-            return self.venv.reset()
-
-        def step_async(self, actions):
-            self.venv.step_async(unit_requests(np.asarray(actions, dtype=np.float64)))
-
-        def step_wait(self):
-            return self.venv.step_wait()
-
-    return FullRadius(venv)
-
+__all__ = ["train"]
 
 # -- the pipeline -------------------------------------------------------------------------------
 
@@ -419,7 +354,7 @@ def _learn(cfg, where, setting, meta, state, signer, progress, command, wandb_ru
         imitation = imitate(model, venv, cfg, inside(run), progress)
     start = time.perf_counter()
     # The CSVs' clock: a resumed run goes on from the last row it kept.
-    monitor = monitor_callback(
+    monitor = TrainingMonitor(
         cfg,
         out,
         run,

@@ -278,5 +278,23 @@ class SwarmVecEnv(VecEnv):
 
 
 def make_vec_env(num_swarms: int = 64, agent_infos: bool = False, **env_kwargs: Any):
-    """``SwarmVecEnv(num_swarms, agent_infos, **env_kwargs)``: B swarms as ``B * n`` SB3 slots."""
+    """``num_swarms`` swarms of the environment as one Stable-Baselines3 ``VecEnv`` of
+    ``num_swarms * n_agents`` slots (slot ``b * n + i`` is agent ``i`` of swarm ``b``), stepped
+    together by the batched engine.
+
+    Args:
+        num_swarms: the swarms stepped together, >= 1.
+        agent_infos: True for the PettingZoo environment's per-agent info dicts at every step
+            (``B * n`` dicts a step: slower); False for the episode-end infos only.
+        **env_kwargs: the options of ``swarm_env.parallel_env`` (``render_mode`` None or
+            ``"rgb_array"``).
+
+    Returns:
+        A ``SwarmVecEnv``; ``seed(s)`` gives swarm ``b`` the seed ``s + b``.
+
+    Raises:
+        ValueError: ``num_swarms`` below 1, a bad option (as ``parallel_env``), or a batch
+            larger than the memory allows (the message gives the size it would take).
+        TypeError: a keyword that is not an option.
+    """
     return SwarmVecEnv(num_swarms, agent_infos=agent_infos, **env_kwargs)
