@@ -1,6 +1,7 @@
 """Readers of the trackers' files for the tests of ``training.sb3.tracking`` (the SB3 path's in
-``tests/test_training_tracking.py``, the RLlib path's in ``tests/rllib``): TensorBoard's event
-files through its ``EventAccumulator``, W&B's offline ``.wandb`` log through its own protobuf
+``tests/training/sb3/test_training_tracking.py``, the RLlib path's in ``tests/rllib``):
+TensorBoard's event files through its ``EventAccumulator``, W&B's offline ``.wandb`` log through
+its own protobuf
 messages, and the CSVs of a training folder."""
 
 from __future__ import annotations

@@ -12,9 +12,9 @@
   values are checked by (``rules``, the RLlib config's too), its YAML files and ``--set``
   overrides (``config_file``, read by ``yaml_loader``), the memory a run needs (``sizing``),
   ``train(config, out)`` (``train``, what ``swarm-env train`` runs) with its vector env
-  (``envs``), its checkpoints (``checkpoints``) and its callback (``monitor``), the CSVs and the evaluator (``run_logs``) and the
-  trackers (``tracking``) that both backends write, figures, DAgger (``imitation``) and the
-  generic SuperSuit path.
+  (``envs``), its checkpoints (``checkpoints``) and its callback (``monitor``), the CSVs and the
+  evaluator (``run_logs``) and the trackers (``tracking``) that both backends write, figures,
+  DAgger (``imitation``) and the generic SuperSuit path.
 - ``training.rllib``: the Ray RLlib backend of ``swarm-env train`` (``algo: rllib_ppo``; the
   ``rllib`` extra), PPO with one module shared by all agents: ``config``, ``algorithm`` (the
   env, the PPO config, the numpy export), ``checkpoints`` (signed, copied for a resume), ``train``.

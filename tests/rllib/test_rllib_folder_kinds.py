@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 import ray.rllib  # noqa: F401  (this folder needs the rllib venv: .ci/run runs it there)
-from hangs import deadline
 
 from swarm_env.files import Folder
+from tests.hangs import deadline
 from training.policy import signing
 from training.rllib import checkpoints as rllib_checkpoints
 from training.rllib.checkpoints import check_rllib_resumable, find_rllib_checkpoint

@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 import ray.rllib  # noqa: F401  (this folder needs the rllib venv: .ci/run runs it there)
 import yaml
-from trackers import (
+
+from tests.trackers import (
     assert_series_match_csv,
     read_csv,
     tensorboard_scalars,
@@ -20,7 +21,6 @@ from trackers import (
     wandb_records,
     wandb_series,
 )
-
 from training.rllib.train import RLLIB_SCALARS
 from training.sb3.run_logs import PROGRESS_FIELDS
 

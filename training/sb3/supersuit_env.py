@@ -6,7 +6,7 @@ The recipe::
     env = ss.pettingzoo_env_to_vec_env_v1(env)       # one slot per agent
     env = ss.concat_vec_envs_v1(env, copies, num_cpus=0, base_class="stable_baselines3")
 
-SuperSuit 3.x leaves two gaps (``tests/test_training_supersuit.py`` shows both):
+SuperSuit 3.x leaves two gaps (``tests/training/sb3/test_training_supersuit.py`` shows both):
 
 - **no seeding**: its SB3 wrapper has no working ``seed``: ``PPO(..., seed=s)`` raises
   ``AttributeError: 'ConcatVecEnv' object has no attribute 'seed'`` (and so does

@@ -59,7 +59,8 @@ a config that differs from the checkpoint's in anything but ``RESUME_MAY_CHANGE`
 atomically) and go on from there, ``wall_s`` and ``episodes`` continuing from the last row
 kept, so their step columns are those of an uninterrupted run. The swarms' states are not in a
 checkpoint: a resumed run starts fresh episodes, so it is not bit-identical to an uninterrupted
-one. A run from scratch is: same config and seed, same model (``tests/test_training.py``).
+one. A run from scratch is: same config and seed, same model
+(``tests/training/sb3/test_training.py``).
 
 The run folder is opened once, when it is locked (``swarm_env.run.results.out_folder``: its own
 name must not be a symbolic link), and so is ``checkpoints/`` (when it is there, or on the first

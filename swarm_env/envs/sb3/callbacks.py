@@ -37,7 +37,8 @@ class SwarmEvalCallback(EvalCallback):
     def _on_step(self) -> bool:
         # SB3's EvalCallback._on_step (2.9.2) with evaluate_swarms for evaluate_policy. SB3 calls
         # evaluate_policy as a global of its module, so a subclass cannot swap it in without
-        # patching SB3; tests/test_evaluate_swarms.py says when SB3's step changes under this copy.
+        # patching SB3; tests/swarm_env/envs/test_evaluate_swarms.py says when SB3's step changes
+        # under this copy.
         if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
             return True
         if self.model.get_vec_normalize_env() is not None:

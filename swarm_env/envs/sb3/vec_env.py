@@ -19,7 +19,8 @@ options (``swarm_env.options.EnvOptions``) with the same errors.
 
 Same seed, same actions, same episode: swarm ``b`` seeded with ``s`` (``seed(s)`` gives swarm
 ``b`` the seed ``s + b``) replays ``parallel_env(**options).reset(seed=s + b)`` step for step,
-bit for bit: observations, rewards, terminations, truncations and infos (``tests/test_vec_env.py``).
+bit for bit: observations, rewards, terminations, truncations and infos
+(``tests/swarm_env/envs/test_vec_env.py``).
 Later episodes of a swarm continue its own generator, as a PettingZoo ``reset()`` without a seed.
 
 SB3 semantics (``DummyVecEnv``'s): ``reset()`` returns the observations ``(num_envs, obs_dim)``
