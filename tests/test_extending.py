@@ -251,7 +251,7 @@ def test_the_built_in_groups_keep_their_seed_offsets():
 
 
 def test_a_registered_topology_is_a_group_of_the_studies_evaluate_and_the_leaderboard(ext):
-    # issue 32: the Ring of the example ended in KeyError: 'ring' (a table of built-in names).
+    # The Ring of the example is a study group like a built-in one.
     import zlib
 
     from baselines.evaluate import evaluate

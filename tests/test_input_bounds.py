@@ -1,4 +1,4 @@
-"""Every input bounded before work starts (issue 20): durations, quadrature, path starts, bins,
+"""Every input bounded before work starts: durations, quadrature, path starts, bins,
 config files and hyperparameters, each refused at once with one line; and the CLI's parsing of
 negative numbers and comma-separated lists."""
 
@@ -300,7 +300,7 @@ def test_rllib_configs_take_the_same_bounds(override, message):
         load_rllib_config(f"{CONFIGS}/rllib_ppo.yaml", "tiny", [override])
 
 
-# -- issue 32: huge integers and the upper bounds of the physical options ------------------------
+# -- huge integers and the upper bounds of the physical options ---------------------------------
 
 HUGE = "9" * 5000  # past Python's limit for reading an integer from text (4300 digits)
 

@@ -1,4 +1,4 @@
-"""Baseline policies, evaluate, reproduce and the experiment commands (issue 4)."""
+"""Baseline policies, evaluate, reproduce and the experiment commands."""
 
 import json
 

@@ -51,7 +51,7 @@ def test_the_factories_show_the_environments_arguments():
 
 
 def test_a_matplotlibrc_in_the_working_folder_changes_no_figure(tmp_path):
-    # issue 32, M4: matplotlib reads ./matplotlibrc when imported; every figure is drawn on its
+    # matplotlib reads ./matplotlibrc when imported; every figure is drawn on its
     # built-in defaults, so the file sets no colour, runs no LaTeX and imports no backend.
     import os
     import subprocess

@@ -1,4 +1,4 @@
-"""The leaderboard (issue 13): every policy on a grid of sizes and groups, paired with random.
+"""The leaderboard: every policy on a grid of sizes and groups, paired with random.
 
 It runs here at a tiny size (two sizes, two groups, a few runs of a few rounds); its cells must be
 ``evaluate``'s numbers for the same starts, a model that cannot run a size gets n/a, bad input
@@ -311,7 +311,7 @@ def test_a_model_that_runs_at_any_size_fills_every_cell():
 
 TABLE_BREAKERS = ["good | 9.999 | **best** |", "a`b", "<img src=x>", "two\nlines", "-x", ".hidden"]
 """Model folder names that would rewrite LEADERBOARD.md's columns, open a code span or an HTML
-tag, break a line, or start like an option or a hidden file (issue 32): refused at load."""
+tag, break a line, or start like an option or a hidden file: refused at load."""
 
 
 @pytest.mark.parametrize("name", TABLE_BREAKERS)

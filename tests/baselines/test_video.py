@@ -278,7 +278,7 @@ def _render_in(folder, *, imageio_ffmpeg: bool):
 
 
 def test_a_matplotlibrc_in_the_working_folder_runs_nothing_without_imageio_ffmpeg(tmp_path):
-    # issue 32, M4: `animation.ffmpeg_path: ./evil` ran ./evil where imageio-ffmpeg is absent.
+    # An rc file's `animation.ffmpeg_path: ./evil` is never run, imageio-ffmpeg absent or not.
     _plant_rc_folder(tmp_path)
     done = _render_in(tmp_path, imageio_ffmpeg=False)
     assert not (tmp_path / "marker").exists(), done.stderr

@@ -1,4 +1,4 @@
-"""The RLlib checkpoints against a writer of the run folder (issue 32, M1 and M3), without
+"""The RLlib checkpoints against a writer of the run folder, without
 training: a stand-in for the algorithm writes what ``save_to_path`` would. A save never writes
 through a link planted in ``checkpoints/`` (nor removes what one leads to); a resume copies the
 checkpoint by descriptors, refusing a link, a FIFO or a device in it, and refuses a checkpoint

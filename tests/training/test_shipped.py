@@ -90,7 +90,7 @@ def test_this_checkout_is_read_as_an_editable_install():
 def test_a_file_named_like_a_shipped_config_in_the_working_folder_is_not_used(
     tmp_path, monkeypatch
 ):
-    # issue 32: `--config ppo` silently trained a file named ppo in the working folder.
+    # `--config ppo` is the shipped config, never a file named ppo in the working folder.
     monkeypatch.chdir(tmp_path)
     (tmp_path / "ppo").write_text("algo: ppo\nseed: 12345\n")
     assert resolve_config("ppo") == str(configs_folder() / "ppo.yaml")

@@ -1,4 +1,4 @@
-"""The native SB3 vector env (issue 5): SB3's expectations, parity with the PettingZoo env."""
+"""The native SB3 vector env: SB3's expectations, parity with the PettingZoo env."""
 
 import subprocess
 import sys

@@ -1,5 +1,5 @@
 """Someone who can write a run folder plants, at every name a command reads or writes there, each
-kind of file that name must not be (issue 32, M1, M2 and the low items): a FIFO, a symbolic link
+kind of file that name must not be: a FIFO, a symbolic link
 to a file, to a folder, a dangling link, an oversized file or field. Each command ends within
 seconds (an alarm fails the test instead of letting it hang) in a one-line refusal or in its
 correct behaviour, and nothing outside the run folder (the victim's file and folder) is written,

@@ -1,4 +1,4 @@
-"""Someone who can write a run folder but cannot read the signing key (issue 20, C1-C3, H1-H3):
+"""Someone who can write a run folder but cannot read the signing key:
 planted links at every temporary and lock name, a swap between the signature check and the
 load, a signed file copied from another run or renamed, a fresh run into a used folder, a
 resume with other hyperparameters. Each attack is played, and what it must not reach is

@@ -1,4 +1,4 @@
-"""A saved model is evaluated without running any code from it (issue 8, item 1).
+"""A saved model is evaluated without running any code from it.
 
 ``ModelPolicy.load`` (``swarm-env evaluate --policy X.zip``) reads the zip's JSON and
 ``policy.pth`` itself: a crafted pickle in the zip is never run, oversized members are refused

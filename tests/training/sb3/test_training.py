@@ -1,4 +1,4 @@
-"""The training pipeline (issue 5): PPO learns, save/load/evaluate, repeatability, bad input."""
+"""The training pipeline: PPO learns, save/load/evaluate, repeatability, bad input."""
 
 import csv
 import json

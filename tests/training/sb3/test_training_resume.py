@@ -1,4 +1,4 @@
-"""Resuming a training run (issue 8, items 1, 2 and 15): only signed checkpoints, the logs cut
+"""Resuming a training run: only signed checkpoints, the logs cut
 back to the checkpoint's step, a finished run's model.zip, and kills at any point."""
 
 import csv

@@ -1,4 +1,4 @@
-"""The generic path (issue 5): PettingZoo + SuperSuit under SB3, its gaps, and their patch."""
+"""The generic path: PettingZoo + SuperSuit under SB3, its gaps, and their patch."""
 
 import numpy as np
 import pytest
