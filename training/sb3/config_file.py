@@ -147,9 +147,19 @@ def read_setting(
 def load_config(
     path: str | Path, setting: str | None = None, overrides: list[str] | tuple = ()
 ) -> tuple[TrainConfig, str]:
-    """The validated config of ``setting`` in ``path`` (optional if it holds one) with overrides.
+    """The validated config of one setting of a YAML file, with overrides.
 
-    Returns ``(config, setting name)``; ConfigError names the offending key.
+    Args:
+        path: the YAML file (at most 1 MiB of plain data: no aliases, no repeated keys).
+        setting: the setting to read, where the file holds several; None where it holds one.
+        overrides: ``"key.sub=value"`` strings (``--set``), each value read as YAML.
+
+    Returns:
+        ``(config, setting name)``.
+
+    Raises:
+        ConfigError: a file that cannot be read, an unknown or repeated key, or a value out of
+            its rule; the message names the key.
     """
     mappings = {name for name in _FIELDS if _TYPES[name] is dict}
     raw, setting = read_setting(path, setting, overrides, _FIELDS, mappings)

@@ -228,12 +228,31 @@ def train(
     command: str | None = None,
     trust_checkpoint: bool = False,
 ) -> dict[str, Any]:
-    """Train ``cfg`` into ``out``; returns the ``train.json`` summary. See the module docstring.
+    """Train ``cfg`` into the run folder ``out`` (what ``swarm-env train`` runs; the module
+    docstring says what the folder holds).
 
-    ``cfg`` must be validated (``training.sb3.config_file.load_config`` or ``validate``).
-    ValueError for a missing or corrupt checkpoint, one not signed by this user's ``swarm-env
-    train`` (unless ``trust_checkpoint``: resuming unpickles it), or one trained on other options
-    than ``cfg``; ConfigError when ``cfg.wandb`` is on and the W&B run cannot start."""
+    Args:
+        cfg: a validated config (``training.sb3.config_file.load_config`` or ``validate``).
+        out: the run folder: created, or an empty one (or the resumed run's own folder).
+        setting: the name of the config's setting, recorded in ``train.json``.
+        resume: a checkpoint zip to go on from, or a run folder (its newest checkpoint, or its
+            ``model.zip`` when that has at least as many steps); None to start afresh.
+        progress: whether to show a progress bar on stderr.
+        command: the command line recorded in the run's manifest, or None.
+        trust_checkpoint: resume from a checkpoint this user's ``swarm-env train`` did not
+            sign (resuming unpickles it: only for a file you trust).
+
+    Returns:
+        The ``train.json`` summary: the config, the timings, the final evaluation.
+
+    Raises:
+        ValueError: a missing or corrupt checkpoint, one not signed by this user (unless
+            ``trust_checkpoint``), or one trained on other options than ``cfg``.
+        ConfigError: ``out`` is not a folder a run may use (another's, a link, a FIFO), or
+            ``cfg.wandb`` is on and the W&B run cannot start.
+        OutputError: writing in ``out`` failed midway (a full disk, a folder made read-only);
+            what the run wrote so far stays, and ``resume`` goes on from it.
+    """
     import torch
     import yaml
 
