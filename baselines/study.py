@@ -2,8 +2,8 @@
 
 Runs are simulated in fixed chunks of ``CHUNK_RUNS`` swarms. Chunk ``c`` of a group draws its
 initial configurations and its directions from ``SeedSequence(seed + offset, spawn_key=(n_agents,
-c))``, with the group's ``group_seed_offset`` (the built-in groups' are ``GROUP_SEED_OFFSETS``; a
-registered topology's comes from the topology or its name), so results are a deterministic
+c))``, with the group's ``group_seed_offset`` (the topology's ``seed_offset``, or one derived
+from its name), so results are a deterministic
 function of the seed and the configuration, whatever the number of worker processes. A chunk
 keeps drawing directions for all its swarms every round but skips the arithmetic of swarms that
 are absorbing (frozen: their state cannot change), and stops once all of them are, which leaves
@@ -56,19 +56,6 @@ from swarm_env.task.topologies import TOPOLOGIES, check_sampling, get_topology
 PAPER_SEED = 72_010_001
 CHUNK_RUNS = 50
 GROUPS = ("complete", "dense", "medium", "sparse", "path")
-GROUP_SEED_OFFSETS = {
-    "complete": 0,
-    "dense": 1_000,
-    "medium": 2_000,
-    "sparse": 3_000,
-    "path": 4_000,
-    "geometric": 5_000,
-    "lattice": 6_000,
-    "blob": 7_000,
-}
-"""The seed offsets of the built-in groups (what every committed result was drawn with). Any
-other group, such as a topology registered with ``register_topology``, takes its own
-(``group_seed_offset``)."""
 DERIVED_OFFSETS = (10_000, 1_000, 1_000_000)
 """``(first, step, slots)`` of the offsets derived from a group's name: ``first + step * (crc32
 (name) mod slots)``, above every built-in offset and, like them, a multiple of 1000 apart (so
@@ -76,17 +63,16 @@ seeds 1000 apart never share a group's streams)."""
 
 
 def group_seed_offset(group: str) -> int:
-    """What a study adds to its seed for ``group``: the topology's own ``seed_offset`` where it
-    sets one, else the built-in group's (``GROUP_SEED_OFFSETS``), else one derived from the name
-    (``DERIVED_OFFSETS``: a CRC-32, the same in every process, Python version and run, unlike
-    ``hash``). ValueError for an unknown group or a ``seed_offset`` that is not an integer >= 0."""
+    """What a study adds to its seed for ``group``: the topology's own ``seed_offset`` (each
+    built-in group's, what every committed result was drawn with), else one derived from the
+    name (``DERIVED_OFFSETS``: a CRC-32, the same in every process, Python version and run,
+    unlike ``hash``). ValueError for an unknown group or a ``seed_offset`` that is not an
+    integer >= 0."""
     import zlib
 
     own = getattr(get_topology(group), "seed_offset", None)
     if own is not None:
         return checks.integer(f"topology {group!r} seed_offset", own, 0)
-    if group in GROUP_SEED_OFFSETS:
-        return GROUP_SEED_OFFSETS[group]
     first, step, slots = DERIVED_OFFSETS
     return first + step * (zlib.crc32(group.encode("utf-8")) % slots)
 

@@ -3,10 +3,12 @@ an experiment with its own ``swarm-env`` subcommand, and a training algorithm.
 
     python examples/extending.py
 
-A reward, an encoding, an action type or a topology is a class; an instance of it is an option
-value as it is (``swarm_env.parallel_env(obs_mode=Nearest(k=3))``), and after one registration
-its name works wherever the built-in names do (``reward="mean_degree"``, the vector env, the
-studies, YAML configs, ``swarm-env train``). None of them edits the package: the engine reads
+A reward, a penalty, an encoding, an action type or a topology is a class; an instance of it is
+an option value as it is (``swarm_env.parallel_env(obs_mode=Nearest(k=3))``, keeping its
+parameters), and after the class is registered (``register_reward(MeanDegree)``, or the same
+function as a class decorator) its name works wherever the built-in names do
+(``reward="mean_degree"``, the vector env, the studies, YAML configs, ``swarm-env train``),
+building the class with its defaults. None of them edits the package: the engine reads
 each through its interface. docs/extending.md says where each kind lives;
 ``tests/test_extending.py`` runs every one of them.
 """
@@ -192,15 +194,15 @@ def register_all() -> None:
     from swarm_env.task.topologies import TOPOLOGIES
 
     if "mean_degree" not in REWARDS:
-        register_reward(MeanDegree())
+        register_reward(MeanDegree)
     if "displacement" not in REWARDS:
-        register_reward(Displacement())
+        register_reward(Displacement)
     if "nearest" not in OBSERVATIONS:
         register_encoding(Nearest)
     if "throttle" not in ACTIONS:
         register_action(Throttle)
     if "ring" not in TOPOLOGIES:
-        register_topology(Ring())
+        register_topology(Ring)  # by name: Ring() (spacing 0.8)
     if "circling" not in POLICIES:
         register_policy(Circling)
     try:

@@ -32,10 +32,6 @@ from swarm_env.sim.core import (
     step,
     visibility_graph,
 )
-
-# The large-swarm starts register themselves in ``TOPOLOGIES`` on import: every use of a
-# submodule imports this package first, so they are always there.
-from swarm_env.task import large_starts  # noqa: F401
 from swarm_env.task.actions import ACTIONS
 from swarm_env.task.observations import OBSERVATIONS
 from swarm_env.task.rewards import REWARDS

@@ -39,8 +39,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 
-from swarm_env import checks
-from swarm_env.memory import available_bytes, format_bytes
+from swarm_env import checks, memory
 from swarm_env.options import EnvOptions
 from swarm_env.sim import kernels, metrics
 from swarm_env.sim.backend import choose_backend
@@ -52,14 +51,7 @@ from swarm_env.sim.core import (
     check_requests,
     coordinate_limit,
 )
-from swarm_env.task.actions import (
-    AngleAction,
-    DiscreteAction,
-    VectorAction,
-    draw_body_frames,
-    shorten_huge,
-    to_world,
-)
+from swarm_env.task.actions import draw_body_frames, shorten_huge, to_world
 from swarm_env.task.component import Context
 from swarm_env.task.observations import History, observation_bounds
 from swarm_env.task.topologies import custom_positions
@@ -209,29 +201,25 @@ class Engine:
         )
         # The components, resolved once by the options (a name or an instance each).
         c = o.components
-        self.topologies, self.encoding, self.action, self.reward = (
+        self.topologies, self.encoding, self.action, self.reward, self.penalty = (
             list(c.topologies),
             c.encoding,
             c.action,
             c.reward,
+            c.penalty,
         )
-        # The built-in types decode to finite requests whose squared norms are finite; another
-        # registered type's requests are checked (and shortened) by the engine.
-        self._checked_types = type(self.action) in (VectorAction, AngleAction, DiscreteAction)
+        # An action type says whether its requests are finite with finite squared norms
+        # (``ActionType.decodes_checked``); the engine checks (and shortens) the others'.
+        self._checked_types = type(self.action).decodes_checked
         self.action_shape = self.action.space().shape or ()
         self.dynamics = o.dynamics
         self.loss_penalty = o.loss_penalty
-        self._charge = {
-            "losses": self._losses,
-            "net_losses": self._net_losses,
-            "disconnected": self._disconnected,
-        }[o.penalty]
         # How the pairs are held and stepped, chosen once (sim.backend): large swarms (from
         # core.GRID_MIN_AGENTS) on the grid index with neighbour lists (SparseView), memory
         # linear in n; the others, and every swarm off the exact shield, on all pairs.
         self.backend = choose_backend(o.n_agents, o.dim, o.visibility, o.band, self.dynamics.exact)
         self._round = self._shielded_round if self.dynamics.exact else self._free_round
-        self.obs_size = self.encoding.frame_size * (o.history + 1) + o.history * o.dim
+        self.obs_size = memory.observation_size(self.encoding.frame_size, o.history, o.dim)
         self.check_memory(1)  # before the observation bounds, which may be large themselves
         self.obs_low, self.obs_high = observation_bounds(self.encoding, o.history, o.dim)
         self.boundary_range = o.band.boundary_range(o.visibility)
@@ -266,15 +254,9 @@ class Engine:
     # -- state ----------------------------------------------------------------------------------
 
     def bytes_per_swarm(self) -> float:
-        """An estimate of the memory one swarm of the state and a round's temporaries take."""
-        n, d = self.n_agents, self.dim
-        frame, k = self.encoding.frame_size, self.options.history
-        pairs = self.backend.pair_bytes(self.degree_bound())  # the view, twice in a round
-        if self.options.dynamics.noisy:
-            pairs += 8 * n * n  # a round's draws of range noise
-        agents = n * (4 * 8 * d + 8 * d * d + 8 * 8)
-        observations = 4 * n * (frame * (k + 1) + k * d) * 3  # history, stacked, returned
-        return pairs + agents + observations
+        """An estimate of the memory one swarm of the state and a round's temporaries take
+        (``swarm_env.memory.swarm_bytes``)."""
+        return memory.swarm_bytes(self.options, self.backend, self.degree_bound())
 
     def degree_bound(self) -> float:
         """A bound on an agent's mean number of neighbours in an episode: twice its start's
@@ -284,19 +266,13 @@ class Engine:
         return min(2.0 * start, n - 1.0)
 
     def check_memory(self, num_swarms: int) -> None:
-        """ValueError, before allocating, when ``num_swarms`` swarms would not fit in memory."""
-        per_swarm = self.bytes_per_swarm()
-        need = per_swarm * num_swarms + 2 * 4 * self.obs_size  # and the space's bounds
-        budget = available_bytes() // 2  # the rest is the learner's and the other processes'
-        if need > budget:
-            fit = max(int((budget - 8 * self.obs_size) // per_swarm), 0)
-            o = self.options
-            raise ValueError(
-                f"{num_swarms} swarm(s) of n_agents={o.n_agents} with obs_mode={o.obs_mode!r}, "
-                f"history={o.history} would need about {format_bytes(need)} of memory; a state "
-                f"may take half of the memory available, {format_bytes(budget)} (about {fit} "
-                "such swarm(s) fit)"
-            )
+        """Check, before allocating, that ``num_swarms`` swarms fit in memory
+        (``swarm_env.memory.check_swarms``: a state may take half of what is available).
+
+        Raises:
+            ValueError: they would not, naming how many such swarms fit.
+        """
+        memory.check_swarms(self.options, self.backend, self.degree_bound(), num_swarms)
 
     def new_state(self, num_swarms: int) -> SwarmState:
         """A state of ``num_swarms`` swarms, each with an unseeded generator; ``reset`` it."""
@@ -579,7 +555,7 @@ class Engine:
         rewards = measure - state.measure
         state.measure = measure
         if self.loss_penalty:
-            rewards -= self.loss_penalty * self._charge(state, result)
+            rewards -= self.loss_penalty * self.penalty.charge(state, result, self.reward.per_agent)
         obs = state.history.push(self.encoding.frames(view, vis), body)
         return Transition(
             observations=obs,
@@ -589,26 +565,6 @@ class Engine:
             requests=body,
             result=result,
         )
-
-    # -- what loss_penalty charges (``penalty``), in the reward's shape ---------------------------
-
-    def _losses(self, state: SwarmState, result: StepResult) -> np.ndarray:
-        """The edges lost in the round: of the swarm, or each agent those it was an end of."""
-        return state.agent_losses if self.reward.per_agent else result.edges_lost
-
-    def _net_losses(self, state: SwarmState, result: StepResult) -> np.ndarray:
-        """The growth of the start's edges now missing (negative when an edge re-forms), so a
-        run's charges sum to the edges missing at its end, however often one flickered."""
-        now = state.degrees if self.reward.per_agent else state.edges
-        missing = np.maximum(state.start_edges - now, 0)
-        charge = missing - state.missing
-        state.missing[...] = missing
-        return charge
-
-    def _disconnected(self, state: SwarmState, result: StepResult) -> np.ndarray:
-        """1 for every round the visibility graph is disconnected (each agent, if per agent)."""
-        cut = (~state.connected).astype(np.float64)
-        return cut[:, None] if self.reward.per_agent else cut
 
     def out_of_bounds(self, state: SwarmState) -> np.ndarray:
         """``(B,)`` swarms with a coordinate beyond ``core.COORDINATE_BOUND * V`` (``1e5 V``),

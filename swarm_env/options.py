@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from swarm_env import checks
+from swarm_env import memory as size_model
 from swarm_env.sim.backend import choose_backend
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.sim.core import uses_grid, validate_visibility
@@ -39,9 +40,10 @@ from swarm_env.sim.dynamics import (
     check_range_noise,
 )
 from swarm_env.task.actions import ACTIONS, ActionType
-from swarm_env.task.component import resolve
+from swarm_env.task.component import build, check_choice, resolve
 from swarm_env.task.observations import OBSERVATIONS, Encoding
-from swarm_env.task.rewards import PENALTIES, REWARDS, Reward
+from swarm_env.task.penalties import PENALTIES, Penalty, penalty_help
+from swarm_env.task.rewards import REWARDS, Reward
 from swarm_env.task.topologies import (
     SAMPLINGS,
     TOPOLOGIES,
@@ -164,7 +166,7 @@ def _component(registry: dict, base: type):
     resolves both, once."""
 
     def check(name: str, value: Any) -> Any:
-        resolve(name, value, registry, base)  # ValueError naming the choices and the base
+        check_choice(name, value, registry, base)  # ValueError naming the choices and the base
         return value
 
     return check
@@ -180,29 +182,45 @@ class Components:
         encoding: the observation encoding (``obs_mode``).
         action: the action type (``action_type``), for the options' ``dim``.
         reward: the reward (``reward``).
+        penalty: what ``loss_penalty`` charges (``penalty``).
     """
 
     topologies: tuple[Topology, ...]
     encoding: Encoding
     action: ActionType
     reward: Reward
+    penalty: Penalty
 
 
 @dataclass(frozen=True)
 class EnvOptions:
     """Every option of an episode, each declared once with its help text and bounds.
 
-    Build with ``EnvOptions.from_kwargs(**kwargs)`` (validates) or ``EnvOptions()`` (defaults);
-    ``max_neighbors`` is resolved (``None`` becomes ``n_agents - 1``). ``EnvOptions.help(name)``
+    Build with ``EnvOptions.from_kwargs(**kwargs)`` (validates, and refuses unknown keywords)
+    or ``EnvOptions(**kwargs)``; ``EnvOptions()`` holds the defaults. ``EnvOptions.help(name)``
     and ``EnvOptions.declaration(name)`` are what the environment's signature and docstring,
-    the CLI flags and the training configs read; ``band``, ``dynamics`` and ``components``
-    are derived.
+    the CLI flags and the training configs read.
 
-    The components (``topology``, ``obs_mode``, ``action_type``, ``reward``) are each a
-    registered name or an instance (a ``Topology``, an ``Encoding``, an ``ActionType`` for the
-    options' ``dim``, a ``Reward``); the fields keep what was given (names stay names, for YAML
-    and the command line) and ``components`` holds them resolved, once. Options compare equal
-    when their fields do (instances by class and parameters, so a pickled copy is equal).
+    The components (``topology``, ``obs_mode``, ``action_type``, ``reward``, ``penalty``) are
+    each a registered name (the class, built once: ``cls.from_options(options)`` or ``cls()``)
+    or an instance (a ``Topology``, an ``Encoding``, an ``ActionType`` for the options' ``dim``,
+    a ``Reward``, a ``Penalty``), which keeps its own parameters; the fields keep what was given
+    (names stay names, for YAML and the command line) and ``components`` holds them resolved.
+    Options compare equal when their fields do (instances by class and parameters, so a
+    pickled copy is equal).
+
+    Attributes:
+        n_agents ... penalty: the options, in declaration order (``keywords()``); each one's
+            help is ``help(name)``. ``max_neighbors`` is resolved (``None`` becomes
+            ``n_agents - 1``, at most 64 in a large swarm).
+        band: the ``ToleranceBand`` of ``band_margin`` and ``band_lock`` (derived).
+        dynamics: the ``Dynamics`` of the noise, activation and shield options (derived).
+        components: the resolved components (``Components``, derived).
+
+    Raises:
+        ValueError: a bad value, naming the option and what it accepts; options that
+            contradict each other; one swarm of them would not fit in the memory available.
+        TypeError: ``from_kwargs`` with an unknown keyword.
     """
 
     n_agents: int = option(10, "number of agents", low=2)
@@ -300,13 +318,11 @@ class EnvOptions:
         "(only where edges can be lost; what counts as a loss: penalty)",
         check=lambda name, value: checks.bounded(name, value, MAX_LOSS_PENALTY, _LOSS_WHY),
     )
-    penalty: str = option(
+    penalty: str | Penalty = option(
         "losses",
-        "what loss_penalty charges: 'losses' every edge lost in the round (a re-formed edge "
-        "is free); 'net_losses' the growth of the edges missing below the start's count (a "
-        "re-formed edge pays its loss back); 'disconnected' every round the visibility graph "
-        "is disconnected",
+        penalty_help(),
         choices=PENALTIES,
+        check=_component(PENALTIES, Penalty),
     )
     band: ToleranceBand = field(init=False, repr=False, compare=False)
     dynamics: Dynamics = field(init=False, repr=False, compare=False)
@@ -328,15 +344,16 @@ class EnvOptions:
         set_(self, "max_neighbors", checks.integer("max_neighbors", slots, 1, top))
         # After max_neighbors and bins, which a registered encoding may read (building one
         # allocates nothing of its frame's size: the memory is checked below).
-        encoding = resolve("obs_mode", self.obs_mode, OBSERVATIONS, Encoding, self._build)
-        action = resolve("action_type", self.action_type, ACTIONS, ActionType, self._build)
+        encoding = resolve("obs_mode", self.obs_mode, OBSERVATIONS, Encoding, self)
+        action = resolve("action_type", self.action_type, ACTIONS, ActionType, self)
         type(action).check_dim(self.dim)
         if action.dim != self.dim:
             raise ValueError(
                 f"action_type {action!r} acts in dim = {action.dim}, the options' dim is {self.dim}"
             )
-        reward = resolve("reward", self.reward, REWARDS, Reward)
-        set_(self, "components", Components(topologies, encoding, action, reward))
+        reward = resolve("reward", self.reward, REWARDS, Reward, self)
+        penalty = resolve("penalty", self.penalty, PENALTIES, Penalty, self)
+        set_(self, "components", Components(topologies, encoding, action, reward, penalty))
         try:
             band = ToleranceBand(margin=self.band_margin, lock=self.band_lock)
         except ValueError as err:
@@ -346,7 +363,7 @@ class EnvOptions:
         for name, value in dynamics.options().items():
             set_(self, name, value)
         set_(self, "dynamics", dynamics)
-        if self.penalty != "losses" and self.loss_penalty == 0.0:
+        if self.loss_penalty == 0.0 and penalty != build(PENALTIES[self.default("penalty")]):
             raise ValueError(f"penalty={self.penalty!r} has no effect without loss_penalty > 0")
         if self.loss_penalty > 0.0 and dynamics.exact:
             raise ValueError(
@@ -355,40 +372,29 @@ class EnvOptions:
             )
         self.check_memory()
 
-    def _build(self, cls: type[Encoding] | type[ActionType]) -> Encoding | ActionType:
-        """A registered component class built from these options (``cls.from_options``)."""
-        return cls.from_options(self)
-
     def observation_size(self) -> int:
-        """The length of one agent's observation: ``history + 1`` frames of the encoding
-        (``max_neighbors + 1`` numbers for ``sorted``, ``bins + 2`` for ``histogram``) and
-        ``history`` past requests."""
+        """The length of one agent's observation (``swarm_env.memory.observation_size``):
+        ``history + 1`` frames of the encoding (its ``frame_size``) and ``history`` requests."""
         frame = self.components.encoding.frame_size
-        return frame * (self.history + 1) + self.history * self.dim
+        return size_model.observation_size(frame, self.history, self.dim)
 
     def memory(self) -> int:
-        """Estimated bytes one swarm of these options holds: per agent a few float32 copies of
-        its observation (the frames, the history, the dict a step returns, the space's bounds)
-        and its pairs as its view backend holds them (all pairs, or the grid's neighbour lists
-        of up to 32 neighbours an agent)."""
-        n = self.n_agents
-        per_agent = 8 * 4 * self.observation_size() + 24 * 8 * self.dim
-        backend = choose_backend(n, self.dim, self.visibility, self.band, self.dynamics.exact)
-        return int(n * per_agent + backend.pair_bytes(min(n - 1.0, 32.0)))
+        """Estimated bytes one swarm of these options holds (``swarm_env.memory.env_bytes``)."""
+        return size_model.env_bytes(self, self._backend())
 
     def check_memory(self) -> None:
-        """ValueError naming the sizes if one swarm of these options would not fit in the memory
-        available now (``bins=10**9`` would allocate gigabytes before any other refusal)."""
-        from swarm_env.memory import check_fits
+        """Check that one swarm of these options fits in the memory available now
+        (``swarm_env.memory.check_env``).
 
-        what = f"an environment of n_agents={self.n_agents}"
-        if self.obs_mode == "histogram":
-            what += f", bins={self.bins}"
-        elif self.obs_mode == "sorted":
-            what += f", max_neighbors={self.max_neighbors}"
-        else:
-            what += f", obs_mode={self.obs_mode!r} ({self.components.encoding.frame_size} a frame)"
-        check_fits(self.memory(), what + f" and history={self.history}")
+        Raises:
+            ValueError: it does not, naming the sizes.
+        """
+        size_model.check_env(self, self._backend())
+
+    def _backend(self) -> Any:
+        return choose_backend(
+            self.n_agents, self.dim, self.visibility, self.band, self.dynamics.exact
+        )
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> EnvOptions:
@@ -462,9 +468,10 @@ class EnvOptions:
         candidates by ``sampling``."""
         if self.topology == MIXED:
             out = []
-            for candidate in TOPOLOGIES.values():
-                if not candidate.in_mixed:
+            for name, cls in TOPOLOGIES.items():
+                if not cls.in_mixed:
                     continue
+                candidate = get_topology(name)
                 try:
                     candidate.check(self.n_agents)
                 except ValueError:

@@ -12,7 +12,7 @@ from swarm_env.options import EnvOptions
 from swarm_env.sim import core, kernels
 from swarm_env.sim.backend import DenseBackend, GridBackend, choose_backend
 from swarm_env.sim.band import DEFAULT_BAND
-from swarm_env.task.large_starts import Geometric
+from swarm_env.task.topologies import Geometric
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

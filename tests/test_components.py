@@ -28,8 +28,8 @@ def test_names_resolve_to_the_registered_components():
     ).components
     assert c.encoding == RangeHistogram(5) and c.encoding.frame_size == 7
     assert c.action == DiscreteAction(2, 4)
-    assert c.reward is REWARDS["local"]
-    assert c.topologies == (TOPOLOGIES["complete"],)
+    assert c.reward == LocalSpread() and type(c.reward) is REWARDS["local"]
+    assert c.topologies == (TOPOLOGIES["complete"](),)
     default = EnvOptions(n_agents=6).components
     assert default.encoding == SortedRanges(5) and type(default.action) is VectorAction
 

@@ -201,7 +201,7 @@ def test_sorted_frames_rank_ties_and_every_row_length_like_a_sort(rng):
     # Hand-made views: rows of every length from 0 to 80 visible ranges (one chunk of 16
     # compares, several, and past the ranking limit), with many exact ties, and ranges that are
     # distinct in float64 but equal in float32; fewer slots than neighbours for some.
-    from swarm_env.task.observations import _RANK_UP_TO, SENTINEL, _sorted_frames
+    from swarm_env.sim.kernels.frames import _RANK_UP_TO, SENTINEL, _sorted_frames
 
     n = 82
     assert n - 1 > _RANK_UP_TO
@@ -230,7 +230,8 @@ def test_sorted_frames_are_the_sorted_visible_ranges(n, reach, rng):
     # Few neighbours are placed at their rank (one chunk of 16 compares, or several: 30 agents
     # within V have 29 each), many (70 agents within V: 69 each) are sorted: each gives the
     # descending multiset.
-    from swarm_env.task.observations import _RANK_UP_TO, SENTINEL, encode_frames
+    from swarm_env.sim.kernels.frames import _RANK_UP_TO, SENTINEL
+    from swarm_env.task.observations import encode_frames
 
     pos = random_tree_configuration(rng, 20, n, 2, 1.0, reach=reach)
     view = core.range_view(pos, 1.0)

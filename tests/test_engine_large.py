@@ -75,7 +75,7 @@ def test_ten_thousand_agents_in_the_pettingzoo_env_in_linear_memory():
     assert obs["agent_0"].shape == (LARGE_SWARM_SLOTS + 1,)
     rng = np.random.default_rng(0)
     start = env.positions
-    from swarm_env.task.large_starts import visible_pairs
+    from swarm_env.task.topologies import visible_pairs
 
     kept = {tuple(p) for p in visible_pairs(start, 1.0).tolist()}
     for _ in range(30):
@@ -92,7 +92,7 @@ def test_ten_thousand_agents_in_the_pettingzoo_env_in_linear_memory():
 
 def test_a_large_swarm_is_drawn_from_its_neighbour_lists_as_from_all_pairs(monkeypatch):
     from swarm_env.envs.rendering import draw_swarm
-    from swarm_env.task.large_starts import Geometric
+    from swarm_env.task.topologies import Geometric
 
     pos = Geometric().sample(np.random.default_rng(1), 1, 300)[0]
     frames = []
@@ -105,8 +105,8 @@ def test_a_large_swarm_is_drawn_from_its_neighbour_lists_as_from_all_pairs(monke
 
 def test_observing_baselines_see_the_farthest_64_of_a_large_swarm_without_an_n_by_n_array():
     from baselines.policies import make_policy
-    from swarm_env.task.large_starts import Geometric
     from swarm_env.task.observations import encode_frames
+    from swarm_env.task.topologies import Geometric
 
     pos = Geometric(mean_degree=90.0).sample(np.random.default_rng(2), 1, 400)
     lists, dense = core.sparse_range_view(pos, 1.0), core.range_view(pos, 1.0)

@@ -134,7 +134,7 @@ def test_components_given_as_instances_equal_their_names(ext):
     )
     given = swarm_env.parallel_env(
         n_agents=7,
-        topology=TOPOLOGIES["medium"],
+        topology=TOPOLOGIES["medium"](),
         obs_mode=RangeHistogram(5),
         action_type=DiscreteAction(2, 6),
         reward=TreeStretch(),
@@ -168,9 +168,14 @@ def test_names_are_registered_once(ext):
     from swarm_env.task.topologies import register_topology
 
     with pytest.raises(ValueError, match="already registered"):
-        register_reward(ext.MeanDegree())
+        register_reward(ext.MeanDegree)
     with pytest.raises(ValueError, match="already registered"):
-        register_topology(ext.Ring())
+        register_topology(ext.Ring)
+    # A registry holds classes: an instance is an option value, not a registration.
+    with pytest.raises(ValueError, match="takes a Reward subclass, got an instance of MeanDegree"):
+        register_reward(ext.MeanDegree())
+    with pytest.raises(ValueError, match="takes a Topology subclass, got an instance of Ring"):
+        register_topology(ext.Ring(spacing=0.6))
 
 
 def test_a_registered_policy_runs_in_the_studies(ext):
@@ -292,7 +297,7 @@ def test_a_topology_may_choose_its_seed_offset_and_groups_never_share_one(ext):
         name: str = "ring-fixed"
         seed_offset: int = 3_000  # sparse's
 
-    register_topology(Fixed())
+    register_topology(Fixed)
     try:
         assert group_seed_offset("ring-fixed") == 3_000
         StudyConfig(n_agents=6, groups=("ring-fixed", "path"))

@@ -10,8 +10,14 @@ import pytest
 import swarm_env
 from swarm_env.sim import core
 from swarm_env.sim.metrics import n_components
-from swarm_env.task.large_starts import Blob, Geometric, Lattice, visible_pairs
-from swarm_env.task.topologies import TOPOLOGIES, get_topology
+from swarm_env.task.topologies import (
+    TOPOLOGIES,
+    Blob,
+    Geometric,
+    Lattice,
+    get_topology,
+    visible_pairs,
+)
 
 
 def grid_edges(pos: np.ndarray, vis: float) -> list[set]:
@@ -159,3 +165,26 @@ def test_the_study_runs_them_without_losing_an_edge(tmp_path):
         assert block["edges_lost"] == 0 and block["connectivity_lost_runs"] == 0, group
         runs = result["per_run"][group]
         assert np.median(runs["final_diameter"]) > np.median(runs["initial_diameter"]), group
+
+
+def test_importing_the_topologies_alone_registers_every_built_in_start():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    # ``swarm_env`` as a bare package (its __init__, which imports everything, not run): what
+    # ``swarm_env.task.topologies`` registers on its own.
+    code = (
+        "import sys, types\n"
+        f"pkg = types.ModuleType('swarm_env'); pkg.__path__ = [{str(root / 'swarm_env')!r}]\n"
+        "sys.modules['swarm_env'] = pkg\n"
+        "from swarm_env.task.topologies import TOPOLOGIES\n"
+        "assert 'swarm_env.envs' not in sys.modules\n"
+        "print(sorted(TOPOLOGIES))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout
+    expected = ["blob", "complete", "dense", "geometric", "lattice", "medium", "path", "sparse"]
+    assert out.split("\n")[0] == str(expected)

@@ -7,8 +7,7 @@ from conftest import random_tree_configuration
 
 from swarm_env.sim import core, metrics
 from swarm_env.sim.band import ToleranceBand
-from swarm_env.task.large_starts import Geometric, Lattice
-from swarm_env.task.topologies import get_topology
+from swarm_env.task.topologies import Geometric, Lattice, get_topology
 
 METRICS = (
     "normalized_diameter",

@@ -10,9 +10,9 @@ import pytest
 import swarm_env as se
 from baselines.study import (
     CHUNK_RUNS,
-    GROUP_SEED_OFFSETS,
     RUN_FIELDS,
     StudyConfig,
+    group_seed_offset,
     run_topology_study,
 )
 from swarm_env.run.cli import main
@@ -72,7 +72,7 @@ def test_skipping_frozen_swarms_changes_nothing():
     cfg = StudyConfig(n_agents=6, runs=CHUNK_RUNS, rounds=600, groups=["dense"], seed=5)
     fast = run_topology_study(cfg, workers=1, progress=False)["per_run"]["dense"]
     assert 0 < np.mean(np.array(fast["absorbed_round"]) > 0)  # some froze before the end
-    seq = np.random.SeedSequence(cfg.seed + GROUP_SEED_OFFSETS["dense"], spawn_key=(6, 0))
+    seq = np.random.SeedSequence(cfg.seed + group_seed_offset("dense"), spawn_key=(6, 0))
     init_seq, move_seq = seq.spawn(2)
     pos = initial_positions("dense", np.random.default_rng(init_seq), CHUNK_RUNS, 6, 2, 50.0)
     rng = np.random.default_rng(move_seq)
@@ -96,7 +96,7 @@ def test_config_rejects_bad_input():
 
 def _first_chunk_starts(cfg: StudyConfig, group: str) -> np.ndarray:
     """Chunk 0's starts rebuilt from its seed stream with the class sampled as ``cfg`` says."""
-    seq = np.random.SeedSequence(cfg.seed + GROUP_SEED_OFFSETS[group], spawn_key=(cfg.n_agents, 0))
+    seq = np.random.SeedSequence(cfg.seed + group_seed_offset(group), spawn_key=(cfg.n_agents, 0))
     init_seq, _ = seq.spawn(2)
     topo = get_topology(group, cfg.sampling)
     return topo.sample(

@@ -15,12 +15,12 @@ from swarm_env.task.topologies import (
     Complete,
     RandomConnected,
     Topology,
-    _candidates,
     custom_positions,
     get_topology,
     initial_positions,
     with_sampling,
 )
+from swarm_env.task.topologies.base import _candidates
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -45,7 +45,7 @@ def test_path_has_exactly_the_consecutive_edges(n, rng):
 @pytest.mark.parametrize("name", ["sparse", "medium", "dense"])
 @pytest.mark.parametrize("n", [10, 20])
 def test_random_classes_connected_and_inside_window(name, n, dim, rng):
-    topo = TOPOLOGIES[name]
+    topo = get_topology(name)
     pos = initial_positions(name, rng, 60, n, dim, 50.0)
     assert pos.shape == (60, n, dim)
     adj = independent_edges(pos, 50.0)
@@ -86,7 +86,7 @@ _DISK_BEFORE = {
 def test_disk_sampling_is_the_default_unchanged(name):
     """The named classes sample in the disk by default, draw what they drew before the option
     existed, and ``with_sampling(.., "disk")`` is the very same object."""
-    topo = TOPOLOGIES[name]
+    topo = get_topology(name)
     assert topo.sampling == "disk"
     assert with_sampling(name, "disk") is topo
     assert get_topology(name, "disk") is topo and get_topology(topo) is topo
@@ -111,7 +111,7 @@ def test_square_sampling_keeps_the_classes(name, n, dim, rng):
     in the square (cube) of half-side R; the square is not the disk: some agent lies outside
     the inscribed disk (ball)."""
     topo = get_topology(name, "square")
-    assert (topo.name, topo.sampling, topo.radius) == (name, "square", TOPOLOGIES[name].radius)
+    assert (topo.name, topo.sampling, topo.radius) == (name, "square", get_topology(name).radius)
     pos = topo.sample(rng, 60, n, dim, 50.0)
     assert pos.shape == (60, n, dim)
     density = independent_edges(pos, 50.0).sum(axis=(1, 2)) / 2 / (n * (n - 1) / 2)
@@ -156,7 +156,7 @@ def test_complete_square_stays_complete(rng):
 
 
 def test_path_ignores_the_sampling(rng):
-    path = TOPOLOGIES["path"]
+    path = get_topology("path")
     assert with_sampling("path", "square") is path and with_sampling(path, "disk") is path
     with pytest.raises(ValueError, match="sampling must be one of disk, square"):
         with_sampling("path", "hexagon")
@@ -164,10 +164,10 @@ def test_path_ignores_the_sampling(rng):
 
 def test_square_and_back(rng):
     square = with_sampling("sparse", "square")
-    assert square != TOPOLOGIES["sparse"] and with_sampling(square, "square") is square
-    assert with_sampling(square, "disk") == TOPOLOGIES["sparse"]
+    assert square != get_topology("sparse") and with_sampling(square, "square") is square
+    assert with_sampling(square, "disk") == get_topology("sparse")
     a = square.sample(np.random.default_rng(3), 5, 10)
-    assert not np.array_equal(a, TOPOLOGIES["sparse"].sample(np.random.default_rng(3), 5, 10))
+    assert not np.array_equal(a, get_topology("sparse").sample(np.random.default_rng(3), 5, 10))
     assert np.array_equal(a, square.sample(np.random.default_rng(3), 5, 10))
 
 

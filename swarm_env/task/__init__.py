@@ -1,2 +1,2 @@
-"""What an episode is made of: action types, observation encodings, rewards and starts, each a
-registry of small objects."""
+"""What an episode is made of: action types, observation encodings, rewards, penalties and
+starts, each a registry of classes by name (``swarm_env.task.component.register``)."""

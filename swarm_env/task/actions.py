@@ -23,14 +23,13 @@ discrete     ``Discrete(n_directions+1)``  0 means stay; ``k >= 1`` the unit hea
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 
-from swarm_env import checks
 from swarm_env.sim import kernels
-from swarm_env.task.component import Component
+from swarm_env.task.component import Component, register
 
 __all__ = [
     "ACTIONS",
@@ -177,10 +176,26 @@ class ActionType(Component):
     Subclasses set ``name``, build their ``space`` and turn an array of ``m`` actions into
     requests ``(m, dim)`` (``decode``), naming the offending row in every ValueError. The
     ``action_type`` option takes an instance (for the options' ``dim``) or the name of a class
-    registered in ``ACTIONS``, which ``from_options`` builds.
+    registered in ``ACTIONS`` (``register_action``), which ``from_options`` builds.
+
+    Attributes:
+        name: the ``action_type=`` option that selects it once registered.
+        dim: the dimension it acts in.
+        n_directions: the headings of a discrete type (others ignore it).
+        decodes_checked: ``decode`` always returns finite float64 requests ``(m, dim)`` with a
+            finite squared norm, so the engine checks nothing (the built-in types). False (the
+            default): the engine checks the shape and finiteness of what ``decode`` returned
+            and shortens huge requests. Each class makes the promise for itself: it is not
+            inherited (a subclass of ``VectorAction`` is checked unless it sets it again).
     """
 
     name = "action"
+    decodes_checked: ClassVar[bool] = False
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "decodes_checked" not in cls.__dict__:  # a promise about its own decode only
+            cls.decodes_checked = False
 
     def __init__(self, dim: int, n_directions: int = 8):
         self.dim = dim
@@ -188,13 +203,23 @@ class ActionType(Component):
 
     @classmethod
     def from_options(cls, options: Any) -> ActionType:
-        """The action type of ``options`` (an ``EnvOptions``) when ``action_type`` names this
-        class: ``cls(options.dim, options.n_directions)``."""
+        """The action type ``action_type="name"`` selects.
+
+        Args:
+            options: the ``EnvOptions`` (``dim`` and ``n_directions`` are read).
+
+        Returns:
+            ``cls(options.dim, options.n_directions)``.
+        """
         return cls(options.dim, options.n_directions)
 
     @classmethod
     def check_dim(cls, dim: int) -> None:
-        """ValueError if this action type does not exist in ``dim`` dimensions."""
+        """Check that this action type exists in ``dim`` dimensions.
+
+        Raises:
+            ValueError: it does not.
+        """
 
     def space(self) -> spaces.Space:
         """A new action space of one agent."""
@@ -273,6 +298,7 @@ class VectorAction(_BoxAction):
     ``shorten_huge``)."""
 
     name = "vector"
+    decodes_checked = True
 
     def __init__(self, dim, n_directions=8):
         super().__init__(dim, n_directions)
@@ -290,6 +316,7 @@ class AngleAction(_BoxAction):
     """``Box(-1, 1, (1,))`` in 2-D: heading ``pi * a`` at the full radius."""
 
     name = "angle"
+    decodes_checked = True
 
     @classmethod
     def check_dim(cls, dim):
@@ -312,6 +339,7 @@ class DiscreteAction(ActionType):
     """``Discrete(n_directions + 1)``: 0 stays, ``k`` is heading ``k - 1`` at the full radius."""
 
     name = "discrete"
+    decodes_checked = True
 
     def __init__(self, dim, n_directions=8):
         super().__init__(dim, n_directions)
@@ -370,11 +398,20 @@ ACTIONS: dict[str, type[ActionType]] = {}
 
 
 def register_action(cls: type[ActionType]) -> type[ActionType]:
-    """Add an ``ActionType`` subclass to ``ACTIONS`` under its ``name`` (usable as a decorator):
-    ``action_type="name"`` then builds it with ``cls.from_options(options)``."""
-    if not (isinstance(cls, type) and issubclass(cls, ActionType)):
-        raise ValueError(f"register_action takes an ActionType subclass, got {cls!r}")
-    return checks.register(ACTIONS, cls.name, cls, "action type")
+    """Add an action type class to ``ACTIONS`` under its ``name``; a class decorator too.
+
+    ``action_type="name"`` then builds it with ``cls.from_options(options)``.
+
+    Args:
+        cls: an ``ActionType`` subclass.
+
+    Returns:
+        ``cls``.
+
+    Raises:
+        ValueError: ``cls`` is not an ``ActionType`` subclass, or its name is taken.
+    """
+    return register(ACTIONS, cls, ActionType, "action type")
 
 
 for _cls in (VectorAction, AngleAction, DiscreteAction):

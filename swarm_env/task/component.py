@@ -1,10 +1,13 @@
-"""What the components of an episode share: a name, equality by value, and one context to read.
+"""What the components of an episode share: a name, equality by value, one registration rule.
 
-A component is a reward (``swarm_env.task.rewards``), an observation encoding
-(``swarm_env.task.observations``), an action type (``swarm_env.task.actions``) or a start
-topology (``swarm_env.task.topologies``). Each option that selects one (``reward=``,
-``obs_mode=``, ``action_type=``, ``topology=``) takes a registered name or an instance, and the
-options resolve it once (``resolve``, from ``swarm_env.options.EnvOptions``).
+A component is a reward (``swarm_env.task.rewards``), a penalty (``swarm_env.task.penalties``),
+an observation encoding (``swarm_env.task.observations``), an action type
+(``swarm_env.task.actions``) or a start topology (``swarm_env.task.topologies``). Every registry
+maps a name to a class (``register``: each ``register_*`` takes the class and is a class
+decorator too). Each option that selects one (``reward=``, ``penalty=``, ``obs_mode=``,
+``action_type=``, ``topology=``) takes a registered name, which the options build once
+(``resolve``, ``build``: ``cls.from_options(options)`` where the class reads options, else
+``cls()``, the class with its defaults), or an instance, which keeps its own parameters.
 
 Two components are equal when they are of the same class with the same parameters (their public
 attributes), so options holding instances stay equal to themselves after a pickle, as they travel
@@ -20,7 +23,7 @@ import numpy as np
 
 from swarm_env import checks
 
-__all__ = ["Component", "Context", "resolve"]
+__all__ = ["Component", "Context", "build", "check_choice", "register", "resolve"]
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -30,14 +33,24 @@ def _same(a: Any, b: Any) -> bool:
 
 
 class Component:
-    """The base of rewards, encodings and action types: a ``name`` (the option's value that
-    selects a registered one) and equality by class and ``params``."""
+    """The base of rewards, penalties, encodings and action types.
+
+    A subclass sets ``name`` and is registered (the class) with its kind's ``register_*``.
+    Instances compare equal by class and ``params``.
+
+    Attributes:
+        name: the option's value that selects the registered class.
+    """
 
     name = "component"
 
     def params(self) -> dict[str, Any]:
-        """The parameters that make this component what it is: its public attributes (those set
-        in its constructor); a private one (``_cache``) is not one."""
+        """The parameters that make this component what it is.
+
+        Returns:
+            Its public attributes (those set in its constructor) by name; a private one
+            (``_cache``) is not one.
+        """
         return {k: v for k, v in vars(self).items() if not k.startswith("_")}
 
     def __eq__(self, other: object) -> bool:
@@ -54,15 +67,86 @@ class Component:
         return f"{type(self).__name__}({', '.join(shown)})"
 
 
-def resolve(option: str, value: Any, registry: dict, base: type, build=None) -> Any:
-    """The component ``value`` names in ``registry``, or ``value`` itself if it is an instance
-    of ``base``; ``build(registered)`` makes the instance from a registered entry (a class, for
-    the registries of classes). ValueError naming ``option`` and the choices otherwise."""
-    if isinstance(value, base):
-        return value
-    if isinstance(value, str) and value in registry:
-        found = registry[value]
-        return found if build is None else build(found)
+def build(cls: type, options: Any = None) -> Any:
+    """An instance of the registered class ``cls``: ``cls.from_options(options)`` where the
+    class reads options (encodings, action types), else ``cls()`` (its defaults).
+
+    Args:
+        cls: a class of a registry (a ``Component`` or ``Topology`` subclass).
+        options: the ``EnvOptions`` (or any object with the fields ``from_options`` reads).
+
+    Returns:
+        The component the name of ``cls`` selects.
+    """
+    from_options = getattr(cls, "from_options", None)
+    if from_options is not None and options is not None:
+        return from_options(options)
+    return cls()
+
+
+def register(registry: dict, cls: Any, base: type, kind: str) -> Any:
+    """Add the class ``cls`` to ``registry`` under its ``name``: the one rule of every registry
+    (rewards, penalties, encodings, action types, topologies; the policies of ``baselines``).
+
+    Args:
+        registry: the registry (a dict of classes by name).
+        cls: a subclass of ``base`` with a ``name`` of its own.
+        base: the base class of the registry's members.
+        kind: what a member is called in errors (``"reward"``).
+
+    Returns:
+        ``cls`` itself, so that ``register_*`` is a class decorator too.
+
+    Raises:
+        ValueError: ``cls`` is not a subclass of ``base`` (an instance is given to the option
+            directly, not registered), has no string name, or its name is taken.
+    """
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        what = (
+            f"an instance of {type(cls).__name__} (give an instance to the option directly, "
+            "or register its class)"
+            if isinstance(cls, base)
+            else checks.shown(cls)
+        )
+        raise ValueError(f"register_{kind.split()[0]} takes a {base.__name__} subclass, got {what}")
+    name: Any = getattr(cls, "name", None)  # checks.register refuses a name that is no string
+    return checks.register(registry, name, cls, kind)
+
+
+def resolve(option: str, value: Any, registry: dict, base: type, options: Any = None) -> Any:
+    """The component an option's value selects.
+
+    Args:
+        option: the option's name, for the error.
+        value: an instance of ``base`` (returned as it is) or a name of ``registry``.
+        registry: the classes by name.
+        base: the base class of the registry's members.
+        options: what a registered class is built from (``build``).
+
+    Returns:
+        ``value`` itself, or the registered class built from ``options``.
+
+    Raises:
+        ValueError: ``value`` is neither, naming ``option`` and the choices.
+    """
+    check_choice(option, value, registry, base)
+    return value if isinstance(value, base) else build(registry[value], options)
+
+
+def check_choice(option: str, value: Any, registry: dict, base: type) -> None:
+    """Check that an option's value selects a component, building nothing.
+
+    Args:
+        option: the option's name, for the error.
+        value: an instance of ``base`` or a name of ``registry``.
+        registry: the classes by name.
+        base: the base class of the registry's members.
+
+    Raises:
+        ValueError: ``value`` is neither, naming ``option`` and the choices.
+    """
+    if isinstance(value, base) or (isinstance(value, str) and value in registry):
+        return
     raise ValueError(
         f"{option} must be one of {', '.join(map(repr, registry))} or an instance of "
         f"{base.__name__}; "

@@ -1,4 +1,5 @@
-"""Range-only observation encodings of the PettingZoo environment.
+"""Range-only observation encodings of the PettingZoo environment (their compiled frames are
+``swarm_env.sim.kernels.frames``).
 
 An agent senses the multiset of ranges to its visible neighbours and nothing else: no bearing,
 no identity, no position. Each encoding turns that multiset into a fixed-size float32 vector that
@@ -28,16 +29,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 from gymnasium import spaces
-from numba import njit
 
 from swarm_env import checks
 from swarm_env.sim.core import RangeView, SparseView, range_view
-from swarm_env.sim.simd import LANES, outrank
-from swarm_env.task.component import Component, resolve
+from swarm_env.sim.kernels import frames as _kernels
+from swarm_env.sim.kernels.frames import SENTINEL
+from swarm_env.task.component import Component, register, resolve
 
 __all__ = [
     "OBSERVATIONS",
@@ -48,198 +49,45 @@ __all__ = [
     "RangeHistogram",
     "SortedRanges",
     "encode_frames",
+    "encoding_class",
     "histogram_observations",
     "make_encoding",
     "register_encoding",
     "sorted_observations",
 ]
 
-SENTINEL = -1.0
-"""Padding of the ``sorted`` encoding for absent neighbours."""
-
-
-_RANK_UP_TO = 64  # neighbours up to which ranking beats sorting (measured: equal at 64)
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _rank_descending(row, m, out, slots):
-    """``out[:slots]``: the ``m <= _RANK_UP_TO`` values of ``row`` (float32, with
-    ``simd.LANES`` slots of room past them) in descending order, padded with ``SENTINEL`` (the
-    largest ``slots`` kept). Each value goes to its rank, the number of larger ones, ties broken
-    by position (``simd.outrank``: 16 compares at a time, no data-dependent branch).
-
-    Ranking float32 values gives the float32 of the float64 order: rounding is monotone, and
-    values that round together are equal in the output."""
-    for s in range(slots):
-        out[s] = SENTINEL
-    if m <= LANES:  # the common case: one chunk
-        for j in range(m):
-            rank = outrank(row, 0, row[j], j, m)
-            if rank < slots:
-                out[rank] = row[j]
-    else:
-        chunks = (m + LANES - 1) // LANES
-        for j in range(m):
-            rank = 0
-            for c in range(chunks):
-                rank += outrank(row, c * LANES, row[j], j, m)
-            if rank < slots:
-                out[rank] = row[j]
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _sort_descending(row, m, out, slots):
-    """``_rank_descending`` for any ``m``, by sorting ``row[:m]`` in place."""
-    for s in range(slots):
-        out[s] = SENTINEL
-    row[:m].sort()  # ascending: the largest ranges are last
-    for s in range(min(m, slots)):
-        out[s] = row[m - 1 - s]
-
-
-# Each frame kernel ranks in one pass and sorts the agents with more than _RANK_UP_TO neighbours
-# in a second one: a sort (a call) anywhere in the hot loop makes every agent's frame slower.
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _pack_dense(ranges, visible, b, i, visibility, packed, row):
-    """``row[:m]``: agent ``i``'s visible ranges / V in neighbour order (float32); returns ``m``.
-    The ranges are packed with an unconditional store (visibility is a coin flip per pair, and
-    a mispredicted branch costs more than the work), and only the visible ones divided."""
-    m = 0
-    for j in range(ranges.shape[2]):
-        packed[m] = ranges[b, i, j]
-        m += visible[b, i, j]
-    for j in range(m):
-        row[j] = packed[j] / visibility
-    return m
-
-
-@njit(cache=True, nogil=True)
-def _sorted_frames(ranges, visible, counts, visibility, denom, out):
-    """``out[b, i] = [ranges of i's neighbours / V, descending, padded; count / denom]``."""
-    batch, n, slots = ranges.shape[0], ranges.shape[1], out.shape[2] - 1
-    packed = np.empty(n)
-    row = np.empty(n + LANES, dtype=np.float32)
-    later = np.empty(batch * n if n - 1 > _RANK_UP_TO else 0, dtype=np.int64)
-    waiting = 0
-    for b in range(batch):
-        for i in range(n):
-            out[b, i, slots] = counts[b, i] / denom
-            m = _pack_dense(ranges, visible, b, i, visibility, packed, row)
-            if m <= _RANK_UP_TO:
-                _rank_descending(row, m, out[b, i], slots)
-            else:
-                later[waiting] = b * n + i
-                waiting += 1
-    for k in range(waiting):
-        b, i = later[k] // n, later[k] % n
-        m = _pack_dense(ranges, visible, b, i, visibility, packed, row)
-        _sort_descending(row, m, out[b, i], slots)
-
-
-@njit(cache=True, nogil=True)
-def _histogram_frames(ranges, visible, counts, farthest, visibility, denom, out):
-    """``out[b, i] = [neighbours per range bin / denom, count / denom, d_max / V]``."""
-    batch, n, bins = ranges.shape[0], ranges.shape[1], out.shape[2] - 2
-    hist = np.empty(bins, dtype=np.int64)
-    for b in range(batch):
-        for i in range(n):
-            hist[:] = 0
-            for j in range(n):
-                if visible[b, i, j]:
-                    hist[min(int(ranges[b, i, j] / visibility * bins), bins - 1)] += 1
-            for k in range(bins):
-                out[b, i, k] = hist[k] / denom
-            out[b, i, bins] = counts[b, i] / denom
-            out[b, i, bins + 1] = farthest[b, i] / visibility
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _pack_lists(indptr, ranges, b, i, visibility, row):
-    """``_pack_dense`` from neighbour lists: agent ``i``'s listed ranges / V; returns ``m``."""
-    lo, m = indptr[b, i], indptr[b, i + 1] - indptr[b, i]
-    for j in range(m):
-        row[j] = ranges[lo + j] / visibility
-    return m
-
-
-@njit(cache=True, nogil=True)
-def _sorted_frames_csr(indptr, ranges, counts, visibility, denom, out):
-    """``_sorted_frames`` from neighbour lists (``core.SparseView``): each agent's listed ranges
-    (in neighbour order, as the dense rows pack them), placed the same way: the same bits."""
-    batch, n, slots = indptr.shape[0], indptr.shape[1] - 1, out.shape[2] - 1
-    row = np.empty(n + LANES, dtype=np.float32)
-    later = np.empty(batch * n if n - 1 > _RANK_UP_TO else 0, dtype=np.int64)
-    waiting = 0
-    for b in range(batch):
-        for i in range(n):
-            out[b, i, slots] = counts[b, i] / denom
-            m = _pack_lists(indptr, ranges, b, i, visibility, row)
-            if m <= _RANK_UP_TO:
-                _rank_descending(row, m, out[b, i], slots)
-            else:
-                later[waiting] = b * n + i
-                waiting += 1
-    for k in range(waiting):
-        b, i = later[k] // n, later[k] % n
-        m = _pack_lists(indptr, ranges, b, i, visibility, row)
-        _sort_descending(row, m, out[b, i], slots)
-
-
-@njit(cache=True, nogil=True)
-def _histogram_frames_csr(indptr, ranges, counts, farthest, visibility, denom, out):
-    """``_histogram_frames`` from neighbour lists (``core.SparseView``): the same bits."""
-    batch, n, bins = indptr.shape[0], indptr.shape[1] - 1, out.shape[2] - 2
-    hist = np.empty(bins, dtype=np.int64)
-    for b in range(batch):
-        for i in range(n):
-            hist[:] = 0
-            for e in range(indptr[b, i], indptr[b, i + 1]):
-                hist[min(int(ranges[e] / visibility * bins), bins - 1)] += 1
-            for k in range(bins):
-                out[b, i, k] = hist[k] / denom
-            out[b, i, bins] = counts[b, i] / denom
-            out[b, i, bins + 1] = farthest[b, i] / visibility
-
-
-# The frame kernels' two forms, as ``RangeView.apply`` / ``SparseView.apply`` call them.
-
-
-def _sorted_all_pairs(view, visibility, denom, out):
-    _sorted_frames(view.ranges, view.visible, view.n_neighbors, visibility, denom, out)
-
-
-def _sorted_lists(view, visibility, denom, out):
-    _sorted_frames_csr(view.indptr, view.ranges, view.n_neighbors, visibility, denom, out)
-
-
-def _histogram_all_pairs(view, visibility, denom, out):
-    _histogram_frames(
-        view.ranges, view.visible, view.n_neighbors, view.farthest, visibility, denom, out
-    )
-
-
-def _histogram_lists(view, visibility, denom, out):
-    _histogram_frames_csr(
-        view.indptr, view.ranges, view.n_neighbors, view.farthest, visibility, denom, out
-    )
-
 
 class Encoding(Component):
     """A fixed-size, permutation-invariant frame of each agent's range multiset.
 
     The ``obs_mode`` option takes an instance (``obs_mode=MyEncoding(k=5)``: the parameters are
-    the constructor's) or the name of a class registered in ``OBSERVATIONS``, which
-    ``from_options`` builds from the options (reading the option fields it needs: ``sorted``
-    reads ``max_neighbors``, ``histogram`` reads ``bins``). A subclass sets ``name``, its frame's
-    bounds ``low`` and ``high`` (float32 ``(frame_size,)``: given to this constructor, or
-    properties) and gives one frame per agent of a batch from the batch's range view
-    (``frames``): what the agents sense, and nothing else. The history of ``history > 0`` is the
-    engine's and the same for every encoding (``History``).
+    the constructor's) or the name of a class registered in ``OBSERVATIONS``
+    (``register_encoding``), which ``from_options`` builds from the options (reading the option
+    fields it needs: ``sorted`` reads ``max_neighbors``, ``histogram`` reads ``bins``). A
+    subclass sets ``name``, its frame's bounds ``low`` and ``high`` (float32 ``(frame_size,)``:
+    given to this constructor, or properties) and gives one frame per agent of a batch from the
+    batch's range view (``frames``): what the agents sense, and nothing else. The history of
+    ``history > 0`` is the engine's and the same for every encoding (``History``).
+
+    What the rest of the package asks an encoding instead of its name: its size
+    (``frame_size``, and ``size_params`` for messages), and what a network needs to read it
+    (``neighbour_set``, ``sentinel``, ``neighbour_slots``).
+
+    Attributes:
+        name: the ``obs_mode=`` option that selects it once registered.
+        size_options: the options (and attributes of an instance) that set ``frame_size``:
+            ``("max_neighbors",)`` for ``sorted``, ``("bins",)`` for ``histogram``.
+        neighbour_set: the frame is ``[r_1, ..., r_M, c]``: one range per neighbour slot,
+            farthest first, the slots without a neighbour ``sentinel``, then the neighbour
+            count over ``n - 1``; a set of neighbours that a permutation-invariant network
+            (``training.features``) reads, at any ``M``.
+        sentinel: the padding of an absent neighbour (``neighbour_set`` encodings), else None.
     """
 
     name = "encoding"
+    size_options: ClassVar[tuple[str, ...]] = ()
+    neighbour_set: ClassVar[bool] = False
+    sentinel: ClassVar[float | None] = None
 
     if TYPE_CHECKING:  # read-only: this constructor's attributes, or a subclass's properties
 
@@ -250,13 +98,25 @@ class Encoding(Component):
         def high(self) -> np.ndarray: ...
 
     def __init__(self, low: np.ndarray, high: np.ndarray):
+        """An encoding whose frames lie in ``[low, high]``.
+
+        Args:
+            low: the least value of each number of a frame, ``(frame_size,)``.
+            high: the largest, ``(frame_size,)``.
+        """
         self.low = np.asarray(low, dtype=np.float32)  # type: ignore[misc]  # read-only, but to this constructor
         self.high = np.asarray(high, dtype=np.float32)  # type: ignore[misc]  # read-only, but to this constructor
 
     @classmethod
     def from_options(cls, options: Any) -> Encoding:
-        """The encoding of ``options`` (an ``EnvOptions``, or any object with the fields it
-        reads) when ``obs_mode`` names this class: ``cls()`` unless a subclass reads options."""
+        """The encoding ``obs_mode="name"`` selects.
+
+        Args:
+            options: an ``EnvOptions``, or any object with the fields the class reads.
+
+        Returns:
+            ``cls()`` unless a subclass reads options.
+        """
         # A class registered by name takes no arguments, or overrides this method.
         return cast("Callable[[], Encoding]", cls)()
 
@@ -265,12 +125,30 @@ class Encoding(Component):
         """The numbers in one frame."""
         return self.low.size
 
+    def neighbour_slots(self) -> int | None:
+        """The neighbour slots of a ``neighbour_set`` frame (``frame_size - 1``), else None."""
+        return self.frame_size - 1 if self.neighbour_set else None
+
+    def size_params(self) -> dict[str, Any]:
+        """The parameters that set ``frame_size``, by option name (``{"bins": 16}``)."""
+        return {k: getattr(self, k) for k in self.size_options}
+
     def frames(self, view: RangeView | SparseView, visibility: float) -> np.ndarray:
-        """``(batch, n, frame_size)`` float32 from a range view in world units: a ``RangeView``,
-        or for large swarms a ``SparseView`` (neighbour lists; the engine's view from
-        ``core.GRID_MIN_AGENTS`` agents). An encoding that reads only ``n_neighbors``,
-        ``farthest`` and ``radius`` works with both as it is; one with a kernel per layout
-        hands both to ``view.apply(all_pairs, lists, ...)``, which calls the one that fits."""
+        """One frame per agent of a batch, from what the agents sense.
+
+        An encoding that reads only ``n_neighbors``, ``farthest`` and ``radius`` works with
+        both views as it is; one with a kernel per layout hands both to
+        ``view.apply(all_pairs, lists, ...)``, which calls the one that fits.
+
+        Args:
+            view: a range view in world units: a ``RangeView``, or for large swarms a
+                ``SparseView`` (neighbour lists; the engine's view from
+                ``core.GRID_MIN_AGENTS`` agents).
+            visibility: V, world units.
+
+        Returns:
+            ``(batch, n, frame_size)`` float32.
+        """
         raise NotImplementedError
 
 
@@ -279,6 +157,9 @@ class SortedRanges(Encoding):
     then the neighbour count over ``n - 1`` (``M = max_neighbors``; the farthest ``M`` kept)."""
 
     name = "sorted"
+    size_options = ("max_neighbors",)
+    neighbour_set = True
+    sentinel = SENTINEL
 
     def __init__(self, max_neighbors: int):
         self.max_neighbors = checks.integer("max_neighbors", max_neighbors, 1)
@@ -308,7 +189,7 @@ class SortedRanges(Encoding):
         out = np.empty((batch, n, self.frame_size), dtype=np.float32)
         # Ranges are divided by V (not multiplied by 1 / V): division is monotone, so a visible
         # range r <= V gives r / V <= 1 exactly.
-        view.apply(_sorted_all_pairs, _sorted_lists, visibility, n - 1.0, out)
+        view.apply(_kernels.sorted_all_pairs, _kernels.sorted_lists, visibility, n - 1.0, out)
         return out
 
 
@@ -317,6 +198,7 @@ class RangeHistogram(Encoding):
     ``n - 1`` and ``d_max / V`` (``B = bins`` bins of width ``1 / B``, the last one closed)."""
 
     name = "histogram"
+    size_options = ("bins",)
 
     def __init__(self, bins: int = 16):
         self.bins = checks.integer("bins", bins, 1)
@@ -340,7 +222,7 @@ class RangeHistogram(Encoding):
     def frames(self, view, visibility):
         batch, n = view.farthest.shape
         out = np.empty((batch, n, self.frame_size), dtype=np.float32)
-        view.apply(_histogram_all_pairs, _histogram_lists, visibility, n - 1.0, out)
+        view.apply(_kernels.histogram_all_pairs, _kernels.histogram_lists, visibility, n - 1.0, out)
         return out
 
 
@@ -349,11 +231,28 @@ OBSERVATIONS: dict[str, type[Encoding]] = {}
 
 
 def register_encoding(cls: type[Encoding]) -> type[Encoding]:
-    """Add an ``Encoding`` subclass to ``OBSERVATIONS`` under its ``name`` (a decorator too):
-    ``obs_mode="name"`` then builds it with ``cls.from_options(options)``."""
-    if not (isinstance(cls, type) and issubclass(cls, Encoding)):
-        raise ValueError(f"register_encoding takes an Encoding subclass, got {cls!r}")
-    return checks.register(OBSERVATIONS, cls.name, cls, "encoding")
+    """Add an encoding class to ``OBSERVATIONS`` under its ``name``; a class decorator too.
+
+    ``obs_mode="name"`` then builds it with ``cls.from_options(options)``.
+
+    Args:
+        cls: an ``Encoding`` subclass.
+
+    Returns:
+        ``cls``.
+
+    Raises:
+        ValueError: ``cls`` is not an ``Encoding`` subclass, or its name is taken.
+    """
+    return register(OBSERVATIONS, cls, Encoding, "encoding")
+
+
+def encoding_class(mode: str | Encoding) -> type[Encoding] | None:
+    """The class of the encoding ``mode`` (a registered name or an instance); None for an
+    unknown name (what an encoding is, asked of a configuration before options are built)."""
+    if isinstance(mode, Encoding):
+        return type(mode)
+    return OBSERVATIONS.get(mode) if isinstance(mode, str) else None
 
 
 for _cls in (SortedRanges, RangeHistogram):
@@ -366,13 +265,7 @@ def make_encoding(mode: str | Encoding, n_agents: int, **options) -> Encoding:
     (``max_neighbors``, default ``n_agents - 1``; ``bins``, default 16; any others)."""
     fields = {"n_agents": n_agents, "max_neighbors": n_agents - 1, "bins": 16}
     fields.update({k: v for k, v in options.items() if v is not None})
-    return resolve(
-        "obs_mode",
-        mode,
-        OBSERVATIONS,
-        Encoding,
-        lambda cls: cls.from_options(SimpleNamespace(**fields)),
-    )
+    return resolve("obs_mode", mode, OBSERVATIONS, Encoding, SimpleNamespace(**fields))
 
 
 def encode_frames(

@@ -1,12 +1,13 @@
 """Rewards: each a change over one round of a measured quantity, so a return telescopes.
 
-A reward is a ``Reward``: the ``reward=`` option takes one (an instance) or the name of one
-registered in ``REWARDS``. It measures a quantity of a batch of swarms from one ``Context``
-(``measure``: one value per swarm, or per agent when ``per_agent``); the engine hands each agent
-the change of that quantity over the round, so an episode's return is the final minus the
-initial value. A reward that remembers something of the episode declares its own state
+A reward is a ``Reward``: the ``reward=`` option takes one (an instance) or the name of a class
+registered in ``REWARDS`` (``register_reward``). It measures a quantity of a batch of swarms from
+one ``Context`` (``measure``: one value per swarm, or per agent when ``per_agent``); the engine
+hands each agent the change of that quantity over the round, so an episode's return is the final
+minus the initial value. A reward that remembers something of the episode declares its own state
 (``new_state``, started by ``reset`` for the swarms that begin an episode): the engine keeps it
-in the swarms' state without knowing what it is. Adding one is a class (``docs/extending.md``).
+in the swarms' state without knowing what it is. Adding one is a class (``docs/extending.md``);
+what ``loss_penalty`` charges is a ``Penalty`` (``swarm_env.task.penalties``).
 
 ================  =========  ======================================================================
 name              per agent  quantity
@@ -26,12 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from swarm_env import checks
 from swarm_env.sim import metrics
-from swarm_env.task.component import Component, Context
+from swarm_env.task.component import Component, Context, register
 
 __all__ = [
-    "PENALTIES",
     "REWARDS",
     "Diameter",
     "LocalSpread",
@@ -47,6 +46,7 @@ class Reward(Component):
     Subclasses set ``name`` and ``per_agent`` and give ``measure``; one with a state of its own
     (something it remembers from the start of an episode) gives ``new_state`` and ``reset``
     too. A reward is one object for every swarm: what differs per swarm is in that state.
+    Registered by name (``register_reward``), it is built with its defaults.
 
     Attributes:
         name: the ``reward=`` option that selects it once registered (``register_reward``).
@@ -57,18 +57,36 @@ class Reward(Component):
     per_agent = False
 
     def new_state(self, num_swarms: int, options: Any) -> Any:
-        """This reward's own state for ``num_swarms`` swarms of the ``EnvOptions`` ``options``
-        (kept by the engine in ``SwarmState.reward_state``, copied with it; usually arrays,
-        batch-first); None (the default) for none."""
+        """This reward's own state, kept by the engine in ``SwarmState.reward_state``.
+
+        Args:
+            num_swarms: the swarms of the state.
+            options: the ``EnvOptions`` of the episode.
+
+        Returns:
+            Anything the engine copies with the state (usually arrays, batch-first); None (the
+            default) for none.
+        """
         return None
 
     def reset(self, ctx: Context) -> None:
-        """Start the episodes of the swarms of ``ctx`` (rows ``ctx.swarms`` of ``ctx.state``)
-        from their start (``ctx.positions``, ``ctx.view``). The default has nothing to do."""
+        """Start the episodes of the swarms of ``ctx``; the default has nothing to do.
+
+        Args:
+            ctx: the swarms that start (rows ``ctx.swarms`` of ``ctx.state``), at their start
+                (``ctx.positions``, ``ctx.view``).
+        """
 
     def measure(self, ctx: Context) -> np.ndarray:
-        """The quantity for the swarms of ``ctx``: ``(b,)``, or ``(b, n)`` when ``per_agent``.
-        It may be an array the engine owns (the ``ctx.diameter`` itself): the engine copies it."""
+        """The quantity for the swarms of ``ctx``.
+
+        Args:
+            ctx: the swarms measured.
+
+        Returns:
+            ``(b,)``, or ``(b, n)`` when ``per_agent``. It may be an array the engine owns (the
+            ``ctx.diameter`` itself): the engine copies it.
+        """
         raise NotImplementedError
 
 
@@ -104,24 +122,27 @@ class LocalSpread(Reward):
         return view.range_sums() / np.maximum(view.n_neighbors, 1) / ctx.visibility
 
 
-PENALTIES = ("losses", "net_losses", "disconnected")
-"""What ``loss_penalty`` charges (the ``penalty`` option), where edges can be lost: every edge
-lost in the round; the growth of the start's edges that are missing (a re-formed edge pays its
-loss back, so an edge flickering at the boundary costs nothing); every round the graph is
-disconnected. Per agent with a per-agent reward (its own edges; disconnection charges every
-agent), else per swarm."""
-
-REWARDS: dict[str, Reward] = {}
-"""Rewards by name: the values of the ``reward`` option."""
+REWARDS: dict[str, type[Reward]] = {}
+"""Reward classes by name: the values of the ``reward`` option."""
 
 
-def register_reward(reward: Reward) -> Reward:
-    """Add ``reward`` (an instance) to ``REWARDS`` under its ``name`` (ValueError if the name is
-    taken); ``reward="name"`` then selects it."""
-    if not isinstance(reward, Reward):
-        raise ValueError(f"register_reward takes a Reward instance, got {reward!r}")
-    return checks.register(REWARDS, reward.name, reward, "reward")
+def register_reward(cls: type[Reward]) -> type[Reward]:
+    """Add a reward class to ``REWARDS`` under its ``name``; a class decorator too.
+
+    ``reward="name"`` then builds it with its defaults (``cls()``, or ``cls.from_options``
+    where the class defines one); an instance given as ``reward=`` keeps its own parameters.
+
+    Args:
+        cls: a ``Reward`` subclass.
+
+    Returns:
+        ``cls``.
+
+    Raises:
+        ValueError: ``cls`` is not a ``Reward`` subclass, or its name is taken.
+    """
+    return register(REWARDS, cls, Reward, "reward")
 
 
-for _reward in (Diameter(), TreeStretch(), LocalSpread()):
-    register_reward(_reward)
+for _cls in (Diameter, TreeStretch, LocalSpread):
+    register_reward(_cls)

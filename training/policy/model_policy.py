@@ -36,8 +36,9 @@ from typing import Any
 import numpy as np
 
 from baselines.policies import Policy
+from swarm_env import memory
 from swarm_env.task.actions import ACTIONS
-from swarm_env.task.observations import RangeEncoder
+from swarm_env.task.observations import RangeEncoder, make_encoding
 from training.policy.actor import read_actor
 from training.policy.model_file import ALGORITHMS, META_KEY, read_meta
 from training.policy.model_file import algorithm_class as _algorithm_class
@@ -93,14 +94,13 @@ def load_model(spec: str | Path, env=None, blob: bytes | None = None, **kwargs):
 
 def observation_size(options: dict[str, Any], n_agents: int, dim: int) -> int:
     """The observation length of the environment ``options`` at ``n_agents`` and ``dim``."""
-    mode = options.get("obs_mode", "sorted")
-    history = int(options.get("history", 0))
-    if mode == "sorted":
-        slots = options.get("max_neighbors") or n_agents - 1
-        frame = slots + 1
-    else:
-        frame = int(options.get("bins", 16)) + 2
-    return frame * (history + 1) + history * dim
+    encoding = make_encoding(
+        options.get("obs_mode", "sorted"),
+        n_agents,
+        max_neighbors=options.get("max_neighbors") or None,
+        bins=int(options.get("bins", 16)),
+    )
+    return memory.observation_size(encoding.frame_size, int(options.get("history", 0)), dim)
 
 
 SOFTPLUS_MIN = 0.01

@@ -234,7 +234,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         key = "hyperparams.policy_kwargs.features_extractor_class"
         if extractor not in EXTRACTORS:
             raise ConfigError(f"{key} must be one of {', '.join(EXTRACTORS)}; got {extractor!r}")
-        if cfg.env.get("obs_mode", "sorted") != "sorted" or cfg.env.get("history", 0) < 1:
+        from swarm_env.task.observations import encoding_class
+
+        encoding = encoding_class(cfg.env.get("obs_mode", "sorted"))
+        if encoding is None or not encoding.neighbour_set or cfg.env.get("history", 0) < 1:
             raise ConfigError(f"{key} {extractor} needs env.obs_mode 'sorted' and env.history >= 1")
     params = inspect.signature(algorithm_class(cfg.algo).__init__).parameters
     accepted = [p for p in params if p not in ("self", *_RESERVED_HYPERPARAMS)]
@@ -306,7 +309,7 @@ def check_imitate(cfg, env) -> dict[str, Any]:
         raise ConfigError(f"imitate: fits the Gaussian actor of ppo or a2c, not {cfg.algo!r}")
     options = env.options
     dim = options.dim
-    if options.obs_mode != "sorted" or options.history < 2 * dim:
+    if not options.components.encoding.neighbour_set or options.history < 2 * dim:
         raise ConfigError(
             f"imitate: teacher {spec['teacher']!r} reads sorted observations with env.history "
             f">= {2 * dim} (a cycle of its probes)"
@@ -356,7 +359,11 @@ def _check_sizes(cfg: TrainConfig) -> None:
 
     if cfg.vec_env != "native":
         raise ConfigError("sizes: swarms of several sizes need vec_env 'native'")
-    if cfg.env.get("obs_mode", "sorted") == "sorted" and cfg.env.get("max_neighbors") is None:
+    from swarm_env.task.observations import encoding_class
+
+    encoding = encoding_class(cfg.env.get("obs_mode", "sorted"))
+    sized_by_slots = encoding is not None and "max_neighbors" in encoding.size_options
+    if sized_by_slots and cfg.env.get("max_neighbors") is None:
         raise ConfigError("sizes: set env.max_neighbors (one slot count for every size)")
     for n in cfg.sizes:
         try:

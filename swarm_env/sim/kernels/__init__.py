@@ -9,6 +9,8 @@ the tests: the public functions are in ``swarm_env.sim.core``.
   or neighbour lists. Builds on ``geometry``.
 - ``sampling``: the acceptance of candidate starts (density window and connectivity). Builds on
   ``graph``.
+- ``frames``: the observation encodings' frames (each agent's ranges sorted or binned). Builds on
+  ``swarm_env.sim.simd``.
 
 ``swarm_env.sim.grid`` (the cell-list index for large swarms) inlines the shield's ``_radius``,
 ``_move``, ``_halve`` and ``_all_settled``, so both steps share one rule and the same bits.
@@ -17,10 +19,11 @@ Numba's cache (``cache=True``) is keyed on the source file of each compiled func
 compiled function embeds the kernels it calls from other files (inlined or not) without
 recording them. So after editing a kernel that another file calls, touch the files that call it
 too, callers of callers included (an edit of ``geometry`` reaches ``shield``, ``graph`` and
-``sampling``; of ``graph``, ``sampling``; of ``shield``, ``swarm_env/sim/grid.py``), or delete
+``sampling``; of ``graph``, ``sampling``; of ``shield``, ``swarm_env/sim/grid.py``; of
+``swarm_env/sim/simd.py``, ``frames``), or delete
 ``swarm_env/**/__pycache__/*.nb*``: else the cached callers keep running the old code.
 """
 
-from swarm_env.sim.kernels import geometry, graph, sampling, shield
+from swarm_env.sim.kernels import frames, geometry, graph, sampling, shield
 
-__all__ = ["geometry", "graph", "sampling", "shield"]
+__all__ = ["frames", "geometry", "graph", "sampling", "shield"]

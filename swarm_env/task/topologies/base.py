@@ -1,4 +1,5 @@
-"""Initial configurations, batched and deterministic under a ``numpy.random.Generator``.
+"""The topology base class, its registry and the small-swarm starts, batched and deterministic
+under a ``numpy.random.Generator``.
 
 Every generator returns positions ``(batch, n, dim)`` in world units for a visibility radius ``V``;
 lengths of the parameters are in units of ``V``. Groups by name (``TOPOLOGIES``):
@@ -48,9 +49,9 @@ dim  N   sparse          medium          dense
 (0: none of the 40,000). So in 3-D the square classes often exhaust ``max_candidates`` (the
 usual RuntimeError, naming the class as "(square sampling)" with its rate).
 
-The environments' option (an ``EnvOptions`` field ``sampling``, for the PettingZoo and vector
-envs) is added separately, not in this module; what it needs from here is ``with_sampling``
-applied to each class it draws from ("mixed" included, where ``path`` passes through).
+The environments' option (the ``EnvOptions`` field ``sampling``, for the PettingZoo and vector
+envs) is ``swarm_env.options``'s; what it needs from here is ``with_sampling`` applied to each
+class it draws from ("mixed" included, where ``path`` passes through).
 """
 
 from __future__ import annotations
@@ -72,12 +73,16 @@ from swarm_env.sim.core import (
     validate_visibility,
 )
 from swarm_env.sim.metrics import n_components
+from swarm_env.task.component import build, register
 
 __all__ = [
     "TOPOLOGIES",
     "Complete",
+    "Dense",
+    "Medium",
     "Path",
     "RandomConnected",
+    "Sparse",
     "SAMPLINGS",
     "Topology",
     "check_sampling",
@@ -132,30 +137,54 @@ def _candidates(rng, shape, dim, radius, sampling):
 
 
 class Topology:
-    """A named way to draw initial configurations. ``in_mixed``: whether the environments'
-    ``topology="mixed"`` may draw it (the large-swarm starts may not)."""
+    """A named way to draw initial configurations.
+
+    A subclass sets ``name`` and gives ``sample`` (and optionally ``check``, ``degree_bound``,
+    ``with_sampling`` and a batched ``sample_each``). Registered by name
+    (``register_topology``), the class is built with its defaults (``cls()``); an instance
+    given as ``topology=`` keeps its own parameters.
+
+    Attributes:
+        name: the ``topology=`` option, and the study group, that selects it once registered.
+        in_mixed: whether the environments' ``topology="mixed"`` may draw it (the large-swarm
+            starts may not).
+        seed_offset: what the studies add to their seed for this class's group
+            (``baselines.study.group_seed_offset``): the built-in groups' own (``complete`` 0,
+            ``dense`` 1000, ..., ``blob`` 7000); None (the default) for one derived from the
+            name (a CRC-32 of it), the same in every process and run. An integer >= 0 chooses
+            it.
+    """
 
     name: str
     in_mixed = True
     seed_offset: int | None = None
-    """What the studies add to their seed for this class's group (``baselines.study``,
-    ``group_seed_offset``): None (the default) takes the built-in groups' own offsets
-    (``complete`` 0, ``dense`` 1000, ..., ``blob`` 7000) or, for any other name, one derived
-    from the name (a CRC-32 of it), the same in every process and run. Set an integer >= 0 to
-    choose it."""
 
     def check(self, n_agents: int) -> None:
-        """Raise ValueError if this class cannot produce ``n_agents`` agents."""
+        """Check that this class can produce ``n_agents`` agents.
+
+        Raises:
+            ValueError: it cannot.
+        """
 
     def degree_bound(self, n_agents: int, dim: int = 2) -> float:
         """A bound on the mean number of neighbours of an agent of a start (what memory estimates
-        of neighbour lists use): ``n_agents - 1`` unless a class knows better."""
+        of neighbour lists use).
+
+        Returns:
+            ``n_agents - 1`` unless a class knows better.
+        """
         return float(n_agents - 1)
 
     def with_sampling(self, sampling: str) -> Topology:
-        """This class with its candidates drawn by ``sampling`` (``SAMPLINGS``): itself for
-        ``"disk"``. A class without the option (one defined outside this module that does not
-        override this method) refuses ``"square"`` with a ValueError."""
+        """This class with its candidates drawn by ``sampling`` (``SAMPLINGS``).
+
+        Returns:
+            Itself for ``"disk"``.
+
+        Raises:
+            ValueError: ``"square"`` for a class without the option (one that does not
+                override this method), or an unknown sampling.
+        """
         if check_sampling(sampling) == "disk":
             return self
         raise ValueError(
@@ -171,6 +200,18 @@ class Topology:
         dim: int = 2,
         visibility: float = 1.0,
     ) -> np.ndarray:
+        """Draw ``batch`` configurations.
+
+        Args:
+            rng: the generator every draw comes from.
+            batch: configurations to draw.
+            n_agents: agents in each.
+            dim: 2 or 3.
+            visibility: V, world units.
+
+        Returns:
+            ``(batch, n_agents, dim)`` float64, world units, each connected.
+        """
         raise NotImplementedError
 
     def sample_each(
@@ -213,6 +254,7 @@ class Complete(_Sampled, Topology):
     radius: float = 0.2
     name: str = "complete"
     sampling: str = "disk"
+    seed_offset = 0
 
     def sample(self, rng, batch, n_agents, dim=2, visibility=1.0):
         _check_size(batch, n_agents, dim)
@@ -231,6 +273,7 @@ class Path(Topology):
 
     spacing: float = 0.9
     name: str = "path"
+    seed_offset = 4_000
 
     def degree_bound(self, n_agents: int, dim: int = 2) -> float:
         return 2.0  # exactly the consecutive edges
@@ -376,30 +419,92 @@ class RandomConnected(_Sampled, Topology):
         return first
 
 
-TOPOLOGIES: dict[str, Topology] = {
-    "complete": Complete(),
-    "path": Path(),
-    "sparse": RandomConnected("sparse", 1.8, (0.05, 0.35)),
-    "medium": RandomConnected("medium", 1.1, (0.35, 0.65)),
-    "dense": RandomConnected("dense", 0.84, (0.65, 0.95)),
-}
+@dataclass(frozen=True)
+class Sparse(RandomConnected):
+    """``RandomConnected`` in a disk of radius 1.8 V, density in [0.05, 0.35]."""
+
+    name: str = "sparse"
+    radius: float = 1.8
+    density: tuple[float, float] = (0.05, 0.35)
+    seed_offset = 3_000
 
 
-def register_topology(topology: Topology) -> Topology:
-    """Add ``topology`` to ``TOPOLOGIES`` under its ``name`` (ValueError if the name is taken);
-    it is then a ``topology`` option of the environments and a group of the studies."""
-    if not isinstance(topology, Topology):
-        raise ValueError(f"register_topology takes a Topology, got {type(topology).__name__}")
-    if topology.name == "mixed":
+@dataclass(frozen=True)
+class Medium(RandomConnected):
+    """``RandomConnected`` in a disk of radius 1.1 V, density in [0.35, 0.65]."""
+
+    name: str = "medium"
+    radius: float = 1.1
+    density: tuple[float, float] = (0.35, 0.65)
+    seed_offset = 2_000
+
+
+@dataclass(frozen=True)
+class Dense(RandomConnected):
+    """``RandomConnected`` in a disk of radius 0.84 V, density in [0.65, 0.95]."""
+
+    name: str = "dense"
+    radius: float = 0.84
+    density: tuple[float, float] = (0.65, 0.95)
+    seed_offset = 1_000
+
+
+TOPOLOGIES: dict[str, type[Topology]] = {}
+"""Topology classes by name: the values of the ``topology`` option and the studies' groups (the
+large-swarm starts of ``swarm_env.task.topologies.large_starts`` register here too: the package
+imports both modules)."""
+
+
+def register_topology(cls: type[Topology]) -> type[Topology]:
+    """Add a topology class to ``TOPOLOGIES`` under its ``name``; a class decorator too.
+
+    It is then a ``topology`` option of the environments (built with its defaults, ``cls()``)
+    and a group of the studies.
+
+    Args:
+        cls: a ``Topology`` subclass whose defaults make a start.
+
+    Returns:
+        ``cls``.
+
+    Raises:
+        ValueError: ``cls`` is not a ``Topology`` subclass, its name is ``"mixed"`` (the
+            option that draws among the topologies) or is taken.
+    """
+    if getattr(cls, "name", None) == "mixed":
         raise ValueError("'mixed' is the option that draws among the topologies, not a name")
-    return checks.register(TOPOLOGIES, topology.name, topology, "topology")
+    return register(TOPOLOGIES, cls, Topology, "topology")
+
+
+for _cls in (Complete, Path, Sparse, Medium, Dense):
+    register_topology(_cls)
+
+_BUILT: dict[type[Topology], Topology] = {}
+
+
+def _named(cls: type[Topology]) -> Topology:
+    """The instance a registered class's name stands for: the class with its defaults, built
+    once (frozen, so one object serves every lookup)."""
+    found = _BUILT.get(cls)
+    if found is None:
+        found = _BUILT[cls] = build(cls)
+    return found
 
 
 def get_topology(topology: str | Topology, sampling: str | None = None) -> Topology:
-    """Look a topology up by name (or pass one through); ValueError naming the choices.
+    """The topology a name selects (or the one given).
 
-    ``sampling``: None (the default) returns the class as it is; ``"disk"`` or ``"square"``
-    returns it sampled that way (``with_sampling``), e.g. ``get_topology("sparse", "square")``.
+    Args:
+        topology: a name of ``TOPOLOGIES`` (the class with its defaults, one object per class)
+            or a ``Topology`` (returned as it is).
+        sampling: None (the default) returns it as it is; ``"disk"`` or ``"square"`` returns
+            it sampled that way (``with_sampling``), e.g. ``get_topology("sparse", "square")``.
+
+    Returns:
+        The topology.
+
+    Raises:
+        ValueError: an unknown name (naming the choices) or sampling.
     """
     if sampling is not None:
         check_sampling(sampling)
@@ -407,7 +512,7 @@ def get_topology(topology: str | Topology, sampling: str | None = None) -> Topol
         found = topology
     else:
         try:
-            found = TOPOLOGIES[topology]
+            found = _named(TOPOLOGIES[topology])
         except (KeyError, TypeError):
             raise ValueError(
                 f"unknown topology {topology!r}; choose one of {', '.join(TOPOLOGIES)}"

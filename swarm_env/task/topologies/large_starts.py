@@ -1,8 +1,9 @@
 """Starts for large swarms (10^3 to 10^5 agents), drawn without looking at all pairs.
 
-The classes of ``swarm_env.task.topologies`` test every pair of a candidate; these find neighbours
-with a k-d tree (``scipy.spatial.cKDTree``, so time and memory grow with the edges, about ``k N /
-2``) and are registered beside them (``TOPOLOGIES``, ``--groups``), but are left out of ``"mixed"``:
+The classes of ``swarm_env.task.topologies.base`` test every pair of a candidate; these find
+neighbours with a k-d tree (``scipy.spatial.cKDTree``, so time and memory grow with the edges,
+about ``k N / 2``) and are registered beside them (``TOPOLOGIES``, ``--groups``; importing
+``swarm_env.task.topologies`` imports this module), but are left out of ``"mixed"``:
 
 ===========  ====================================================================================
 geometric    uniform in a disk (ball) sized for a mean degree ``k`` (default 8): the largest
@@ -44,7 +45,7 @@ import numpy as np
 
 from swarm_env import checks
 from swarm_env.sim.core import check_coordinates, range_sq_threshold, validate_visibility
-from swarm_env.task.topologies import Topology, register_topology, uniform_in_ball
+from swarm_env.task.topologies.base import Topology, register_topology, uniform_in_ball
 
 __all__ = ["LATTICES", "MAX_SPACING", "Blob", "Geometric", "Lattice", "visible_pairs"]
 
@@ -123,6 +124,7 @@ class Geometric(_Cut):
 
     name: str = "geometric"
     mean_degree: float = 8.0
+    seed_offset = 5_000
 
     def __post_init__(self) -> None:
         if not isinstance(self.mean_degree, (int, float)) or not self.mean_degree >= 1.0:
@@ -142,6 +144,7 @@ class Blob(_Cut):
 
     name: str = "blob"
     central_degree: float = 32.0
+    seed_offset = 7_000
 
     def __post_init__(self) -> None:
         if not isinstance(self.central_degree, (int, float)) or not self.central_degree >= 1.0:
@@ -166,6 +169,7 @@ class Lattice(Topology):
     spacing: float = 0.9
     kind: str | None = None
     in_mixed = False
+    seed_offset = 6_000
 
     def __post_init__(self) -> None:
         if not isinstance(self.spacing, (int, float)) or not 0.0 < self.spacing <= MAX_SPACING:
@@ -209,5 +213,5 @@ class Lattice(Topology):
         return pos
 
 
-for _topology in (Geometric(), Lattice(), Blob()):
-    register_topology(_topology)
+for _cls in (Geometric, Lattice, Blob):
+    register_topology(_cls)
