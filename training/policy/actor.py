@@ -206,16 +206,20 @@ def _features(spec: dict, options: dict, obs_size: int, state: dict, where: str)
     name = spec["extractor"]
     if name == "FlattenExtractor":
         return None, obs_size
+    from swarm_env.task.observations import encoding_class, make_encoding
     from training.inputs import check_requests, neighbour_set_size, range_change_size, row_size
 
-    slots = options.get("max_neighbors") or options["n_agents"] - 1
-    expected = {
-        "frame_size": slots + 1,
-        "history": options.get("history", 0),
-        "dim": options.get("dim", 2),
-    }
-    if options.get("obs_mode", "sorted") != "sorted" or expected["history"] < 1:
-        raise ValueError(f"{where}: {name} needs sorted observations with history >= 1")
+    mode = options.get("obs_mode", "sorted")
+    encoding = encoding_class(mode)
+    history = options.get("history", 0)
+    if encoding is None or not encoding.neighbour_set or history < 1:
+        raise ValueError(
+            f"{where}: {name} needs observations of one range per neighbour slot (sorted) "
+            "with history >= 1"
+        )
+    frame = make_encoding(mode, options["n_agents"], max_neighbors=options.get("max_neighbors"))
+    slots = frame.neighbour_slots()
+    expected = {"frame_size": frame.frame_size, "history": history, "dim": options.get("dim", 2)}
     given = dict(spec["extractor_kwargs"])
     if name == "NeighbourSet":
         prefix = next((p for p in _SET_PREFIXES if f"{p}phi.0.weight" in state), None)

@@ -457,12 +457,13 @@ def _resolve_hyperparams(cfg: TrainConfig, env: dict) -> dict[str, Any]:
     name = kwargs.get("features_extractor_class")
     if isinstance(name, str):
         import training.features as features
+        from swarm_env.task.observations import make_encoding
 
-        slots = env["max_neighbors"] or env["n_agents"] - 1
+        frame = make_encoding(env["obs_mode"], env["n_agents"], max_neighbors=env["max_neighbors"])
         kwargs["features_extractor_class"] = getattr(features, name)
         kwargs["features_extractor_kwargs"] = {  # the network's own (NeighbourSet's hidden) kept
             **(kwargs.get("features_extractor_kwargs") or {}),
-            "frame_size": slots + 1,
+            "frame_size": frame.frame_size,
             "history": env["history"],
             "dim": env["dim"],
         }
