@@ -38,7 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.evaluate import compare_policies
+from baselines.experiments.evaluate import compare_policies
+from baselines.experiments.study import run_topology_study
+from baselines.experiments.study_config import StudyConfig
 from baselines.policies import (
     Centroid,
     Policy,
@@ -48,7 +50,6 @@ from baselines.policies import (
     frame_radius,
     nearest_visible_range,
 )
-from baselines.study import StudyConfig, run_topology_study
 from swarm_env.sim.core import random_directions
 
 

@@ -382,8 +382,8 @@ def evaluate_export(folder: Path, args: Args) -> dict:
     """``swarm-env evaluate``'s comparison of the export at ``folder`` with ``random`` and
     ``centroid`` on the setting's own size and topology: median final diameter, the paired
     difference to random and the gap closed."""
-    from baselines.evaluate import evaluate
-    from baselines.study import StudyConfig
+    from baselines.experiments.evaluate import evaluate
+    from baselines.experiments.study_config import StudyConfig
     from training.policy import numpy_policy
 
     policy = numpy_policy.load(folder)

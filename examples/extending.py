@@ -19,8 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 import swarm_env
+from baselines.experiments.study import run_topology_study
+from baselines.experiments.study_config import StudyConfig
 from baselines.policies import Policy, make_policy, register_policy
-from baselines.study import StudyConfig, run_topology_study
 from swarm_env.run import cli
 from swarm_env.run.results import write_json
 from swarm_env.task.actions import ActionType, register_action

@@ -20,7 +20,8 @@ from __future__ import annotations
 import argparse
 import time
 
-from baselines.study import StudyConfig, run_topology_study
+from baselines.experiments.study import run_topology_study
+from baselines.experiments.study_config import StudyConfig
 from swarm_env.sim.dynamics import Dynamics, loss_bound
 
 KAPPAS = (0.0, 1.0, 2.0, 3.0, 4.0, 6.0)

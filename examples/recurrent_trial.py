@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.evaluate import bootstrap_median_interval
+from baselines.experiments.evaluate import bootstrap_median_interval
 from baselines.policies import shipped_models
 from swarm_env.envs.sb3 import SwarmVecEnv
 from training.policy.model_policy import load_model

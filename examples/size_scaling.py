@@ -80,7 +80,7 @@ def plot(studies: dict[int, dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from baselines.figures_topology import COLORS
+    from baselines.experiments.figures_topology import COLORS
 
     sizes = np.array(list(studies))
     groups = list(next(iter(studies.values()))["json"]["groups"])

@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import argparse
 
-from baselines.evaluate import evaluate
-from baselines.study import StudyConfig
+from baselines.experiments.evaluate import evaluate
+from baselines.experiments.study_config import StudyConfig
 from training.policy.model_policy import ModelPolicy
 from training.sb3.config_file import load_config
 from training.sb3.train import train

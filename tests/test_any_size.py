@@ -12,8 +12,8 @@ pytest.importorskip("yaml")
 import torch  # noqa: E402
 
 import swarm_env  # noqa: E402
-from baselines.evaluate import evaluate  # noqa: E402
-from baselines.study import StudyConfig  # noqa: E402
+from baselines.experiments.evaluate import evaluate  # noqa: E402
+from baselines.experiments.study_config import StudyConfig  # noqa: E402
 from swarm_env.envs.sb3 import MixedSizeVecEnv, SwarmVecEnv  # noqa: E402
 from training.features import (  # noqa: E402
     NeighbourSet,

@@ -7,7 +7,9 @@ import pytest
 from conftest import independent_edges
 
 import swarm_env
-from baselines.evaluate import bootstrap_median_interval, evaluate
+from baselines.experiments.evaluate import bootstrap_median_interval, evaluate
+from baselines.experiments.study import run_topology_study
+from baselines.experiments.study_config import StudyConfig
 from baselines.policies import (
     POLICIES,
     Ballistic,
@@ -18,7 +20,6 @@ from baselines.policies import (
     make_policy,
     run_env_episode,
 )
-from baselines.study import StudyConfig, run_topology_study
 from swarm_env.run.cli import main
 from swarm_env.run.results import read_run, write_json
 

@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from baselines import bellman
-from baselines.bellman import solve_bellman
+from baselines.experiments import bellman
+from baselines.experiments.bellman import solve_bellman
 
 CONTRACT = {"cells", "quadrature", "target", "h0", "residual", "seconds"}
 

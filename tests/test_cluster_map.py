@@ -150,7 +150,7 @@ def test_a_chunk_failing_on_the_cluster_ends_the_command_in_one_line(tmp_path, m
     args = ["topology", "--runs", "100", "--rounds", "3", "--no-progress", "--address", "auto"]
     assert main([*args, "--out", str(out)]) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "chunk 3 of 10 (baselines.study.simulate_chunk)" in err[0]
+    assert len(err) == 1 and "chunk 3 of 10 (baselines.experiments.study.simulate_chunk)" in err[0]
     assert "MemoryError: the node ran out" in err[0]
     assert err[0].endswith(
         "nothing of this run was written; " + f"{out} still holds no earlier run"

@@ -93,7 +93,9 @@ def test_the_environment_page_shows_the_modules_property_table():
 def test_the_leaderboard_headlines_are_its_committed_run():
     """The leaderboard page and the README say what baselines/results/leaderboard holds: the run
     of the command's defaults, its best-per-cell table, and the counts they quote."""
-    from baselines import leaderboard as lb
+    from baselines.experiments import leaderboard as lb
+    from baselines.experiments import leaderboard_entries as entries
+    from baselines.report import leaderboard_markdown as md
 
     folder = RESULTS / "leaderboard"
     board = load(folder / "leaderboard.json")
@@ -108,10 +110,10 @@ def test_the_leaderboard_headlines_are_its_committed_run():
         lb.LEADERBOARD_SEED,
     )
     assert o["n_agents"] == list(lb.SIZES) and o["groups"] == list(lb.GROUPS)
-    shipped = [p.name for p in lb.discover_models(lb.MODELS_DIR)]
+    shipped = [p.name for p in entries.discover_models(entries.MODELS_DIR)]
     assert [p["name"] for p in board["policies"] if p["kind"] == "model"] == shipped
     page = (ROOT / "docs" / "leaderboard.md").read_text()
-    head, rows = lb.best_table(board)
+    head, rows = md.best_table(board)
     table = "\n".join(
         ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         + ["| " + " | ".join(r) + " |" for r in rows]

@@ -449,7 +449,8 @@ def test_a_noisy_asynchronous_run_is_determined_by_its_seed():
 
 
 def test_a_study_with_noise_reports_its_losses_and_model():
-    from baselines.study import StudyConfig, run_topology_study
+    from baselines.experiments.study import run_topology_study
+    from baselines.experiments.study_config import StudyConfig
 
     dyn = Dynamics(range_noise=0.05)
     cfg = StudyConfig(n_agents=8, runs=20, rounds=200, groups=("sparse",), seed=3, dynamics=dyn)
@@ -471,7 +472,7 @@ def test_a_study_with_noise_reports_its_losses_and_model():
 
 
 def test_rounds_to_fraction_is_the_first_round_at_the_fraction():
-    from baselines.activation import rounds_to_fraction
+    from baselines.experiments.activation import rounds_to_fraction
 
     d = np.array([[0.1, 2.0], [0.5, 2.0], [0.96, 2.0], [1.0, 2.0]])  # (records, runs)
     assert rounds_to_fraction(d, np.array([1.0, 2.0]), every=1).tolist() == [2, 0]
@@ -480,8 +481,9 @@ def test_rounds_to_fraction_is_the_first_round_at_the_fraction():
 
 @pytest.mark.slow
 def test_the_activation_study_at_p_1_is_the_synchronous_study_and_slower_at_small_p(tmp_path):
-    from baselines.activation import run_activation_study
-    from baselines.study import StudyConfig, run_topology_study
+    from baselines.experiments.activation import run_activation_study
+    from baselines.experiments.study import run_topology_study
+    from baselines.experiments.study_config import StudyConfig
 
     result = run_activation_study(
         n_agents=8,

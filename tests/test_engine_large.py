@@ -124,7 +124,8 @@ def test_the_memory_estimate_follows_the_starts_neighbours():
     engine = Engine(EnvOptions(n_agents=100_000, topology="geometric"))
     assert engine.backend.name == "grid" and engine.degree_bound() == 24.0  # twice 1.5 x 8
     assert engine.bytes_per_swarm() < 200 * 2**20
-    from baselines.study import StudyConfig, study_memory
+    from baselines.experiments.study import study_memory
+    from baselines.experiments.study_config import StudyConfig
 
     fits = StudyConfig(n_agents=10_000, runs=10, rounds=3000, groups=("geometric", "path"))
     assert study_memory(fits, workers=2) < 2 * 2**30

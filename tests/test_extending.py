@@ -174,9 +174,9 @@ def test_names_are_registered_once(ext):
 
 
 def test_a_registered_policy_runs_in_the_studies(ext):
-    from baselines.evaluate import evaluate
+    from baselines.experiments.evaluate import evaluate
+    from baselines.experiments.study_config import StudyConfig
     from baselines.policies import make_policy
-    from baselines.study import StudyConfig
 
     policy = make_policy("circling")
     policy.reset(2, 6, 2, np.random.default_rng(0))
@@ -234,7 +234,7 @@ def test_a_registered_algorithm_trains_and_its_model_evaluates(ext, tmp_path, si
 
 
 def test_the_built_in_groups_keep_their_seed_offsets():
-    from baselines.study import group_seed_offset
+    from baselines.experiments.study_config import group_seed_offset
 
     # What every committed result (swarm-env reproduce, the leaderboard) was drawn with.
     table = {
@@ -254,10 +254,12 @@ def test_a_registered_topology_is_a_group_of_the_studies_evaluate_and_the_leader
     # issue 32: the Ring of the example ended in KeyError: 'ring' (a table of built-in names).
     import zlib
 
-    from baselines.evaluate import evaluate
-    from baselines.leaderboard import LeaderboardConfig, leaderboard_entries, run_leaderboard
+    from baselines.experiments.evaluate import evaluate
+    from baselines.experiments.leaderboard import LeaderboardConfig, run_leaderboard
+    from baselines.experiments.leaderboard_entries import leaderboard_entries
+    from baselines.experiments.study import run_topology_study
+    from baselines.experiments.study_config import StudyConfig, group_seed_offset
     from baselines.policies import make_policy
-    from baselines.study import StudyConfig, group_seed_offset, run_topology_study
 
     offset = group_seed_offset("ring")
     assert offset == 10_000 + 1_000 * (zlib.crc32(b"ring") % 1_000_000)  # stable, from its name
@@ -284,7 +286,7 @@ def test_a_registered_topology_is_a_group_of_the_studies_evaluate_and_the_leader
 def test_a_topology_may_choose_its_seed_offset_and_groups_never_share_one(ext):
     from dataclasses import dataclass
 
-    from baselines.study import StudyConfig, group_seed_offset
+    from baselines.experiments.study_config import StudyConfig, group_seed_offset
     from swarm_env.task.topologies import TOPOLOGIES, register_topology
 
     @dataclass(frozen=True)

@@ -10,8 +10,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 import swarm_env
-from baselines.figures_leaderboard import _styles
-from baselines.figures_topology import _log_axis
+from baselines.experiments.figures_leaderboard import _styles
+from baselines.experiments.figures_topology import _log_axis
 from swarm_env.envs.pettingzoo import RangeOnlyDispersion
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,7 +86,7 @@ def test_a_matplotlibrc_in_the_working_folder_changes_no_figure(tmp_path):
 def test_matplotlib_defaults_restores_the_callers_settings():
     import matplotlib
 
-    from baselines.plot_defaults import matplotlib_defaults
+    from baselines.report.plot_defaults import matplotlib_defaults
 
     with matplotlib.rc_context({"figure.facecolor": "red", "lines.linewidth": 9.0}):
         with matplotlib_defaults():

@@ -334,7 +334,7 @@ def test_a_staging_folder_swapped_during_evaluate_sends_nothing_through_the_swap
     """The attacker moves the staging folder away while the study computes and plants a ``kind``
     at its name: the results are written into the staging folder the run made (by its
     descriptor), and committed from it; the planted name receives nothing."""
-    import baselines.evaluate as evaluate_module
+    import baselines.experiments.evaluate as evaluate_module
 
     real = evaluate_module.evaluate
     swapped = []

@@ -265,9 +265,10 @@ def test_the_shipped_any_n_closes_most_of_probes_gap_at_n10_sparse():
     # difference to random has its 95% interval above 0, and the share of the random-to-centroid
     # gap closed has its 95% interval above 0.25 (the PPO-trained model's point estimate on the
     # leaderboard) and its estimate within the teacher's interval.
-    from baselines.evaluate import compare_policies
+    from baselines.experiments.evaluate import compare_policies
+    from baselines.experiments.study import run_topology_study
+    from baselines.experiments.study_config import StudyConfig
     from baselines.policies import Centroid, RandomDirection
-    from baselines.study import StudyConfig, run_topology_study
     from training.policy.model_policy import ModelPolicy
 
     config = StudyConfig(n_agents=10, runs=400, rounds=1000, groups=("sparse",), seed=20260101)

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import swarm_env
-from baselines.bellman import MAX_QUADRATURE, check_bellman
+from baselines.experiments.bellman import MAX_QUADRATURE, check_bellman
 from swarm_env.memory import format_bytes
 from swarm_env.options import EnvOptions
 from swarm_env.run.cli import main

@@ -151,7 +151,8 @@ def test_the_environments_take_them_but_mixed_does_not():
 
 
 def test_the_study_runs_them_without_losing_an_edge(tmp_path):
-    from baselines.study import StudyConfig, run_topology_study
+    from baselines.experiments.study import run_topology_study
+    from baselines.experiments.study_config import StudyConfig
 
     config = StudyConfig(n_agents=120, runs=4, rounds=30, groups=("geometric", "lattice", "blob"))
     result = run_topology_study(config, progress=False)

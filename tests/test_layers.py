@@ -12,7 +12,16 @@ all the same, only later). The floors, lowest first (``FLOORS``):
 5. ``swarm_env.run``: what every experiment shares (results, workers, bench, the CLI shell)
 6. ``swarm_env`` itself (``swarm_env/__init__.py``, the public names): nothing in the package
    imports from it, so it is the top of ``swarm_env``
-7. ``baselines``: the paper's experiments and reference policies
+7. ``baselines``: the paper's experiments and reference policies, with floors of its own inside
+   (``BASELINES_FLOORS``):
+
+   0. ``baselines.policies``, ``baselines.report``: the reference policies (their registry,
+      loader and rollout); what the experiments print and draw alike (summaries, plot style,
+      the leaderboard's Markdown)
+   1. ``baselines.experiments``: the experiments and their figures
+   2. ``baselines.commands``: the experiments' subcommands
+   3. ``baselines`` itself (``baselines/__init__.py``)
+
 8. ``training``: the SB3 and RLlib pipelines, with floors of its own inside (``TRAINING_FLOORS``):
 
    0. ``training.features``, ``training.shipped``: the networks' inputs; the shipped data
@@ -57,6 +66,16 @@ TRAINING_FLOORS: tuple[tuple[str, ...], ...] = (
     ("training.commands", "training.bench"),
     ("training",),
 )
+BASELINES_FLOORS: tuple[tuple[str, ...], ...] = (
+    ("baselines.policies", "baselines.report"),
+    ("baselines.experiments",),
+    ("baselines.commands",),
+    ("baselines",),
+)
+INNER_FLOORS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "baselines": BASELINES_FLOORS,
+    "training": TRAINING_FLOORS,
+}
 TOP_MODULES_AT_MOST = 8
 
 
@@ -76,15 +95,16 @@ def floor_of(
 
 
 def rank_of(module: str) -> tuple[int, int] | None:
-    """``(floor, inner floor)`` of ``module``: the inner floor is its ``TRAINING_FLOORS`` rank
-    inside ``training`` (``training`` names only its root there), 0 elsewhere; None when
-    either is unplaced."""
+    """``(floor, inner floor)`` of ``module``: the inner floor is its rank in ``INNER_FLOORS``
+    inside ``baselines`` (``BASELINES_FLOORS``) or ``training`` (``TRAINING_FLOORS``; the
+    package's name names only its root there), 0 elsewhere; None when either is unplaced."""
     floor = floor_of(module)
     if floor is None:
         return None
-    if module != "training" and not module.startswith("training."):
+    package = module.partition(".")[0]
+    if package not in INNER_FLOORS:
         return floor, 0
-    inner = floor_of(module, TRAINING_FLOORS, roots=("training",))
+    inner = floor_of(module, INNER_FLOORS[package], roots=(package,))
     return None if inner is None else (floor, inner)
 
 
@@ -175,7 +195,7 @@ def test_every_module_has_a_floor():
     unplaced = sorted(name for name in MODULES if floor_of(name) is None)
     assert not unplaced, f"place these modules on a floor in FLOORS: {unplaced}"
     inner = sorted(name for name in MODULES if rank_of(name) is None)
-    assert not inner, f"place these modules on a floor in TRAINING_FLOORS: {inner}"
+    assert not inner, f"place these modules on a floor of INNER_FLOORS: {inner}"
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))
@@ -218,7 +238,7 @@ def test_the_floors_rank_as_listed():
     assert floor_of("swarm_env.envs.sb3.callbacks") == 4
     assert floor_of("swarm_env.run.cli") == 5
     assert floor_of("swarm_env") == 6
-    assert floor_of("baselines.leaderboard") == 7
+    assert floor_of("baselines.experiments.leaderboard") == 7
     assert floor_of("training.shipped") == 8
     assert floor_of("swarm_env.newmodule") is None  # a new top-level module must be placed
 
@@ -233,6 +253,16 @@ def test_the_floors_inside_training_rank_as_listed():
     assert rank_of("training") == (8, 5)
     assert rank_of("training.newmodule") is None  # a new top-level module must be placed
     assert rank_of("training.sb3.newmodule") == (8, 2)  # inside a subpackage: its floor
+
+
+def test_the_floors_inside_baselines_rank_as_listed():
+    assert rank_of("baselines.policies") == rank_of("baselines.policies.registry") == (7, 0)
+    assert rank_of("baselines.report.leaderboard_markdown") == (7, 0)
+    assert rank_of("baselines.experiments.study") == rank_of("baselines.experiments") == (7, 1)
+    assert rank_of("baselines.commands.topology") == (7, 2)
+    assert rank_of("baselines") == (7, 3)
+    assert rank_of("baselines.newmodule") is None  # a new top-level module must be placed
+    assert rank_of("baselines.experiments.newmodule") == (7, 1)  # inside a subpackage: its floor
 
 
 def test_a_planted_upward_arrow_or_cycle_is_caught():
@@ -256,21 +286,37 @@ def test_a_planted_upward_arrow_or_cycle_is_caught():
     assert cycles(planted) == [["swarm_env.sim.band", "swarm_env.sim.core", "swarm_env.sim.band"]]
 
 
+def test_a_planted_upward_arrow_inside_baselines_is_caught():
+    # Policies and the report never import an experiment or a command; experiments no command.
+    planted = {
+        "baselines.policies.registry": {"baselines.policies.base", "baselines.experiments.study"},
+        "baselines.report.outputs": {"swarm_env.run.cli", "baselines.commands.topology"},
+        "baselines.experiments.leaderboard": {"baselines.report.leaderboard_markdown"},  # down
+        "baselines.experiments.study": {"baselines.commands.shared"},
+        "baselines.commands.evaluate": {"baselines.experiments.evaluate", "baselines.policies"},
+    }
+    assert upward_arrows(planted) == [
+        ("baselines.experiments.study", "baselines.commands.shared"),
+        ("baselines.policies.registry", "baselines.experiments.study"),
+        ("baselines.report.outputs", "baselines.commands.topology"),
+    ]
+
+
 def test_every_subcommand_comes_from_an_entry_point_of_its_own_layer():
     from importlib.metadata import entry_points
 
     found = {ep.name: ep.value.split(":")[0] for ep in entry_points(group="swarm_env.commands")}
     assert found == {
-        "topology": "baselines.commands",
-        "two-agent": "baselines.commands",
-        "bellman": "baselines.commands",
-        "evaluate": "baselines.commands",
-        "leaderboard": "baselines.commands",
-        "reproduce": "baselines.commands",
-        "activation": "baselines.commands",
-        "render": "baselines.commands",
+        "topology": "baselines.commands.topology",
+        "two-agent": "baselines.commands.two_agent",
+        "bellman": "baselines.commands.two_agent",
+        "evaluate": "baselines.commands.evaluate",
+        "leaderboard": "baselines.commands.leaderboard",
+        "reproduce": "baselines.commands.reproduce",
+        "activation": "baselines.commands.activation",
+        "render": "baselines.commands.render",
         "train": "training.commands",
-        "bench": "swarm_env.run.cli",
+        "bench": "swarm_env.run.bench_command",
     }
 
 

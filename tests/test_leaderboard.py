@@ -10,17 +10,15 @@ import json
 
 import pytest
 
-from baselines.evaluate import evaluate
-from baselines.leaderboard import (
-    LEADERBOARD_SEED,
+from baselines.experiments.evaluate import evaluate
+from baselines.experiments.leaderboard import LEADERBOARD_SEED, LeaderboardConfig, run_leaderboard
+from baselines.experiments.leaderboard_entries import (
     MODELS_DIR,
-    LeaderboardConfig,
     discover_models,
     leaderboard_entries,
-    run_leaderboard,
 )
+from baselines.experiments.study_config import PAPER_SEED, StudyConfig
 from baselines.policies import load_policy
-from baselines.study import PAPER_SEED, StudyConfig
 from swarm_env.run.cli import main
 from swarm_env.run.results import read_run
 
@@ -340,7 +338,7 @@ def test_model_names_of_letters_digits_and_dot_dash_plus_underscore_are_taken(tm
 
 
 def test_free_text_in_the_markdown_is_escaped_and_the_committed_board_is_unchanged():
-    from baselines.leaderboard import _md_code, _md_text, markdown
+    from baselines.report.leaderboard_markdown import _md_code, _md_text, markdown
 
     assert _md_text("a | b\n**c** <x> `d` [e]") == r"a \| b \*\*c\*\* \<x\> \`d\` \[e\]"
     assert _md_code("plain") == "`plain`"

@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines.evaluate import compare_policies
+from baselines.experiments.evaluate import compare_policies
+from baselines.experiments.study import run_topology_study
+from baselines.experiments.study_config import StudyConfig
 from baselines.policies import Probe, RandomDirection, Tumble, make_policy
-from baselines.study import StudyConfig, run_topology_study
 
 
 def _frames(pos: np.ndarray) -> np.ndarray:

@@ -206,7 +206,7 @@ def test_a_failed_write_during_the_run_keeps_the_previous_run(tmp_path, monkeypa
     def full(*args, **kwargs):
         raise OSError(28, "No space left on device", str(tmp_path / ".bellman.json.abcd1234.tmp"))
 
-    monkeypatch.setattr("baselines.commands.write_json", full)
+    monkeypatch.setattr("baselines.commands.two_agent.write_json", full)
     rc = main(["bellman", "--cells", "50", "--quadrature", "16", "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip()
     assert rc == 1 and len(err.splitlines()) == 1

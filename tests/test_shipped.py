@@ -6,7 +6,11 @@ from __future__ import annotations
 
 import pytest
 
-from baselines.leaderboard import discover_models, leaderboard_entries, models_found
+from baselines.experiments.leaderboard_entries import (
+    discover_models,
+    leaderboard_entries,
+    models_found,
+)
 from baselines.policies import load_policy, shipped_models
 from swarm_env import install
 from swarm_env.run.cli import main

@@ -43,7 +43,7 @@ def test_check_fits_names_both_figures():
 
 
 def test_two_agent_memory_does_not_grow_with_runs():
-    from baselines.two_agent import two_agent_memory
+    from baselines.experiments.two_agent import two_agent_memory
 
     assert two_agent_memory(10**9, 100) < 64 * 2**20  # chunks are folded in as they come
     assert two_agent_memory(10**6, 10**9) > 2**40  # but every round is held
@@ -189,7 +189,7 @@ def test_bench_json_unwritable_at_the_end_is_one_line(tmp_path, monkeypatch, cap
         raise PermissionError(13, "Permission denied", str(path))
 
     monkeypatch.setattr("swarm_env.run.bench.run_bench", fake_bench)
-    monkeypatch.setattr("swarm_env.run.cli.write_json", denied)
+    monkeypatch.setattr("swarm_env.run.bench_command.write_json", denied)
     assert main(["bench", "--json", str(tmp_path / "b.json")]) == 1
     captured = capsys.readouterr()
     assert len(captured.err.strip().splitlines()) == 1

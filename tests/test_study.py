@@ -8,13 +8,8 @@ import numpy as np
 import pytest
 
 import swarm_env as se
-from baselines.study import (
-    CHUNK_RUNS,
-    GROUP_SEED_OFFSETS,
-    RUN_FIELDS,
-    StudyConfig,
-    run_topology_study,
-)
+from baselines.experiments.study import CHUNK_RUNS, RUN_FIELDS, run_topology_study
+from baselines.experiments.study_config import GROUP_SEED_OFFSETS, StudyConfig
 from swarm_env.run.cli import main
 from swarm_env.sim.metrics import edge_density, normalized_diameter
 from swarm_env.task.topologies import get_topology, initial_positions
@@ -293,7 +288,7 @@ def test_zero_band_needs_the_exact_check_and_it_holds():
 def test_the_final_diameter_figure_draws_the_runs_medians(tmp_path, monkeypatch):
     """The figure is of the data: one box per group in order, each box's median line at the
     median of that group's runs (read back from the figure's artists before it is saved)."""
-    import baselines.figures_topology as ft
+    import baselines.experiments.figures_topology as ft
 
     drawn = []
     monkeypatch.setattr(ft, "write_png", lambda path, fig: drawn.append(fig) or path)

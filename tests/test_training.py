@@ -12,9 +12,10 @@ pytest.importorskip("yaml")
 
 import swarm_env  # noqa: E402
 import swarm_env.envs.sb3  # noqa: E402
-from baselines.evaluate import evaluate  # noqa: E402
+from baselines.experiments.evaluate import evaluate  # noqa: E402
+from baselines.experiments.study import run_topology_study
+from baselines.experiments.study_config import StudyConfig  # noqa: E402
 from baselines.policies import load_policy, make_policy  # noqa: E402
-from baselines.study import StudyConfig, run_topology_study  # noqa: E402
 from swarm_env.run.cli import main  # noqa: E402
 from training.policy.model_file import env_options  # noqa: E402
 from training.policy.model_policy import ModelPolicy, load_model  # noqa: E402

@@ -18,9 +18,9 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("yaml")
 
-from baselines.evaluate import evaluate  # noqa: E402
+from baselines.experiments.evaluate import evaluate  # noqa: E402
+from baselines.experiments.study_config import StudyConfig  # noqa: E402
 from baselines.policies import load_policy  # noqa: E402
-from baselines.study import StudyConfig  # noqa: E402
 from swarm_env.run.cli import main  # noqa: E402
 from training.policy.model_file import (
     MAX_MEMBER_BYTES,  # noqa: E402

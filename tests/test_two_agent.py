@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pytest
 
-from baselines import figures_two_agent, two_agent
-from baselines.bellman import solve_bellman
-from baselines.two_agent import run_two_agent
+from baselines.experiments import figures_two_agent, two_agent
+from baselines.experiments.bellman import solve_bellman
+from baselines.experiments.two_agent import run_two_agent
 from swarm_env.sim import core
 from swarm_env.sim.band import DEFAULT_BAND
 

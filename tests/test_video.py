@@ -1,4 +1,5 @@
-"""Episode videos (``baselines.video``, ``swarm-env render``): the env's frames, GIF/MP4, errors."""
+"""Episode videos (``baselines.experiments.video``, ``swarm-env render``): the env's frames,
+GIF/MP4, errors."""
 
 import os
 import subprocess
@@ -10,7 +11,7 @@ import pytest
 from PIL import Image
 
 import swarm_env
-from baselines import video
+from baselines.experiments import video
 from baselines.policies import act_in_env, make_policy
 from swarm_env.run.cli import main
 

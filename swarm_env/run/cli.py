@@ -1,11 +1,12 @@
-"""The ``swarm-env`` command line: the shell, its shared options, and ``bench``.
+"""The ``swarm-env`` command line: the shell and the options its subcommands share.
 
 Each package contributes its own subcommands through the entry-point group
 ``swarm_env.commands`` (``pyproject.toml``): ``baselines.commands`` the experiments (``topology``,
-``two-agent``, ``bellman``, ``evaluate``, ``leaderboard``, ``reproduce``), ``training.commands``
-``train``, and this module ``bench``. Each entry point is a function ``add(subparsers)`` that
-adds one subcommand; so this module imports nothing of the layers above it, and another installed
-package can add a subcommand the same way (docs/extending.md).
+``two-agent``, ``bellman``, ``evaluate``, ``leaderboard``, ``reproduce``, ``activation``,
+``render``), ``training.commands`` ``train``, and ``swarm_env.run.bench_command`` ``bench``. Each
+entry point is a function ``add(subparsers)`` that adds one subcommand; so this module imports
+nothing of the layers above it, and another installed package can add a subcommand the same way
+(docs/extending.md).
 
 Every subcommand checks all of its input (and that ``--out`` is writable) before any long
 computation, exits with status 2 and a one-line message on bad input (raise ``UsageError``), and
@@ -18,20 +19,19 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
+import dataclasses
 import os
 import re
 import shlex
 import sys
 from collections.abc import Sequence
 from importlib.metadata import entry_points
+from typing import Any
 
 from swarm_env.run.results import (
     OutputError,
     RunDir,
     prepare_out_dir,
-    prepare_out_file,
-    write_json,
 )
 
 
@@ -43,9 +43,8 @@ _NEGATIVE_NUMBER = re.compile(
     r"^-(?:[0-9][0-9_]*\.?[0-9_]*(?:[eE][-+]?[0-9]+)?|\.[0-9]+(?:[eE][-+]?[0-9]+)?"
     r"|(?i:inf|infinity|nan))$"
 )
-"""What reads as a negative number, not an option: argparse's own test takes ``-1`` and ``-.5``
-only, so ``--range-noise -inf`` or ``-1e308`` ended in "expected one argument" instead of the
-option's own message."""
+"""What reads as a negative number, not an option: ``-1``, ``-.5``, ``-1e308``, ``-inf``, ``-nan``
+(argparse's own test takes the first two only), so such a value reaches the option's own check."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -163,23 +162,6 @@ def check_memory(needed: int, what: str) -> None:
         raise UsageError(str(err)) from None
 
 
-MAX_SECONDS = 86_400.0
-"""The longest duration an option takes (a day): ``bench --seconds 1e308`` would never end."""
-
-
-def positive_seconds(text: str) -> float:
-    """An argparse type: a number of seconds in (0, ``MAX_SECONDS``]."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and 0 < value <= MAX_SECONDS):
-        raise argparse.ArgumentTypeError(
-            f"expected a number of seconds in (0, {MAX_SECONDS:.0f}] (a day at most), got {text!r}"
-        )
-    return value
-
-
 def table(header: Sequence[str], rows: Sequence[Sequence]) -> str:
     cells = [list(map(str, header))] + [[str(c) for c in r] for r in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
@@ -224,20 +206,17 @@ def option_help(name: str, default: str | None = None) -> str:
     return f"{EnvOptions.declaration(name).help} [{shown}]"
 
 
-def band_options(p: argparse.ArgumentParser) -> None:
-    """The tolerance band (units of V), see ``swarm_env.sim.band``."""
-    from swarm_env.options import EnvOptions
-
-    for name in ("band_margin", "band_lock"):
-        flag = "--" + name.replace("_", "-")
-        p.add_argument(flag, type=float, default=EnvOptions.default(name), help=option_help(name))
-
-
-def band_from_args(args):
-    """The ``ToleranceBand`` of ``band_options``."""
-    from swarm_env.sim.band import ToleranceBand
-
-    return ToleranceBand(margin=args.band_margin, lock=args.band_lock)
+BAND_OPTIONS = ("band_margin", "band_lock")
+"""The tolerance band's options (units of V, ``swarm_env.sim.band``)."""
+DYNAMICS_OPTIONS = (
+    "range_noise",
+    "noise_model",
+    "noise_margin",
+    "activation",
+    "shield",
+    "max_step",
+)
+"""The model beyond the paper's (``swarm_env.sim.dynamics``): range noise, activation, shield."""
 
 
 def _activation(text: str):
@@ -251,193 +230,85 @@ def _activation(text: str):
         ) from None
 
 
-def dynamics_options(p: argparse.ArgumentParser) -> None:
-    """The model beyond the paper's (``swarm_env.sim.dynamics``): range noise, activation,
-    shield. Defaults, choices and help are the options' declarations (``EnvOptions``)."""
+_READERS: dict[str, Any] = {"int": int, "float": float, "float | None": float}
+"""The argparse type of an option's flag, by the option's declared type (its annotation)."""
+_OWN_READERS: dict[str, Any] = {"activation": _activation}
+"""The options whose flags read their value their own way (a number or a name)."""
+
+
+def option_flag(name: str) -> tuple[list[str], dict[str, Any]]:
+    """The flag of environment option ``name`` as ``add_argument`` takes it, generated from its
+    declaration in ``swarm_env.options.EnvOptions``.
+
+    Args:
+        name: an option of ``EnvOptions``.
+
+    Returns:
+        ``(flags, keywords)`` for ``add_argument``, ``--name-with-dashes`` taking a value of the
+        declared type (an integer or a number; one of the declared ``choices`` where there are some)
+        with the declared default, or, for an option that is True by default, ``--no-name`` turning
+        it off; the help is ``option_help``'s (a default of None shows the value it stands for).
+
+    Raises:
+        KeyError: if ``name`` is not an option.
+    """
     from swarm_env.options import EnvOptions
+    from swarm_env.sim.dynamics import DEFAULT_MAX_STEP
 
-    default = EnvOptions.default
-    g = p.add_argument_group("model", "beyond the idealised model (lengths in units of V)")
-    g.add_argument(
-        "--range-noise",
-        type=float,
-        default=default("range_noise"),
-        help=option_help("range_noise"),
-    )
-    g.add_argument(
-        "--noise-model",
-        choices=EnvOptions.declaration("noise_model").choices,
-        default=default("noise_model"),
-        help=option_help("noise_model"),
-    )
-    g.add_argument(
-        "--noise-margin",
-        type=float,
-        default=default("noise_margin"),
-        help=option_help("noise_margin"),
-    )
-    g.add_argument(
-        "--activation",
-        type=_activation,
-        default=default("activation"),
-        help=option_help("activation"),
-    )
-    g.add_argument(
-        "--no-shield",
-        dest="shield",
-        action="store_false",
-        help=option_help("shield"),
-    )
-    g.add_argument(
-        "--max-step",
-        type=float,
-        default=default("max_step"),
-        help=option_help("max_step", "0.5"),
-    )
+    spec, default = EnvOptions.declaration(name), EnvOptions.default(name)
+    field_type = {f.name: f.type for f in dataclasses.fields(EnvOptions)}[name]
+    type_name = field_type if isinstance(field_type, str) else getattr(field_type, "__name__", "")
+    flag = "--" + name.replace("_", "-")
+    if default is True:
+        off = "--no-" + name.replace("_", "-")
+        return [off], {"dest": name, "action": "store_false", "help": option_help(name)}
+    shown = {"max_step": f"{DEFAULT_MAX_STEP:g}"}.get(name) if default is None else None
+    keywords: dict[str, Any] = {"default": default, "help": option_help(name, shown)}
+    reader = _OWN_READERS.get(name, _READERS.get(type_name))
+    if spec.choices is not None:
+        keywords["choices"] = tuple(spec.choices)
+    if reader is not None and (spec.choices is None or reader is int):
+        keywords["type"] = reader
+    return [flag], keywords
 
 
-def dynamics_from_args(args):
-    """The ``Dynamics`` of ``dynamics_options`` (a ``UsageError`` naming a bad option)."""
-    from swarm_env.sim.dynamics import Dynamics
+def option_flags(
+    p: argparse.ArgumentParser,
+    names: Sequence[str],
+    title: str | None = None,
+    description: str | None = None,
+) -> None:
+    """Add the flags of the environment options ``names`` (``option_flag``) to ``p``.
 
-    try:
-        return Dynamics(**{name: getattr(args, name) for name in Dynamics.names()})
-    except ValueError as err:
-        raise UsageError(str(err)) from None
-
-
-# ---------------------------------------------------------------------------------------------
-# bench
-
-
-def _report_large(row: dict) -> None:
-    rss = "" if row["peak_rss_mib"] is None else f"{row['peak_rss_mib']:,.0f}"
-    print(
-        f"{row['component']:>10}  {row['dim']:>3}  {row['n_agents']:>8}  {row['mean_degree']:>6.2f}"
-        f"  {row['ms_per_step']:>9.3f}  {row['best_ms_per_step']:>9.3f}"
-        f"  {row['agent_steps_per_s']:>13,.0f}  {row['edges_lost']:>4}  {rss:>13}",
-        flush=True,
-    )
+    Args:
+        p: the subcommand's parser.
+        names: options of ``swarm_env.options.EnvOptions``, in the order of the help.
+        title: where given, the flags go into an argument group of this title.
+        description: the group's description.
+    """
+    target = p.add_argument_group(title, description) if title is not None else p
+    for name in names:
+        flags, keywords = option_flag(name)
+        target.add_argument(*flags, **keywords)
 
 
-def _report_large_env(row: dict) -> None:
-    print(
-        f"{row['component']:>12}  {row['n_agents']:>8}  {row['batch']:>6}"
-        f"  {row['agent_steps_per_s']:>13,.0f}  {row['env_steps_per_s']:>11,.1f}",
-        flush=True,
-    )
+def dynamics_options(p: argparse.ArgumentParser) -> None:
+    """The flags of ``DYNAMICS_OPTIONS``, in the argument group ``model`` of ``p``."""
+    option_flags(p, DYNAMICS_OPTIONS, "model", "beyond the idealised model (lengths in units of V)")
 
 
-def cmd_bench(args) -> int:
-    from swarm_env.run.bench import bench_workers, run_bench, run_large_bench, run_large_env_bench
+def option_values(args, names: Sequence[str]) -> dict[str, Any]:
+    """The values of the flags of ``option_flags`` as environment options' keywords.
 
-    if args.training and args.large:
-        raise UsageError("bench: choose one of --large and --training")
-    if args.json is not None:
-        try:
-            prepare_out_file(args.json)
-        except ValueError as err:
-            raise UsageError(str(err)) from None
-    if args.training:
-        return _bench_training(args)
-    if args.large:
-        print(
-            f"{'component':>10}  dim  n_agents  degree  ms/step  best ms/step"
-            "  agent-steps/s  lost  peak RSS MiB"
-        )
-        rows = run_large_bench(seconds=args.seconds, report=_report_large)
-        print(
-            f"\n{'component':>12}  n_agents  swarms  agent-steps/s  env-steps/s  "
-            "(geometric starts, histogram observations)"
-        )
-        rows += run_large_env_bench(seconds=args.seconds, report=_report_large_env)
-        return _write_rows(args.json, rows)
-    if bench_workers(args.workers) < args.workers:
-        print(
-            f"swarm-env bench: --workers {args.workers} capped to the "
-            f"{bench_workers(args.workers)} usable cores",
-            file=sys.stderr,
-        )
-    print(f"{'component':>15}  n_agents   batch  workers  agent-steps/s  env-steps/s")
+    Args:
+        args: the parsed arguments.
+        names: the options whose flags the parser has.
 
-    def report(row: dict) -> None:
-        print(
-            f"{row['component']:>15}  {row['n_agents']:>8}  {row['batch']:>6}  {row['workers']:>7}"
-            f"  {row['agent_steps_per_s']:>13,.0f}  {row['env_steps_per_s']:>11,.0f}",
-            flush=True,
-        )
-
-    rows = run_bench(workers=args.workers, seconds=args.seconds, report=report)
-    return _write_rows(args.json, rows)
-
-
-def _report_training(row: dict, first: bool) -> None:
-    if first:  # the header with the first row: the suite checks its extra before any output
-        print(f"{'component':>9}  {'setting':>10}  {'steps':>9}  {'seconds':>7}  agent-steps/s")
-    print(
-        f"{row['component']:>9}  {row['setting']:>10}  {row['steps']:>9,}  {row['seconds']:>7.1f}"
-        f"  {row['agent_steps_per_s']:>13,.0f}",
-        flush=True,
-    )
-
-
-def _bench_training(args) -> int:
-    from swarm_env.run.bench import bench_suite
-
-    suite = bench_suite("train")
-    if suite is None:
-        from swarm_env.install import extra_hint
-
-        raise UsageError(f"bench --training needs the train extra: {extra_hint('train')}")
-    shown: list[dict] = []
-
-    def report(row: dict) -> None:
-        _report_training(row, first=not shown)
-        shown.append(row)
-
-    rows = suite(seconds=args.seconds, report=report)
-    rates = {row["setting"]: row["agent_steps_per_s"] for row in rows}
-    if rates.get("sparse-n10") and "any-n-ppo" in rates:
-        print(f"any-n-ppo / sparse-n10: {rates['any-n-ppo'] / rates['sparse-n10']:.2f}")
-    return _write_rows(args.json, rows)
-
-
-def _write_rows(path, rows: list[dict]) -> int:
-    if path is not None:
-        try:
-            write_json(path, rows)
-        except OSError as err:
-            raise OutputError(
-                f"cannot write {path}: {err.strerror or err}; the rows are printed above "
-                "and nothing was written"
-            ) from None
-        print(f"wrote {path}")
-    return 0
-
-
-def add_bench(sub) -> None:
-    """The ``bench`` subcommand (an entry point of ``swarm_env.commands``)."""
-    p = sub.add_parser("bench", help="throughput of the core and the environment")
-    p.add_argument(
-        "--workers", type=positive_int, default=1, help="also measure with this many processes [1]"
-    )
-    p.add_argument(
-        "--seconds", type=positive_seconds, default=1.5, help="time per setting, > 0 [1.5]"
-    )
-    p.add_argument("--json", help="write the rows as a JSON list to this file")
-    p.add_argument(
-        "--large",
-        action="store_true",
-        help="instead: one large swarm (N = 100 to 10^5, geometric start, mean degree ~8) on the "
-        "grid index, ms per step and peak memory",
-    )
-    p.add_argument(
-        "--training",
-        action="store_true",
-        help="instead: PPO training agent-steps/s of the shipped settings sparse-n10 (an MLP) "
-        "and any-n-ppo (the any-size network) (--seconds each, after a warm-up; the train extra)",
-    )
-    p.set_defaults(func=cmd_bench)
+    Returns:
+        ``{name: value}``, for ``swarm_env.options.EnvOptions`` (or a config that holds one,
+        such as the topology study's) to check, once.
+    """
+    return {name: getattr(args, name) for name in names}
 
 
 # ---------------------------------------------------------------------------------------------

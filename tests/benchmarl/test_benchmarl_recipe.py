@@ -187,6 +187,6 @@ def test_the_evaluation_pairs_the_export_with_random_and_centroid(recipe, traine
     (kept,) = recipe.keep_best(rows, out)
     assert kept == out / "best" / f"sparse-n10-{algorithm}"
     assert numpy_policy.load(kept).meta["setting"] == "seed 1"
-    from baselines.leaderboard import discover_models
+    from baselines.experiments.leaderboard_entries import discover_models
 
     assert discover_models(out / "best") == [kept]

@@ -301,8 +301,9 @@ def test_a_chunk_that_keeps_failing_is_named_in_one_line(joined):
 
 def test_a_trained_model_runs_on_the_workers_without_torch(joined):
     """The shipped model travels as its numpy policy: the workers never import torch."""
+    from baselines.experiments.study import simulate_chunk, study_chunks
+    from baselines.experiments.study_config import StudyConfig
     from baselines.policies import load_policy
-    from baselines.study import StudyConfig, simulate_chunk, study_chunks
     from swarm_env.run.workers import map_chunks
 
     def simulate_without_torch(chunk):

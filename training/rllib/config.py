@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from baselines.study import PAPER_SEED
+from baselines.experiments.study_config import PAPER_SEED
 from training.policy.model_file import env_options
 from training.sb3.config import MAX_INT, MAX_SEED, MAX_TIMESTEPS
 from training.sb3.config_file import _settings, parse_override, read_setting

@@ -354,7 +354,7 @@ def _train(cfg, where, config, meta, state, restore, signer, progress, address, 
     (None: none)."""
     from tqdm.auto import tqdm
 
-    from baselines.evaluate import COMPARED
+    from baselines.experiments.evaluate import COMPARED
 
     out, run = where
     at = inside(run)

@@ -15,7 +15,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-from baselines.study import PAPER_SEED
+from baselines.experiments.study_config import PAPER_SEED
 from training.policy.model_file import env_options
 from training.sb3.rules import (
     ConfigError,

@@ -6,7 +6,7 @@ import csv
 import json
 from pathlib import Path
 
-from baselines.plot_defaults import matplotlib_defaults
+from baselines.report.plot_defaults import matplotlib_defaults
 from swarm_env.run.results import write_png
 
 __all__ = ["plot_learning_curve"]

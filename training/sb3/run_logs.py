@@ -179,7 +179,7 @@ class Evaluator:
     (dynamics included) the policy is evaluated."""
 
     def __init__(self, cfg, meta: dict):
-        from baselines.study import StudyConfig
+        from baselines.experiments.study_config import StudyConfig
         from swarm_env.sim.dynamics import Dynamics
 
         opts = meta["env"]
@@ -196,11 +196,11 @@ class Evaluator:
         self._random = None
 
     def __call__(self, policy, compare_with=()) -> dict:
-        """``baselines.evaluate.evaluate`` of ``policy`` (a ``baselines`` policy), and of the
-        baselines named in ``compare_with``, on this evaluator's runs."""
-        from baselines.evaluate import evaluate
+        """``baselines.experiments.evaluate.evaluate`` of ``policy`` (a ``baselines`` policy), and
+        of the baselines named in ``compare_with``, on this evaluator's runs."""
+        from baselines.experiments.evaluate import evaluate
+        from baselines.experiments.study import run_topology_study
         from baselines.policies import RandomDirection
-        from baselines.study import run_topology_study
 
         if self._random is None:
             self._random = run_topology_study(

@@ -78,7 +78,8 @@ def check_evaluation(cfg, options: dict) -> None:
     """ConfigError naming ``eval_runs`` / ``eval_rounds`` if the evaluations (the policy's runs
     and ``random``'s, kept together) would not fit in the memory available, or the study
     refuses them (what ``run_logs.Evaluator`` builds, checked before any training)."""
-    from baselines.study import StudyConfig, study_memory
+    from baselines.experiments.study import study_memory
+    from baselines.experiments.study_config import StudyConfig
     from swarm_env.memory import check_fits
     from swarm_env.sim.dynamics import Dynamics
 

@@ -27,7 +27,7 @@
                             final diameter of each, the paired median difference and its 95%
                             bootstrap interval
 ``evaluation.json``         the final evaluation beside ``ballistic``, ``tumble``, ``centroid``
-                            (``baselines.evaluate``: medians, intervals, the gap closed)
+                            (``baselines.experiments.evaluate``: medians, intervals, the gap closed)
 ``checkpoints/``            ``step_<timesteps>.zip`` every ``checkpoint_every`` agent steps (at
                             the first rollout boundary after each multiple), and
                             ``interrupted_<timesteps>.zip`` on Ctrl-C (at the current rollout's
@@ -433,7 +433,7 @@ def _learn(cfg, where, setting, meta, state, signer, progress, command, wandb_ru
         episodes,
         wandb_run,
     )
-    from baselines.evaluate import COMPARED
+    from baselines.experiments.evaluate import COMPARED
 
     train_seconds = None
     try:

@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.study import GROUPS, PAPER_SEED, StudyConfig, run_topology_study
+from baselines.experiments.study import run_topology_study
+from baselines.experiments.study_config import GROUPS, PAPER_SEED, StudyConfig
 
 PAPER = {
     "mean_d1": 2 / np.pi,
@@ -71,9 +72,9 @@ def expansion_by_round(series: dict, by: int) -> float:
 def reproduce_memory(quick: bool = False, workers: int = 1) -> int:
     """Estimated peak bytes of ``reproduce``: the two-agent run, the largest Bellman solve and
     the three topology studies, all kept until the report is written."""
-    from baselines.bellman import bellman_memory
-    from baselines.study import study_memory
-    from baselines.two_agent import two_agent_memory
+    from baselines.experiments.bellman import bellman_memory
+    from baselines.experiments.study import study_memory
+    from baselines.experiments.two_agent import two_agent_memory
 
     size = QUICK if quick else FULL
     # The N = 10 study twice: disk and square sampling.
@@ -89,11 +90,23 @@ def reproduce_memory(quick: bool = False, workers: int = 1) -> int:
 
 
 def reproduce(out: Path, quick: bool = False, workers: int = 1, progress: bool = True) -> dict:
-    """Run everything, write every file into ``out``; returns a summary dict."""
-    from baselines import figures_two_agent as f2
-    from baselines.bellman import solve_bellman
-    from baselines.outputs import topology_figures, write_topology
-    from baselines.two_agent import run_two_agent
+    """Run all of the paper's experiments and write their files (``swarm-env reproduce``).
+
+    Args:
+        out: the folder the files go to (the run folder of ``run_dir``).
+        quick: reduced sizes (``QUICK``), seconds instead of hours (``FULL``).
+        workers: worker processes; the results do not depend on it.
+        progress: show progress bars (on stderr).
+
+    Returns:
+        A summary dict with ``summary`` (the text the command prints), ``report`` (the text
+        of ``REPORT.md``), ``files`` (the names of the files written) and ``seconds``.
+    """
+    from baselines.experiments import figures_two_agent as f2
+    from baselines.experiments.bellman import solve_bellman
+    from baselines.experiments.figures_topology import topology_figures
+    from baselines.experiments.study import write_topology
+    from baselines.experiments.two_agent import run_two_agent
     from swarm_env.run.results import write_json, write_text
 
     size = QUICK if quick else FULL

@@ -21,8 +21,9 @@ import time
 
 import numpy as np
 
-from baselines.plot_defaults import matplotlib_defaults
-from baselines.study import PAPER_SEED, StudyConfig, run_topology_study, stats
+from baselines.experiments.study import run_topology_study, stats
+from baselines.experiments.study_config import PAPER_SEED, StudyConfig
+from baselines.report.plot_defaults import matplotlib_defaults
 from swarm_env.sim.dynamics import SEQUENTIAL, Dynamics
 
 __all__ = ["ACTIVATIONS", "rounds_to_fraction", "run_activation_study"]
@@ -55,7 +56,25 @@ def run_activation_study(
     workers: int = 1,
     progress: bool = True,
 ) -> dict:
-    """The study for each of ``activations``; the ``activation.json`` contract."""
+    """The random rule's topology study under each activation (``swarm-env activation``).
+
+    Args:
+        n_agents: agents per swarm.
+        runs: runs per group and activation.
+        rounds: rounds per run (every round recorded).
+        groups: the topology groups.
+        seed: base seed; every activation runs the same starts.
+        activations: probabilities in (0, 1] and/or ``"sequential"``.
+        workers: worker processes; the result does not depend on it.
+        progress: show a progress bar over the chunks (on stderr).
+
+    Returns:
+        The ``activation.json`` contract, with per activation the share of agents moving each round
+        and, per group, the final diameter and the rounds to reach ``FRACTION`` of it.
+
+    Raises:
+        ValueError: for a bad size, group or activation (``StudyConfig``, ``Dynamics``).
+    """
     start = time.perf_counter()
     out = {
         "n_agents": n_agents,
@@ -143,7 +162,7 @@ def plot(result: dict, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from baselines.figures_topology import COLORS
+    from baselines.experiments.figures_topology import COLORS
     from swarm_env.run.results import write_png
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))

@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.policies import Policy, _check_env, act_in_env, load_policy, names_a_path
+from baselines.policies import Policy, act_in_env, load_policy, names_a_path
+from baselines.policies.rollout import check_env
 from swarm_env.sim.dynamics import IDEAL, Dynamics
 
 __all__ = [
@@ -121,14 +122,27 @@ def start_episodes(
     disks: bool = True,
     dynamics: Dynamics = IDEAL,
 ) -> list[Episode]:
-    """One reset environment per policy spec (``load_policy``'s names or a ``model.zip``), all
-    from ``reset(seed=seed)`` with the same options: the same start positions and body frames
-    (and, with ``dynamics`` beyond the idealised model, each its own draws of who moves and of
-    the range noise from there on, since the policies' moves differ).
+    """One reset environment per policy spec, all from ``reset(seed=seed)`` with the same
+    options (``swarm-env render``): the same start positions and body frames (and, with
+    ``dynamics`` beyond the idealised model, each its own draws of who moves and of the range
+    noise from there on, since the policies' moves differ).
 
-    ValueError (before any round) for an unknown policy, a model that does not fit
-    ``n_agents``, bad environment options, ``rounds`` outside ``[1, MAX_ROUNDS]`` or ``size``
-    outside ``SIZES``.
+    Args:
+        specs: policy specs (``load_policy``'s names or a model's path), one episode each.
+        n_agents: agents.
+        topology: the start's topology class.
+        seed: the episodes' seed.
+        rounds: rounds to play, in ``[1, MAX_ROUNDS]``.
+        size: side of one panel in pixels, within ``SIZES``.
+        disks: draw the certified disks.
+        dynamics: the model (``IDEAL``: the paper's).
+
+    Returns:
+        The episodes, reset, in the order of ``specs``.
+
+    Raises:
+        ValueError: before any round, for an unknown policy, a model that does not fit
+            ``n_agents``, bad environment options, ``rounds`` or ``size`` out of range.
     """
     import swarm_env
 
@@ -154,7 +168,7 @@ def start_episodes(
             render_disks=disks,
             **dynamics.options(),
         )
-        _check_env(policy, env)
+        check_env(policy, env)
         rng = np.random.default_rng(seed)
         observations, infos = env.reset(seed=seed)
         policy.reset(1, env.options.n_agents, env.options.dim, rng)

@@ -1,9 +1,10 @@
 """Figures of the two-agent experiment, PNG via matplotlib's Agg canvas.
 
-Each function takes the dict returned by ``baselines.two_agent.run_two_agent`` (or its JSON),
-writes one PNG to ``path`` (atomically: a temporary file in the same folder, then renamed) and
-returns the path. Distances are in units of ``V`` (the experiment has ``V = 1``), times in rounds.
-No pyplot: figures are built on ``matplotlib.figure.Figure``, so no global backend is touched.
+Each function takes the dict returned by ``baselines.experiments.two_agent.run_two_agent`` (or its
+JSON), writes one PNG to ``path`` (atomically: a temporary file in the same folder, then renamed)
+and returns the path. Distances are in units of ``V`` (the experiment has ``V = 1``), times in
+rounds. No pyplot: figures are built on ``matplotlib.figure.Figure``, so no global backend is
+touched.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from baselines.plot_defaults import matplotlib_defaults
+from baselines.report.plot_defaults import matplotlib_defaults
 from swarm_env.run.results import write_png
 
 __all__ = ["plot_drift", "plot_hitting_times", "plot_occupancy"]

@@ -23,11 +23,11 @@ any number of workers.
 Hitting time: ``tau = min{t >= 1 : D_t >= target}``. Runs that do not enter within ``rounds``
 have no hitting time: the hitting-time statistics are conditioned on entry (the result says so in
 ``hitting_time_conditioned_on_entry``) and those runs are counted in ``not_entered_fraction``.
-Against the unconditional ``E[tau]`` of the Bellman equation (``baselines.bellman``) this biases
-the mean by at most ``p (rounds + max_z h(z))`` with ``p`` that fraction (after round ``rounds``
-the expected remaining time is at most ``max h``, about 11.5): ~1e-3 rounds at the defaults.
-Hitting times are integers kept as a histogram, so the mean, the standard deviation and the
-quantiles are exact (quantiles are order statistics: the inverted empirical CDF, numpy's
+Against the unconditional ``E[tau]`` of the Bellman equation (``baselines.experiments.bellman``)
+this biases the mean by at most ``p (rounds + max_z h(z))`` with ``p`` that fraction (after round
+``rounds`` the expected remaining time is at most ``max h``, about 11.5): ~1e-3 rounds at the
+defaults. Hitting times are integers kept as a histogram, so the mean, the standard deviation and
+the quantiles are exact (quantiles are order statistics: the inverted empirical CDF, numpy's
 ``method="inverted_cdf"``; the median is the usual midpoint of the two middle order statistics).
 """
 
@@ -41,10 +41,10 @@ from fractions import Fraction
 from typing import Any
 
 import numpy as np
-from numba import njit
 from tqdm import tqdm
 
-from baselines.study import PAPER_SEED  # the paper's base seed, defined once
+from baselines.experiments.study_config import PAPER_SEED  # the paper's base seed, defined once
+from baselines.experiments.two_agent_kernels import fill_directions, record_round
 from swarm_env import checks
 from swarm_env.run.workers import imap_chunks, local_workers
 from swarm_env.sim import kernels
@@ -68,51 +68,6 @@ _RUNS_STREAM, _DRIFT_STREAM = 0, 1
 
 
 # --------------------------------------------------------------------------- simulation
-
-
-@njit(cache=True, nogil=True)
-def _fill_directions(uniform, out, start):  # pragma: no cover - compiled
-    """Fill rows ``start ..`` of ``out`` (k, 2) with unit vectors; return how many rows are filled.
-
-    Each pair of ``uniform`` gives a point of the square ``[-1, 1)^2``; points inside the unit disk
-    (and not at its centre) are kept and normalised, which makes them uniform on the circle.
-    """
-    k = start
-    n = out.shape[0]
-    for i in range(uniform.shape[0]):
-        if k == n:
-            break
-        x = 2.0 * uniform[i, 0] - 1.0
-        y = 2.0 * uniform[i, 1] - 1.0
-        s = x * x + y * y
-        if 0.0 < s <= 1.0:
-            q = 1.0 / np.sqrt(s)
-            out[k, 0] = x * q
-            out[k, 1] = y * q
-            k += 1
-    return k
-
-
-@njit(cache=True, nogil=True)
-def _record_round(dist, t, target, hit, sum_d, sum_d2, occupied, entries):  # pragma: no cover
-    """Accumulate round ``t``'s statistics of the distances ``dist`` (batch,) of one chunk."""
-    s1 = 0.0
-    s2 = 0.0
-    occ = 0
-    new = 0
-    for b in range(dist.shape[0]):
-        d = dist[b]
-        s1 += d
-        s2 += d * d
-        if d >= target:
-            occ += 1
-            if hit[b] == 0:
-                hit[b] = t
-                new += 1
-    sum_d[t - 1] = s1
-    sum_d2[t - 1] = s2
-    occupied[t - 1] = occ
-    entries[t - 1] = new
 
 
 class _ShieldedPairs:
@@ -141,7 +96,7 @@ class _ShieldedPairs:
         filled = 0
         while filled < self._flat_requests.shape[0]:
             rng.random(out=self._uniform)
-            filled = _fill_directions(self._uniform, self._flat_requests, filled)
+            filled = fill_directions(self._uniform, self._flat_requests, filled)
 
     def step(self, rng: np.random.Generator) -> np.ndarray:
         """Move every swarm one shielded round; return ``D`` after the move, (batch,) view."""
@@ -204,7 +159,7 @@ def _runs_chunk(seed: int, chunk: int, size: int, rounds: int, target: float) ->
         out.edges_lost += int(pairs.lost.sum())
         if t == 1:
             out.sum_d1_4 = float(np.sum(dist**4))
-        _record_round(dist, t, target, hit, out.sum_d, out.sum_d2, out.occupied, out.entries)
+        record_round(dist, t, target, hit, out.sum_d, out.sum_d2, out.occupied, out.entries)
     return out
 
 
@@ -235,7 +190,7 @@ def _warm_up() -> None:
     pairs = _ShieldedPairs(2)
     dist = pairs.step(np.random.default_rng(0))
     hit = np.zeros(2, dtype=np.int64)
-    _record_round(dist, 1, 0.5, hit, np.empty(1), np.empty(1), np.empty(1, np.int64), hit.copy())
+    record_round(dist, 1, 0.5, hit, np.empty(1), np.empty(1), np.empty(1, np.int64), hit.copy())
 
 
 # --------------------------------------------------------------------------- statistics

@@ -1,7 +1,7 @@
 """Figures of the topology study: PNG, matplotlib's Agg backend, lengths in units of V.
 
-Each function takes the dict returned by ``baselines.study.run_topology_study`` (with its
-``per_run`` and ``series`` parts) and a path, and returns the path written.
+Each function takes the dict returned by ``baselines.experiments.study.run_topology_study`` (with
+its ``per_run`` and ``series`` parts) and a path, and returns the path written.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from baselines.plot_defaults import matplotlib_defaults  # noqa: E402
+from baselines.report.plot_defaults import matplotlib_defaults  # noqa: E402
 from swarm_env.run.results import write_png  # noqa: E402
 
 COLORS = {
@@ -137,3 +137,16 @@ def plot_diameter_over_time(result: dict, path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, path)
+
+
+def topology_figures(out, results: list[dict]) -> list:
+    """The topology figures of the first size, and the size comparison if there are several."""
+    first = results[0]
+    paths = [
+        plot_final_diameter(first, out / "final_diameter.png"),
+        plot_density_scatter(first, out / "density_vs_final.png"),
+        plot_diameter_over_time(first, out / "diameter_over_time.png"),
+    ]
+    if len(results) > 1:
+        paths.append(plot_final_diameter_sizes(results[1:], out / "final_diameter_sizes.png"))
+    return paths

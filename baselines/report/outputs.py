@@ -1,10 +1,9 @@
-"""The experiments' files and summaries: what ``topology``, ``evaluate``, ``two-agent`` and
-``reproduce`` write into a run and print, shared by the commands and ``reproduce``."""
+"""The experiments' printed summaries: what ``topology``, ``evaluate``, ``two-agent`` and
+``reproduce`` print, shared by the commands and ``reproduce``."""
 
 from __future__ import annotations
 
 from swarm_env.run.cli import table
-from swarm_env.run.results import write_csv, write_json
 
 
 def topology_summary(result: dict) -> str:
@@ -51,43 +50,6 @@ def topology_summary(result: dict) -> str:
         + f"{model}, {result['seconds']:.1f} s\n"
         + table(head, rows)
     )
-
-
-def write_topology(out, result: dict, stem: str = "topology") -> None:
-    """``{stem}.json`` (the contract), ``{stem}_runs.csv`` (one row per run) and
-    ``{stem}_series.csv`` (per group and recorded round, percentiles over runs)."""
-    from baselines.study import RUN_FIELDS, STAT_KEYS
-
-    rows = []
-    for group, runs in result["per_run"].items():
-        for i in range(len(runs["final_diameter"])):
-            rows.append([group, i] + [runs[k][i] for k in RUN_FIELDS])
-    write_csv(out / f"{stem}_runs.csv", ["group", "run", *RUN_FIELDS], rows)
-    metrics = ("diameter", "tree_stretch", "boundary_edges")
-    header = ["group", "round"] + [f"{m}_{s}" for m in metrics for s in STAT_KEYS]
-    rows = []
-    for group, series in result["series"].items():
-        for k, rnd in enumerate(series["round"]):
-            rows.append([group, rnd] + [series[m][s][k] for m in metrics for s in STAT_KEYS])
-    write_csv(out / f"{stem}_series.csv", header, rows)
-    write_json(
-        out / f"{stem}.json", {k: v for k, v in result.items() if k not in ("per_run", "series")}
-    )
-
-
-def topology_figures(out, results: list[dict]) -> list:
-    """The topology figures of the first size, and the size comparison if there are several."""
-    from baselines import figures_topology as ft
-
-    first = results[0]
-    paths = [
-        ft.plot_final_diameter(first, out / "final_diameter.png"),
-        ft.plot_density_scatter(first, out / "density_vs_final.png"),
-        ft.plot_diameter_over_time(first, out / "diameter_over_time.png"),
-    ]
-    if len(results) > 1:
-        paths.append(ft.plot_final_diameter_sizes(results[1:], out / "final_diameter_sizes.png"))
-    return paths
 
 
 def _num(value, spec: str) -> str:

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from baselines.plot_defaults import matplotlib_defaults  # noqa: E402
+from baselines.report.plot_defaults import matplotlib_defaults  # noqa: E402
 from swarm_env.run.results import write_png  # noqa: E402
 
 LINEAR_BELOW = 0.01

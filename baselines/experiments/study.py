@@ -28,19 +28,20 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
+from baselines.experiments.study_config import (
+    StudyConfig,
+    group_seed_offset,
+)
 from swarm_env import checks
 from swarm_env.engine import Engine
-from swarm_env.options import EnvOptions
+from swarm_env.run.results import write_csv, write_json
 from swarm_env.run.workers import effective_workers, local_workers, map_chunks
 from swarm_env.sim.backend import choose_backend
-from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
-from swarm_env.sim.core import random_directions, validate_visibility
-from swarm_env.sim.dynamics import IDEAL, Dynamics
+from swarm_env.sim.core import random_directions
 from swarm_env.sim.metrics import (
     boundary_edges,
     edge_density,
@@ -51,47 +52,9 @@ from swarm_env.sim.metrics import (
     tree_lengths,
 )
 from swarm_env.task.actions import draw_body_frames, to_world
-from swarm_env.task.topologies import TOPOLOGIES, check_sampling, get_topology
+from swarm_env.task.topologies import get_topology
 
-PAPER_SEED = 72_010_001
 CHUNK_RUNS = 50
-GROUPS = ("complete", "dense", "medium", "sparse", "path")
-GROUP_SEED_OFFSETS = {
-    "complete": 0,
-    "dense": 1_000,
-    "medium": 2_000,
-    "sparse": 3_000,
-    "path": 4_000,
-    "geometric": 5_000,
-    "lattice": 6_000,
-    "blob": 7_000,
-}
-"""The seed offsets of the built-in groups (what every committed result was drawn with). Any
-other group, such as a topology registered with ``register_topology``, takes its own
-(``group_seed_offset``)."""
-DERIVED_OFFSETS = (10_000, 1_000, 1_000_000)
-"""``(first, step, slots)`` of the offsets derived from a group's name: ``first + step * (crc32
-(name) mod slots)``, above every built-in offset and, like them, a multiple of 1000 apart (so
-seeds 1000 apart never share a group's streams)."""
-
-
-def group_seed_offset(group: str) -> int:
-    """What a study adds to its seed for ``group``: the topology's own ``seed_offset`` where it
-    sets one, else the built-in group's (``GROUP_SEED_OFFSETS``), else one derived from the name
-    (``DERIVED_OFFSETS``: a CRC-32, the same in every process, Python version and run, unlike
-    ``hash``). ValueError for an unknown group or a ``seed_offset`` that is not an integer >= 0."""
-    import zlib
-
-    own = getattr(get_topology(group), "seed_offset", None)
-    if own is not None:
-        return checks.integer(f"topology {group!r} seed_offset", own, 0)
-    if group in GROUP_SEED_OFFSETS:
-        return GROUP_SEED_OFFSETS[group]
-    first, step, slots = DERIVED_OFFSETS
-    return first + step * (zlib.crc32(group.encode("utf-8")) % slots)
-
-
-RECORD_EVERY = 10
 STAT_KEYS = ("median", "q25", "q75", "p05", "p95")
 _PERCENTILES = (50, 25, 75, 5, 95)
 
@@ -109,50 +72,6 @@ RUN_FIELDS = (
     "initial_diameter",
     "hop_diameter",
 )
-
-
-@dataclass(frozen=True)
-class StudyConfig:
-    """What a topology study simulates. Lengths in units of ``visibility``; ``sampling`` is
-    ``"disk"`` or ``"square"`` (how the groups draw their starts: the module docstring)."""
-
-    n_agents: int = 10
-    runs: int = 200
-    rounds: int = 5000
-    groups: Sequence[str] = GROUPS
-    seed: int = PAPER_SEED
-    dim: int = 2
-    visibility: float = 50.0
-    band: ToleranceBand = field(default=DEFAULT_BAND)
-    record_every: int = RECORD_EVERY
-    dynamics: Dynamics = IDEAL
-    sampling: str = "disk"
-
-    def __post_init__(self) -> None:
-        for name in ("n_agents", "runs", "rounds", "record_every", "seed"):
-            checks.integer(name, getattr(self, name), {"n_agents": 2, "seed": 0}.get(name, 1))
-        if self.dim not in (2, 3):
-            raise ValueError(f"dim must be 2 or 3, got {self.dim!r}")
-        validate_visibility(self.visibility)
-        check_sampling(self.sampling)
-        if not self.groups:
-            raise ValueError("groups must name at least one topology group")
-        for group in self.groups:
-            if group not in TOPOLOGIES:
-                raise ValueError(f"unknown group {group!r}; choose from {', '.join(TOPOLOGIES)}")
-            get_topology(group, self.sampling).check(self.n_agents)
-        if len(set(self.groups)) != len(self.groups):
-            raise ValueError(f"groups must not repeat, got {list(self.groups)}")
-        offsets: dict[int, str] = {}
-        for group in self.groups:
-            other = offsets.setdefault(group_seed_offset(group), group)
-            if other != group:
-                raise ValueError(
-                    f"groups {other!r} and {group!r} have the same seed offset, so they would "
-                    "draw the same random streams; give one of them its own seed_offset"
-                )
-        if not isinstance(self.dynamics, Dynamics):
-            raise ValueError(f"dynamics must be a Dynamics, got {self.dynamics!r}")
 
 
 @dataclass(frozen=True)
@@ -215,21 +134,11 @@ def _densest_group(config: StudyConfig) -> str:
 
 
 def study_engine(config: StudyConfig) -> Engine:
-    """The engine whose model a study runs: its agents, dimension, visibility, band and dynamics
-    (the study draws its own starts and rotates requests itself, so ``compass`` is on; its
-    topology, the group with the most neighbours, only sizes the memory estimate)."""
-    return Engine(
-        EnvOptions(
-            n_agents=config.n_agents,
-            dim=config.dim,
-            visibility=config.visibility,
-            topology=_densest_group(config),
-            compass=True,
-            band_margin=config.band.margin,
-            band_lock=config.band.lock,
-            **config.dynamics.options(),
-        )
-    )
+    """The engine whose model a study runs: that of its options (``StudyConfig.options``: its
+    agents, dimension, visibility, band and dynamics; ``compass`` on, as the study draws its own
+    starts and rotates requests itself; its topology, the group with the most neighbours, only
+    sizes the memory estimate)."""
+    return Engine(config.options)
 
 
 def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
@@ -347,15 +256,26 @@ def run_topology_study(
     policy=None,
     run_series: bool = False,
 ) -> dict:
-    """Run the study; returns the ``topology.json`` contract plus ``per_run`` and ``series``.
+    """Run the topology study of ``config`` (``swarm-env topology``).
 
-    ``policy``: None for the paper's random rule, or an object with the
-    ``baselines.policies.Policy`` interface (each worker gets its own copy). ``run_series``:
-    also ``run_series[group][metric]``, each run's recorded values, an array ``(records, runs)``
-    (for analyses of single runs; not JSON).
+    Args:
+        config: what to simulate (sizes, groups, seed, model).
+        workers: worker processes (or a cluster's, ``swarm_env.run.workers``); the result does
+            not depend on it.
+        progress: show a progress bar over the chunks (on stderr).
+        policy: None for the paper's random rule, or an object with the
+            ``baselines.policies.Policy`` interface (each worker gets its own copy).
+        run_series: also return ``run_series[group][metric]``, each run's recorded values, an
+            array ``(records, runs)`` (for analyses of single runs; not JSON).
 
-    ``per_run[group]`` maps each of ``RUN_FIELDS`` to a list over runs; ``series[group]`` holds the
-    rounds recorded and, per metric, the percentile bands over runs at each recorded round.
+    Returns:
+        The ``topology.json`` contract plus ``per_run`` and ``series``. ``per_run[group]`` maps
+        each of ``RUN_FIELDS`` to a list over runs; ``series[group]`` holds the rounds recorded
+        and, per metric, the percentile bands over runs at each recorded round.
+
+    Raises:
+        ValueError: ``workers`` is not a positive integer, or the study would not fit in the
+            memory available now (``study_memory``).
     """
     from tqdm.auto import tqdm
 
@@ -450,3 +370,23 @@ def collect_study(
     if run_series:
         out["run_series"] = kept
     return out
+
+
+def write_topology(out, result: dict, stem: str = "topology") -> None:
+    """``{stem}.json`` (the contract), ``{stem}_runs.csv`` (one row per run) and
+    ``{stem}_series.csv`` (per group and recorded round, percentiles over runs)."""
+    rows = []
+    for group, runs in result["per_run"].items():
+        for i in range(len(runs["final_diameter"])):
+            rows.append([group, i] + [runs[k][i] for k in RUN_FIELDS])
+    write_csv(out / f"{stem}_runs.csv", ["group", "run", *RUN_FIELDS], rows)
+    metrics = ("diameter", "tree_stretch", "boundary_edges")
+    header = ["group", "round"] + [f"{m}_{s}" for m in metrics for s in STAT_KEYS]
+    rows = []
+    for group, series in result["series"].items():
+        for k, rnd in enumerate(series["round"]):
+            rows.append([group, rnd] + [series[m][s][k] for m in metrics for s in STAT_KEYS])
+    write_csv(out / f"{stem}_series.csv", header, rows)
+    write_json(
+        out / f"{stem}.json", {k: v for k, v in result.items() if k not in ("per_run", "series")}
+    )

@@ -1,9 +1,9 @@
 """``swarm-env evaluate``: any policy on any topology group, paired against ``random``.
 
-Both policies run through ``baselines.study`` on the same chunks and seeds, so run ``k`` of a group
-starts from the same initial configuration under every policy; only the moves differ. The paired
-comparison takes, per group, the run-wise differences of final diameter (policy minus random),
-their median, and a percentile-bootstrap 95% interval of that median.
+Both policies run through ``baselines.experiments.study`` on the same chunks and seeds, so run ``k``
+of a group starts from the same initial configuration under every policy; only the moves differ. The
+paired comparison takes, per group, the run-wise differences of final diameter (policy minus
+random), their median, and a percentile-bootstrap 95% interval of that median.
 
 A trained model (a policy with ``trained = True``, ``training.policy.model_policy.ModelPolicy``) is
 also set beside ``ballistic``, ``tumble`` and ``centroid`` on the same runs (``compare_with``):
@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.study import StudyConfig, run_topology_study
+from baselines.experiments.study import run_topology_study
+from baselines.experiments.study_config import StudyConfig
 
 BOOTSTRAP_RESAMPLES = 4000
 BOOTSTRAP_SEED = 20_261_213
@@ -127,12 +128,24 @@ def evaluate(
     baseline_result: dict | None = None,
     compare_with=None,
 ) -> dict:
-    """Run ``policy`` (a ``baselines.policies.Policy``) and ``random`` on ``config``; the
-    ``evaluate.json`` contract: ``policy``, ``groups`` (as ``topology.json``), ``comparison``.
+    """Run ``policy`` and ``random`` on the same runs of ``config`` (``swarm-env evaluate``).
 
-    ``compare_with``: more baselines to run on the same runs (names of
-    ``baselines.policies``); None means ``COMPARED`` for a trained model and none otherwise.
-    Their table goes to ``comparison["policies"]`` and ``comparison["gap_closed"]``.
+    Args:
+        policy: a ``baselines.policies.Policy`` (a baseline or a loaded model).
+        config: the topology study both run.
+        workers: worker processes; the result does not depend on it.
+        progress: show a progress bar over the chunks (on stderr).
+        baseline_result: a result of ``random`` on ``config`` computed before, reused instead
+            of running it again.
+        compare_with: more baselines to run on the same runs (names of
+            ``baselines.policies``); None means ``COMPARED`` for a trained model and none
+            otherwise. Their table goes to ``comparison["policies"]`` and
+            ``comparison["gap_closed"]``.
+
+    Returns:
+        The ``evaluate.json`` contract, with ``policy``, ``groups`` (as ``topology.json``) and
+        ``comparison`` (the paired comparison with ``random``), with ``per_run`` and
+        ``series`` as ``run_topology_study``'s.
     """
     from baselines.policies import RandomDirection, make_policy
 

@@ -7,8 +7,8 @@ programs of its animation writers (``animation.ffmpeg_path``). Every figure of t
 drawn and saved inside ``matplotlib_defaults()``: ``rcParams`` set to matplotlib's built-in
 defaults (``rcParamsDefault``, the file shipped inside matplotlib, not any file found at import),
 the backend left as set (the figure modules use Agg), and the previous values restored after.
-Videos (``baselines.video``) use no matplotlib at all: their encoder is chosen in
-``baselines.video.mp4_encoder``.
+Videos (``baselines.experiments.video``) use no matplotlib at all: their encoder is chosen in
+``baselines.experiments.video.mp4_encoder``.
 """
 
 from __future__ import annotations

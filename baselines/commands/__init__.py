@@ -1,0 +1,1 @@
+"""The experiments' subcommands of ``swarm-env``, each added by an entry point (``add_*``)."""

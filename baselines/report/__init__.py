@@ -1,0 +1,1 @@
+"""What the experiments print and draw alike: summaries, plot style, leaderboard Markdown."""

@@ -1,0 +1,174 @@
+"""``swarm-env bench``: throughput of the core and the environment (``swarm_env.run.bench``), of
+one large swarm (``--large``), or of training (``--training``, a suite of an installed layer)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from swarm_env.run.cli import UsageError, positive_int
+from swarm_env.run.results import OutputError, prepare_out_file, write_json
+
+MAX_SECONDS = 86_400.0
+"""The longest duration an option takes (a day): ``bench --seconds 1e308`` would never end."""
+
+
+def positive_seconds(text: str) -> float:
+    """An argparse type: a number of seconds in (0, ``MAX_SECONDS``]."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and 0 < value <= MAX_SECONDS):
+        raise argparse.ArgumentTypeError(
+            f"expected a number of seconds in (0, {MAX_SECONDS:.0f}] (a day at most), got {text!r}"
+        )
+    return value
+
+
+def _report_large(row: dict) -> None:
+    rss = "" if row["peak_rss_mib"] is None else f"{row['peak_rss_mib']:,.0f}"
+    print(
+        f"{row['component']:>10}  {row['dim']:>3}  {row['n_agents']:>8}  {row['mean_degree']:>6.2f}"
+        f"  {row['ms_per_step']:>9.3f}  {row['best_ms_per_step']:>9.3f}"
+        f"  {row['agent_steps_per_s']:>13,.0f}  {row['edges_lost']:>4}  {rss:>13}",
+        flush=True,
+    )
+
+
+def _report_large_env(row: dict) -> None:
+    print(
+        f"{row['component']:>12}  {row['n_agents']:>8}  {row['batch']:>6}"
+        f"  {row['agent_steps_per_s']:>13,.0f}  {row['env_steps_per_s']:>11,.1f}",
+        flush=True,
+    )
+
+
+def cmd_bench(args) -> int:
+    """Run ``swarm-env bench`` (the handler ``add_bench`` sets).
+
+    Args:
+        args: the parsed arguments.
+
+    Returns:
+        0, the exit status.
+
+    Raises:
+        UsageError: bad input, found before any long computation.
+        OutputError: the output could not be written.
+    """
+    from swarm_env.run.bench import bench_workers, run_bench, run_large_bench, run_large_env_bench
+
+    if args.training and args.large:
+        raise UsageError("bench: choose one of --large and --training")
+    if args.json is not None:
+        try:
+            prepare_out_file(args.json)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+    if args.training:
+        return _bench_training(args)
+    if args.large:
+        print(
+            f"{'component':>10}  dim  n_agents  degree  ms/step  best ms/step"
+            "  agent-steps/s  lost  peak RSS MiB"
+        )
+        rows = run_large_bench(seconds=args.seconds, report=_report_large)
+        print(
+            f"\n{'component':>12}  n_agents  swarms  agent-steps/s  env-steps/s  "
+            "(geometric starts, histogram observations)"
+        )
+        rows += run_large_env_bench(seconds=args.seconds, report=_report_large_env)
+        return _write_rows(args.json, rows)
+    if bench_workers(args.workers) < args.workers:
+        print(
+            f"swarm-env bench: --workers {args.workers} capped to the "
+            f"{bench_workers(args.workers)} usable cores",
+            file=sys.stderr,
+        )
+    print(f"{'component':>15}  n_agents   batch  workers  agent-steps/s  env-steps/s")
+
+    def report(row: dict) -> None:
+        print(
+            f"{row['component']:>15}  {row['n_agents']:>8}  {row['batch']:>6}  {row['workers']:>7}"
+            f"  {row['agent_steps_per_s']:>13,.0f}  {row['env_steps_per_s']:>11,.0f}",
+            flush=True,
+        )
+
+    rows = run_bench(workers=args.workers, seconds=args.seconds, report=report)
+    return _write_rows(args.json, rows)
+
+
+def _report_training(row: dict, first: bool) -> None:
+    if first:  # the header with the first row: the suite checks its extra before any output
+        print(f"{'component':>9}  {'setting':>10}  {'steps':>9}  {'seconds':>7}  agent-steps/s")
+    print(
+        f"{row['component']:>9}  {row['setting']:>10}  {row['steps']:>9,}  {row['seconds']:>7.1f}"
+        f"  {row['agent_steps_per_s']:>13,.0f}",
+        flush=True,
+    )
+
+
+def _bench_training(args) -> int:
+    from swarm_env.run.bench import bench_suite
+
+    suite = bench_suite("train")
+    if suite is None:
+        from swarm_env.install import extra_hint
+
+        raise UsageError(f"bench --training needs the train extra: {extra_hint('train')}")
+    shown: list[dict] = []
+
+    def report(row: dict) -> None:
+        _report_training(row, first=not shown)
+        shown.append(row)
+
+    rows = suite(seconds=args.seconds, report=report)
+    rates = {row["setting"]: row["agent_steps_per_s"] for row in rows}
+    if rates.get("sparse-n10") and "any-n-ppo" in rates:
+        print(f"any-n-ppo / sparse-n10: {rates['any-n-ppo'] / rates['sparse-n10']:.2f}")
+    return _write_rows(args.json, rows)
+
+
+def _write_rows(path, rows: list[dict]) -> int:
+    if path is not None:
+        try:
+            write_json(path, rows)
+        except OSError as err:
+            raise OutputError(
+                f"cannot write {path}: {err.strerror or err}; the rows are printed above "
+                "and nothing was written"
+            ) from None
+        print(f"wrote {path}")
+    return 0
+
+
+def add_bench(sub) -> None:
+    """Add the ``bench`` subcommand (an entry point of ``swarm_env.commands``).
+
+    Args:
+        sub: the subparsers of ``swarm-env`` (``add_subparsers``); the subcommand's
+            handler is set as its ``func`` default.
+    """
+    p = sub.add_parser("bench", help="throughput of the core and the environment")
+    p.add_argument(
+        "--workers", type=positive_int, default=1, help="also measure with this many processes [1]"
+    )
+    p.add_argument(
+        "--seconds", type=positive_seconds, default=1.5, help="time per setting, > 0 [1.5]"
+    )
+    p.add_argument("--json", help="write the rows as a JSON list to this file")
+    p.add_argument(
+        "--large",
+        action="store_true",
+        help="instead: one large swarm (N = 100 to 10^5, geometric start, mean degree ~8) on the "
+        "grid index, ms per step and peak memory",
+    )
+    p.add_argument(
+        "--training",
+        action="store_true",
+        help="instead: PPO training agent-steps/s of the shipped settings sparse-n10 (an MLP) "
+        "and any-n-ppo (the any-size network) (--seconds each, after a warm-up; the train extra)",
+    )
+    p.set_defaults(func=cmd_bench)
