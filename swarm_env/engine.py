@@ -3,8 +3,8 @@
 Every adapter runs these rules and adds only its API's conventions: the PettingZoo environment
 (``swarm_env.envs.pettingzoo``) is a batch of one seen through dicts, the SB3 vector environment
 (``swarm_env.envs.sb3``) a batch of ``B`` seen as ``B * n`` slots, and the experiments
-(``baselines.study``) advance the model with their own requests. The state is one explicit
-dataclass, ``SwarmState``; the rules are an ``Engine`` built from ``EnvOptions``:
+(``baselines.experiments.study``) advance the model with their own requests. The state is one
+explicit dataclass, ``SwarmState``; the rules are an ``Engine`` built from ``EnvOptions``:
 
 ===============================  ==============================================================
 ``Engine.new_state(B)``          a state of ``B`` swarms (memory checked before allocating)

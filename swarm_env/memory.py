@@ -9,11 +9,11 @@ encoding's own frame size (``Encoding.frame_size``) and the view backend's pairs
 of the model.
 
 Each experiment estimates the bytes it would hold at its peak from its sizes alone (its module
-says how: ``baselines.study.study_memory``, ``baselines.two_agent.two_agent_memory``,
-``baselines.bellman.bellman_memory``) and calls ``check_fits``, which raises a ``ValueError``
-naming both figures when the estimate exceeds the memory available now. The estimates are meant
-to be of the right size (within a factor of about two), not exact: they decide between "runs"
-and "cannot run here", not how close to the limit a run may go.
+says how: ``study_memory``, ``two_agent_memory`` and ``bellman_memory`` of
+``baselines.experiments.study``, ``.two_agent`` and ``.bellman``) and calls ``check_fits``, which
+raises a ``ValueError`` naming both figures when the estimate exceeds the memory available now.
+The estimates are meant to be of the right size (within a factor of about two), not exact: they
+decide between "runs" and "cannot run here", not how close to the limit a run may go.
 """
 
 from __future__ import annotations

@@ -120,7 +120,8 @@ def test_a_plugin_action_type_is_checked_by_the_engine(kinds):
 
 
 def test_a_plugin_topology_is_a_study_group(kinds):
-    from baselines.study import StudyConfig, group_seed_offset, run_topology_study
+    from baselines.experiments.study import run_topology_study
+    from baselines.experiments.study_config import StudyConfig, group_seed_offset
 
     offset = group_seed_offset("plugin_cluster")
     assert offset == 10_000 + 1_000 * (zlib.crc32(b"plugin_cluster") % 1_000_000)

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 import swarm_env
-from baselines.evaluate import bootstrap_median_interval, evaluate
+from baselines.experiments.evaluate import bootstrap_median_interval, evaluate
+from baselines.experiments.study import run_topology_study
+from baselines.experiments.study_config import StudyConfig
 from baselines.policies import (
     POLICIES,
     Ballistic,
@@ -17,7 +19,6 @@ from baselines.policies import (
     make_policy,
     run_env_episode,
 )
-from baselines.study import StudyConfig, run_topology_study
 from swarm_env.run.cli import main
 from swarm_env.run.results import read_run, write_json
 from tests.conftest import independent_edges

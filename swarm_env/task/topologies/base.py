@@ -149,10 +149,10 @@ class Topology:
         in_mixed: whether the environments' ``topology="mixed"`` may draw it (the large-swarm
             starts may not).
         seed_offset: what the studies add to their seed for this class's group
-            (``baselines.study.group_seed_offset``): the built-in groups' own (``complete`` 0,
-            ``dense`` 1000, ..., ``blob`` 7000); None (the default) for one derived from the
-            name (a CRC-32 of it), the same in every process and run. An integer >= 0 chooses
-            it.
+            (``baselines.experiments.study_config.group_seed_offset``): the built-in groups'
+            own (``complete`` 0, ``dense`` 1000, ..., ``blob`` 7000); None (the default) for
+            one derived from the name (a CRC-32 of it), the same in every process and run. An
+            integer >= 0 chooses it.
     """
 
     name: str
