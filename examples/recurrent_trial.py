@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from tqdm.auto import tqdm
 
 from baselines.experiments.evaluate import bootstrap_median_interval
 from baselines.policies import shipped_models
@@ -54,33 +56,23 @@ def train_recurrent(steps: int, seed: int = 1, num_swarms: int = 64):
         verbose=0,
         policy_kwargs={"lstm_hidden_size": 64, "net_arch": [64]},
     )
-    model.learn(total_timesteps=steps, callback=_Progress(steps))
+    model.learn(total_timesteps=steps, callback=Progress(steps))
     return model
 
 
-def _progress_class():
-    from stable_baselines3.common.callbacks import BaseCallback
-    from tqdm.auto import tqdm
+class Progress(BaseCallback):
+    """A tqdm bar over agent steps (SB3's own needs the ``rich`` package)."""
 
-    class Progress(BaseCallback):
-        """A tqdm bar over agent steps (SB3's own needs the ``rich`` package)."""
+    def __init__(self, total: int):
+        super().__init__()
+        self.bar = tqdm(total=total, unit="step", unit_scale=True, desc="RecurrentPPO")
 
-        def __init__(self, total: int):
-            super().__init__()
-            self.bar = tqdm(total=total, unit="step", unit_scale=True, desc="RecurrentPPO")
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        return True
 
-        def _on_step(self) -> bool:
-            self.bar.update(self.training_env.num_envs)
-            return True
-
-        def _on_training_end(self) -> None:
-            self.bar.close()
-
-    return Progress
-
-
-def _Progress(total: int):  # noqa: N802 (a class made on first use: it imports SB3)
-    return _progress_class()(total)
+    def _on_training_end(self) -> None:
+        self.bar.close()
 
 
 def final_diameters(act, history: int, runs: int) -> tuple[np.ndarray, np.ndarray]:

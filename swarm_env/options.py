@@ -36,8 +36,6 @@ from swarm_env.sim.dynamics import (
     MAX_RANGE_NOISE,
     NOISE_MODELS,
     Dynamics,
-    check_noise_margin,
-    check_range_noise,
 )
 from swarm_env.task.actions import ACTIONS, ActionType
 from swarm_env.task.component import build, check_choice, resolve
@@ -284,7 +282,6 @@ class EnvOptions:
         Dynamics.range_noise,
         f"sigma, units of V, in [0, {MAX_RANGE_NOISE:g}]: each agent measures each visible "
         "neighbour's range with this noise, every round, independently",
-        check=check_range_noise,
     )
     noise_model: str = option(
         Dynamics.noise_model,
@@ -295,7 +292,6 @@ class EnvOptions:
         Dynamics.noise_margin,
         f"kappa, in [0, {MAX_NOISE_MARGIN:g}] with kappa sigma < 1: the robust radius is "
         "(V - measured d_max - kappa sigma V) / 2",
-        check=check_noise_margin,
     )
     activation: float | str = option(
         Dynamics.activation,
