@@ -131,3 +131,69 @@ def test_a_plugin_topology_is_a_study_group(kinds):
     assert group["edges_lost"] == 0 and group["final_diameter"]["median"] > 0.85
     again = run_topology_study(config, progress=False)
     assert study["per_run"]["plugin_cluster"] == again["per_run"]["plugin_cluster"]
+
+
+@pytest.mark.slow
+def test_plugins_train_and_the_model_runs_in_evaluate_and_the_leaderboard(
+    kinds, tmp_path, signing_key
+):
+    # Every kind of the plugin file at once in one training run, by name: its reward, encoding,
+    # start and action type, and its penalty where edges can break (no shield); the model then
+    # runs in evaluate and the leaderboard on the plugin's start as a group of its own.
+    pytest.importorskip("stable_baselines3")
+    from baselines.experiments.evaluate import evaluate
+    from baselines.experiments.leaderboard import LeaderboardConfig, run_leaderboard
+    from baselines.experiments.leaderboard_entries import leaderboard_entries
+    from baselines.experiments.study_config import StudyConfig
+    from training.policy.model_policy import ModelPolicy
+    from training.sb3.config_file import load_config
+    from training.sb3.train import train
+
+    plugin_env = {
+        "reward": "plugin_mean_farthest",
+        "obs_mode": "plugin_count_farthest",
+        "topology": "plugin_cluster",
+        "action_type": "plugin_raw",
+        "shield": False,
+        "loss_penalty": 0.5,
+        "penalty": "plugin_isolated",
+    }
+    cfg, _ = load_config(
+        "training/configs/ppo.yaml",
+        "tiny",
+        [
+            "total_timesteps=640",
+            "num_swarms=2",
+            "checkpoint_every=0",
+            "eval_runs=4",
+            "env.n_agents=6",
+            "env.history=0",
+            "full_radius=false",
+            "hyperparams.batch_size=64",
+            "hyperparams.policy_kwargs={net_arch: [16]}",
+            *(
+                f"env.{k}={str(v).lower() if isinstance(v, bool) else v}"
+                for k, v in plugin_env.items()
+            ),
+        ],
+    )
+    out = tmp_path / "plugin_model"
+    summary = train(cfg, out, setting="tiny", progress=False)
+    assert summary["trained_timesteps"] >= 640
+    policy = ModelPolicy.load(out / "model.zip")
+    assert {k: policy.meta["env"][k] for k in plugin_env} == plugin_env
+    config = StudyConfig(n_agents=6, runs=4, rounds=10, groups=("plugin_cluster",), shield=False)
+    result = evaluate(policy, config, progress=False)
+    assert set(result["comparison"]["groups"]) == {"plugin_cluster"}
+    board = run_leaderboard(
+        leaderboard_entries(["random", "plugin_model"], tmp_path),
+        LeaderboardConfig(sizes=(6,), groups=("plugin_cluster",), runs=2, rounds=10),
+        workers=1,
+        progress=False,
+    )
+    assert {c["group"] for c in board["cells"]} == {"plugin_cluster"}
+    cells = {c["policy"]: c for c in board["cells"]}
+    assert set(cells) == {"random", "centroid", "plugin_model"}
+    model = cells["plugin_model"]
+    assert model["status"] == "ok" and model["edges_lost"] == 0  # the leaderboard's shield
+    assert model["median"] != cells["random"]["median"]  # its own actions, not random's

@@ -87,7 +87,6 @@ def cmd_train(args) -> int:
     _require(TRAIN_EXTRA, "training needs the train extra", "train")  # train imports them next
     from training.sb3.checkpoints import check_resumable, find_checkpoint
     from training.sb3.config_file import load_config
-    from training.sb3.train import train
 
     try:
         # The checkpoint first: readable and signed (or trusted) before any work, and before
@@ -99,6 +98,8 @@ def cmd_train(args) -> int:
         raise UsageError(str(err)) from None
     _say_config(args, config)
     out = out_dir(args)
+    from training.sb3.train import train  # SB3 and torch: only once the input is checked
+
     try:
         summary = train(
             cfg,

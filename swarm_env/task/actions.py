@@ -225,6 +225,19 @@ class ActionType(Component):
         """A new action space of one agent."""
         raise NotImplementedError
 
+    @property
+    def continuous(self) -> bool:
+        """Whether an action is a point of a ``Box`` (what continuous-action learners need)."""
+        return isinstance(self.space(), spaces.Box)
+
+    @property
+    def takes_length(self) -> bool:
+        """Whether an action is a ``Box`` vector of one number per dimension whose length is
+        the fraction of the certified radius taken (as ``"vector"``'s): so a learner's
+        ``full_radius`` can set it to 1, and a teacher's short probes can be given."""
+        space = self.space()
+        return isinstance(space, spaces.Box) and space.shape == (self.dim,)
+
     def decode(self, actions: np.ndarray, name=None) -> np.ndarray:
         """Body-frame requests ``(m, dim)`` float64 from ``m`` actions; ``name(row)`` names a row
         in errors (default ``"slot {row}"``)."""

@@ -219,11 +219,13 @@ def check_meta(meta: Any, where: str) -> tuple[dict[str, Any], Any]:
         env = RangeOnlyDispersion(**options)
     except (TypeError, ValueError, OverflowError, MemoryError) as err:
         raise ValueError(f"{where}: the stored environment options are invalid: {err}") from None
-    action_type = options.get("action_type", "vector")
-    if meta.get("full_radius") and action_type != "vector":
+    action = env.engine.action
+    if meta.get("full_radius") and not action.takes_length:
         raise ValueError(f"{where}: full_radius applies to action_type 'vector' only")
-    if ALGORITHMS[algo].continuous_only and action_type == "discrete":
-        raise ValueError(f"{where}: {algo} needs continuous actions, the options say 'discrete'")
+    if ALGORITHMS[algo].continuous_only and not action.continuous:
+        raise ValueError(
+            f"{where}: {algo} needs continuous actions, the options say {action.name!r}"
+        )
     return meta, env
 
 

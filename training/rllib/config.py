@@ -32,6 +32,7 @@ from training.sb3.rules import (
     _integer,
     _number,
     _optional,
+    check_env_use,
     check_net_arch,
     check_rules,
     check_threads,
@@ -181,24 +182,13 @@ def validate(cfg: RllibConfig) -> RllibConfig:
     from swarm_env.envs.pettingzoo import RangeOnlyDispersion
 
     try:
-        RangeOnlyDispersion(**cfg.env)
+        probe = RangeOnlyDispersion(**cfg.env)
     except (TypeError, ValueError) as err:
         raise ConfigError(f"env: {err}") from None
-    action_type = cfg.env.get("action_type", "vector")
-    if action_type == "discrete":
-        raise ConfigError(
-            "env.action_type: the RLlib backend trains continuous actions "
-            "('vector' or 'angle'), which the numpy export runs"
-        )
-    if cfg.full_radius and action_type != "vector":
-        raise ConfigError("full_radius applies to env.action_type 'vector' (the others use it)")
-    if cfg.eval_group:
-        from swarm_env.task.topologies import TOPOLOGIES
-
-        if cfg.eval_group not in TOPOLOGIES:
-            raise ConfigError(f"eval_group must be one of {', '.join(TOPOLOGIES)} or empty")
-    elif cfg.env.get("topology", "sparse") not in ("complete", "path", "sparse", "medium", "dense"):
-        raise ConfigError("eval_group: set it when env.topology is not a single named group")
+    why = (
+        "env.action_type: the RLlib backend trains continuous actions, which the numpy export runs"
+    )
+    check_env_use(probe, cfg.full_radius, cfg.eval_group, why)
     for key, value in cfg.model.items():
         if key not in MODEL_KEYS:
             raise ConfigError(

@@ -21,6 +21,7 @@ from training.sb3.rules import (
     ConfigError,
     _integer,
     _number,
+    check_env_use,
     check_hyperparams,
     check_rules,
     check_threads,
@@ -209,22 +210,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     except (TypeError, ValueError) as err:
         raise ConfigError(f"env: {err}") from None
     _check_sizes(cfg)
-    if ALGORITHMS[cfg.algo].continuous_only and cfg.env.get("action_type", "vector") == "discrete":
-        raise ConfigError(
-            f"algo {cfg.algo!r} needs continuous actions: env.action_type 'vector' or 'angle'"
-        )
-    if cfg.full_radius and cfg.env.get("action_type", "vector") != "vector":
-        raise ConfigError("full_radius applies to env.action_type 'vector' (the others use it)")
-    if cfg.eval_group:
-        from swarm_env.task.topologies import TOPOLOGIES
-
-        if cfg.eval_group not in TOPOLOGIES:
-            raise ConfigError(
-                f"eval_group must be one of {', '.join(TOPOLOGIES)} or empty; "
-                f"got {cfg.eval_group!r}"
-            )
-    elif cfg.env.get("topology", "sparse") not in ("complete", "path", "sparse", "medium", "dense"):
-        raise ConfigError("eval_group: set it when env.topology is not a single named group")
+    continuous = f"algo {cfg.algo!r} needs continuous actions"
+    needed = continuous if ALGORITHMS[cfg.algo].continuous_only else None
+    check_env_use(probe, cfg.full_radius, cfg.eval_group, needed)
     _check_init(cfg.init)
     check_hyperparams(cfg.hyperparams, cfg.algo)  # policy_kwargs a mapping, from here on
     extractor = (cfg.hyperparams.get("policy_kwargs") or {}).get("features_extractor_class")
@@ -314,7 +302,7 @@ def check_imitate(cfg, env) -> dict[str, Any]:
             f"imitate: teacher {spec['teacher']!r} reads sorted observations with env.history "
             f">= {2 * dim} (a cycle of its probes)"
         )
-    if options.action_type != "vector" or cfg.full_radius:
+    if not options.components.action.takes_length or cfg.full_radius:
         raise ConfigError(
             "imitate: the teacher's probes are short requests; it needs env.action_type "
             "'vector' and full_radius false"

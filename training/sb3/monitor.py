@@ -17,7 +17,6 @@ from tqdm.auto import tqdm
 
 from swarm_env.files import Folder
 from training.policy.model_policy import ModelPolicy
-from training.sb3 import tracking
 from training.sb3.checkpoints import Checkpoints, atomic_save
 from training.sb3.run_logs import (
     EVAL_FIELDS,
@@ -28,6 +27,7 @@ from training.sb3.run_logs import (
     write_eval_rows,
     write_progress_row,
 )
+from training.sb3.wandb_output import WandbOutput
 
 __all__ = ["TrainingMonitor"]
 
@@ -75,7 +75,7 @@ class TrainingMonitor(BaseCallback):
 
     def _on_training_start(self) -> None:
         if self.wandb_run is not None:  # SB3 configures the logger in `learn`; W&B joins it
-            self.logger.output_formats.append(tracking.WandbOutput(self.wandb_run))
+            self.logger.output_formats.append(WandbOutput(self.wandb_run))
         env = self.training_env
         self.n_slots = env.num_envs
         n = self.evaluator.meta["env"]["n_agents"]

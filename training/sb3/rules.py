@@ -228,3 +228,39 @@ def check_wandb_installed() -> None:
             "wandb: true needs the wandb package (the wandb extra): "
             "pip install -c constraints.txt -e '.[wandb]'"
         ) from None
+
+
+def check_env_use(env, full_radius: bool, eval_group: str, continuous: str | None) -> None:
+    """What a config asks of its environment, asked of the environment's own components.
+
+    Args:
+        env: the config's environment (``RangeOnlyDispersion``), already built.
+        full_radius: the config's ``full_radius``.
+        eval_group: the config's ``eval_group`` ("" for the env's own topology).
+        continuous: None, or why the learner needs continuous actions (the message's start).
+
+    Raises:
+        ConfigError: the action type is not continuous where ``continuous`` asks it, or
+            ``full_radius`` is set for one that sets its own length; ``eval_group`` is not a
+            registered topology, or is empty while the env's topology is not one.
+    """
+    from swarm_env.task.topologies import TOPOLOGIES
+
+    action = env.engine.action
+    if continuous is not None and not action.continuous:
+        raise ConfigError(
+            f"{continuous}: env.action_type 'vector' or 'angle' (a Box space); "
+            f"{action.name!r} is not"
+        )
+    if full_radius and not action.takes_length:
+        raise ConfigError(
+            "full_radius applies to env.action_type 'vector' (or another of one number per "
+            f"dimension); {action.name!r} sets its own length"
+        )
+    if eval_group:
+        if eval_group not in TOPOLOGIES:
+            raise ConfigError(
+                f"eval_group must be one of {', '.join(TOPOLOGIES)} or empty; got {eval_group!r}"
+            )
+    elif not (isinstance(env.options.topology, str) and env.options.topology in TOPOLOGIES):
+        raise ConfigError("eval_group: set it when env.topology is not a single named group")

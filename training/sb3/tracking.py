@@ -18,9 +18,9 @@ it had logged past the checkpoint is hidden first, as the CSVs are cut back to i
 ``swarm_env.files.Folder``s (a link at either name is refused, not followed), and SB3's writer is
 given a logger on the run folder's descriptor (``tensorboard_logger``: ``Folder.via``), so a
 folder swapped for a link while the run trains receives every event and the link nothing;
-``wandb: true`` adds a W&B output to the same logger (``WandbOutput``) and logs the resolved
-config with the run (``wandb_session``: ``start_wandb`` before training, ``finish_wandb`` after
-it, marked failed when training raised).
+``wandb: true`` adds a W&B output to the same logger (``wandb_output.WandbOutput``) and logs the
+resolved config with the run (``wandb_session``: ``start_wandb`` before training,
+``finish_wandb`` after it, marked failed when training raised).
 
 The RLlib backend has no SB3 model, so ``trackers_logger`` gives it an SB3 logger of its own with
 the same two outputs (TensorBoard's in ``DIR/tensorboard/run_<k>/``, named as SB3 names them):
@@ -33,11 +33,8 @@ import os
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from numbers import Real
 from pathlib import Path
 from typing import Any
-
-from stable_baselines3.common.logger import KVWriter
 
 __all__ = [
     "WANDB_PROJECT",
@@ -50,7 +47,6 @@ __all__ = [
     "tensorboard_logger",
     "tensorboard_run",
     "trackers_logger",
-    "WandbOutput",
     "wandb_session",
 ]
 
@@ -232,32 +228,11 @@ def trackers_logger(tensorboard: bool, wandb_run, out: Path, resumed: bool, boar
     if board is not None:
         outputs.append(TensorBoardOutputFormat(board.via))
     if wandb_run is not None:
+        from training.sb3.wandb_output import WandbOutput
+
         outputs.append(WandbOutput(wandb_run))
     if not outputs:
         return None
     logger = Logger(folder=None, output_formats=outputs)
     logger.swarm_env_folder = board  # the descriptor the writer's path goes through
     return logger
-
-
-class WandbOutput(KVWriter):
-    """An SB3 logger output that logs each dump to the W&B ``run`` at the dump's step
-    (``run.log(values, step=step)``): the numbers the TensorBoard output writes as scalars (none
-    excluded from ``tensorboard``), so both trackers hold the same series."""
-
-    def __init__(self, run):
-        self.run = run
-
-    def write(self, key_values, key_excluded, step=0) -> None:
-        scalars = {
-            key: value
-            for key, value in key_values.items()
-            if isinstance(value, Real)
-            and not isinstance(value, bool)
-            and not {"tensorboard", "wandb"} & set(key_excluded.get(key) or ())
-        }
-        if scalars:
-            self.run.log(scalars, step=int(step))
-
-    def close(self) -> None:
-        """Nothing to close: ``train`` finishes the run."""
