@@ -8,7 +8,8 @@ is reset inside the timed loop.
     python examples/bench_vs_mpe.py [--n-agents 10] [--steps 20000] [--mpe-steps 2000]
                                     [--mpe-env auto|simple_spread_v4|simple_spread_v3]
 
-mpe2 is optional (``pip install mpe2``, or the project's ``bench`` extra). mpe2 1.2 ships
+mpe2 is optional (``pip install --no-deps mpe2``: its own pins would replace this project's
+pettingzoo and gymnasium). mpe2 1.2 ships
 ``simple_spread_v4`` and no longer ``simple_spread_v3``, which earlier releases had; ``auto`` (the
 default) times the first of the two that imports, v4 first, with its default options besides
 ``N`` and ``max_cycles``, and the output names the module and mpe2's version. Without mpe2 the
@@ -50,7 +51,12 @@ def find_simple_spread(choice: str = "auto"):
         try:
             version = importlib.metadata.version("mpe2")
         except importlib.metadata.PackageNotFoundError:
-            return None, None, None, "mpe2 is not installed: `pip install mpe2` to compare"
+            return (
+                None,
+                None,
+                None,
+                "mpe2 is not installed: `pip install --no-deps mpe2` to compare",
+            )
         return None, None, None, f"mpe2 {version} is installed but `import mpe2` failed: {exc}"
     version = mpe2_version(mpe2)
     names = SPREAD_NAMES if choice == "auto" else (choice,)

@@ -300,8 +300,8 @@ class EnvOptions:
     )
     shield: bool = option(
         Dynamics.shield,
-        "True: every step is capped at the agent's certified radius; False: no cap, an agent "
-        "moves its request times max_step and edges can break",
+        "every step capped at the agent's certified radius; off: no cap, an agent moves its "
+        "request times max_step and edges can break",
         check=flag,
     )
     max_step: float | None = option(

@@ -42,6 +42,8 @@ CHECKS = {
 
 # The examples that pages include, with arguments small enough for a test.
 EXAMPLE_ARGS = {"ppo_vec_env.py": ["--timesteps", "2048"]}
+# What each says it wrote (in its working folder) and a word of what it prints.
+EXAMPLE_WRITES = {"ppo_vec_env.py": ("runs/ppo_vec_env/model.zip", "mean return")}
 
 
 def fences(page: Path) -> list[tuple[str, str]]:
@@ -77,16 +79,26 @@ def test_every_page_with_a_check_has_code():
     assert set(CHECKS) <= names, set(CHECKS) - names
 
 
+CONTINUED = "# continues the block above"
+"""The first line of a block that a reader runs after the one before it, in the same session;
+every other block runs alone, pasted into a fresh interpreter."""
+
+
 @pytest.mark.parametrize("page", pages_with_code())
 def test_the_python_blocks_of_a_page_run(page, tmp_path, monkeypatch):
-    """A page's blocks run in order in one namespace, as a reader would paste them, in an empty
-    folder (a block may write files there: runs/best)."""
+    """Each block of a page runs alone, in a namespace of its own (a block that starts with
+    ``CONTINUED`` in the one before it), in an empty folder (a block may write files there:
+    runs/best); the page's check reads what its blocks defined."""
     monkeypatch.chdir(tmp_path)
-    namespace: dict = {"__name__": "__docs__"}
+    defined: dict = {}
+    namespace: dict = {}
     for k, block in enumerate(python_blocks(page)):
+        if not block.startswith(CONTINUED):
+            namespace = {"__name__": "__docs__"}
         exec(compile(block, f"{page.name}, block {k + 1}", "exec"), namespace)  # noqa: S102
+        defined.update(namespace)
     if page.name in CHECKS:
-        assert CHECKS[page.name](namespace)
+        assert CHECKS[page.name](defined)
 
 
 def included_examples() -> set[str]:
@@ -116,6 +128,8 @@ def test_an_included_example_runs(name, tmp_path):
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
+    written, said = EXAMPLE_WRITES[name]
+    assert (tmp_path / written).is_file() and written in proc.stdout and said in proc.stdout
 
 
 INLINE = re.compile(r"(?<!`)`([^`]+)`(?!`)")

@@ -154,6 +154,8 @@ def cmd_train(args) -> int:
         name
         for name in (
             "model.zip",
+            "model.zip.sig",
+            "run.json",
             "config.yaml",
             "imitation.csv",
             "progress.csv",

@@ -362,8 +362,10 @@ def _render_mode(mode: Any) -> str | None:
         try:
             import pygame  # noqa: F401
         except ImportError:
+            from swarm_env.install import extra_hint
+
             raise ValueError(
-                "render_mode='human' needs pygame: pip install -e \".[render]\" "
+                f"render_mode='human' needs pygame: {extra_hint('render')} "
                 "(or use render_mode='rgb_array', which needs only numpy)"
             ) from None
     return mode

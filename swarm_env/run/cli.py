@@ -261,7 +261,8 @@ def option_flag(name: str) -> tuple[list[str], dict[str, Any]]:
     flag = "--" + name.replace("_", "-")
     if default is True:
         off = "--no-" + name.replace("_", "-")
-        return [off], {"dest": name, "action": "store_false", "help": option_help(name)}
+        help_ = f"turn {name} off (on by default): {EnvOptions.declaration(name).help}"
+        return [off], {"dest": name, "action": "store_false", "help": help_}
     shown = {"max_step": f"{DEFAULT_MAX_STEP:g}"}.get(name) if default is None else None
     keywords: dict[str, Any] = {"default": default, "help": option_help(name, shown)}
     reader = _OWN_READERS.get(name, _READERS.get(type_name))

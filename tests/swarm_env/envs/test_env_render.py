@@ -76,8 +76,11 @@ def test_human_mode_without_pygame_is_refused_at_construction(monkeypatch):
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", no_pygame)
+    # The hint of this install: the package's extra, and the checkout's line where editable.
     with pytest.raises(
-        ValueError, match=r"render_mode='human' needs pygame: pip install -e \".\[render\]\""
+        ValueError,
+        match=r"render_mode='human' needs pygame: pip install \"swarm-env\[render\]\" "
+        r"\(in this checkout: pip install -c constraints.txt -e \".\[render\]\"\)",
     ):
         swarm_env.parallel_env(render_mode="human")
     swarm_env.parallel_env(render_mode="rgb_array").reset(seed=0)  # needs only numpy
