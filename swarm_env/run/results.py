@@ -60,8 +60,10 @@ import csv
 import datetime
 import errno
 import hashlib
+import importlib
 import json
 import os
+import platform
 import re
 import secrets
 import stat
@@ -84,6 +86,7 @@ __all__ = [
     "OutputError",
     "RunDir",
     "check_out_path",
+    "machine",
     "out_folder",
     "prepare_out_dir",
     "prepare_out_file",
@@ -656,6 +659,7 @@ class RunDir:
                 "command": self.command,
                 "seed": self.seed,
                 **self.extra,
+                "machine": machine(),
                 "started": self._started,
                 "finished": _now(),
                 "files": {name: _describe(folder, name) for name in files},
@@ -727,6 +731,41 @@ def _sigint_deferred():
         signal.signal(signal.SIGINT, previous)
     if caught:
         raise KeyboardInterrupt
+
+
+SIMD_FEATURES = ("SSE42", "AVX", "AVX2", "FMA3", "AVX512F", "AVX512_SKX", "ASIMD", "SVE")
+"""The SIMD extensions a manifest names, where numpy's dispatch finds them on the CPU."""
+
+
+def machine() -> dict[str, Any]:
+    """The machine a run ran on, as its manifest records it (``"machine"``): what a figure
+    measured there depends on.
+
+    Returns:
+        ``{"cpus", "usable_cpus", "cpu", "simd", "system"}``: the logical CPUs, those this
+        process may use, the processor's model name (``/proc/cpuinfo``'s, else the platform's),
+        the SIMD extensions of ``SIMD_FEATURES`` it has, and the operating system.
+    """
+    features: dict = {}
+    for module in ("numpy._core._multiarray_umath", "numpy.core._multiarray_umath"):  # 2.x, 1.x
+        with contextlib.suppress(ImportError):
+            features = getattr(importlib.import_module(module), "__cpu_features__", {})
+            break
+    model = platform.processor() or platform.machine()
+    with contextlib.suppress(OSError, UnicodeDecodeError):
+        with open("/proc/cpuinfo", "rb") as info:  # the system's, not a stranger's file
+            for line in info.read(1 << 16).decode("utf-8").splitlines():
+                if line.startswith("model name"):
+                    model = line.partition(":")[2].strip()
+                    break
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return {
+        "cpus": os.cpu_count(),
+        "usable_cpus": usable,
+        "cpu": model,
+        "simd": [name for name in SIMD_FEATURES if features.get(name)],
+        "system": f"{platform.system()} {platform.release()}",
+    }
 
 
 def _now() -> str:

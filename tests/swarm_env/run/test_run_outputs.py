@@ -424,3 +424,14 @@ def test_a_worker_whose_parent_is_gone_exits_at_once():
     code += "_exit_with_parent(os.getppid()); print('alive')"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and "alive" in done.stdout
+
+
+def test_a_manifest_names_the_machine_of_its_timings(tmp_path):
+    from swarm_env.run.results import SIMD_FEATURES
+
+    with RunDir(tmp_path, command="run", seed=1) as run:
+        write_json(run.path / "a.json", {})
+    found = read_run(tmp_path)["machine"]
+    assert found["cpus"] == os.cpu_count() and 1 <= found["usable_cpus"] <= found["cpus"]
+    assert isinstance(found["cpu"], str) and found["cpu"]
+    assert set(found["simd"]) <= set(SIMD_FEATURES)
