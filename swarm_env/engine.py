@@ -214,10 +214,13 @@ class Engine:
         self.action_shape = self.action.space().shape or ()
         self.dynamics = o.dynamics
         self.loss_penalty = o.loss_penalty
-        # How the pairs are held and stepped, chosen once (sim.backend): large swarms (from
-        # core.GRID_MIN_AGENTS) on the grid index with neighbour lists (SparseView), memory
-        # linear in n; the others, and every swarm off the exact shield, on all pairs.
-        self.backend = choose_backend(o.n_agents, o.dim, o.visibility, o.band, self.dynamics.exact)
+        # How the pairs are held and stepped, chosen once (sim.backend). On numba, large swarms
+        # (from core.GRID_MIN_AGENTS) on the grid index with neighbour lists (SparseView),
+        # memory linear in n; the others, and every swarm off the exact shield, on all pairs.
+        # With backend="torch", all pairs on torch tensors on o.device, for every size.
+        self.backend = choose_backend(
+            o.n_agents, o.dim, o.visibility, o.band, self.dynamics.exact, o.backend, o.device
+        )
         self._round = self._shielded_round if self.dynamics.exact else self._free_round
         self.obs_size = memory.observation_size(self.encoding.frame_size, o.history, o.dim)
         self.check_memory(1)  # before the observation bounds, which may be large themselves

@@ -28,7 +28,7 @@ import numpy as np
 
 from swarm_env import checks
 from swarm_env import memory as size_model
-from swarm_env.sim.backend import choose_backend
+from swarm_env.sim.backend import BACKENDS, choose_backend
 from swarm_env.sim.band import DEFAULT_BAND, ToleranceBand
 from swarm_env.sim.core import uses_grid, validate_visibility
 from swarm_env.sim.dynamics import (
@@ -100,6 +100,15 @@ def flag(name: str, value: Any) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name} must be True or False, got {checks.shown(value)}")
     return bool(value)
+
+
+def _device(name: str, value: Any) -> str:
+    """A torch device's name, checked for its form only (torch parses it, where chosen)."""
+    if not isinstance(value, str) or not value.strip():
+        raise ValueError(
+            f"{name} must be a torch device name such as 'cpu' or 'cuda', got {checks.shown(value)}"
+        )
+    return value.strip()
 
 
 def _dim(name: str, value: Any) -> int:
@@ -208,7 +217,7 @@ class EnvOptions:
     pickled copy is equal).
 
     Attributes:
-        n_agents ... penalty: the options, in declaration order (``keywords()``); each one's
+        n_agents ... device: the options, in declaration order (``keywords()``); each one's
             help is ``help(name)``. ``max_neighbors`` is resolved (``None`` becomes
             ``n_agents - 1``, at most 64 in a large swarm).
         band: the ``ToleranceBand`` of ``band_margin`` and ``band_lock`` (derived).
@@ -320,6 +329,19 @@ class EnvOptions:
         choices=PENALTIES,
         check=_component(PENALTIES, Penalty),
     )
+    backend: str = option(
+        "numba",
+        "what steps the swarms: 'numba' (compiled kernels on the CPU; neighbour lists in large "
+        "swarms) or 'torch' (all pairs on torch tensors on device, the same results; "
+        "needs torch)",
+        choices=BACKENDS,
+    )
+    device: str = option(
+        "cpu",
+        "the torch device of backend='torch' ('cpu', 'cuda', 'cuda:1', ...); any other than "
+        "'cpu' implies backend='torch'",
+        check=_device,
+    )
     band: ToleranceBand = field(init=False, repr=False, compare=False)
     dynamics: Dynamics = field(init=False, repr=False, compare=False)
     components: Components = field(init=False, repr=False, compare=False)
@@ -329,6 +351,8 @@ class EnvOptions:
         for f in dataclasses.fields(self):  # the declared bounds, in declaration order
             if f.init:
                 set_(self, f.name, f.metadata["option"].validate(f.name, getattr(self, f.name)))
+        if self.device != "cpu":  # a device is torch's
+            set_(self, "backend", "torch")
         topologies = tuple(self._topologies())  # checks the topology and that it holds n_agents
         slots = self.max_neighbors
         if slots is None:  # every neighbour in a small swarm, the farthest 64 in a large one
@@ -389,7 +413,13 @@ class EnvOptions:
 
     def _backend(self) -> Any:
         return choose_backend(
-            self.n_agents, self.dim, self.visibility, self.band, self.dynamics.exact
+            self.n_agents,
+            self.dim,
+            self.visibility,
+            self.band,
+            self.dynamics.exact,
+            self.backend,
+            self.device,
         )
 
     @classmethod

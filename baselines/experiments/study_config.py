@@ -59,9 +59,12 @@ MODEL_OPTIONS = (
     "band_margin",
     "band_lock",
     *Dynamics.names(),
+    "backend",
+    "device",
 )
 """The environment options a study takes (``swarm_env.options.EnvOptions``): its swarms, the
-starts' sampling, the tolerance band and the model (``swarm_env.sim.dynamics``)."""
+starts' sampling, the tolerance band, the model (``swarm_env.sim.dynamics``) and what steps it
+(``backend``, ``device``)."""
 STUDY_VISIBILITY = 50.0
 """The visibility radius V of a study's swarms (world units; results are in units of V)."""
 

@@ -1,6 +1,7 @@
 """The view backend of an engine: how the pairs of a swarm are held and stepped, chosen once.
 
-A swarm's pairs can be held two ways, with the same bits in every output:
+A swarm's pairs can be held two ways, and stepped by numba or torch, with the same bits in every
+output:
 
 ``DenseBackend``
     All pairs: ``RangeView``'s ``(B, n, n)`` ranges and visibility, the shielded round of
@@ -10,10 +11,15 @@ A swarm's pairs can be held two ways, with the same bits in every output:
     Neighbour lists: ``SparseView``'s CSR lists built on the uniform-grid index, the shielded
     round of ``grid``, the view and the diameter in their own passes. Memory linear in ``n`` at
     a bounded density.
+``TorchBackend``
+    All pairs on torch tensors on a device (``torch_round``, ``torch_view``), the engine's numpy
+    arrays converted at its boundary; the same bits as ``DenseBackend`` in float64. Chosen on
+    request (``choose_backend(..., backend="torch")``), for every swarm size.
 
-``choose_backend`` picks one for a swarm size and dynamics: the grid from
-``core.GRID_MIN_AGENTS`` agents under the exact shield, else all pairs (range noise is drawn for
-every pair of a ``(B, n, n)`` array, so off the exact shield the dense backend is the only one).
+``choose_backend`` picks one for a swarm size, dynamics and implementation: on numba, the grid
+from ``core.GRID_MIN_AGENTS`` agents under the exact shield, else all pairs (range noise is drawn
+for every pair of a ``(B, n, n)`` array, so off the exact shield all pairs is the only layout);
+on torch, all pairs for every size (the grid index is numba's only).
 An engine asks once, at construction, and from then on calls its backend: allocation
 (``new_view``), the view of positions (``view``), the shielded round (``shielded_round``), a
 reset's statistics (``start_stats``, ``store``) and the memory estimate (``pair_bytes``), and
@@ -30,8 +36,12 @@ that fits the view. So nothing outside this module and the view classes asks whi
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
+from swarm_env import memory
+from swarm_env.install import extra_hint
 from swarm_env.sim import grid, kernels, metrics
 from swarm_env.sim.band import ToleranceBand
 from swarm_env.sim.core import (
@@ -44,14 +54,21 @@ from swarm_env.sim.core import (
     uses_grid,
 )
 
-__all__ = ["DenseBackend", "GridBackend", "ViewBackend", "choose_backend"]
+__all__ = [
+    "BACKENDS",
+    "DenseBackend",
+    "GridBackend",
+    "TorchBackend",
+    "ViewBackend",
+    "choose_backend",
+]
 
 
 class ViewBackend:
     """The interface of a view backend for swarms of ``n_agents`` in ``dim`` dimensions.
 
     Attributes:
-        name: ``"dense"`` or ``"grid"`` (what reports and tests read).
+        name: ``"dense"``, ``"grid"`` or ``"torch"`` (what reports and tests read).
         bytes_per_pair: bytes a held pair takes in a view (memory estimates).
     """
 
@@ -263,10 +280,121 @@ class GridBackend(ViewBackend):
         return degree_bound
 
 
+class TorchBackend(DenseBackend):
+    """All pairs on torch tensors on a device: ``DenseBackend``'s layout (a numpy ``RangeView``,
+    a numpy ``StepResult``) and, in float64, its bits; the view and the rounds run by
+    ``torch_backend.TorchRounds`` (``torch_round``, ``torch_view``), which converts the
+    engine's arrays at its boundary. A reset's statistics and the held view stay on the host
+    (``DenseBackend``'s); range noise is the engine's to add, as on numba. Imports torch when
+    built, not before.
+
+    Args:
+        n_agents: agents per swarm.
+        dim: 2 or 3.
+        visibility: ``V``.
+        band: the tolerance band.
+        device: a torch device or its name (``"cpu"``, ``"cuda"``, ``"cuda:1"``, ...).
+        dtype: ``torch.float64`` (None, the default: the numba kernels' bits) or
+            ``torch.float32`` (only with a band whose margin is at least
+            ``torch_view.FLOAT32_MARGIN_FLOOR``, and positions that are float32 numbers).
+        exact: the swarms step under the exact shield (where numba would hold swarms from
+            ``core.GRID_MIN_AGENTS`` agents on the grid index, which torch does not cover).
+
+    Raises:
+        ValueError: torch is not installed (naming the command that installs it); a device
+            torch cannot use; float32 with a band under which the shield is not exact in float32
+            (naming the band to use); a swarm from ``core.GRID_MIN_AGENTS`` agents whose pairs
+            do not fit in the device's free memory.
+    """
+
+    name = "torch"
+    # The held numpy view (a float64 range and a bool per pair) and a round's temporaries on the
+    # device: about ten float64 values per ordered pair in all (the pair buffers of torch_round,
+    # their gathers, the (B, n, n) matrices assembled from them), counted twice by pair_bytes.
+    bytes_per_pair = 40
+
+    def __init__(
+        self,
+        n_agents: int,
+        dim: int,
+        visibility: float,
+        band: ToleranceBand,
+        device: Any = "cpu",
+        dtype: Any = None,
+        exact: bool = True,
+    ):
+        super().__init__(n_agents, dim, visibility, band)
+        try:
+            from swarm_env.sim import torch_backend
+        except ImportError:
+            raise ValueError(
+                f"backend='torch' needs torch, which is not installed: {extra_hint('train')}"
+            ) from None
+        kwargs = {} if dtype is None else {"dtype": dtype}
+        self.rounds = torch_backend.TorchRounds(visibility, band, device, **kwargs)
+        self.device, self.dtype = self.rounds.device, self.rounds.dtype
+        if exact and uses_grid(n_agents, dim):
+            # Numba holds such swarms as neighbour lists (the grid index); torch only all pairs.
+            needed = self.pair_bytes(n_agents - 1.0)
+            available = self.rounds.free_bytes()
+            if needed > available / 2:
+                raise ValueError(
+                    f"backend='torch' holds all pairs (the grid index of large swarms is numba's "
+                    f"only): one swarm of {n_agents} agents needs about "
+                    f"{memory.format_bytes(needed)}, {self.device} has "
+                    f"{memory.format_bytes(available)} free; use backend='numba'"
+                )
+
+    def view(self, positions):
+        return self.rounds.view(positions)
+
+    def shielded_round(self, view, positions, req, active, moving, observe, out, diameter):
+        return self.rounds.shielded_round(
+            view, positions, req, active, moving, observe, out, diameter
+        )
+
+    def free_round(self, view, positions, req, out: StepResult, agent_losses, diameter) -> None:
+        self.rounds.free_round(view, positions, req, out, agent_losses, diameter)
+
+
+BACKENDS = ("numba", "torch")
+"""The implementations a swarm can step on: the numba kernels (all pairs, or the grid index for
+large swarms) or torch tensors on a device (all pairs, ``torch_backend.TorchBackend``)."""
+
+
 def choose_backend(
-    n_agents: int, dim: int, visibility: float, band: ToleranceBand, exact: bool = True
+    n_agents: int,
+    dim: int,
+    visibility: float,
+    band: ToleranceBand,
+    exact: bool = True,
+    backend: str = "numba",
+    device: str = "cpu",
 ) -> ViewBackend:
-    """The backend for swarms of ``n_agents`` in ``dim`` dimensions: the grid's neighbour lists
-    from ``core.GRID_MIN_AGENTS`` agents under the ``exact`` shield, all pairs otherwise."""
+    """The backend for swarms of ``n_agents`` in ``dim`` dimensions.
+
+    Args:
+        n_agents: agents per swarm.
+        dim: 2 or 3.
+        visibility: ``V``.
+        band: the tolerance band.
+        exact: the swarms step under the exact shield.
+        backend: ``"numba"``: the grid's neighbour lists from ``core.GRID_MIN_AGENTS`` agents
+            under the ``exact`` shield, all pairs otherwise; ``"torch"``: all pairs on torch
+            tensors on ``device`` (``TorchBackend``, float64: the same bits),
+            for every swarm size, imported only here.
+        device: the torch device of ``backend="torch"`` (ignored by numba).
+
+    Raises:
+        ValueError: an unknown ``backend``; from ``TorchBackend``, a device torch cannot use or
+            a large swarm whose pairs do not fit on it; ``backend="torch"`` without torch
+            installed (naming the command that installs it).
+    """
+    if backend == "torch":
+        return TorchBackend(n_agents, dim, visibility, band, device=device, exact=exact)
+    if backend != "numba":
+        raise ValueError(
+            f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {backend!r}"
+        )
     cls = GridBackend if exact and uses_grid(n_agents, dim) else DenseBackend
     return cls(n_agents, dim, visibility, band)

@@ -25,11 +25,12 @@ lost a pair at the first check take part in the passes; with the default band in
 coordinate bound there are none, and a round is two passes over the pairs and two syncs with the
 host (whether a request is too long to square, whether a pair was lost).
 
-A ``TorchBackend(backend.ViewBackend)`` wraps these as ``DenseBackend`` wraps the kernels:
+``backend.TorchBackend`` wraps these (``torch_backend``) as ``DenseBackend`` wraps the kernels:
 ``shielded_round`` is ``observed_shielded_step`` (then ``diameter / V``) or ``shielded_step``
 with ``farthest_next=view.farthest``; ``free_round`` is ``free_step``, then
-``torch_view.range_view`` of the new positions and their widest range, and the noisy modes'
-measurement (``dynamics.Dynamics.measure``) is ``measure_ranges``.
+``torch_view.range_view`` of the new positions and their widest range. The noisy modes'
+measurement stays the engine's (``dynamics.Dynamics.measure``, on the host); ``measure_ranges``
+is its torch form.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from dataclasses import dataclass, fields
 
 import torch
 
-from swarm_env.sim.core import StepResult
+from swarm_env.sim.core import RangeView, StepResult
 from swarm_env.sim.kernels.shield import _MAX_HALVINGS
 from swarm_env.sim.torch_view import (
     Array,
@@ -329,6 +330,7 @@ def observed_shielded_step(
     vis_sq: float,
     margin: float,
     boundary_range: float,
+    view_out: RangeView | None = None,
 ) -> tuple[TorchStepResult, TorchRangeView, torch.Tensor]:
     """``shielded_step`` of every swarm, and what the agents then sense: ``kernels.shield.
     observed_shielded_step``, its semantics and, in float64, its bits.
@@ -341,17 +343,20 @@ def observed_shielded_step(
         vis_sq: the squared-range threshold.
         margin: the band's margin.
         boundary_range: the band's boundary range.
+        view_out: a numpy ``core.RangeView`` of the batch to write the view into, as the kernel
+            does (``torch_view.view_of_pairs``: float64 on the CPU only); None: new tensors.
 
     Returns:
         ``(result, view, diameter)``: the round's ``TorchStepResult``; the ``TorchRangeView``
-        of the new positions (its ``farthest`` is ``result.farthest_next``), equal to
-        ``torch_view.range_view`` of them; and ``diameter`` ``(B,)``, each swarm's widest range
-        in world units (the kernel's, before the backend divides by ``V``).
+        of the new positions (its ``farthest`` is ``result.farthest_next``; with ``view_out``,
+        tensors sharing its arrays), equal to ``torch_view.range_view`` of them; and
+        ``diameter`` ``(B,)``, each swarm's widest range in world units (the kernel's, before
+        the backend divides by ``V``).
     """
     out, p, sq, see, r_next = _round(
         pos, req, None, moving, visibility, vis_sq, margin, boundary_range, None
     )
-    view = view_of_pairs(sq, see, p, out.farthest_next.T, r_next)
+    view = view_of_pairs(sq, see, p, out.farthest_next.T, r_next, view_out)
     return out, view, sqrt(sq.amax(dim=0))
 
 

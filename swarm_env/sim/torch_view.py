@@ -305,9 +305,13 @@ def visible(sq: torch.Tensor, vis_sq: float, out: torch.Tensor | None = None) ->
     return torch.le(sq, vis_sq, out=torch.empty_like(sq) if out is None else out)
 
 
-def sq_matrix(values: torch.Tensor, p: Pairs) -> torch.Tensor:
-    """The symmetric ``(B, n, n)`` matrix, zero on the diagonal, of pair values ``(P, B)``."""
-    out = values.new_zeros((values.shape[1], p.n, p.n))
+def sq_matrix(values: torch.Tensor, p: Pairs, out: torch.Tensor | None = None) -> torch.Tensor:
+    """The symmetric ``(B, n, n)`` matrix, zero on the diagonal, of pair values ``(P, B)``; into
+    ``out`` when given (every entry written: its diagonal set to zero)."""
+    if out is None:
+        out = values.new_zeros((values.shape[1], p.n, p.n))
+    else:
+        out.diagonal(dim1=1, dim2=2).zero_()
     t = values.T
     out[:, p.first, p.second] = t
     out[:, p.second, p.first] = t
@@ -376,10 +380,30 @@ def certified_radius(
 
 
 def view_of_pairs(
-    sq: torch.Tensor, see: torch.Tensor, p: Pairs, far: torch.Tensor, radius: torch.Tensor
+    sq: torch.Tensor,
+    see: torch.Tensor,
+    p: Pairs,
+    far: torch.Tensor,
+    radius: torch.Tensor,
+    out: RangeView | None = None,
 ) -> TorchRangeView:
     """The ``TorchRangeView`` of pair values ``sq`` and ``see`` ``(P, B)`` (``visible``) whose
-    ``d_max`` and certified radius are ``far`` and ``radius`` ``(n, B)``."""
+    ``d_max`` and certified radius are ``far`` and ``radius`` ``(n, B)``.
+
+    With ``out``, a ``core.RangeView`` of C-contiguous numpy arrays (float64 ranges, bool
+    visibility, int64 counts, float64 ``farthest`` and ``radius``), and float64 pair values on
+    the CPU, the view is written into ``out``'s arrays and the returned tensors share their
+    memory (no fresh ``(B, n, n)`` matrices: their page faults are much of a round's time)."""
+    if out is not None:
+        if sq.device.type != "cpu" or sq.dtype != torch.float64:
+            raise ValueError("view_of_pairs(out=...) takes float64 pair values on the CPU")
+        view = TorchRangeView(*(torch.from_numpy(getattr(out, f.name)) for f in fields(out)))
+        sq_matrix(sqrt(sq), p, view.ranges)
+        sq_matrix(see > 0.0, p, view.visible)
+        view.n_neighbors.copy_(p.per_agent(see).sum(dim=1).T)
+        view.farthest.copy_(far.T)
+        view.radius.copy_(radius.T)
+        return view
     return TorchRangeView(
         ranges=sq_matrix(sqrt(sq), p),
         visible=sq_matrix(see, p) > 0.0,
@@ -390,7 +414,12 @@ def view_of_pairs(
 
 
 def range_view(
-    pos: Array, vis_sq: float, visibility: float, margin: float, boundary_range: float
+    pos: Array,
+    vis_sq: float,
+    visibility: float,
+    margin: float,
+    boundary_range: float,
+    out: RangeView | None = None,
 ) -> TorchRangeView:
     """Ranges, visibility graph, neighbour counts, ``d_max`` and certified radius of every swarm
     (``kernels.shield.range_view``, the same arguments; the same bits in float64).
@@ -402,9 +431,11 @@ def range_view(
         visibility: ``V``.
         margin: the band's margin.
         boundary_range: the band's boundary range.
+        out: a numpy ``core.RangeView`` to write the view into (``view_of_pairs``: float64 on
+            the CPU only); None: new tensors.
 
     Returns:
-        A ``TorchRangeView`` on ``pos``'s device.
+        A ``TorchRangeView`` on ``pos``'s device (with ``out``, sharing its arrays).
 
     Raises:
         ValueError: float32 under a band for which it is not exact.
@@ -415,4 +446,4 @@ def range_view(
     sq = pair_sq(coordinate_rows(t), p)
     see = visible(sq, vis_sq)
     far, radius = radius_from_sq(farthest_sq(sq, see, p), visibility, margin, boundary_range)
-    return view_of_pairs(sq, see, p, far, radius)
+    return view_of_pairs(sq, see, p, far, radius, out)
