@@ -11,9 +11,11 @@ from baselines.report.outputs import evaluate_summary, topology_summary
 from swarm_env.run.cli import (
     BAND_OPTIONS,
     DYNAMICS_OPTIONS,
+    ENGINE_OPTIONS,
     UsageError,
     check_memory,
     dynamics_options,
+    engine_options,
     option_flags,
     option_values,
     parse_groups,
@@ -51,7 +53,7 @@ def cmd_evaluate(args) -> int:
             rounds=args.rounds,
             groups=args.topology,
             seed=args.seed,
-            **option_values(args, ("sampling", *BAND_OPTIONS, *DYNAMICS_OPTIONS)),
+            **option_values(args, ("sampling", *BAND_OPTIONS, *DYNAMICS_OPTIONS, *ENGINE_OPTIONS)),
         )
         if hasattr(policy, "check_setting"):  # a trained model: its setting must fit
             policy.check_setting(config.n_agents, config.dim)
@@ -106,5 +108,6 @@ def add_evaluate(sub) -> None:
     study_size_options(p)
     option_flags(p, ("sampling", *BAND_OPTIONS))
     dynamics_options(p)
+    engine_options(p)
     run_options(p)
     p.set_defaults(func=cmd_evaluate)

@@ -7,9 +7,11 @@ from baselines.report.outputs import topology_summary
 from swarm_env.run.cli import (
     BAND_OPTIONS,
     DYNAMICS_OPTIONS,
+    ENGINE_OPTIONS,
     UsageError,
     check_memory,
     dynamics_options,
+    engine_options,
     option_flags,
     option_values,
     parse_groups,
@@ -36,7 +38,9 @@ def cmd_topology(args) -> int:
     from baselines.experiments.study import run_topology_study, write_topology
     from baselines.experiments.study_config import StudyConfig
 
-    model = option_values(args, ("dim", "sampling", *BAND_OPTIONS, *DYNAMICS_OPTIONS))
+    model = option_values(
+        args, ("dim", "sampling", *BAND_OPTIONS, *DYNAMICS_OPTIONS, *ENGINE_OPTIONS)
+    )
     try:
         configs = [
             StudyConfig(
@@ -97,5 +101,6 @@ def add_topology(sub) -> None:
     )
     option_flags(p, ("dim", "sampling", *BAND_OPTIONS))
     dynamics_options(p)
+    engine_options(p)
     run_options(p)
     p.set_defaults(func=cmd_topology)

@@ -217,6 +217,8 @@ DYNAMICS_OPTIONS = (
     "max_step",
 )
 """The model beyond the paper's (``swarm_env.sim.dynamics``): range noise, activation, shield."""
+ENGINE_OPTIONS = ("backend", "device")
+"""Where the rounds run (``swarm_env.sim.backend``): the same results on either backend."""
 
 
 def _activation(text: str):
@@ -296,6 +298,11 @@ def option_flags(
 def dynamics_options(p: argparse.ArgumentParser) -> None:
     """The flags of ``DYNAMICS_OPTIONS``, in the argument group ``model`` of ``p``."""
     option_flags(p, DYNAMICS_OPTIONS, "model", "beyond the idealised model (lengths in units of V)")
+
+
+def engine_options(p: argparse.ArgumentParser) -> None:
+    """The flags of ``ENGINE_OPTIONS``, in the argument group ``engine`` of ``p``."""
+    option_flags(p, ENGINE_OPTIONS, "engine", "where the rounds run; the results are the same")
 
 
 def option_values(args, names: Sequence[str]) -> dict[str, Any]:
