@@ -7,6 +7,7 @@ import argparse
 import math
 import sys
 
+from swarm_env.run.bench_backends import BACKENDS, DTYPES, MAX_NUM_ENVS
 from swarm_env.run.cli import UsageError, positive_int
 from swarm_env.run.results import OutputError, prepare_out_file, write_json
 
@@ -62,11 +63,19 @@ def cmd_bench(args) -> int:
 
     if args.training and args.large:
         raise UsageError("bench: choose one of --large and --training")
+    backend_mode = _backend_flags(args)
+    if backend_mode and (args.training or args.large):
+        raise UsageError(
+            f"bench: {backend_mode[0]} times the core on a backend; it does not combine with "
+            "--large or --training"
+        )
     if args.json is not None:
         try:
             prepare_out_file(args.json)
         except ValueError as err:
             raise UsageError(str(err)) from None
+    if backend_mode:
+        return _bench_backends(args)
     if args.training:
         return _bench_training(args)
     if args.large:
@@ -98,6 +107,72 @@ def cmd_bench(args) -> int:
 
     rows = run_bench(workers=args.workers, seconds=args.seconds, report=report)
     return _write_rows(args.json, rows)
+
+
+BACKEND_FLAGS = ("backend", "device", "num_envs", "n_agents", "dtype")
+
+
+def _backend_flags(args) -> list[str]:
+    """The backend options given (``--backend``, ``--device``...), as their flags."""
+    return [
+        "--" + name.replace("_", "-")
+        for name in BACKEND_FLAGS
+        if getattr(args, name, None) is not None
+    ]
+
+
+def _bench_backends(args) -> int:
+    from swarm_env.run.bench import check_seconds
+    from swarm_env.run.bench_backends import plan_backend_bench, run_backend_bench
+
+    backends = list(dict.fromkeys(args.backend or ["numba"]))
+    device = args.device or "cpu"
+    num_envs = list(dict.fromkeys(args.num_envs or [1000]))
+    n = 10 if args.n_agents is None else args.n_agents
+    dtypes = list(dict.fromkeys(args.dtype or ["float64"]))
+    if args.workers != 1:
+        raise UsageError("bench: --backend times one process; --workers does not apply")
+    try:
+        plan_backend_bench(backends, num_envs, n, device, dtypes)
+    except ValueError as err:
+        raise UsageError(f"bench: {err}") from None
+    if "torch" in backends:
+        _check_torch(device)
+    print(
+        f"{'backend':>7}  {'device':>6}  {'dtype':>7}  num_envs  n_agents  {'rounds':>7}"
+        "  agent-steps/s  env-steps/s",
+        flush=True,
+    )
+
+    def report(row: dict) -> None:
+        print(
+            f"{row['backend']:>7}  {row['device']:>6}  {row['dtype']:>7}  {row['num_envs']:>8}"
+            f"  {row['n_agents']:>8}  {row['steps']:>7}  {row['agent_steps_per_s']:>13,.0f}"
+            f"  {row['env_steps_per_s']:>11,.0f}",
+            flush=True,
+        )
+
+    rows = run_backend_bench(
+        backends, num_envs, n, device, dtypes, check_seconds(args.seconds), report
+    )
+    return _write_rows(args.json, rows)
+
+
+def _check_torch(device: str) -> None:
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        from swarm_env.install import extra_hint
+
+        raise UsageError(
+            f"bench --backend torch needs torch (the train extra): {extra_hint('train')}"
+        ) from None
+    from swarm_env.run.bench_backends import torch_device
+
+    try:
+        torch_device(device)
+    except ValueError as err:
+        raise UsageError(f"bench: {err}") from None
 
 
 def _report_training(row: dict, first: bool) -> None:
@@ -171,4 +246,66 @@ def add_bench(sub) -> None:
         help="instead: PPO training agent-steps/s of the shipped settings sparse-n10 (an MLP) "
         "and any-n-ppo (the any-size network) (--seconds each, after a warm-up; the train extra)",
     )
+    g = p.add_argument_group(
+        "backends",
+        "instead: the observed shielded round of --num-envs swarms on the numba kernels or on "
+        "torch (on --device), random unit requests, sparse starts (any of these options selects "
+        "it; `component: core` rows with backend, device, dtype and num_envs)",
+    )
+    g.add_argument(
+        "--backend",
+        nargs="+",
+        choices=BACKENDS,
+        help="one or both, alternating within a setting [numba]; beside torch, numba runs "
+        "on the CPU, float64 only",
+    )
+    g.add_argument(
+        "--device", help="the torch device: cpu, cuda or cuda:K [cpu]; numba runs on the CPU"
+    )
+    g.add_argument(
+        "--num-envs",
+        nargs="+",
+        type=positive_int,
+        metavar="B",
+        help=f"swarms stepped at once, one or more settings, each in [1, {MAX_NUM_ENVS}] [1000]",
+    )
+    g.add_argument(
+        "--n-agents", type=positive_int, metavar="N", help="agents per swarm, in [2, 1000] [10]"
+    )
+    g.add_argument(
+        "--dtype",
+        nargs="+",
+        choices=DTYPES,
+        help="float64 (DEFAULT_BAND) and/or float32 (torch only, torch_view.FLOAT32_BAND) "
+        "[float64]",
+    )
     p.set_defaults(func=cmd_bench)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m swarm_env.run.bench_command ARGS``: ``swarm-env bench ARGS`` where the
+    project's entry points are not installed (a checkout on ``PYTHONPATH``, as ``.ci/gpu-check``
+    runs it).
+
+    Args:
+        argv: the arguments after ``bench``; None: ``sys.argv[1:]``.
+
+    Returns:
+        The exit status: 0, 2 for bad input, 1 when the output could not be written.
+    """
+    parser = argparse.ArgumentParser(prog="swarm-env")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_bench(sub)
+    args = parser.parse_args(["bench", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return args.func(args)
+    except UsageError as err:
+        print(f"swarm-env bench: error: {err}", file=sys.stderr)
+        return 2
+    except OutputError as err:
+        print(f"swarm-env bench: error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
