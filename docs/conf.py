@@ -41,13 +41,19 @@ autodoc_mock_imports = ["ray"]
 nitpicky = True
 _OUTSIDE = (
     "numpy|np|pathlib|os|collections|argparse|typing|concurrent|contextlib|json|io|inspect|"
-    "gymnasium|pettingzoo|stable_baselines3|torch|ray|supersuit|matplotlib|scipy|numba"
+    "gymnasium|pettingzoo|stable_baselines3|torch|ray|supersuit|matplotlib|scipy|numba|yaml"
 )
 nitpick_ignore_regex = [
     (r"py:.*", rf"({_OUTSIDE})(\..*)?"),
     # Private helpers (a leading underscore) are not part of the reference.
     (r"py:.*", r".*\._\w+"),
 ]
+
+# A package that re-exports its modules' names (``swarm_env.task.topologies`` re-exports
+# ``base.Topology``) documents each of them twice, at the package and at the defining module; a
+# short name in an annotation then has two targets, both the same object. Missing targets stay
+# errors (nitpicky); only that ambiguity is not reported.
+suppress_warnings = ["ref.python"]
 
 # Typographic quotes, but "--no-shield" in a help text stays two hyphens, not an en dash.
 smartquotes_action = "qe"

@@ -34,6 +34,8 @@ class SegmentPool(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, hidden, counts):
+        """``(agents, 2 * width)``: each agent's ``[mean, max]`` over its rows of ``hidden``
+        (``counts[a]`` consecutive rows each; zeros for an agent with none)."""
         rows = hidden.detach().numpy()
         pooled = np.empty((len(counts), 2 * rows.shape[1]), dtype=np.float32)
         _pool_forward(rows, counts, pooled)
@@ -43,6 +45,7 @@ class SegmentPool(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad):
+        """The gradient of ``forward`` with respect to ``hidden`` (none for ``counts``)."""
         (hidden,) = ctx.saved_tensors
         rows = hidden.detach().numpy()
         out = np.empty_like(rows)
@@ -156,6 +159,7 @@ class RangeChanges(BaseFeaturesExtractor):
         self.frame_size, self.history, self.dim = frame_size, history, dim
 
     def forward(self, observations):
+        """``range_change_features`` of ``observations``, on their device."""
         feats = range_change_features(
             observations.detach().cpu().numpy(), self.frame_size, self.history
         )

@@ -291,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
         argv: the arguments after ``bench``; None: ``sys.argv[1:]``.
 
     Returns:
-        The exit status: 0, 2 for bad input, 1 when the output could not be written.
+        0, or 2 for bad input, or 1 when the output could not be written (the exit status).
     """
     parser = argparse.ArgumentParser(prog="swarm-env")
     sub = parser.add_subparsers(dest="command", required=True)
