@@ -121,7 +121,11 @@ def test_cli_flags_take_help_defaults_and_choices_from_the_declaration():
             continue
         seen.add(flag.dest)
         spec = EnvOptions.declaration(flag.dest)
-        assert flag.help.startswith(spec.help + " ["), (command, flag.option_strings)
+        if isinstance(flag, argparse._StoreFalseAction):  # --no-shield turns a default off
+            expected = f"turn {flag.dest} off (on by default): {spec.help}"
+            assert flag.help == expected, (command, flag.option_strings)
+        else:
+            assert flag.help.startswith(spec.help + " ["), (command, flag.option_strings)
         assert flag.default == EnvOptions.default(flag.dest), (command, flag.dest)
         if flag.choices is not None:
             assert tuple(flag.choices) == tuple(spec.choices), (command, flag.dest)
