@@ -110,8 +110,10 @@ def _option_flags():
 
 
 # Experiment inputs named like an option but of another shape: swarm sizes (lists, or the study's
-# own size) and topology groups; each has help of its own.
-OWN_HELP = {"n_agents", "topology", ("activation", "activation")}
+# own size), topology groups, and the bench's lists of backends and devices to compare; each has
+# help of its own.
+OWN_HELP = {"n_agents", "topology", ("activation", "activation"), ("bench", "backend")}
+OWN_HELP |= {("bench", "device")}
 
 
 def test_cli_flags_take_help_defaults_and_choices_from_the_declaration():
