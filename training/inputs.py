@@ -222,14 +222,60 @@ def packed_neighbour_inputs(
     of each ``(visible,)``, each agent's count ``(agents,)`` and the agents' own inputs. At
     N = 10 an agent sees two to four of its slots: the padding's rows are never computed."""
     ranges, actions, radius, farthest = _frames(obs, frame_size, history)
-    agent, slot = np.nonzero(ranges[:, 0, :] >= 0.0)
-    seen = ranges[agent, :, slot]  # (visible, k + 1), newest first
-    changes = _changes(seen[:, :-1], seen[:, 1:], radius[agent])
-    rows = np.concatenate([seen[:, :1], changes], axis=-1)
-    if requests:
-        rows = _with_requests(rows, changes, actions[agent], history, requests)
-    counts = np.bincount(agent, minlength=len(ranges))
-    return rows.astype(np.float32), agent, counts, _own(ranges, actions, radius, farthest)
+    mode = 0 if not requests else (2 if requests == "scale-free" else 1)
+    dim = actions.shape[-1] // history if history else 0
+    counts = (ranges[:, 0, :] >= 0.0).sum(axis=-1)
+    width = row_size(history, dim, bool(requests))
+    rows = np.empty((int(counts.sum()), width), dtype=np.float32)
+    agent = np.empty(len(rows), dtype=np.int64)
+    _packed_rows(ranges, np.ascontiguousarray(actions), radius, mode, dim, rows, agent)
+    return rows, agent, counts, _own(ranges, actions, radius, farthest)
+
+
+@njit(cache=True, nogil=True, boundscheck=False)
+def _packed_rows(ranges, actions, radius, mode, dim, rows, agent):
+    """``packed_neighbour_inputs``' rows, one visible slot at a time in (agent, slot) order: the
+    same float64 operations as ``_changes`` and ``_with_requests`` (``mode`` 0: no requests, 1:
+    the requests, 2: scale-free), element by element, then float32 (bit for bit the same)."""
+    k = ranges.shape[1] - 1
+    steps = np.empty(k * dim)
+    length = np.empty(k)
+    r = 0
+    for a in range(ranges.shape[0]):
+        if mode != 0:
+            for j in range(k):
+                sq = 0.0
+                for d in range(dim):
+                    v = actions[a, j * dim + d]
+                    sq += v * v
+                length[j] = np.sqrt(sq)
+                for d in range(dim):
+                    v = actions[a, j * dim + d]
+                    if mode == 2:
+                        v = v / (length[j] if length[j] > 0.0 else 1.0)
+                    steps[j * dim + d] = v
+        for s in range(ranges.shape[2]):
+            if not ranges[a, 0, s] >= 0.0:
+                continue
+            agent[r] = a
+            rows[r, 0] = np.float32(ranges[a, 0, s])
+            for j in range(k):
+                newer, older = ranges[a, j, s], ranges[a, j + 1, s]
+                change = 0.0
+                if newer >= 0.0 and older >= 0.0:
+                    change = min(max((newer - older) / radius[a, j], -CLIP), CLIP)
+                rows[r, 1 + j] = np.float32(change)
+                if mode == 0:
+                    continue
+                if mode == 2:
+                    ratio = 0.0
+                    if length[j] > 0.0:
+                        ratio = min(max(change / length[j], -CLIP), CLIP)
+                    change = ratio
+                for d in range(dim):
+                    rows[r, 1 + k + j * dim + d] = np.float32(steps[j * dim + d])
+                    rows[r, 1 + k + k * dim + j * dim + d] = np.float32(change * steps[j * dim + d])
+            r += 1
 
 
 def ranked_inputs(obs: np.ndarray, frame_size: int, history: int, ranked: int) -> np.ndarray:
@@ -252,22 +298,34 @@ def ranked_inputs(obs: np.ndarray, frame_size: int, history: int, ranked: int) -
 
 
 def neighbour_set_features(
-    obs, frame_size: int, history: int, phi, ranked: int = 0, requests: bool | str = False
+    obs,
+    frame_size: int,
+    history: int,
+    phi,
+    ranked: int = 0,
+    requests: bool | str = False,
+    pool=None,
 ) -> np.ndarray:
     """``NeighbourSet``'s features in numpy, float64 ``(..., size)``: ``phi`` is a function of
     rows ``(k, row_size)`` (the network, as ``training.policy.model_policy`` runs its layers). Only
     the visible rows go through it (at N = 1000 most slots are padding), pooled per agent by
     the training forward's kernel (``_pool_forward``: mean and max in float32, in one pass);
     then the ``ranked`` farthest neighbours' rows (``ranked_inputs``) and the agent's own
-    inputs."""
+    inputs. ``pool``, if given, replaces ``phi`` and the pooling: a function of the packed rows
+    and the counts giving the pools ``(agents, 2 hidden)`` (``ModelPolicy``'s fixed forward)."""
     obs = np.asarray(obs)
     lead = obs.shape[:-1]
     rows, _, counts, own = packed_neighbour_inputs(
         obs.reshape(-1, obs.shape[-1]), frame_size, history, requests
     )
-    hidden = np.ascontiguousarray(phi(rows), dtype=np.float32)
-    pooled = np.empty((len(counts), 2 * hidden.shape[-1]), dtype=np.float32)
-    _pool_forward(hidden, counts, pooled)  # the training forward's pooling; none: zeros
+    if pool is None:
+        # One product over all the rows: BLAS sums a row in an order that depends on the whole
+        # matrix, so the committed evaluations hold only this way (``forward="fixed"``: pool).
+        hidden = np.ascontiguousarray(phi(rows), dtype=np.float32)
+        pooled = np.empty((len(counts), 2 * hidden.shape[-1]), dtype=np.float32)
+        _pool_forward(hidden, counts, pooled)  # the training forward's pooling; none: zeros
+    else:
+        pooled = pool(rows, counts)
     pooled = pooled.astype(np.float64).reshape(lead + pooled.shape[-1:])
     parts = [pooled]
     if ranked:

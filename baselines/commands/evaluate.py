@@ -45,6 +45,11 @@ def cmd_evaluate(args) -> int:
 
     try:
         policy = load_policy(args.policy)
+        forward = getattr(args, "forward", "blas")
+        if forward != "blas":  # a trained model's networks in one order of operations
+            if not hasattr(policy, "forward"):
+                raise ValueError(f"--forward {forward} is for shipped or trained models")
+            policy.forward = forward
         config = StudyConfig(
             n_agents=args.n_agents,
             runs=args.runs,
@@ -103,6 +108,14 @@ def add_evaluate(sub) -> None:
         help=f"comma-separated groups [{','.join(GROUPS)}]",
     )
     p.add_argument("--n-agents", type=positive_int, default=10, help="agents per swarm [10]")
+    p.add_argument(
+        "--forward",
+        choices=("blas", "fixed"),
+        default="blas",
+        help="how a trained model's networks run: blas (numpy's matrix products, as the "
+        "committed results) or fixed (one order of operations: the same bits on every CPU, "
+        "faster at large N) [blas]",
+    )
     study_size_options(p)
     option_flags(p, ("sampling", *BAND_OPTIONS))
     dynamics_options(p)

@@ -66,7 +66,7 @@ def run_activation_study(
         seed: base seed; every activation runs the same starts.
         activations: probabilities in (0, 1] and/or ``"sequential"``.
         workers: worker processes; the result does not depend on it.
-        progress: show a progress bar over the chunks (on stderr).
+        progress: show a progress bar over the runs, moved as their rounds go by (on stderr).
 
     Returns:
         The ``activation.json`` contract, with per activation the share of agents moving each round

@@ -134,7 +134,7 @@ def evaluate(
         policy: a ``baselines.policies.Policy`` (a baseline or a loaded model).
         config: the topology study both run.
         workers: worker processes; the result does not depend on it.
-        progress: show a progress bar over the chunks (on stderr).
+        progress: show a progress bar over the runs, moved as their rounds go by (on stderr).
         baseline_result: a result of ``random`` on ``config`` computed before, reused instead
             of running it again.
         compare_with: more baselines to run on the same runs (names of

@@ -57,6 +57,7 @@ from baselines.experiments.leaderboard_entries import REFERENCES, Entry
 from baselines.experiments.study import (
     CHUNK_RUNS,
     collect_study,
+    run_bar,
     simulate_chunk,
     study_chunks,
     study_memory,
@@ -173,8 +174,6 @@ def _timed_chunk(chunk) -> tuple[dict, float]:
 def _simulate(config: LeaderboardConfig, entries: Sequence[Entry], workers: int, progress: bool):
     """Every runnable (size, policy) study: ``{(n, name): study result}``, and the reasons of the
     ones that cannot run ``{(n, name): reason}``."""
-    from tqdm.auto import tqdm
-
     from swarm_env.run.workers import map_all_chunks
 
     studies, skipped = [], {}
@@ -190,9 +189,10 @@ def _simulate(config: LeaderboardConfig, entries: Sequence[Entry], workers: int,
     start = time.perf_counter()
     with (
         _blas_one_thread(),
-        tqdm(total=len(chunks), desc="leaderboard", unit="chunk", disable=not progress) as bar,
+        run_bar(sum(c.size for c in chunks), "leaderboard", progress) as bar,
     ):
-        done = map_all_chunks(_timed_chunk, [chunks[i] for i in order], workers, bar.update)
+        ordered = [chunks[i] for i in order]
+        done = map_all_chunks(_timed_chunk, ordered, workers, bar.update, [c.size for c in ordered])
     seconds = time.perf_counter() - start
     results = [None] * len(chunks)
     for i, result in zip(order, done, strict=True):
@@ -260,7 +260,7 @@ def run_leaderboard(
         entries: the policies (``leaderboard_entries``); must hold ``random`` and ``centroid``.
         config: the grid (sizes, groups, runs, rounds, seed, dimension).
         workers: worker processes; the result does not depend on it.
-        progress: show a progress bar over the chunks (on stderr).
+        progress: show a progress bar over the runs, moved as their rounds go by (on stderr).
 
     Returns:
         The ``leaderboard.json`` contract (see the module docstring and

@@ -39,7 +39,7 @@ from baselines.experiments.study_config import (
 from swarm_env import checks
 from swarm_env.engine import Engine
 from swarm_env.run.results import write_csv, write_json
-from swarm_env.run.workers import effective_workers, local_workers, map_chunks
+from swarm_env.run.workers import effective_workers, local_workers, map_chunks, report_progress
 from swarm_env.sim.backend import choose_backend
 from swarm_env.sim.core import random_directions
 from swarm_env.sim.metrics import (
@@ -180,6 +180,7 @@ def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
     absorbed_round = np.where(state.absorbing, 0, -1)
     edge_rounds = np.zeros(size, dtype=np.int64)
     recorded = 0
+    per_round = size / cfg.rounds
     for t in range(1, cfg.rounds + 1):
         if state.absorbing.all():
             break
@@ -191,6 +192,7 @@ def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
         if t % cfg.record_every == 0:
             recorded = t // cfg.record_every
             record(recorded)
+        report_progress(per_round)  # the bar's runs (swarm_env.run.workers): no result changes
     for values in series.values():  # frozen from the last recorded round on
         values[recorded + 1 :] = values[recorded]
     if recorded + 1 < n_records:
@@ -212,6 +214,21 @@ def simulate_chunk(chunk: _Chunk) -> dict[str, np.ndarray]:
         "hop_diameter": hop_diameter(initial, vis),
     }
     return {"runs": final, "series": series, "edge_rounds": edge_rounds}
+
+
+def run_bar(total: int, desc: str, progress: bool = True):
+    """A tqdm bar over ``total`` runs that the maps move by fractions of a run as the chunks
+    report their rounds (``map_chunks``' ``weights``): a rate and an estimate from the first
+    rounds, not from the first chunk of ``CHUNK_RUNS`` runs."""
+    from tqdm.auto import tqdm
+
+    return tqdm(
+        total=total,
+        desc=desc,
+        unit="run",
+        disable=not progress,
+        bar_format="{l_bar}{bar}| {n:.1f}/{total_fmt} runs [{elapsed}<{remaining}, {rate_fmt}]",
+    )
 
 
 def stats(values: np.ndarray) -> dict[str, float]:
@@ -262,7 +279,7 @@ def run_topology_study(
         config: what to simulate (sizes, groups, seed, model).
         workers: worker processes (or a cluster's, ``swarm_env.run.workers``); the result does
             not depend on it.
-        progress: show a progress bar over the chunks (on stderr).
+        progress: show a progress bar over the runs, moved as their rounds go by (on stderr).
         policy: None for the paper's random rule, or an object with the
             ``baselines.policies.Policy`` interface (each worker gets its own copy).
         run_series: also return ``run_series[group][metric]``, each run's recorded values, an
@@ -277,8 +294,6 @@ def run_topology_study(
         ValueError: ``workers`` is not a positive integer, or the study would not fit in the
             memory available now (``study_memory``).
     """
-    from tqdm.auto import tqdm
-
     from swarm_env.memory import check_fits
 
     check_fits(
@@ -289,13 +304,8 @@ def run_topology_study(
     chunks = study_chunks(config, policy)
     workers = effective_workers(checks.integer("workers", workers, 1), len(chunks))
     start = time.perf_counter()
-    with tqdm(
-        total=len(chunks),
-        desc=f"topology N={config.n_agents}",
-        unit="chunk",
-        disable=not progress,
-    ) as bar:
-        results = map_chunks(simulate_chunk, chunks, workers, bar.update)
+    with run_bar(sum(c.size for c in chunks), f"topology N={config.n_agents}", progress) as bar:
+        results = map_chunks(simulate_chunk, chunks, workers, bar.update, [c.size for c in chunks])
     seconds = time.perf_counter() - start
     return collect_study(config, chunks, results, seconds, workers, run_series)
 

@@ -69,6 +69,8 @@ def cmd_bench(args) -> int:
             raise UsageError(str(err)) from None
     if args.training:
         return _bench_training(args)
+    if getattr(args, "policies", False):
+        return _bench_policies(args)
     if args.large:
         print(
             f"{'component':>10}  dim  n_agents  degree  ms/step  best ms/step"
@@ -131,6 +133,25 @@ def _bench_training(args) -> int:
     return _write_rows(args.json, rows)
 
 
+def _bench_policies(args) -> int:
+    """``--policies``: the shipped models' policy step (the suite ``policies``: training.bench)."""
+    from swarm_env.run.bench import bench_suite
+
+    suite = bench_suite("policies")
+    if suite is None:
+        raise UsageError("bench --policies needs the training layer (a checkout or the wheel)")
+    print(f"{'model':>10}  forward  n_agents  agent-steps/s  in act")
+
+    def report(row: dict) -> None:
+        print(
+            f"{row['model']:>10}  {row['forward']:>7}  {row['n_agents']:>8}"
+            f"  {row['agent_steps_per_s']:>13,.0f}  {row['policy_share']:>6.0%}",
+            flush=True,
+        )
+
+    return _write_rows(args.json, suite(seconds=args.seconds, report=report))
+
+
 def _write_rows(path, rows: list[dict]) -> int:
     if path is not None:
         try:
@@ -170,5 +191,11 @@ def add_bench(sub) -> None:
         action="store_true",
         help="instead: PPO training agent-steps/s of the shipped settings sparse-n10 (an MLP) "
         "and any-n-ppo (the any-size network) (--seconds each, after a warm-up; the train extra)",
+    )
+    p.add_argument(
+        "--policies",
+        action="store_true",
+        help="instead: the shipped models' policy step as evaluate runs it (any-n at N = 10, "
+        "100, 1000; sparse-n10 at 10), under the blas and the fixed forward",
     )
     p.set_defaults(func=cmd_bench)

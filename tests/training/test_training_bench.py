@@ -83,3 +83,21 @@ def test_the_training_suite_at_a_tiny_size_gives_a_row_per_setting():
         assert row["steps"] > 0 and row["seconds"] > 0 and row["agent_steps_per_s"] > 0
     # One rollout at least: 1 swarm of 10 agents x 8 steps; 1 swarm of each of 6..32 x 8.
     assert rows[0]["steps"] % 80 == 0 and rows[1]["steps"] % (88 * 8) == 0
+
+
+def test_policy_bench_rows_time_the_shipped_models_without_torch(monkeypatch):
+    """``swarm-env bench --policies`` (``training.bench.run_policy_bench``): one short row per
+    model, size and forward."""
+    import training.bench as bench
+
+    monkeypatch.setattr(bench, "POLICY_SIZES", (10, 30))
+    rows = bench.run_policy_bench(seconds=0.01, runs=2)
+    assert [(r["model"], r["forward"], r["n_agents"]) for r in rows] == [
+        ("sparse-n10", "blas", 10),
+        ("sparse-n10", "fixed", 10),
+        ("any-n", "blas", 10),
+        ("any-n", "fixed", 10),
+        ("any-n", "blas", 30),
+        ("any-n", "fixed", 30),
+    ]
+    assert all(r["agent_steps_per_s"] > 0 and 0 < r["policy_share"] <= 1 for r in rows)

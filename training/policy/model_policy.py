@@ -221,13 +221,78 @@ def _extractor_kwargs(extractor) -> dict[str, int]:
     return {k: getattr(extractor, k) for k in names if hasattr(extractor, k)}
 
 
-def run_features(features: dict[str, Any] | None, x: np.ndarray) -> np.ndarray:
-    """What the actor's body reads, from observations ``x`` ``(rows, obs_dim)``, float64."""
+FORWARDS = ("blas", "fixed")
+"""How ``ModelPolicy`` runs its networks: ``"blas"`` (numpy's matrix products, float32 ``phi``
+as torch runs it: the forward every committed evaluation was made with) or ``"fixed"``
+(``training.policy.fixed_forward``: float64 in one order of operations, the same bits on every
+CPU, for any thread count and batch, and at large swarms several times faster)."""
+
+
+def check_forward(forward: str) -> str:
+    """``forward`` if it is one of ``FORWARDS``, else ValueError."""
+    if forward not in FORWARDS:
+        raise ValueError(f"forward must be one of {', '.join(FORWARDS)}, got {forward!r}")
+    return forward
+
+
+_FIXED: dict = {}
+"""``id(layers) -> (layers, dense_layers(layers))``: the fixed forward's float32 weights, made
+once per layer list (the list kept, so the id stays its own); a few models' worth at most."""
+
+
+def fixed_steps(layers: list) -> list:
+    """``training.policy.fixed_forward.dense_layers(layers)``, converted once per list."""
+    from training.policy.fixed_forward import dense_layers
+
+    kept = _FIXED.get(id(layers))
+    if kept is None or kept[0] is not layers:
+        if len(_FIXED) >= 64:
+            _FIXED.clear()
+        kept = _FIXED[id(layers)] = (layers, dense_layers(layers))
+    return kept[1]
+
+
+def _fixed_pool(phi: list):
+    """The fixed forward's ``pool`` for ``neighbour_set_features``: ``phi`` on the packed rows,
+    block by block, then each agent's mean and max."""
+    from training.policy.fixed_forward import BLOCK, fixed_forward, pool
+
+    def run(rows: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        width = phi[-1][0].shape[1]
+        out = np.empty((len(counts), 2 * width), dtype=np.float32)
+        ends = np.cumsum(counts)
+        first = 0
+        while first < len(counts):  # whole agents, about BLOCK rows at a time (cache-sized)
+            start = int(ends[first - 1]) if first else 0
+            last = max(int(np.searchsorted(ends, start + BLOCK, side="right")), first + 1)
+            hidden = fixed_forward(phi, rows[start : ends[last - 1]])
+            pool(hidden, counts[first:last], out[first:last])
+            first = last
+        return out
+
+    return run
+
+
+def run_features(
+    features: dict[str, Any] | None, x: np.ndarray, forward: str = "blas"
+) -> np.ndarray:
+    """What the actor's body reads, from observations ``x`` ``(rows, obs_dim)``, float64
+    (``forward``: ``FORWARDS``)."""
     if features is None:
         return x
     from training.inputs import neighbour_set_features, range_change_features
 
     frame_size, history = features["frame_size"], features["history"]
+    if features["name"] == "NeighbourSet" and check_forward(forward) == "fixed":
+        return neighbour_set_features(
+            x,
+            frame_size,
+            history,
+            None,
+            features.get("ranked", 0),
+            features.get("requests", False),
+            pool=_fixed_pool(fixed_steps(features["phi"])),
+        )
     if features["name"] == "NeighbourSet":
         # float32, as torch runs it: the per-neighbour network is most of the actor's work.
         phi = [
@@ -291,8 +356,17 @@ class ModelPolicy(Policy):
     isotropic = False
     trained = True
 
-    def __init__(self, actor: dict, meta: dict, obs_size: int, label: str, deterministic=True):
+    def __init__(
+        self,
+        actor: dict,
+        meta: dict,
+        obs_size: int,
+        label: str,
+        deterministic=True,
+        forward: str = "blas",
+    ):
         self.actor = actor
+        self.forward = forward
         self.meta = meta
         self.options = dict(meta["env"])
         self.obs_size = int(obs_size)
@@ -306,13 +380,17 @@ class ModelPolicy(Policy):
         self.encoder: RangeEncoder | None = None
 
     @classmethod
-    def load(cls, spec: str | Path, deterministic: bool = True) -> ModelPolicy:
+    def load(
+        cls, spec: str | Path, deterministic: bool = True, forward: str = "blas"
+    ) -> ModelPolicy:
         """Load a ``model.zip`` (or a training folder holding one) saved by ``swarm-env train``,
         without unpickling anything (``training.policy.actor.read_actor``): ValueError for a
         file that is missing, corrupt, over the size bounds (64 MiB a member, 256 MiB in all), holds
-        invalid options, or a network this numpy actor cannot run exactly."""
+        invalid options, or a network this numpy actor cannot run exactly. ``forward``: how
+        the networks run (``FORWARDS``: ``"blas"``, or ``"fixed"``, the same bits on every
+        CPU)."""
         actor, meta, size = read_actor(model_path(spec))
-        return cls(actor, meta, size, str(spec), deterministic)
+        return cls(actor, meta, size, str(spec), deterministic, forward)
 
     @classmethod
     def from_model(
@@ -322,8 +400,25 @@ class ModelPolicy(Policy):
         size = int(np.prod(model.observation_space.shape))
         return cls(extract_actor(model), meta, size, label, deterministic)
 
+    @property
+    def forward(self) -> str:
+        """How the networks run (``FORWARDS``); setting ``"fixed"`` checks, before any work,
+        that the fixed forward runs every layer (ValueError otherwise)."""
+        return self._forward_kind
+
+    @forward.setter
+    def forward(self, value: str) -> None:
+        check_forward(value)
+        if value == "fixed":
+            actor = self.actor
+            features = actor.get("features") or {}
+            for layers in (features.get("phi"), actor["body"], actor["head"], actor.get("log_std")):
+                if isinstance(layers, list):
+                    fixed_steps(layers)
+        self._forward_kind = value
+
     def describe(self) -> str:
-        return self.label
+        return self.label if self.forward == "blas" else f"{self.label} (forward={self.forward})"
 
     # -- the Policy interface -------------------------------------------------------------
 
@@ -397,9 +492,18 @@ class ModelPolicy(Policy):
         self._last = requests
         return requests
 
+    def _forward_fn(self):
+        """``_forward`` (BLAS) or the fixed forward on the same layer lists."""
+        if self.forward == "blas":
+            return _forward
+        from training.policy.fixed_forward import fixed_forward
+
+        return lambda layers, x: fixed_forward(fixed_steps(layers), x).astype(np.float64)
+
     def _act(self, x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         actor = self.actor
-        x = run_features(actor.get("features"), x)
+        x = run_features(actor.get("features"), x, self.forward)
+        _forward = self._forward_fn()
         latent = _forward(actor["body"], x)
         head = _forward(actor["head"], latent)
         if actor["kind"] == "categorical":
