@@ -61,13 +61,14 @@ def cmd_bench(args) -> int:
     """
     from swarm_env.run.bench import bench_workers, run_bench, run_large_bench, run_large_env_bench
 
-    if args.training and args.large:
-        raise UsageError("bench: choose one of --large and --training")
+    suites = [flag for flag in ("large", "training", "policies") if getattr(args, flag, False)]
+    if len(suites) > 1:
+        raise UsageError(f"bench: choose one of {', '.join('--' + s for s in suites)}")
     backend_mode = _backend_flags(args)
-    if backend_mode and (args.training or args.large):
+    if backend_mode and suites:
         raise UsageError(
             f"bench: {backend_mode[0]} times the core on a backend; it does not combine with "
-            "--large or --training"
+            f"--{suites[0]}"
         )
     if args.json is not None:
         try:
@@ -78,6 +79,8 @@ def cmd_bench(args) -> int:
         return _bench_backends(args)
     if args.training:
         return _bench_training(args)
+    if args.policies:
+        return _bench_policies(args)
     if args.large:
         print(
             f"{'component':>10}  dim  n_agents  degree  ms/step  best ms/step"
@@ -206,6 +209,25 @@ def _bench_training(args) -> int:
     return _write_rows(args.json, rows)
 
 
+def _bench_policies(args) -> int:
+    """``--policies``: the shipped models' policy step (the suite ``policies``: training.bench)."""
+    from swarm_env.run.bench import bench_suite
+
+    suite = bench_suite("policies")
+    if suite is None:
+        raise UsageError("bench --policies needs the training layer (a checkout or the wheel)")
+    print(f"{'model':>10}  forward  n_agents  agent-steps/s  in act")
+
+    def report(row: dict) -> None:
+        print(
+            f"{row['model']:>10}  {row['forward']:>7}  {row['n_agents']:>8}"
+            f"  {row['agent_steps_per_s']:>13,.0f}  {row['policy_share']:>6.0%}",
+            flush=True,
+        )
+
+    return _write_rows(args.json, suite(seconds=args.seconds, report=report))
+
+
 def _write_rows(path, rows: list[dict]) -> int:
     if path is not None:
         try:
@@ -278,6 +300,12 @@ def add_bench(sub) -> None:
         choices=DTYPES,
         help="float64 (DEFAULT_BAND) and/or float32 (torch only, torch_view.FLOAT32_BAND) "
         "[float64]",
+    )
+    p.add_argument(
+        "--policies",
+        action="store_true",
+        help="instead: the shipped models' policy step as evaluate runs it (any-n at N = 10, "
+        "100, 1000; sparse-n10 at 10), under the blas and the fixed forward",
     )
     p.set_defaults(func=cmd_bench)
 
