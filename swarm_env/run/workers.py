@@ -39,6 +39,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from functools import partial
+from typing import Any
 
 from swarm_env import checks
 
@@ -160,7 +161,7 @@ class _Progress:
         self.reported = [0.0] * len(self.weights)
         self.done = [False] * len(self.weights)
         self.lock = threading.Lock()
-        self.queue = None
+        self.queue: Any = None  # a SimpleQueue of the pool's context, once started
         self.thread: threading.Thread | None = None
 
     def add(self, index: int, amount: float) -> None:
@@ -186,18 +187,18 @@ class _Progress:
 
     def start_queue(self, ctx):
         """A queue for worker processes and a thread here that reads it (``stop`` ends it)."""
-        self.queue = ctx.SimpleQueue()
+        queue = self.queue = ctx.SimpleQueue()
 
         def read() -> None:
             while True:
-                item = self.queue.get()
+                item = queue.get()
                 if item is None:
                     return
                 self.add(*item)
 
         self.thread = threading.Thread(target=read, name="chunk-progress", daemon=True)
         self.thread.start()
-        return self.queue
+        return queue
 
     def stop(self) -> None:
         if self.thread is not None:
