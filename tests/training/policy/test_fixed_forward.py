@@ -113,3 +113,27 @@ def test_evaluate_runs_a_shipped_model_under_the_fixed_forward(tmp_path, capsys)
     assert (
         code != 0 and "--forward fixed is for shipped or trained models" in capsys.readouterr().err
     )
+
+
+@pytest.mark.slow
+def test_the_committed_evaluation_reproduces_as_the_docs_say():
+    """The shipped ``sparse-n10/evaluate_fresh`` rerun under the default (BLAS) forward on
+    another CPU (here: 84 of its first 100 runs differ in their last bits): most runs agree to
+    1e-6, a few move further where a last bit flips a step (up to 0.05 V), and the medians
+    agree to 1e-6. On the machine that made it every run is identical; the fixed forward gives
+    the same bits on every CPU (above)."""
+    import csv
+
+    from baselines.experiments.study import run_topology_study
+
+    committed = list(
+        csv.DictReader(open("training/models/sparse-n10/evaluate_fresh/evaluate_runs.csv"))
+    )
+    config = StudyConfig(n_agents=10, runs=100, rounds=200, seed=20260101, groups=("sparse",))
+    policy = ModelPolicy.load("training/models/sparse-n10")
+    rerun = run_topology_study(config, progress=False, policy=policy)["per_run"]["sparse"]
+    here = np.array(rerun["final_diameter"])
+    there = np.array([float(r["final_diameter"]) for r in committed[:100]])
+    close = np.abs(here - there) <= 1e-6 * there
+    assert close.mean() >= 0.8 and np.abs(here - there).max() <= 0.05
+    assert abs(np.median(here) - np.median(there)) <= 1e-6
