@@ -33,15 +33,17 @@ myst_heading_anchors = 3
 autosummary_generate = True
 autodoc_member_order = "bysource"
 autodoc_default_options = {"show-inheritance": True}
-# The RLlib backend imports Ray, which has a venv of its own (docs/training-rllib.md).
-autodoc_mock_imports = ["ray"]
+# The RLlib backend imports Ray, which has a venv of its own (docs/training-rllib.md); the TorchRL
+# env imports TorchRL and TensorDict (the recipes extra).
+autodoc_mock_imports = ["ray", "torchrl", "tensordict"]
 
 # Every internal reference must resolve; the other libraries' objects have no inventory here (no
 # network at build time), so references into them are not checked.
 nitpicky = True
 _OUTSIDE = (
     "numpy|np|pathlib|os|collections|argparse|typing|concurrent|contextlib|json|io|inspect|"
-    "gymnasium|pettingzoo|stable_baselines3|torch|ray|supersuit|matplotlib|scipy|numba"
+    "gymnasium|pettingzoo|stable_baselines3|torch|torchrl|tensordict|ray|supersuit|matplotlib|"
+    "scipy|numba"
 )
 nitpick_ignore_regex = [
     (r"py:.*", rf"({_OUTSIDE})(\..*)?"),

@@ -9,15 +9,17 @@ torchrl < 0.12, the recipes extra pins 0.15). BenchMARL's documented way to add 
 ``TaskClass`` (how to build the TorchRL env and read its specs) and a ``Task`` enum of its tasks,
 each with a YAML config; here:
 
-- ``SwarmBatchEnv``: a TorchRL ``EnvBase`` over ``swarm_env.envs.batch.SwarmBatch``, the batched
-  numpy core that the SB3 vector env also steps: ``num_envs`` swarms in one env of batch size
-  ``[num_envs]`` (a vectorised task, as BenchMARL's VMAS tasks are), one group ``"agent"`` of
-  ``n_agents``; per agent ``("agent", "observation")`` (the range-only observation) and
-  ``("agent", "reward")``; per swarm ``"state"`` (``parallel_env().state()``: positions relative
-  to the centroid, units of V, privileged) and ``done`` / ``terminated`` / ``truncated`` (a
-  ``max_cycles`` cut is a truncation). Partial resets restart only the swarms the collector
-  names. Swarm ``k`` of an env seeded ``s`` is ``parallel_env(...).reset(seed=s + k)``, step for
-  step (``tests/benchmarl``);
+- ``SwarmTorchRLEnv`` (``swarm_env.envs.torchrl``, the package's TorchRL env, which
+  ``swarm_env.make_torchrl_env`` builds): a TorchRL ``EnvBase`` over
+  ``swarm_env.envs.batch.SwarmBatch``, the batched numpy core that the SB3 vector env also
+  steps: ``num_envs`` swarms in one env of batch size ``[num_envs]`` (a vectorised task, as
+  BenchMARL's VMAS tasks are), one group ``"agent"`` of ``n_agents``; per agent
+  ``("agent", "observation")`` (the range-only observation) and ``("agent", "reward")``; per
+  swarm ``"state"`` (``parallel_env().state()``: positions relative to the centroid, units of V,
+  privileged) and ``done`` / ``terminated`` / ``truncated`` (a ``max_cycles`` cut is a
+  truncation). Partial resets restart only the swarms the collector names. Swarm ``k`` of an
+  env seeded ``s`` is ``parallel_env(...).reset(seed=s + k)``, step for step
+  (``tests/recipes/test_torchrl_env.py`` on TorchRL 0.15, ``tests/benchmarl`` on 0.11);
 - ``SwarmEnvClass`` / ``SwarmEnvTask``: the task; its members read their options (those of
   ``swarm_env.parallel_env``, and ``full_radius``) from ``examples/benchmarl_tasks/<member>.yaml``.
 
@@ -54,117 +56,14 @@ from benchmarl.algorithms import IppoConfig, IsacConfig, MappoConfig, MasacConfi
 from benchmarl.environments.common import Task, TaskClass
 from benchmarl.experiment import Experiment, ExperimentConfig
 from benchmarl.models.mlp import MlpConfig
-from tensordict import TensorDict
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.data import Composite
 
-from swarm_env.envs.batch import SwarmBatch
-from training.policy.model_policy import unit_requests
+from swarm_env.envs.torchrl import GROUP, SwarmTorchRLEnv
 
-GROUP = "agent"
-"""The one group of agents (``agent_0`` ... ``agent_<n-1>``, as TorchRL's PettingZoo wrapper
-names it)."""
 TASKS = Path(__file__).resolve().parent / "benchmarl_tasks"
 """The task configs: ``<member>.yaml`` each."""
 ALGORITHMS = {"mappo": MappoConfig, "ippo": IppoConfig, "masac": MasacConfig, "isac": IsacConfig}
 """BenchMARL's algorithm configs by name; the export's ``algo`` is ``benchmarl_<name>``."""
-
-
-class SwarmBatchEnv(EnvBase):
-    """``num_envs`` swarms of ``swarm_env`` as one batched TorchRL env (batch size
-    ``[num_envs]``); keyword arguments are ``swarm_env.parallel_env``'s options.
-
-    ``full_radius``: each action is scaled to unit length before the env reads it (directions
-    only, the whole certified radius), as ``swarm-env train``'s ``full_radius`` does and as the
-    exported policy then acts (``ModelPolicy`` applies the same ``unit_requests``)."""
-
-    def __init__(
-        self,
-        num_envs: int,
-        seed: int | None = None,
-        device="cpu",
-        full_radius: bool = False,
-        **options,
-    ):
-        super().__init__(batch_size=torch.Size([num_envs]), device=device)
-        self.swarms = SwarmBatch(num_envs, **options)
-        self.full_radius = bool(full_radius)
-        if self.full_radius and self.swarms.options.action_type != "vector":
-            raise ValueError("full_radius applies to action_type 'vector' only")
-        n = self.swarms.options.n_agents
-        self.n_agents = n
-        self.group_map = {GROUP: [f"agent_{i}" for i in range(n)]}
-        obs, act = self.swarms.observation_space, self.swarms.action_space
-        b = (num_envs, n)
-
-        def box(space):
-            low = torch.as_tensor(space.low, dtype=torch.float32).expand(*b, *space.shape)
-            high = torch.as_tensor(space.high, dtype=torch.float32).expand(*b, *space.shape)
-            return Bounded(low=low, high=high, shape=(*b, *space.shape), dtype=torch.float32)
-
-        state_size = n * self.swarms.options.dim
-        self.observation_spec = Composite(
-            {
-                GROUP: Composite({"observation": box(obs)}, shape=b),
-                "state": Unbounded(shape=(num_envs, state_size), dtype=torch.float32),
-            },
-            shape=(num_envs,),
-        )
-        self.action_spec = Composite(
-            {GROUP: Composite({"action": box(act)}, shape=b)}, shape=(num_envs,)
-        )
-        self.reward_spec = Composite(
-            {GROUP: Composite({"reward": Unbounded(shape=(*b, 1))}, shape=b)},
-            shape=(num_envs,),
-        )
-        flag = Categorical(n=2, shape=(num_envs, 1), dtype=torch.bool)
-        self.done_spec = Composite(
-            {"done": flag, "terminated": flag.clone(), "truncated": flag.clone()},
-            shape=(num_envs,),
-        )
-        if seed is not None:
-            self.set_seed(seed)
-
-    def _set_seed(self, seed: int | None) -> None:
-        """Swarm ``k`` takes ``seed + k``, as ``parallel_env().reset(seed=seed + k)`` would."""
-        if seed is None:
-            return
-        self.swarms.seed([seed + k for k in range(self.batch_size[0])])
-
-    def _observed(self, obs: np.ndarray, done=None, terminated=None, truncated=None):
-        zeros = np.zeros(self.batch_size[0], dtype=bool)
-        flags = {
-            "done": zeros if done is None else done,
-            "terminated": zeros if terminated is None else terminated,
-            "truncated": zeros if truncated is None else truncated,
-        }
-        group = TensorDict(
-            {"observation": torch.as_tensor(obs)}, batch_size=obs.shape[:2], device=self.device
-        )  # the group's own batch dims (swarm, agent), as its specs have them
-        out = {
-            GROUP: group,
-            "state": torch.as_tensor(self.swarms.state()),
-            **{k: torch.as_tensor(v).reshape(-1, 1) for k, v in flags.items()},
-        }
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
-
-    def _reset(self, tensordict=None, **kwargs):
-        mask = None
-        if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
-        return self._observed(self.swarms.reset_swarms(mask))
-
-    def _step(self, tensordict):
-        actions = tensordict.get((GROUP, "action")).detach().cpu().numpy()
-        actions = actions.reshape(-1, actions.shape[-1]).astype(np.float64)
-        if self.full_radius:
-            actions = unit_requests(actions)
-        obs, rewards, terminated, truncated = self.swarms.step(actions)
-        out = self._observed(obs, terminated | truncated, terminated, truncated)
-        # A swarm-wide reward (B,) is every agent's, as the PettingZoo env hands it out.
-        rewards = np.broadcast_to(np.asarray(rewards).reshape(len(obs), -1), obs.shape[:2])
-        out.set((GROUP, "reward"), torch.tensor(rewards, dtype=torch.float32).unsqueeze(-1))
-        return out
 
 
 class SwarmEnvClass(TaskClass):
@@ -172,7 +71,7 @@ class SwarmEnvClass(TaskClass):
 
     def get_env_fun(self, num_envs, continuous_actions, seed, device):
         config = copy.deepcopy(self.config)
-        return lambda: SwarmBatchEnv(num_envs, seed=seed, device=device, **config)
+        return lambda: SwarmTorchRLEnv(num_envs, seed=seed, device=device, **config)
 
     def supports_continuous_actions(self) -> bool:
         return True

@@ -7,6 +7,8 @@ inside ``swarm_env`` imports from that module, never from here):
   wrapped), ``raw_env`` (the class);
 - ``make_vec_env`` (``swarm_env.envs.sb3.vec_env``): the Stable-Baselines3 vector env, imported on
   first use, so ``import swarm_env`` imports no SB3 or torch (the ``train`` extra);
+- ``make_torchrl_env`` (``swarm_env.envs.torchrl``): the batched TorchRL env, imported on first
+  use, so ``import swarm_env`` imports no TorchRL (the ``recipes`` extra);
 - ``EnvOptions`` (``swarm_env.options``): every environment option, declared once;
 - the registries, by name: ``TOPOLOGIES`` (``swarm_env.task.topologies``), ``OBSERVATIONS``
   (``swarm_env.task.observations``), ``REWARDS`` (``swarm_env.task.rewards``), ``ACTIONS``
@@ -39,8 +41,9 @@ from swarm_env.task.topologies import TOPOLOGIES
 
 __version__ = "0.1.0"
 
-# ``make_vec_env`` is left out of ``__all__`` (and ``dir()``): ``from swarm_env import *`` and
-# tools that list a module's members must not need Stable-Baselines3.
+# ``make_vec_env`` and ``make_torchrl_env`` are left out of ``__all__`` (and ``dir()``): ``from
+# swarm_env import *`` and tools that list a module's members must not need Stable-Baselines3 or
+# TorchRL.
 __all__ = [
     "ACTIONS",
     "DEFAULT_BAND",
@@ -71,4 +74,11 @@ def __getattr__(name: str) -> Any:
             hint = f'{err}; pip install "swarm-env[train]"'
             raise ImportError(f"swarm_env.make_vec_env needs Stable-Baselines3 ({hint})") from err
         return make_vec_env
+    if name == "make_torchrl_env":
+        try:
+            from swarm_env.envs.torchrl import make_torchrl_env
+        except ImportError as err:
+            hint = f'{err}; pip install "swarm-env[recipes]"'
+            raise ImportError(f"swarm_env.make_torchrl_env needs TorchRL ({hint})") from err
+        return make_torchrl_env
     raise AttributeError(f"module 'swarm_env' has no attribute {name!r}")

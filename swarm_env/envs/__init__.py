@@ -1,2 +1,2 @@
 """The adapters: each translates the engine to one API (PettingZoo, a numpy batch,
-Stable-Baselines3) or draws it."""
+Stable-Baselines3, TorchRL) or draws it."""

@@ -1,7 +1,9 @@
 """examples/benchmarl_recipe.py at a tiny size, in the venv with the ``benchmarl`` extra
-(``.ci/run`` runs this folder there; elsewhere it is skipped): the batched TorchRL env passes
-TorchRL's spec check and steps as ``parallel_env`` does, the task gives BenchMARL the specs it
-reads, one iteration of MAPPO and of MASAC trains, and the numpy export acts as the torch actor."""
+(``.ci/run`` runs this folder there; elsewhere it is skipped): the batched TorchRL env the task
+builds (``swarm_env.envs.torchrl.SwarmTorchRLEnv``) passes TorchRL's spec check and steps as
+``parallel_env`` does on BenchMARL's TorchRL (< 0.12; ``tests/recipes/test_torchrl_env.py``
+checks it on 0.15), the task gives BenchMARL the specs it reads, one iteration of MAPPO and of
+MASAC trains, and the numpy export acts as the torch actor."""
 
 import importlib.util
 import math
@@ -17,6 +19,7 @@ import torch  # noqa: E402
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type  # noqa: E402
 
 import swarm_env  # noqa: E402
+from swarm_env.envs.torchrl import SwarmTorchRLEnv  # noqa: E402
 from training.policy import numpy_policy  # noqa: E402
 from training.policy.model_policy import _forward, biased_softplus, unit_requests  # noqa: E402
 
@@ -37,7 +40,7 @@ def recipe():
 
 
 def test_the_batched_env_passes_torchrls_spec_check(recipe):
-    env = recipe.SwarmBatchEnv(3, seed=0, **ENV)
+    env = SwarmTorchRLEnv(3, seed=0, **ENV)
     check_env_specs(env)
     assert env.group_map == {"agent": [f"agent_{i}" for i in range(6)]}
     td = env.reset()
@@ -50,7 +53,7 @@ def test_swarm_k_steps_as_parallel_env_seeded_seed_plus_k(recipe, full_radius):
     """Same starts, same actions (scaled to unit length with ``full_radius``): the same
     observations, rewards, state and ends, a ``max_cycles`` cut a truncation, never a
     termination."""
-    env = recipe.SwarmBatchEnv(3, seed=11, full_radius=full_radius, **ENV)
+    env = SwarmTorchRLEnv(3, seed=11, full_radius=full_radius, **ENV)
     td = env.reset()
     singles = [swarm_env.parallel_env(**ENV) for _ in range(3)]
     obs = [e.reset(seed=11 + k)[0] for k, e in enumerate(singles)]
@@ -78,12 +81,12 @@ def test_swarm_k_steps_as_parallel_env_seeded_seed_plus_k(recipe, full_radius):
 
 
 def test_a_partial_reset_restarts_only_the_swarms_named(recipe):
-    env = recipe.SwarmBatchEnv(2, seed=5, **ENV)
+    env = SwarmTorchRLEnv(2, seed=5, **ENV)
     td = env.reset()
     td["agent", "action"] = torch.full((2, 6, 2), 0.5)
     moved = env.step(td)["next"].clone()
     again = env.reset(moved.clone().set("_reset", torch.tensor([[True], [False]])))
-    first = recipe.SwarmBatchEnv(2, seed=5, **ENV).reset()
+    first = SwarmTorchRLEnv(2, seed=5, **ENV).reset()
     assert not torch.equal(moved["state"][0], first["state"][0])
     assert torch.equal(again["state"][1], moved["state"][1])  # not restarted
     assert not torch.equal(again["state"][0], moved["state"][0])  # a new start
@@ -95,6 +98,7 @@ def test_every_task_gives_benchmarl_unbatched_group_specs_and_the_state(recipe):
         n = task.config["n_agents"]
         assert member.setting in ("sparse-n10", "mixed-n6", "mixed-n16")
         env = task.get_env_fun(2, True, 0, "cpu")()
+        assert isinstance(env, SwarmTorchRLEnv)  # the package's env
         assert task.observation_spec(env)["agent"].shape == (n,)
         assert set(task.observation_spec(env).keys()) == {"agent"}
         assert task.state_spec(env)["state"].shape == (2 * n,)
@@ -152,7 +156,7 @@ def test_the_numpy_export_acts_as_the_torch_actor(recipe, trained, tmp_path):
     assert policy.meta["algo"] == f"benchmarl_{algorithm}"
     assert policy.options["n_agents"] == 10 and policy.actor["kind"] == "squashed"
     assert policy.full_radius and "full_radius" not in policy.options  # the task's, not the env's
-    td = recipe.SwarmBatchEnv(4, seed=3, **experiment.task.config).reset()
+    td = SwarmTorchRLEnv(4, seed=3, **experiment.task.config).reset()
     assert "full_radius" in experiment.task.config
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         out = experiment.group_policies["agent"](td.clone())

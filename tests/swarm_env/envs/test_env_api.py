@@ -162,6 +162,25 @@ def test_make_vec_env_imports_sb3_on_first_use_only():
     assert out.returncode == 1 and 'pip install "swarm-env[train]"' in out.stderr
 
 
+@pytest.mark.slow
+def test_make_torchrl_env_imports_torchrl_on_first_use_only():
+    """``import swarm_env`` imports no TorchRL; without it, ``swarm_env.make_torchrl_env`` is an
+    ImportError naming the extra (where TorchRL is installed, it is the module's function)."""
+    code = "import sys\nsys.modules['torchrl'] = None\nimport swarm_env\n"
+    code += "assert 'torchrl' not in dir(swarm_env)\nswarm_env.make_torchrl_env\n"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 1 and 'pip install "swarm-env[recipes]"' in out.stderr
+    assert "make_torchrl_env needs TorchRL" in out.stderr
+    code = (
+        "import sys, swarm_env\n"
+        "assert 'torchrl' not in sys.modules and 'torch' not in sys.modules\n"
+        "from swarm_env.envs.torchrl import make_torchrl_env\n"
+        "assert swarm_env.make_torchrl_env is make_torchrl_env\n"
+    )
+    pytest.importorskip("torchrl")
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
 def test_unknown_keyword_is_a_type_error():
     with pytest.raises(TypeError, match="n_agent"):
         swarm_env.parallel_env(n_agent=10)
