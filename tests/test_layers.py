@@ -325,7 +325,10 @@ def test_the_bench_suites_come_from_the_training_layer():
     from importlib.metadata import entry_points
 
     found = {ep.name: ep.value for ep in entry_points(group="swarm_env.bench_suites")}
-    assert found == {"train": "training.bench:run_training_bench"}
+    assert found == {
+        "train": "training.bench:run_training_bench",
+        "policies": "training.bench:run_policy_bench",
+    }
 
 
 @pytest.mark.slow

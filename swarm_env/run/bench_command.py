@@ -63,7 +63,8 @@ def cmd_bench(args) -> int:
 
     suites = [flag for flag in ("large", "training", "policies") if getattr(args, flag, False)]
     if len(suites) > 1:
-        raise UsageError(f"bench: choose one of {', '.join('--' + s for s in suites)}")
+        named = [f"--{suite}" for suite in suites]
+        raise UsageError(f"bench: choose one of {', '.join(named[:-1])} and {named[-1]}")
     backend_mode = _backend_flags(args)
     if backend_mode and suites:
         raise UsageError(

@@ -101,7 +101,7 @@ def hop_diameter(positions: np.ndarray, visibility: float) -> np.ndarray:
     """
     lists = _lists(positions, visibility)
     if lists is not None:
-        return _csr_hop_diameter(lists)
+        return _csr_hop_diameter(lists, positions)
     adj = visibility_graph(positions, visibility)
     batch, n = adj.shape[:2]
     hops = np.empty((batch, n), dtype=np.int64)
@@ -214,29 +214,17 @@ def boundary_edges(
     return (adj & (ranges >= band.boundary_range(vis))).sum(axis=(1, 2)) // 2
 
 
-def _csr_hop_diameter(lists: SparseView) -> np.ndarray:
+def _csr_hop_diameter(lists: SparseView, positions: np.ndarray) -> np.ndarray:
+    """The exact hop diameters of ``lists`` (``kernels.graph.csr_hop_diameter``), each search
+    started near the middle: from the agent nearest its swarm's centroid."""
     batch, n = lists.n_neighbors.shape
+    offsets = positions - positions.mean(axis=1, keepdims=True)
+    centres = np.argmin((offsets * offsets).sum(axis=2), axis=1)
     hops, parent = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
-    queue = np.empty(n, dtype=np.int64)
+    queue, levels = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     out = np.zeros(batch, dtype=np.int64)
-    edges = lists.n_neighbors.sum(axis=1) // 2
     for b in range(batch):
-        if edges[b] == n - 1:  # connected if a tree: two searches find its diameter exactly
-            kernels.graph.csr_bfs(lists.indptr, lists.neighbors, b, 0, hops, parent, queue)
-            if (hops < 0).any():
-                out[b] = -1
-                continue
-            end = int(np.argmax(hops))  # a farthest agent is an end of a longest path
-            out[b] = kernels.graph.csr_bfs(
-                lists.indptr, lists.neighbors, b, end, hops, parent, queue
-            )
-            continue
-        for source in range(n):
-            far = kernels.graph.csr_bfs(
-                lists.indptr, lists.neighbors, b, source, hops, parent, queue
-            )
-            if (hops < 0).any():
-                out[b] = -1
-                break
-            out[b] = max(out[b], far)
+        out[b] = kernels.graph.csr_hop_diameter(
+            lists.indptr, lists.neighbors, b, centres[b], hops, parent, queue, levels
+        )
     return out

@@ -217,3 +217,74 @@ def csr_bfs(indptr, neighbors, b, source, hops, parent, queue):
                 queue[tail] = v
                 tail += 1
     return far
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _farthest(hops, n):
+    """An agent of the largest ``hops`` (the first in index order)."""
+    z = 0
+    for i in range(n):
+        if hops[i] > hops[z]:
+            z = i
+    return z
+
+
+@njit(cache=True, nogil=True)
+def csr_hop_diameter(indptr, neighbors, b, centre, hops, parent, queue, levels):
+    """The exact hop diameter of swarm ``b``'s neighbour lists, -1 if disconnected, by iFUB
+    (Crescenzi et al., "On computing the diameter of real-world undirected graphs", 2013).
+
+    A search from an agent ``u`` puts every agent on a level ``i = d(u, x)``, and two agents on
+    levels below ``i`` are at most ``2 (i - 1)`` apart; so the levels are searched from the
+    farthest in, each agent's eccentricity a lower bound on the diameter, until that bound
+    reaches ``2 (i - 1)``. Exact for every graph, whatever ``u``; a central ``u`` ends it after
+    a handful of searches where searching from every agent takes ``n``. ``u`` is the least
+    eccentric of three candidates: the middles of the longest paths of two double sweeps (the
+    second from the first's middle) and ``centre`` (the caller's guess: the agent nearest the
+    swarm's centroid, central in a geometric graph). ``levels`` is scratch of ``n``.
+    """
+    n = indptr.shape[1] - 1
+    csr_bfs(indptr, neighbors, b, 0, hops, parent, queue)
+    for i in range(n):
+        if hops[i] < 0:
+            return -1
+    lower = 0
+    start = _farthest(hops, n)
+    candidates = np.empty(3, dtype=np.int64)
+    for sweep in range(2):
+        far = csr_bfs(indptr, neighbors, b, start, hops, parent, queue)
+        lower = max(lower, far)
+        mid = _farthest(hops, n)
+        for _ in range(far // 2):  # halfway back along the longest path found
+            mid = parent[mid]
+        candidates[sweep] = mid
+        csr_bfs(indptr, neighbors, b, mid, hops, parent, queue)
+        start = _farthest(hops, n)
+    candidates[2] = centre
+    u, ecc_u = candidates[0], n
+    for c in candidates:
+        ecc = csr_bfs(indptr, neighbors, b, c, hops, parent, queue)
+        lower = max(lower, ecc)
+        if ecc < ecc_u:
+            u, ecc_u = c, ecc
+    csr_bfs(indptr, neighbors, b, u, hops, parent, queue)
+    # The agents by level (a counting sort of hops); after it, count[h] is where level h + 1
+    # starts, so level h is levels[count[h - 1]:count[h]] (the searches below overwrite hops).
+    count = np.zeros(ecc_u + 2, dtype=np.int64)
+    for i in range(n):
+        count[hops[i] + 1] += 1
+    for k in range(1, ecc_u + 2):
+        count[k] += count[k - 1]
+    for i in range(n):
+        levels[count[hops[i]]] = i
+        count[hops[i]] += 1
+    level = ecc_u
+    while level > 0 and lower < 2 * level:
+        best = 0
+        for k in range(count[level - 1], count[level]):
+            best = max(best, csr_bfs(indptr, neighbors, b, levels[k], hops, parent, queue))
+        lower = max(lower, best)
+        if lower > 2 * (level - 1):
+            return lower
+        level -= 1
+    return lower

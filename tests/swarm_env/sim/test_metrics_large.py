@@ -94,3 +94,40 @@ def test_a_large_swarm_needs_no_n_by_n_array():
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert peak < 50 * 2**20, peak  # an n x n float64 array would be 3.2 GB
+
+
+def _every_source_hop_diameter(lists, b):
+    """The hop diameter of swarm ``b`` by a search from every agent (-1 if disconnected)."""
+    from swarm_env.sim.kernels import graph
+
+    n = lists.n_neighbors.shape[1]
+    hops, parent, queue = (np.empty(n, dtype=np.int64) for _ in range(3))
+    best = 0
+    for source in range(n):
+        best = max(
+            best, graph.csr_bfs(lists.indptr, lists.neighbors, b, source, hops, parent, queue)
+        )
+        if (hops < 0).any():
+            return -1
+    return best
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_hop_diameter_is_exact_whatever_agent_it_starts_from(dim, rng):
+    """iFUB's bound holds from any centre: the centroid's guess, the worst agent or a random one
+    give the every-source diameter on crowded, sparse, geometric, path and broken swarms."""
+    from swarm_env.sim.kernels import graph
+
+    for pos, vis in configurations(rng, dim):
+        lists = core.sparse_range_view(pos, vis)
+        n = pos.shape[1]
+        scratch = [np.empty(n, dtype=np.int64) for _ in range(4)]
+        for b in range(pos.shape[0]):
+            exact = _every_source_hop_diameter(lists, b)
+            for centre in (0, n - 1, int(rng.integers(n))):
+                found = graph.csr_hop_diameter(lists.indptr, lists.neighbors, b, centre, *scratch)
+                assert found == exact, (b, centre, found, exact)
+    crowded = rng.uniform(-2.0, 2.0, (2, 400, dim))  # mean degree in the hundreds, diameter ~4
+    lists = core.sparse_range_view(crowded, 1.0)
+    expected = [_every_source_hop_diameter(lists, b) for b in range(2)]
+    assert list(metrics._csr_hop_diameter(lists, crowded)) == expected
