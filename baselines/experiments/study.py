@@ -227,7 +227,7 @@ def run_bar(total: int, desc: str, progress: bool = True):
         desc=desc,
         unit="run",
         disable=not progress,
-        bar_format="{l_bar}{bar}| {n:.1f}/{total_fmt} runs [{elapsed}<{remaining}, {rate_fmt}]",
+        bar_format="{l_bar}{bar}| {n:.0f}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}]",
     )
 
 

@@ -48,4 +48,5 @@ def test_a_study_in_runs_gives_the_same_results(capsys):
     assert np.array_equal(
         quiet["per_run"]["sparse"]["final_diameter"], shown["per_run"]["sparse"]["final_diameter"]
     )
-    assert "60.0/60 runs" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "60/60 [" in err and "run/s" in err  # whole runs, and a rate in runs
