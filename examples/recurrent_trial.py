@@ -31,7 +31,7 @@ from baselines.experiments.evaluate import bootstrap_median_interval
 from baselines.policies import shipped_models
 from swarm_env.envs.sb3 import SwarmVecEnv
 from training.policy.model_policy import load_model
-from training.sb3.envs import full_radius_env
+from training.sb3.envs import FullRadius
 
 ENV = {"n_agents": 10, "topology": "sparse", "max_cycles": 200, "reward": "local"}
 EVAL_SEED = 20260101
@@ -41,7 +41,7 @@ SHIPPED = "sparse-n10"  # a shipped model, by name (baselines.policies.shipped_m
 def train_recurrent(steps: int, seed: int = 1, num_swarms: int = 64):
     from sb3_contrib import RecurrentPPO
 
-    venv = full_radius_env(SwarmVecEnv(num_swarms, **ENV, history=0))
+    venv = FullRadius(SwarmVecEnv(num_swarms, **ENV, history=0))
     model = RecurrentPPO(
         "MlpLstmPolicy",
         venv,
@@ -78,7 +78,7 @@ class Progress(BaseCallback):
 def final_diameters(act, history: int, runs: int) -> tuple[np.ndarray, np.ndarray]:
     """Each swarm's final diameter after one 200-round episode under ``act(obs, starts)``, and
     its start (to check that every policy began from the same ones)."""
-    venv = full_radius_env(SwarmVecEnv(runs, **ENV, history=history))
+    venv = FullRadius(SwarmVecEnv(runs, **ENV, history=history))
     venv.seed(EVAL_SEED)
     obs = venv.reset()
     starts = np.array(venv.get_attr("positions", list(range(0, venv.num_envs, 10))))

@@ -25,19 +25,13 @@ from torchrl.envs import EnvBase
 
 from swarm_env import checks
 from swarm_env.envs.batch import SwarmBatch
+from swarm_env.task.actions import unit_requests
 
 __all__ = ["GROUP", "SwarmTorchRLEnv", "make_torchrl_env"]
 
 GROUP = "agent"
 """The one group of agents (``agent_0`` ... ``agent_<n-1>``, as TorchRL's PettingZoo wrapper
 and VMAS's env name them)."""
-
-
-def unit_requests(actions: np.ndarray) -> np.ndarray:
-    """Rows scaled to unit length (zero rows stay zero): the whole radius, the same direction
-    (``training.policy.model_policy.unit_requests``, which the exported policies apply)."""
-    norm = np.sqrt((actions * actions).sum(axis=-1, keepdims=True))
-    return np.divide(actions, norm, out=np.zeros_like(actions), where=norm > 0)
 
 
 class SwarmTorchRLEnv(EnvBase):

@@ -42,6 +42,7 @@ __all__ = [
     "register_action",
     "shorten_huge",
     "to_world",
+    "unit_requests",
 ]
 
 
@@ -115,6 +116,14 @@ def _rotate(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
     if body.shape[-1] == 2:
         return frames[..., :, 0] * body[..., 0, None] + frames[..., :, 1] * body[..., 1, None]
     return np.einsum("...ij,...j->...i", frames, body)
+
+
+def unit_requests(actions: np.ndarray) -> np.ndarray:
+    """Rows scaled to unit length (zero rows stay zero): the whole certified radius in the same
+    direction, what ``full_radius`` asks of a learner's requests (training, the exported
+    policies, the TorchRL env)."""
+    norm = np.sqrt((actions * actions).sum(axis=-1, keepdims=True))
+    return np.divide(actions, norm, out=np.zeros_like(actions), where=norm > 0)
 
 
 def shorten_huge(requests: np.ndarray) -> np.ndarray:

@@ -20,8 +20,9 @@ from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration
 
 import swarm_env  # noqa: E402
 from swarm_env.envs.torchrl import SwarmTorchRLEnv  # noqa: E402
+from swarm_env.task.actions import unit_requests  # noqa: E402
 from training.policy import numpy_policy  # noqa: E402
-from training.policy.model_policy import _forward, biased_softplus, unit_requests  # noqa: E402
+from training.policy.model_policy import _forward, biased_softplus  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings(
     "ignore::DeprecationWarning", "ignore::UserWarning", "ignore::FutureWarning"

@@ -13,7 +13,8 @@ import torch  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 import swarm_env  # noqa: E402
-from swarm_env.envs.torchrl import SwarmTorchRLEnv, make_torchrl_env, unit_requests  # noqa: E402
+from swarm_env.envs.torchrl import SwarmTorchRLEnv, make_torchrl_env  # noqa: E402
+from swarm_env.task.actions import unit_requests  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning", "ignore::FutureWarning")
 ENV = {"n_agents": 6, "topology": "sparse", "max_cycles": 4, "history": 1, "reward": "local"}

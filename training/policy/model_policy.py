@@ -37,7 +37,7 @@ import numpy as np
 
 from baselines.policies import Policy
 from swarm_env import memory
-from swarm_env.task.actions import ACTIONS
+from swarm_env.task.actions import ACTIONS, unit_requests
 from swarm_env.task.observations import RangeEncoder, make_encoding
 from training.policy.actor import read_actor
 from training.policy.model_file import ALGORITHMS, META_KEY, read_meta
@@ -336,12 +336,6 @@ def describe_actor(model) -> dict[str, Any]:
         "features_extractor": name,
         "features_extractor_kwargs": kwargs,
     }
-
-
-def unit_requests(actions: np.ndarray) -> np.ndarray:
-    """Rows scaled to unit length (zero rows stay zero): the whole radius, the same direction."""
-    norm = np.sqrt((actions * actions).sum(axis=-1, keepdims=True))
-    return np.divide(actions, norm, out=np.zeros_like(actions), where=norm > 0)
 
 
 class ModelPolicy(Policy):

@@ -51,7 +51,7 @@ class SwarmMultiAgentEnv(ParallelPettingZooEnv):
 
     def step(self, action_dict):
         if self.full_radius:
-            from training.policy.model_policy import unit_requests
+            from swarm_env.task.actions import unit_requests
 
             action_dict = {a: unit_requests(np.asarray(v)) for a, v in action_dict.items()}
         return super().step(action_dict)

@@ -9,10 +9,10 @@ import time
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from training.policy.model_policy import unit_requests
+from swarm_env.task.actions import unit_requests
 from training.sb3.config import TrainConfig
 
-__all__ = ["EnvTimer", "FullRadius", "full_radius_env", "make_training_env"]
+__all__ = ["EnvTimer", "FullRadius", "make_training_env"]
 
 
 class EnvTimer(VecEnvWrapper):
@@ -67,11 +67,6 @@ def make_training_env(cfg: TrainConfig):
         venv = supersuit_vec_env(cfg.env, cfg.num_swarms)
 
     if cfg.full_radius:
-        venv = full_radius_env(venv)
+        venv = FullRadius(venv)
 
     return EnvTimer(venv)
-
-
-def full_radius_env(venv):
-    """Actions scaled to unit length before the env (``full_radius``): directions only."""
-    return FullRadius(venv)
