@@ -83,7 +83,7 @@ def cmd_activation(args) -> int:
         write_json(run.path / "activation.json", result)
         plot(result, run.path / "activation.png")
     print(summary(result))
-    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
+    print(run.wrote())
     return 0
 
 

@@ -83,7 +83,7 @@ def cmd_evaluate(args) -> int:
         write_topology(run.path, result, "evaluate")
     print(topology_summary(result))
     print(evaluate_summary(result))
-    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
+    print(run.wrote())
     return 0
 
 

@@ -73,7 +73,7 @@ def cmd_leaderboard(args) -> int:
         )
         write_leaderboard(run.path, result, run.command)
     print(summary(result))
-    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
+    print(run.wrote())
     return 0
 
 

@@ -71,7 +71,7 @@ def cmd_topology(args) -> int:
             say(topology_summary(result))
             results.append(result)
         topology_figures(run.path, results)
-    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
+    print(run.wrote())
     return 0
 
 

@@ -43,7 +43,7 @@ def cmd_two_agent(args) -> int:
         f2.plot_occupancy(result, run.path / "two_agent_occupancy.png")
         f2.plot_hitting_times(result, run.path / "hitting_times.png")
     print(two_agent_summary(result))
-    print(f"wrote {run.out}: {', '.join(run.files)} and manifest.json")
+    print(run.wrote())
     return 0
 
 

@@ -646,6 +646,10 @@ class RunDir:
         if self.folder is not None and self._out is not None:
             _remove_staging(self._out, self.folder)
 
+    def wrote(self) -> str:
+        """The line a command prints once the run is in ``out``: the folder and its files."""
+        return f"wrote {self.out}: {', '.join(self.files)} and manifest.json"
+
     def commit(self) -> list[str]:
         """Write the manifest and move this run's files into ``out``; the names of the files."""
         assert self.folder is not None and self._out is not None, "RunDir.commit before open"
