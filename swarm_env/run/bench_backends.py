@@ -193,11 +193,14 @@ def _torch_rounds(n: int, num_envs: int, seconds: float, seed: int, dev: Any, dt
     state = {"pos": start.clone()}
     gen = torch.Generator(device=dev)
     gen.manual_seed(seed)
+    held = torch_view.empty_view(num_envs, n, t_dtype, dev)  # the engine's view buffers
 
     def one() -> None:
         req = torch.randn((num_envs, n, 2), generator=gen, device=dev, dtype=t_dtype)
         req = req / torch.linalg.vector_norm(req, dim=2, keepdim=True)
-        out, _view, _diameter = torch_round.observed_shielded_step(state["pos"], req, None, *args)
+        out, _view, _diameter = torch_round.observed_shielded_step(
+            state["pos"], req, None, *args, view_out=held
+        )
         state["pos"] = torch.where(out.absorbing[:, None, None], start, out.positions)
 
     def sync() -> None:

@@ -330,7 +330,7 @@ def observed_shielded_step(
     vis_sq: float,
     margin: float,
     boundary_range: float,
-    view_out: RangeView | None = None,
+    view_out: RangeView | TorchRangeView | None = None,
 ) -> tuple[TorchStepResult, TorchRangeView, torch.Tensor]:
     """``shielded_step`` of every swarm, and what the agents then sense: ``kernels.shield.
     observed_shielded_step``, its semantics and, in float64, its bits.
@@ -343,8 +343,9 @@ def observed_shielded_step(
         vis_sq: the squared-range threshold.
         margin: the band's margin.
         boundary_range: the band's boundary range.
-        view_out: a numpy ``core.RangeView`` of the batch to write the view into, as the kernel
-            does (``torch_view.view_of_pairs``: float64 on the CPU only); None: new tensors.
+        view_out: buffers of the batch to write the view into, as the kernel does
+            (``torch_view.view_of_pairs``: a ``TorchRangeView`` on the round's device, or a numpy
+            ``core.RangeView`` for float64 on the CPU); None: new tensors.
 
     Returns:
         ``(result, view, diameter)``: the round's ``TorchStepResult``; the ``TorchRangeView``

@@ -71,6 +71,7 @@ __all__ = [
     "certified_radius",
     "check_dtype",
     "clear_scratch",
+    "empty_view",
     "float32_sq_threshold",
     "pairwise_sq_ranges",
     "range_view",
@@ -385,31 +386,50 @@ def view_of_pairs(
     p: Pairs,
     far: torch.Tensor,
     radius: torch.Tensor,
-    out: RangeView | None = None,
+    out: RangeView | TorchRangeView | None = None,
 ) -> TorchRangeView:
     """The ``TorchRangeView`` of pair values ``sq`` and ``see`` ``(P, B)`` (``visible``) whose
     ``d_max`` and certified radius are ``far`` and ``radius`` ``(n, B)``.
 
-    With ``out``, a ``core.RangeView`` of C-contiguous numpy arrays (float64 ranges, bool
-    visibility, int64 counts, float64 ``farthest`` and ``radius``), and float64 pair values on
-    the CPU, the view is written into ``out``'s arrays and the returned tensors share their
-    memory (no fresh ``(B, n, n)`` matrices: their page faults are much of a round's time)."""
-    if out is not None:
+    With ``out`` the view is written into its buffers and the returned tensors share their
+    memory (no fresh ``(B, n, n)`` matrices: their page faults are much of a round's time on
+    the CPU). ``out`` is a ``TorchRangeView`` of contiguous tensors on ``sq``'s device (ranges,
+    ``farthest`` and ``radius`` in its dtype, bool ``visible``, int64 ``n_neighbors``: what
+    ``empty_view`` makes), or a ``core.RangeView`` of C-contiguous numpy arrays for float64 pair
+    values on the CPU."""
+    if isinstance(out, RangeView):
         if sq.device.type != "cpu" or sq.dtype != torch.float64:
-            raise ValueError("view_of_pairs(out=...) takes float64 pair values on the CPU")
-        view = TorchRangeView(*(torch.from_numpy(getattr(out, f.name)) for f in fields(out)))
-        sq_matrix(sqrt(sq), p, view.ranges)
-        sq_matrix(see > 0.0, p, view.visible)
-        view.n_neighbors.copy_(p.per_agent(see).sum(dim=1).T)
-        view.farthest.copy_(far.T)
-        view.radius.copy_(radius.T)
-        return view
+            raise ValueError("view_of_pairs(out=RangeView) takes float64 pair values on the CPU")
+        out = TorchRangeView(*(torch.from_numpy(getattr(out, f.name)) for f in fields(out)))
+    if out is not None:
+        sq_matrix(sqrt(sq), p, out.ranges)
+        sq_matrix(see > 0.0, p, out.visible)
+        out.n_neighbors.copy_(p.per_agent(see).sum(dim=1).T)
+        out.farthest.copy_(far.T)
+        out.radius.copy_(radius.T)
+        return out
     return TorchRangeView(
         ranges=sq_matrix(sqrt(sq), p),
         visible=sq_matrix(see, p) > 0.0,
         n_neighbors=p.per_agent(see).sum(dim=1).T.to(torch.int64),
         farthest=far.T,
         radius=radius.T,
+    )
+
+
+def empty_view(batch: int, n: int, dtype: torch.dtype, device: torch.device) -> TorchRangeView:
+    """Buffers of a ``TorchRangeView`` of ``batch`` swarms of ``n`` agents, for ``view_of_pairs``'s
+    ``out`` (uninitialised)."""
+
+    def new(shape: tuple[int, ...], kind: torch.dtype = dtype) -> torch.Tensor:
+        return torch.empty(shape, dtype=kind, device=device)
+
+    return TorchRangeView(
+        ranges=new((batch, n, n)),
+        visible=new((batch, n, n), torch.bool),
+        n_neighbors=new((batch, n), torch.int64),
+        farthest=new((batch, n)),
+        radius=new((batch, n)),
     )
 
 

@@ -188,6 +188,15 @@ def test_observed_step_equals_the_kernel_bit_for_bit(batch, n, dim):
         assert_same(view, t_view.numpy())
         same_bits(diameter, t_diameter, "diameter")
         assert_same(numba_view(expected.positions, args), t_view.numpy())
+        # The same view written into held buffers (as an engine keeps them) is the same view,
+        # every entry written (the buffers start as garbage).
+        held = tv.empty_view(batch, n, torch.float64, torch.device("cpu"))
+        for buf in (held.ranges, held.farthest, held.radius):
+            buf.fill_(np.nan)
+        held.visible.fill_(True)
+        _, into, _ = tr.observed_shielded_step(pos, req, moving, *args, view_out=held)
+        assert into.ranges.data_ptr() == held.ranges.data_ptr()
+        assert_same(view, into.numpy())
         pos = expected.positions
 
 
