@@ -1,11 +1,13 @@
 """The TorchRL env: ``num_envs`` swarms as one batched TorchRL ``EnvBase``, as VMAS's is.
 
 ``SwarmTorchRLEnv`` (and ``make_torchrl_env``, which ``swarm_env.make_torchrl_env`` names) steps
-the batched engine of ``swarm_env.envs.batch.SwarmBatch``, the numpy core the SB3 vector env
-steps too, behind TorchRL's interface: batch size ``[num_envs]``, one group ``"agent"`` of shape
-``(num_envs, n_agents)`` holding ``("agent", "observation")``, ``("agent", "action")`` and
-``("agent", "reward")``, and per swarm ``"state"`` (privileged) and ``done`` / ``terminated`` /
-``truncated``. BenchMARL's task in ``examples/benchmarl_recipe.py`` is built on it.
+``num_envs`` swarms behind TorchRL's interface: on the default numba backend the numpy engine of
+``swarm_env.envs.batch.SwarmBatch`` (what the SB3 vector env steps), on the torch backend
+``swarm_env.envs.torch_swarms.TorchSwarms``, whose state stays on the device. The interface:
+batch size ``[num_envs]``, one group ``"agent"`` of shape ``(num_envs, n_agents)`` holding
+``("agent", "observation")``, ``("agent", "action")`` and ``("agent", "reward")``, and per swarm
+``"state"`` (privileged) and ``done`` / ``terminated`` / ``truncated``. BenchMARL's task in
+``examples/benchmarl_recipe.py`` is built on it.
 
 It imports torch, TorchRL and TensorDict (the ``recipes`` extra, or the ``benchmarl`` one: it
 runs on TorchRL 0.11 and 0.15 alike, using only ``EnvBase`` and the specs ``Composite``,
@@ -14,6 +16,7 @@ runs on TorchRL 0.11 and 0.15 alike, using only ``EnvBase`` and the specs ``Comp
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -25,6 +28,9 @@ from torchrl.envs import EnvBase
 
 from swarm_env import checks
 from swarm_env.envs.batch import SwarmBatch
+from swarm_env.envs.torch_swarms import TorchSwarms, resident_gaps
+from swarm_env.options import EnvOptions
+from swarm_env.task import torch_task
 from swarm_env.task.actions import unit_requests
 
 __all__ = ["GROUP", "SwarmTorchRLEnv", "make_torchrl_env"]
@@ -61,17 +67,20 @@ class SwarmTorchRLEnv(EnvBase):
     ``s + k``, so swarm ``k`` replays ``parallel_env(**options).reset(seed=s + k)`` step for step
     under the same actions (observations, rewards, state and ends).
 
-    Device: ``device`` is where the output tensors lie and where the actions are read from. A
-    device other than ``"cpu"`` is also the engine's (the option ``device``, which implies
-    ``backend="torch"``), so each round's shield runs there too. The engine holds its state in
-    numpy on the host, though: each step, the actions come to the host, the round's positions go
-    to the device and back, and the observations, rewards and state go to ``device`` again. So
-    a GPU saves the round's arithmetic, not the transfers; a state that stays on the device
-    between rounds is future work. ``backend="torch"`` on ``"cpu"`` gives the same data as the
-    default numba backend.
+    Device: ``device`` is where the tensors lie and where the actions are read from. With the
+    torch backend (``backend="torch"``, or any ``device`` but ``"cpu"``, which implies it) the
+    swarms' state stays on ``device`` too (``swarm_env.envs.torch_swarms.TorchSwarms``): a round
+    runs there end to end, and only the swarms that restart are drawn on the host and moved.
+    Where it does not cover the options (range noise, asynchronous activation, the unshielded
+    mode, a reward other than ``diameter``, a registered component: ``resident_gaps``) the env
+    says so in one warning at construction and steps the host engine, its rounds on the device
+    (the positions cross each round). Either way the data equal the default numba engine's, bit
+    for bit in float64 on the CPU.
 
     Attributes:
-        swarms: the ``SwarmBatch`` stepped (its ``options`` are the engine's).
+        swarms: what is stepped: a ``TorchSwarms`` (``resident``) or a ``SwarmBatch`` (its
+            ``options`` are the engine's).
+        resident: whether the swarms' state stays on ``device`` between rounds.
         n_agents: agents per swarm.
         full_radius: whether each vector action is scaled to unit length before the env reads
             it.
@@ -109,7 +118,21 @@ class SwarmTorchRLEnv(EnvBase):
         if device.type != "cpu":
             options["device"] = str(device)
         super().__init__(batch_size=torch.Size([num_envs]), device=device)
-        self.swarms = SwarmBatch(num_envs, **options)
+        self.resident = False
+        if options.get("backend") == "torch" or device.type != "cpu":
+            missing = resident_gaps(EnvOptions.from_kwargs(**options))
+            self.resident = not missing
+            if missing:
+                warnings.warn(
+                    f"make_torchrl_env: the swarms' state stays on the host, not covered on "
+                    f"the device: {', '.join(missing)}",
+                    stacklevel=3,
+                )
+        self.swarms: SwarmBatch | TorchSwarms = (
+            TorchSwarms(num_envs, device, **options)
+            if self.resident
+            else SwarmBatch(num_envs, **options)
+        )
         self.full_radius = bool(full_radius)
         opts = self.swarms.options
         if self.full_radius and opts.action_type != "vector":
@@ -153,45 +176,55 @@ class SwarmTorchRLEnv(EnvBase):
             return
         self.swarms.seed([seed + k for k in range(self.num_envs)])
 
-    def _tensor(self, array: np.ndarray, dtype: torch.dtype | None = None) -> torch.Tensor:
-        # A copy (the engine may reuse its arrays), on the env's device.
+    def _tensor(self, array: Any, dtype: torch.dtype | None = None) -> torch.Tensor:
+        # A tensor of its own on the env's device (the numpy engine reuses its arrays).
+        if isinstance(array, torch.Tensor):
+            return array.to(self.device, dtype)
         return torch.tensor(array, dtype=dtype, device=self.device)
 
-    def _observed(self, obs: np.ndarray, terminated=None, truncated=None) -> TensorDict:
-        zeros = np.zeros(self.num_envs, dtype=bool)
-        terminated = zeros if terminated is None else np.asarray(terminated, dtype=bool)
-        truncated = zeros if truncated is None else np.asarray(truncated, dtype=bool)
+    def _observed(self, obs: Any, terminated=None, truncated=None) -> TensorDict:
+        zeros = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        terminated = zeros if terminated is None else self._tensor(terminated, torch.bool)
+        truncated = zeros if truncated is None else self._tensor(truncated, torch.bool)
         flags = {"done": terminated | truncated, "terminated": terminated, "truncated": truncated}
         group = TensorDict(
             {"observation": self._tensor(obs, torch.float32)},
-            batch_size=obs.shape[:2],
+            batch_size=tuple(obs.shape[:2]),
             device=self.device,
         )  # the group's own batch dims (swarm, agent), as its specs have them
         out = {
             GROUP: group,
             "state": self._tensor(self.swarms.state(), torch.float32),
-            **{k: self._tensor(v.reshape(-1, 1)) for k, v in flags.items()},
+            **{k: v.reshape(-1, 1) for k, v in flags.items()},
         }
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _reset(self, tensordict: TensorDict | None = None, **kwargs: Any) -> TensorDict:
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict.get("_reset").reshape(-1).cpu().numpy()
+            mask = tensordict.get("_reset").reshape(-1)
+            if not self.resident:
+                mask = mask.cpu().numpy()
         return self._observed(self.swarms.reset_swarms(mask))
 
     def _step(self, tensordict: TensorDict) -> TensorDict:
-        actions = tensordict.get((GROUP, "action")).detach().cpu().numpy()
-        if self._discrete:
-            actions = actions.reshape(-1).astype(np.int64)
-        else:
-            actions = actions.reshape(-1, actions.shape[-1]).astype(np.float64)
+        actions = tensordict.get((GROUP, "action")).detach()
+        if self.resident:
             if self.full_radius:
-                actions = unit_requests(actions)
-        obs, rewards, terminated, truncated = self.swarms.step(actions)
+                actions = torch_task.unit_requests(actions.to(torch.float64))
+            obs, rewards, terminated, truncated = self.swarms.step(actions)
+        else:
+            array = actions.cpu().numpy()
+            if self._discrete:
+                array = array.reshape(-1).astype(np.int64)
+            else:
+                array = array.reshape(-1, array.shape[-1]).astype(np.float64)
+                if self.full_radius:
+                    array = unit_requests(array)
+            obs, rewards, terminated, truncated = self.swarms.step(array)
         out = self._observed(obs, terminated, truncated)
-        rewards = np.broadcast_to(np.asarray(rewards).reshape(len(obs), -1), obs.shape[:2])
-        out.set((GROUP, "reward"), self._tensor(rewards[..., None], torch.float32))
+        rewards = self._tensor(rewards, torch.float32).reshape(len(obs), -1)
+        out.set((GROUP, "reward"), rewards.expand(obs.shape[:2])[..., None].clone())
         return out
 
 
@@ -218,8 +251,8 @@ def make_torchrl_env(
 
     Args:
         num_envs: the swarms stepped together (the batch size ``[num_envs]``), >= 1.
-        device: the torch device of the output tensors; any other than ``"cpu"`` is also the
-            engine's (``backend="torch"``). The engine's state stays in numpy on the host.
+        device: the torch device of the tensors; any other than ``"cpu"`` is also the
+            engine's (``backend="torch"``), whose state then stays there (``SwarmTorchRLEnv``).
         seed: None or an integer >= 0: swarm ``k`` replays ``parallel_env(**options)``
             ``.reset(seed=seed + k)``.
         full_radius: scale each vector action to unit length before the env reads it.

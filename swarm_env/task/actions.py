@@ -81,9 +81,10 @@ def to_world(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
     """Body-frame vectors ``(..., dim)`` in world axes: ``frames (..., dim, dim) @ body``.
 
     One definition for every runner (the engine, the studies), so a policy's requests land the
-    same everywhere. Evaluated as ``numpy.einsum("...ij,...j->...i")`` does it; in 2-D written
-    out (``f[..., :, 0] * x + f[..., :, 1] * y``, the same bits, several times faster), compiled
-    (``kernels.geometry.rotate_2d``) when the shapes match without broadcasting.
+    same everywhere. Written out, the products summed over the body axes in order
+    (``f[..., :, 0] * x + f[..., :, 1] * y (+ f[..., :, 2] * z)``), so the bits depend on no
+    library's loops; in 2-D compiled (``kernels.geometry.rotate_2d``, the same bits) when the
+    shapes match without broadcasting.
 
     Finite vectors give finite ones: a vector whose rotation would overflow (a component beyond
     about ``1.7e308 / 3``) is rotated at a quarter of its length instead (exact, a power of two:
@@ -113,9 +114,13 @@ def to_world(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
 
 
 def _rotate(frames: np.ndarray, body: np.ndarray) -> np.ndarray:
-    if body.shape[-1] == 2:
-        return frames[..., :, 0] * body[..., 0, None] + frames[..., :, 1] * body[..., 1, None]
-    return np.einsum("...ij,...j->...i", frames, body)
+    # Summed over the body axes in order (x, then y, then z), written out: einsum's order of
+    # the three products depends on its loops (it adds x and z first here), the torch engine's
+    # rotation (task.torch_task.to_world) is the same sum.
+    out = frames[..., :, 0] * body[..., 0, None]
+    for k in range(1, body.shape[-1]):
+        out = out + frames[..., :, k] * body[..., k, None]
+    return out
 
 
 def unit_requests(actions: np.ndarray) -> np.ndarray:

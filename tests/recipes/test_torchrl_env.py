@@ -13,6 +13,7 @@ import torch  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 import swarm_env  # noqa: E402
+from swarm_env.envs.torch_swarms import TorchSwarms  # noqa: E402
 from swarm_env.envs.torchrl import SwarmTorchRLEnv, make_torchrl_env  # noqa: E402
 from swarm_env.task.actions import unit_requests  # noqa: E402
 
@@ -147,9 +148,11 @@ def test_the_device_holds_the_tensors():
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_a_cuda_device_is_the_engines_too_and_gives_the_same_data():
-    gpu = make_torchrl_env(3, device="cuda", seed=2, **ENV)
-    cpu = make_torchrl_env(3, seed=2, **ENV)
+    options = {**ENV, "reward": "diameter"}
+    gpu = make_torchrl_env(3, device="cuda", seed=2, **options)
+    cpu = make_torchrl_env(3, seed=2, **options)
     assert gpu.swarms.options.backend == "torch" and gpu.swarms.options.device == "cuda"
+    assert gpu.resident and gpu.swarms.positions.device.type == "cuda"
     a, b = gpu.reset(), cpu.reset()
     rng = np.random.default_rng(3)
     for _ in range(ENV["max_cycles"]):
@@ -162,23 +165,58 @@ def test_a_cuda_device_is_the_engines_too_and_gives_the_same_data():
         assert torch.equal(a["done"].cpu(), b["done"])
 
 
-@pytest.mark.parametrize("case", ["2d-vector", "3d-discrete"])
-def test_the_torch_backend_gives_the_same_data(case):
-    pytest.importorskip("torch")
-    options = {**ENV, **CASES[case]}
-    numba = make_torchrl_env(3, seed=7, **options)
-    torch_env = make_torchrl_env(3, seed=7, backend="torch", **options)
-    assert torch_env.swarms.options.backend == "torch"
-    a, b = numba.reset(), torch_env.reset()
-    rng = np.random.default_rng(4)
-    for _ in range(options["max_cycles"]):
+RESIDENT = {
+    "2d-vector": {"reward": "diameter"},
+    "3d-discrete": {"dim": 3, "action_type": "discrete", "reward": "diameter"},
+    "2d-angle-histogram": {"action_type": "angle", "obs_mode": "histogram", "reward": "diameter"},
+    "history-3": CASES["history-3"],
+}
+
+
+def same_rollouts(numba, other, steps, rng, reset_every=None):
+    """Step both envs with the same random actions (as TorchRL's collectors do, restarting the
+    swarms that ended) and assert every tensor equal, bit for bit."""
+    a, b = numba.reset(), other.reset()
+    for t in range(steps):
         for key in (("agent", "observation"), "state"):
-            assert torch.equal(a[key], b[key])
+            assert torch.equal(a[key], b[key].cpu()), (t, key)
         actions = torch.as_tensor(random_actions(numba, rng))
-        a["agent", "action"], b["agent", "action"] = actions, actions.clone()
-        a, b = numba.step(a)["next"], torch_env.step(b)["next"]
+        a["agent", "action"], b["agent", "action"] = actions, actions.clone().to(other.device)
+        (sa, a), (sb, b) = numba.step_and_maybe_reset(a), other.step_and_maybe_reset(b)
         for key in (("agent", "reward"), "done", "terminated", "truncated"):
-            assert torch.equal(a[key], b[key])
+            assert torch.equal(sa["next", key], sb["next", key].cpu()), (t, key)
+
+
+@pytest.mark.parametrize("case", RESIDENT)
+def test_the_torch_backend_keeps_the_state_on_the_device_with_the_same_data(case):
+    options = {**ENV, **RESIDENT[case]}
+    numba = make_torchrl_env(5, seed=7, **options)
+    resident = make_torchrl_env(5, seed=7, backend="torch", **options)
+    assert resident.resident and not numba.resident
+    assert isinstance(resident.swarms, TorchSwarms)
+    assert resident.swarms.options.backend == "torch"
+    check_env_specs(resident)
+    # Enough rounds for several max_cycles cuts (each restart drawn on the host and moved).
+    same_rollouts(
+        numba, make_torchrl_env(5, seed=7, backend="torch", **options), 13, np.random.default_rng(4)
+    )
+
+
+def test_the_resident_env_takes_full_radius_requests_as_the_numpy_one():
+    numba = make_torchrl_env(4, seed=3, full_radius=True, **RESIDENT["2d-vector"], n_agents=7)
+    resident = make_torchrl_env(
+        4, seed=3, full_radius=True, backend="torch", **RESIDENT["2d-vector"], n_agents=7
+    )
+    assert resident.resident
+    same_rollouts(numba, resident, 30, np.random.default_rng(5))
+
+
+def test_options_the_device_does_not_cover_stay_on_the_host_and_say_so():
+    options = {**ENV, **CASES["2d-vector"]}  # the "local" reward
+    with pytest.warns(UserWarning, match="stays on the host.*the reward 'local'"):
+        host = make_torchrl_env(3, seed=7, backend="torch", **options)
+    assert not host.resident and host.swarms.options.backend == "torch"
+    same_rollouts(make_torchrl_env(3, seed=7, **options), host, 6, np.random.default_rng(4))
 
 
 def test_bad_arguments_are_refused():

@@ -243,8 +243,12 @@ def test_env_and_core_give_the_same_trajectory(compass, dim):
     for _ in range(300):
         body = rng.uniform(-1, 1, (n, dim)) * rng.uniform(0.5, 1.5)  # some longer than 1
         _, rewards, *_ = env.step({a: body[i] for i, a in enumerate(env.agents)})
-        # Body to world as documented (swarm_env.task.actions.to_world): einsum's sum over j.
-        world = body if compass else np.einsum("nij,nj->ni", frames, body)
+        # Body to world as documented (swarm_env.task.actions.to_world): the sum over j in order.
+        world = body
+        if not compass:
+            world = frames[:, :, 0] * body[:, 0, None]
+            for j in range(1, dim):
+                world = world + frames[:, :, j] * body[:, j, None]
         pos = core.step(pos, world[None], vis).positions
         assert np.array_equal(env.positions, pos[0])
         new_diameter = metrics.normalized_diameter(pos, vis)[0]

@@ -98,6 +98,12 @@ def test_to_world_of_finite_vectors_is_finite_and_keeps_the_direction(body, seed
         assert np.allclose(direction(got)[keep], want[keep], rtol=0, atol=1e-12)
 
 
+def in_order(frames, body):
+    """``frames @ body`` with the products summed over the body axes in order (x, y, z)."""
+    x, y, z = (frames[..., :, k] * body[..., k, None] for k in range(3))
+    return (x + y) + z
+
+
 @FIXED
 @given(extreme_actions(5, 3), st.integers(0, 2**32 - 1))
 def test_to_world_in_3d_is_finite(body, seed):
@@ -106,9 +112,9 @@ def test_to_world_in_3d_is_finite(body, seed):
         warnings.simplefilter("error")
         out = to_world(frames, body)
     assert np.isfinite(out).all()
-    # Rows far from overflow keep einsum's bits.
+    # Rows far from overflow keep the bits of the products summed in order.
     calm = np.abs(body).max(axis=1) < 1e150
-    assert np.array_equal(bits(out[calm]), bits(np.einsum("...ij,...j->...i", frames, body)[calm]))
+    assert np.array_equal(bits(out[calm]), bits(in_order(frames, body)[calm]))
 
 
 @FIXED
@@ -130,7 +136,9 @@ def test_ordinary_requests_keep_their_bits(body2, body3, seed):
     expect = f2[..., :, 0] * body2[..., 0, None] + f2[..., :, 1] * body2[..., 1, None]
     assert np.array_equal(bits(to_world(f2, body2)), bits(expect))
     f3 = draw_body_frames(rng, 4, 3)
-    assert np.array_equal(bits(to_world(f3, body3)), bits(np.einsum("...ij,...j->...i", f3, body3)))
+    assert np.array_equal(bits(to_world(f3, body3)), bits(in_order(f3, body3)))
+    # The same value as einsum's, whose order of the three products is its loops' own.
+    assert np.allclose(to_world(f3, body3), np.einsum("...ij,...j->...i", f3, body3), rtol=1e-15)
 
 
 @FIXED
