@@ -138,7 +138,8 @@ def test_the_leaderboard_headlines_are_its_committed_run():
 
 def test_the_any_size_page_shows_the_models_leaderboard_cells():
     """The any-n page's table is that model's row of every cell of the committed leaderboard:
-    its paired difference [interval] (bold where it is the cell's best) and the gap closed."""
+    its paired difference [interval] (bold where it is the cell's best) and the gap closed
+    ("no gap" where the cell has none)."""
     board = load(RESULTS / "leaderboard" / "leaderboard.json")
     cells = {(c["n_agents"], c["group"]): c for c in board["cells"] if c["policy"] == "any-n"}
     groups = board["options"]["groups"]
@@ -150,7 +151,10 @@ def test_the_any_size_page_shows_the_models_leaderboard_cells():
             lo, hi = c["difference_ci95"]
             diff = f"{c['median_difference']:+.3f}"
             diff = f"**{diff}**" if c["best"] else diff
-            gap = 0.0 if round(c["gap_closed"] * 100) == 0 else c["gap_closed"]
-            shown.append(f"{diff} [{lo:+.3f}, {hi:+.3f}], {gap:.0%}")
+            if c["gap_closed"] is None:  # no resolved gap in the cell (gap_resolved)
+                gap = "no gap"
+            else:
+                gap = f"{0.0 if round(c['gap_closed'] * 100) == 0 else c['gap_closed']:.0%}"
+            shown.append(f"{diff} [{lo:+.3f}, {hi:+.3f}], {gap}")
         rows.append(f"| {n} | " + " | ".join(shown) + " |")
     assert "\n".join(rows) in (ROOT / "docs" / "any-size.md").read_text()

@@ -10,11 +10,17 @@ functions:
   (``median_with_interval``);
 - the median paired difference to ``random`` (policy minus random, run by run) with its interval
   (``paired_comparison``);
+- the median paired difference to the cell's best baseline (``best_baseline``: the baseline
+  policy that is not privileged with the largest paired difference to ``random``, chosen as
+  ``best`` is) with its interval, by the same ``paired_comparison``;
 - the fraction of the random-to-centroid gap of medians the policy closes, with its interval
-  (``gap_closed``): 0 is ``random``, 1 the privileged ``centroid``.
+  (``gap_closed``): 0 is ``random``, 1 the privileged ``centroid``; None where the cell has no
+  resolved gap (``gap_resolved``: the interval of ``centroid``'s paired difference to ``random``
+  reaches below ``GAP_TOLERANCE``, 0.001 V), where a fraction of it would be noise over noise.
 
 So a leaderboard cell equals ``swarm-env evaluate --n-agents N --topology GROUP --seed SEED`` of
-the same policy with the same runs and rounds (tested).
+the same policy with the same runs and rounds (tested), the gap closed where the gap is
+resolved.
 
 Policies: every baseline of the registry (``baselines.policies.POLICIES``, privileged ones
 labelled), and every shipped model, found at run time in the installed package
@@ -66,6 +72,7 @@ from baselines.experiments.study_config import StudyConfig, group_seed_offset
 
 __all__ = [
     "FORMAT",
+    "GAP_TOLERANCE",
     "GROUPS",
     "LARGE_N",
     "LEADERBOARD_SEED",
@@ -74,10 +81,14 @@ __all__ = [
     "RUNS_LARGE",
     "SIZES",
     "LeaderboardConfig",
+    "best_policies",
+    "gap_resolved",
     "run_leaderboard",
 ]
 
-FORMAT = "swarm-env-leaderboard/1"
+FORMAT = "swarm-env-leaderboard/2"
+"""The version of ``leaderboard.json``'s layout: 2 added the paired difference to the best
+baseline (``best_baseline``, ``baseline_difference``) and the gap rule (``gap_resolved``)."""
 
 LEADERBOARD_SEED = 31_415_927
 """The base seed of the leaderboard's starts, held out: no training or tuning uses it. Training
@@ -214,20 +225,75 @@ def _interval(pair) -> list[float]:
     return [float(pair[0]), float(pair[1])]
 
 
-def _cell(values, random, centroid, runs: dict) -> dict:
+GAP_TOLERANCE = 0.001
+"""The smallest random-to-centroid gap (units of V) the leaderboard divides by: the resolution
+its tables print differences at. On ``complete`` starts both end within 1e-8 V of V after 1000
+rounds (a gap of 3e-10 V, its interval above 0 all the same), and a fraction of it is any
+number."""
+
+
+def gap_resolved(random, centroid, tolerance: float = GAP_TOLERANCE) -> bool:
+    """Whether a cell has a random-to-centroid gap to close: the 95% interval of ``centroid``'s
+    median paired difference to ``random`` (``paired_comparison``: the interval of
+    ``centroid``'s row) lies at or above ``tolerance``. Where it does not, the leaderboard stores
+    no gap closed (None, ``n/a (no gap)``): the fraction of a gap that may be 0, or too small
+    to print, can come out as any number, of either sign.
+
+    Args:
+        random: the final diameters of ``random``, run by run.
+        centroid: those of ``centroid`` on the same starts.
+        tolerance: the smallest gap resolved (units of V).
+    """
+    paired = paired_comparison({"final_diameter": centroid}, {"final_diameter": random})
+    return bool(paired["ci95"][0] >= tolerance)
+
+
+def _cell(values, random, centroid, runs: dict, gap: bool) -> dict:
     """One ok cell: ``evaluate``'s statistics of ``values`` against ``random`` (paired by run)
-    and ``centroid``, and how many runs absorbed and what edges were lost (``runs``)."""
+    and ``centroid`` (the gap closed only where ``gap``, else None), and how many runs absorbed
+    and what edges were lost (``runs``)."""
     cell = {"status": "ok", **_median(values)}
     paired = paired_comparison({"final_diameter": values}, {"final_diameter": random})
     cell["median_difference"] = paired["median_difference"]
     cell["difference_ci95"] = _interval(paired["ci95"])
     cell["fraction_better"] = paired["fraction_better"]
-    gap = gap_closed(values, random, centroid)
-    cell["gap_closed"] = gap["fraction"]
-    cell["gap_closed_ci95"] = gap["ci95"]
+    closed = (
+        gap_closed(values, random, centroid) if gap else {"fraction": None, "ci95": [None, None]}
+    )
+    cell["gap_closed"] = closed["fraction"]
+    cell["gap_closed_ci95"] = closed["ci95"]
     cell["absorbed_runs"] = int((np.asarray(runs["absorbed_round"]) >= 0).sum())
     cell["edges_lost"] = int(np.sum(runs["edges_lost"]))
     return cell
+
+
+def _versus(values, baseline) -> dict:
+    """The paired difference of ``values`` to the best baseline's (same starts), as the one to
+    ``random`` (``paired_comparison``)."""
+    paired = paired_comparison({"final_diameter": values}, {"final_diameter": baseline})
+    return {
+        "baseline_difference": paired["median_difference"],
+        "baseline_difference_ci95": _interval(paired["ci95"]),
+    }
+
+
+def best_policies(row: Sequence[tuple[Entry, dict]], baselines_only: bool = False) -> list[str]:
+    """The best of one cell (size, group): the names, in the policies' order, of the ok cells
+    of policies that are not privileged with the largest ``median_difference`` to ``random``
+    (``random`` itself at 0 among them, so never empty); with ``baselines_only`` only
+    the baselines (kind ``"baseline"``) compete: the cell's best hand-written rule.
+
+    Args:
+        row: the cell's policies and their cells, ``(entry, cell)``.
+        baselines_only: leave the models out.
+    """
+    ranked = [
+        (c["median_difference"], e.name)
+        for e, c in row
+        if c["status"] == "ok" and not e.privileged and (not baselines_only or e.kind == "baseline")
+    ]
+    top = max(d for d, _ in ranked)
+    return [name for d, name in ranked if d == top]
 
 
 def _median(values) -> dict:
@@ -274,15 +340,16 @@ def run_leaderboard(
         if ref not in names:
             raise ValueError(f"the leaderboard needs {ref!r} among its policies")
     studies, skipped, seconds = _simulate(config, entries, workers, progress)
-    cells, best, cpu = [], {}, {}
+    cells, best, baselines, cpu = [], {}, {}, {}
     for n in config.sizes:
-        best[str(n)] = {}
+        best[str(n)], baselines[str(n)] = {}, {}
         for group in config.groups:
             final = {
                 e.name: np.asarray(studies[(n, e.name)]["per_run"][group]["final_diameter"])
                 for e in entries
                 if (n, e.name) in studies
             }
+            gap = gap_resolved(final["random"], final["centroid"])
             row = []
             for e in entries:
                 cell = {
@@ -295,21 +362,20 @@ def run_leaderboard(
                 if e.name in final:
                     study = studies[(n, e.name)]
                     runs = study["per_run"][group]
-                    cell.update(_cell(final[e.name], final["random"], final["centroid"], runs))
+                    cell.update(_cell(final[e.name], final["random"], final["centroid"], runs, gap))
                     cost = cpu.setdefault(str(n), {}).setdefault(group, {})
                     cost[e.name] = round(study["chunk_seconds"][group], 2)
                 else:
                     cell.update(status="n/a", reason=skipped[(n, e.name)])
                 row.append((e, cell))
-            ranked = [
-                (c["median_difference"], e.name)
-                for e, c in row
-                if c["status"] == "ok" and not e.privileged
-            ]
-            top = max(d for d, _ in ranked)
-            best[str(n)][group] = [name for d, name in ranked if d == top]
+            best[str(n)][group] = best_policies(row)
+            baseline = best_policies(row, baselines_only=True)[0]
+            baselines[str(n)][group] = baseline
             for e, cell in row:
                 cell["best"] = e.name in best[str(n)][group]
+                cell["best_baseline"] = baseline
+                if cell["status"] == "ok":
+                    cell.update(_versus(final[e.name], final[baseline]))
                 cells.append(cell)
     study = config.studies[0]
     return {
@@ -321,8 +387,13 @@ def run_leaderboard(
             "from": "random",
             "to": "centroid",
             "fraction": "(median(policy) - median(random)) / (median(centroid) - median(random))",
+            "resolved": "only where the 95% interval of centroid's median paired difference to "
+            "random lies at or above the tolerance; elsewhere gap_closed is null",
+            "tolerance": GAP_TOLERANCE,
         },
         "best_by": "median_difference, among policies that are not privileged (random included)",
+        "best_baseline_by": "best_by among the baselines (kind baseline; random included), the "
+        "first in the policies' order on a tie; baseline_difference: policy minus it, run by run",
         "options": {
             "n_agents": [int(n) for n in config.sizes],
             "groups": list(config.groups),
@@ -352,6 +423,7 @@ def run_leaderboard(
         "policies": [e.describe() for e in entries],
         "cells": cells,
         "best": best,
+        "best_baseline": baselines,
         "seconds": round(seconds, 1),
         "cell_seconds": cpu,
     }
@@ -382,13 +454,18 @@ CSV_FIELDS = (
     "absorbed_runs",
     "edges_lost",
     "best",
+    "best_baseline",
+    "baseline_difference",
+    "baseline_difference_lo",
+    "baseline_difference_hi",
     "seconds",
     "reason",
 )
 
 
 def csv_rows(result: dict) -> list[list]:
-    """One row per policy x size x group (``CSV_FIELDS``); n/a cells leave the numbers empty.
+    """One row per policy x size x group (``CSV_FIELDS``); n/a cells leave the numbers empty, and
+    so does a cell without a resolved gap its ``gap_closed`` (``gap_resolved``).
     ``seconds``: what the cell's runs of that policy took, summed over the chunks (CPU time of
     one worker each, on a shared machine)."""
     kinds = {p["name"]: p for p in result["policies"]}
@@ -427,6 +504,10 @@ def csv_rows(result: dict) -> list[list]:
                 get("absorbed_runs"),
                 get("edges_lost"),
                 c["best"],
+                c["best_baseline"],
+                get("baseline_difference"),
+                get("baseline_difference_ci95", 0),
+                get("baseline_difference_ci95", 1),
                 seconds,
                 c.get("reason", ""),
             ]

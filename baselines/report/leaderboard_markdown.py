@@ -6,21 +6,49 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 
-__all__ = ["best_table", "markdown", "summary"]
+__all__ = ["beats_baseline", "best_table", "markdown", "summary"]
 
 
 def _label(policy: dict) -> str:
     return policy["name"] + (" (privileged)" if policy["privileged"] else "")
 
 
-def _diff(c: dict) -> str:
-    lo, hi = c["difference_ci95"]
-    return f"{c['median_difference']:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+def _diff(c: dict, key: str = "median_difference", interval: str = "difference_ci95") -> str:
+    lo, hi = c[interval]
+    return f"{c[key]:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+
+
+def _versus(c: dict) -> str:
+    """The paired difference to the cell's best baseline [95% CI]; that baseline's own row says
+    so."""
+    if c["policy"] == c["best_baseline"]:
+        return "best baseline"
+    return _diff(c, "baseline_difference", "baseline_difference_ci95")
+
+
+def beats_baseline(cells: dict, policies: dict) -> list[str]:
+    """The learned policies (kind ``"model"``) of one cell, ``{policy: cell}``, whose 95%
+    interval of the paired difference to the cell's best baseline lies above 0, in the
+    policies' order.
+
+    Args:
+        cells: the cell's rows by policy name.
+        policies: the result's policies by name (their ``kind``).
+    """
+    return [
+        name
+        for name, c in cells.items()
+        if policies[name]["kind"] == "model"
+        and c["status"] == "ok"
+        and c["baseline_difference_ci95"][0] > 0
+    ]
 
 
 def _gap(c: dict, interval: bool = True) -> str:
+    """The gap closed [95% CI] (``interval``) or alone; ``n/a (no gap)``, or ``no gap`` alone,
+    where the cell has no resolved gap (``gap_closed`` None)."""
     if c["gap_closed"] is None:
-        return "n/a (no gap)"
+        return "n/a (no gap)" if interval else "no gap"
     lo, hi = c["gap_closed_ci95"]
     text = _percent(c["gap_closed"])
     return text + (f" [{_percent(lo)}, {_percent(hi)}]" if interval else "")
@@ -40,10 +68,19 @@ def _by_cell(result: dict) -> dict:
     return out
 
 
+def _compared(result: dict) -> bool:
+    """Whether ``result`` holds the paired differences to the best baseline (a leaderboard.json
+    of format 1, from before them, does not: it reads as it was written)."""
+    return "best_baseline" in result
+
+
 def best_table(result: dict) -> tuple[list[str], list[list[str]]]:
     """The headline: per size (rows) and group (columns) the best policy that is not
-    privileged, its paired difference to random and the gap it closes."""
+    privileged, its paired difference to random and the gap it closes; then, where a learned
+    policy's interval of the paired difference to the cell's best baseline lies above 0,
+    ``; beats B: M`` (``beats_baseline``)."""
     cells = _by_cell(result)
+    policies = {p["name"]: p for p in result["policies"]}
     groups = result["options"]["groups"]
     rows = []
     for n in result["options"]["n_agents"]:
@@ -51,7 +88,12 @@ def best_table(result: dict) -> tuple[list[str], list[list[str]]]:
         for g in groups:
             names = result["best"][str(n)][g]
             c = cells[(n, g)][names[0]]
-            row.append(f"{', '.join(names)} {c['median_difference']:+.3f} ({_gap(c, False)})")
+            text = f"{', '.join(names)} {c['median_difference']:+.3f} ({_gap(c, False)})"
+            if _compared(result):
+                beat = beats_baseline(cells[(n, g)], policies)
+                if beat:
+                    text += f"; beats {result['best_baseline'][str(n)][g]}: {', '.join(beat)}"
+            row.append(text)
         rows.append(row)
     return ["N", *groups], rows
 
@@ -61,6 +103,7 @@ def markdown(result: dict, command: str = "") -> str:
     o = result["options"]
     policies = {p["name"]: p for p in result["policies"]}
     cells = _by_cell(result)
+    compared = _compared(result)
     by_runs: dict = {}
     for n, r in o["runs_per_size"].items():
         by_runs.setdefault(r, []).append(n)
@@ -76,13 +119,28 @@ def markdown(result: dict, command: str = "") -> str:
         "Per cell: the median final diameter [95% bootstrap interval]; the median paired "
         "difference to `random` [95% interval]; the gap closed, the fraction of the "
         "random-to-centroid gap of medians [95% interval] (0: `random`, 100%: the privileged "
-        "`centroid`, which reads positions); the runs that reached an absorbing configuration "
+        "`centroid`, which reads positions)"
+        + (
+            ", n/a (no gap) where the interval of `centroid`'s paired difference to `random` "
+            f"starts below {result['gap']['tolerance']:g} V; the median paired difference to "
+            "the cell's best baseline (the hand-written range-only rule with the largest paired "
+            "difference to `random`, `random` included) [95% interval]"
+            if compared
+            else ""
+        )
+        + "; the runs that reached an absorbing configuration "
         "within the rounds. **Bold**: the best policy that is not privileged (the largest paired "
         "difference; `random` when none beats it). n/a: a model that cannot run at that size.",
         "",
         "## Best policy per cell (not privileged)",
         "",
-        "Paired difference to `random` (gap closed).",
+        "Paired difference to `random` (gap closed)"
+        + (
+            "; beats B: M where the learned policy M's interval of the paired difference to "
+            "the cell's best baseline B lies above 0."
+            if compared
+            else "."
+        ),
         "",
     ]
     head, rows = best_table(result)
@@ -118,6 +176,7 @@ def markdown(result: dict, command: str = "") -> str:
             "median [95% CI]",
             "paired difference to random [95% CI]",
             "gap closed [95% CI]",
+            *(["paired difference to the best baseline [95% CI]"] if compared else []),
             "absorbed",
         ]
         rows = []
@@ -128,7 +187,7 @@ def markdown(result: dict, command: str = "") -> str:
                 if name in absent:
                     continue
                 if c["status"] != "ok":
-                    rows.append([g, label, "n/a", "n/a", "n/a", ""])
+                    rows.append([g, label, "n/a", "n/a", "n/a", *(["n/a"] if compared else []), ""])
                     continue
                 lo, hi = c["median_ci95"]
                 row = [
@@ -137,6 +196,7 @@ def markdown(result: dict, command: str = "") -> str:
                     f"{c['median']:.3f} [{lo:.3f}, {hi:.3f}]",
                     "" if name == "random" else _diff(c),
                     _gap(c),
+                    *([_versus(c)] if compared else []),
                     f"{c['absorbed_runs']}/{c['runs']}",
                 ]
                 if c["best"]:
@@ -222,6 +282,8 @@ def summary(result: dict) -> str:
     return (
         f"leaderboard: N = {','.join(map(str, o['n_agents']))}, {o['rounds']} rounds, seed "
         f"{o['seed']}, {len(o['policies'])} policies, {result['seconds']:.1f} s\n"
-        "best policy per cell (not privileged): paired difference to random (gap closed)\n"
+        "best policy per cell (not privileged): paired difference to random (gap closed)"
+        + ("; beats B: M, a model above the best baseline B" if _compared(result) else "")
+        + "\n"
         + table(head, rows)
     )

@@ -166,6 +166,8 @@ def test_the_command_writes_every_file_with_na_cells(models, tmp_path, capsys):
     na = [r for r in rows if r["status"] == "n/a"]
     assert {(r["n_agents"], r["policy"]) for r in na} == {("12", "sparse-n10")}
     assert all(r["median"] == "" and r["reason"] for r in na)
+    assert all(r["best_baseline"] in ("random", "tumble") for r in rows)
+    assert all(r["baseline_difference"] == "" for r in na)
     text = (out / "LEADERBOARD.md").read_text()
     assert "centroid (privileged)" in text and "**" in text
     assert "## N = 12 (6 runs per cell)\n\nn/a at this size: `sparse-n10`." in text
@@ -353,3 +355,207 @@ def test_free_text_in_the_markdown_is_escaped_and_the_committed_board_is_unchang
     text = markdown(result, "swarm-env leaderboard --out `x`\n| a | b |")
     assert "\n# heading" not in text and "\n| a | b |" not in text
     assert "`` x`| # heading ``" in text and "`sparse | **1** |` starts" in text
+
+
+# ---------------------------------------------------------------------------------------------
+# the best baseline of a cell, and the gap rule
+
+
+def _row(differences: dict, kinds: dict | None = None) -> list:
+    """A constructed cell: ``(entry, cell)`` per policy, ``differences`` its paired differences
+    to random (None: an n/a cell); ``kinds`` names the models."""
+    from baselines.experiments.leaderboard_entries import Entry
+    from baselines.policies import make_policy
+
+    row = []
+    for name, diff in differences.items():
+        kind = (kinds or {}).get(name, "baseline")
+        policy = make_policy("stay" if kind == "model" else name)
+        cell = {"status": "n/a"} if diff is None else {"status": "ok", "median_difference": diff}
+        row.append((Entry(name, policy, kind), cell))
+    return row
+
+
+def test_the_best_baseline_is_the_best_hand_written_rule_of_the_cell():
+    """Among the policies, ``best`` may be a model; the best baseline is the best non-privileged
+    baseline by the same rule: never a model, never the privileged centroid."""
+    from baselines.experiments.leaderboard import best_policies
+
+    diffs = {"random": 0.0, "tumble": 0.1, "probe": 0.2, "centroid": 0.5, "m": 0.3, "m12": None}
+    row = _row(diffs, {"m": "model", "m12": "model"})
+    assert best_policies(row) == ["m"]
+    assert best_policies(row, baselines_only=True) == ["probe"]
+    # A model that is n/a in the cell (None) takes no part; ties keep the policies' order.
+    row = _row({"random": 0.0, "tumble": 0.2, "probe": 0.2, "m": None}, {"m": "model"})
+    assert best_policies(row) == best_policies(row, baselines_only=True) == ["tumble", "probe"]
+    # When no baseline beats random, random is the best baseline (at 0).
+    row = _row({"random": 0.0, "stay": -0.1, "centroid": 0.4, "m": 0.1}, {"m": "model"})
+    assert best_policies(row, baselines_only=True) == ["random"]
+
+
+def test_every_cell_is_paired_with_its_best_baseline(board):
+    """The leaderboard's best baseline of each cell is the best non-privileged baseline of its
+    cells, the same in every row of the cell; only it has difference 0 [0, 0] to itself."""
+    from baselines.experiments.leaderboard import best_policies
+    from baselines.experiments.leaderboard_entries import leaderboard_entries
+
+    entries = {e.name: e for e in leaderboard_entries(["tumble", "sparse-n10"], MODELS_DIR)}
+    for n in SIZES:
+        for g in GROUPS:
+            row = [(entries[p], cell(board, n, g, p)) for p in board["options"]["policies"]]
+            name = board["best_baseline"][str(n)][g]
+            assert name == best_policies(row, baselines_only=True)[0]
+            assert entries[name].kind == "baseline" and not entries[name].privileged
+            assert all(c["best_baseline"] == name for _, c in row)
+            mine = cell(board, n, g, name)
+            assert mine["baseline_difference"] == 0.0
+            assert mine["baseline_difference_ci95"] == [0.0, 0.0]
+    # The tiny grid has a cell whose best baseline is not random (so the next test can fail).
+    assert board["best_baseline"]["12"]["sparse"] == "tumble"
+
+
+def test_the_difference_to_the_best_baseline_is_the_shared_paired_comparison(board):
+    """Every ok cell's difference to the best baseline is ``paired_comparison`` of the same runs
+    (the policies' final diameters on the same starts, from the topology study), as its
+    difference to random is: the same function and bootstrap."""
+    import numpy as np
+
+    from baselines.experiments.evaluate import paired_comparison
+    from baselines.experiments.study import run_topology_study
+    from baselines.policies import make_policy
+
+    policies = {p: make_policy(p) for p in ("random", "centroid", "tumble")}
+    policies["sparse-n10"] = load_policy(str(MODEL))
+    checked = 0
+    for n in SIZES:
+        config = StudyConfig(
+            n_agents=n, runs=RUNS, rounds=ROUNDS, groups=GROUPS, seed=LEADERBOARD_SEED
+        )
+        final = {
+            name: run_topology_study(config, progress=False, policy=policy)["per_run"]
+            for name, policy in policies.items()
+            if cell(board, n, GROUPS[0], name)["status"] == "ok"
+        }
+        for g in GROUPS:
+            runs = {
+                k: {"final_diameter": np.asarray(v[g]["final_diameter"])} for k, v in final.items()
+            }
+            baseline = board["best_baseline"][str(n)][g]
+            for name, values in runs.items():
+                mine = cell(board, n, g, name)
+                to_random = paired_comparison(values, runs["random"])
+                assert mine["median_difference"] == to_random["median_difference"]  # same runs
+                paired = paired_comparison(values, runs[baseline])
+                assert mine["baseline_difference"] == paired["median_difference"]
+                assert mine["baseline_difference_ci95"] == paired["ci95"]
+                checked += 1
+    assert checked == 2 * 4 + 2 * 3
+    random = cell(board, 12, "sparse", "random")  # paired with tumble, not with itself
+    assert random["baseline_difference"] != random["median_difference"]
+
+
+def test_the_gap_is_resolved_only_above_the_tolerance():
+    """No gap: equal medians (the interval straddles 0), or a gap whose interval lies above 0
+    but below 0.001 V (``complete`` starts end within the band's bits of V); a gap: 0.3 V."""
+    import numpy as np
+
+    from baselines.experiments.leaderboard import GAP_TOLERANCE, gap_resolved
+
+    rng = np.random.default_rng(5)
+    random = 3.0 + rng.normal(0.0, 0.2, 40)
+    assert not gap_resolved(random, random + rng.normal(0.0, 0.2, 40))
+    assert not gap_resolved(random, random + 1e-7 * (1.0 + rng.random(40)))
+    assert not gap_resolved(random, random + 0.5 * GAP_TOLERANCE)
+    assert gap_resolved(random, random + 0.3 + rng.normal(0.0, 0.05, 40))
+    assert gap_resolved(random, random + 2 * GAP_TOLERANCE)
+
+
+def test_a_cell_without_a_gap_has_no_gap_closed_and_says_n_a():
+    """On ``complete`` starts random and centroid end at the same diameter (to 1e-7 V): every
+    policy's gap closed is None and reads ``n/a (no gap)``; on ``sparse`` starts it is a number
+    (0 for random, 100% for centroid). The rule is the centroid row's interval."""
+    from baselines.experiments.leaderboard import GAP_TOLERANCE
+    from baselines.report.leaderboard_markdown import best_table, markdown
+
+    entries = leaderboard_entries(["stay"], MODELS_DIR)
+    config = LeaderboardConfig(sizes=(10,), groups=("complete", "sparse"), runs=8, rounds=40)
+    result = run_leaderboard(entries, config, workers=1, progress=False)
+    for g, gap in (("complete", False), ("sparse", True)):
+        centroid = cell(result, 10, g, "centroid")
+        assert (centroid["difference_ci95"][0] >= GAP_TOLERANCE) is gap
+        for p in ("random", "centroid", "stay"):
+            c = cell(result, 10, g, p)
+            assert (c["gap_closed"] is not None) is gap
+            assert (c["gap_closed_ci95"] != [None, None]) is gap
+    assert cell(result, 10, "complete", "centroid")["difference_ci95"][0] > 0  # yet no gap
+    assert cell(result, 10, "sparse", "centroid")["gap_closed"] == 1.0
+    text = markdown(result)
+    rows = [line for line in text.splitlines() if line.startswith("| complete | ")]
+    assert len(rows) == 3 and all(" | n/a (no gap) | " in r for r in rows)
+    rows = [line for line in text.splitlines() if line.startswith("| sparse | ")]
+    assert len(rows) == 3 and not any("n/a" in r for r in rows)
+    assert " | 100% [100%, 100%] | " in rows[1]
+    (line,) = best_table(result)[1]
+    assert line[1].endswith("(no gap)") and line[2].endswith("%)")
+
+
+def test_the_markdown_marks_a_learned_policy_that_beats_the_best_baseline(board):
+    """``; beats B: M`` in the headline where a model's interval of the paired difference to
+    the best baseline lies above 0, and nowhere else: not for a baseline, not for an interval
+    that reaches 0; the tables show the difference beside the one to random."""
+    import copy
+
+    from baselines.report.leaderboard_markdown import beats_baseline, best_table, markdown
+
+    result = copy.deepcopy(board)
+    marks = [c for row in best_table(result)[1] for c in row[1:] if "; beats " in c]
+    above = [
+        c
+        for c in result["cells"]
+        if c["policy"] == "sparse-n10"
+        and c["status"] == "ok"
+        and c["baseline_difference_ci95"][0] > 0
+    ]
+    assert len(marks) == len(above)  # as computed (one cell of the tiny grid: N = 10 path)
+    for c in result["cells"]:
+        if c["status"] == "ok":
+            c["baseline_difference_ci95"] = [-0.01, 0.02]
+    assert not any("; beats " in c for row in best_table(result)[1] for c in row)
+    cell(result, 12, "sparse", "tumble")["baseline_difference_ci95"] = [0.01, 0.02]  # a baseline
+    cell(result, 10, "sparse", "sparse-n10")["baseline_difference_ci95"] = [0.0, 0.02]  # reaches 0
+    assert not any("; beats " in c for row in best_table(result)[1] for c in row)
+    cell(result, 10, "path", "sparse-n10")["baseline_difference_ci95"] = [0.01, 0.02]
+    head, rows = best_table(result)
+    shown = {(r[0], g): c for r in rows for g, c in zip(head[1:], r[1:], strict=True)}
+    baseline = result["best_baseline"]["10"]["path"]
+    assert shown[("10", "path")].endswith(f"; beats {baseline}: sparse-n10")
+    assert sum("; beats " in c for c in shown.values()) == 1
+    policies = {p["name"]: p for p in result["policies"]}
+    cells = {c["policy"]: c for c in result["cells"] if (c["n_agents"], c["group"]) == (10, "path")}
+    assert beats_baseline(cells, policies) == ["sparse-n10"]
+    text = markdown(result)
+    assert (
+        "| paired difference to random [95% CI] | gap closed [95% CI] | paired difference to "
+        "the best baseline [95% CI] | absorbed |"
+    ) in text
+    (row,) = [line for line in text.splitlines() if line.startswith("| path | **sparse-n10** |")]
+    mine = cell(result, 10, "path", "sparse-n10")["baseline_difference"]
+    assert f" | {mine:+.3f} [+0.010, +0.020] | " in row
+    (tumble,) = [line for line in text.splitlines() if line.startswith("| sparse | **tumble** |")]
+    assert "| best baseline |" in tumble  # N = 12 sparse: tumble is its own best baseline
+
+
+def test_the_csv_has_the_best_baseline_columns(board):
+    from baselines.experiments.leaderboard import CSV_FIELDS, csv_rows
+
+    rows = [dict(zip(CSV_FIELDS, r, strict=True)) for r in csv_rows(board)]
+    assert len(rows) == len(board["cells"])
+    for r, c in zip(rows, board["cells"], strict=True):
+        assert r["best_baseline"] == board["best_baseline"][str(c["n_agents"])][c["group"]]
+        if c["status"] == "ok":
+            assert r["baseline_difference"] == c["baseline_difference"]
+            assert [r["baseline_difference_lo"], r["baseline_difference_hi"]] == c[
+                "baseline_difference_ci95"
+            ]
+        else:
+            assert r["baseline_difference"] == r["baseline_difference_lo"] == ""
