@@ -131,6 +131,13 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--backend", default="numba", choices=("numba", "torch"))
     parser.add_argument("--json", default=None, help="write the rows to this file")
     args = parser.parse_args(argv)
+    try:
+        import torchrl  # noqa: F401
+    except ImportError as err:
+        raise SystemExit(
+            f"bench_torchrl: {err}; it needs TorchRL: "
+            'pip install -c constraints.txt -e ".[recipes]" (docs/recipes.md)'
+        ) from None
     torch.set_num_threads(1)  # the env steps in numpy; one thread, as the bench suites take
     rows = [
         bench_torchrl_env(args.num_envs, args.n_agents, args.seconds, args.device, args.backend),
@@ -146,6 +153,7 @@ def main(argv=None) -> list[dict]:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)
             f.write("\n")
+        print(f"wrote {args.json}")
     return rows
 
 

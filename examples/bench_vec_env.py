@@ -23,7 +23,10 @@ from swarm_env.envs.sb3 import make_vec_env
 from training.sb3.config_file import load_config
 from training.sb3.supersuit_env import supersuit_vec_env
 from training.sb3.train import train
+from training.shipped import configs_folder
 
+CONFIG = (configs_folder() or Path("training/configs")) / "ppo.yaml"
+"""The shipped PPO config, found from the package: the script runs from any folder."""
 OPTIONS = {"n_agents": 10, "topology": "sparse", "max_cycles": 200, "history": 2}
 
 
@@ -61,7 +64,7 @@ def main() -> None:
     rows = []
     for path in ("native", "supersuit"):
         cfg, _ = load_config(
-            "training/configs/ppo.yaml",
+            CONFIG,
             "sparse-n10",
             [
                 f"vec_env={path}",
@@ -83,6 +86,9 @@ def main() -> None:
     for path, train_rate, env_rate, wall in rows:
         print(f"  {path:<10} {train_rate:14,.0f} {env_rate:13,.0f} {wall:8.1f}")
     print(f"  ratio      {rows[0][1] / rows[1][1]:13.1f}x {rows[0][2] / rows[1][2]:12.1f}x")
+    for path in ("native", "supersuit"):
+        run = Path(args.out) / path
+        print(f"wrote {run}: {', '.join(sorted(p.name for p in run.iterdir() if p.is_file()))}")
 
 
 if __name__ == "__main__":

@@ -27,6 +27,9 @@ import json
 import swarm_env
 from swarm_env.run.bench import env_row, env_steps_per_second
 
+MPE2_INSTALL = "pip install --no-deps mpe2"
+"""How the docs install mpe2 (docs/environment.md): its own pins would replace this project's
+pettingzoo and gymnasium."""
 SPREAD_NAMES = ("simple_spread_v4", "simple_spread_v3")
 
 
@@ -55,7 +58,7 @@ def find_simple_spread(choice: str = "auto"):
                 None,
                 None,
                 None,
-                "mpe2 is not installed: `pip install --no-deps mpe2` to compare",
+                f"mpe2 is not installed: `{MPE2_INSTALL}` to compare",
             )
         return None, None, None, f"mpe2 {version} is installed but `import mpe2` failed: {exc}"
     version = mpe2_version(mpe2)
@@ -114,9 +117,12 @@ def main() -> None:
         print(f"  {label:24s} {rate:>12,.0f} env steps/s  {rate * n:>14,.0f} agent steps/s")
     if len(rows) == 2:
         print(f"  ratio swarm-env / {rows[1][0]}: {rows[0][1] / rows[1][1]:,.1f}x")
+    else:
+        print(f"mpe2 not timed; to compare: {MPE2_INSTALL}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump([env_row(label, n, rate) for label, rate in rows], fh, indent=2)
+        print(f"wrote {args.json}")
 
 
 if __name__ == "__main__":

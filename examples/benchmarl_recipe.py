@@ -44,19 +44,35 @@ import copy
 import dataclasses
 import json
 import shutil
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
-import yaml
-from benchmarl.algorithms import IppoConfig, IsacConfig, MappoConfig, MasacConfig
-from benchmarl.environments.common import Task, TaskClass
-from benchmarl.experiment import Experiment, ExperimentConfig
-from benchmarl.models.mlp import MlpConfig
-from torchrl.data import Composite
+
+try:
+    import torch
+    import yaml
+    from benchmarl.algorithms import IppoConfig, IsacConfig, MappoConfig, MasacConfig
+    from benchmarl.environments.common import Task, TaskClass
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models.mlp import MlpConfig
+    from torchrl.data import Composite
+except ImportError as missing:  # without the benchmarl extra: say what to install
+    if __name__ != "__main__":
+        raise
+    INSTALL = (
+        "a venv of its own (docs/recipes.md): "
+        'pip install -c constraints-benchmarl.txt -e ".[dev,benchmarl]" && '
+        "pip install -c constraints-benchmarl.txt --no-deps benchmarl"
+    )
+    if {"-h", "--help"} & set(sys.argv[1:]):  # the docstring is the usage
+        print(f"{__doc__}\n(needs the benchmarl extra, not installed: {INSTALL})")
+        sys.exit(0)
+    sys.exit(f"{sys.argv[0]}: {missing}; it needs the benchmarl extra: {INSTALL}")
+
 
 from swarm_env.envs.torchrl import GROUP, SwarmTorchRLEnv
 
@@ -417,8 +433,12 @@ def main(argv=None) -> list[dict]:
                 args.out.mkdir(parents=True, exist_ok=True)
                 (args.out / "table.json").write_text(json.dumps(rows, indent=1) + "\n")
                 (args.out / "table.md").write_text(table(rows))
-    keep_best(rows, args.out)
+    kept = keep_best(rows, args.out)
     print(table(rows))
+    print(f"wrote {args.out / 'table.md'} and {args.out / 'table.json'}; each run in")
+    print(f"{args.out}/<setting>/<algorithm>/seed<seed>/; each cell's best seed's export in:")
+    for path in kept:
+        print(f"  {path}")
     return rows
 
 

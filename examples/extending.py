@@ -15,6 +15,7 @@ each through its interface. docs/extending.md says where each kind lives;
 
 from __future__ import annotations
 
+import argparse
 import functools
 from dataclasses import dataclass
 
@@ -237,6 +238,7 @@ def vec_env_returns(num_swarms: int = 4, rounds: int = 10) -> np.ndarray:
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()  # --help; no options
     register_all()
     env = swarm_env.parallel_env(
         n_agents=8,

@@ -148,6 +148,7 @@ def main(argv=None) -> dict:
     model.save(args.out / "recurrent_ppo.zip")
     (args.out / "recurrent_trial.json").write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result, indent=1))
+    print(f"wrote {args.out / 'recurrent_ppo.zip'} and {args.out / 'recurrent_trial.json'}")
     return result
 
 

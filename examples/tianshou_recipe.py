@@ -34,18 +34,30 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
-import torch
-from tianshou.algorithm import DQN, MultiAgentOffPolicyAlgorithm
-from tianshou.algorithm.modelfree.dqn import DiscreteQLearningPolicy
-from tianshou.algorithm.optim import AdamOptimizerFactory
-from tianshou.data import Collector, CollectStats, InfoStats, VectorReplayBuffer
-from tianshou.env import DummyVectorEnv
-from tianshou.env.pettingzoo_env import PettingZooEnv
-from tianshou.trainer import OffPolicyTrainerParams
-from tianshou.utils.net.common import Net
+
+try:
+    import torch
+    from tianshou.algorithm import DQN, MultiAgentOffPolicyAlgorithm
+    from tianshou.algorithm.modelfree.dqn import DiscreteQLearningPolicy
+    from tianshou.algorithm.optim import AdamOptimizerFactory
+    from tianshou.data import Collector, CollectStats, InfoStats, VectorReplayBuffer
+    from tianshou.env import DummyVectorEnv
+    from tianshou.env.pettingzoo_env import PettingZooEnv
+    from tianshou.trainer import OffPolicyTrainerParams
+    from tianshou.utils.net.common import Net
+except ImportError as missing:  # without the recipes extra: say what to install
+    if __name__ != "__main__":
+        raise
+    INSTALL = 'pip install -c constraints.txt -e ".[recipes]" (docs/recipes.md)'
+    if {"-h", "--help"} & set(sys.argv[1:]):  # the docstring is the usage
+        print(f"{__doc__}\n(needs the recipes extra, not installed: {INSTALL})")
+        sys.exit(0)
+    sys.exit(f"{sys.argv[0]}: {missing}; it needs the recipes extra: {INSTALL}")
+
 
 import swarm_env
 

@@ -29,20 +29,31 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 import warnings
 from dataclasses import dataclass, field
 
-import torch
-from tensordict.nn import TensorDictModule, set_composite_lp_aggregate
-from tensordict.nn.distributions import NormalParamExtractor
-from torchrl.collectors import Collector
-from torchrl.data.replay_buffers import ReplayBuffer
-from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
-from torchrl.data.replay_buffers.storages import LazyTensorStorage
-from torchrl.envs import RewardSum, TransformedEnv
-from torchrl.envs.libs.pettingzoo import PettingZooWrapper
-from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
-from torchrl.objectives import ClipPPOLoss, ValueEstimators
+try:
+    import torch
+    from tensordict.nn import TensorDictModule, set_composite_lp_aggregate
+    from tensordict.nn.distributions import NormalParamExtractor
+    from torchrl.collectors import Collector
+    from torchrl.data.replay_buffers import ReplayBuffer
+    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+    from torchrl.data.replay_buffers.storages import LazyTensorStorage
+    from torchrl.envs import RewardSum, TransformedEnv
+    from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+    from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+    from torchrl.objectives import ClipPPOLoss, ValueEstimators
+except ImportError as missing:  # without the recipes extra: say what to install
+    if __name__ != "__main__":
+        raise
+    INSTALL = 'pip install -c constraints.txt -e ".[recipes]" (docs/recipes.md)'
+    if {"-h", "--help"} & set(sys.argv[1:]):  # the docstring is the usage
+        print(f"{__doc__}\n(needs the recipes extra, not installed: {INSTALL})")
+        sys.exit(0)
+    sys.exit(f"{sys.argv[0]}: {missing}; it needs the recipes extra: {INSTALL}")
+
 
 import swarm_env
 
@@ -236,7 +247,13 @@ def main() -> None:
             f"--{name.replace('_', '-')}", type=int, default=getattr(defaults, name)
         )
     parsed = parser.parse_args()
-    train(dataclasses.replace(defaults, **vars(parsed)))
+    args = dataclasses.replace(defaults, **vars(parsed))
+    last = train(args).history[-1]
+    print(
+        f"{last['iteration']} iterations, {last['rounds']:,} rounds of one swarm of "
+        f"{args.env['n_agents']} agents; mean return of the last iteration's episodes "
+        f"{last['episode_return']:+.4f} (nothing saved)"
+    )
 
 
 if __name__ == "__main__":
