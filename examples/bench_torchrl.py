@@ -31,6 +31,7 @@ import torch
 
 import swarm_env
 from swarm_env.envs.batch import SwarmBatch
+from swarm_env.run import bench_backends
 
 WARMUP = 3
 """Steps before the clock starts (the numba kernels compile on the first)."""
@@ -63,25 +64,10 @@ def _row(path: str, num_envs: int, n: int, steps: int, wall: float, **extra) -> 
 def bench_torchrl_env(
     num_envs: int, n: int, seconds: float, device="cpu", backend="numba", seed=0
 ) -> dict:
-    """The ``torchrl_env`` row: the package's TorchRL env, stepped as a collector steps it."""
-    env = swarm_env.make_torchrl_env(
-        num_envs, device=device, seed=seed, n_agents=n, backend=backend
-    )
-    spec = env.full_action_spec["agent", "action"]
-    generator = torch.Generator(device=env.device).manual_seed(seed)
-    td = env.reset()
-
-    def step():
-        nonlocal td
-        action = torch.rand(spec.shape, generator=generator, device=env.device) * 2 - 1
-        td.set(("agent", "action"), action)
-        _, td = env.step_and_maybe_reset(td)
-
-    steps, wall = _timed(step, seconds)
-    options = env.swarms.options
-    return _row(
-        "torchrl_env", num_envs, n, steps, wall, device=str(env.device), backend=options.backend
-    )
+    """The ``torchrl_env`` row: ``swarm-env bench --torchrl``'s row of the package's TorchRL env
+    (``swarm_env.run.bench_backends.bench_torchrl_env``), stepped as a collector steps it."""
+    row = bench_backends.bench_torchrl_env(backend, num_envs, n, device, seconds, seed)
+    return {"path": "torchrl_env", **row, "wall_s": round(row["seconds"], 3)}
 
 
 def bench_swarm_batch(num_envs: int, n: int, seconds: float, backend="numba", seed=0) -> dict:

@@ -40,6 +40,7 @@ __all__ = [
     "MAX_NUM_ENVS",
     "MAX_PAIR_VALUES",
     "bench_backend_core",
+    "bench_torchrl_env",
     "check_backend_setting",
     "plan_backend_bench",
     "run_backend_bench",
@@ -264,6 +265,74 @@ def bench_backend_core(
     }
 
 
+def bench_torchrl_env(
+    backend: str,
+    num_envs: int,
+    n: int = 10,
+    device: str = "cpu",
+    seconds: float = 1.5,
+    seed: int = 0,
+) -> dict:
+    """One ``component: "torchrl"`` row: ``swarm_env.make_torchrl_env(num_envs, device,
+    backend=backend, n_agents=n)`` stepped as TorchRL's collectors step it
+    (``step_and_maybe_reset``: the swarms cut at ``max_cycles`` or absorbed restart), random
+    actions in ``[-1, 1]`` drawn on the device, one torch thread on the CPU; on the torch
+    backend its state stays on the device (``resident`` True). float64 (the env's dtype).
+
+    Raises:
+        ValueError: a setting that cannot run.
+        ImportError: TorchRL (or torch) not installed.
+    """
+    import torch
+
+    import swarm_env
+
+    why = check_backend_setting(backend, device, num_envs, n, "float64")
+    if why is not None:
+        raise ValueError(why)
+    dev = torch_device(device) if backend == "torch" else torch.device("cpu")
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        env = swarm_env.make_torchrl_env(
+            num_envs, device=dev, seed=seed, n_agents=n, backend=backend
+        )
+        spec = env.full_action_spec["agent", "action"]
+        generator = torch.Generator(device=dev).manual_seed(seed)
+        state = {"td": env.reset()}
+
+        def one() -> None:
+            td = state["td"]
+            action = torch.rand(spec.shape, generator=generator, device=dev) * 2 - 1
+            td.set(("agent", "action"), action)
+            _, state["td"] = env.step_and_maybe_reset(td)
+
+        def sync() -> None:
+            if dev.type == "cuda":
+                torch.cuda.synchronize(dev)
+
+        steps, elapsed = _time_rounds(one, seconds, sync)
+    finally:
+        torch.set_num_threads(before)
+    rate = steps * num_envs * n / elapsed
+    return {
+        "component": "torchrl",
+        "backend": backend,
+        "device": str(dev),
+        "dtype": "float64",
+        "num_envs": num_envs,
+        "n_agents": n,
+        "batch": num_envs,
+        "workers": 1,
+        "threads": 1 if dev.type == "cpu" else None,
+        "resident": env.resident,
+        "steps": steps,
+        "seconds": elapsed,
+        "agent_steps_per_s": rate,
+        "env_steps_per_s": rate / n,
+    }
+
+
 def plan_backend_bench(
     backends: Sequence[str],
     num_envs: Sequence[int],
@@ -303,21 +372,28 @@ def run_backend_bench(
     dtypes: Sequence[str] = ("float64",),
     seconds: float = 1.5,
     report: Callable[[dict], None] | None = None,
+    torchrl: bool = False,
 ) -> list[dict]:
     """Rows of ``bench_backend_core`` for every setting of ``plan_backend_bench``, all checked
-    (and torch's device found) before any is measured.
+    (and torch's device found) before any is measured; with ``torchrl``, after each float64
+    core row the ``bench_torchrl_env`` row of the same backend, device and size.
 
     Raises:
         ValueError: a setting that cannot run.
-        ImportError: torch asked for and not installed.
+        ImportError: torch (or, with ``torchrl``, TorchRL) asked for and not installed.
     """
     plan = plan_backend_bench(backends, num_envs, n, device, dtypes)
     if "torch" in backends:
         torch_device(device)
+    if torchrl:
+        import torchrl as _  # noqa: F401  # before anything is measured
     rows = []
     for backend, b, dtype, on in plan:
-        row = bench_backend_core(backend, b, n, on, dtype, seconds)
-        rows.append(row)
-        if report:
-            report(row)
+        measured = [bench_backend_core(backend, b, n, on, dtype, seconds)]
+        if torchrl and dtype == "float64":
+            measured.append(bench_torchrl_env(backend, b, n, on, seconds))
+        for row in measured:
+            rows.append(row)
+            if report:
+                report(row)
     return rows

@@ -113,7 +113,7 @@ def cmd_bench(args) -> int:
     return _write_rows(args.json, rows)
 
 
-BACKEND_FLAGS = ("backend", "device", "num_envs", "n_agents", "dtype")
+BACKEND_FLAGS = ("backend", "device", "num_envs", "n_agents", "dtype", "torchrl")
 
 
 def _backend_flags(args) -> list[str]:
@@ -140,24 +140,34 @@ def _bench_backends(args) -> int:
         plan_backend_bench(backends, num_envs, n, device, dtypes)
     except ValueError as err:
         raise UsageError(f"bench: {err}") from None
-    if "torch" in backends:
+    if "torch" in backends or args.torchrl:
         _check_torch(device)
+    if args.torchrl:
+        try:
+            import torchrl  # noqa: F401
+        except ImportError:
+            from swarm_env.install import extra_hint
+
+            raise UsageError(
+                f"bench --torchrl needs TorchRL (the recipes extra): {extra_hint('recipes')}"
+            ) from None
     print(
-        f"{'backend':>7}  {'device':>6}  {'dtype':>7}  num_envs  n_agents  {'rounds':>7}"
-        "  agent-steps/s  env-steps/s",
+        f"{'component':>9}  {'backend':>7}  {'device':>6}  {'dtype':>7}  num_envs  n_agents"
+        f"  {'rounds':>7}  agent-steps/s  env-steps/s",
         flush=True,
     )
 
     def report(row: dict) -> None:
         print(
-            f"{row['backend']:>7}  {row['device']:>6}  {row['dtype']:>7}  {row['num_envs']:>8}"
+            f"{row['component']:>9}  {row['backend']:>7}  {row['device']:>6}  {row['dtype']:>7}"
+            f"  {row['num_envs']:>8}"
             f"  {row['n_agents']:>8}  {row['steps']:>7}  {row['agent_steps_per_s']:>13,.0f}"
             f"  {row['env_steps_per_s']:>11,.0f}",
             flush=True,
         )
 
     rows = run_backend_bench(
-        backends, num_envs, n, device, dtypes, check_seconds(args.seconds), report
+        backends, num_envs, n, device, dtypes, check_seconds(args.seconds), report, args.torchrl
     )
     return _write_rows(args.json, rows)
 
@@ -301,6 +311,13 @@ def add_bench(sub) -> None:
         choices=DTYPES,
         help="float64 (DEFAULT_BAND) and/or float32 (torch only, torch_view.FLOAT32_BAND) "
         "[float64]",
+    )
+    g.add_argument(
+        "--torchrl",
+        action="store_true",
+        default=None,
+        help="also, after each float64 core row, a `component: torchrl` row: make_torchrl_env "
+        "on that backend and device, stepped as a collector steps it (the recipes extra)",
     )
     p.add_argument(
         "--policies",

@@ -4,6 +4,8 @@ TorchRL's spec check in 2-D and 3-D, for vector, angle and discrete actions and 
 every swarm replaying ``parallel_env`` seeded ``s + k`` bit for bit; partial resets; the device;
 the torch backend's same data."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -249,3 +251,22 @@ def test_the_bench_example_writes_its_rows(tmp_path):
     assert [r["path"] for r in rows] == ["torchrl_env", "swarm_batch", "pettingzoo_wrapper"]
     assert all(r["component"] == "torchrl" and r["agent_steps_per_s"] > 0 for r in rows)
     assert json.loads(out.read_text()) == rows
+
+
+def test_the_bench_writes_a_torchrl_row_after_each_float64_core_row(tmp_path):
+    from swarm_env.run.cli import main
+
+    path = tmp_path / "rows.json"
+    argv = ["bench", "--backend", "numba", "torch", "--num-envs", "3", "--n-agents", "6"]
+    argv += ["--dtype", "float64", "float32", "--torchrl", "--seconds", "0.01", "--json", str(path)]
+    assert main(argv) == 0
+    rows = json.loads(path.read_text())
+    got = [(r["component"], r["backend"], r["dtype"], r.get("resident")) for r in rows]
+    assert got == [
+        ("core", "numba", "float64", None),
+        ("torchrl", "numba", "float64", False),
+        ("core", "torch", "float64", None),
+        ("torchrl", "torch", "float64", True),
+        ("core", "torch", "float32", None),
+    ]
+    assert all(r["agent_steps_per_s"] > 0 and r["num_envs"] == 3 for r in rows)

@@ -206,3 +206,12 @@ def test_the_plan_alternates_backends_and_keeps_numba_on_the_cpu():
     ]
     with pytest.raises(ValueError, match="float64 only"):
         bench_backends.plan_backend_bench(["numba"], [4], 10, "cpu", ["float32"])
+
+
+def test_torchrl_missing_names_the_recipes_extra(monkeypatch, capsys):
+    pytest.importorskip("torch")
+    monkeypatch.setitem(sys.modules, "torchrl", None)  # import torchrl raises ImportError
+    assert main(["bench", "--torchrl", "--num-envs", "2", "--seconds", "0.01"]) == 2
+    err = capsys.readouterr().err
+    assert "needs TorchRL (the recipes extra)" in err and "swarm-env[recipes]" in err
+    assert err.count("\n") == 1

@@ -167,3 +167,43 @@ def test_float32_with_its_band_loses_no_edge_on_the_device(device, offset):
         reverted += int(out.reverted.sum())
         pos, adj = out.positions, new_adj
     assert reverted == 0
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"n_agents": 10},
+        {"n_agents": 8, "dim": 3, "action_type": "discrete", "obs_mode": "histogram"},
+        {"n_agents": 12, "history": 2, "compass": True, "max_cycles": 7},
+    ],
+    ids=["vector-sorted", "3d-discrete-histogram", "history-restarts"],
+)
+def test_swarms_resident_on_the_device_equal_the_numpy_engine(device, options):
+    """``TorchSwarms`` on the device: positions, observations, rewards and ends of every round
+    equal the numpy engine's bit for bit, through restarts, every tensor on the device."""
+    from swarm_env.envs.batch import SwarmBatch
+    from swarm_env.envs.torch_swarms import TorchSwarms
+
+    b = 32
+    host, resident = SwarmBatch(b, **options), TorchSwarms(b, device, **options)
+    host.seed(list(range(b)))
+    resident.seed(list(range(b)))
+    assert np.array_equal(host.reset_swarms(), resident.reset_swarms().cpu().numpy())
+    rng = np.random.default_rng(8)
+    n, space = host.options.n_agents, host.action_space
+    for _ in range(20):
+        if hasattr(space, "n"):
+            act = rng.integers(0, space.n, size=(b, n))
+        else:
+            act = rng.uniform(-1.5, 1.5, size=(b, n, *space.shape))
+        want = host.step(act.reshape(b * n, *act.shape[2:]))
+        got = resident.step(torch.as_tensor(act, device=device))
+        assert all(t.device.type == device.type for t in got)
+        assert resident.positions.device.type == device.type
+        assert np.array_equal(host.swarms.positions, resident.positions.cpu().numpy())
+        for w, g in zip(want, got, strict=True):
+            assert np.array_equal(np.asarray(w), g.cpu().numpy())
+        done = want[2] | want[3]
+        if done.any():
+            obs = resident.reset_swarms(torch.as_tensor(done, device=device))
+            assert np.array_equal(host.reset_swarms(np.flatnonzero(done)), obs.cpu().numpy())
