@@ -7,9 +7,10 @@ environment does with ``observe=True``: the shielded round, then the range view 
 positions (``kernels.shield.observed_shielded_step``, ``torch_round.observed_shielded_step``).
 The torch rows keep every tensor on the device: the requests are drawn there, and a swarm that
 becomes absorbing is put back at its start (a second copy of the starts held on the device, a
-masked update each round, no transfer); the numba rows do the same with numpy. A few rounds run
-first as a warm-up (numba's compile or cache load, CUDA's kernels and allocator); on CUDA the
-timed rounds are bracketed by ``torch.cuda.synchronize()``.
+masked update in the rounds where one is, no transfer); the numba rows do the same with numpy.
+The view of the new positions is written into buffers held from round to round, as an engine
+holds them. A few rounds run first as a warm-up (numba's compile or cache load, CUDA's kernels
+and allocator); on CUDA the timed rounds are bracketed by ``torch.cuda.synchronize()``.
 
 float64 runs under ``DEFAULT_BAND`` (the numba kernels' and the torch round's bits are the same);
 float32 runs only on torch, under ``torch_view.FLOAT32_BAND`` (the band with which the shield is
@@ -202,7 +203,9 @@ def _torch_rounds(n: int, num_envs: int, seconds: float, seed: int, dev: Any, dt
         out, _view, _diameter = torch_round.observed_shielded_step(
             state["pos"], req, None, *args, view_out=held
         )
-        state["pos"] = torch.where(out.absorbing[:, None, None], start, out.positions)
+        state["pos"] = out.positions
+        if bool(out.absorbing.any()):  # as the numba rows: put back only when one is absorbing
+            state["pos"] = torch.where(out.absorbing[:, None, None], start, out.positions)
 
     def sync() -> None:
         if dev.type == "cuda":

@@ -143,7 +143,9 @@ def _moves(req: torch.Tensor, radius: torch.Tensor, out: torch.Tensor | None = N
         big = torch.where(huge, q.abs().amax(dim=1, keepdim=True), 1.0)
         q = q / big  # division by 1.0 is exact: the other agents keep their bits
         norm_sq = torch.where(huge, _norm_sq(q), norm_sq)
-    scale = torch.where(norm_sq <= 1.0, r, r / sqrt(norm_sq))
+    # r / max(|q|, 1): r itself for |q| <= 1 (a square root at most 1 is at most 1, and r / 1.0
+    # is r), r / |q| otherwise: the kernel's two cases, without a bool where (slow on the CPU).
+    scale = r / sqrt(norm_sq).clamp_min_(1.0)
     return _Moves(torch.mul(scale, q, out=out), still)
 
 
@@ -248,7 +250,11 @@ def _round(
     settle_x, settle_v = settle_constants(t.dtype)
     widest = torch.maximum(now.amax(dim=1), now.amin(dim=1).neg_())  # max_k |x_k|, (n, B)
     settle = widest.mul_(settle_x).add_(settle_v * visibility)
-    absorbing = ((far_next >= boundary_range) | (r_next <= settle)).all(dim=0)
+    # Every agent locked or settled, counted in float masks (bool comparisons are the slow
+    # ones on the CPU): 1.0 + 0.0, 0.0 + 1.0 or 1.0 + 1.0 where it holds, 0.0 where it does not.
+    held_still = torch.ge(far_next, boundary_range, out=torch.empty_like(far_next))
+    held_still.add_(torch.le(r_next, settle, out=settle))
+    absorbing = held_still.amin(dim=0) > 0.0
     if off is not None:
         held = far if farthest_next is None else as_tensor(farthest_next, like=t).T
         far = torch.where(off, held, far)
