@@ -3,6 +3,7 @@
     python examples/benchmarl_recipe.py [--algorithms mappo,ippo,masac] [--settings sparse-n10]
         [--seeds 0,1] [--frames 600000] [--off-policy-frames 150000]
         [--on-policy-minibatch-iters 20] [--eval-runs 100] [--out runs/benchmarl]
+        [--device cpu] [--backend numba]
 
 Needs the ``benchmarl`` extra in a venv of its own (``docs/recipes.md``: BenchMARL 1.5.2 needs
 torchrl < 0.12, the recipes extra pins 0.15). BenchMARL's documented way to add a task is a
@@ -12,8 +13,9 @@ each with a YAML config; here:
 - ``SwarmTorchRLEnv`` (``swarm_env.envs.torchrl``, the package's TorchRL env, which
   ``swarm_env.make_torchrl_env`` builds): a TorchRL ``EnvBase`` over
   ``swarm_env.envs.batch.SwarmBatch``, the batched numpy core that the SB3 vector env also
-  steps: ``num_envs`` swarms in one env of batch size ``[num_envs]`` (a vectorised task, as
-  BenchMARL's VMAS tasks are), one group ``"agent"`` of ``n_agents``; per agent
+  steps (with ``--device cuda``, or ``--backend torch``, over ``TorchSwarms``, its state on the
+  device beside the policy): ``num_envs`` swarms in one env of batch size ``[num_envs]`` (a
+  vectorised task, as BenchMARL's VMAS tasks are), one group ``"agent"`` of ``n_agents``; per agent
   ``("agent", "observation")`` (the range-only observation) and ``("agent", "reward")``; per
   swarm ``"state"`` (``parallel_env().state()``: positions relative to the centroid, units of V,
   privileged) and ``done`` / ``terminated`` / ``truncated`` (a ``max_cycles`` cut is a
@@ -188,6 +190,12 @@ class Args:
     out: Path = Path("runs/benchmarl")
     threads: int = 1
     """torch threads (the machine is shared; the env steps in numpy)."""
+    device: str = "cpu"
+    """Where BenchMARL samples, trains and keeps its buffer, and the env's tensors lie: any but
+    ``"cpu"`` (``"cuda"``) puts the env on the torch backend there, its state on the device
+    beside the policy."""
+    backend: str = "numba"
+    """The env's backend on the CPU: ``"torch"`` keeps its state in tensors there too."""
     algorithm_overrides: dict = field(default_factory=dict)
     """Per algorithm, fields of its BenchMARL config to set: ``{"mappo": {"lmbda": 0.95}}``."""
 
@@ -202,10 +210,10 @@ def task_of(setting: str) -> SwarmEnvTask:
 
 
 def experiment_config(args: Args, folder: Path) -> ExperimentConfig:
-    """BenchMARL's default experiment config with the recipe's budget, on the CPU, no
+    """BenchMARL's default experiment config with the recipe's budget, on ``args.device``, no
     BenchMARL evaluation, logging or checkpoints (the recipe evaluates the export itself)."""
     cfg = ExperimentConfig.get_from_yaml()
-    cfg.sampling_device = cfg.train_device = cfg.buffer_device = "cpu"
+    cfg.sampling_device = cfg.train_device = cfg.buffer_device = args.device
     cfg.lr = args.lr
     cfg.on_policy_collected_frames_per_batch = args.on_policy_frames_per_batch
     cfg.on_policy_n_envs_per_worker = args.num_envs
@@ -240,8 +248,11 @@ def make_experiment(args: Args, algorithm: str, setting: str, seed: int, folder:
     config.max_n_frames = args.frames if algo.on_policy() else args.off_policy_frames
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="max_n_frames and max_n_iters")
+        task = task_of(setting).load()
+        if args.backend != "numba":
+            task.config["backend"] = args.backend
         return Experiment(
-            task=task_of(setting).load(),
+            task=task,
             algorithm_config=algo,
             model_config=model,
             critic_model_config=copy.deepcopy(model),
@@ -413,6 +424,10 @@ def main(argv=None) -> list[dict]:
             f"--{name.replace('_', '-')}", type=int, default=getattr(defaults, name)
         )
     parser.add_argument("--out", type=Path, default=defaults.out)
+    parser.add_argument(
+        "--device", default=defaults.device, help="BenchMARL's and the env's device [cpu]"
+    )
+    parser.add_argument("--backend", default=defaults.backend, choices=("numba", "torch"))
     parsed = parser.parse_args(argv)
     args = dataclasses.replace(
         defaults,
@@ -420,6 +435,8 @@ def main(argv=None) -> list[dict]:
         settings=tuple(parsed.settings.split(",")),
         seeds=tuple(int(s) for s in parsed.seeds.split(",")),
         out=parsed.out,
+        device=parsed.device,
+        backend=parsed.backend,
         **{name: getattr(parsed, name) for name in numbers},
     )
     for setting in args.settings:

@@ -15,9 +15,9 @@ ends; ``tests/swarm_env/envs/test_torch_swarms.py``).
 What it covers (``resident_gaps``): the paper's dynamics (exact ranges, synchronous rounds, the
 shield on) in 2-D and 3-D, every swarm size on all pairs, the ``vector``, ``angle`` and
 ``discrete`` actions with or without body frames, the ``sorted`` and ``histogram`` encodings
-with any history, and the ``diameter`` reward (no ``loss_penalty``: the options refuse one under
-the exact shield). Range noise, asynchronous activation, the unshielded mode, the
-``tree_stretch`` and ``local`` rewards and registered components stay on the host engine
+with any history, and the ``diameter`` and ``local`` rewards (no ``loss_penalty``: the options
+refuse one under the exact shield). Range noise, asynchronous activation, the unshielded mode,
+the ``tree_stretch`` reward and registered components stay on the host engine
 (``swarm_env.envs.torchrl`` says so in one line and steps that one).
 """
 
@@ -86,7 +86,7 @@ class TorchSwarms:
         self.num_swarms, self.n_agents, self.dim = num_swarms, o.n_agents, o.dim
         self.observation_space: spaces.Box = self.host.observation_space
         self.action_space: spaces.Space = self.host.action_space
-        self._action, self._encoding = engine.action, engine.encoding
+        self._action, self._encoding, self._reward = engine.action, engine.encoding, engine.reward
         self._vis = o.visibility
         self._args = torch_view.shield_args(o.visibility, o.band, torch.float64)
         self._limit = coordinate_limit(o.visibility)
@@ -98,7 +98,8 @@ class TorchSwarms:
         )
         self.cycle = torch.zeros(b, dtype=torch.int64, device=dev)
         self._beyond = torch.zeros(b, dtype=torch.bool, device=dev)
-        self._measure = torch.zeros(b, dtype=torch.float64, device=dev)
+        shape = (b, n) if engine.reward.per_agent else (b,)
+        self._measure = torch.zeros(shape, dtype=torch.float64, device=dev)
         frame = engine.encoding.frame_size
         self._history = torch_task.TorchHistory.empty(b, n, frame, o.history, d, dev)
         self._view = torch_view.empty_view(b, n, torch.float64, dev)
@@ -155,8 +156,8 @@ class TorchSwarms:
 
         Returns:
             ``(observations, rewards, terminated, truncated)``: ``(B, n, obs_size)`` float32,
-            ``(B,)`` float64 (the reward is swarm-wide), ``(B,)`` bool each: absorbed, and cut at
-            ``max_cycles`` or past the coordinate bound.
+            float64 ``(B,)`` (a swarm-wide reward) or ``(B, n)`` (``local``), ``(B,)`` bool
+            each: absorbed, and cut at ``max_cycles`` or past the coordinate bound.
 
         Raises:
             RuntimeError: before the first reset.
@@ -184,7 +185,7 @@ class TorchSwarms:
         self.positions = out.positions
         self.cycle += 1
         self._beyond = self.positions.abs().amax(dim=(1, 2)) > self._limit
-        measure = diameter / vis
+        measure = torch_task.measure(self._reward, view, diameter, vis)
         rewards = measure - self._measure
         self._measure = measure
         obs = self._history.push(torch_task.encode(self._encoding, view, vis), body)

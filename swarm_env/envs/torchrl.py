@@ -72,7 +72,7 @@ class SwarmTorchRLEnv(EnvBase):
     swarms' state stays on ``device`` too (``swarm_env.envs.torch_swarms.TorchSwarms``): a round
     runs there end to end, and only the swarms that restart are drawn on the host and moved.
     Where it does not cover the options (range noise, asynchronous activation, the unshielded
-    mode, a reward other than ``diameter``, a registered component: ``resident_gaps``) the env
+    mode, the ``tree_stretch`` reward, a registered component: ``resident_gaps``) the env
     says so in one warning at construction and steps the host engine, its rounds on the device
     (the positions cross each round). Either way the data equal the default numba engine's, bit
     for bit in float64 on the CPU.

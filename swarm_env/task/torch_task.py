@@ -1,7 +1,7 @@
 """The episode's built-in components on torch tensors, for the engine whose state stays on a
 torch device (``swarm_env.envs.torch_swarms``): the decoding of the ``vector``, ``angle`` and
 ``discrete`` actions, the body frames' rotation, the ``sorted`` and ``histogram`` frames, the
-history of frames and requests, and the ``diameter`` reward.
+history of frames and requests, and the ``diameter`` and ``local`` rewards.
 
 Each is the numpy component's rule written as batched tensor operations, in the same order of
 operations, so that in float64 on the CPU every output equals the numpy engine's bit for bit
@@ -11,7 +11,7 @@ operations on a GPU is the ``angle`` action's cosine and sine: on the CPU they a
 a request is any finite vector to the shield, so this moves no agent outside it.
 
 ``gaps(options)`` says which options these cover: a component not listed here (a registered
-one, or ``tree_stretch`` and ``local``) leaves the engine on the host. Imported only on request:
+one, or ``tree_stretch``) leaves the engine on the host. Imported only on request:
 ``import swarm_env`` imports no torch.
 """
 
@@ -28,12 +28,13 @@ from swarm_env.sim.kernels.frames import SENTINEL
 from swarm_env.sim.torch_view import TorchRangeView
 from swarm_env.task.actions import _TAME_SQ, AngleAction, DiscreteAction, VectorAction
 from swarm_env.task.observations import RangeHistogram, SortedRanges
-from swarm_env.task.rewards import Diameter
+from swarm_env.task.rewards import Diameter, LocalSpread
 
 __all__ = [
     "TorchHistory",
     "decode",
     "encode",
+    "measure",
     "gaps",
     "to_world",
     "unit_requests",
@@ -53,7 +54,7 @@ def gaps(options: Any) -> list[str]:
         out.append(f"the action type {options.action_type!r}")
     if type(c.encoding) not in _ENCODINGS:
         out.append(f"the observation encoding {options.obs_mode!r}")
-    if type(c.reward) is not Diameter:
+    if type(c.reward) not in (Diameter, LocalSpread):
         out.append(f"the reward {options.reward!r}")
     return out  # no penalty: the options refuse loss_penalty under the exact shield
 
@@ -298,3 +299,43 @@ class TorchHistory:
             self.past_actions.reshape(b, n, -1),
         ]
         return torch.cat(parts, dim=2)
+
+
+_PAIRWISE_BLOCK = 128  # numpy's PW_BLOCKSIZE
+
+
+def _numpy_sum(a: torch.Tensor) -> torch.Tensor:
+    """The sum over the last axis of ``a`` as numpy sums a contiguous row (its pairwise sum,
+    ``pairwise_sum`` in numpy's loops): sequential below 8 values, eight running sums combined
+    as a tree up to 128, halves (multiples of 8) beyond; so the bits of ``ndarray.sum(axis=-1)``,
+    whose order is fixed by numpy's source, not by the machine."""
+    k = a.shape[-1]
+    if k < 8:
+        total = torch.zeros(a.shape[:-1], dtype=a.dtype, device=a.device)
+        for i in range(k):
+            total = total + a[..., i]
+        return total
+    if k <= _PAIRWISE_BLOCK:
+        r = a[..., :8].clone()
+        i = 8
+        while i < k - k % 8:
+            r += a[..., i : i + 8]
+            i += 8
+        left = (r[..., 0] + r[..., 1]) + (r[..., 2] + r[..., 3])
+        total = left + ((r[..., 4] + r[..., 5]) + (r[..., 6] + r[..., 7]))
+        for j in range(i, k):
+            total = total + a[..., j]
+        return total
+    half = k // 2
+    half -= half % 8
+    return _numpy_sum(a[..., :half]) + _numpy_sum(a[..., half:])
+
+
+def measure(reward: Any, view: TorchRangeView, diameter: torch.Tensor, visibility: float):
+    """The quantity of the built-in ``reward`` (``Diameter``: ``(B,)``; ``LocalSpread``:
+    ``(B, n)``) from the round's float64 ``view`` and ``diameter`` in world units: the numpy
+    ``measure``'s bits."""
+    if isinstance(reward, LocalSpread):
+        sums = _numpy_sum(view.ranges * view.visible)  # RangeView.range_sums
+        return sums / view.n_neighbors.clamp(min=1).to(sums.dtype) / visibility
+    return diameter / visibility

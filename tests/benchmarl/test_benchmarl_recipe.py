@@ -195,3 +195,22 @@ def test_the_evaluation_pairs_the_export_with_random_and_centroid(recipe, traine
     from baselines.experiments.leaderboard_entries import discover_models
 
     assert discover_models(out / "best") == [kept]
+
+
+def test_the_torch_backend_puts_the_envs_state_beside_the_policy(recipe, tmp_path):
+    """``--backend torch`` (on a GPU, ``--device cuda``): BenchMARL's env keeps its swarms in
+    tensors on its device, with the same data as the numba one."""
+    from swarm_env.envs.torch_swarms import TorchSwarms
+
+    args = recipe.Args(out=tmp_path, backend="torch", **TINY)
+    experiment = recipe.make_experiment(args, "mappo", "sparse-n10", 0, tmp_path / "benchmarl")
+    env = experiment.env_func()
+    assert env.resident and isinstance(env.swarms, TorchSwarms)
+    assert experiment.config.sampling_device == "cpu"
+    numba = recipe.make_experiment(
+        recipe.Args(out=tmp_path, **TINY), "mappo", "sparse-n10", 0, tmp_path / "b2"
+    ).env_func()
+    assert not numba.resident
+    a, b = numba.reset(), env.reset()
+    for key in (("agent", "observation"), "state"):
+        assert torch.equal(a[key], b[key])

@@ -168,6 +168,7 @@ def test_a_cuda_device_is_the_engines_too_and_gives_the_same_data():
 
 
 RESIDENT = {
+    "2d-vector-local": {},
     "2d-vector": {"reward": "diameter"},
     "3d-discrete": {"dim": 3, "action_type": "discrete", "reward": "diameter"},
     "2d-angle-histogram": {"action_type": "angle", "obs_mode": "histogram", "reward": "diameter"},
@@ -214,8 +215,8 @@ def test_the_resident_env_takes_full_radius_requests_as_the_numpy_one():
 
 
 def test_options_the_device_does_not_cover_stay_on_the_host_and_say_so():
-    options = {**ENV, **CASES["2d-vector"]}  # the "local" reward
-    with pytest.warns(UserWarning, match="stays on the host.*the reward 'local'"):
+    options = {**ENV, "reward": "tree_stretch"}
+    with pytest.warns(UserWarning, match="stays on the host.*the reward 'tree_stretch'"):
         host = make_torchrl_env(3, seed=7, backend="torch", **options)
     assert not host.resident and host.swarms.options.backend == "torch"
     same_rollouts(make_torchrl_env(3, seed=7, **options), host, 6, np.random.default_rng(4))

@@ -17,11 +17,16 @@ from swarm_env.sim import metrics  # noqa: E402
 from swarm_env.task import torch_task  # noqa: E402
 
 COVERED = [
-    dict(dim=dim, action_type=a, obs_mode=o, history=h, compass=c)
-    for dim, a, o, h, c in itertools.product(
-        [2, 3], ["vector", "angle", "discrete"], ["sorted", "histogram"], [0, 2], [False, True]
+    dict(dim=dim, action_type=a, obs_mode=o, history=h, compass=c, reward=r)
+    for dim, a, o, h, c, r in itertools.product(
+        [2, 3],
+        ["vector", "angle", "discrete"],
+        ["sorted", "histogram"],
+        [0, 2],
+        [False, True],
+        ["diameter", "local"],
     )
-    if not (dim == 3 and a == "angle")
+    if not (dim == 3 and a == "angle") and (h == 0 or c)  # history with body frames: enough
 ]
 
 
@@ -129,10 +134,10 @@ def test_bad_actions_are_refused_before_anything_moves():
 
 def test_what_it_does_not_cover_is_named():
     assert resident_gaps(EnvOptions.from_kwargs()) == []
-    gaps = resident_gaps(EnvOptions.from_kwargs(range_noise=0.01, reward="local", loss_penalty=1.0))
-    assert gaps == [
+    options = EnvOptions.from_kwargs(range_noise=0.01, reward="tree_stretch", loss_penalty=1.0)
+    assert resident_gaps(options) == [
         "range noise, asynchronous activation or the unshielded mode",
-        "the reward 'local'",
+        "the reward 'tree_stretch'",
     ]
     assert resident_gaps(EnvOptions.from_kwargs(activation=0.5)) != []
     with pytest.raises(ValueError, match="do not cover the observation encoding"):
@@ -147,6 +152,12 @@ def torch_task_free_encoding():
         name = "mine"
 
     return Mine(8)
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 8, 9, 10, 16, 25, 128, 129, 300, 1000])
+def test_row_sums_are_numpys_pairwise_sums(n):
+    rows = np.random.default_rng(n).random((40, n)) * np.exp(np.linspace(-30, 30, n))
+    assert np.array_equal(torch_task._numpy_sum(torch.as_tensor(rows)).numpy(), rows.sum(axis=1))
 
 
 def test_unit_requests_is_the_numpy_rule():
