@@ -288,7 +288,7 @@ def bench_torchrl_env(
     """
     import torch
 
-    import swarm_env
+    from swarm_env.envs.torchrl import make_torchrl_env
 
     why = check_backend_setting(backend, device, num_envs, n, "float64")
     if why is not None:
@@ -297,9 +297,7 @@ def bench_torchrl_env(
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        env = swarm_env.make_torchrl_env(
-            num_envs, device=dev, seed=seed, n_agents=n, backend=backend
-        )
+        env = make_torchrl_env(num_envs, device=dev, seed=seed, n_agents=n, backend=backend)
         spec = env.full_action_spec["agent", "action"]
         generator = torch.Generator(device=dev).manual_seed(seed)
         state = {"td": env.reset()}
