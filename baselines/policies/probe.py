@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.policies.base import Policy, frame_radius, nearest_range, nearest_visible_range
+from baselines.policies.base import Policy, frame_radius, nearest_range
 from swarm_env.sim.core import random_directions
 
 __all__ = ["Probe", "probe_axes"]
@@ -34,42 +34,64 @@ class Probe(Policy):
     name = "probe"
     observes = True
 
-    def __init__(self, eps: float = 0.05):
+    def __init__(self, eps: float = 0.05, probes: int | None = None, away: int = 1):
         if not 0.0 < float(eps) <= 1.0:
             raise ValueError(f"eps must lie in (0, 1], got {eps!r}")
+        if int(away) < 1:
+            raise ValueError(f"away must be >= 1, got {away!r}")
         self.eps = float(eps)
+        self.probes = None if probes is None else int(probes)
+        self.away = int(away)
+
+    def _probes(self, dim: int) -> int:
+        k = 2 * dim if self.probes is None else self.probes
+        if not dim <= k <= 2 * dim:
+            raise ValueError(f"probes must lie in [{dim}, {2 * dim}], got {k}")
+        return k
 
     def reset(self, batch, n, dim, rng):
         super().reset(batch, n, dim, rng)
         self.round = 0
-        self.normal = np.zeros((batch, n, dim, dim))  # sum of u u^T over the cycle's probes
-        self.moment = np.zeros((batch, n, dim))  # sum of the range change over the step, times u
+        m = self.away
+        self.normal = np.zeros((batch, n, m, dim, dim))  # per rank: sum of u u^T over the probes
+        self.moment = np.zeros((batch, n, m, dim))  # per rank: range change over the step, times u
         self.probe = self.last = self.step = None
 
     def act(self, obs, rng, positions=None):
         if obs is None:
             raise ValueError("probe needs the range observation")
         obs = np.asarray(obs, dtype=np.float64)
-        nearest = nearest_visible_range(obs)
+        nearest = _nearest_ranks(obs[..., :-1], self.away)  # (..., away), NaN: no such rank
         if self.probe is not None:  # the last round was a probe: its equation
-            moved = self.eps * self.step
+            moved = (self.eps * self.step)[..., None]
             change = (nearest - self.last) / np.where(moved > 0.0, moved, 1.0)
             known = np.isfinite(change) & (moved > 0.0)
-            u = np.where(known[..., None], self.probe, 0.0)
+            u = np.where(known[..., None], self.probe[..., None, :], 0.0)
             self.normal += u[..., :, None] * u[..., None, :]
             self.moment += np.where(known, change, 0.0)[..., None] * u
         dim = self.shape[-1]
-        phase = self.round % (2 * dim + 1)
+        k = self._probes(dim)
+        phase = self.round % (k + 1)
         self.round += 1
         self.last, self.step = nearest, frame_radius(obs)
-        if phase < 2 * dim:
+        if phase < k:
             if phase == 0:
                 self.normal[:] = 0.0
                 self.moment[:] = 0.0
             self.probe = np.broadcast_to(probe_axes(dim)[phase], self.shape)
             return self.eps * self.probe
         self.probe = None
-        away, solved = _away_from_bearing(self.normal, self.moment)
+        away, solved = _away_from_bearing(self.normal, self.moment)  # (..., away, dim)
+        if self.away > 1:
+            ranges = np.where(np.isfinite(nearest), nearest, np.inf)
+            w = np.where(solved, (ranges[..., :1] / ranges) ** 2, 0.0)
+            total = (w[..., None] * away).sum(axis=-2)
+            norm = np.sqrt((total * total).sum(axis=-1, keepdims=True))
+            solved_any = solved[..., 0] & (norm[..., 0] > 0.0)
+            away = total / np.where(norm > 0.0, norm, 1.0)
+            solved = solved_any
+        else:
+            away, solved = away[..., 0, :], solved[..., 0]
         return np.where(solved[..., None], away, random_directions(rng, *self.shape))
 
     def window_requests(self, ranges, requests, radius):
@@ -88,14 +110,17 @@ class Probe(Policy):
         (``act`` would go in a random direction). Run as a policy it takes ``act``'s steps."""
         ranges, requests = np.asarray(ranges, np.float64), np.asarray(requests, np.float64)
         m, k, dim = requests.shape
-        if k < 2 * dim:
-            raise ValueError(f"probe's window needs history >= {2 * dim}, got {k}")
-        axes = probe_axes(dim)
+        p = self._probes(dim)
+        if self.away != 1:
+            raise ValueError("window_requests steps away from the nearest range only (away 1)")
+        if k < p:
+            raise ValueError(f"probe's window needs history >= {p}, got {k}")
+        axes = probe_axes(dim)[:p]
         near = nearest_range(ranges)  # (M, k + 1)
-        made = requests[:, : 2 * dim]  # the last 2 dim requests, newest first
+        made = requests[:, :p]  # the last p requests, newest first
         length = np.sqrt((made * made).sum(axis=-1))
-        moved = length * radius[:, : 2 * dim]
-        change = (near[:, : 2 * dim] - near[:, 1 : 2 * dim + 1]) / np.where(moved > 0, moved, 1.0)
+        moved = length * radius[:, :p]
+        change = (near[:, :p] - near[:, 1 : p + 1]) / np.where(moved > 0, moved, 1.0)
         known = np.isfinite(change) & (moved > 0.0)
         u = np.where(known[..., None], made / np.where(length > 0, length, 1.0)[..., None], 0.0)
         normal = np.einsum("mki,mkj->mij", u, u)
@@ -103,19 +128,35 @@ class Probe(Policy):
         away, solved = _away_from_bearing(normal, moment)
         short = (length[:, 0] > 0.0) & (length[:, 0] < (1.0 + self.eps) / 2.0)
         last = np.where(short, (made[:, 0] @ axes.T).argmax(axis=-1), -1)
-        out = self.eps * axes[np.where(last + 1 < 2 * dim, last + 1, 0)]
-        go = last == 2 * dim - 1
+        out = self.eps * axes[np.where(last + 1 < p, last + 1, 0)]
+        go = last == p - 1
         out[go] = away[go]
         return out, ~go | solved
 
     def describe(self) -> str:
-        return self.name if self.eps == 0.05 else f"probe(eps={self.eps:g})"
+        args = [f"eps={self.eps:g}"] if self.eps != 0.05 else []
+        args += [f"probes={self.probes}"] if self.probes is not None else []
+        args += [f"away={self.away}"] if self.away != 1 else []
+        return f"probe({', '.join(args)})" if args else self.name
 
 
 def probe_axes(dim: int) -> np.ndarray:
     """The directions of ``Probe``'s probes in one cycle, in order: ``+e_1, ..., +e_dim, -e_1,
     ..., -e_dim`` ``(2 dim, dim)``."""
     return np.concatenate([np.eye(dim), -np.eye(dim)])
+
+
+def _nearest_ranks(ranges: np.ndarray, m: int) -> np.ndarray:
+    """The ``m`` smallest ranges of ``ranges`` ``(..., slots)`` that are not padding (-1), in
+    increasing order ``(..., m)``; NaN where there are fewer (``nearest_range`` for ``m`` 1)."""
+    if m == 1:
+        return nearest_range(ranges)[..., None]
+    visible = np.where(ranges >= 0.0, ranges, np.inf)
+    smallest = np.sort(visible, axis=-1)[..., :m]
+    if smallest.shape[-1] < m:
+        pad = np.full((*smallest.shape[:-1], m - smallest.shape[-1]), np.inf)
+        smallest = np.concatenate([smallest, pad], axis=-1)
+    return np.where(np.isfinite(smallest), smallest, np.nan)
 
 
 def _away_from_bearing(normal, moment):

@@ -98,3 +98,28 @@ def test_probe_beats_tumble_and_random_at_n10_sparse():
     cells = compare_policies(studies, ("sparse",))["policies"]["sparse"]
     assert cells["probe"]["difference_ci95"][0] > 0.0
     assert cells["probe"]["ci95"][0] > cells["tumble"]["ci95"][1]
+
+
+def test_two_probes_a_cycle_find_the_bearing_in_three_rounds():
+    pos = np.array([[0.0, 0.0], [0.6, 0.2]])
+    reqs = _drive(Probe(probes=2), pos, 6)
+    for cycle in (0, 3):
+        np.testing.assert_allclose(reqs[cycle], [0.05, 0.0])
+        np.testing.assert_allclose(reqs[cycle + 1], [0.0, 0.05])
+        away = -pos[1] / np.linalg.norm(pos[1])
+        assert np.dot(reqs[cycle + 2], away) > 0.99
+    with pytest.raises(ValueError, match="probes must lie"):
+        _drive(Probe(probes=1), pos, 1)
+    assert Probe(probes=2).describe() == "probe(probes=2)"
+
+
+def test_away_from_two_steps_away_from_both_and_equals_away_one_with_one_neighbour():
+    one = np.array([[0.0, 0.0], [0.6, 0.2]])
+    np.testing.assert_allclose(_drive(Probe(away=2), one, 5)[4], _drive(Probe(), one, 5)[4])
+    two = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5]])  # at equal range: the diagonal
+    step = _drive(Probe(away=2), two, 5)[4]
+    np.testing.assert_allclose(step, -np.ones(2) / np.sqrt(2), atol=0.05)
+    with pytest.raises(ValueError, match="away"):
+        Probe(away=0)
+    with pytest.raises(ValueError, match="away 1"):
+        Probe(away=2).window_requests(np.ones((1, 5, 3)), np.zeros((1, 4, 2)), np.ones((1, 4)))

@@ -187,3 +187,46 @@ any-n-ppo:
   checkpoint_every: 2000000
   eval_every: 2000000
   eval_runs: 200
+
+# Reinforcement after imitation (docs/any-size.md, "Reinforcement after imitation"): PPO from
+# the shipped any-n's DAgger weights (init), the any-n network and swarms, with what keeps
+# PPO from unlearning the probes (training.sb3.guide): exploration noise of a few % of a step
+# (log_std_init), a critic warm-up with the actor frozen, a slow actor, and a behaviour-cloning
+# term to the probe teacher that anneals to 0. The values were chosen by
+# examples/tune_any_n_rl.py (Optuna, trial 0 of four) on its own validation seed, never the
+# leaderboard's; the study: training/configs/any-n-rl-study.json.
+any-n-rl:
+  algo: ppo
+  num_swarms: 16
+  sizes: [6, 10, 16, 24, 32]
+  total_timesteps: 1000000
+  seed: 3
+  full_radius: false
+  eval_group: sparse
+  init: any-n
+  env:
+    n_agents: 10
+    topology: mixed
+    max_cycles: 200
+    obs_mode: sorted
+    max_neighbors: 24
+    history: 4
+    reward: local
+  hyperparams:
+    n_steps: 32
+    batch_size: 4096
+    n_epochs: 5
+    learning_rate: 3.0e-4
+    gamma: 0.99
+    gae_lambda: 0.95
+    ent_coef: 0.0
+    policy_kwargs:
+      net_arch: [64, 64]
+      features_extractor_class: NeighbourSet
+      features_extractor_kwargs: {hidden: 64, requests: scale-free}
+      log_std_init: -2.7
+  guide: {teacher: probe, bc_coef: 1.0, bc_anneal: 1200000, actor_learning_rate: 3.8e-5, critic_warmup: 135168}
+  log_every: 45056
+  checkpoint_every: 225280
+  eval_every: 450560
+  eval_runs: 100

@@ -108,6 +108,10 @@ class TrainConfig:
     (``training.sb3.imitation``): ``{teacher: probe, iterations: 4, rounds: 200, epochs: 4,
     learning_rate: 1e-3, batch_size: 4096}``, missing keys at those values; ``{}``: none. A
     resumed run does not imitate again."""
+    guide: dict = field(default_factory=dict)
+    """During PPO, keep the actor near a range-only teacher and slow (``training.sb3.guide``):
+    ``{teacher: probe, bc_coef: 1.0, bc_anneal: 0, bc_batch_size: 4096, actor_learning_rate:
+    null, critic_warmup: 0}``, missing keys at those values; ``{}``: plain PPO."""
     tensorboard: bool = False
     """Log SB3's scalars and ours (``progress/*``, ``eval/*``: ``training.sb3.tracking``) to
     ``tensorboard/`` (tensorboard is in the ``train`` extra; without it, a note and no log)."""
@@ -141,6 +145,7 @@ _TYPES = {
     "eval_seed": int,
     "init": str,
     "imitate": dict,
+    "guide": dict,
     "tensorboard": bool,
     "wandb": bool,
 }
@@ -241,6 +246,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         cfg.imitate = check_imitate(cfg, probe)
     elif cfg.total_timesteps == 0:
         raise ConfigError("total_timesteps must be >= 1 (0 only with imitate), got 0")
+    if cfg.guide:
+        from training.sb3.guide import check_guide
+
+        cfg.guide = check_guide(cfg, teachers())
     check_threads(cfg.torch_threads)
     check_size(cfg, probe, params)
     check_evaluation(cfg, env_options(cfg.env))

@@ -173,7 +173,11 @@ def _resume_point(resume, meta: dict, trust_checkpoint: bool, config: dict):
 
 def _make_model(cfg: TrainConfig, venv, meta: dict, resumed: tuple | None, tensorboard):
     """The model to train: loaded from the checkpoint's bytes (``resumed``: ``(path, bytes)``,
-    read and checked before; the file is not opened again), seeded for its step, or a new one."""
+    read and checked before; the file is not opened again), seeded for its step, or a new one
+    (with ``init``, its weights; ``policy_kwargs.log_std_init``, when set, replaces the initial
+    model's ``log_std``)."""
+    import torch
+
     if resumed is not None:
         checkpoint, blob = resumed
         model = load_model(checkpoint, env=venv, blob=blob, tensorboard_log=tensorboard)
@@ -193,6 +197,10 @@ def _make_model(cfg: TrainConfig, venv, meta: dict, resumed: tuple | None, tenso
         raise ConfigError(f"hyperparams: {cfg.algo.upper()} rejects them: {err}") from None
     if cfg.init:
         load_init(model, cfg.init, cfg.algo)
+        log_std = (cfg.hyperparams.get("policy_kwargs") or {}).get("log_std_init")
+        if log_std is not None and hasattr(model.policy, "log_std"):  # the config's noise wins
+            with torch.no_grad():
+                model.policy.log_std.fill_(float(log_std))
     return model
 
 
@@ -393,9 +401,14 @@ def _learn(cfg, where, setting, meta, state, signer, progress, command, wandb_ru
     train_seconds = None
     try:
         if remaining:
+            callback: Any = monitor
+            if cfg.guide:
+                from training.sb3.guide import guide_callback
+
+                callback = [monitor, guide_callback(cfg, meta["env"])]
             model.learn(
                 total_timesteps=remaining,
-                callback=monitor,
+                callback=callback,
                 reset_num_timesteps=checkpoint is None,
                 tb_log_name="run",
             )
