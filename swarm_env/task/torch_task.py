@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from swarm_env.sim import torch_view
 from swarm_env.sim.kernels.frames import SENTINEL
 from swarm_env.sim.torch_view import TorchRangeView
 from swarm_env.task.actions import _TAME_SQ, AngleAction, DiscreteAction, VectorAction
@@ -60,7 +61,8 @@ def gaps(options: Any) -> list[str]:
 
 
 def _elementwise(fn: Any, t: torch.Tensor) -> torch.Tensor:
-    """``fn`` (a numpy ufunc) of ``t`` through numpy on the CPU (its bits), torch's elsewhere."""
+    """``fn`` (a numpy ufunc) of ``t`` through numpy on the CPU (its bits), torch's elsewhere:
+    ``torch_view.sqrt``'s rule, for the angle action's cosine and sine."""
     if t.device.type == "cpu":
         return torch.from_numpy(fn(t.numpy()))
     return getattr(torch, fn.__name__)(t)
@@ -129,7 +131,7 @@ def _norm(rows: torch.Tensor) -> torch.Tensor:
     sq = rows[..., :1] * rows[..., :1]
     for k in range(1, rows.shape[-1]):
         sq = sq + rows[..., k : k + 1] * rows[..., k : k + 1]
-    return _elementwise(np.sqrt, sq)
+    return torch_view.sqrt(sq)
 
 
 def unit_requests(actions: torch.Tensor) -> torch.Tensor:

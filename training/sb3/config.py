@@ -24,6 +24,7 @@ from training.sb3.rules import (
     check_env_use,
     check_hyperparams,
     check_rules,
+    check_teacher_setting,
     check_threads,
     check_wandb_installed,
 )
@@ -249,7 +250,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.guide:
         from training.sb3.guide import check_guide
 
-        cfg.guide = check_guide(cfg, teachers())
+        cfg.guide = check_guide(cfg, teachers(), probe.options)
     check_threads(cfg.torch_threads)
     check_size(cfg, probe, params)
     check_evaluation(cfg, env_options(cfg.env))
@@ -304,24 +305,13 @@ def check_imitate(cfg, env) -> dict[str, Any]:
     check_rules(spec, _IMITATE_RULES, "imitate.")
     if cfg.algo not in ("ppo", "a2c"):
         raise ConfigError(f"imitate: fits the Gaussian actor of ppo or a2c, not {cfg.algo!r}")
-    options = env.options
-    dim = options.dim
-    if not options.components.encoding.neighbour_set or options.history < 2 * dim:
-        raise ConfigError(
-            f"imitate: teacher {spec['teacher']!r} reads sorted observations with env.history "
-            f">= {2 * dim} (a cycle of its probes)"
-        )
-    if not options.components.action.takes_length or cfg.full_radius:
-        raise ConfigError(
-            "imitate: the teacher's probes are short requests; it needs env.action_type "
-            "'vector' and full_radius false"
-        )
+    check_teacher_setting("imitate", spec["teacher"], env.options, cfg.full_radius)
     from swarm_env.memory import check_fits
 
     obs_size, _, slots = vec_env_sizes(cfg, env)
     try:
         check_fits(
-            imitation_memory(spec, slots, obs_size, dim),
+            imitation_memory(spec, slots, obs_size, env.options.dim),
             f"imitate with iterations {spec['iterations']} and rounds {spec['rounds']}",
         )
     except ValueError as err:

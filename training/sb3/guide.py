@@ -37,7 +37,14 @@ from typing import Any
 
 import numpy as np
 
-from training.sb3.rules import ConfigError, _integer, _number, _optional, check_rules
+from training.sb3.rules import (
+    ConfigError,
+    _integer,
+    _number,
+    _optional,
+    check_rules,
+    check_teacher_setting,
+)
 
 __all__ = ["GUIDE_DEFAULTS", "GuideCallback", "bc_coefficient", "bc_loss", "check_guide"]
 
@@ -61,9 +68,10 @@ _GUIDE_RULES = {
 }
 
 
-def check_guide(cfg, teachers: list[str]) -> dict[str, Any]:
+def check_guide(cfg, teachers: list[str], options: Any) -> dict[str, Any]:
     """``cfg.guide`` with its defaults filled in; ConfigError naming the key it refuses.
-    ``teachers``: the names ``teacher`` may take (``training.sb3.config.teachers``)."""
+    ``teachers``: the names ``teacher`` may take (``training.sb3.config.teachers``);
+    ``options``: the ``EnvOptions`` of ``cfg.env``, which the teacher must be able to label."""
     given = cfg.guide
     unknown = sorted(set(given) - set(GUIDE_DEFAULTS))
     if unknown:
@@ -79,18 +87,7 @@ def check_guide(cfg, teachers: list[str]) -> dict[str, Any]:
     spec["bc_coef"] = float(spec["bc_coef"])
     if cfg.algo != "ppo":
         raise ConfigError(f"guide: shapes PPO's updates, not {cfg.algo!r}'s")
-    from swarm_env.envs.pettingzoo import RangeOnlyDispersion
-
-    options = RangeOnlyDispersion(**cfg.env).options
-    if not options.components.encoding.neighbour_set or options.history < 2 * options.dim:
-        raise ConfigError(
-            f"guide: teacher {spec['teacher']!r} reads sorted observations with env.history "
-            f">= {2 * options.dim} (a cycle of its probes)"
-        )
-    if not options.components.action.takes_length or cfg.full_radius:
-        raise ConfigError(
-            "guide: the teacher's probes are short requests; full_radius must be false"
-        )
+    check_teacher_setting("guide", spec["teacher"], options, cfg.full_radius)
     if not isinstance(cfg.hyperparams.get("learning_rate", 3e-4), int | float):
         raise ConfigError("guide: needs a constant hyperparams.learning_rate (a number)")
     return spec

@@ -18,6 +18,7 @@ __all__ = [
     "check_hyperparams",
     "check_net_arch",
     "check_rules",
+    "check_teacher_setting",
     "check_threads",
     "check_wandb_installed",
     "usable_cores",
@@ -264,3 +265,21 @@ def check_env_use(env, full_radius: bool, eval_group: str, continuous: str | Non
             )
     elif not (isinstance(env.options.topology, str) and env.options.topology in TOPOLOGIES):
         raise ConfigError("eval_group: set it when env.topology is not a single named group")
+
+
+def check_teacher_setting(key: str, teacher: str, options: Any, full_radius: bool) -> None:
+    """ConfigError (prefixed ``key:``) unless the range-only teacher can label the observations
+    of ``options`` (``imitate`` and ``guide`` alike): a neighbour-set encoding with a history
+    of at least one cycle of its probes (``2 dim`` rounds), and actions whose length it sets
+    (its probes are short requests), so no ``full_radius``."""
+    dim = options.dim
+    if not options.components.encoding.neighbour_set or options.history < 2 * dim:
+        raise ConfigError(
+            f"{key}: teacher {teacher!r} reads sorted observations with env.history "
+            f">= {2 * dim} (a cycle of its probes)"
+        )
+    if not options.components.action.takes_length or full_radius:
+        raise ConfigError(
+            f"{key}: the teacher's probes are short requests; it needs env.action_type "
+            "'vector' and full_radius false"
+        )

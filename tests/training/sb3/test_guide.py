@@ -58,9 +58,10 @@ def test_check_guide_fills_the_defaults():
     cfg, _ = load_config(resolve_config("ppo"), "any-n-rl", ["guide={}"])
     assert cfg.guide == {}
     cfg.guide = {"bc_coef": 3}
+    from swarm_env.options import EnvOptions
     from training.sb3.config import teachers
 
-    spec = check_guide(cfg, teachers())
+    spec = check_guide(cfg, teachers(), EnvOptions.from_kwargs(**cfg.env))
     assert spec["bc_coef"] == 3.0 and spec["critic_warmup"] == 0
     assert spec["actor_learning_rate"] is None
 
