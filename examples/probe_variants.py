@@ -1,11 +1,13 @@
-"""Variants of the ``probe`` rule that its DAgger student cannot be taught as it is, on the same
-starts: fewer probes a cycle, and a step away from the two nearest neighbours.
+"""Variants of the ``probe`` rule on the same starts: fewer probes a cycle, and a step away from
+the two nearest neighbours, always or where three or more are in view (``probe-crowd``).
 
     python examples/probe_variants.py --n-agents 50 --runs 200 --rounds 1000 --out runs/pv50
 
 Runs ``random``, ``probe``, ``probe(probes=2)`` and ``probe(probes=3)`` (a cycle of three or four
 rounds instead of five) and ``probe(away=2)`` (the bearings of the two nearest ranks, the step away
-from their sum weighted by ``(r_1 / r_j)^2``; ``baselines.policies.Probe``) on the same ``sparse``
+from their sum weighted by ``(r_1 / r_j)^2``; ``baselines.policies.Probe``) and ``probe-crowd``
+(the same where the agent sees at least three neighbours, else the nearest alone:
+``probe(away=2, crowd=3)``, ``baselines.policies.ProbeCrowd``) on the same ``sparse``
 starts with the runner ``swarm-env evaluate`` uses (``run_topology_study``), and prints each
 one's median final diameter and its median paired difference to ``random`` and to ``probe`` with
 95% bootstrap intervals. The seed defaults to a validation seed; the leaderboard's held-out seed
@@ -24,7 +26,7 @@ VALIDATION_SEED = 72_030_001
 
 
 def variants() -> dict:
-    from baselines.policies import Probe, RandomDirection
+    from baselines.policies import Probe, ProbeCrowd, RandomDirection
 
     return {
         "random": RandomDirection(),
@@ -32,6 +34,7 @@ def variants() -> dict:
         "probe(probes=2)": Probe(probes=2),
         "probe(probes=3)": Probe(probes=3),
         "probe(away=2)": Probe(away=2),
+        "probe-crowd": ProbeCrowd(),
     }
 
 

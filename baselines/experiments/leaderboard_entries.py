@@ -15,6 +15,7 @@ from baselines.policies import (
     load_policy,
     make_policy,
     model_folders,
+    names_a_baseline,
     names_a_path,
     shipped_models,
 )
@@ -183,7 +184,7 @@ def leaderboard_entries(
             check_model_name(label, f"--policies {name!r}")
             entries.append(Entry(label, load_policy(name), "model", name))
         else:
-            if name.partition("=")[0] not in POLICIES:
+            if not names_a_baseline(name):
                 known = ", ".join(list(POLICIES) + list(models))
                 here = (
                     f"; did you mean ./{name} (a file or folder here)?"

@@ -9,14 +9,16 @@ from baselines.policies.base import (
 )
 from baselines.policies.blind import Alpha, Ballistic, RandomDirection, Stay
 from baselines.policies.centroid import Centroid
-from baselines.policies.probe import Probe, probe_axes
+from baselines.policies.probe import Probe, ProbeCrowd, probe_axes
 from baselines.policies.registry import (
     POLICIES,
     UnknownPolicyFormat,
     load_policy,
     make_policy,
     model_folders,
+    names_a_baseline,
     names_a_path,
+    policy_spec,
     register_policy,
     shipped_models,
 )
@@ -30,6 +32,7 @@ __all__ = [
     "Centroid",
     "Policy",
     "Probe",
+    "ProbeCrowd",
     "RandomDirection",
     "Stay",
     "Tumble",
@@ -40,7 +43,9 @@ __all__ = [
     "make_policy",
     "mean_visible_range",
     "model_folders",
+    "names_a_baseline",
     "names_a_path",
+    "policy_spec",
     "nearest_range",
     "nearest_visible_range",
     "probe_axes",

@@ -12,20 +12,22 @@ The same object drives a batch of swarms (``baselines.experiments.study`` runs i
 an environment episode (``act_in_env``). Call ``reset(batch, n, dim, rng)`` at the start of each
 episode; ``act(obs, rng, positions=None)`` each round.
 
-=========  ===========  ====================================================================
-name       sees         rule
-=========  ===========  ====================================================================
-random     nothing      uniform random direction, full radius (the paper's rule)
-alpha      nothing      uniform random direction at ``alpha`` of the radius (the ablation)
-ballistic  nothing      a fixed heading, the body x axis, full radius (deterministic)
-tumble     ranges       run-and-tumble: keep the heading while the mean range to visible
-                        neighbours grew since the last round, else draw a new random heading
-probe      ranges       probe and go: ``2 dim`` small steps along the body axes estimate the
-                        nearest neighbour's bearing from how its range changed, then one step
-                        of the full radius straight away from it
-centroid   positions    privileged, not range-only: straight away from the swarm's centroid
-stay       nothing      never move
-=========  ===========  ====================================================================
+===========  ===========  ====================================================================
+name         sees         rule
+===========  ===========  ====================================================================
+random       nothing      uniform random direction, full radius (the paper's rule)
+alpha        nothing      uniform random direction at ``alpha`` of the radius (the ablation)
+ballistic    nothing      a fixed heading, the body x axis, full radius (deterministic)
+tumble       ranges       run-and-tumble: keep the heading while the mean range to visible
+                          neighbours grew since the last round, else draw a new random heading
+probe        ranges       probe and go: ``2 dim`` small steps along the body axes estimate the
+                          nearest neighbour's bearing from how its range changed, then one step
+                          of the full radius straight away from it
+probe-crowd  ranges       ``probe`` that steps away from its two nearest neighbours (their
+                          bearings from the same probes) where it sees three or more
+centroid     positions    privileged, not range-only: straight away from the swarm's centroid
+stay         nothing      never move
+===========  ===========  ====================================================================
 """
 
 from __future__ import annotations

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 
 from baselines.policies.base import Policy, frame_radius, nearest_range
 from swarm_env.sim.core import random_directions
 
-__all__ = ["Probe", "probe_axes"]
+__all__ = ["Probe", "ProbeCrowd", "probe_axes"]
 
 
 class Probe(Policy):
@@ -34,14 +36,17 @@ class Probe(Policy):
     name = "probe"
     observes = True
 
-    def __init__(self, eps: float = 0.05, probes: int | None = None, away: int = 1):
+    def __init__(self, eps: float = 0.05, probes: int | None = None, away: int = 1, crowd: int = 0):
         if not 0.0 < float(eps) <= 1.0:
             raise ValueError(f"eps must lie in (0, 1], got {eps!r}")
         if int(away) < 1:
             raise ValueError(f"away must be >= 1, got {away!r}")
+        if int(crowd) < 0 or (int(crowd) and int(away) == 1):
+            raise ValueError(f"crowd must be >= 0, and 0 with away 1, got {crowd!r}")
         self.eps = float(eps)
         self.probes = None if probes is None else int(probes)
         self.away = int(away)
+        self.crowd = int(crowd)
 
     def _probes(self, dim: int) -> int:
         k = 2 * dim if self.probes is None else self.probes
@@ -81,18 +86,27 @@ class Probe(Policy):
             self.probe = np.broadcast_to(probe_axes(dim)[phase], self.shape)
             return self.eps * self.probe
         self.probe = None
-        away, solved = _away_from_bearing(self.normal, self.moment)  # (..., away, dim)
-        if self.away > 1:
-            ranges = np.where(np.isfinite(nearest), nearest, np.inf)
-            w = np.where(solved, (ranges[..., :1] / ranges) ** 2, 0.0)
-            total = (w[..., None] * away).sum(axis=-2)
-            norm = np.sqrt((total * total).sum(axis=-1, keepdims=True))
-            solved_any = solved[..., 0] & (norm[..., 0] > 0.0)
-            away = total / np.where(norm > 0.0, norm, 1.0)
-            solved = solved_any
-        else:
-            away, solved = away[..., 0, :], solved[..., 0]
+        away, solved = self._step_away(
+            *_away_from_bearing(self.normal, self.moment), nearest, obs[..., :-1]
+        )
         return np.where(solved[..., None], away, random_directions(rng, *self.shape))
+
+    def _step_away(self, away, solved, nearest, ranges):
+        """``(unit step (..., dim), solved (...))`` from the bearings' ``away`` directions
+        ``(..., away, dim)`` of the nearest ranks ``nearest`` ``(..., away)`` (``solved`` per
+        rank): the nearest's alone (``away`` 1), else their sum weighted by ``(r_1 / r_j)^2``,
+        the ranks past the nearest left out where fewer than ``crowd`` of the frame's ``ranges``
+        ``(..., slots)`` are visible; not solved where the nearest's bearing is not."""
+        if self.away == 1:
+            return away[..., 0, :], solved[..., 0]
+        known = np.where(np.isfinite(nearest), nearest, np.inf)
+        w = np.where(solved, (known[..., :1] / known) ** 2, 0.0)
+        few = (ranges >= 0.0).sum(axis=-1) < self.crowd
+        w[..., 1:] = np.where(few[..., None], 0.0, w[..., 1:])
+        total = (w[..., None] * away).sum(axis=-2)
+        norm = np.sqrt((total * total).sum(axis=-1, keepdims=True))
+        solved = solved[..., 0] & (norm[..., 0] > 0.0)
+        return total / np.where(norm > 0.0, norm, 1.0), solved
 
     def window_requests(self, ranges, requests, radius):
         """The next request as a function of an observation window alone (what a network with
@@ -111,21 +125,22 @@ class Probe(Policy):
         ranges, requests = np.asarray(ranges, np.float64), np.asarray(requests, np.float64)
         m, k, dim = requests.shape
         p = self._probes(dim)
-        if self.away != 1:
-            raise ValueError("window_requests steps away from the nearest range only (away 1)")
         if k < p:
             raise ValueError(f"probe's window needs history >= {p}, got {k}")
         axes = probe_axes(dim)[:p]
-        near = nearest_range(ranges)  # (M, k + 1)
+        near = _nearest_ranks(ranges, self.away)  # (M, k + 1, away)
         made = requests[:, :p]  # the last p requests, newest first
         length = np.sqrt((made * made).sum(axis=-1))
-        moved = length * radius[:, :p]
+        moved = (length * radius[:, :p])[..., None]
         change = (near[:, :p] - near[:, 1 : p + 1]) / np.where(moved > 0, moved, 1.0)
-        known = np.isfinite(change) & (moved > 0.0)
-        u = np.where(known[..., None], made / np.where(length > 0, length, 1.0)[..., None], 0.0)
-        normal = np.einsum("mki,mkj->mij", u, u)
+        known = np.isfinite(change) & (moved > 0.0)  # (M, p, away)
+        unit = made / np.where(length > 0, length, 1.0)[..., None]
+        u = np.where(known[..., None], unit[:, :, None, :], 0.0)  # (M, p, away, dim)
+        normal = np.einsum("mkri,mkrj->mrij", u, u)
         moment = (np.where(known, change, 0.0)[..., None] * u).sum(axis=1)
-        away, solved = _away_from_bearing(normal, moment)
+        away, solved = self._step_away(
+            *_away_from_bearing(normal, moment), near[:, 0], ranges[:, 0]
+        )
         short = (length[:, 0] > 0.0) & (length[:, 0] < (1.0 + self.eps) / 2.0)
         last = np.where(short, (made[:, 0] @ axes.T).argmax(axis=-1), -1)
         out = self.eps * axes[np.where(last + 1 < p, last + 1, 0)]
@@ -134,10 +149,32 @@ class Probe(Policy):
         return out, ~go | solved
 
     def describe(self) -> str:
-        args = [f"eps={self.eps:g}"] if self.eps != 0.05 else []
-        args += [f"probes={self.probes}"] if self.probes is not None else []
-        args += [f"away={self.away}"] if self.away != 1 else []
-        return f"probe({', '.join(args)})" if args else self.name
+        """The name, with the parameters that differ from the class's defaults in the form
+        ``make_policy`` reads (``probe(away=2)``)."""
+        defaults = inspect.signature(type(self)).parameters
+        args = [
+            f"{key}={getattr(self, key):g}"
+            for key in ("eps", "probes", "away", "crowd")
+            if getattr(self, key) != defaults[key].default
+        ]
+        return f"{self.name}({', '.join(args)})" if args else self.name
+
+
+class ProbeCrowd(Probe):
+    """``probe`` that steps away from its two nearest neighbours where it sees a crowd.
+
+    The same cycle of probes, and the same estimate of each bearing from the probes' range
+    changes, for the nearest and the second nearest range alike. The step of the cycle's last
+    round goes away from the sum of the two bearings' away directions weighted by ``(r_1 /
+    r_j)^2`` where the agent sees at least three neighbours, and away from the nearest alone
+    where it sees one or two (``Probe(away=2, crowd=3)``). With two in view, an agent inside a
+    chain often has them on opposite sides, and their sum would turn its step across the chain;
+    in a crowd, the second bearing keeps the step from heading into the next neighbour."""
+
+    name = "probe-crowd"
+
+    def __init__(self, eps: float = 0.05, probes: int | None = None, away=2, crowd=3):
+        super().__init__(eps, probes, away, crowd)
 
 
 def probe_axes(dim: int) -> np.ndarray:

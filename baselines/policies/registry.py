@@ -7,7 +7,7 @@ from __future__ import annotations
 from baselines.policies.base import Policy
 from baselines.policies.blind import Alpha, Ballistic, RandomDirection, Stay
 from baselines.policies.centroid import Centroid
-from baselines.policies.probe import Probe
+from baselines.policies.probe import Probe, ProbeCrowd
 from baselines.policies.tumble import Tumble
 from swarm_env import checks
 
@@ -21,7 +21,9 @@ __all__ = [
     "load_policy",
     "make_policy",
     "model_folders",
+    "names_a_baseline",
     "names_a_path",
+    "policy_spec",
     "register_policy",
     "shipped_models",
 ]
@@ -47,7 +49,7 @@ def register_policy(cls: type[Policy]) -> type[Policy]:
     return checks.register(POLICIES, cls.name, cls, "policy")
 
 
-for _cls in (RandomDirection, Alpha, Ballistic, Tumble, Probe, Centroid, Stay):
+for _cls in (RandomDirection, Alpha, Ballistic, Tumble, Probe, ProbeCrowd, Centroid, Stay):
     register_policy(_cls)
 
 
@@ -56,30 +58,81 @@ def make_policy(name: str | Policy) -> Policy:
 
     Args:
         name: a name of ``POLICIES`` (a fresh instance of the class registered under it),
-            ``alpha=A`` (the ``alpha`` policy at fraction ``A`` of the radius), or a ``Policy``.
+            ``alpha=A`` (the ``alpha`` policy at fraction ``A`` of the radius), a name with
+            keyword arguments of its class in the form its ``describe()`` writes
+            (``probe(away=2, crowd=3)``; numbers only, read as numbers, never evaluated), or a
+            ``Policy``.
 
     Returns:
         The policy.
 
     Raises:
         ValueError: for an unknown name (the message names the choices), a parameter given to
-            a policy that takes none, or a bad parameter (``alpha=2``).
+            a policy that takes none or does not take it, or a bad parameter (``alpha=2``).
     """
     if isinstance(name, Policy):
         return name
     if not isinstance(name, str):
         raise ValueError(f"a policy is a name or a Policy, got {name!r}")
-    base, _, arg = name.partition("=")
+    base, kwargs = policy_spec(name)
     if base not in POLICIES:
         raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(POLICIES)}")
-    if arg:
+    try:
+        return POLICIES[base](**kwargs)
+    except TypeError:
+        import inspect
+
+        takes = [p for p in inspect.signature(POLICIES[base]).parameters if p != "self"]
+        said = f"takes {', '.join(takes)}" if takes else "takes no parameter"
+        raise ValueError(f"bad policy {name!r}: {base!r} {said}") from None
+    except ValueError as err:
+        raise ValueError(f"bad policy {name!r}: {err}") from None
+
+
+def policy_spec(name: str) -> tuple[str, dict[str, int | float]]:
+    """``(base name, keyword arguments)`` of a policy spec: ``alpha=A`` is ``("alpha",
+    {"alpha": A})``, ``probe(away=2, crowd=3)`` is ``("probe", {"away": 2, "crowd": 3})`` (an
+    integer where the text is one, else a float), ``probe`` is ``("probe", {})``; ValueError for
+    a spec of another shape."""
+    import re
+
+    text = name.strip()
+    base, eq, arg = text.partition("=")
+    if eq and "(" not in base:
         if base != "alpha":
             raise ValueError(f"policy {base!r} takes no parameter, got {name!r}")
-        try:
-            return Alpha(float(arg))
-        except ValueError as err:
-            raise ValueError(f"bad policy {name!r}: {err}") from None
-    return POLICIES[base]()
+        return "alpha", {"alpha": _number(arg, name)}
+    match = re.fullmatch(r"([\w.-]+)\((.*)\)", text)
+    if match is None:
+        return text, {}
+    kwargs: dict[str, int | float] = {}
+    for item in filter(None, (part.strip() for part in match[2].split(","))):
+        key, eq, value = (x.strip() for x in item.partition("="))
+        if not eq or not key.isidentifier() or key in kwargs:
+            raise ValueError(f"bad policy {name!r}: write its parameters as key=value, once each")
+        kwargs[key] = _number(value, name)
+    return match[1], kwargs
+
+
+def names_a_baseline(spec: str) -> bool:
+    """Whether the policy spec ``spec`` starts with a registered name, bare or followed by its
+    parameters (``alpha=0.5``, ``probe(away=2)``): ``make_policy`` makes it, or says what is
+    wrong with its parameters."""
+    import re
+
+    base = re.match(r"[\w.-]*", spec.strip())[0]
+    return base in POLICIES and spec.strip()[len(base) : len(base) + 1] in ("", "=", "(")
+
+
+def _number(text: str, name: str) -> int | float:
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"bad policy {name!r}: {text!r} is not a number") from None
 
 
 POLICY_LOADERS = "swarm_env.policy_loaders"
@@ -186,7 +239,7 @@ def load_policy(spec: str | Policy) -> Policy:
         return make_policy(spec)
     label = None
     if not names_a_path(spec):  # a name: the registry's or a shipped model's, nothing else
-        if spec.partition("=")[0] in POLICIES:
+        if names_a_baseline(spec):
             return make_policy(spec)
         shipped = shipped_models()
         if spec not in shipped:

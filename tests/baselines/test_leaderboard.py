@@ -232,6 +232,7 @@ def test_models_are_found_by_their_files(models, tmp_path):
         "ballistic",
         "tumble",
         "probe",
+        "probe-crowd",
         "centroid",
         "stay",
     ]

@@ -3,13 +3,15 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
 from baselines.experiments.evaluate import compare_policies
 from baselines.experiments.study import run_topology_study
 from baselines.experiments.study_config import StudyConfig
-from baselines.policies import Probe, RandomDirection, Tumble, make_policy
+from baselines.policies import Probe, ProbeCrowd, RandomDirection, Tumble, make_policy
 
 
 def _frames(pos: np.ndarray) -> np.ndarray:
@@ -121,5 +123,40 @@ def test_away_from_two_steps_away_from_both_and_equals_away_one_with_one_neighbo
     np.testing.assert_allclose(step, -np.ones(2) / np.sqrt(2), atol=0.05)
     with pytest.raises(ValueError, match="away"):
         Probe(away=0)
-    with pytest.raises(ValueError, match="away 1"):
-        Probe(away=2).window_requests(np.ones((1, 5, 3)), np.zeros((1, 4, 2)), np.ones((1, 4)))
+    with pytest.raises(ValueError, match="crowd"):
+        Probe(crowd=3)  # a crowd switches the second nearest on: it needs away >= 2
+
+
+def test_probe_crowd_steps_away_from_the_nearest_alone_unless_it_sees_three():
+    # Two neighbours on opposite sides (inside a chain): away from the nearest, as probe goes.
+    chain = np.array([[0.0, 0.0], [0.4, 0.0], [-0.45, 0.1]])
+    np.testing.assert_allclose(
+        _drive(ProbeCrowd(), chain, 5)[4], _drive(Probe(), chain, 5)[4], rtol=0, atol=1e-15
+    )
+    assert _drive(Probe(away=2), chain, 5)[4][1] < -0.3  # the sum turns it across the chain
+    # A third neighbour, farther: away from the two nearest as Probe(away=2) goes.
+    crowd = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.5], [-0.8, -0.1]])
+    step = _drive(ProbeCrowd(), crowd, 5)[4]
+    np.testing.assert_array_equal(step, _drive(Probe(away=2), crowd, 5)[4])
+    np.testing.assert_allclose(step, -np.ones(2) / np.sqrt(2), atol=0.05)
+    assert ProbeCrowd().describe() == "probe-crowd"
+    assert make_policy("probe(away=2, crowd=3)").describe() == "probe(away=2, crowd=3)"
+    assert make_policy("probe-crowd(crowd=4)").crowd == 4
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("probe(away=x)", "'x' is not a number"),
+        ("probe(away)", "key=value"),
+        ("probe(away=2, away=3)", "once each"),
+        ("probe(foo=1)", "takes eps, probes, away, crowd"),
+        ("random(alpha=1)", "takes no parameter"),
+        ("tumble=3", "takes no parameter"),
+        ("probe(crowd=3)", "crowd must be"),
+        ("probe(__import__('os'))", "key=value"),
+    ],
+)
+def test_a_policy_spec_with_bad_parameters_is_refused(spec, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        make_policy(spec)
