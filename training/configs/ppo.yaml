@@ -144,7 +144,7 @@ any-n:
       net_arch: [64, 64]
       features_extractor_class: NeighbourSet
       features_extractor_kwargs: {hidden: 64, requests: scale-free}
-  imitate: {teacher: probe, iterations: 8, rounds: 200, epochs: 4}
+  imitate: {teacher: "probe(away=2, crowd=3)", iterations: 8, rounds: 200, epochs: 4}
   eval_runs: 200
 
 # The any-size policy trained by PPO alone (the shipped any-n before imitation; docs/any-size.md):

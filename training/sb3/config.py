@@ -24,6 +24,7 @@ from training.sb3.rules import (
     check_env_use,
     check_hyperparams,
     check_rules,
+    check_teacher,
     check_teacher_setting,
     check_threads,
     check_wandb_installed,
@@ -298,10 +299,7 @@ def check_imitate(cfg, env) -> dict[str, Any]:
             f"imitate.{unknown[0]}: unknown key; known: {', '.join(IMITATE_DEFAULTS)}"
         )
     spec = {**IMITATE_DEFAULTS, **given}
-    if spec["teacher"] not in teachers():
-        raise ConfigError(
-            f"imitate.teacher must be one of {', '.join(teachers())}, got {spec['teacher']!r}"
-        )
+    check_teacher("imitate", spec["teacher"], teachers())
     check_rules(spec, _IMITATE_RULES, "imitate.")
     if cfg.algo not in ("ppo", "a2c"):
         raise ConfigError(f"imitate: fits the Gaussian actor of ppo or a2c, not {cfg.algo!r}")

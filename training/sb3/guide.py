@@ -43,6 +43,7 @@ from training.sb3.rules import (
     _number,
     _optional,
     check_rules,
+    check_teacher,
     check_teacher_setting,
 )
 
@@ -77,10 +78,7 @@ def check_guide(cfg, teachers: list[str], options: Any) -> dict[str, Any]:
     if unknown:
         raise ConfigError(f"guide.{unknown[0]}: unknown key; known: {', '.join(GUIDE_DEFAULTS)}")
     spec = {**GUIDE_DEFAULTS, **given}
-    if spec["teacher"] not in teachers:
-        raise ConfigError(
-            f"guide.teacher must be one of {', '.join(teachers)}, got {spec['teacher']!r}"
-        )
+    check_teacher("guide", spec["teacher"], teachers)
     check_rules(spec, _GUIDE_RULES, "guide.")
     if spec["actor_learning_rate"] is not None:
         spec["actor_learning_rate"] = float(spec["actor_learning_rate"])

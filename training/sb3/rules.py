@@ -18,6 +18,7 @@ __all__ = [
     "check_hyperparams",
     "check_net_arch",
     "check_rules",
+    "check_teacher",
     "check_teacher_setting",
     "check_threads",
     "check_wandb_installed",
@@ -265,6 +266,28 @@ def check_env_use(env, full_radius: bool, eval_group: str, continuous: str | Non
             )
     elif not (isinstance(env.options.topology, str) and env.options.topology in TOPOLOGIES):
         raise ConfigError("eval_group: set it when env.topology is not a single named group")
+
+
+def check_teacher(key: str, teacher: Any, names: list[str]) -> None:
+    """ConfigError (naming ``key.teacher``) unless ``teacher`` is one of ``names``, bare or with
+    keyword arguments of its class as ``baselines.policies.make_policy`` reads them
+    (``probe(away=2, crowd=3)``), and the policy it names can be made."""
+    from baselines.policies import make_policy, policy_spec
+
+    allowed = (
+        f"{key}.teacher must be one of {', '.join(names)}, or one with its parameters "
+        f"(probe(away=2, crowd=3)), got {teacher!r}"
+    )
+    if not isinstance(teacher, str):
+        raise ConfigError(allowed)
+    try:
+        if policy_spec(teacher)[0] not in names:
+            raise ConfigError(allowed)
+        make_policy(teacher)
+    except ConfigError:
+        raise
+    except ValueError as err:
+        raise ConfigError(f"{key}.teacher: {err}") from None
 
 
 def check_teacher_setting(key: str, teacher: str, options: Any, full_radius: bool) -> None:

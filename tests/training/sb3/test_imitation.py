@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from baselines.policies import Probe, probe_axes
+from baselines.policies import Probe, ProbeCrowd, probe_axes
 from swarm_env.envs.sb3.vec_env import SwarmVecEnv
 from training.sb3.config import TrainConfig, validate
 from training.sb3.imitation import IMITATION_FIELDS, _Labeller
@@ -23,16 +23,18 @@ OPTIONS = {
 }
 
 
-def test_the_window_teacher_takes_the_steps_probe_takes_on_a_live_swarm():
+@pytest.mark.parametrize("kwargs", [{}, {"away": 2, "crowd": 3}, {"away": 3}])
+def test_the_window_teacher_takes_the_steps_probe_takes_on_a_live_swarm(kwargs):
     # Probe.act on each agent's current frame, and the teacher on the whole window the
     # environment keeps: the same request every round, where the step away is solved (where
-    # not, probe goes at random and the teacher gives no label).
+    # not, probe goes at random and the teacher gives no label); also stepping away from more
+    # than the nearest, from a crowd or always.
     venv = SwarmVecEnv(num_swarms=6, **OPTIONS)
     venv.seed(11)
     obs = venv.reset()
-    probe, rng = Probe(), np.random.default_rng(0)
+    probe, rng = Probe(**kwargs), np.random.default_rng(0)
     probe.reset(6, 10, 2, rng)
-    labeller = _Labeller(Probe(), {**OPTIONS, "max_neighbors": None, "dim": 2})
+    labeller = _Labeller(Probe(**kwargs), {**OPTIONS, "max_neighbors": None, "dim": 2})
     solved_steps = 0
     for t in range(30):
         frames = obs[:, :10].reshape(6, 10, 10)
@@ -143,7 +145,11 @@ def test_imitate_fills_in_its_defaults():
 @pytest.mark.parametrize(
     ("changes", "message"),
     [
-        ({"imitate": {"teacher": "tumble"}}, "imitate.teacher must be one of probe"),
+        ({"imitate": {"teacher": "tumble"}}, "imitate.teacher must be one of probe, probe-crowd"),
+        ({"imitate": {"teacher": "tumble(eps=1)"}}, "imitate.teacher must be one of probe"),
+        ({"imitate": {"teacher": 3}}, "imitate.teacher must be one of probe"),
+        ({"imitate": {"teacher": "probe(foo=1)"}}, "imitate.teacher: bad policy 'probe"),
+        ({"imitate": {"teacher": "probe(away=0)"}}, "away must be >= 1"),
         ({"imitate": {"epochs": 0}}, r"imitate.epochs must be an integer in \[1, 1,000\]"),
         ({"imitate": {"teachers": "probe"}}, "imitate.teachers: unknown key"),
         ({"imitate": {"learning_rate": -1}}, "imitate.learning_rate must be a finite number"),
@@ -160,6 +166,11 @@ def test_imitate_fills_in_its_defaults():
 def test_a_bad_imitate_is_refused_by_name(changes, message):
     with pytest.raises(ConfigError, match=message):
         _config(**changes)
+
+
+@pytest.mark.parametrize("teacher", ["probe-crowd", "probe(away=2, crowd=3)", "probe(eps=0.1)"])
+def test_a_teacher_may_be_a_probe_rule_with_its_parameters(teacher):
+    assert _config(imitate={"teacher": teacher}).imitate["teacher"] == teacher
 
 
 def test_imitate_needs_an_on_policy_gaussian_actor():
@@ -221,7 +232,7 @@ def test_cli_train_with_imitate_says_what_it_did(tmp_path, capsys):
     ]
     assert main(args + [x for s in sets for x in ("--set", s)]) == 0
     out = capsys.readouterr().out
-    assert "imitated probe (DAgger, 1 iteration): 18 labels" in out
+    assert "imitated probe(away=2, crowd=3) (DAgger, 1 iteration): 18 labels" in out
     assert "trained any-n: no ppo step after the imitation (total_timesteps 0)" in out
     assert "imitation.csv" in out.splitlines()[-1]
 
@@ -232,9 +243,9 @@ SHIPPED = "training/models/any-n/model.zip"
 @pytest.mark.slow
 def test_the_shipped_any_n_makes_its_teachers_requests_on_fresh_swarms():
     # The shipped model, run in numpy on swarms of a size it trained on (10) and of one it never
-    # saw (50), against probe's labels of the states it reaches: most of its requests lie within
-    # 10% of the teacher's length of the teacher's (on its training swarms, after its last
-    # iteration, imitation.csv says 59%), and half within 10% at N = 50 too.
+    # saw (50), against its teacher's (probe-crowd's) labels of the states it reaches: most of
+    # its requests lie within 10% of the teacher's length of the teacher's (on its training
+    # swarms, after its last iteration, imitation.csv says AGREE), and half within 10% at N = 50.
     from swarm_env.envs.sb3.mixed import MixedSizeVecEnv
     from training.policy.model_policy import ModelPolicy
 
@@ -244,7 +255,7 @@ def test_the_shipped_any_n_makes_its_teachers_requests_on_fresh_swarms():
         venv = MixedSizeVecEnv([n], 8, **options, topology="mixed")
         venv.seed(5)
         obs = venv.reset()
-        labeller = _Labeller(Probe(), {**policy.options, "n_agents": n})
+        labeller = _Labeller(ProbeCrowd(), {**policy.options, "n_agents": n})
         errors = []
         for _ in range(100):
             target, weight = labeller(obs.astype(np.float64))
@@ -259,12 +270,12 @@ def test_the_shipped_any_n_makes_its_teachers_requests_on_fresh_swarms():
 
 
 @pytest.mark.slow
-def test_the_shipped_any_n_closes_most_of_probes_gap_at_n10_sparse():
+def test_the_shipped_any_n_closes_most_of_its_teachers_gap_at_n10_sparse():
     # 400 runs of N = 10 sparse on the seed of the shipped models' fresh-start checks (20260101;
     # neither the leaderboard's held-out seed nor a training or tuning seed): the paired
     # difference to random has its 95% interval above 0, and the share of the random-to-centroid
     # gap closed has its 95% interval above 0.25 (the PPO-trained model's point estimate on the
-    # leaderboard) and its estimate within the teacher's interval.
+    # leaderboard) and its estimate within the interval of its teacher, probe-crowd.
     from baselines.experiments.evaluate import compare_policies
     from baselines.experiments.study import run_topology_study
     from baselines.experiments.study_config import StudyConfig
@@ -275,7 +286,7 @@ def test_the_shipped_any_n_closes_most_of_probes_gap_at_n10_sparse():
     policies = {
         "random": RandomDirection(),
         "centroid": Centroid(),
-        "probe": Probe(),
+        "probe-crowd": ProbeCrowd(),
         "any-n": ModelPolicy.load(SHIPPED),
     }
     studies = {k: run_topology_study(config, progress=False, policy=p) for k, p in policies.items()}
@@ -283,4 +294,5 @@ def test_the_shipped_any_n_closes_most_of_probes_gap_at_n10_sparse():
     assert table["policies"]["sparse"]["any-n"]["difference_ci95"][0] > 0
     gap = table["gap_closed"]["sparse"]
     assert gap["any-n"]["ci95"][0] > 0.25
-    assert gap["probe"]["ci95"][0] <= gap["any-n"]["fraction"] <= gap["probe"]["ci95"][1]
+    teacher = gap["probe-crowd"]["ci95"]
+    assert teacher[0] <= gap["any-n"]["fraction"] <= teacher[1]

@@ -41,11 +41,12 @@ eval_group: sparse
 eval_seed: 72010001
 init: ''
 imitate:
-  teacher: probe
+  teacher: probe(away=2, crowd=3)
   iterations: 8
   rounds: 200
   epochs: 4
   learning_rate: 0.001
   batch_size: 4096
+guide: {}
 tensorboard: false
 wandb: false
