@@ -192,7 +192,7 @@ any-n-ppo:
 # the shipped any-n's DAgger weights (init), the any-n network and swarms, with what keeps
 # PPO from unlearning the probes (training.sb3.guide): exploration noise of a few % of a step
 # (log_std_init), a critic warm-up with the actor frozen, a slow actor, and a behaviour-cloning
-# term to the probe teacher that anneals to 0. The values were chosen by
+# term to any-n's teacher (probe-crowd) that anneals to 0. The values were chosen by
 # examples/tune_any_n_rl.py (Optuna, trial 0 of four) on its own validation seed, never the
 # leaderboard's; the study: training/configs/any-n-rl-study.json.
 any-n-rl:
@@ -225,7 +225,7 @@ any-n-rl:
       features_extractor_class: NeighbourSet
       features_extractor_kwargs: {hidden: 64, requests: scale-free}
       log_std_init: -2.7
-  guide: {teacher: probe, bc_coef: 1.0, bc_anneal: 1200000, actor_learning_rate: 3.8e-5, critic_warmup: 135168}
+  guide: {teacher: "probe(away=2, crowd=3)", bc_coef: 1.0, bc_anneal: 1200000, actor_learning_rate: 3.8e-5, critic_warmup: 135168}
   log_every: 45056
   checkpoint_every: 225280
   eval_every: 450560

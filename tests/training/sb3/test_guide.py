@@ -32,7 +32,8 @@ def test_the_coefficient_anneals_linearly_to_zero():
 def test_the_setting_loads_and_validates():
     cfg, name = load_config(resolve_config("ppo"), "any-n-rl")
     assert name == "any-n-rl" and cfg.init == "any-n" and not cfg.full_radius
-    assert cfg.guide["teacher"] == "probe" and cfg.guide["actor_learning_rate"] > 0
+    assert cfg.guide["teacher"] == "probe(away=2, crowd=3)"  # the teacher of any-n, its init
+    assert cfg.guide["actor_learning_rate"] > 0
     assert cfg.hyperparams["policy_kwargs"]["log_std_init"] < -1.0  # noise of a few % of a step
     from baselines.experiments.leaderboard import LEADERBOARD_SEED
 
