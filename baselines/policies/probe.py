@@ -31,6 +31,16 @@ class Probe(Policy):
     the equations do not span the space (no neighbour, a locked agent whose step is 0), the
     last round goes in a uniformly random direction instead. Range noise larger than the
     probes' range changes (``eps`` times the radius) drowns the estimate.
+
+    Args:
+        eps: the probes' length, a fraction in (0, 1] of the radius.
+        probes: the probes a cycle, ``dim`` to ``2 dim`` (None: ``2 dim``), the first of
+            ``probe_axes``.
+        away: the nearest ranks whose bearings the step goes away from (each estimated from
+            the same probes, rank by rank): 1 the nearest alone; more, away from their sum
+            weighted by ``(r_1 / r_j)^2``.
+        crowd: with ``away`` above 1, the fewest visible neighbours for which the ranks past the
+            nearest count (0: always); with fewer, the step goes away from the nearest alone.
     """
 
     name = "probe"
@@ -173,7 +183,7 @@ class ProbeCrowd(Probe):
 
     name = "probe-crowd"
 
-    def __init__(self, eps: float = 0.05, probes: int | None = None, away=2, crowd=3):
+    def __init__(self, eps: float = 0.05, probes: int | None = None, away: int = 2, crowd: int = 3):
         super().__init__(eps, probes, away, crowd)
 
 

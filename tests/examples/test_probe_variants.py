@@ -23,7 +23,14 @@ def test_it_compares_the_variants_on_the_same_starts(tmp_path):
     module = _module()
     assert module.main(["--runs", "3", "--rounds", "15", "--out", str(tmp_path)]) == 0
     rows = json.loads((tmp_path / "probe_variants.json").read_text())["rows"]
-    assert set(rows) == {"random", "probe", "probe(probes=2)", "probe(probes=3)", "probe(away=2)"}
+    assert set(rows) == {
+        "random",
+        "probe",
+        "probe(probes=2)",
+        "probe(probes=3)",
+        "probe(away=2)",
+        "probe-crowd",
+    }
     assert "vs_probe" not in rows["probe"] and len(rows["probe(away=2)"]["vs_probe"]) == 3
 
 
