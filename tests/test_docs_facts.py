@@ -122,14 +122,14 @@ def test_the_leaderboard_headlines_are_its_committed_run():
     cells = [n for n in board["best"] for g in board["best"][n]]
     wins = {
         name: sum(name in board["best"][n][g] for n in board["best"] for g in board["best"][n])
-        for name in ("probe", "any-n", "tumble")
+        for name in ("probe-crowd", "probe", "any-n", "tumble")
     }
     above = sum(c["difference_ci95"][0] > 0 for c in board["cells"] if c["policy"] == "any-n")
     readme, page = (" ".join(text.split()) for text in (README, page))  # wrapping aside
     for text in (readme, page):
         assert (
-            f"best range-only policy in {wins['probe']} of the {len(cells)} cells, `any-n` "
-            f"in {wins['any-n']}"
+            f"best range-only policy in {wins['probe-crowd']} of the {len(cells)} cells, "
+            f"`probe` in {wins['probe']}, `any-n` in {wins['any-n']}"
         ) in text
         assert f"and `tumble` in {wins['tumble']}" in text
     assert f"beats `random` with the interval above 0 in {above}." in readme
