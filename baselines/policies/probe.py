@@ -7,9 +7,13 @@ import inspect
 import numpy as np
 
 from baselines.policies.base import Policy, frame_radius, nearest_range
+from swarm_env import checks
 from swarm_env.sim.core import random_directions
 
-__all__ = ["Probe", "ProbeCrowd", "probe_axes"]
+__all__ = ["MAX_AWAY", "Probe", "ProbeCrowd", "probe_axes"]
+
+MAX_AWAY = 16
+"""The most ranks ``Probe``'s step may go away from (its equations are held per rank)."""
 
 
 class Probe(Policy):
@@ -37,8 +41,8 @@ class Probe(Policy):
         probes: the probes a cycle, ``dim`` to ``2 dim`` (None: ``2 dim``), the first of
             ``probe_axes``.
         away: the nearest ranks whose bearings the step goes away from (each estimated from
-            the same probes, rank by rank): 1 the nearest alone; more, away from their sum
-            weighted by ``(r_1 / r_j)^2``.
+            the same probes, rank by rank), 1 to ``MAX_AWAY``: 1 the nearest alone; more, away
+            from their sum weighted by ``(r_1 / r_j)^2``.
         crowd: with ``away`` above 1, the fewest visible neighbours for which the ranks past the
             nearest count (0: always); with fewer, the step goes away from the nearest alone.
     """
@@ -49,14 +53,12 @@ class Probe(Policy):
     def __init__(self, eps: float = 0.05, probes: int | None = None, away: int = 1, crowd: int = 0):
         if not 0.0 < float(eps) <= 1.0:
             raise ValueError(f"eps must lie in (0, 1], got {eps!r}")
-        if int(away) < 1:
-            raise ValueError(f"away must be >= 1, got {away!r}")
-        if int(crowd) < 0 or (int(crowd) and int(away) == 1):
-            raise ValueError(f"crowd must be >= 0, and 0 with away 1, got {crowd!r}")
         self.eps = float(eps)
-        self.probes = None if probes is None else int(probes)
-        self.away = int(away)
-        self.crowd = int(crowd)
+        self.probes = None if probes is None else checks.integer("probes", probes, 1, 6)
+        self.away = checks.integer("away", away, 1, MAX_AWAY)
+        self.crowd = checks.integer("crowd", crowd, 0, 2**31 - 1)
+        if self.crowd and self.away == 1:
+            raise ValueError(f"crowd must be 0 with away 1 (one rank), got {crowd!r}")
 
     def _probes(self, dim: int) -> int:
         k = 2 * dim if self.probes is None else self.probes

@@ -4,6 +4,8 @@
 
 from __future__ import annotations
 
+import math
+
 from baselines.policies.base import Policy
 from baselines.policies.blind import Alpha, Ballistic, RandomDirection, Stay
 from baselines.policies.centroid import Centroid
@@ -130,9 +132,12 @@ def _number(text: str, name: str) -> int | float:
     except ValueError:
         pass
     try:
-        return float(text)
+        number = float(text)
     except ValueError:
-        raise ValueError(f"bad policy {name!r}: {text!r} is not a number") from None
+        number = math.nan
+    if not math.isfinite(number):
+        raise ValueError(f"bad policy {name!r}: {text!r} is not a finite number")
+    return number
 
 
 POLICY_LOADERS = "swarm_env.policy_loaders"

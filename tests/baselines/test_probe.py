@@ -147,13 +147,18 @@ def test_probe_crowd_steps_away_from_the_nearest_alone_unless_it_sees_three():
 @pytest.mark.parametrize(
     ("spec", "message"),
     [
-        ("probe(away=x)", "'x' is not a number"),
+        ("probe(away=x)", "'x' is not a finite number"),
+        ("probe(eps=nan)", "'nan' is not a finite number"),
+        ("probe(away=inf)", "'inf' is not a finite number"),
+        ("probe(away=2.5)", "away must be an integer in [1, 16]"),
+        ("probe(away=100000)", "away must be an integer in [1, 16]"),
+        ("probe(probes=0)", "probes must be an integer"),
         ("probe(away)", "key=value"),
         ("probe(away=2, away=3)", "once each"),
         ("probe(foo=1)", "takes eps, probes, away, crowd"),
         ("random(alpha=1)", "takes no parameter"),
         ("tumble=3", "takes no parameter"),
-        ("probe(crowd=3)", "crowd must be"),
+        ("probe(crowd=3)", "crowd must be 0 with away 1"),
         ("probe(__import__('os'))", "key=value"),
     ],
 )
