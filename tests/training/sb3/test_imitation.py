@@ -149,7 +149,7 @@ def test_imitate_fills_in_its_defaults():
         ({"imitate": {"teacher": "tumble(eps=1)"}}, "imitate.teacher must be one of probe"),
         ({"imitate": {"teacher": 3}}, "imitate.teacher must be one of probe"),
         ({"imitate": {"teacher": "probe(foo=1)"}}, "imitate.teacher: bad policy 'probe"),
-        ({"imitate": {"teacher": "probe(away=0)"}}, "away must be >= 1"),
+        ({"imitate": {"teacher": "probe(away=0)"}}, r"away must be an integer in \[1, 16\]"),
         ({"imitate": {"epochs": 0}}, r"imitate.epochs must be an integer in \[1, 1,000\]"),
         ({"imitate": {"teachers": "probe"}}, "imitate.teachers: unknown key"),
         ({"imitate": {"learning_rate": -1}}, "imitate.learning_rate must be a finite number"),
