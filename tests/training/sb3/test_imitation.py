@@ -245,7 +245,7 @@ def test_the_shipped_any_n_makes_its_teachers_requests_on_fresh_swarms():
     # The shipped model, run in numpy on swarms of a size it trained on (10) and of one it never
     # saw (50), against its teacher's (probe-crowd's) labels of the states it reaches: most of
     # its requests lie within 10% of the teacher's length of the teacher's (on its training
-    # swarms, after its last iteration, imitation.csv says AGREE), and half within 10% at N = 50.
+    # swarms, after its last iteration, imitation.csv says 78%), and half within 10% at N = 50.
     from swarm_env.envs.sb3.mixed import MixedSizeVecEnv
     from training.policy.model_policy import ModelPolicy
 
