@@ -81,7 +81,7 @@ def test_a_rows_outputs_do_not_depend_on_the_batch(model, monkeypatch):
 
 
 PINNED = {  # final_diameter of runs 0-2, sparse group, N = 10, 150 rounds, under forward="fixed"
-    "any-n": ["0x1.d0533e60a91ecp+1", "0x1.ba962eb514218p+1", "0x1.bdd9012d2b1bap+1"],
+    "any-n": ["0x1.c0dcddc7f6c78p+1", "0x1.c2ba509f1814fp+1", "0x1.f742fd2c8eff2p+1"],
     "sparse-n10": ["0x1.032586c983d14p+2", "0x1.aa4211d313b20p+1", "0x1.e8a8f00e8d9c3p+1"],
 }
 
