@@ -91,6 +91,10 @@ def make_policy(name: str | Policy) -> Policy:
         raise ValueError(f"bad policy {name!r}: {err}") from None
 
 
+_NAME = r"[\w.-]+"
+"""What a registered policy's name is made of in a spec (``probe``, ``probe-crowd``)."""
+
+
 def policy_spec(name: str) -> tuple[str, dict[str, int | float]]:
     """``(base name, keyword arguments)`` of a policy spec: ``alpha=A`` is ``("alpha",
     {"alpha": A})``, ``probe(away=2, crowd=3)`` is ``("probe", {"away": 2, "crowd": 3})`` (an
@@ -104,7 +108,7 @@ def policy_spec(name: str) -> tuple[str, dict[str, int | float]]:
         if base != "alpha":
             raise ValueError(f"policy {base!r} takes no parameter, got {name!r}")
         return "alpha", {"alpha": _number(arg, name)}
-    match = re.fullmatch(r"([\w.-]+)\((.*)\)", text)
+    match = re.fullmatch(rf"({_NAME})\((.*)\)", text)
     if match is None:
         return text, {}
     kwargs: dict[str, int | float] = {}
@@ -122,7 +126,7 @@ def names_a_baseline(spec: str) -> bool:
     wrong with its parameters."""
     import re
 
-    base = re.match(r"[\w.-]*", spec.strip())[0]
+    base = re.match(f"(?:{_NAME})?", spec.strip())[0]
     return base in POLICIES and spec.strip()[len(base) : len(base) + 1] in ("", "=", "(")
 
 
